@@ -1,0 +1,1 @@
+"""Robot description files (URDF), installed as the ``quadenv.assets`` package."""

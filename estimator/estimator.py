@@ -1,0 +1,263 @@
+"""``ImpactEstimator``: ANN + UKF + impact mapping, the one object users hold.
+
+    est = ImpactEstimator.from_pretrained(preset="calibrated", batch_shape=(4,))
+    est.reset(q, dq)                       # at a swing's start point (or once, continuous)
+    result = est.step(q, dq, current)      # every control tick
+
+Shapes: ``batch_shape + (2,)`` for per-leg (hip, knee) inputs, e.g. (4, 2) for one robot or
+(n_envs, 4, 2) for vectorised environments. Units: q rad, dq rad/s, current A (or torque
+N*m with ``measurement="torque"``), forces N, torques N*m.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+
+from estimator.ann import TorqueModel, load_model, pretrained_path
+from estimator.impact import foot_force, lever_arm_force, torque_excess
+from estimator.kinematics import LegGeometry
+from estimator.ukf import FilterParams, KalmanTorqueFilter, paper_params
+
+Mode = Literal["continuous", "swing"]
+MAX_ABS_ANGLE = 2 * np.pi  # rad: larger values are degrees or unwrapped encoder counts
+MAX_ABS_VELOCITY = 200.0  # rad/s at the joint: larger values are rpm or motor-side speed
+
+
+@dataclass(frozen=True)
+class ImpactResult:
+    """One tick's estimate; leading shape ``batch_shape`` everywhere.
+
+    Attributes:
+        force: foot contact force in the leg plane (x forward, z up), (..., 2) N, from
+            F = -J(q)^-T dT with the dead-banded torque gap dT.
+        force_magnitude: |force|, (...) N.
+        intensity: the paper's eq. 10 lever-arm F = (T_H / link1, T_K / link2), (..., 2) N.
+        detected: collision flag, (...) bool (any intensity element > 0; latched in swing
+            mode).
+        predicted_torque: T_p = ANN(p_r), (..., 2) N*m.
+        filtered_torque: T_f, (..., 2) N*m.
+        measured_torque: T_m, (..., 2) N*m (NaN where the sample was missing).
+        covariance: C_p, (..., 2, 2) (N*m)^2.
+        measurement_used: (...) bool, False where the sample was missing or non-finite and
+            the tick ran the prediction only.
+        active: (...) bool, False where the swing-mode filter has stopped.
+    """
+
+    force: np.ndarray
+    force_magnitude: np.ndarray
+    intensity: np.ndarray
+    detected: np.ndarray
+    predicted_torque: np.ndarray
+    filtered_torque: np.ndarray
+    measured_torque: np.ndarray
+    covariance: np.ndarray
+    measurement_used: np.ndarray
+    active: np.ndarray
+
+
+def calibration_path(model_name: str) -> Path:
+    return Path(str(resources.files("estimator") / "models" / f"{model_name}.calibration.json"))
+
+
+def load_calibration(path: Path) -> FilterParams:
+    """Filter parameters from a calibration file written by ``estimator.calibrate``."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(
+            f"no calibration at {path}; write one with `python -m estimator.calibrate DATASET`"
+        )
+    data = json.loads(path.read_text())
+    try:
+        params = data["filter"]
+        return FilterParams(
+            sigma_process=tuple(params["sigma_process"]),
+            sigma_measurement=tuple(params["sigma_measurement"]),
+            threshold=tuple(params["threshold"]),
+            alpha=params.get("alpha", 10.0),
+            beta=params.get("beta", 2.0),
+            kappa=params.get("kappa", 0.0),
+        )
+    except (KeyError, TypeError, ValueError) as err:
+        raise ValueError(f"{path}: not a valid calibration file ({err})") from None
+
+
+class ImpactEstimator:
+    """Sensor-free foot impact estimator for 2-DoF legs (Huynh & Bae), batched.
+
+    Args:
+        model: the no-load torque model T_p = ANN(p_r) (``paper``: 4 inputs; ``extended``:
+            adds the joint acceleration, computed here as (dq[k] - dq[k-1]) / dt).
+        params: filter noise levels and threshold (``paper_params()`` or a calibration).
+        batch_shape: leading shape of every input, e.g. (4,) legs or (n_envs, 4).
+        mode: ``"continuous"`` keeps filtering through stance; ``"swing"`` is the paper's
+            lifecycle: ``reset`` at a swing's start point, the filter stops (and the
+            detection latches) at the first collision until the next ``reset``.
+        dt: control period, s (for the joint acceleration).
+        measurement: ``"current"`` (A, converted with the model's torque per amp) or
+            ``"torque"`` (N*m).
+        geometry: link lengths for the force mapping (default: the model's metadata).
+    """
+
+    def __init__(
+        self,
+        model: TorqueModel,
+        params: FilterParams,
+        batch_shape: tuple[int, ...] = (4,),
+        mode: Mode = "continuous",
+        dt: float = 1e-3,
+        measurement: Literal["current", "torque"] = "current",
+        geometry: LegGeometry | None = None,
+    ) -> None:
+        if mode not in ("continuous", "swing"):
+            raise ValueError(f"mode must be 'continuous' or 'swing', got {mode!r}")
+        if measurement not in ("current", "torque"):
+            raise ValueError(f"measurement must be 'current' or 'torque', got {measurement!r}")
+        if not dt > 0:
+            raise ValueError(f"dt must be > 0 s, got {dt}")
+        self.model = model
+        self.params = params
+        self.batch_shape = tuple(batch_shape)
+        self.mode = mode
+        self.dt = dt
+        self.measurement = measurement
+        self.uses_acceleration = model.n_inputs == 6
+        geom = model.metadata.get("geometry")
+        self.geometry = geometry or (LegGeometry(**geom) if geom else LegGeometry())
+        self._scale = model.torque_per_amp if measurement == "current" else 1.0
+        self._threshold = np.asarray(params.threshold, dtype=float)
+        self.filter = KalmanTorqueFilter(params, self.batch_shape)
+        self._shape = self.batch_shape + (2,)
+        self._prev_tp = np.zeros(self._shape)
+        self._prev_dq = np.zeros(self._shape)
+        self._active = np.zeros(self.batch_shape, dtype=bool)
+        self._latched = np.zeros(self.batch_shape, dtype=bool)
+        self._frozen: ImpactResult | None = None
+        self._started = False
+
+    @classmethod
+    def from_pretrained(
+        cls,
+        preset: Literal["calibrated", "paper"] = "calibrated",
+        model: str = "extended",
+        **kwargs,
+    ) -> ImpactEstimator:
+        """The shipped ``model`` (``extended`` or ``paper``) with the ``preset`` filter.
+
+        ``paper``: Table I of the paper in SI; ``calibrated``: noise levels and threshold
+        estimated from this simulator's no-load data for that model.
+        """
+        torque_model = load_model(pretrained_path(model))
+        if preset == "paper":
+            params = paper_params()
+        elif preset == "calibrated":
+            params = load_calibration(calibration_path(model))
+        else:
+            raise ValueError(f"preset must be 'calibrated' or 'paper', got {preset!r}")
+        return cls(torque_model, params, **kwargs)
+
+    def _check(self, name: str, value: np.ndarray, limit: float | None, unit: str) -> np.ndarray:
+        arr = np.asarray(value, dtype=float)
+        if arr.shape != self._shape:
+            raise ValueError(
+                f"{name} must have shape {self._shape} = batch {self.batch_shape} x (hip, knee)"
+                f", got {arr.shape}"
+            )
+        if limit is not None and np.any(np.abs(arr[np.isfinite(arr)]) > limit):
+            raise ValueError(
+                f"{name} has values beyond {limit:g} {unit}: expected {unit} (degrees, rpm or "
+                "motor-side units must be converted first)"
+            )
+        return arr
+
+    def _predict_torque(self, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray) -> np.ndarray:
+        parts = (q, dq, ddq) if self.uses_acceleration else (q, dq)
+        return self.model.predict_torque(np.concatenate(parts, axis=-1))
+
+    def reset(
+        self, q: np.ndarray, dq: np.ndarray, mask: np.ndarray | None = None
+    ) -> None:
+        """Start (or restart, where ``mask`` (batch_shape) is True) the filters at (q, dq).
+
+        T_f = ANN(p_r at the start point) and C_p = N_p, as in the paper.
+        """
+        q = self._check("q", q, MAX_ABS_ANGLE, "rad")
+        dq = self._check("dq", dq, MAX_ABS_VELOCITY, "rad/s")
+        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(dq))):
+            raise ValueError("reset needs finite q and dq (the swing's start state)")
+        restart = np.ones(self.batch_shape, bool) if mask is None else np.asarray(mask, bool)
+        tp = self._predict_torque(q, dq, np.zeros(self._shape))
+        self.filter.reset(tp, restart)
+        where = restart[..., None]
+        self._prev_tp = np.where(where, tp, self._prev_tp)
+        self._prev_dq = np.where(where, dq, self._prev_dq)
+        self._active = self._active | restart
+        self._latched = self._latched & ~restart
+        self._started = True
+
+    def step(self, q: np.ndarray, dq: np.ndarray, measured: np.ndarray) -> ImpactResult:
+        """Advance one control tick with encoder state and the driver's reading.
+
+        ``q`` rad, ``dq`` rad/s, ``measured`` A (or N*m), each ``batch_shape + (2,)``. A leg
+        whose measurement is NaN/inf (or whose q/dq is) runs the prediction only and is
+        flagged in ``measurement_used``; no NaN reaches the outputs.
+        """
+        if not self._started:
+            raise RuntimeError("call reset(q, dq) with the start state before step()")
+        q = self._check("q", q, MAX_ABS_ANGLE, "rad")
+        dq = self._check("dq", dq, MAX_ABS_VELOCITY, "rad/s")
+        measured_torque = self._check("measured", measured, None, "") * self._scale
+        state_ok = np.all(np.isfinite(q), -1) & np.all(np.isfinite(dq), -1)
+        sample_ok = state_ok & np.all(np.isfinite(measured_torque), -1)
+        if not np.all(state_ok):  # hold the last good state where the encoders dropped out
+            q = np.where(state_ok[..., None], q, 0.0)
+            dq = np.where(state_ok[..., None], dq, self._prev_dq)
+        ddq = (dq - self._prev_dq) / self.dt
+        tp = self._predict_torque(q, dq, ddq)
+        tp = np.where(state_ok[..., None], tp, self._prev_tp)
+        running = self._active & ~self._latched if self.mode == "swing" else self._active
+        self.filter.predict(np.where(running[..., None], tp - self._prev_tp, 0.0))
+        self.filter.update(measured_torque, sample_ok & running)
+        self._prev_tp, self._prev_dq = tp, dq
+        excess = torque_excess(self.filter.x, tp, self._threshold)
+        intensity = lever_arm_force(np.abs(excess), self.geometry)
+        force = foot_force(q, excess, self.geometry)
+        detected = np.any(intensity > 0.0, axis=-1)
+        result = ImpactResult(
+            force=force,
+            force_magnitude=np.hypot(force[..., 0], force[..., 1]),
+            intensity=intensity,
+            detected=detected,
+            predicted_torque=tp,
+            filtered_torque=self.filter.x.copy(),
+            measured_torque=np.where(sample_ok[..., None], measured_torque, np.nan),
+            covariance=self.filter.covariance,
+            measurement_used=sample_ok & running,
+            active=running,
+        )
+        if self.mode == "swing":
+            result = self._swing_lifecycle(result)
+        return result
+
+    def _swing_lifecycle(self, result: ImpactResult) -> ImpactResult:
+        """Stop a leg at its first detection: it reports that tick's estimate until reset."""
+        newly = result.detected & ~self._latched
+        self._frozen = result if self._frozen is None else _select(newly, result, self._frozen)
+        self._latched = self._latched | newly
+        out = _select(self._latched, self._frozen, result)
+        return dataclasses.replace(out, active=self._active & ~self._latched)
+
+
+def _select(mask: np.ndarray, a: ImpactResult, b: ImpactResult) -> ImpactResult:
+    """Field-wise ``a`` where ``mask`` (batch_shape) is True, else ``b``."""
+    fields = {}
+    for name, value in vars(a).items():
+        m = mask.reshape(mask.shape + (1,) * (np.ndim(value) - mask.ndim))
+        fields[name] = np.where(m, value, getattr(b, name))
+    return ImpactResult(**fields)

@@ -1,0 +1,62 @@
+"""Impact intensity from the torque gap (paper eq. 9-10), and the foot force it implies.
+
+All functions are pure and batched over leading axes; the last axis is (hip, knee).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from estimator.kinematics import LegGeometry, jacobian
+
+
+def torque_excess(
+    filtered: np.ndarray, predicted: np.ndarray, threshold: np.ndarray
+) -> np.ndarray:
+    """Signed dead-banded torque gap, (..., 2) N*m.
+
+    sign(T_f - T_p) * max(0, |T_f - T_p| - T_thr); its absolute value is eq. 9's T_diff.
+    """
+    gap = np.asarray(filtered, dtype=float) - np.asarray(predicted, dtype=float)
+    return np.sign(gap) * np.maximum(0.0, np.abs(gap) - np.asarray(threshold, dtype=float))
+
+
+def torque_diff(filtered: np.ndarray, predicted: np.ndarray, threshold: np.ndarray) -> np.ndarray:
+    """Eq. 9: T_diff = max(0, |T_f - T_p| - T_thr), (..., 2) N*m."""
+    return np.abs(torque_excess(filtered, predicted, threshold))
+
+
+def lever_arm_force(t_diff: np.ndarray, geometry: LegGeometry = LegGeometry()) -> np.ndarray:
+    """Eq. 10, the paper's Gamma: F = (T_H / link1, T_K / link2), (..., 2) N.
+
+    Each joint's torque excess over the link it drives (the paper's lever arms, link 1 and
+    link 2). The two components are intensities per joint, not a force vector.
+    """
+    arms = np.array([geometry.link1, geometry.link2])
+    return np.asarray(t_diff, dtype=float) / arms
+
+
+def foot_force(
+    q: np.ndarray, excess: np.ndarray, geometry: LegGeometry = LegGeometry(),
+    min_abs_det: float = 1e-3,
+) -> np.ndarray:
+    """Contact force on the foot in the leg plane (x, z), (..., 2) N, from the torque excess.
+
+    A static external force f on the foot needs joint torque -J^T f from the motors, so the
+    motors' surplus dT = T_f - T_p maps to f = -J(q)^-T dT. Near the straight-leg singularity
+    (|det J| < ``min_abs_det`` m^2) the force is not observable and 0 is returned.
+    """
+    jac = jacobian(q, geometry)
+    det = jac[..., 0, 0] * jac[..., 1, 1] - jac[..., 0, 1] * jac[..., 1, 0]
+    safe = np.abs(det) >= min_abs_det
+    det = np.where(safe, det, 1.0)
+    # Solve J^T f = -dT with the explicit 2x2 inverse (batched, no linalg call).
+    dt_h, dt_k = excess[..., 0], excess[..., 1]
+    fx = -(jac[..., 1, 1] * dt_h - jac[..., 1, 0] * dt_k) / det
+    fz = -(-jac[..., 0, 1] * dt_h + jac[..., 0, 0] * dt_k) / det
+    return np.where(safe[..., None], np.stack([fx, fz], axis=-1), 0.0)
+
+
+def collision_detected(force: np.ndarray) -> np.ndarray:
+    """The paper's rule: a collision when any element of F (eq. 10) is > 0. Shape (...)."""
+    return np.any(np.asarray(force) > 0.0, axis=-1)

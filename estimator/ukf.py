@@ -1,0 +1,179 @@
+"""The paper's torque UKF (Huynh & Bae, Sec. IV.A, eq. 1-8), reference and closed form.
+
+State T_f in R^2 (hip, knee torque, N*m) per leg. Transition and measurement (eq. 4, 5):
+
+    g(chi) = chi + diff(T_f, T_p) + v_p,      h(chi) = chi + v_m
+
+``diff`` is read as the ANN's change along the trajectory, u[k] = T_p[k] - T_p[k-1]
+(DESIGN.md reading A). Then the filter error e = T_f - T_p obeys
+e[k] = (1 - K) e[k-1] + K (T_m[k] - T_p[k]): an exponentially weighted average of the raw
+residual, which is what lets a contact build up above the noise. Reading B
+(diff = T_p - chi) would make the prediction T_p itself and T_f - T_p = K (T_m - T_p), a
+scaled copy of the raw residual with no smoothing at all, so it is not used.
+
+The noise terms v_p, v_m enter as the covariances N_p, N_m (their mean, zero, is what the
+mean propagates); the paper's bounds [-3.4, 3.4] N*cm are kept in the preset for reference.
+
+g and h are affine, so the unscented transform is exact and the UKF equals a linear Kalman
+filter with F = H = I and input u, whatever alpha, beta, kappa. ``KalmanTorqueFilter`` is
+that closed form, batched over any leading shape (envs, legs); ``reference_ukf`` builds the
+filterpy UKF the tests hold it equal to.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+N_CM = 0.01  # N*m per N*cm: the paper's Table I is in N*cm
+
+
+@dataclass(frozen=True)
+class FilterParams:
+    """UKF parameters (SI). Per-joint arrays are (hip, knee).
+
+    Attributes:
+        sigma_process: sigma_p, std of the process noise per tick, N*m (N_p = diag(sigma_p^2)).
+        sigma_measurement: sigma_m, std of the measured torque, N*m (N_m = diag(sigma_m^2)).
+        threshold: T_threshold of eq. 9, N*m.
+        alpha, beta, kappa: Merwe sigma-point parameters (lambda = alpha^2 (d + kappa) - d).
+        process_bound, measurement_bound: the paper's v_p, v_m ranges, N*m (documentation).
+    """
+
+    sigma_process: tuple[float, float]
+    sigma_measurement: tuple[float, float]
+    threshold: tuple[float, float]
+    alpha: float = 10.0
+    beta: float = 2.0
+    kappa: float = 0.0
+    process_bound: float | None = None
+    measurement_bound: float | None = None
+
+    def __post_init__(self) -> None:
+        for name in ("sigma_process", "sigma_measurement", "threshold"):
+            value = np.asarray(getattr(self, name), dtype=float)
+            if value.shape != (2,) or not np.all(np.isfinite(value)) or np.any(value < 0):
+                raise ValueError(
+                    f"FilterParams.{name} must be two finite values >= 0 (hip, knee) in N*m, "
+                    f"got {getattr(self, name)}"
+                )
+        if np.any(np.asarray(self.sigma_measurement) == 0):
+            raise ValueError("FilterParams.sigma_measurement must be > 0")
+        if not self.alpha > 0:
+            raise ValueError(f"alpha must be > 0, got {self.alpha}")
+
+    @property
+    def process_cov(self) -> np.ndarray:
+        return np.diag(np.square(self.sigma_process))
+
+    @property
+    def measurement_cov(self) -> np.ndarray:
+        return np.diag(np.square(self.sigma_measurement))
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def paper_params() -> FilterParams:
+    """Table I of the paper, converted from N*cm to N*m."""
+    return FilterParams(
+        sigma_process=(8.5 * N_CM, 8.5 * N_CM),
+        sigma_measurement=(178.0 * N_CM, 178.0 * N_CM),
+        threshold=(1.0 * N_CM, 1.0 * N_CM),
+        alpha=10.0,
+        beta=2.0,
+        kappa=0.0,
+        process_bound=3.4 * N_CM,
+        measurement_bound=3.4 * N_CM,
+    )
+
+
+class KalmanTorqueFilter:
+    """The UKF in closed form, batched over any leading shape: state (..., 2) N*m.
+
+    N_p and N_m are diagonal and C_p starts at N_p, so the covariance stays diagonal and each
+    joint is an independent scalar Kalman filter; ``variance`` (..., 2) holds the diagonal
+    and ``covariance`` (..., 2, 2) the full matrix.
+
+    ``predict(u)`` adds the ANN's torque change u (..., 2) N*m and N_p; ``update(z, valid)``
+    fuses the measured torque z (..., 2) N*m where ``valid`` (...) is True and keeps the
+    prediction elsewhere, so a missing or non-finite sample never reaches the state.
+    """
+
+    def __init__(self, params: FilterParams, batch_shape: tuple[int, ...] = ()) -> None:
+        self.params = params
+        self.batch_shape = tuple(batch_shape)
+        self._q = np.square(np.asarray(params.sigma_process, dtype=float))
+        self._r = np.square(np.asarray(params.sigma_measurement, dtype=float))
+        self.x = np.zeros(self.batch_shape + (2,))
+        self.variance = np.broadcast_to(self._q, self.x.shape).copy()
+
+    def reset(self, x0: np.ndarray, mask: np.ndarray | None = None) -> None:
+        """Start at x0 (..., 2) with covariance N_p (the paper's C_p = N_p at the start point).
+
+        With ``mask`` (...) only those entries restart.
+        """
+        x0 = np.broadcast_to(np.asarray(x0, dtype=float), self.x.shape)
+        if mask is None:
+            self.x = x0.copy()
+            self.variance = np.broadcast_to(self._q, self.x.shape).copy()
+        else:
+            keep = ~np.asarray(mask, dtype=bool)[..., None]
+            self.x = np.where(keep, self.x, x0)
+            self.variance = np.where(keep, self.variance, self._q)
+
+    def predict(self, u: np.ndarray) -> None:
+        """x' = x + u, C_p' = C_p + N_p (eq. 3 with g affine)."""
+        self.x = self.x + u
+        self.variance = self.variance + self._q
+
+    def update(self, z: np.ndarray, valid: np.ndarray | None = None) -> None:
+        """K = C_p' / (C_p' + N_m), x = x' + K (z - x'), C_p = (1 - K) C_p' (eq. 6-8)."""
+        gain = self.variance / (self.variance + self._r)
+        innovation = z - self.x
+        if valid is not None:
+            valid = np.asarray(valid, dtype=bool)[..., None]
+            gain = np.where(valid, gain, 0.0)
+            innovation = np.where(valid, innovation, 0.0)
+        self.x = self.x + gain * innovation
+        self.variance = (1.0 - gain) * self.variance
+
+    @property
+    def covariance(self) -> np.ndarray:
+        """C_p as matrices, (..., 2, 2) (N*m)^2."""
+        cov = np.zeros(self.x.shape + (2,))
+        cov[..., 0, 0] = self.variance[..., 0]
+        cov[..., 1, 1] = self.variance[..., 1]
+        return cov
+
+    @property
+    def gain_steady_state(self) -> np.ndarray:
+        """Per-joint steady-state Kalman gain K, (2,), dimensionless."""
+        q, r = self._q, self._r
+        prior = (q + np.sqrt(q**2 + 4 * q * r)) / 2
+        return prior / (prior + r)
+
+
+def reference_ukf(params: FilterParams, x0: np.ndarray):
+    """The filterpy UKF of eq. 1-8 for one leg, with u passed to ``predict(u=...)``.
+
+    Only the reference for tests and the naive benchmark; the production path is
+    ``KalmanTorqueFilter``.
+    """
+    from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
+
+    points = MerweScaledSigmaPoints(n=2, alpha=params.alpha, beta=params.beta, kappa=params.kappa)
+
+    def fx(chi, dt, u=np.zeros(2)):
+        return chi + u
+
+    def hx(chi):
+        return chi
+
+    ukf = UnscentedKalmanFilter(dim_x=2, dim_z=2, dt=1.0, hx=hx, fx=fx, points=points)
+    ukf.x = np.asarray(x0, dtype=float).copy()
+    ukf.P = params.process_cov.copy()
+    ukf.Q = params.process_cov.copy()
+    ukf.R = params.measurement_cov.copy()
+    return ukf

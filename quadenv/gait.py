@@ -1,0 +1,110 @@
+"""Swing-leg trajectories in the leg plane and the joint PD controller that tracks them.
+
+A swing moves the foot from start point A to end point B (leg plane, hip frame, m) along a
+cubic Bezier curve lifted by a clearance height, timed with a minimum-jerk phase so that the
+foot starts and ends at rest. Inverse kinematics gives the joint targets; the PD law runs at
+the control rate (1 kHz, one PyBullet step per tick) and outputs joint torques (N*m).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from estimator.kinematics import (
+    LegGeometry,
+    inverse_kinematics,
+    jacobian,
+    jacobian_dot_qdot,
+)
+
+
+@dataclass(frozen=True)
+class SwingTrajectory:
+    """A foot swing from ``start`` to ``end`` ((2,) or (legs, 2), m) over ``duration`` s.
+
+    ``clearance`` (m, >= 0) is the apex height above the higher of the two end points.
+    """
+
+    start: np.ndarray
+    end: np.ndarray
+    clearance: float
+    duration: float
+
+    def __post_init__(self) -> None:
+        if not self.duration > 0:
+            raise ValueError(f"swing duration must be > 0 s, got {self.duration}")
+        if not self.clearance >= 0:
+            raise ValueError(f"swing clearance must be >= 0 m, got {self.clearance}")
+        if np.shape(self.start)[-1:] != (2,) or np.shape(self.end) != np.shape(self.start):
+            raise ValueError("swing start and end must both have shape (..., 2) = (x, z)")
+
+    def _control_points(self) -> np.ndarray:
+        a = np.asarray(self.start, dtype=float)
+        b = np.asarray(self.end, dtype=float)
+        top = np.maximum(a[..., 1], b[..., 1]) + self.clearance
+        # A cubic Bezier with both inner points at height c peaks at 0.75*c + 0.25*end height;
+        # lifting them by 4/3 of the clearance puts the apex at the requested height.
+        lift = 4.0 / 3.0 * (top - 0.5 * (a[..., 1] + b[..., 1]))
+        p1 = a.copy()
+        p1[..., 1] = a[..., 1] + lift
+        p2 = b.copy()
+        p2[..., 1] = b[..., 1] + lift
+        return np.stack([a, p1, p2, b], axis=0)
+
+    def phase(self, t: float | np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Minimum-jerk phase s(t) in [0, 1] and its first two time derivatives (1/s, 1/s^2)."""
+        tau = np.clip(np.asarray(t, dtype=float) / self.duration, 0.0, 1.0)
+        s = 10 * tau**3 - 15 * tau**4 + 6 * tau**5
+        ds = (30 * tau**2 - 60 * tau**3 + 30 * tau**4) / self.duration
+        dds = (60 * tau - 180 * tau**2 + 120 * tau**3) / self.duration**2
+        return s, ds, dds
+
+    def foot(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Foot position (m), velocity (m/s) and acceleration (m/s^2) at time ``t`` (s)."""
+        p0, p1, p2, p3 = self._control_points()
+        s, ds, dds = self.phase(t)
+        u = 1.0 - s
+        pos = u**3 * p0 + 3 * u**2 * s * p1 + 3 * u * s**2 * p2 + s**3 * p3
+        dpos = 3 * u**2 * (p1 - p0) + 6 * u * s * (p2 - p1) + 3 * s**2 * (p3 - p2)
+        ddpos = 6 * u * (p2 - 2 * p1 + p0) + 6 * s * (p3 - 2 * p2 + p1)
+        return pos, dpos * ds, ddpos * ds**2 + dpos * dds
+
+
+def joint_targets(
+    foot_pos: np.ndarray,
+    foot_vel: np.ndarray,
+    foot_acc: np.ndarray,
+    geometry: LegGeometry,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Joint angles (rad), velocities (rad/s), accelerations (rad/s^2) for a foot motion.
+
+    All arrays (..., 2). Uses IK for angles and the Jacobian for the rates.
+    """
+    q = inverse_kinematics(foot_pos, geometry)
+    jac = jacobian(q, geometry)
+    dq = np.linalg.solve(jac, foot_vel[..., None])[..., 0]
+    ddq = np.linalg.solve(jac, (foot_acc - jacobian_dot_qdot(q, dq, geometry))[..., None])[..., 0]
+    return q, dq, ddq
+
+
+@dataclass(frozen=True)
+class PDGains:
+    """Joint PD gains per (hip, knee): stiffness N*m/rad and damping N*m*s/rad."""
+
+    kp: tuple[float, float] = (80.0, 60.0)
+    kd: tuple[float, float] = (2.0, 1.2)
+
+
+def pd_torque(
+    q_des: np.ndarray,
+    dq_des: np.ndarray,
+    q: np.ndarray,
+    dq: np.ndarray,
+    gains: PDGains = PDGains(),
+    torque_limit: np.ndarray | float = np.inf,
+) -> np.ndarray:
+    """PD joint torque (..., 2), N*m, clipped to +-``torque_limit``."""
+    tau = np.asarray(gains.kp) * (q_des - q) + np.asarray(gains.kd) * (dq_des - dq)
+    return np.clip(tau, -torque_limit, torque_limit)

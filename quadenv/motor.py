@@ -1,0 +1,147 @@
+"""BLDC joint motor with gear reduction, and the motor driver that measures its current.
+
+Signal chain per joint (all functions pure and vectorized over any leading shape)::
+
+    commanded joint torque (N*m)
+      -> current command i = tau / (k_t * N), clipped to the driver limit and to the
+         back-EMF voltage limit (V_supply - k_e * N * omega) / R           [motor_current]
+      -> torque delivered to the joint = k_t * N * i - friction(omega)    [joint_torque]
+      -> driver reading i_meas = i + noise                                  [measure_current]
+      -> measured torque T_m = k_t * N * i_meas                             [current_to_torque]
+
+Friction is joint-side (gearbox): the motor has to supply it, so it shows in the current, which
+is why the estimator needs a learned no-load model at all. The electrical side follows the
+usual DC-motor model (as in pybullet's Minitaur ``motor.py``): k_e = k_t in SI units.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import Literal
+
+import numpy as np
+
+NoiseKind = Literal["uniform_relative", "gaussian", "none"]
+
+
+@dataclass(frozen=True)
+class MotorParams:
+    """Electrical and mechanical constants of one joint actuator (all joints identical).
+
+    Attributes:
+        torque_constant: k_t, motor side, N*m/A (= back-EMF constant k_e in V*s/rad).
+        gear_ratio: N, motor revolutions per joint revolution.
+        resistance: winding resistance, ohm.
+        supply_voltage: driver bus voltage, V.
+        current_limit: driver current limit, A.
+        viscous_friction: joint-side viscous friction, N*m*s/rad.
+        coulomb_friction: joint-side Coulomb friction, N*m.
+        coulomb_smoothing: velocity scale of the tanh that smooths Coulomb friction, rad/s.
+    """
+
+    torque_constant: float = 0.08
+    gear_ratio: float = 9.0
+    resistance: float = 0.2
+    supply_voltage: float = 24.0
+    current_limit: float = 25.0
+    viscous_friction: float = 0.02
+    coulomb_friction: float = 0.08
+    coulomb_smoothing: float = 0.05
+
+    def __post_init__(self) -> None:
+        for name, value in asdict(self).items():
+            if not np.isfinite(value) or value < 0:
+                raise ValueError(f"MotorParams.{name} must be finite and >= 0, got {value}")
+        for name in ("torque_constant", "gear_ratio", "resistance", "current_limit"):
+            if getattr(self, name) == 0:
+                raise ValueError(f"MotorParams.{name} must be > 0")
+
+    @property
+    def torque_per_amp(self) -> float:
+        """Joint torque per ampere of motor current, N*m/A."""
+        return self.torque_constant * self.gear_ratio
+
+
+@dataclass(frozen=True)
+class DriverNoise:
+    """Current-measurement noise of the motor driver.
+
+    ``uniform_relative``: i_meas = i * (1 + u), u ~ U(-level, level) (the paper's simulation
+    uses 0..10 % of the value); ``gaussian``: i_meas = i + n, n ~ N(0, level^2) with ``level``
+    in A. ``floor_std`` (A) adds an absolute Gaussian noise floor to either kind.
+    """
+
+    kind: NoiseKind = "uniform_relative"
+    level: float = 0.10
+    floor_std: float = 0.02
+
+    def __post_init__(self) -> None:
+        if self.kind not in ("uniform_relative", "gaussian", "none"):
+            raise ValueError(
+                f"DriverNoise.kind must be 'uniform_relative', 'gaussian' or 'none', "
+                f"got {self.kind!r}"
+            )
+        if not (self.level >= 0 and self.floor_std >= 0):
+            raise ValueError("DriverNoise.level and floor_std must be >= 0")
+
+
+def friction_torque(omega: np.ndarray, params: MotorParams) -> np.ndarray:
+    """Joint-side friction torque opposing the motion, N*m. ``omega``: joint velocity, rad/s."""
+    omega = np.asarray(omega, dtype=float)
+    coulomb = params.coulomb_friction * np.tanh(omega / params.coulomb_smoothing)
+    return params.viscous_friction * omega + coulomb
+
+
+def current_limits(omega: np.ndarray, params: MotorParams) -> tuple[np.ndarray, np.ndarray]:
+    """(lower, upper) achievable motor current at joint velocity ``omega`` (rad/s), A.
+
+    The back-EMF k_e * N * omega eats into the supply voltage, so the current available in
+    the direction of motion shrinks with speed (and grows against it, capped by the limit).
+    """
+    back_emf = params.torque_constant * params.gear_ratio * np.asarray(omega, dtype=float)
+    upper = (params.supply_voltage - back_emf) / params.resistance
+    lower = (-params.supply_voltage - back_emf) / params.resistance
+    limit = params.current_limit
+    return np.clip(lower, -limit, limit), np.clip(upper, -limit, limit)
+
+
+def motor_current(
+    commanded_torque: np.ndarray, omega: np.ndarray, params: MotorParams
+) -> np.ndarray:
+    """Motor current the driver delivers for a commanded joint torque (N*m) at ``omega``, A."""
+    wanted = np.asarray(commanded_torque, dtype=float) / params.torque_per_amp
+    lower, upper = current_limits(omega, params)
+    return np.clip(wanted, lower, upper)
+
+
+def joint_torque(current: np.ndarray, omega: np.ndarray, params: MotorParams) -> np.ndarray:
+    """Torque reaching the joint (what the simulator applies), N*m."""
+    return params.torque_per_amp * np.asarray(current, dtype=float) - friction_torque(
+        omega, params
+    )
+
+
+def measure_current(
+    current: np.ndarray, noise: DriverNoise, rng: np.random.Generator
+) -> np.ndarray:
+    """The driver's noisy reading of ``current`` (A), same shape."""
+    current = np.asarray(current, dtype=float)
+    if noise.kind == "uniform_relative":
+        reading = current * (1.0 + rng.uniform(-noise.level, noise.level, current.shape))
+    elif noise.kind == "gaussian":
+        reading = current + rng.normal(0.0, noise.level, current.shape)
+    else:
+        reading = current.copy()
+    if noise.floor_std > 0:
+        reading = reading + rng.normal(0.0, noise.floor_std, current.shape)
+    return reading
+
+
+def current_to_torque(current: np.ndarray, params: MotorParams) -> np.ndarray:
+    """Joint torque equivalent of a motor current, N*m (the driver's torque estimate T_m)."""
+    return params.torque_per_amp * np.asarray(current, dtype=float)
+
+
+def torque_to_current(torque: np.ndarray, params: MotorParams) -> np.ndarray:
+    """Motor current equivalent of a joint torque, A."""
+    return np.asarray(torque, dtype=float) / params.torque_per_amp

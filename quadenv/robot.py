@@ -1,0 +1,281 @@
+"""The quadruped in PyBullet: one physics client per scene, joints and links found by name.
+
+Array conventions: per-leg quantities have shape (4, 2) = (leg, [hip, knee]) in the order of
+``LEG_NAMES``; per-foot quantities have shape (4,) or (4, 2) = (leg, [x, z]) in the leg plane
+(x forward, z up, body frame). Units: rad, rad/s, N*m, A, m, N.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+import pybullet
+from pybullet_utils import bullet_client
+
+from estimator.kinematics import LegGeometry
+from quadenv.motor import (
+    DriverNoise,
+    MotorParams,
+    current_to_torque,
+    joint_torque,
+    measure_current,
+    motor_current,
+)
+
+LEG_NAMES: tuple[str, ...] = ("FL", "FR", "HL", "HR")
+JOINTS_PER_LEG = 2
+CONTROL_RATE_HZ = 1000.0  # one physics step per control tick: the paper's drivers run at ~kHz
+
+
+def urdf_path() -> Path:
+    """Path of the shipped quadruped URDF (works from a checkout and from an installed wheel)."""
+    path = Path(str(resources.files("quadenv.assets") / "urdf" / "quadruped.urdf"))
+    if not path.is_file():
+        raise FileNotFoundError(f"quadruped URDF missing at {path}: reinstall the package")
+    return path
+
+
+class Scene:
+    """Owns one PyBullet physics client (DIRECT unless ``gui``), its time step and gravity.
+
+    Use as a context manager or call ``close()``; nothing here touches a global connection.
+    """
+
+    def __init__(self, time_step: float = 1.0 / CONTROL_RATE_HZ, gui: bool = False) -> None:
+        if not (0 < time_step <= 0.01):
+            raise ValueError(f"time_step must be in (0, 0.01] s, got {time_step}")
+        self.time_step = time_step
+        self.client = bullet_client.BulletClient(
+            connection_mode=pybullet.GUI if gui else pybullet.DIRECT
+        )
+        self.client.setTimeStep(time_step)
+        self.client.setGravity(0.0, 0.0, -9.81)
+        self.ground_id: int | None = None
+
+    def add_ground(self) -> int:
+        """A static ground plane at z = 0 (a large thin box, so no pybullet_data is needed)."""
+        c = self.client
+        shape = c.createCollisionShape(pybullet.GEOM_BOX, halfExtents=[50.0, 50.0, 0.05])
+        self.ground_id = c.createMultiBody(0.0, shape, -1, [0.0, 0.0, -0.05])
+        c.changeDynamics(self.ground_id, -1, lateralFriction=0.8)
+        return self.ground_id
+
+    def add_box(
+        self, center: np.ndarray, half_extents: np.ndarray, friction: float = 0.8
+    ) -> int:
+        """A static box obstacle; ``center`` and ``half_extents`` in m, world frame."""
+        c = self.client
+        shape = c.createCollisionShape(pybullet.GEOM_BOX, halfExtents=list(half_extents))
+        body = c.createMultiBody(0.0, shape, -1, list(center))
+        c.changeDynamics(body, -1, lateralFriction=friction)
+        return body
+
+    def step(self) -> None:
+        self.client.stepSimulation()
+
+    def close(self) -> None:
+        if self.client is not None:
+            self.client.disconnect()
+            self.client = None  # type: ignore[assignment]
+
+    def __enter__(self) -> Scene:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+@dataclass(frozen=True)
+class MotorReading:
+    """What one control tick's actuation produced, each (4, 2) = (leg, [hip, knee]).
+
+    Attributes:
+        commanded_torque: torque asked of the driver, N*m.
+        current: true motor current, A.
+        measured_current: the driver's noisy reading, A.
+        measured_torque: T_m = torque per amp * measured_current, N*m.
+        applied_torque: torque the simulator applied to the joint (after friction), N*m.
+    """
+
+    commanded_torque: np.ndarray
+    current: np.ndarray
+    measured_current: np.ndarray
+    measured_torque: np.ndarray
+    applied_torque: np.ndarray
+
+
+class Quadruped:
+    """The robot body in a ``Scene``, driven in TORQUE_CONTROL through the motor model.
+
+    Args:
+        scene: the scene (physics client) to load into.
+        base_position: initial base position, m, world frame.
+        fixed_base: hang the body in place (no-load data collection).
+        motor: actuator constants; noise: driver current-measurement noise.
+        rng: random generator for the driver noise (seed it for reproducible runs).
+    """
+
+    def __init__(
+        self,
+        scene: Scene,
+        rng: np.random.Generator,
+        base_position: tuple[float, float, float] = (0.0, 0.0, 0.45),
+        fixed_base: bool = False,
+        motor: MotorParams | None = None,
+        noise: DriverNoise | None = None,
+    ) -> None:
+        self.scene = scene
+        self.client = scene.client
+        self.rng = rng
+        self.motor = motor if motor is not None else MotorParams()
+        self.noise = noise if noise is not None else DriverNoise()
+        self.body_id = self.client.loadURDF(
+            str(urdf_path()),
+            basePosition=list(base_position),
+            useFixedBase=fixed_base,
+            flags=pybullet.URDF_USE_INERTIA_FROM_FILE,
+        )
+        self._find_by_name()
+        self.geometry = self._measure_geometry()
+        # PyBullet's default velocity motors would fight the torque commands: switch them off.
+        self.client.setJointMotorControlArray(
+            self.body_id,
+            self.joint_ids,
+            pybullet.VELOCITY_CONTROL,
+            forces=[0.0] * len(self.joint_ids),
+        )
+        for link in [-1, *self.joint_ids, *self.foot_ids]:
+            self.client.changeDynamics(self.body_id, link, linearDamping=0.0, angularDamping=0.0)
+        for foot in self.foot_ids:
+            self.client.changeDynamics(self.body_id, foot, lateralFriction=0.8)
+
+    def _find_by_name(self) -> None:
+        index = {}
+        for j in range(self.client.getNumJoints(self.body_id)):
+            info = self.client.getJointInfo(self.body_id, j)
+            index[info[1].decode()] = j
+            index["link:" + info[12].decode()] = j
+        try:
+            self.joint_ids = [index[f"{leg}_{joint}"] for leg in LEG_NAMES for joint in ("hip", "knee")]
+            self.foot_ids = [index[f"link:{leg}_foot"] for leg in LEG_NAMES]
+            self.shank_ids = [index[f"link:{leg}_shank"] for leg in LEG_NAMES]
+        except KeyError as missing:
+            raise ValueError(f"URDF lacks joint or link {missing}; expected names like FL_hip") from None
+        limits = [self.client.getJointInfo(self.body_id, j) for j in self.joint_ids]
+        self.joint_lower = np.array([info[8] for info in limits]).reshape(4, 2)
+        self.joint_upper = np.array([info[9] for info in limits]).reshape(4, 2)
+        self.torque_limit = np.array([info[10] for info in limits]).reshape(4, 2)
+
+    def _measure_geometry(self) -> LegGeometry:
+        """Link lengths read off the URDF's joint frames (so kinematics and model agree)."""
+        return LegGeometry(
+            link1=float(np.linalg.norm(self._joint_in_parent_link(self.joint_ids[1]))),
+            link2=float(np.linalg.norm(self._joint_in_parent_link(self.foot_ids[0]))),
+        )
+
+    def _joint_in_parent_link(self, joint: int) -> np.ndarray:
+        """Joint origin in its parent link's URDF frame, m.
+
+        PyBullet reports joint frames relative to the parent's inertial frame; add the
+        parent's inertial offset back (the URDF inertials are unrotated).
+        """
+        info = self.client.getJointInfo(self.body_id, joint)
+        inertial_offset = self.client.getDynamicsInfo(self.body_id, info[16])[3]
+        return np.array(info[14]) + np.array(inertial_offset)
+
+    @property
+    def hip_offsets(self) -> np.ndarray:
+        """Hip joint positions in the body frame, (4, 3), m."""
+        return np.array([self._joint_in_parent_link(j) for j in self.joint_ids[0::2]])
+
+    def reset_joints(self, q: np.ndarray, dq: np.ndarray | None = None) -> None:
+        """Teleport the joints to ``q`` (4, 2) rad with velocities ``dq`` (4, 2) rad/s."""
+        q = _check_leg_array(q, "q")
+        dq = np.zeros((4, 2)) if dq is None else _check_leg_array(dq, "dq")
+        for jid, angle, rate in zip(self.joint_ids, q.ravel(), dq.ravel()):
+            self.client.resetJointState(self.body_id, jid, float(angle), float(rate))
+
+    def joint_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """Joint angles (4, 2) rad and velocities (4, 2) rad/s, as the encoders report them."""
+        states = self.client.getJointStates(self.body_id, self.joint_ids)
+        q = np.array([s[0] for s in states]).reshape(4, 2)
+        dq = np.array([s[1] for s in states]).reshape(4, 2)
+        return q, dq
+
+    def actuate(self, commanded_torque: np.ndarray) -> MotorReading:
+        """Send joint torque commands (4, 2) N*m through the motor model to the simulator.
+
+        Call ``scene.step()`` afterwards. Returns the currents and torques of this tick.
+        """
+        commanded = _check_leg_array(commanded_torque, "commanded_torque")
+        _, dq = self.joint_state()
+        current = motor_current(commanded, dq, self.motor)
+        applied = joint_torque(current, dq, self.motor)
+        measured_current = measure_current(current, self.noise, self.rng)
+        self.client.setJointMotorControlArray(
+            self.body_id, self.joint_ids, pybullet.TORQUE_CONTROL, forces=applied.ravel().tolist()
+        )
+        return MotorReading(
+            commanded_torque=commanded,
+            current=current,
+            measured_current=measured_current,
+            measured_torque=current_to_torque(measured_current, self.motor),
+            applied_torque=applied,
+        )
+
+    def base_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """Base position (3,) m and orientation quaternion (x, y, z, w) in the world frame."""
+        pos, orn = self.client.getBasePositionAndOrientation(self.body_id)
+        return np.array(pos), np.array(orn)
+
+    def _world_to_body(self) -> np.ndarray:
+        _, orn = self.client.getBasePositionAndOrientation(self.body_id)
+        return np.array(self.client.getMatrixFromQuaternion(orn)).reshape(3, 3).T
+
+    def foot_positions(self) -> np.ndarray:
+        """Foot centres in each leg's hip frame, leg plane (x, z), (4, 2), m (from PyBullet)."""
+        base, _ = self.client.getBasePositionAndOrientation(self.body_id)
+        rot = self._world_to_body()
+        states = self.client.getLinkStates(self.body_id, self.foot_ids)
+        feet_body = (np.array([s[4] for s in states]) - np.array(base)) @ rot.T
+        rel = feet_body - self.hip_offsets
+        return rel[:, [0, 2]]
+
+    def foot_contact_forces(self) -> tuple[np.ndarray, np.ndarray, int]:
+        """Ground-truth contact at each foot link from PyBullet.
+
+        Returns (normal, force, n_points): the summed normal force per foot (4,) N, the total
+        contact force on each foot (normal + friction) in the leg plane (4, 2) = (x, z) N in
+        the body frame, and the number of contact points of any robot link with anything.
+        """
+        c = self.client
+        rot = self._world_to_body()
+        normal = np.zeros(4)
+        force = np.zeros((4, 3))
+        points = c.getContactPoints(bodyA=self.body_id)
+        for p in points:
+            link = p[3]
+            if link not in self.foot_ids:
+                continue
+            leg = self.foot_ids.index(link)
+            normal[leg] += p[9]
+            # contactNormalOnB points from B towards A: the force on A (the foot) is along it.
+            force[leg] += p[9] * np.array(p[7])
+            force[leg] += p[10] * np.array(p[11]) + p[12] * np.array(p[13])
+        force_body = force @ rot.T
+        return normal, force_body[:, [0, 2]], len(points)
+
+    def remove(self) -> None:
+        self.client.removeBody(self.body_id)
+
+
+def _check_leg_array(value: np.ndarray, name: str) -> np.ndarray:
+    arr = np.asarray(value, dtype=float)
+    if arr.shape != (4, 2):
+        raise ValueError(f"{name} must have shape (4, 2) = (leg {LEG_NAMES}, [hip, knee]); got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} contains NaN or inf: {arr}")
+    return arr
