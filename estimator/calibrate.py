@@ -5,10 +5,15 @@
 Uses only quantities a real robot logs (measured torque, encoder state), never the
 simulator's true current:
 
-* measurement noise sigma_m: the residual r = T_m - T_p is a smooth model error plus white
-  driver noise, so var(noise) = var(r) - cov(r[k], r[k+1]);
-* process noise sigma_p: under reading A the state's random walk is the per-tick change of
-  the model error, var = var(r[k] - r[k-1]) - 2 var(noise);
+* the residual r = T_m - T_p is a smooth model error plus white driver noise; at 1 kHz the
+  model error barely changes from one tick to the next, so cov(r[k], r[k+1]) is its variance
+  and var(r) - cov(r[k], r[k+1]) the driver noise's;
+* measurement noise sigma_m: that driver-noise std (the paper: "estimated based on the
+  accuracy of the motor driver");
+* process noise sigma_p: the model-error std (the paper: "estimated based on the accuracy of
+  the ANN model"). Reading the process noise instead as the per-tick random walk of the
+  model error gives a sigma_p near zero and a gain of ~0.002, a 0.5 s smoother whose
+  detection delay is hundreds of ms (measured, see README), so the paper's rule is used;
 * threshold: the filter is run over every leg's whole no-load record and T_thr is the largest
   |T_f - T_p| seen (the paper's Table II rule), times a safety margin.
 """
@@ -18,6 +23,7 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -29,10 +35,11 @@ from estimator.ukf import FilterParams, KalmanTorqueFilter
 THRESHOLD_MARGIN = 1.1
 
 
-def residuals(model: TorqueModel, dataset: NoLoadDataset) -> tuple[np.ndarray, np.ndarray]:
+def residuals(model: TorqueModel | Any, dataset: NoLoadDataset) -> tuple[np.ndarray, np.ndarray]:
     """(T_p, T_m - T_p), each (ticks, legs, 2) N*m, in time order."""
     shape = dataset.arrays["q"].shape
-    tp = model.predict_torque(dataset_inputs(dataset, model.metadata["input_set"])).reshape(shape)
+    inputs = dataset_inputs(dataset, model.metadata["input_set"]).reshape(shape[:-1] + (-1,))
+    tp = model.predict_torque(inputs)
     tm = dataset.arrays["measured_current"] * model.torque_per_amp
     return tp, tm - tp
 
@@ -43,9 +50,8 @@ def noise_levels(residual: np.ndarray, floor: float = 1e-4) -> tuple[np.ndarray,
     var = (r**2).mean(axis=(0, 1))
     lag1 = (r[1:] * r[:-1]).mean(axis=(0, 1))
     noise_var = np.maximum(var - lag1, floor**2)
-    step_var = (np.diff(r, axis=0) ** 2).mean(axis=(0, 1))
-    process_var = np.maximum(step_var - 2 * noise_var, floor**2)
-    return np.sqrt(process_var), np.sqrt(noise_var)
+    model_var = np.maximum(lag1, floor**2)
+    return np.sqrt(model_var), np.sqrt(noise_var)
 
 
 def filter_gap(

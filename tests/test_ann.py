@@ -93,11 +93,13 @@ def test_wrong_input_shape_raises() -> None:
 
 def test_training_learns_from_a_small_dataset() -> None:
     data = collect(CollectionConfig(seconds=4.0, seed=21))
-    model, summary = train(data, TrainConfig(max_epochs=15, patience=15, seed=0),
-                           log=lambda _: None)
+    model, summary = train(
+        data, TrainConfig(inputs="extended", max_epochs=30, patience=30, batch_size=256, seed=0),
+        log=lambda _: None,
+    )
     variance = data.flat("current").var(axis=0).mean()
-    assert summary["validation"]["mse_true"] < 0.5 * variance
-    assert model.metadata["input_names"] == list(INPUT_SETS["paper"])
+    assert summary["validation"]["mse_true"] < 0.2 * variance
+    assert model.metadata["input_names"] == list(INPUT_SETS["extended"])
 
 
 @pytest.fixture(scope="module")

@@ -1,0 +1,71 @@
+"""A two-minute tour: fresh no-load data, the shipped ANNs' accuracy, and a few impacts.
+
+``python -m quadenv.demo [--seconds 5] [--episodes 4]``
+
+1. Collects ``--seconds`` of never-seen no-load swings (hung robot) and prints the shipped
+   models' current-prediction accuracy next to the figures they shipped with and the paper's.
+2. Runs ``--episodes`` seeded contact episodes (swings into the ground and obstacles) and
+   prints, per leg, when PyBullet saw the contact and when the default estimator flagged it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from estimator.ann import accuracy, load_pretrained
+from estimator.estimator import ImpactEstimator
+from quadenv.collect import CollectionConfig, collect, swings_only
+from quadenv.robot import LEG_NAMES
+from quadenv.scenarios import run_episode
+
+DEMO_SEED = 4242
+PAPER_MSE, PAPER_MAX = 1.18e-3, 0.1208  # A^2, A (paper Sec. V.A)
+
+
+def ann_accuracy(seconds: float) -> None:
+    start = time.perf_counter()
+    data = collect(swings_only(CollectionConfig(seconds=seconds, seed=DEMO_SEED)))
+    print(f"collected {data.n_samples} fresh no-load samples in "
+          f"{time.perf_counter() - start:.1f} s (0 contact points)")
+    print(f"{'model':10s} {'MSE (A^2)':>11s} {'shipped':>11s} {'paper':>9s} "
+          f"{'p99 |err| (A)':>14s} {'max |err| (A)':>14s}")
+    for name in ("paper", "extended"):
+        model = load_pretrained(name)
+        acc = accuracy(model, data, model.metadata["input_set"])
+        shipped = model.metadata["training_summary"]["heldout"]["mse_true"]
+        print(f"{name:10s} {acc['mse_true']:11.3e} {shipped:11.3e} {PAPER_MSE:9.2e} "
+              f"{acc['p99_abs_true']:14.4f} {acc['max_abs_true']:14.4f}")
+    print(f"(errors against the simulator's true current; paper max error {PAPER_MAX} A)")
+
+
+def impacts(episodes: int) -> None:
+    print(f"\n{'episode':>8s} {'leg':>4s} {'contact at (ms)':>16s} {'detected at (ms)':>17s}")
+    for i in range(episodes):
+        ep = run_episode(DEMO_SEED + i, "contact")
+        est = ImpactEstimator.from_pretrained(preset="calibrated", mode="swing")
+        est.reset(ep.q[0], ep.dq[0])
+        detected_at = np.full(4, -1)
+        for t in range(ep.q.shape[0]):
+            res = est.step(ep.q[t], ep.dq[t], ep.measured_current[t])
+            detected_at = np.where((detected_at < 0) & res.detected, t, detected_at)
+        for leg, name in enumerate(LEG_NAMES):
+            touching = np.nonzero(ep.normal_force[:, leg] >= 1.0)[0]
+            onset = f"{touching[0]}" if touching.size else "none"
+            found = f"{detected_at[leg]}" if detected_at[leg] >= 0 else "none"
+            print(f"{ep.seed:8d} {name:>4s} {onset:>16s} {found:>17s}")
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--seconds", type=float, default=5.0)
+    parser.add_argument("--episodes", type=int, default=3)
+    args = parser.parse_args(argv)
+    ann_accuracy(args.seconds)
+    impacts(args.episodes)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,342 @@
+"""Evaluate impact estimators against PyBullet's contact forces.
+
+``python -m quadenv.evaluate_estimator --contact-episodes 60 --free-episodes 260
+--out results/estimator``
+
+Runs seeded ``quadenv.scenarios`` episodes (seeds disjoint from the no-load data used for
+training and calibration), then every estimator offline on exactly the same recordings:
+
+* ``raw residual``: |T_m - T_p| against the calibrated no-load maximum, no filter;
+* ``paper``: the paper ANN with Table I;
+* ``paper ANN + calibrated``: the paper ANN with its calibrated filter;
+* ``calibrated``: the extended ANN with its calibrated filter (the default estimator);
+* ``model-based``: PyBullet inverse dynamics + friction instead of the ANN, same filter
+  calibration procedure (the "complex dynamic model" the paper avoids).
+
+Detection runs in the paper's swing lifecycle (reset at A, stop at the first detection);
+force fidelity and per-sample F1 in continuous mode. Writes ``report.md``, ``metrics.json``
+and PNG plots (the paper's Fig. 7/8 and Table II) to ``--out``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy import stats
+
+from estimator.ann import load_pretrained
+from estimator.calibrate import calibrate
+from estimator.dataset import load_dataset
+from estimator.estimator import ImpactEstimator, calibration_path, load_calibration
+from estimator.fileio import atomic_path
+from estimator.impact import foot_force, lever_arm_force, torque_excess
+from estimator.ukf import FilterParams, paper_params
+from quadenv.dynamics import InverseDynamicsModel
+from quadenv.scenarios import Episode, run_episode
+
+CONTACT_SEED0 = 100_000  # scenario seeds: disjoint from collection seeds 0..9999
+FREE_SEED0 = 200_000
+ONSET_FORCE = 1.0  # N: contact starts at the first tick with true normal force >= this
+DT_MS = 1.0
+
+
+@dataclass
+class Batch:
+    """Episodes padded to one length: arrays (E, T, 4, ...), ``inside`` (E, T, 4) windows."""
+
+    q: np.ndarray
+    dq: np.ndarray
+    ddq: np.ndarray
+    measured_current: np.ndarray
+    normal_force: np.ndarray
+    foot_force: np.ndarray
+    inside: np.ndarray
+    episodes: list[Episode]
+
+    @classmethod
+    def stack(cls, episodes: list[Episode]) -> Batch:
+        n_t = max(ep.q.shape[0] for ep in episodes)
+
+        def pad(name: str) -> np.ndarray:
+            arrs = []
+            for ep in episodes:
+                a = getattr(ep, name)
+                # Pad by repeating the last tick: finite values the estimators can step on.
+                extra = np.repeat(a[-1:], n_t - a.shape[0], axis=0)
+                arrs.append(np.concatenate([a, extra], axis=0))
+            return np.stack(arrs)
+
+        ticks = np.arange(n_t)[None, :, None]
+        windows = np.stack([ep.window_ticks for ep in episodes])[:, None, :]
+        return cls(
+            q=pad("q"), dq=pad("dq"), ddq=pad("ddq"), measured_current=pad("measured_current"),
+            normal_force=pad("normal_force"), foot_force=pad("foot_force"),
+            inside=ticks < windows, episodes=episodes,
+        )
+
+
+@dataclass
+class Detector:
+    """A named estimator configuration: a torque model and filter parameters (or raw)."""
+
+    name: str
+    model: object
+    params: FilterParams
+    raw: bool = False
+
+
+def run_detector(det: Detector, batch: Batch, mode: str) -> dict[str, np.ndarray]:
+    """Step the detector over the batch; returns detected (E, T, 4), force magnitude, gaps."""
+    e, n_t = batch.q.shape[:2]
+    detected = np.zeros((e, n_t, 4), bool)
+    force = np.zeros((e, n_t, 4))
+    gap = np.zeros((e, n_t, 4, 2))
+    tf = np.zeros((e, n_t, 4, 2))
+    tp_all = np.zeros((e, n_t, 4, 2))
+    if det.raw:
+        inputs = np.concatenate([batch.q, batch.dq, batch.ddq], axis=-1)
+        if det.model.n_inputs == 4:
+            inputs = inputs[..., :4]
+        tp = det.model.predict_torque(inputs)
+        tm = batch.measured_current * det.model.torque_per_amp
+        excess = torque_excess(tm, tp, det.params.threshold)
+        hit = np.any(lever_arm_force(np.abs(excess)) > 0, axis=-1)
+        if mode == "swing":
+            hit = np.maximum.accumulate(hit, axis=1)
+        f = foot_force(batch.q, excess)
+        return {"detected": hit, "force": np.hypot(f[..., 0], f[..., 1]),
+                "gap": np.abs(tm - tp), "tf": tm, "tp": tp}
+    est = ImpactEstimator(det.model, det.params, batch_shape=(e, 4), mode=mode)
+    est.reset(batch.q[:, 0], batch.dq[:, 0])
+    for t in range(n_t):
+        res = est.step(batch.q[:, t], batch.dq[:, t], batch.measured_current[:, t])
+        detected[:, t] = res.detected
+        force[:, t] = res.force_magnitude
+        gap[:, t] = np.abs(res.filtered_torque - res.predicted_torque)
+        tf[:, t] = res.filtered_torque
+        tp_all[:, t] = res.predicted_torque
+    return {"detected": detected, "force": force, "gap": gap, "tf": tf, "tp": tp_all}
+
+
+def _first(mask: np.ndarray) -> np.ndarray:
+    """Index of the first True along axis 1, or -1: (E, T, 4) -> (E, 4)."""
+    idx = np.argmax(mask, axis=1)
+    return np.where(mask.any(axis=1), idx, -1)
+
+
+def detection_metrics(contact: Batch, c_out: dict, free: Batch, f_out: dict) -> dict:
+    onset = _first((contact.normal_force >= ONSET_FORCE) & contact.inside)
+    detect = _first(c_out["detected"] & contact.inside)
+    has_contact = onset >= 0
+    hit = has_contact & (detect >= onset)
+    early = has_contact & (detect >= 0) & (detect < onset)
+    delays = (detect - onset)[hit] * DT_MS
+    free_alarm = _first(f_out["detected"] & free.inside) >= 0
+    n_contact = int(has_contact.sum())
+    return {
+        "contact_swings": n_contact,
+        "recall": float(hit.sum() / max(n_contact, 1)),
+        "early_alarms": int(early.sum()),
+        "misses": int((has_contact & (detect < 0)).sum()),
+        "delay_ms_median": float(np.median(delays)) if delays.size else float("nan"),
+        "delay_ms_p95": float(np.percentile(delays, 95)) if delays.size else float("nan"),
+        "free_swings": int(free_alarm.size),
+        "false_alarms_per_1000": float(1000.0 * free_alarm.sum() / free_alarm.size),
+    }
+
+
+def force_metrics(contact: Batch, c_out: dict) -> dict:
+    true = np.hypot(contact.foot_force[..., 0], contact.foot_force[..., 1])
+    touching = (true >= ONSET_FORCE) & contact.inside
+    est, ref = c_out["force"][touching], true[touching]
+    per_contact = []
+    e_idx, l_idx = np.nonzero(touching.any(axis=1))
+    for e, leg in zip(e_idx, l_idx):
+        m = touching[e, :, leg]
+        if m.sum() >= 10 and np.ptp(c_out["force"][e, m, leg]) > 0:
+            per_contact.append(stats.spearmanr(c_out["force"][e, m, leg], true[e, m, leg])[0])
+    state_true = (contact.normal_force >= ONSET_FORCE) & contact.inside
+    state_est = c_out["detected"] & contact.inside
+    tp = (state_true & state_est).sum()
+    precision = tp / max(state_est.sum(), 1)
+    recall = tp / max(state_true.sum(), 1)
+    return {
+        "pearson": float(stats.pearsonr(est, ref)[0]) if np.ptp(est) > 0 else float("nan"),
+        "spearman": float(stats.spearmanr(est, ref)[0]) if np.ptp(est) > 0 else float("nan"),
+        "spearman_per_contact_median": float(np.median(per_contact)) if per_contact else
+        float("nan"),
+        "rmse_n": float(np.sqrt(np.mean((est - ref) ** 2))),
+        "true_force_mean_n": float(ref.mean()),
+        "contact_state_f1": float(2 * precision * recall / max(precision + recall, 1e-12)),
+    }
+
+
+def table_ii(contact: Batch, c_out: dict) -> dict:
+    """Min/max |T_f - T_p| before the collision, per joint, N*cm (the paper's Table II)."""
+    onset = _first((contact.normal_force >= ONSET_FORCE) & contact.inside)
+    ticks = np.arange(contact.q.shape[1])[None, :, None]
+    before = (ticks < np.where(onset >= 0, onset, contact.q.shape[1])[:, None, :]) & contact.inside
+    gap = c_out["gap"][before] * 100.0
+    return {"hip_min": float(gap[:, 0].min()), "hip_max": float(gap[:, 0].max()),
+            "knee_min": float(gap[:, 1].min()), "knee_max": float(gap[:, 1].max())}
+
+
+def build_detectors(calibration_data: Path | None) -> tuple[list[Detector], dict]:
+    extended, paper = load_pretrained("extended"), load_pretrained("paper")
+    ext_cal = load_calibration(calibration_path("extended"))
+    paper_cal = load_calibration(calibration_path("paper"))
+    raw_thr = json.loads(calibration_path("extended").read_text())["summary"]["raw_residual_max"]
+    raw_params = FilterParams((1.0, 1.0), (1.0, 1.0), tuple(1.1 * np.asarray(raw_thr)))
+    info = {}
+    detectors = [
+        Detector("raw residual (extended ANN, no filter)", extended, raw_params, raw=True),
+        Detector("paper (paper ANN + Table I)", paper, paper_params()),
+        Detector("paper ANN + calibrated filter", paper, paper_cal),
+        Detector("calibrated (extended ANN) [default]", extended, ext_cal),
+    ]
+    if calibration_data is not None:
+        idm = InverseDynamicsModel()
+        id_params, summary = calibrate(idm, load_dataset(calibration_data))
+        info["model_based_calibration"] = {"filter": id_params.to_dict(), **summary}
+        detectors.append(Detector("model-based (PyBullet ID + calibrated filter)", idm,
+                                  id_params))
+    return detectors, info
+
+
+def simulate(n_contact: int, n_free: int, log=print) -> tuple[Batch, Batch, float]:
+    start = time.perf_counter()
+    contact = [run_episode(CONTACT_SEED0 + i, "contact") for i in range(n_contact)]
+    free = [run_episode(FREE_SEED0 + i, "free") for i in range(n_free)]
+    elapsed = time.perf_counter() - start
+    log(f"simulated {n_contact} contact + {n_free} free episodes (x4 legs) in {elapsed:.0f} s")
+    return Batch.stack(contact), Batch.stack(free), elapsed
+
+
+def evaluate(n_contact: int, n_free: int, calibration_data: Path | None, log=print) -> dict:
+    contact, free, sim_seconds = simulate(n_contact, n_free, log)
+    detectors, info = build_detectors(calibration_data)
+    results = {"episodes": {"contact": n_contact, "free": n_free,
+                            "contact_seeds": [CONTACT_SEED0, CONTACT_SEED0 + n_contact - 1],
+                            "free_seeds": [FREE_SEED0, FREE_SEED0 + n_free - 1]},
+               "simulation_seconds": sim_seconds, "detectors": {}, **info}
+    traces = {}
+    for det in detectors:
+        t0 = time.perf_counter()
+        c_swing = run_detector(det, contact, "swing")
+        f_swing = run_detector(det, free, "swing")
+        c_cont = run_detector(det, contact, "continuous")
+        row = detection_metrics(contact, c_swing, free, f_swing)
+        row.update(force_metrics(contact, c_cont))
+        row["table_ii_ncm"] = table_ii(contact, c_swing)
+        results["detectors"][det.name] = row
+        traces[det.name] = c_cont
+        log(f"  {det.name}: recall {row['recall']:.3f}, FA/1000 "
+            f"{row['false_alarms_per_1000']:.1f}, delay {row['delay_ms_median']:.0f}/"
+            f"{row['delay_ms_p95']:.0f} ms, spearman {row['spearman']:.3f} "
+            f"({time.perf_counter() - t0:.0f} s)")
+    results["_traces"] = (contact, traces)
+    return results
+
+
+def write_report(results: dict, out: Path) -> None:
+    contact, traces = results.pop("_traces")
+    out.mkdir(parents=True, exist_ok=True)
+    with atomic_path(out / "metrics.json", suffix=".json") as tmp:
+        tmp.write_text(json.dumps(results, indent=1) + "\n")
+    plot_name = plot_fig7(contact, traces, out)
+    lines = [
+        "# Impact estimator against PyBullet's contact forces",
+        "",
+        f"{results['episodes']['contact']} contact episodes and {results['episodes']['free']}"
+        " contact-free episodes, 4 legs each (seeds "
+        f"{results['episodes']['contact_seeds']} and {results['episodes']['free_seeds']}).",
+        "Detection: the paper's swing lifecycle; force and F1: continuous mode.",
+        "",
+        "| estimator | recall | early alarms | FA / 1000 free swings | delay median (ms) | "
+        "delay p95 (ms) | Pearson | Spearman | Spearman per contact (median) | RMSE (N) | "
+        "contact F1 |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for name, r in results["detectors"].items():
+        lines.append(
+            f"| {name} | {r['recall']:.3f} | {r['early_alarms']} | "
+            f"{r['false_alarms_per_1000']:.1f} | {r['delay_ms_median']:.0f} | "
+            f"{r['delay_ms_p95']:.0f} | {r['pearson']:.3f} | {r['spearman']:.3f} | "
+            f"{r['spearman_per_contact_median']:.3f} | {r['rmse_n']:.1f} | "
+            f"{r['contact_state_f1']:.3f} |"
+        )
+    lines += ["", "Table II (simulation): min / max |T_f - T_p| before the collision, N*cm", "",
+              "| estimator | hip min | hip max | knee min | knee max |", "|---|---|---|---|---|"]
+    for name, r in results["detectors"].items():
+        t = r["table_ii_ncm"]
+        lines.append(f"| {name} | {t['hip_min']:.4f} | {t['hip_max']:.4f} | "
+                     f"{t['knee_min']:.4f} | {t['knee_max']:.4f} |")
+    lines += ["", "Paper, Table II: simulation 0 / 2.2558 (both joints); experiment "
+              "0.0023 / 5.0253 (hip), 0.0020 / 3.7677 (knee).", "",
+              f"![tracking]({plot_name})", ""]
+    with atomic_path(out / "report.md", suffix=".md") as tmp:
+        tmp.write_text("\n".join(lines))
+
+
+def plot_fig7(contact: Batch, traces: dict, out: Path) -> str:
+    """Measured, predicted and filtered torque over one contact swing (the paper's Fig. 7)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    name = next(n for n in traces if n.startswith("calibrated"))
+    tr = traces[name]
+    onset = _first((contact.normal_force >= ONSET_FORCE) & contact.inside)
+    e, leg = np.argwhere(onset > 100)[0]
+    window = contact.episodes[e].window_ticks[leg]
+    t = np.arange(window) * DT_MS
+    tpa = contact.episodes[e].q.shape[0]  # noqa: F841 (kept for clarity of padding)
+    torque_per_amp = load_pretrained("extended").torque_per_amp
+    fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    for j, joint in enumerate(("hip", "knee")):
+        ax = axes[j]
+        ax.plot(t, contact.measured_current[e, :window, leg, j] * torque_per_amp, lw=0.6,
+                color="0.6", label="measured T_m")
+        ax.plot(t, tr["tp"][e, :window, leg, j], label="predicted T_p (ANN)")
+        ax.plot(t, tr["tf"][e, :window, leg, j], label="filtered T_f (UKF)")
+        ax.set_ylabel(f"{joint} torque (N m)")
+        ax2 = ax.twinx()
+        ax2.plot(t, contact.normal_force[e, :window, leg], color="k", ls="--", lw=0.8,
+                 label="true normal force")
+        ax2.set_ylabel("normal force (N)")
+        ax.axvline(onset[e, leg] * DT_MS, color="r", lw=0.8)
+        if j == 0:
+            ax.legend(loc="upper left", fontsize=8)
+            ax2.legend(loc="upper right", fontsize=8)
+    axes[-1].set_xlabel("time since swing start (ms)")
+    fig.suptitle(f"{name}: episode seed {contact.episodes[e].seed}, leg {leg}")
+    fig.tight_layout()
+    filename = "fig7_tracking.png"
+    with atomic_path(out / filename, suffix=".png") as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
+    plt.close(fig)
+    return filename
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--contact-episodes", type=int, default=60)
+    parser.add_argument("--free-episodes", type=int, default=260)
+    parser.add_argument("--calibration-data", type=Path, default=None,
+                        help="no-load dataset to calibrate the model-based baseline (omit "
+                             "to skip that baseline)")
+    parser.add_argument("--out", type=Path, default=Path("results/estimator"))
+    args = parser.parse_args(argv)
+    results = evaluate(args.contact_episodes, args.free_episodes, args.calibration_data)
+    write_report(results, args.out)
+    print(f"wrote {args.out / 'report.md'}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,187 @@
+"""Seeded swing scenarios against terrain, recorded for offline estimator evaluation.
+
+An episode hangs the robot (fixed base) above four terrain patches, one under each leg, and
+swings every leg once from A to B at the same time, then holds B. Two kinds:
+
+* ``contact`` (the paper's experiment): B lies below the patch's surface (the paper's end
+  point 460 mm below the hip, lower than the ground), and with probability
+  ``p_obstacle`` a box stands in the swing path at a random position and height;
+* ``free``: the same swings with the terrain far below: nothing is touched (false alarms).
+
+Each tick records what a real robot would log (q, dq, measured current) and PyBullet's ground
+truth (normal force on each leg's links, the foot's contact force vector).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from estimator.kinematics import forward_kinematics, inverse_kinematics, knee_position
+from quadenv.control import control_tick
+from quadenv.gait import SwingTrajectory, joint_targets
+from quadenv.robot import LEG_NAMES, Quadruped, Scene
+
+HIP_HEIGHT = 1.0  # m above the world floor; the terrain patches are placed relative to it
+HOLD_AFTER_SWING = 0.15  # s spent pressing towards B after the swing (the paper kept moving)
+
+
+@dataclass(frozen=True)
+class ScenarioConfig:
+    """Random ranges of one episode (m, s), all relative to the hip."""
+
+    ground_depth: tuple[float, float] = (0.40, 0.44)  # patch surface below the hip
+    end_depth: float = 0.46  # B below the hip: under the ground, as in the paper
+    start_height: tuple[float, float] = (0.045, 0.07)  # foot centre at A above the ground (radius 0.02)
+    start_x: tuple[float, float] = (-0.13, -0.05)
+    end_x: tuple[float, float] = (0.04, 0.12)
+    clearance: tuple[float, float] = (0.04, 0.10)
+    duration: tuple[float, float] = (0.3, 0.7)
+    p_obstacle: float = 0.5
+    obstacle_width: tuple[float, float] = (0.03, 0.08)
+    obstacle_height: tuple[float, float] = (0.02, 0.12)  # above the patch surface
+    free_drop: float = 0.35  # how much lower the terrain sits in a contact-free episode
+
+
+@dataclass
+class Episode:
+    """One recorded episode. Arrays are (ticks, 4, ...) over legs ``LEG_NAMES``.
+
+    Attributes:
+        q, dq (rad, rad/s), ddq (rad/s^2, backward difference), current (A, true),
+        measured_current (A): (T, 4, 2).
+        normal_force: total normal force on any link of each leg, (T, 4) N.
+        foot_force: contact force on the foot in the leg plane (x, z), (T, 4, 2) N.
+        swing_ticks: swing length per leg, (4,) ticks; the window is swing + hold.
+        obstacle: per leg, (x_center, width, top) of the obstacle in the hip frame, or NaN.
+        kind: "contact" or "free"; seed: the episode seed.
+    """
+
+    q: np.ndarray
+    dq: np.ndarray
+    ddq: np.ndarray
+    current: np.ndarray
+    measured_current: np.ndarray
+    normal_force: np.ndarray
+    foot_force: np.ndarray
+    swing_ticks: np.ndarray
+    window_ticks: np.ndarray
+    obstacle: np.ndarray
+    ground_depth: np.ndarray
+    kind: str
+    seed: int
+
+
+def run_episode(
+    seed: int, kind: Literal["contact", "free"], config: ScenarioConfig = ScenarioConfig()
+) -> Episode:
+    """Simulate one episode; everything random comes from ``seed``."""
+    if kind not in ("contact", "free"):
+        raise ValueError(f"kind must be 'contact' or 'free', got {kind!r}")
+    rng = np.random.default_rng(seed)
+    with Scene() as scene:
+        robot = Quadruped(
+            scene, np.random.default_rng(rng.integers(2**63)),
+            base_position=(0.0, 0.0, HIP_HEIGHT), fixed_base=True,
+        )
+        hips = robot.hip_offsets
+        swings, obstacles, depths = [], np.full((4, 3), np.nan), np.zeros(4)
+        for leg in range(len(LEG_NAMES)):
+            depth = rng.uniform(*config.ground_depth)
+            depths[leg] = depth
+            start = np.array([rng.uniform(*config.start_x),
+                              -depth + rng.uniform(*config.start_height)])
+            end = np.array([rng.uniform(*config.end_x), -config.end_depth])
+            swing = SwingTrajectory(start, end, rng.uniform(*config.clearance),
+                                    rng.uniform(*config.duration))
+            swings.append(swing)
+            drop = config.free_drop if kind == "free" else 0.0
+            _add_patch(scene, hips[leg], depth + drop)
+            if rng.random() < config.p_obstacle:
+                obstacle = _place_obstacle(rng, config, swing, depth, robot.geometry)
+                if obstacle is not None and kind == "contact":
+                    obstacles[leg] = obstacle
+                    _add_obstacle(scene, hips[leg], *obstacle, depth)
+        swing_ticks = np.array([int(round(s.duration / scene.time_step)) for s in swings])
+        hold = int(round(HOLD_AFTER_SWING / scene.time_step))
+        window = swing_ticks + hold
+        n_ticks = int(window.max())
+        q0 = np.stack([inverse_kinematics(s.start, robot.geometry) for s in swings])
+        robot.reset_joints(q0)
+        rec = {k: np.zeros((n_ticks, 4, 2)) for k in ("q", "dq", "ddq", "current",
+                                                       "measured_current", "foot_force")}
+        normal = np.zeros((n_ticks, 4))
+        prev_dq = np.zeros((4, 2))
+        for tick in range(n_ticks):
+            t = tick * scene.time_step
+            targets = [joint_targets(*s.foot(t), robot.geometry) for s in swings]
+            q_des = np.stack([d[0] for d in targets])
+            dq_des = np.stack([d[1] for d in targets])
+            record = control_tick(robot, q_des, dq_des)
+            rec["q"][tick], rec["dq"][tick] = record.q, record.dq
+            rec["ddq"][tick] = (record.dq - prev_dq) / scene.time_step if tick else 0.0
+            prev_dq = record.dq
+            rec["current"][tick] = record.reading.current
+            rec["measured_current"][tick] = record.reading.measured_current
+            normal[tick], rec["foot_force"][tick] = _leg_contacts(robot)
+    return Episode(
+        normal_force=normal, swing_ticks=swing_ticks, window_ticks=window, obstacle=obstacles,
+        ground_depth=depths, kind=kind, seed=seed, **rec,
+    )
+
+
+def _place_obstacle(
+    rng: np.random.Generator, config: ScenarioConfig, swing: SwingTrajectory, depth: float,
+    geometry, attempts: int = 20,
+) -> tuple[float, float, float] | None:
+    """(x_center, width, top) of a box in the swing path that the leg at A does not touch."""
+    start, end = np.asarray(swing.start), np.asarray(swing.end)
+    q0 = inverse_kinematics(start, geometry)
+    knee, foot = knee_position(q0, geometry), forward_kinematics(q0, geometry)
+    s = np.linspace(0.0, 1.0, 21)[:, None]
+    leg_points = np.concatenate([s * knee, knee + s * (foot - knee)])  # thigh and shank
+    clearance = 0.035  # link half-thickness / foot radius plus margin, m
+    for _ in range(attempts):
+        width = rng.uniform(*config.obstacle_width)
+        lo, hi = start[0] + 0.5 * width + 0.03, end[0] - 0.5 * width - 0.03
+        x_center = rng.uniform(lo, max(lo, hi))
+        top = -depth + rng.uniform(*config.obstacle_height)
+        inside = (np.abs(leg_points[:, 0] - x_center) <= 0.5 * width + clearance) & (
+            leg_points[:, 1] <= top + clearance
+        )
+        if not inside.any():
+            return float(x_center), float(width), float(top)
+    return None
+
+
+def _add_patch(scene: Scene, hip: np.ndarray, depth: float) -> None:
+    """A terrain block under one leg, surface ``depth`` m below the hip."""
+    top = HIP_HEIGHT + hip[2] - depth
+    half = np.array([0.22, 0.17, 0.5 * top])
+    scene.add_box(np.array([hip[0], hip[1], 0.5 * top]), half)
+
+
+def _add_obstacle(scene: Scene, hip: np.ndarray, x_center: float, width: float,
+                  top: float, depth: float) -> None:
+    """A box standing on the patch in the swing path, its top at ``top`` (hip frame, m)."""
+    base = HIP_HEIGHT + hip[2] - depth
+    height = top + depth
+    center = np.array([hip[0] + x_center, hip[1], base + 0.5 * height])
+    scene.add_box(center, np.array([0.5 * width, 0.08, 0.5 * height]))
+
+
+def _leg_contacts(robot: Quadruped) -> tuple[np.ndarray, np.ndarray]:
+    """(normal force on any link of each leg (4,) N, foot contact force (4, 2) N)."""
+    _, foot_force, _ = robot.foot_contact_forces()
+    normal = np.zeros(4)
+    leg_of = {}
+    for leg, name in enumerate(LEG_NAMES):
+        for joint_id in robot.joint_ids[2 * leg: 2 * leg + 2] + [robot.foot_ids[leg]]:
+            leg_of[joint_id] = leg
+    for point in robot.client.getContactPoints(bodyA=robot.body_id):
+        leg = leg_of.get(point[3])
+        if leg is not None:
+            normal[leg] += point[9]
+    return normal, foot_force

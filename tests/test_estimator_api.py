@@ -1,0 +1,430 @@
+"""``ImpactEstimator``: behaviour on synthetic contacts, gaps, bad input, modes and batching.
+
+A small random ``TorqueModel`` stands in for the shipped ANN, so every expected value is known:
+with measured current = ``model.predict_current(inputs)`` the measured and predicted torques
+are equal, and a contact is an offset added to the measurement.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from estimator.ann import INPUT_SETS, TorqueModel, make_inputs
+from estimator.estimator import (
+    ImpactEstimator,
+    ImpactResult,
+    calibration_path,
+    load_calibration,
+)
+from estimator.kinematics import jacobian
+from estimator.train import build_mlp, export
+from estimator.ukf import FilterParams, paper_params
+
+DT = 1e-3
+TORQUE_PER_AMP = 0.08 * 9.0
+# Measurement noise 0.05 N*m with a threshold that pure noise never crosses.
+QUIET = FilterParams(sigma_process=(0.02, 0.02), sigma_measurement=(0.1, 0.1),
+                     threshold=(0.2, 0.2))
+FLOAT_FIELDS = ("force", "force_magnitude", "intensity", "predicted_torque", "filtered_torque",
+                "measured_torque", "covariance")
+BOOL_FIELDS = ("detected", "measurement_used", "active")
+
+
+def random_model(input_set: str = "paper", seed: int = 0) -> TorqueModel:
+    torch.manual_seed(seed)
+    names = INPUT_SETS[input_set]
+    n = len(names)
+    stats = {
+        "input_mean": np.array([0.0, 1.2, 0.0, 0.0, 0.0, 0.0])[:n],
+        "input_std": np.array([0.5, 0.5, 3.0, 3.0, 50.0, 50.0])[:n],
+        "output_mean": np.array([0.2, -0.3]),
+        "output_std": np.array([1.0, 0.6]),
+    }
+    metadata = {
+        "input_names": list(names),
+        "motor": {"torque_constant": 0.08, "gear_ratio": 9.0},
+        "input_set": input_set,
+    }
+    return export(build_mlp(n, (16, 16)), stats, metadata)
+
+
+@pytest.fixture(scope="module")
+def model() -> TorqueModel:
+    return random_model()
+
+
+def swing(rng: np.random.Generator, n: int, shape: tuple[int, ...]):
+    """Smooth joint trajectories q (n, *shape, 2) rad and their rates dq, rad/s."""
+    t = (np.arange(n) * DT)[(slice(None),) + (None,) * (len(shape) + 1)]
+    amp = rng.uniform(0.1, 0.4, shape + (2,))
+    freq = rng.uniform(0.5, 2.0, shape + (2,))
+    phase = rng.uniform(0, 2 * np.pi, shape + (2,))
+    centre = np.array([0.0, 1.3])
+    w = 2 * np.pi * freq
+    return centre + amp * np.sin(w * t + phase), amp * w * np.cos(w * t + phase)
+
+
+def exact_current(model: TorqueModel, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
+    return model.predict_current(make_inputs(q, dq))
+
+
+def run(est: ImpactEstimator, q, dq, current, reset_at=(0,)) -> list[ImpactResult]:
+    """Step through a record; ``reset`` at the listed ticks (the first tick is only a reset)."""
+    out = []
+    for k in range(q.shape[0]):
+        if k in reset_at:
+            est.reset(q[k], dq[k])
+            if k == 0:
+                continue
+        out.append(est.step(q[k], dq[k], current[k]))
+    return out
+
+
+def stack(results: list[ImpactResult], name: str) -> np.ndarray:
+    return np.array([getattr(r, name) for r in results])
+
+
+def assert_no_nan(results: list[ImpactResult]) -> None:
+    for name in FLOAT_FIELDS:
+        if name == "measured_torque":
+            continue
+        assert np.all(np.isfinite(stack(results, name))), name
+
+
+def static_pose(legs: int = 4) -> np.ndarray:
+    return np.stack([np.linspace(-0.4, 0.4, legs), np.linspace(0.8, 1.8, legs)], axis=-1)
+
+
+# --------------------------------------------------------------------------- no contact
+
+
+@pytest.mark.parametrize("params", [paper_params(), QUIET], ids=["paper", "quiet"])
+def test_no_contact_no_detection(model, params) -> None:
+    q, dq = swing(np.random.default_rng(0), 800, (4,))
+    est = ImpactEstimator(model, params, batch_shape=(4,))
+    results = run(est, q, dq, exact_current(model, q, dq))
+    assert len(results) == 799
+    assert not stack(results, "detected").any()
+    np.testing.assert_array_equal(stack(results, "force"), 0.0)
+    np.testing.assert_array_equal(stack(results, "intensity"), 0.0)
+    assert stack(results, "measurement_used").all() and stack(results, "active").all()
+    tp = stack(results, "predicted_torque")
+    np.testing.assert_allclose(tp, model.predict_torque(make_inputs(q, dq))[1:], rtol=1e-12)
+    np.testing.assert_allclose(stack(results, "filtered_torque"), tp, atol=1e-9)
+    np.testing.assert_allclose(stack(results, "measured_torque"), tp, rtol=1e-12)
+    # The trajectory really moves the model output.
+    assert np.ptp(tp, axis=0).min() > 0.01
+
+
+def test_measurement_in_torque_equals_current(model) -> None:
+    rng = np.random.default_rng(1)
+    q, dq = swing(rng, 300, (4,))
+    current = exact_current(model, q, dq) + rng.normal(0, 0.3, q.shape)
+    a = run(ImpactEstimator(model, QUIET, (4,)), q, dq, current)
+    b = run(ImpactEstimator(model, QUIET, (4,), measurement="torque"), q, dq,
+            current * TORQUE_PER_AMP)
+    for name in ("filtered_torque", "force", "covariance"):
+        np.testing.assert_allclose(stack(a, name), stack(b, name), rtol=1e-12, atol=1e-12)
+
+
+def test_extended_model_uses_finite_difference_acceleration() -> None:
+    ext = random_model("extended", seed=1)
+    est = ImpactEstimator(ext, QUIET, batch_shape=(4,), dt=DT)
+    assert est.uses_acceleration
+    q, dq = swing(np.random.default_rng(2), 50, (4,))
+    ddq = np.diff(dq, axis=0, prepend=dq[:1]) / DT
+    current = ext.predict_current(make_inputs(q, dq, ddq))
+    results = run(est, q, dq, current)
+    np.testing.assert_allclose(stack(results, "predicted_torque"),
+                               current[1:] * TORQUE_PER_AMP, rtol=1e-10, atol=1e-12)
+    assert not stack(results, "detected").any()
+
+
+# --------------------------------------------------------------------------- a contact
+
+
+def test_step_offset_is_detected_with_the_force_direction(model) -> None:
+    """A static leg feels a constant foot force from tick N on: detected, and F ~ f."""
+    n, onset = 1200, 300
+    q0 = static_pose()
+    q = np.broadcast_to(q0, (n, 4, 2)).copy()
+    dq = np.zeros_like(q)
+    f = np.array([[5.0, 40.0], [-10.0, 30.0], [15.0, 20.0], [0.0, -25.0]])  # N, (x, z)
+    d_t = -np.einsum("lji,lj->li", jacobian(q0), f)  # the motors' surplus torque, N*m
+    current = exact_current(model, q, dq)
+    current[onset:] += d_t / TORQUE_PER_AMP
+    est = ImpactEstimator(model, paper_params(), batch_shape=(4,))
+    results = run(est, q, dq, current)
+    detected = stack(results, "detected")  # index k is tick k + 1
+    assert not detected[: onset - 1].any()
+    first = np.argmax(detected, axis=0) + 1
+    assert np.all(first >= onset) and np.all(first <= onset + 20), first
+    assert detected[onset + 20 :].all()
+    force = stack(results, "force")
+    assert np.all(force[: onset - 1] == 0.0)
+    # Every detected tick points the same way as -J^-T dT, component by component.
+    nz = np.abs(f) > 1.0
+    after = force[onset + 20 :]
+    assert np.all((np.sign(after) == np.sign(f))[:, nz])
+    # Converged: the dead band (0.01 N*m) costs well under 1 N.
+    np.testing.assert_allclose(force[-1], f, atol=1.0)
+    cos = np.sum(force[-1] * f, -1) / np.linalg.norm(force[-1], axis=-1) / np.linalg.norm(f, axis=-1)
+    assert np.all(cos > 0.999)
+    np.testing.assert_allclose(stack(results, "force_magnitude")[-1], np.linalg.norm(f, axis=-1),
+                               atol=1.0)
+    np.testing.assert_allclose(stack(results, "intensity")[-1], np.abs(d_t) / 0.25, atol=0.1)
+    # The filter smooths: it takes many ticks to reach the offset (gain ~0.047 per tick).
+    gap = stack(results, "filtered_torque") - stack(results, "predicted_torque")
+    assert np.all(np.abs(gap[onset]) < 0.2 * np.abs(d_t))
+
+
+def test_step_offset_on_a_moving_leg_is_detected(model) -> None:
+    rng = np.random.default_rng(3)
+    n, onset = 1500, 700
+    q, dq = swing(rng, n, (4,))
+    current = exact_current(model, q, dq) + rng.normal(0, 0.05, q.shape) / TORQUE_PER_AMP
+    offset = np.array([[2.0, 1.0], [-1.5, 0.5], [1.0, -2.0], [-1.0, -1.0]])  # N*m
+    current[onset:] += offset / TORQUE_PER_AMP
+    results = run(ImpactEstimator(model, QUIET, batch_shape=(4,)), q, dq, current)
+    detected = stack(results, "detected")
+    assert not detected[: onset - 1].any()
+    assert detected[onset + 30 :].all()
+    # The force is -J(q)^-T of the dead-banded gap at each tick's pose.
+    excess = np.sign(offset) * (np.abs(offset) - 0.2)
+    expected = -np.linalg.solve(np.swapaxes(jacobian(q[-1]), -1, -2), excess[..., None])[..., 0]
+    np.testing.assert_allclose(stack(results, "force")[-1], expected, rtol=0.05, atol=0.3)
+
+
+# --------------------------------------------------------------------------- missing data
+
+
+def test_missing_and_non_finite_samples(model) -> None:
+    rng = np.random.default_rng(4)
+    n = 900
+    q, dq = swing(rng, n, (4,))
+    clean = exact_current(model, q, dq) + rng.normal(0, 0.05, q.shape) / TORQUE_PER_AMP
+    gappy = clean.copy()
+    gappy[200:230, 1] = np.nan  # a 30-tick dropout of leg 1
+    gappy[210, 2, 0] = np.inf
+    gappy[215, 3, 1] = -np.inf
+    gappy[240, 0] = [np.nan, 0.0]
+    q_bad = q.copy()
+    q_bad[260, 2, 1] = np.nan  # an encoder dropout
+    dq_bad = dq.copy()
+    dq_bad[270, 3, 0] = np.inf
+    expect_unused = np.zeros((n, 4), bool)
+    expect_unused[200:230, 1] = True
+    expect_unused[[210, 215, 240, 260, 270], [2, 3, 0, 2, 3]] = True
+
+    ref = run(ImpactEstimator(model, QUIET, (4,)), q, dq, clean)
+    est = ImpactEstimator(model, QUIET, (4,))
+    est.reset(q[0], dq[0])
+    out = []
+    for k in range(1, n):
+        current = gappy[k]
+        if k == 250:  # a missing sample as Python None
+            current = [[None, None], *current[1:].tolist()]
+            expect_unused[k, 0] = True
+        out.append(est.step(q_bad[k], dq_bad[k], current))
+
+    used = stack(out, "measurement_used")
+    np.testing.assert_array_equal(used, ~expect_unused[1:])
+    measured = stack(out, "measured_torque")
+    assert np.all(np.isnan(measured[expect_unused[1:]]))
+    assert np.all(np.isfinite(measured[~expect_unused[1:]]))
+    assert_no_nan(out)
+    assert not stack(out, "detected").any()  # a gap is no contact
+    # The variance grows through the gap and shrinks back once data returns.
+    var = stack(out, "covariance")[:, 1, 0, 0]
+    assert var[228] > 5 * var[198]
+    # Recovered: equal to the run without gaps a few hundred ticks later.
+    for name in FLOAT_FIELDS + BOOL_FIELDS:
+        np.testing.assert_allclose(stack(out, name)[500:], stack(ref, name)[500:],
+                                   rtol=1e-9, atol=1e-9, err_msg=name)
+
+
+def test_gap_during_contact_keeps_the_estimate_and_recovers(model) -> None:
+    n, onset = 900, 200
+    q = np.broadcast_to(static_pose(), (n, 4, 2)).copy()
+    dq = np.zeros_like(q)
+    current = exact_current(model, q, dq)
+    current[onset:] += np.array([1.0, -1.0]) / TORQUE_PER_AMP
+    gappy = current.copy()
+    gappy[400:450] = np.nan
+    ref = run(ImpactEstimator(model, QUIET, (4,)), q, dq, current)
+    out = run(ImpactEstimator(model, QUIET, (4,)), q, dq, gappy)
+    assert_no_nan(out)
+    detected = stack(out, "detected")
+    assert detected[399:449].all()  # prediction only: the contact estimate is held
+    np.testing.assert_allclose(stack(out, "filtered_torque")[399:449],
+                               np.broadcast_to(stack(out, "filtered_torque")[398], (50, 4, 2)),
+                               rtol=1e-12)
+    np.testing.assert_allclose(stack(out, "force")[-100:], stack(ref, "force")[-100:],
+                               rtol=1e-9, atol=1e-9)
+
+
+# --------------------------------------------------------------------------- bad input
+
+
+def test_wrong_shapes_units_and_order(model) -> None:
+    est = ImpactEstimator(model, QUIET, batch_shape=(4,))
+    q, dq = static_pose(), np.zeros((4, 2))
+    with pytest.raises(RuntimeError, match="reset"):
+        est.step(q, dq, np.zeros((4, 2)))
+    with pytest.raises(ValueError, match=r"\(4, 2\)"):
+        est.reset(q[:3], dq[:3])
+    est.reset(q, dq)
+    with pytest.raises(ValueError, match=r"\(4, 2\)"):
+        est.step(q[:, :1], dq, np.zeros((4, 2)))
+    with pytest.raises(ValueError, match=r"\(4, 2\)"):
+        est.step(q, dq.reshape(8), np.zeros((4, 2)))
+    with pytest.raises(ValueError, match=r"\(4, 2\)"):
+        est.step(q, dq, np.zeros((2, 4)))
+    with pytest.raises(ValueError, match=r"\(4, 2\)"):
+        est.step(q[None], dq, np.zeros((4, 2)))
+    degrees = q.copy()
+    degrees[0] = [90.0, 45.0]
+    with pytest.raises(ValueError, match="rad"):
+        est.step(degrees, dq, np.zeros((4, 2)))
+    with pytest.raises(ValueError, match="rad"):
+        est.reset(degrees, dq)
+    with pytest.raises(ValueError, match="rad/s"):
+        est.step(q, np.full((4, 2), 3000.0), np.zeros((4, 2)))
+    with pytest.raises(ValueError, match="finite"):
+        est.reset(np.full((4, 2), np.nan), dq)
+    batched = ImpactEstimator(model, QUIET, batch_shape=(16, 4))
+    with pytest.raises(ValueError, match=r"\(16, 4, 2\)"):
+        batched.reset(q, dq)
+    for bad in ({"mode": "stance"}, {"measurement": "volts"}, {"dt": 0.0}):
+        with pytest.raises(ValueError, match=next(iter(bad))):
+            ImpactEstimator(model, QUIET, **bad)
+
+
+# --------------------------------------------------------------------------- modes
+
+
+def contact_record(model, n=1400, on=300, off=700):
+    q = np.broadcast_to(static_pose(), (n, 4, 2)).copy()
+    dq = np.zeros_like(q)
+    current = exact_current(model, q, dq)
+    current[on:off, :2] += np.array([1.5, -1.0]) / TORQUE_PER_AMP  # legs 0 and 1 only
+    return q, dq, current
+
+
+def test_swing_mode_latches_until_reset(model) -> None:
+    on, off, restart = 300, 700, 1000
+    q, dq, current = contact_record(model, on=on, off=off)
+    est = ImpactEstimator(model, QUIET, batch_shape=(4,), mode="swing")
+    results = run(est, q, dq, current, reset_at=(0, restart))
+    detected, active = stack(results, "detected"), stack(results, "active")
+    first = np.argmax(detected[:, 0])
+    assert on - 1 <= first < on + 30
+    # Legs 0, 1 latch from their first detection through the offset's end until the reset.
+    assert detected[first : restart - 1, :2].all()
+    assert not active[first : restart - 1, :2].any()
+    assert active[: first, :2].all()
+    force = stack(results, "force")
+    latched_force = force[first, 0]
+    assert np.all(latched_force != 0)
+    np.testing.assert_array_equal(force[first : restart - 1, 0],
+                                  np.broadcast_to(latched_force, (restart - 1 - first, 2)))
+    # Legs 2, 3 never touched anything and keep filtering.
+    assert not detected[:, 2:].any() and active[:, 2:].all()
+    assert stack(results, "measurement_used")[:, 2:].all()
+    # After the reset the legs run again and see no contact.
+    assert not detected[restart - 1 :].any() and active[restart - 1 :].all()
+
+
+def test_swing_mode_masked_reset_unlatches_only_masked_legs(model) -> None:
+    q, dq, current = contact_record(model, off=1400)
+    est = ImpactEstimator(model, QUIET, batch_shape=(4,), mode="swing")
+    run(est, q[:600], dq[:600], current[:600])
+    r = est.step(q[600], dq[600], current[600])
+    np.testing.assert_array_equal(r.detected, [True, True, False, False])
+    est.reset(q[600], dq[600], mask=np.array([True, False, False, False]))
+    r = est.step(q[601], dq[601], current[601] * 0 + exact_current(model, q[601], dq[601]))
+    np.testing.assert_array_equal(r.detected, [False, True, False, False])
+    np.testing.assert_array_equal(r.active, [True, False, True, True])
+
+
+def test_continuous_mode_keeps_filtering(model) -> None:
+    on, off = 300, 700
+    q, dq, current = contact_record(model, on=on, off=off)
+    est = ImpactEstimator(model, QUIET, batch_shape=(4,), mode="continuous")
+    results = run(est, q, dq, current)
+    detected, active = stack(results, "detected"), stack(results, "active")
+    assert active.all() and stack(results, "measurement_used").all()
+    assert detected[on + 30 : off - 1, :2].all()
+    assert not detected[off + 100 :].any()  # the detection clears once the contact ends
+    assert not detected[:, 2:].any()
+    force = stack(results, "force")[:, 0]
+    assert np.all(np.diff(np.linalg.norm(force[on : on + 30], axis=-1)) >= 0)  # builds up
+    np.testing.assert_array_equal(force[off + 100 :], 0.0)
+
+
+# --------------------------------------------------------------------------- batching
+
+
+@pytest.mark.parametrize("mode", ["continuous", "swing"])
+def test_batched_envs_equal_separate_estimators(model, mode) -> None:
+    rng = np.random.default_rng(5)
+    n, envs = 400, 16
+    q, dq = swing(rng, n, (envs, 4))
+    current = exact_current(model, q, dq) + rng.normal(0, 0.05, q.shape) / TORQUE_PER_AMP
+    on = rng.integers(50, 300, (envs, 4))
+    hit = rng.random((envs, 4)) < 0.5
+    ticks = np.arange(n)[:, None, None]
+    current += ((ticks >= on) & hit)[..., None] * rng.normal(0, 2.0, (envs, 4, 2)) / 0.72
+    current[rng.random((n, envs, 4)) < 0.02] = np.nan
+    batched = run(ImpactEstimator(model, QUIET, (envs, 4), mode=mode), q, dq, current)
+    assert batched[0].force.shape == (envs, 4, 2)
+    assert batched[0].covariance.shape == (envs, 4, 2, 2)
+    assert batched[0].detected.shape == (envs, 4)
+    assert stack(batched, "detected").any() and not stack(batched, "detected").all()
+    for e in range(envs):
+        single = run(ImpactEstimator(model, QUIET, (4,), mode=mode), q[:, e], dq[:, e],
+                     current[:, e])
+        for name in FLOAT_FIELDS:
+            np.testing.assert_allclose(stack(batched, name)[:, e], stack(single, name),
+                                       rtol=1e-12, atol=1e-12, err_msg=name)
+        for name in BOOL_FIELDS:
+            np.testing.assert_array_equal(stack(batched, name)[:, e], stack(single, name),
+                                          err_msg=name)
+
+
+# --------------------------------------------------------------------------- shipped models
+
+
+def test_from_pretrained_paper() -> None:
+    est = ImpactEstimator.from_pretrained(preset="paper", model="paper")
+    assert est.params == paper_params()
+    assert est.model.input_names == INPUT_SETS["paper"] and not est.uses_acceleration
+    assert est.batch_shape == (4,)
+    q, dq = swing(np.random.default_rng(6), 200, (4,))
+    current = exact_current(est.model, q, dq)
+    results = run(est, q, dq, current)
+    assert not stack(results, "detected").any()
+    assert_no_nan(results)
+
+
+@pytest.mark.parametrize("name", ["paper", "extended"])
+def test_from_pretrained_calibrated(name: str) -> None:
+    est = ImpactEstimator.from_pretrained(preset="calibrated", model=name, batch_shape=(2, 4))
+    assert est.params == load_calibration(calibration_path(name))
+    assert est.uses_acceleration == (name == "extended")
+    assert est.batch_shape == (2, 4)
+    q, dq = swing(np.random.default_rng(7), 50, (2, 4))
+    results = run(est, q, dq, np.zeros_like(q))
+    assert_no_nan(results)
+    assert dataclasses.is_dataclass(results[0])
+
+
+def test_from_pretrained_rejects_unknown_names() -> None:
+    with pytest.raises(ValueError, match="preset"):
+        ImpactEstimator.from_pretrained(preset="table1", model="paper")
+    with pytest.raises(FileNotFoundError, match="shipped"):
+        ImpactEstimator.from_pretrained(preset="paper", model="nope")
