@@ -165,14 +165,13 @@ def parse_log(lines: Iterable[str], source: str = "<log>") -> RobotLog:
     """Parse a log from an iterable of text lines (an open file); see ``read_log``."""
     reader = csv.reader(lines)
     try:
-        header, rows, row_lines = _read_rows(reader, source)
+        header, index, rows, row_lines = _read_rows(reader, source)
     except csv.Error as err:
         raise LogFormatError(f"not a readable CSV file ({err})", source, reader.line_num) from None
     except UnicodeDecodeError:
         raise LogFormatError(
             "not a text (UTF-8) file", source, reader.line_num + 1
         ) from None
-    index = _check_header(header, source)
     if len(rows) < 2:
         raise LogFormatError(
             f"{'no data rows' if not rows else 'only one data row'}: need at least two rows "
@@ -195,7 +194,8 @@ def parse_log(lines: Iterable[str], source: str = "<log>") -> RobotLog:
     if bad.size:
         k = bad[0] + 1
         raise LogFormatError(
-            f"time {time[k]!r} s does not increase (previous row: {time[k - 1]!r} s)",
+            f"time {float(time[k])!r} s does not increase (previous row: "
+            f"{float(time[k - 1])!r} s)",
             source, row_lines[k], "time",
         )
     for qty, limit, unit, hint in (
@@ -226,7 +226,9 @@ def parse_log(lines: Iterable[str], source: str = "<log>") -> RobotLog:
     )
 
 
-def _read_rows(reader, source: str) -> tuple[list[str], list[list[str]], list[int]]:
+def _read_rows(
+    reader, source: str
+) -> tuple[list[str], dict[str, int], list[list[str]], list[int]]:
     header = next(reader, None)
     if header is None:
         raise LogFormatError(
@@ -234,6 +236,7 @@ def _read_rows(reader, source: str) -> tuple[list[str], list[list[str]], list[in
             f"{REQUIRED_COLUMNS[1]}, ... (see estimator.logs)", source, 1,
         )
     header = [name.strip() for name in header]
+    index = _check_header(header, source)
     rows: list[list[str]] = []
     row_lines: list[int] = []
     for row in reader:
@@ -250,7 +253,7 @@ def _read_rows(reader, source: str) -> tuple[list[str], list[list[str]], list[in
             )
         rows.append(row)
         row_lines.append(reader.line_num)
-    return header, rows, row_lines
+    return header, index, rows, row_lines
 
 
 def _check_header(header: list[str], source: str) -> dict[str, int]:

@@ -136,6 +136,8 @@ def detection_metrics(contact: Batch, c_out: dict, free: Batch, f_out: dict) -> 
     hit = has_contact & (detect >= onset)
     early = has_contact & (detect >= 0) & (detect < onset)
     delays = (detect - onset)[hit] * DT_MS
+    e_idx, l_idx = np.nonzero(hit)
+    force_at_detection = contact.normal_force[e_idx, detect[hit], l_idx]
     free_alarm = _first(f_out["detected"] & free.inside) >= 0
     n_contact = int(has_contact.sum())
     return {
@@ -145,6 +147,8 @@ def detection_metrics(contact: Batch, c_out: dict, free: Batch, f_out: dict) -> 
         "misses": int((has_contact & (detect < 0)).sum()),
         "delay_ms_median": float(np.median(delays)) if delays.size else float("nan"),
         "delay_ms_p95": float(np.percentile(delays, 95)) if delays.size else float("nan"),
+        "force_at_detection_n_median": float(np.median(force_at_detection))
+        if delays.size else float("nan"),
         "free_swings": int(free_alarm.size),
         "false_alarms_per_1000": float(1000.0 * free_alarm.sum() / free_alarm.size),
     }
@@ -258,15 +262,16 @@ def write_report(results: dict, out: Path) -> None:
         "Detection: the paper's swing lifecycle; force and F1: continuous mode.",
         "",
         "| estimator | recall | early alarms | FA / 1000 free swings | delay median (ms) | "
-        "delay p95 (ms) | Pearson | Spearman | Spearman per contact (median) | RMSE (N) | "
-        "contact F1 |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "delay p95 (ms) | true force at detection, median (N) | Pearson | Spearman | "
+        "Spearman per contact (median) | RMSE (N) | contact F1 |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for name, r in results["detectors"].items():
         lines.append(
             f"| {name} | {r['recall']:.3f} | {r['early_alarms']} | "
             f"{r['false_alarms_per_1000']:.1f} | {r['delay_ms_median']:.0f} | "
-            f"{r['delay_ms_p95']:.0f} | {r['pearson']:.3f} | {r['spearman']:.3f} | "
+            f"{r['delay_ms_p95']:.0f} | {r['force_at_detection_n_median']:.1f} | "
+            f"{r['pearson']:.3f} | {r['spearman']:.3f} | "
             f"{r['spearman_per_contact_median']:.3f} | {r['rmse_n']:.1f} | "
             f"{r['contact_state_f1']:.3f} |"
         )
