@@ -1,0 +1,74 @@
+"""The calibrated estimator on a seeded set of scenario runs, against PyBullet's forces.
+
+Floors measured on this exact seeded set (52 contact swings, 52 contact-free swings) with
+the shipped `extended` model and calibration: recall 1.000, 0 false alarms, delay median
+1 ms / max 1 ms, Spearman 0.95. The floors below leave room only for numeric noise across
+machines; a change to the model, filter or scenarios that costs accuracy fails here.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from estimator.ann import load_pretrained
+from estimator.estimator import calibration_path, load_calibration
+from quadenv.evaluate_estimator import (
+    Batch,
+    Detector,
+    detection_metrics,
+    force_metrics,
+    run_detector,
+)
+from quadenv.scenarios import run_episode
+
+SEED0 = 300_000  # disjoint from training (0), held-out (1000), calibration (2000), report
+
+
+@pytest.fixture(scope="module")
+def scenario_runs():
+    contact = Batch.stack([run_episode(SEED0 + i, "contact") for i in range(13)])
+    free = Batch.stack([run_episode(SEED0 + 500 + i, "free") for i in range(13)])
+    return contact, free
+
+
+@pytest.fixture(scope="module")
+def calibrated():
+    return Detector("calibrated", load_pretrained("extended"),
+                    load_calibration(calibration_path("extended")))
+
+
+def test_calibrated_estimator_detects_every_contact_quickly(scenario_runs, calibrated) -> None:
+    contact, free = scenario_runs
+    metrics = detection_metrics(contact, run_detector(calibrated, contact, "swing"),
+                                free, run_detector(calibrated, free, "swing"))
+    assert metrics["contact_swings"] >= 50 and metrics["free_swings"] >= 50
+    assert metrics["recall"] >= 0.98, metrics
+    assert metrics["early_alarms"] == 0, metrics
+    assert metrics["false_alarms_per_1000"] <= 20.0, metrics  # at most 1 of 52
+    assert metrics["delay_ms_median"] <= 2.0 and metrics["delay_ms_p95"] <= 5.0, metrics
+
+
+def test_calibrated_force_tracks_the_true_force(scenario_runs, calibrated) -> None:
+    contact, _ = scenario_runs
+    metrics = force_metrics(contact, run_detector(calibrated, contact, "continuous"))
+    assert metrics["spearman"] >= 0.9, metrics
+    assert metrics["contact_state_f1"] >= 0.95, metrics
+
+
+def test_paper_preset_false_alarms_on_this_simulator(scenario_runs) -> None:
+    """Table I's T_thr = 1 N*cm is far below this simulator's model error: every free swing
+    alarms. This pins the reason the calibrated preset exists."""
+    from estimator.ukf import paper_params
+
+    contact, free = scenario_runs
+    paper = Detector("paper", load_pretrained("paper"), paper_params())
+    metrics = detection_metrics(contact, run_detector(paper, contact, "swing"),
+                                free, run_detector(paper, free, "swing"))
+    assert metrics["false_alarms_per_1000"] > 900.0
+
+
+def test_raw_batch_padding_keeps_windows(scenario_runs) -> None:
+    contact, _ = scenario_runs
+    windows = np.stack([ep.window_ticks for ep in contact.episodes])
+    assert np.array_equal(contact.inside.sum(axis=1), windows)
