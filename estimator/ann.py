@@ -75,7 +75,8 @@ class TorqueModel:
         b0 = self.biases[0] - (self.input_mean / self.input_std) @ self.weights[0]
         wl = self.weights[-1] * self.output_std[None, :]
         bl = self.biases[-1] * self.output_std + self.output_mean
-        self._layers = list(zip([w0, *self.weights[1:-1], wl], [b0, *self.biases[1:-1], bl]))
+        weights, biases = [w0, *self.weights[1:-1], wl], [b0, *self.biases[1:-1], bl]
+        self._layers = list(zip(weights, biases, strict=True))
 
     @property
     def input_names(self) -> tuple[str, ...]:
@@ -96,7 +97,7 @@ class TorqueModel:
         if n < 2 or len(self.biases) != n:
             raise ValueError(f"{source}: need >= 2 layers with one bias each, got {n} weights")
         fan_in = self.input_mean.shape[0]
-        for i, (w, b) in enumerate(zip(self.weights, self.biases)):
+        for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
             if w.ndim != 2 or w.shape[0] != fan_in or b.shape != (w.shape[1],):
                 raise ValueError(
                     f"{source}: layer {i} has weight {w.shape} and bias {b.shape}; expected "

@@ -12,8 +12,9 @@ simulator's true current:
   accuracy of the motor driver");
 * process noise sigma_p: the model-error std (the paper: "estimated based on the accuracy of
   the ANN model"). Reading the process noise instead as the per-tick random walk of the
-  model error gives a sigma_p near zero and a gain of ~0.002, a 0.5 s smoother whose
-  detection delay is hundreds of ms (measured, see README), so the paper's rule is used;
+  model error, var(r[k] - r[k-1]) - 2 var(noise), comes out negative at 1 kHz: sigma_p would
+  be set by a numerical floor rather than by the data (see README), so the paper's rule is
+  used;
 * threshold: the filter is run over every leg's whole no-load record and T_thr is the largest
   |T_f - T_p| seen (the paper's Table II rule), times a safety margin.
 """

@@ -28,6 +28,10 @@ from estimator.ukf import FilterParams, KalmanTorqueFilter, paper_params
 Mode = Literal["continuous", "swing"]
 MAX_ABS_ANGLE = 2 * np.pi  # rad: larger values are degrees or unwrapped encoder counts
 MAX_ABS_VELOCITY = 200.0  # rad/s at the joint: larger values are rpm or motor-side speed
+# Below this many legs the compiled kernel wins (numpy pays ~1 us per array operation);
+# above it numpy's vectorised tanh and BLAS win (measured: benchmarks/bench_estimator.py).
+FUSED_MAX_LEGS = 32
+MIN_ABS_DET = 1e-3  # m^2: below it the leg is too straight for a foot force (see impact.py)
 
 
 @dataclass(frozen=True)
@@ -103,6 +107,10 @@ class ImpactEstimator:
         measurement: ``"current"`` (A, converted with the model's torque per amp) or
             ``"torque"`` (N*m).
         geometry: link lengths for the force mapping (default: the model's metadata).
+        backend: ``numba`` runs the tick as one compiled kernel (``estimator._fused``);
+            ``numpy`` is the reference path, and the only one for other torque models (e.g.
+            inverse dynamics). ``auto``: numba for an MLP ``TorqueModel`` with equal hidden
+            widths and at most ``FUSED_MAX_LEGS`` legs, numpy otherwise.
     """
 
     def __init__(
@@ -114,6 +122,7 @@ class ImpactEstimator:
         dt: float = 1e-3,
         measurement: Literal["current", "torque"] = "current",
         geometry: LegGeometry | None = None,
+        backend: Literal["auto", "numpy", "numba"] = "auto",
     ) -> None:
         if mode not in ("continuous", "swing"):
             raise ValueError(f"mode must be 'continuous' or 'swing', got {mode!r}")
@@ -136,10 +145,12 @@ class ImpactEstimator:
         self._shape = self.batch_shape + (2,)
         self._prev_tp = np.zeros(self._shape)
         self._prev_dq = np.zeros(self._shape)
+        self._prev_q = np.zeros(self._shape)
         self._active = np.zeros(self.batch_shape, dtype=bool)
         self._latched = np.zeros(self.batch_shape, dtype=bool)
         self._frozen: ImpactResult | None = None
         self._started = False
+        self._kernel = self._make_kernel(backend)
 
     @classmethod
     def from_pretrained(
@@ -192,14 +203,19 @@ class ImpactEstimator:
         if not (np.all(np.isfinite(q)) and np.all(np.isfinite(dq))):
             raise ValueError("reset needs finite q and dq (the swing's start state)")
         restart = np.ones(self.batch_shape, bool) if mask is None else np.asarray(mask, bool)
+        if self._kernel is not None and self._started:
+            self._unpack()
         tp = self._predict_torque(q, dq, np.zeros(self._shape))
         self.filter.reset(tp, restart)
         where = restart[..., None]
         self._prev_tp = np.where(where, tp, self._prev_tp)
         self._prev_dq = np.where(where, dq, self._prev_dq)
+        self._prev_q = np.where(where, q, self._prev_q)
         self._active = self._active | restart
         self._latched = self._latched & ~restart
         self._started = True
+        if self._kernel is not None:
+            self._pack()
 
     def step(self, q: np.ndarray, dq: np.ndarray, measured: np.ndarray) -> ImpactResult:
         """Advance one control tick with encoder state and the driver's reading.
@@ -210,24 +226,28 @@ class ImpactEstimator:
         """
         if not self._started:
             raise RuntimeError("call reset(q, dq) with the start state before step()")
+        if self._kernel is not None:
+            return self._step_fused(q, dq, measured)
         q = self._check("q", q, MAX_ABS_ANGLE, "rad")
         dq = self._check("dq", dq, MAX_ABS_VELOCITY, "rad/s")
         measured_torque = self._check("measured", measured, None, "") * self._scale
         state_ok = np.all(np.isfinite(q), -1) & np.all(np.isfinite(dq), -1)
         sample_ok = state_ok & np.all(np.isfinite(measured_torque), -1)
         if not np.all(state_ok):  # hold the last good state where the encoders dropped out
-            q = np.where(state_ok[..., None], q, 0.0)
+            q = np.where(state_ok[..., None], q, self._prev_q)
             dq = np.where(state_ok[..., None], dq, self._prev_dq)
         ddq = (dq - self._prev_dq) / self.dt
         tp = self._predict_torque(q, dq, ddq)
         tp = np.where(state_ok[..., None], tp, self._prev_tp)
         running = self._active & ~self._latched if self.mode == "swing" else self._active
-        self.filter.predict(np.where(running[..., None], tp - self._prev_tp, 0.0))
+        self.filter.predict(tp - self._prev_tp, running)
         self.filter.update(measured_torque, sample_ok & running)
-        self._prev_tp, self._prev_dq = tp, dq
-        excess = torque_excess(self.filter.x, tp, self._threshold)
+        self._prev_tp, self._prev_dq, self._prev_q = tp, dq, q
+        # A leg never reset has no filter running: it reports no impact.
+        excess = np.where(self._active[..., None],
+                          torque_excess(self.filter.x, tp, self._threshold), 0.0)
         intensity = lever_arm_force(np.abs(excess), self.geometry)
-        force = foot_force(q, excess, self.geometry)
+        force = foot_force(q, excess, self.geometry, MIN_ABS_DET)
         detected = np.any(intensity > 0.0, axis=-1)
         result = ImpactResult(
             force=force,
@@ -245,13 +265,108 @@ class ImpactEstimator:
             result = self._swing_lifecycle(result)
         return result
 
+    def _make_kernel(self, backend: str) -> dict | None:
+        """Weights and parameters for ``estimator._fused.fused_step``, or None (numpy path)."""
+        if backend not in ("auto", "numpy", "numba"):
+            raise ValueError(f"backend must be 'auto', 'numpy' or 'numba', got {backend!r}")
+        layers = getattr(self.model, "_layers", None)
+        fusable = bool(layers) and len({w.shape[1] for w, _ in layers[:-1]}) == 1
+        small = int(np.prod(self.batch_shape, dtype=int)) <= FUSED_MAX_LEGS
+        if backend == "numpy" or (backend == "auto" and not (fusable and small)):
+            return None
+        if not fusable:
+            raise ValueError("the numba backend needs an MLP TorqueModel with equal hidden widths")
+        from estimator import _fused
+
+        width = layers[0][0].shape[1]
+        hidden = layers[1:-1]
+        params = np.zeros(_fused.N_PARAMS)
+        params[[_fused.P_DT, _fused.P_SCALE, _fused.P_LINK1, _fused.P_LINK2, _fused.P_MIN_DET,
+                _fused.P_MAX_ANGLE, _fused.P_MAX_VELOCITY]] = (
+            self.dt, self._scale, self.geometry.link1, self.geometry.link2, MIN_ABS_DET,
+            MAX_ABS_ANGLE, MAX_ABS_VELOCITY)
+        params[_fused.P_Q0:_fused.P_Q0 + 2] = np.square(self.params.sigma_process)
+        params[_fused.P_R0:_fused.P_R0 + 2] = np.square(self.params.sigma_measurement)
+        params[_fused.P_THR0:_fused.P_THR0 + 2] = self._threshold
+        params[_fused.P_USE_ACC] = float(self.uses_acceleration)
+        params[_fused.P_SWING] = float(self.mode == "swing")
+        n = int(np.prod(self.batch_shape, dtype=int))
+        return {
+            "module": _fused,
+            # Weights transposed to (fan_out, fan_in); the output layer gives T_p in N*m.
+            "args": (
+                np.ascontiguousarray(layers[0][0].T), np.ascontiguousarray(layers[0][1]),
+                np.ascontiguousarray(np.stack([w.T for w, _ in hidden]) if hidden
+                                     else np.zeros((0, width, width))),
+                np.ascontiguousarray(np.stack([b for _, b in hidden]) if hidden
+                                     else np.zeros((0, width))),
+                np.ascontiguousarray(layers[-1][0].T * self.model.torque_per_amp),
+                np.ascontiguousarray(layers[-1][1] * self.model.torque_per_amp),
+                params,
+            ),
+            "state": np.zeros((n, _fused.N_STATE_ROWS, 2)),
+            "flags": np.zeros((n, 2), dtype=bool),
+            "n": n,
+        }
+
+    def _state_rows(self) -> dict[int, np.ndarray]:
+        f = self._kernel["module"]
+        return {f.X: self.filter.x, f.VAR: self.filter.variance, f.PREV_TP: self._prev_tp,
+                f.PREV_DQ: self._prev_dq, f.PREV_Q: self._prev_q}
+
+    def _unpack(self) -> None:
+        """Kernel state -> the numpy-path attributes (before a reset edits them)."""
+        k, n = self._kernel, self._kernel["n"]
+        for row, target in self._state_rows().items():
+            target.reshape(n, 2)[...] = k["state"][:, row]
+        self._active = k["flags"][:, 0].reshape(self.batch_shape).copy()
+        self._latched = k["flags"][:, 1].reshape(self.batch_shape).copy()
+
+    def _pack(self) -> None:
+        """The numpy-path attributes -> kernel state (after a reset)."""
+        k, n = self._kernel, self._kernel["n"]
+        for row, source in self._state_rows().items():
+            k["state"][:, row] = source.reshape(n, 2)
+        k["flags"][:, 0] = self._active.reshape(n)
+        k["flags"][:, 1] = self._latched.reshape(n)
+
+    def _step_fused(self, q, dq, measured) -> ImpactResult:
+        k = self._kernel
+        n, shape, b = k["n"], self._shape, self.batch_shape
+        inputs = []
+        for name, value in (("q", q), ("dq", dq), ("measured", measured)):
+            arr = np.asarray(value, dtype=float)
+            if arr.shape != shape:
+                raise ValueError(
+                    f"{name} must have shape {shape} = batch {b} x (hip, knee), got {arr.shape}"
+                )
+            inputs.append(np.ascontiguousarray(arr).reshape(n, 2))
+        out = k["module"].fused_step(*inputs, *k["args"], k["state"], k["flags"])
+        if out[0]:
+            name, limit, unit = (("q", MAX_ABS_ANGLE, "rad") if out[0] == k["module"].BAD_ANGLE
+                                 else ("dq", MAX_ABS_VELOCITY, "rad/s"))
+            raise ValueError(
+                f"{name} has values beyond {limit:g} {unit}: expected {unit} (degrees, rpm or "
+                "motor-side units must be converted first)"
+            )
+        pair, cov = b + (2,), b + (2, 2)
+        return ImpactResult(
+            force=out[1].reshape(pair), force_magnitude=out[2].reshape(b),
+            intensity=out[3].reshape(pair), detected=out[4].reshape(b),
+            predicted_torque=out[5].reshape(pair), filtered_torque=out[6].reshape(pair),
+            measured_torque=out[7].reshape(pair), covariance=out[8].reshape(cov),
+            measurement_used=out[9].reshape(b), active=out[10].reshape(b),
+        )
+
     def _swing_lifecycle(self, result: ImpactResult) -> ImpactResult:
         """Stop a leg at its first detection: it reports that tick's estimate until reset."""
         newly = result.detected & ~self._latched
         self._frozen = result if self._frozen is None else _select(newly, result, self._frozen)
         self._latched = self._latched | newly
         out = _select(self._latched, self._frozen, result)
-        return dataclasses.replace(out, active=self._active & ~self._latched)
+        # A stopped leg uses no measurement (the live result knows: its filter is idle).
+        return dataclasses.replace(out, active=self._active & ~self._latched,
+                                   measurement_used=result.measurement_used)
 
 
 def _select(mask: np.ndarray, a: ImpactResult, b: ImpactResult) -> ImpactResult:

@@ -52,7 +52,10 @@ class FilterParams:
 
     def __post_init__(self) -> None:
         for name in ("sigma_process", "sigma_measurement", "threshold"):
-            value = np.asarray(getattr(self, name), dtype=float)
+            try:
+                value = np.asarray(getattr(self, name), dtype=float)
+            except (TypeError, ValueError):
+                value = np.full(0, np.nan)  # ragged or non-numeric: reported below
             if value.shape != (2,) or not np.all(np.isfinite(value)) or np.any(value < 0):
                 raise ValueError(
                     f"FilterParams.{name} must be two finite values >= 0 (hip, knee) in N*m, "
@@ -60,8 +63,13 @@ class FilterParams:
                 )
         if np.any(np.asarray(self.sigma_measurement) == 0):
             raise ValueError("FilterParams.sigma_measurement must be > 0")
-        if not self.alpha > 0:
-            raise ValueError(f"alpha must be > 0, got {self.alpha}")
+        if not (np.isfinite(self.alpha) and self.alpha > 0):
+            raise ValueError(f"FilterParams.alpha must be finite and > 0, got {self.alpha}")
+        if not (np.isfinite(self.beta) and np.isfinite(self.kappa) and 2 + self.kappa > 0):
+            raise ValueError(
+                f"FilterParams.beta, kappa must be finite with 2 + kappa > 0 (sigma points of "
+                f"a 2-D state), got beta={self.beta}, kappa={self.kappa}"
+            )
 
     @property
     def process_cov(self) -> np.ndarray:
@@ -123,10 +131,15 @@ class KalmanTorqueFilter:
             self.x = np.where(keep, self.x, x0)
             self.variance = np.where(keep, self.variance, self._q)
 
-    def predict(self, u: np.ndarray) -> None:
-        """x' = x + u, C_p' = C_p + N_p (eq. 3 with g affine)."""
-        self.x = self.x + u
-        self.variance = self.variance + self._q
+    def predict(self, u: np.ndarray, mask: np.ndarray | None = None) -> None:
+        """x' = x + u, C_p' = C_p + N_p (eq. 3 with g affine); only where ``mask`` (...)."""
+        if mask is None:
+            self.x = self.x + u
+            self.variance = self.variance + self._q
+        else:
+            on = np.asarray(mask, dtype=bool)[..., None]
+            self.x = np.where(on, self.x + u, self.x)
+            self.variance = np.where(on, self.variance + self._q, self.variance)
 
     def update(self, z: np.ndarray, valid: np.ndarray | None = None) -> None:
         """K = C_p' / (C_p' + N_m), x = x' + K (z - x'), C_p = (1 - K) C_p' (eq. 6-8)."""
@@ -165,8 +178,8 @@ def reference_ukf(params: FilterParams, x0: np.ndarray):
 
     points = MerweScaledSigmaPoints(n=2, alpha=params.alpha, beta=params.beta, kappa=params.kappa)
 
-    def fx(chi, dt, u=np.zeros(2)):
-        return chi + u
+    def fx(chi, dt, u=None):
+        return chi if u is None else chi + u
 
     def hx(chi):
         return chi

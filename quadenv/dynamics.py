@@ -38,7 +38,9 @@ class InverseDynamicsModel:
         """No-load joint torques (..., 4, 2), N*m."""
         x = np.asarray(inputs, dtype=float)
         if x.shape[-2:] != (len(LEG_NAMES), 6):
-            raise ValueError(f"inputs must have shape (..., 4, 6) = (legs, q dq ddq); got {x.shape}")
+            raise ValueError(
+                f"inputs must have shape (..., 4, 6) = (legs, q dq ddq); got {x.shape}"
+            )
         flat = x.reshape(-1, 4, 6)
         out = np.empty(flat.shape[:-1] + (2,))
         c, body = self._scene.client, self._robot.body_id

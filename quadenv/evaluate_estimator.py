@@ -1,7 +1,8 @@
 """Evaluate impact estimators against PyBullet's contact forces.
 
-``python -m quadenv.evaluate_estimator --contact-episodes 60 --free-episodes 260
---out results/estimator``
+``python -m quadenv.evaluate_estimator --calibration-data data/noload_calibration.npz``
+(defaults: 60 contact, 40 gentle and 260 contact-free episodes of 4 legs each, report in
+``results/estimator``)
 
 Runs seeded ``quadenv.scenarios`` episodes (seeds disjoint from the no-load data used for
 training and calibration), then every estimator offline on exactly the same recordings:
@@ -40,6 +41,7 @@ from quadenv.dynamics import InverseDynamicsModel
 from quadenv.scenarios import Episode, run_episode
 
 CONTACT_SEED0 = 100_000  # scenario seeds: disjoint from collection seeds 0..9999
+GENTLE_SEED0 = 150_000
 FREE_SEED0 = 200_000
 ONSET_FORCE = 1.0  # N: contact starts at the first tick with true normal force >= this
 DT_MS = 1.0
@@ -160,7 +162,7 @@ def force_metrics(contact: Batch, c_out: dict) -> dict:
     est, ref = c_out["force"][touching], true[touching]
     per_contact = []
     e_idx, l_idx = np.nonzero(touching.any(axis=1))
-    for e, leg in zip(e_idx, l_idx):
+    for e, leg in zip(e_idx, l_idx, strict=True):
         m = touching[e, :, leg]
         if m.sum() >= 10 and np.ptp(c_out["force"][e, m, leg]) > 0:
             per_contact.append(stats.spearmanr(c_out["force"][e, m, leg], true[e, m, leg])[0])
@@ -212,80 +214,107 @@ def build_detectors(calibration_data: Path | None) -> tuple[list[Detector], dict
     return detectors, info
 
 
-def simulate(n_contact: int, n_free: int, log=print) -> tuple[Batch, Batch, float]:
+SEED0 = {"contact": CONTACT_SEED0, "gentle": GENTLE_SEED0, "free": FREE_SEED0}
+
+
+def simulate(counts: dict[str, int], log=print) -> tuple[dict[str, Batch], float]:
+    """Run ``counts[kind]`` seeded episodes of each scenario kind."""
     start = time.perf_counter()
-    contact = [run_episode(CONTACT_SEED0 + i, "contact") for i in range(n_contact)]
-    free = [run_episode(FREE_SEED0 + i, "free") for i in range(n_free)]
+    batches = {
+        kind: Batch.stack([run_episode(SEED0[kind] + i, kind) for i in range(n)])
+        for kind, n in counts.items() if n > 0
+    }
     elapsed = time.perf_counter() - start
-    log(f"simulated {n_contact} contact + {n_free} free episodes (x4 legs) in {elapsed:.0f} s")
-    return Batch.stack(contact), Batch.stack(free), elapsed
+    log(f"simulated {counts} episodes (x4 legs) in {elapsed:.0f} s")
+    return batches, elapsed
 
 
-def evaluate(n_contact: int, n_free: int, calibration_data: Path | None, log=print) -> dict:
-    contact, free, sim_seconds = simulate(n_contact, n_free, log)
+def evaluate(counts: dict[str, int], calibration_data: Path | None, log=print) -> dict:
+    """Metrics of every detector on each contact set (``contact``, ``gentle``) vs ``free``."""
+    batches, sim_seconds = simulate(counts, log)
+    free = batches.pop("free")
     detectors, info = build_detectors(calibration_data)
-    results = {"episodes": {"contact": n_contact, "free": n_free,
-                            "contact_seeds": [CONTACT_SEED0, CONTACT_SEED0 + n_contact - 1],
-                            "free_seeds": [FREE_SEED0, FREE_SEED0 + n_free - 1]},
-               "simulation_seconds": sim_seconds, "detectors": {}, **info}
+    results = {
+        "episodes": {k: {"count": n, "seeds": [SEED0[k], SEED0[k] + n - 1]}
+                     for k, n in counts.items()},
+        "simulation_seconds": sim_seconds, "sets": {k: {} for k in batches}, **info,
+    }
     traces = {}
     for det in detectors:
         t0 = time.perf_counter()
-        c_swing = run_detector(det, contact, "swing")
         f_swing = run_detector(det, free, "swing")
-        c_cont = run_detector(det, contact, "continuous")
-        row = detection_metrics(contact, c_swing, free, f_swing)
-        row.update(force_metrics(contact, c_cont))
-        row["table_ii_ncm"] = table_ii(contact, c_swing)
-        results["detectors"][det.name] = row
-        traces[det.name] = c_cont
-        log(f"  {det.name}: recall {row['recall']:.3f}, FA/1000 "
-            f"{row['false_alarms_per_1000']:.1f}, delay {row['delay_ms_median']:.0f}/"
-            f"{row['delay_ms_p95']:.0f} ms, spearman {row['spearman']:.3f} "
-            f"({time.perf_counter() - t0:.0f} s)")
-    results["_traces"] = (contact, traces)
+        for kind, contact in batches.items():
+            c_swing = run_detector(det, contact, "swing")
+            c_cont = run_detector(det, contact, "continuous")
+            row = detection_metrics(contact, c_swing, free, f_swing)
+            row.update(force_metrics(contact, c_cont))
+            row["table_ii_ncm"] = table_ii(contact, c_swing)
+            results["sets"][kind][det.name] = row
+            if kind == "contact":
+                traces[det.name] = c_cont
+            log(f"  [{kind}] {det.name}: recall {row['recall']:.3f}, FA/1000 "
+                f"{row['false_alarms_per_1000']:.1f}, delay {row['delay_ms_median']:.0f}/"
+                f"{row['delay_ms_p95']:.0f} ms, force at detection "
+                f"{row['force_at_detection_n_median']:.0f} N, spearman {row['spearman']:.3f}")
+        log(f"    ({time.perf_counter() - t0:.0f} s)")
+    results["_traces"] = (batches["contact"], traces) if "contact" in batches else None
     return results
 
 
+SET_TITLES = {
+    "contact": "Paper experiment: B 460 mm below the hip, under the ground, obstacles in the path",
+    "gentle": "Gentle touchdown: B 2-15 mm below the surface, no obstacles",
+}
+
+
 def write_report(results: dict, out: Path) -> None:
-    contact, traces = results.pop("_traces")
+    traced = results.pop("_traces")
     out.mkdir(parents=True, exist_ok=True)
     with atomic_path(out / "metrics.json", suffix=".json") as tmp:
         tmp.write_text(json.dumps(results, indent=1) + "\n")
-    plot_name = plot_fig7(contact, traces, out)
+    eps = results["episodes"]
     lines = [
         "# Impact estimator against PyBullet's contact forces",
         "",
-        f"{results['episodes']['contact']} contact episodes and {results['episodes']['free']}"
-        " contact-free episodes, 4 legs each (seeds "
-        f"{results['episodes']['contact_seeds']} and {results['episodes']['free_seeds']}).",
-        "Detection: the paper's swing lifecycle; force and F1: continuous mode.",
-        "",
-        "| estimator | recall | early alarms | FA / 1000 free swings | delay median (ms) | "
-        "delay p95 (ms) | true force at detection, median (N) | Pearson | Spearman | "
-        "Spearman per contact (median) | RMSE (N) | contact F1 |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "Episodes (4 legs each, seeds inclusive): "
+        + ", ".join(f"{k} {v['count']} (seeds {v['seeds'][0]}..{v['seeds'][1]})"
+                    for k, v in eps.items()) + ".",
+        "Detection runs in the paper's swing lifecycle (reset at A, stop at the first "
+        "detection), false alarms on the contact-free swings; force fidelity and per-sample "
+        "contact F1 in continuous mode. Contact onset: first tick with true normal force "
+        f">= {ONSET_FORCE:g} N; an alarm before it is an early alarm, not a hit.",
     ]
-    for name, r in results["detectors"].items():
-        lines.append(
-            f"| {name} | {r['recall']:.3f} | {r['early_alarms']} | "
-            f"{r['false_alarms_per_1000']:.1f} | {r['delay_ms_median']:.0f} | "
-            f"{r['delay_ms_p95']:.0f} | {r['force_at_detection_n_median']:.1f} | "
-            f"{r['pearson']:.3f} | {r['spearman']:.3f} | "
-            f"{r['spearman_per_contact_median']:.3f} | {r['rmse_n']:.1f} | "
-            f"{r['contact_state_f1']:.3f} |"
-        )
-    lines += ["", "Table II (simulation): min / max |T_f - T_p| before the collision, N*cm", "",
-              "| estimator | hip min | hip max | knee min | knee max |", "|---|---|---|---|---|"]
-    for name, r in results["detectors"].items():
-        t = r["table_ii_ncm"]
-        lines.append(f"| {name} | {t['hip_min']:.4f} | {t['hip_max']:.4f} | "
-                     f"{t['knee_min']:.4f} | {t['knee_max']:.4f} |")
-    lines += ["", "Paper, Table II: simulation 0 / 2.2558 (both joints); experiment "
-              "0.0023 / 5.0253 (hip), 0.0020 / 3.7677 (knee).", "",
-              f"![tracking]({plot_name})", ""]
+    for kind, rows in results["sets"].items():
+        lines += [
+            "", f"## {SET_TITLES.get(kind, kind)}", "",
+            "| estimator | recall | early alarms | FA / 1000 free swings | delay median (ms) | "
+            "delay p95 (ms) | true force at detection, median (N) | Pearson | Spearman | "
+            "Spearman per contact (median) | RMSE (N) | contact F1 |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        ]
+        for name, r in rows.items():
+            lines.append(
+                f"| {name} | {r['recall']:.3f} | {r['early_alarms']} | "
+                f"{r['false_alarms_per_1000']:.1f} | {r['delay_ms_median']:.0f} | "
+                f"{r['delay_ms_p95']:.0f} | {r['force_at_detection_n_median']:.1f} | "
+                f"{r['pearson']:.3f} | {r['spearman']:.3f} | "
+                f"{r['spearman_per_contact_median']:.3f} | {r['rmse_n']:.1f} | "
+                f"{r['contact_state_f1']:.3f} |"
+            )
+    if "contact" in results["sets"]:
+        lines += ["", "## Table II (simulation): min / max |T_f - T_p| before the collision, "
+                  "N*cm", "", "| estimator | hip min | hip max | knee min | knee max |",
+                  "|---|---|---|---|---|"]
+        for name, r in results["sets"]["contact"].items():
+            t = r["table_ii_ncm"]
+            lines.append(f"| {name} | {t['hip_min']:.4f} | {t['hip_max']:.4f} | "
+                         f"{t['knee_min']:.4f} | {t['knee_max']:.4f} |")
+        lines += ["", "Paper, Table II: simulation 0 / 2.2558 (both joints); experiment "
+                  "0.0023 / 5.0253 (hip), 0.0020 / 3.7677 (knee)."]
+    if traced is not None:
+        lines += ["", f"![tracking]({plot_fig7(*traced, out)})"]
     with atomic_path(out / "report.md", suffix=".md") as tmp:
-        tmp.write_text("\n".join(lines))
+        tmp.write_text("\n".join(lines) + "\n")
 
 
 def plot_fig7(contact: Batch, traces: dict, out: Path) -> str:
@@ -301,7 +330,6 @@ def plot_fig7(contact: Batch, traces: dict, out: Path) -> str:
     e, leg = np.argwhere(onset > 100)[0]
     window = contact.episodes[e].window_ticks[leg]
     t = np.arange(window) * DT_MS
-    tpa = contact.episodes[e].q.shape[0]  # noqa: F841 (kept for clarity of padding)
     torque_per_amp = load_pretrained("extended").torque_per_amp
     fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
     for j, joint in enumerate(("hip", "knee")):
@@ -332,13 +360,16 @@ def plot_fig7(contact: Batch, traces: dict, out: Path) -> str:
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--contact-episodes", type=int, default=60)
+    parser.add_argument("--gentle-episodes", type=int, default=40)
     parser.add_argument("--free-episodes", type=int, default=260)
     parser.add_argument("--calibration-data", type=Path, default=None,
                         help="no-load dataset to calibrate the model-based baseline (omit "
                              "to skip that baseline)")
     parser.add_argument("--out", type=Path, default=Path("results/estimator"))
     args = parser.parse_args(argv)
-    results = evaluate(args.contact_episodes, args.free_episodes, args.calibration_data)
+    counts = {"contact": args.contact_episodes, "gentle": args.gentle_episodes,
+              "free": args.free_episodes}
+    results = evaluate(counts, args.calibration_data)
     write_report(results, args.out)
     print(f"wrote {args.out / 'report.md'}")
 

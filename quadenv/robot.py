@@ -159,11 +159,15 @@ class Quadruped:
             index[info[1].decode()] = j
             index["link:" + info[12].decode()] = j
         try:
-            self.joint_ids = [index[f"{leg}_{joint}"] for leg in LEG_NAMES for joint in ("hip", "knee")]
+            self.joint_ids = [
+                index[f"{leg}_{joint}"] for leg in LEG_NAMES for joint in ("hip", "knee")
+            ]
             self.foot_ids = [index[f"link:{leg}_foot"] for leg in LEG_NAMES]
             self.shank_ids = [index[f"link:{leg}_shank"] for leg in LEG_NAMES]
         except KeyError as missing:
-            raise ValueError(f"URDF lacks joint or link {missing}; expected names like FL_hip") from None
+            raise ValueError(
+                f"URDF lacks joint or link {missing}; expected names like FL_hip"
+            ) from None
         limits = [self.client.getJointInfo(self.body_id, j) for j in self.joint_ids]
         self.joint_lower = np.array([info[8] for info in limits]).reshape(4, 2)
         self.joint_upper = np.array([info[9] for info in limits]).reshape(4, 2)
@@ -195,7 +199,7 @@ class Quadruped:
         """Teleport the joints to ``q`` (4, 2) rad with velocities ``dq`` (4, 2) rad/s."""
         q = _check_leg_array(q, "q")
         dq = np.zeros((4, 2)) if dq is None else _check_leg_array(dq, "dq")
-        for jid, angle, rate in zip(self.joint_ids, q.ravel(), dq.ravel()):
+        for jid, angle, rate in zip(self.joint_ids, q.ravel(), dq.ravel(), strict=True):
             self.client.resetJointState(self.body_id, jid, float(angle), float(rate))
 
     def joint_state(self) -> tuple[np.ndarray, np.ndarray]:
@@ -275,7 +279,9 @@ class Quadruped:
 def _check_leg_array(value: np.ndarray, name: str) -> np.ndarray:
     arr = np.asarray(value, dtype=float)
     if arr.shape != (4, 2):
-        raise ValueError(f"{name} must have shape (4, 2) = (leg {LEG_NAMES}, [hip, knee]); got {arr.shape}")
+        raise ValueError(
+            f"{name} must have shape (4, 2) = (leg {LEG_NAMES}, [hip, knee]); got {arr.shape}"
+        )
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"{name} contains NaN or inf: {arr}")
     return arr

@@ -1,11 +1,13 @@
 """Seeded swing scenarios against terrain, recorded for offline estimator evaluation.
 
 An episode hangs the robot (fixed base) above four terrain patches, one under each leg, and
-swings every leg once from A to B at the same time, then holds B. Two kinds:
+swings every leg once from A to B at the same time, then holds B. Three kinds:
 
 * ``contact`` (the paper's experiment): B lies below the patch's surface (the paper's end
   point 460 mm below the hip, lower than the ground), and with probability
   ``p_obstacle`` a box stands in the swing path at a random position and height;
+* ``gentle``: B only 2-15 mm below the surface and no obstacles: the foot arrives almost at
+  rest and the force ramps up from zero (tests sensitivity, not just impacts);
 * ``free``: the same swings with the terrain far below: nothing is touched (false alarms).
 
 Each tick records what a real robot would log (q, dq, measured current) and PyBullet's ground
@@ -34,7 +36,7 @@ class ScenarioConfig:
 
     ground_depth: tuple[float, float] = (0.40, 0.44)  # patch surface below the hip
     end_depth: float = 0.46  # B below the hip: under the ground, as in the paper
-    start_height: tuple[float, float] = (0.045, 0.07)  # foot centre at A above the ground (radius 0.02)
+    start_height: tuple[float, float] = (0.045, 0.07)  # foot centre above ground (r 0.02)
     start_x: tuple[float, float] = (-0.13, -0.05)
     end_x: tuple[float, float] = (0.04, 0.12)
     clearance: tuple[float, float] = (0.04, 0.10)
@@ -43,6 +45,10 @@ class ScenarioConfig:
     obstacle_width: tuple[float, float] = (0.03, 0.08)
     obstacle_height: tuple[float, float] = (0.02, 0.12)  # above the patch surface
     free_drop: float = 0.35  # how much lower the terrain sits in a contact-free episode
+
+
+# B 2-15 mm below the surface (foot radius 0.02 m): touchdown at the end of the minimum-jerk swing.
+GENTLE = ScenarioConfig(ground_depth=(0.465, 0.478), p_obstacle=0.0)
 
 
 @dataclass
@@ -56,7 +62,7 @@ class Episode:
         foot_force: contact force on the foot in the leg plane (x, z), (T, 4, 2) N.
         swing_ticks: swing length per leg, (4,) ticks; the window is swing + hold.
         obstacle: per leg, (x_center, width, top) of the obstacle in the hip frame, or NaN.
-        kind: "contact" or "free"; seed: the episode seed.
+        kind: "contact", "gentle" or "free"; seed: the episode seed.
     """
 
     q: np.ndarray
@@ -75,11 +81,15 @@ class Episode:
 
 
 def run_episode(
-    seed: int, kind: Literal["contact", "free"], config: ScenarioConfig = ScenarioConfig()
+    seed: int,
+    kind: Literal["contact", "gentle", "free"],
+    config: ScenarioConfig | None = None,
 ) -> Episode:
     """Simulate one episode; everything random comes from ``seed``."""
-    if kind not in ("contact", "free"):
-        raise ValueError(f"kind must be 'contact' or 'free', got {kind!r}")
+    if kind not in ("contact", "gentle", "free"):
+        raise ValueError(f"kind must be 'contact', 'gentle' or 'free', got {kind!r}")
+    if config is None:
+        config = GENTLE if kind == "gentle" else ScenarioConfig()
     rng = np.random.default_rng(seed)
     with Scene() as scene:
         robot = Quadruped(
@@ -101,7 +111,7 @@ def run_episode(
             _add_patch(scene, hips[leg], depth + drop)
             if rng.random() < config.p_obstacle:
                 obstacle = _place_obstacle(rng, config, swing, depth, robot.geometry)
-                if obstacle is not None and kind == "contact":
+                if obstacle is not None and kind != "free":
                     obstacles[leg] = obstacle
                     _add_obstacle(scene, hips[leg], *obstacle, depth)
         swing_ticks = np.array([int(round(s.duration / scene.time_step)) for s in swings])
@@ -177,7 +187,7 @@ def _leg_contacts(robot: Quadruped) -> tuple[np.ndarray, np.ndarray]:
     _, foot_force, _ = robot.foot_contact_forces()
     normal = np.zeros(4)
     leg_of = {}
-    for leg, name in enumerate(LEG_NAMES):
+    for leg in range(len(LEG_NAMES)):
         for joint_id in robot.joint_ids[2 * leg: 2 * leg + 2] + [robot.foot_ids[leg]]:
             leg_of[joint_id] = leg
     for point in robot.client.getContactPoints(bodyA=robot.body_id):

@@ -32,6 +32,7 @@ QUIET = FilterParams(sigma_process=(0.02, 0.02), sigma_measurement=(0.1, 0.1),
 FLOAT_FIELDS = ("force", "force_magnitude", "intensity", "predicted_torque", "filtered_torque",
                 "measured_torque", "covariance")
 BOOL_FIELDS = ("detected", "measurement_used", "active")
+BACKENDS = ("numpy", "numba")
 
 
 def random_model(input_set: str = "paper", seed: int = 0) -> TorqueModel:
@@ -172,7 +173,8 @@ def test_step_offset_is_detected_with_the_force_direction(model) -> None:
     assert np.all((np.sign(after) == np.sign(f))[:, nz])
     # Converged: the dead band (0.01 N*m) costs well under 1 N.
     np.testing.assert_allclose(force[-1], f, atol=1.0)
-    cos = np.sum(force[-1] * f, -1) / np.linalg.norm(force[-1], axis=-1) / np.linalg.norm(f, axis=-1)
+    norms = np.linalg.norm(force[-1], axis=-1) * np.linalg.norm(f, axis=-1)
+    cos = np.sum(force[-1] * f, -1) / norms
     assert np.all(cos > 0.999)
     np.testing.assert_allclose(stack(results, "force_magnitude")[-1], np.linalg.norm(f, axis=-1),
                                atol=1.0)
@@ -247,6 +249,44 @@ def test_missing_and_non_finite_samples(model) -> None:
                                    rtol=1e-9, atol=1e-9, err_msg=name)
 
 
+def test_encoder_dropout_with_the_acceleration_model() -> None:
+    """A NaN joint rate must not reach the next tick's finite-difference acceleration."""
+    ext = random_model("extended", seed=2)
+    rng = np.random.default_rng(8)
+    n = 600
+    q, dq = swing(rng, n, (4,))
+    ddq = np.diff(dq, axis=0, prepend=dq[:1]) / DT
+    current = ext.predict_current(make_inputs(q, dq, ddq)) + rng.normal(0, 0.02, q.shape)
+    q_bad, dq_bad = q.copy(), dq.copy()
+    dq_bad[100, 0, 1] = np.nan
+    dq_bad[150:153, 1] = np.inf
+    q_bad[200, 2, 0] = np.nan
+    ref = run(ImpactEstimator(ext, QUIET, (4,)), q, dq, current)
+    out = run(ImpactEstimator(ext, QUIET, (4,)), q_bad, dq_bad, current)
+    assert_no_nan(out)
+    used = stack(out, "measurement_used")
+    assert not used[99, 0] and not used[149:152, 1].any() and not used[199, 2]
+    assert used.sum() == used.size - 5
+    for name in FLOAT_FIELDS:
+        np.testing.assert_allclose(stack(out, name)[400:], stack(ref, name)[400:],
+                                   rtol=1e-9, atol=1e-9, err_msg=name)
+
+
+def test_encoder_dropout_during_contact_holds_the_force(model) -> None:
+    """The force mapping keeps the last good pose, not q = 0 (the singular straight leg)."""
+    q, dq = static_pose(), np.zeros((4, 2))
+    current = exact_current(model, q, dq) + np.array([1.0, -1.0]) / TORQUE_PER_AMP
+    est = ImpactEstimator(model, QUIET, (4,))
+    est.reset(q, dq)
+    for _ in range(300):
+        before = est.step(q, dq, current)
+    q_bad = q.copy()
+    q_bad[1, 0] = np.nan
+    during = est.step(q_bad, dq, current)
+    assert not during.measurement_used[1] and during.detected[1]
+    np.testing.assert_allclose(during.force[1], before.force[1], rtol=1e-6)
+
+
 def test_gap_during_contact_keeps_the_estimate_and_recovers(model) -> None:
     n, onset = 900, 200
     q = np.broadcast_to(static_pose(), (n, 4, 2)).copy()
@@ -270,8 +310,9 @@ def test_gap_during_contact_keeps_the_estimate_and_recovers(model) -> None:
 # --------------------------------------------------------------------------- bad input
 
 
-def test_wrong_shapes_units_and_order(model) -> None:
-    est = ImpactEstimator(model, QUIET, batch_shape=(4,))
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_wrong_shapes_units_and_order(model, backend) -> None:
+    est = ImpactEstimator(model, QUIET, batch_shape=(4,), backend=backend)
     q, dq = static_pose(), np.zeros((4, 2))
     with pytest.raises(RuntimeError, match="reset"):
         est.step(q, dq, np.zeros((4, 2)))
@@ -296,10 +337,19 @@ def test_wrong_shapes_units_and_order(model) -> None:
         est.step(q, np.full((4, 2), 3000.0), np.zeros((4, 2)))
     with pytest.raises(ValueError, match="finite"):
         est.reset(np.full((4, 2), np.nan), dq)
-    batched = ImpactEstimator(model, QUIET, batch_shape=(16, 4))
+    # A rejected tick changed nothing: the estimator goes on as if it never happened.
+    clean = ImpactEstimator(model, QUIET, batch_shape=(4,), backend=backend)
+    clean.reset(q, dq)
+    current = exact_current(model, q, dq) + 0.3
+    np.testing.assert_array_equal(est.step(q, dq, current).filtered_torque,
+                                  clean.step(q, dq, current).filtered_torque)
+    batched = ImpactEstimator(model, QUIET, batch_shape=(16, 4), backend=backend)
     with pytest.raises(ValueError, match=r"\(16, 4, 2\)"):
         batched.reset(q, dq)
-    for bad in ({"mode": "stance"}, {"measurement": "volts"}, {"dt": 0.0}):
+    batched.reset(np.broadcast_to(q, (16, 4, 2)), np.zeros((16, 4, 2)))
+    with pytest.raises(ValueError, match=r"\(16, 4, 2\)"):
+        batched.step(q, dq, np.zeros((4, 2)))
+    for bad in ({"mode": "stance"}, {"measurement": "volts"}, {"dt": 0.0}, {"backend": "gpu"}):
         with pytest.raises(ValueError, match=next(iter(bad))):
             ImpactEstimator(model, QUIET, **bad)
 
@@ -394,6 +444,64 @@ def test_batched_envs_equal_separate_estimators(model, mode) -> None:
         for name in BOOL_FIELDS:
             np.testing.assert_array_equal(stack(batched, name)[:, e], stack(single, name),
                                           err_msg=name)
+
+
+# --------------------------------------------------------------------------- backends
+
+
+@pytest.mark.parametrize("input_set", ["paper", "extended"])
+@pytest.mark.parametrize("mode", ["continuous", "swing"])
+@pytest.mark.parametrize("shape", [(), (4,), (2, 4)], ids=["one-leg", "4", "2x4"])
+def test_numba_backend_equals_numpy(input_set, mode, shape) -> None:
+    """Every field of every tick, through contacts, gaps, dropouts and masked restarts."""
+    torque_model = random_model(input_set, seed=3)
+    rng = np.random.default_rng(9)
+    n = 700
+    q, dq = swing(rng, n, shape)
+    ddq = np.diff(dq, axis=0, prepend=dq[:1]) / DT
+    inputs = make_inputs(q, dq, ddq if input_set == "extended" else None)
+    current = torque_model.predict_current(inputs) + rng.normal(0, 0.05, q.shape)
+    on = rng.integers(100, 400, shape)
+    ticks = np.arange(n).reshape((n,) + (1,) * len(shape))
+    current += ((ticks >= on) & (ticks < on + 150))[..., None] * rng.normal(0, 2.0, shape + (2,))
+    current[rng.random((n,) + shape) < 0.03] = np.nan
+    current[rng.random((n,) + shape + (2,)) < 0.01] = np.inf
+    q[rng.random((n,) + shape) < 0.01] = np.nan
+    dq[rng.random((n,) + shape + (2,)) < 0.01] = -np.inf
+    restart_ticks = {250: None, 500: rng.random(shape) < 0.5}
+    out = {}
+    for backend in BACKENDS:
+        est = ImpactEstimator(torque_model, QUIET, shape, mode=mode, backend=backend)
+        q0 = np.nan_to_num(q[0], nan=0.5, posinf=0.5, neginf=0.5)
+        dq0 = np.nan_to_num(dq[0], nan=0.0, posinf=0.0, neginf=0.0)
+        est.reset(q0, dq0)
+        results = []
+        for k in range(1, n):
+            if k in restart_ticks:
+                est.reset(np.nan_to_num(q[k - 1], nan=0.5), np.nan_to_num(dq[k - 1], neginf=0.0),
+                          restart_ticks[k])
+            results.append(est.step(q[k], dq[k], current[k]))
+        out[backend] = results
+    reference, fused = out["numpy"], out["numba"]
+    assert stack(reference, "detected").any() and not stack(reference, "detected").all()
+    assert not stack(reference, "measurement_used").all()
+    for name in FLOAT_FIELDS:
+        np.testing.assert_allclose(stack(fused, name), stack(reference, name), rtol=1e-10,
+                                   atol=1e-12, err_msg=name)
+    for name in BOOL_FIELDS:
+        np.testing.assert_array_equal(stack(fused, name), stack(reference, name), err_msg=name)
+    assert fused[0].force.shape == shape + (2,) and fused[0].covariance.shape == shape + (2, 2)
+
+
+def test_numba_backend_torque_measurement() -> None:
+    rng = np.random.default_rng(10)
+    q, dq = swing(rng, 300, (4,))
+    current = exact_current(random_model(), q, dq) + rng.normal(0, 0.5, q.shape)
+    a = run(ImpactEstimator(random_model(), QUIET, (4,), backend="numba"), q, dq, current)
+    b = run(ImpactEstimator(random_model(), QUIET, (4,), backend="numpy", measurement="torque"),
+            q, dq, current * TORQUE_PER_AMP)
+    for name in FLOAT_FIELDS:
+        np.testing.assert_allclose(stack(a, name), stack(b, name), rtol=1e-10, atol=1e-12)
 
 
 # --------------------------------------------------------------------------- shipped models

@@ -308,11 +308,6 @@ def test_filter_params_rejects_bad_values_naming_the_field(field: str, value) ->
         FilterParams(**_params(**{field: value}))
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="owner's FilterParams lets numpy's own ValueError (no field name) escape for ragged "
-    "or non-numeric input; fix: wrap np.asarray in try/except in __post_init__",
-)
 @pytest.mark.parametrize("value", [((0.1, 0.2), 0.3), ("a", "b")], ids=["ragged", "text"])
 def test_filter_params_rejects_unconvertible_values_naming_the_field(value) -> None:
     with pytest.raises(ValueError, match="sigma_process"):

@@ -1,0 +1,202 @@
+"""Time per control tick: the naive per-leg path vs the production ``ImpactEstimator``.
+
+    python benchmarks/bench_estimator.py [--model paper|extended] [--repeats 7] [--ticks 2000]
+
+(a) naive: for each of the 4 legs, a torch forward pass of the shipped MLP, filterpy's
+    UnscentedKalmanFilter predict/update (``estimator.ukf.reference_ukf``) and the impact
+    mapping of eq. 9-10 plus the foot force;
+(b) production: ``ImpactEstimator.step`` with batch_shape (4,);
+(c) production batched over (1024, 4) legs, reported per leg-step.
+Where ``ImpactEstimator`` takes a ``backend`` argument, (b) and (c) are timed for the default
+(``auto``) and for each explicit backend (``numpy``, ``numba``); the targets apply to the
+default.
+
+Each figure is the median over ``--repeats`` runs of ``--ticks`` ticks after a warm-up, timed
+with ``time.perf_counter``. Both paths see the same synthetic swing and noisy current; the
+script checks that they agree before timing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import inspect
+import os
+import platform
+import statistics
+import time
+
+import numpy as np
+import torch
+from torch import nn
+
+from estimator.ann import TorqueModel, load_pretrained, make_inputs
+from estimator.estimator import ImpactEstimator
+from estimator.impact import foot_force, lever_arm_force, torque_excess
+from estimator.ukf import FilterParams, paper_params, reference_ukf
+
+TARGET_TICK_US = 20.0  # per control tick, 4 legs
+TARGET_LEG_STEP_US = 1.0  # per leg-step, batched over 1024 envs
+DT = 1e-3
+
+
+def torch_mlp(model: TorqueModel) -> nn.Sequential:
+    """The shipped MLP as torch layers (float64), normalisation folded in, output in A."""
+    layers: list[nn.Module] = []
+    for i, (w, b) in enumerate(model._layers):
+        linear = nn.Linear(w.shape[0], w.shape[1]).double()
+        with torch.no_grad():
+            linear.weight.copy_(torch.as_tensor(w.T))
+            linear.bias.copy_(torch.as_tensor(b))
+        layers.append(linear)
+        if i < len(model._layers) - 1:
+            layers.append(nn.Tanh())
+    return nn.Sequential(*layers).eval()
+
+
+def record(ticks: int, shape: tuple[int, ...], model: TorqueModel, seed: int = 0):
+    """A smooth swing (q rad, dq rad/s, ddq rad/s^2) and the driver's noisy current, A."""
+    rng = np.random.default_rng(seed)
+    t = (np.arange(ticks) * DT)[(slice(None),) + (None,) * (len(shape) + 1)]
+    amp = rng.uniform(0.1, 0.4, shape + (2,))
+    w = 2 * np.pi * rng.uniform(0.5, 2.0, shape + (2,))
+    phase = rng.uniform(0, 2 * np.pi, shape + (2,))
+    q = np.array([0.0, 1.3]) + amp * np.sin(w * t + phase)
+    dq = amp * w * np.cos(w * t + phase)
+    ddq = np.diff(dq, axis=0, prepend=dq[:1]) / DT
+    inputs = make_inputs(q, dq, ddq if model.n_inputs == 6 else None)
+    current = model.predict_current(inputs) + rng.normal(0, 0.05, q.shape)
+    current[ticks // 2 :] += rng.normal(0, 3.0, shape + (2,))  # contacts halfway through
+    return q, dq, current
+
+
+class NaivePath:
+    """One torch forward, one filterpy UKF and the impact mapping per leg, leg by leg."""
+
+    def __init__(self, model: TorqueModel, params: FilterParams, q0, dq0, legs: int = 4):
+        self.model, self.params, self.legs = model, params, legs
+        self.mlp = torch_mlp(model)
+        self.scale = model.torque_per_amp
+        self.threshold = np.asarray(params.threshold)
+        self.uses_acceleration = model.n_inputs == 6
+        self.prev_dq = [np.asarray(dq0[i], float) for i in range(legs)]
+        self.prev_tp = [self._tp(q0[i], dq0[i], np.zeros(2)) for i in range(legs)]
+        self.ukfs = [reference_ukf(params, self.prev_tp[i]) for i in range(legs)]
+
+    def _tp(self, q, dq, ddq) -> np.ndarray:
+        parts = (q, dq, ddq) if self.uses_acceleration else (q, dq)
+        x = torch.as_tensor(np.concatenate(parts), dtype=torch.float64)
+        with torch.no_grad():
+            return self.mlp(x).numpy() * self.scale
+
+    def step(self, q, dq, current) -> np.ndarray:
+        forces = np.empty((self.legs, 2))
+        for i in range(self.legs):
+            ddq = (dq[i] - self.prev_dq[i]) / DT
+            tp = self._tp(q[i], dq[i], ddq)
+            ukf = self.ukfs[i]
+            ukf.predict(u=tp - self.prev_tp[i])
+            ukf.update(current[i] * self.scale)
+            excess = torque_excess(ukf.x, tp, self.threshold)
+            lever_arm_force(np.abs(excess))
+            forces[i] = foot_force(q[i], excess)
+            self.prev_tp[i], self.prev_dq[i] = tp, dq[i]
+        return forces
+
+
+def time_loop(fn, q, dq, current) -> float:
+    """Seconds per tick for one pass over the record."""
+    start = time.perf_counter()
+    for k in range(1, q.shape[0]):
+        fn(q[k], dq[k], current[k])
+    return (time.perf_counter() - start) / (q.shape[0] - 1)
+
+
+def median_time(make, q, dq, current, repeats: int, warmup: int) -> float:
+    """Median seconds per tick; ``make()`` returns a fresh step function started at tick 0."""
+    fn = make()
+    for k in range(1, warmup + 1):
+        fn(q[k], dq[k], current[k])
+    return statistics.median(time_loop(make(), q, dq, current) for _ in range(repeats))
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--model", choices=("paper", "extended"), default="paper")
+    parser.add_argument("--repeats", type=int, default=7)
+    parser.add_argument("--ticks", type=int, default=2000, help="ticks per timed run (4 legs)")
+    parser.add_argument("--batched-ticks", type=int, default=200,
+                        help="ticks per timed run for the (1024, 4) batch")
+    parser.add_argument("--torch-threads", type=int, default=1)
+    args = parser.parse_args(argv)
+    if args.repeats < 1 or args.ticks < 10 or args.batched_ticks < 10:
+        parser.error("need --repeats >= 1, --ticks >= 10, --batched-ticks >= 10")
+    torch.set_num_threads(args.torch_threads)
+
+    model = load_pretrained(args.model)
+    params = paper_params()
+    q, dq, current = record(args.ticks, (4,), model)
+    qb, dqb, currentb = record(args.batched_ticks, (1024, 4), model, seed=1)
+
+    def make_naive():
+        naive = NaivePath(model, params, q[0], dq[0])
+        return naive.step
+
+    has_backend = "backend" in inspect.signature(ImpactEstimator.__init__).parameters
+    backends = [None, "numpy", "numba"] if has_backend else [None]
+
+    def make_production(batch_q=q, batch_dq=dq, backend=None):
+        extra = {} if backend is None else {"backend": backend}
+        est = ImpactEstimator(model, params, batch_shape=batch_q.shape[1:-1], **extra)
+        est.reset(batch_q[0], batch_dq[0])
+        return est.step
+
+    # The paths compute the same thing (filterpy == closed form, torch == numpy).
+    worst = 0.0
+    for backend in backends:
+        naive, prod = make_naive(), make_production(backend=backend)
+        for k in range(1, min(args.ticks, 1000)):
+            f_naive = naive(q[k], dq[k], current[k])
+            f_prod = prod(q[k], dq[k], current[k]).force
+            worst = max(worst, float(np.max(np.abs(f_naive - f_prod))))
+    if worst > 1e-6:
+        raise SystemExit(f"naive and production paths disagree: max |dF| = {worst:.3g} N")
+
+    warm = min(200, args.ticks - 1)
+    t_naive = median_time(make_naive, q, dq, current, args.repeats, warm)
+    t_prod, t_batch = {}, {}
+    for backend in backends:
+        t_prod[backend] = median_time(lambda b=backend: make_production(backend=b), q, dq,
+                                      current, args.repeats, warm)
+        t_batch[backend] = median_time(lambda b=backend: make_production(qb, dqb, b), qb, dqb,
+                                       currentb, args.repeats, min(20, args.batched_ticks - 1))
+
+    print(f"model {args.model} ({model.n_inputs} inputs, "
+          f"{len(model.weights) - 1}x{model.weights[0].shape[1]} tanh), preset paper; "
+          f"median of {args.repeats} runs x {args.ticks} ticks ({args.batched_ticks} batched)")
+    print(f"numpy {np.__version__}, torch {torch.__version__} ({args.torch_threads} thread), "
+          f"python {platform.python_version()}, {os.cpu_count()} CPUs")
+    print(f"naive and production forces agree to {worst:.1e} N")
+    print()
+    print(f"{'path':<56}{'us/tick (4 legs)':>18}{'us/leg-step':>14}")
+    print(f"{'(a) naive: torch + filterpy UKF + mapping/leg':<56}{t_naive * 1e6:>18.1f}"
+          f"{t_naive * 1e6 / 4:>14.2f}")
+    for backend in backends:
+        tag = f" [{backend or 'default'}]" if has_backend else ""
+        tick, batch = t_prod[backend], t_batch[backend]
+        label = f"(b) ImpactEstimator.step, batch (4,){tag}"
+        print(f"{label:<56}{tick * 1e6:>18.1f}{tick * 1e6 / 4:>14.2f}")
+        label = f"(c) ImpactEstimator.step, batch (1024, 4){tag}"
+        print(f"{label:<56}{batch * 1e6:>18.1f}{batch * 1e6 / 4096:>14.3f}")
+    print()
+    tick, per_leg_step = t_prod[None], t_batch[None] / 4096
+    print(f"speed-up naive / production (4 legs): {t_naive / tick:.1f}x")
+    ok_tick = tick * 1e6 <= TARGET_TICK_US
+    ok_leg = per_leg_step * 1e6 <= TARGET_LEG_STEP_US
+    print(f"target <= {TARGET_TICK_US:g} us per tick (4 legs):        "
+          f"{tick * 1e6:7.1f} us  {'met' if ok_tick else 'MISSED'}")
+    print(f"target <= {TARGET_LEG_STEP_US:g} us per leg-step (1024 x 4):   "
+          f"{per_leg_step * 1e6:7.3f} us  {'met' if ok_leg else 'MISSED'}")
+
+
+if __name__ == "__main__":
+    main()
