@@ -349,14 +349,9 @@ class ImpactEstimator:
                 f"{name} has values beyond {limit:g} {unit}: expected {unit} (degrees, rpm or "
                 "motor-side units must be converted first)"
             )
-        pair, cov = b + (2,), b + (2, 2)
-        return ImpactResult(
-            force=out[1].reshape(pair), force_magnitude=out[2].reshape(b),
-            intensity=out[3].reshape(pair), detected=out[4].reshape(b),
-            predicted_torque=out[5].reshape(pair), filtered_torque=out[6].reshape(pair),
-            measured_torque=out[7].reshape(pair), covariance=out[8].reshape(cov),
-            measurement_used=out[9].reshape(b), active=out[10].reshape(b),
-        )
+        if len(b) == 1:  # the kernel's (n, ...) outputs already have the batch shape
+            return ImpactResult(*out[1:])
+        return ImpactResult(*(a.reshape(b + a.shape[1:]) for a in out[1:]))
 
     def _swing_lifecycle(self, result: ImpactResult) -> ImpactResult:
         """Stop a leg at its first detection: it reports that tick's estimate until reset."""
