@@ -203,6 +203,9 @@ class ImpactEstimator:
         if not (np.all(np.isfinite(q)) and np.all(np.isfinite(dq))):
             raise ValueError("reset needs finite q and dq (the swing's start state)")
         restart = np.ones(self.batch_shape, bool) if mask is None else np.asarray(mask, bool)
+        if restart.shape != self.batch_shape:
+            raise ValueError(f"mask must have the batch shape {self.batch_shape}, got "
+                             f"{restart.shape}")
         if self._kernel is not None and self._started:
             self._unpack()
         tp = self._predict_torque(q, dq, np.zeros(self._shape))

@@ -196,8 +196,11 @@ def build_detectors(calibration_data: Path | None) -> tuple[list[Detector], dict
     extended, paper = load_pretrained("extended"), load_pretrained("paper")
     ext_cal = load_calibration(calibration_path("extended"))
     paper_cal = load_calibration(calibration_path("paper"))
-    raw_thr = json.loads(calibration_path("extended").read_text())["summary"]["raw_residual_max"]
-    raw_params = FilterParams((1.0, 1.0), (1.0, 1.0), tuple(1.1 * np.asarray(raw_thr)))
+    # The raw detector thresholds |T_m - T_p| at the calibration's largest no-load raw
+    # residual, with the same 1.1 margin; it runs no filter, so its sigmas are unused.
+    summary = json.loads(calibration_path("extended").read_text())["summary"]
+    raw_thr = summary["margin"] * np.asarray(summary["raw_residual_max"])
+    raw_params = FilterParams((1.0, 1.0), (1.0, 1.0), tuple(raw_thr))
     info = {}
     detectors = [
         Detector("raw residual (extended ANN, no filter)", extended, raw_params, raw=True),
