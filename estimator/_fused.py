@@ -93,7 +93,7 @@ def _leg(i, q, dq, measured, w_in, b_in, w_hidden, b_hidden, w_out, b_out, param
         if running:
             state[i, X, j] += tp[j] - state[i, PREV_TP, j]
             state[i, VAR, j] += params[P_Q0 + j]
-            if sample_ok:
+            if state_ok and np.isfinite(measured[i, j]):  # per joint, like the numpy path
                 gain = state[i, VAR, j] / (state[i, VAR, j] + params[P_R0 + j])
                 state[i, X, j] += gain * (measured[i, j] * scale - state[i, X, j])
                 state[i, VAR, j] = (1.0 - gain) * state[i, VAR, j]
@@ -129,7 +129,8 @@ def _leg(i, q, dq, measured, w_in, b_in, w_hidden, b_hidden, w_out, b_out, param
     tp_out[i, 0], tp_out[i, 1] = tp0, tp1
     tf_out[i, 0], tf_out[i, 1] = state[i, X, 0], state[i, X, 1]
     for j in range(2):
-        tm_out[i, j] = measured[i, j] * scale if sample_ok else np.nan
+        ok = state_ok and np.isfinite(measured[i, j])
+        tm_out[i, j] = measured[i, j] * scale if ok else np.nan
         cov[i, j, j] = state[i, VAR, j]
     used[i] = sample_ok and running
     running_out[i] = running

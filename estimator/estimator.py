@@ -49,8 +49,8 @@ class ImpactResult:
         filtered_torque: T_f, (..., 2) N*m.
         measured_torque: T_m, (..., 2) N*m (NaN where the sample was missing).
         covariance: C_p, (..., 2, 2) (N*m)^2.
-        measurement_used: (...) bool, False where the sample was missing or non-finite and
-            the tick ran the prediction only.
+        measurement_used: (...) bool, False where a joint's sample was missing or
+            non-finite (that joint ran the prediction only; the other still updates).
         active: (...) bool, False where the swing-mode filter has stopped.
     """
 
@@ -235,7 +235,9 @@ class ImpactEstimator:
         dq = self._check("dq", dq, MAX_ABS_VELOCITY, "rad/s")
         measured_torque = self._check("measured", measured, None, "") * self._scale
         state_ok = np.all(np.isfinite(q), -1) & np.all(np.isfinite(dq), -1)
-        sample_ok = state_ok & np.all(np.isfinite(measured_torque), -1)
+        # Per joint: a missing hip current does not discard a good knee reading.
+        joint_ok = np.isfinite(measured_torque) & state_ok[..., None]
+        sample_ok = np.all(joint_ok, -1)
         if not np.all(state_ok):  # hold the last good state where the encoders dropped out
             q = np.where(state_ok[..., None], q, self._prev_q)
             dq = np.where(state_ok[..., None], dq, self._prev_dq)
@@ -244,7 +246,7 @@ class ImpactEstimator:
         tp = np.where(state_ok[..., None], tp, self._prev_tp)
         running = self._active & ~self._latched if self.mode == "swing" else self._active
         self.filter.predict(tp - self._prev_tp, running)
-        self.filter.update(measured_torque, sample_ok & running)
+        self.filter.update(measured_torque, joint_ok & running[..., None])
         self._prev_tp, self._prev_dq, self._prev_q = tp, dq, q
         # A leg never reset has no filter running: it reports no impact.
         excess = np.where(self._active[..., None],
@@ -259,7 +261,7 @@ class ImpactEstimator:
             detected=detected,
             predicted_torque=tp,
             filtered_torque=self.filter.x.copy(),
-            measured_torque=np.where(sample_ok[..., None], measured_torque, np.nan),
+            measured_torque=np.where(joint_ok, measured_torque, np.nan),
             covariance=self.filter.covariance,
             measurement_used=sample_ok & running,
             active=running,

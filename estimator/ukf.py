@@ -105,8 +105,9 @@ class KalmanTorqueFilter:
     and ``covariance`` (..., 2, 2) the full matrix.
 
     ``predict(u)`` adds the ANN's torque change u (..., 2) N*m and N_p; ``update(z, valid)``
-    fuses the measured torque z (..., 2) N*m where ``valid`` (...) is True and keeps the
-    prediction elsewhere, so a missing or non-finite sample never reaches the state.
+    fuses the measured torque z (..., 2) N*m where ``valid`` ((...) per leg or (..., 2) per
+    joint) is True and keeps the prediction elsewhere, so a missing or non-finite sample
+    never reaches the state.
     """
 
     def __init__(self, params: FilterParams, batch_shape: tuple[int, ...] = ()) -> None:
@@ -146,7 +147,9 @@ class KalmanTorqueFilter:
         gain = self.variance / (self.variance + self._r)
         innovation = z - self.x
         if valid is not None:
-            valid = np.asarray(valid, dtype=bool)[..., None]
+            valid = np.asarray(valid, dtype=bool)
+            if valid.shape != self.x.shape:  # per leg (...) rather than per joint (..., 2)
+                valid = valid[..., None]
             gain = np.where(valid, gain, 0.0)
             innovation = np.where(valid, innovation, 0.0)
         self.x = self.x + gain * innovation

@@ -1,8 +1,8 @@
 """Evaluate impact estimators against PyBullet's contact forces.
 
 ``python -m quadenv.evaluate_estimator --calibration-data data/noload_calibration.npz``
-(defaults: 60 contact, 40 gentle and 260 contact-free episodes of 4 legs each, report in
-``results/estimator``)
+(defaults: 60 contact, 40 gentle, 60 soft and 260 contact-free episodes of 4 legs each,
+report in ``results/estimator``)
 
 Runs seeded ``quadenv.scenarios`` episodes (seeds disjoint from the no-load data used for
 training and calibration), then every estimator offline on exactly the same recordings:
@@ -42,6 +42,7 @@ from quadenv.scenarios import Episode, run_episode
 
 CONTACT_SEED0 = 100_000  # scenario seeds: disjoint from collection seeds 0..9999
 GENTLE_SEED0 = 150_000
+SOFT_SEED0 = 170_000
 FREE_SEED0 = 200_000
 ONSET_FORCE = 1.0  # N: contact starts at the first tick with true normal force >= this
 DT_MS = 1.0
@@ -217,7 +218,8 @@ def build_detectors(calibration_data: Path | None) -> tuple[list[Detector], dict
     return detectors, info
 
 
-SEED0 = {"contact": CONTACT_SEED0, "gentle": GENTLE_SEED0, "free": FREE_SEED0}
+SEED0 = {"contact": CONTACT_SEED0, "gentle": GENTLE_SEED0, "soft": SOFT_SEED0,
+         "free": FREE_SEED0}
 
 
 def simulate(counts: dict[str, int], log=print) -> tuple[dict[str, Batch], float]:
@@ -233,7 +235,7 @@ def simulate(counts: dict[str, int], log=print) -> tuple[dict[str, Batch], float
 
 
 def evaluate(counts: dict[str, int], calibration_data: Path | None, log=print) -> dict:
-    """Metrics of every detector on each contact set (``contact``, ``gentle``) vs ``free``."""
+    """Metrics of every detector on each contact set (contact, gentle, soft) vs ``free``."""
     batches, sim_seconds = simulate(counts, log)
     free = batches.pop("free")
     detectors, info = build_detectors(calibration_data)
@@ -267,6 +269,7 @@ def evaluate(counts: dict[str, int], calibration_data: Path | None, log=print) -
 SET_TITLES = {
     "contact": "Paper experiment: B 460 mm below the hip, under the ground, obstacles in the path",
     "gentle": "Gentle touchdown: B 2-15 mm below the surface, no obstacles",
+    "soft": "Compliant ground: the paper experiment on 3-20 kN/m terrain (forces ramp up)",
 }
 
 
@@ -364,6 +367,7 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--contact-episodes", type=int, default=60)
     parser.add_argument("--gentle-episodes", type=int, default=40)
+    parser.add_argument("--soft-episodes", type=int, default=60)
     parser.add_argument("--free-episodes", type=int, default=260)
     parser.add_argument("--calibration-data", type=Path, default=None,
                         help="no-load dataset to calibrate the model-based baseline (omit "
@@ -371,7 +375,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--out", type=Path, default=Path("results/estimator"))
     args = parser.parse_args(argv)
     counts = {"contact": args.contact_episodes, "gentle": args.gentle_episodes,
-              "free": args.free_episodes}
+              "soft": args.soft_episodes, "free": args.free_episodes}
     results = evaluate(counts, args.calibration_data)
     write_report(results, args.out)
     print(f"wrote {args.out / 'report.md'}")

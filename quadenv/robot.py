@@ -64,13 +64,26 @@ class Scene:
         return self.ground_id
 
     def add_box(
-        self, center: np.ndarray, half_extents: np.ndarray, friction: float = 0.8
+        self,
+        center: np.ndarray,
+        half_extents: np.ndarray,
+        friction: float = 0.8,
+        stiffness: float | None = None,
+        damping: float | None = None,
     ) -> int:
-        """A static box obstacle; ``center`` and ``half_extents`` in m, world frame."""
+        """A static box obstacle; ``center`` and ``half_extents`` in m, world frame.
+
+        With ``stiffness`` (N/m) and ``damping`` (N*s/m) its contacts are compliant (soil,
+        a rubber mat) instead of PyBullet's rigid default.
+        """
         c = self.client
         shape = c.createCollisionShape(pybullet.GEOM_BOX, halfExtents=list(half_extents))
         body = c.createMultiBody(0.0, shape, -1, list(center))
         c.changeDynamics(body, -1, lateralFriction=friction)
+        if stiffness is not None:
+            if not (stiffness > 0 and damping is not None and damping >= 0):
+                raise ValueError("a compliant box needs stiffness > 0 N/m and damping >= 0 N*s/m")
+            c.changeDynamics(body, -1, contactStiffness=stiffness, contactDamping=damping)
         return body
 
     def step(self) -> None:

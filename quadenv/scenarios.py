@@ -1,13 +1,16 @@
 """Seeded swing scenarios against terrain, recorded for offline estimator evaluation.
 
 An episode hangs the robot (fixed base) above four terrain patches, one under each leg, and
-swings every leg once from A to B at the same time, then holds B. Three kinds:
+swings every leg once from A to B at the same time, then holds B. The kinds:
 
 * ``contact`` (the paper's experiment): B lies below the patch's surface (the paper's end
   point 460 mm below the hip, lower than the ground), and with probability
   ``p_obstacle`` a box stands in the swing path at a random position and height;
 * ``gentle``: B only 2-15 mm below the surface and no obstacles: the foot arrives almost at
-  rest and the force ramps up from zero (tests sensitivity, not just impacts);
+  rest (but PyBullet's rigid contact still puts tens of N on the first tick);
+* ``soft``: the paper experiment on compliant ground and obstacles (contact stiffness
+  3-20 kN/m, like soil or a rubber mat): the force ramps up over milliseconds instead of
+  jumping, which is what tests detection delay and sensitivity;
 * ``free``: the same swings with the terrain far below: nothing is touched (false alarms).
 
 Each tick records what a real robot would log (q, dq, measured current) and PyBullet's ground
@@ -45,10 +48,14 @@ class ScenarioConfig:
     obstacle_width: tuple[float, float] = (0.03, 0.08)
     obstacle_height: tuple[float, float] = (0.02, 0.12)  # above the patch surface
     free_drop: float = 0.35  # how much lower the terrain sits in a contact-free episode
+    stiffness: tuple[float, float] | None = None  # N/m; None: PyBullet's rigid contact
+    damping: float = 5.0  # N*s/m, with ``stiffness``
 
 
 # B 2-15 mm below the surface (foot radius 0.02 m): touchdown at the end of the minimum-jerk swing.
 GENTLE = ScenarioConfig(ground_depth=(0.465, 0.478), p_obstacle=0.0)
+SOFT = ScenarioConfig(stiffness=(3e3, 2e4))
+PRESETS = {"contact": ScenarioConfig(), "gentle": GENTLE, "soft": SOFT, "free": ScenarioConfig()}
 
 
 @dataclass
@@ -62,7 +69,7 @@ class Episode:
         foot_force: contact force on the foot in the leg plane (x, z), (T, 4, 2) N.
         swing_ticks: swing length per leg, (4,) ticks; the window is swing + hold.
         obstacle: per leg, (x_center, width, top) of the obstacle in the hip frame, or NaN.
-        kind: "contact", "gentle" or "free"; seed: the episode seed.
+        kind: "contact", "gentle", "soft" or "free"; seed: the episode seed.
     """
 
     q: np.ndarray
@@ -82,14 +89,14 @@ class Episode:
 
 def run_episode(
     seed: int,
-    kind: Literal["contact", "gentle", "free"],
+    kind: Literal["contact", "gentle", "soft", "free"],
     config: ScenarioConfig | None = None,
 ) -> Episode:
     """Simulate one episode; everything random comes from ``seed``."""
-    if kind not in ("contact", "gentle", "free"):
-        raise ValueError(f"kind must be 'contact', 'gentle' or 'free', got {kind!r}")
+    if kind not in PRESETS:
+        raise ValueError(f"kind must be one of {sorted(PRESETS)}, got {kind!r}")
     if config is None:
-        config = GENTLE if kind == "gentle" else ScenarioConfig()
+        config = PRESETS[kind]
     rng = np.random.default_rng(seed)
     with Scene() as scene:
         robot = Quadruped(
@@ -108,12 +115,16 @@ def run_episode(
                                     rng.uniform(*config.duration))
             swings.append(swing)
             drop = config.free_drop if kind == "free" else 0.0
-            _add_patch(scene, hips[leg], depth + drop)
+            compliance = {}
+            if config.stiffness is not None:
+                compliance = {"stiffness": rng.uniform(*config.stiffness),
+                              "damping": config.damping}
+            _add_patch(scene, hips[leg], depth + drop, **compliance)
             if rng.random() < config.p_obstacle:
                 obstacle = _place_obstacle(rng, config, swing, depth, robot.geometry)
                 if obstacle is not None and kind != "free":
                     obstacles[leg] = obstacle
-                    _add_obstacle(scene, hips[leg], *obstacle, depth)
+                    _add_obstacle(scene, hips[leg], *obstacle, depth, **compliance)
         swing_ticks = np.array([int(round(s.duration / scene.time_step)) for s in swings])
         hold = int(round(HOLD_AFTER_SWING / scene.time_step))
         window = swing_ticks + hold
@@ -166,20 +177,20 @@ def _place_obstacle(
     return None
 
 
-def _add_patch(scene: Scene, hip: np.ndarray, depth: float) -> None:
+def _add_patch(scene: Scene, hip: np.ndarray, depth: float, **compliance: float) -> None:
     """A terrain block under one leg, surface ``depth`` m below the hip."""
     top = HIP_HEIGHT + hip[2] - depth
     half = np.array([0.22, 0.17, 0.5 * top])
-    scene.add_box(np.array([hip[0], hip[1], 0.5 * top]), half)
+    scene.add_box(np.array([hip[0], hip[1], 0.5 * top]), half, **compliance)
 
 
 def _add_obstacle(scene: Scene, hip: np.ndarray, x_center: float, width: float,
-                  top: float, depth: float) -> None:
+                  top: float, depth: float, **compliance: float) -> None:
     """A box standing on the patch in the swing path, its top at ``top`` (hip frame, m)."""
     base = HIP_HEIGHT + hip[2] - depth
     height = top + depth
     center = np.array([hip[0] + x_center, hip[1], base + 0.5 * height])
-    scene.add_box(center, np.array([0.5 * width, 0.08, 0.5 * height]))
+    scene.add_box(center, np.array([0.5 * width, 0.08, 0.5 * height]), **compliance)
 
 
 def _leg_contacts(robot: Quadruped) -> tuple[np.ndarray, np.ndarray]:

@@ -235,9 +235,14 @@ def test_missing_and_non_finite_samples(model) -> None:
 
     used = stack(out, "measurement_used")
     np.testing.assert_array_equal(used, ~expect_unused[1:])
+    # Per joint: T_m is NaN exactly where that joint's reading (or the leg's encoder) was bad;
+    # the other joint's good reading is kept and fused.
+    expect_missing = ~np.isfinite(gappy).copy()
+    expect_missing[250, 0] = True
+    expect_missing[260, 2] = expect_missing[270, 3] = True  # encoder dropouts: both joints
     measured = stack(out, "measured_torque")
-    assert np.all(np.isnan(measured[expect_unused[1:]]))
-    assert np.all(np.isfinite(measured[~expect_unused[1:]]))
+    np.testing.assert_array_equal(np.isnan(measured), expect_missing[1:])
+    assert not expect_missing[240, 0, 1] and np.isfinite(measured[239, 0, 1])
     assert_no_nan(out)
     assert not stack(out, "detected").any()  # a gap is no contact
     # The variance grows through the gap and shrinks back once data returns.

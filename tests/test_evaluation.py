@@ -1,9 +1,11 @@
 """The calibrated estimator on a seeded set of scenario runs, against PyBullet's forces.
 
-Floors measured on this exact seeded set (52 contact swings, 52 contact-free swings) with
-the shipped `extended` model and calibration: recall 1.000, 0 false alarms, delay median
-1 ms / max 1 ms, Spearman 0.95. The floors below leave room only for numeric noise across
-machines; a change to the model, filter or scenarios that costs accuracy fails here.
+Figures measured on these exact seeded sets with the shipped `extended` model and
+calibration: paper experiment (52 contact swings, 52 contact-free swings): recall 1.000,
+0 false alarms, delay median / p95 1 / 1 ms, Spearman 0.949; compliant ground (52 swings):
+recall 1.000, delay 1 / 2 ms, Pearson 0.984, Spearman 0.980. The floors leave room only for
+numeric noise across machines; a change to the model, filter or scenarios that costs
+accuracy fails here.
 """
 
 from __future__ import annotations
@@ -33,6 +35,11 @@ def scenario_runs():
 
 
 @pytest.fixture(scope="module")
+def soft_runs():
+    return Batch.stack([run_episode(SEED0 + 1000 + i, "soft") for i in range(13)])
+
+
+@pytest.fixture(scope="module")
 def calibrated():
     return Detector("calibrated", load_pretrained("extended"),
                     load_calibration(calibration_path("extended")))
@@ -54,6 +61,18 @@ def test_calibrated_force_tracks_the_true_force(scenario_runs, calibrated) -> No
     metrics = force_metrics(contact, run_detector(calibrated, contact, "continuous"))
     assert metrics["spearman"] >= 0.9, metrics
     assert metrics["contact_state_f1"] >= 0.95, metrics
+
+
+def test_calibrated_estimator_on_compliant_ground(soft_runs, scenario_runs, calibrated) -> None:
+    """Forces ramp up over milliseconds here: the test of delay and force tracking."""
+    _, free = scenario_runs
+    metrics = detection_metrics(soft_runs, run_detector(calibrated, soft_runs, "swing"),
+                                free, run_detector(calibrated, free, "swing"))
+    assert metrics["contact_swings"] >= 50
+    assert metrics["recall"] >= 0.98 and metrics["early_alarms"] == 0, metrics
+    assert metrics["delay_ms_median"] <= 2.0 and metrics["delay_ms_p95"] <= 4.0, metrics
+    force = force_metrics(soft_runs, run_detector(calibrated, soft_runs, "continuous"))
+    assert force["spearman"] >= 0.95 and force["pearson"] >= 0.95, force
 
 
 def test_paper_preset_false_alarms_on_this_simulator(scenario_runs) -> None:

@@ -240,9 +240,9 @@ def test_missing_current_cells_run_prediction_only(tmp_path) -> None:
     data = columns_of(out)
     assert np.all(data[f"{OBSTACLE_LEG}_measurement_used"][list(gap)] == 0)
     assert np.isnan(data[f"{OBSTACLE_LEG}_torque_measured_hip"][list(gap)]).all()
-    # the estimator flags a leg's sample as a whole: the knee reading of those ticks is unused
+    # per joint: the knee's good readings in those ticks are still used
     knee = data[f"{OBSTACLE_LEG}_torque_measured_knee"]
-    assert np.isnan(knee[list(gap)]).all() and np.isfinite(np.delete(knee, list(gap))).all()
+    assert np.isfinite(knee).all()
     assert np.isfinite(data[f"{OBSTACLE_LEG}_force"]).all()
 
 
