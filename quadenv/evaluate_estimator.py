@@ -255,14 +255,14 @@ def evaluate(counts: dict[str, int], calibration_data: Path | None, log=print) -
             row.update(force_metrics(contact, c_cont))
             row["table_ii_ncm"] = table_ii(contact, c_swing)
             results["sets"][kind][det.name] = row
-            if kind == "contact":
-                traces[det.name] = c_cont
+            if det.name.startswith("calibrated"):
+                traces[kind] = (contact, c_cont, det.name)
             log(f"  [{kind}] {det.name}: recall {row['recall']:.3f}, FA/1000 "
                 f"{row['false_alarms_per_1000']:.1f}, delay {row['delay_ms_median']:.0f}/"
                 f"{row['delay_ms_p95']:.0f} ms, force at detection "
                 f"{row['force_at_detection_n_median']:.0f} N, spearman {row['spearman']:.3f}")
         log(f"    ({time.perf_counter() - t0:.0f} s)")
-    results["_traces"] = (batches["contact"], traces) if "contact" in batches else None
+    results["_traces"] = traces
     return results
 
 
@@ -317,21 +317,22 @@ def write_report(results: dict, out: Path) -> None:
                          f"{t['knee_min']:.4f} | {t['knee_max']:.4f} |")
         lines += ["", "Paper, Table II: simulation 0 / 2.2558 (both joints); experiment "
                   "0.0023 / 5.0253 (hip), 0.0020 / 3.7677 (knee)."]
-    if traced is not None:
-        lines += ["", f"![tracking]({plot_fig7(*traced, out)})"]
+    for kind, figure in (("contact", "fig7_tracking.png"), ("soft", "fig8_soft_ground.png")):
+        if kind in traced:
+            plot_tracking(*traced[kind], out / figure)
+            lines += ["", f"{SET_TITLES[kind]}, one swing:", "", f"![{kind}]({figure})"]
     with atomic_path(out / "report.md", suffix=".md") as tmp:
         tmp.write_text("\n".join(lines) + "\n")
 
 
-def plot_fig7(contact: Batch, traces: dict, out: Path) -> str:
-    """Measured, predicted and filtered torque over one contact swing (the paper's Fig. 7)."""
+def plot_tracking(contact: Batch, tr: dict, name: str, path: Path) -> None:
+    """Measured, predicted and filtered torque over one contact swing with the true normal
+    force on a second axis (the paper's Fig. 7/8)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    name = next(n for n in traces if n.startswith("calibrated"))
-    tr = traces[name]
     onset = _first((contact.normal_force >= ONSET_FORCE) & contact.inside)
     e, leg = np.argwhere(onset > 100)[0]
     window = contact.episodes[e].window_ticks[leg]
@@ -356,11 +357,9 @@ def plot_fig7(contact: Batch, traces: dict, out: Path) -> str:
     axes[-1].set_xlabel("time since swing start (ms)")
     fig.suptitle(f"{name}: episode seed {contact.episodes[e].seed}, leg {leg}")
     fig.tight_layout()
-    filename = "fig7_tracking.png"
-    with atomic_path(out / filename, suffix=".png") as tmp:
+    with atomic_path(path, suffix=".png") as tmp:
         fig.savefig(tmp, dpi=110, format="png")
     plt.close(fig)
-    return filename
 
 
 def main(argv: list[str] | None = None) -> None:
