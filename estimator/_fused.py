@@ -42,6 +42,7 @@ def _dot(a, b):
         acc += a[m] * b[m]
     return acc
 
+
 @njit(cache=True)
 def _leg(i, q, dq, measured, w_in, b_in, w_hidden, b_hidden, w_out, b_out, params, state,
          flags, out):
