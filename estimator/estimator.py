@@ -21,7 +21,7 @@ from typing import Literal
 import numpy as np
 
 from estimator.ann import TorqueModel, load_model, pretrained_path
-from estimator.impact import foot_force, lever_arm_force, torque_excess
+from estimator.impact import collision_detected, foot_force, lever_arm_force, torque_excess
 from estimator.kinematics import LegGeometry
 from estimator.ukf import FilterParams, KalmanTorqueFilter, paper_params
 
@@ -253,7 +253,7 @@ class ImpactEstimator:
                           torque_excess(self.filter.x, tp, self._threshold), 0.0)
         intensity = lever_arm_force(np.abs(excess), self.geometry)
         force = foot_force(q, excess, self.geometry, MIN_ABS_DET)
-        detected = np.any(intensity > 0.0, axis=-1)
+        detected = collision_detected(intensity)
         result = ImpactResult(
             force=force,
             force_magnitude=np.hypot(force[..., 0], force[..., 1]),
@@ -337,15 +337,10 @@ class ImpactEstimator:
 
     def _step_fused(self, q, dq, measured) -> ImpactResult:
         k = self._kernel
-        n, shape, b = k["n"], self._shape, self.batch_shape
-        inputs = []
-        for name, value in (("q", q), ("dq", dq), ("measured", measured)):
-            arr = np.asarray(value, dtype=float)
-            if arr.shape != shape:
-                raise ValueError(
-                    f"{name} must have shape {shape} = batch {b} x (hip, knee), got {arr.shape}"
-                )
-            inputs.append(np.ascontiguousarray(arr).reshape(n, 2))
+        n, b = k["n"], self.batch_shape
+        # Unit limits are checked inside the kernel, in the same pass as the tick.
+        inputs = [np.ascontiguousarray(self._check(name, value, None, "")).reshape(n, 2)
+                  for name, value in (("q", q), ("dq", dq), ("measured", measured))]
         out = k["module"].fused_step(*inputs, *k["args"], k["state"], k["flags"])
         if out[0]:
             name, limit, unit = (("q", MAX_ABS_ANGLE, "rad") if out[0] == k["module"].BAD_ANGLE

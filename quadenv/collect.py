@@ -28,7 +28,7 @@ import numpy as np
 from estimator.dataset import NoLoadDataset, save_dataset
 from estimator.kinematics import LegGeometry, forward_kinematics, inverse_kinematics
 from quadenv.control import control_tick
-from quadenv.gait import PDGains, SwingTrajectory, joint_targets
+from quadenv.gait import PDGains, SwingTrajectory, joint_targets, minimum_jerk_phase
 from quadenv.motor import DriverNoise, MotorParams
 from quadenv.robot import CONTROL_RATE_HZ, LEG_NAMES, Quadruped, Scene, urdf_path
 
@@ -93,10 +93,9 @@ class _JointMove:
 
     def __init__(self, q0: np.ndarray, q1: np.ndarray, duration: float) -> None:
         self.q0, self.q1, self.duration = q0, q1, duration
-        self._timing = SwingTrajectory(np.zeros(2), np.zeros(2), 0.0, duration)
 
     def targets(self, t: float, geometry: LegGeometry):
-        s, ds, dds = self._timing.phase(t)
+        s, ds, dds = minimum_jerk_phase(t, self.duration)
         delta = self.q1 - self.q0
         return self.q0 + s * delta, ds * delta, dds * delta
 

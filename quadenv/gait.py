@@ -20,6 +20,18 @@ from estimator.kinematics import (
 )
 
 
+def minimum_jerk_phase(
+    t: float | np.ndarray, duration: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Minimum-jerk phase s(t) in [0, 1] over ``duration`` s and its first two time
+    derivatives (1/s, 1/s^2); at rest at both ends."""
+    tau = np.clip(np.asarray(t, dtype=float) / duration, 0.0, 1.0)
+    s = 10 * tau**3 - 15 * tau**4 + 6 * tau**5
+    ds = (30 * tau**2 - 60 * tau**3 + 30 * tau**4) / duration
+    dds = (60 * tau - 180 * tau**2 + 120 * tau**3) / duration**2
+    return s, ds, dds
+
+
 @dataclass(frozen=True)
 class SwingTrajectory:
     """A foot swing from ``start`` to ``end`` ((2,) or (legs, 2), m) over ``duration`` s.
@@ -54,12 +66,8 @@ class SwingTrajectory:
         return np.stack([a, p1, p2, b], axis=0)
 
     def phase(self, t: float | np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Minimum-jerk phase s(t) in [0, 1] and its first two time derivatives (1/s, 1/s^2)."""
-        tau = np.clip(np.asarray(t, dtype=float) / self.duration, 0.0, 1.0)
-        s = 10 * tau**3 - 15 * tau**4 + 6 * tau**5
-        ds = (30 * tau**2 - 60 * tau**3 + 30 * tau**4) / self.duration
-        dds = (60 * tau - 180 * tau**2 + 120 * tau**3) / self.duration**2
-        return s, ds, dds
+        """Minimum-jerk phase s(t) of this swing (see ``minimum_jerk_phase``)."""
+        return minimum_jerk_phase(t, self.duration)
 
     def foot(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Foot position (m), velocity (m/s) and acceleration (m/s^2) at time ``t`` (s)."""
