@@ -181,10 +181,7 @@ class ImpactEstimator:
                 f", got {arr.shape}"
             )
         if limit is not None and np.any(np.abs(arr[np.isfinite(arr)]) > limit):
-            raise ValueError(
-                f"{name} has values beyond {limit:g} {unit}: expected {unit} (degrees, rpm or "
-                "motor-side units must be converted first)"
-            )
+            raise _unit_error(name, limit, unit)
         return arr
 
     def _predict_torque(self, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray) -> np.ndarray:
@@ -276,8 +273,8 @@ class ImpactEstimator:
             raise ValueError(f"backend must be 'auto', 'numpy' or 'numba', got {backend!r}")
         layers = getattr(self.model, "_layers", None)
         fusable = bool(layers) and len({w.shape[1] for w, _ in layers[:-1]}) == 1
-        small = int(np.prod(self.batch_shape, dtype=int)) <= FUSED_MAX_LEGS
-        if backend == "numpy" or (backend == "auto" and not (fusable and small)):
+        n = int(np.prod(self.batch_shape, dtype=int))
+        if backend == "numpy" or (backend == "auto" and not (fusable and n <= FUSED_MAX_LEGS)):
             return None
         if not fusable:
             raise ValueError("the numba backend needs an MLP TorqueModel with equal hidden widths")
@@ -295,7 +292,6 @@ class ImpactEstimator:
         params[_fused.P_THR0:_fused.P_THR0 + 2] = self._threshold
         params[_fused.P_USE_ACC] = float(self.uses_acceleration)
         params[_fused.P_SWING] = float(self.mode == "swing")
-        n = int(np.prod(self.batch_shape, dtype=int))
         return {
             "module": _fused,
             # Weights transposed to (fan_out, fan_in); the output layer gives T_p in N*m.
@@ -342,13 +338,10 @@ class ImpactEstimator:
         inputs = [np.ascontiguousarray(self._check(name, value, None, "")).reshape(n, 2)
                   for name, value in (("q", q), ("dq", dq), ("measured", measured))]
         out = k["module"].fused_step(*inputs, *k["args"], k["state"], k["flags"])
-        if out[0]:
-            name, limit, unit = (("q", MAX_ABS_ANGLE, "rad") if out[0] == k["module"].BAD_ANGLE
-                                 else ("dq", MAX_ABS_VELOCITY, "rad/s"))
-            raise ValueError(
-                f"{name} has values beyond {limit:g} {unit}: expected {unit} (degrees, rpm or "
-                "motor-side units must be converted first)"
-            )
+        if out[0] == k["module"].BAD_ANGLE:
+            raise _unit_error("q", MAX_ABS_ANGLE, "rad")
+        if out[0] == k["module"].BAD_VELOCITY:
+            raise _unit_error("dq", MAX_ABS_VELOCITY, "rad/s")
         if len(b) == 1:  # the kernel's (n, ...) outputs already have the batch shape
             return ImpactResult(*out[1:])
         return ImpactResult(*(a.reshape(b + a.shape[1:]) for a in out[1:]))
@@ -362,6 +355,13 @@ class ImpactEstimator:
         # A stopped leg uses no measurement (the live result knows: its filter is idle).
         return dataclasses.replace(out, active=self._active & ~self._latched,
                                    measurement_used=result.measurement_used)
+
+
+def _unit_error(name: str, limit: float, unit: str) -> ValueError:
+    return ValueError(
+        f"{name} has values beyond {limit:g} {unit}: expected {unit} (degrees, rpm or "
+        "motor-side units must be converted first)"
+    )
 
 
 def _select(mask: np.ndarray, a: ImpactResult, b: ImpactResult) -> ImpactResult:
