@@ -202,3 +202,36 @@ def _empty_outputs(n):
         np.zeros((n, 2)), np.zeros((n, 2)), np.zeros((n, 2)), np.zeros((n, 2, 2)),
         np.zeros(n, np.bool_), np.zeros(n, np.bool_),
     )
+
+
+@njit(cache=True)
+def fused_run(q, dq, measured, w_in, b_in, w_hidden, b_hidden, w_out, b_out, params,
+              state, flags):
+    """``fused_step`` over a block of ticks: q, dq, measured (T, n, 2), outputs (T, n, ...).
+
+    Checks the units of the whole block first, so an error leaves the state untouched.
+    """
+    n_ticks, n = q.shape[0], q.shape[1]
+    out = _empty_outputs_run(n_ticks, n)
+    status = 0
+    for t in range(n_ticks):
+        status = _unit_status(q[t], dq[t], params)
+        if status != 0:
+            return (status,) + out
+    for t in range(n_ticks):
+        out_t = (out[0][t], out[1][t], out[2][t], out[3][t], out[4][t], out[5][t],
+                 out[6][t], out[7][t], out[8][t], out[9][t])
+        for i in range(n):
+            _leg(i, q[t], dq[t], measured[t], w_in, b_in, w_hidden, b_hidden, w_out, b_out,
+                 params, state, flags, out_t)
+    return (status,) + out
+
+
+@njit(cache=True)
+def _empty_outputs_run(n_ticks, n):
+    return (
+        np.zeros((n_ticks, n, 2)), np.zeros((n_ticks, n)), np.zeros((n_ticks, n, 2)),
+        np.zeros((n_ticks, n), np.bool_), np.zeros((n_ticks, n, 2)), np.zeros((n_ticks, n, 2)),
+        np.zeros((n_ticks, n, 2)), np.zeros((n_ticks, n, 2, 2)), np.zeros((n_ticks, n), np.bool_),
+        np.zeros((n_ticks, n), np.bool_),
+    )

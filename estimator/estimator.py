@@ -267,6 +267,34 @@ class ImpactEstimator:
             result = self._swing_lifecycle(result)
         return result
 
+    def run(self, q: np.ndarray, dq: np.ndarray, measured: np.ndarray) -> ImpactResult:
+        """``step`` over a block of ticks: inputs (T,) + batch_shape + (2,), outputs with
+        the same leading tick axis. One compiled call on the numba backend."""
+        shape = (np.shape(q)[0],) + self._shape if np.ndim(q) == len(self._shape) + 1 else None
+        for name, value in (("q", q), ("dq", dq), ("measured", measured)):
+            if shape is None or np.shape(value) != shape:
+                raise ValueError(f"{name} must have shape (ticks,) + {self._shape}, got "
+                                 f"{np.shape(value)}")
+        if not self._started:
+            raise RuntimeError("call reset(q, dq) with the start state before run()")
+        if self._kernel is None:
+            steps = [self.step(*tick) for tick in zip(q, dq, measured, strict=True)]
+            return ImpactResult(*(np.stack([getattr(r, f.name) for r in steps])
+                                  for f in dataclasses.fields(ImpactResult)))
+        k, n_ticks = self._kernel, shape[0]
+        inputs = [np.ascontiguousarray(value, dtype=float).reshape(n_ticks, k["n"], 2)
+                  for value in (q, dq, measured)]
+        out = k["module"].fused_run(*inputs, *k["args"], k["state"], k["flags"])
+        self._raise_unit_status(out[0])
+        lead = (n_ticks,) + self.batch_shape
+        return ImpactResult(*(a.reshape(lead + a.shape[2:]) for a in out[1:]))
+
+    def _raise_unit_status(self, status: int) -> None:
+        if status == self._kernel["module"].BAD_ANGLE:
+            raise _unit_error("q", MAX_ABS_ANGLE, "rad")
+        if status == self._kernel["module"].BAD_VELOCITY:
+            raise _unit_error("dq", MAX_ABS_VELOCITY, "rad/s")
+
     def _make_kernel(self, backend: str) -> dict | None:
         """Weights and parameters for ``estimator._fused.fused_step``, or None (numpy path)."""
         if backend not in ("auto", "numpy", "numba"):
@@ -338,10 +366,7 @@ class ImpactEstimator:
         inputs = [np.ascontiguousarray(self._check(name, value, None, "")).reshape(n, 2)
                   for name, value in (("q", q), ("dq", dq), ("measured", measured))]
         out = k["module"].fused_step(*inputs, *k["args"], k["state"], k["flags"])
-        if out[0] == k["module"].BAD_ANGLE:
-            raise _unit_error("q", MAX_ABS_ANGLE, "rad")
-        if out[0] == k["module"].BAD_VELOCITY:
-            raise _unit_error("dq", MAX_ABS_VELOCITY, "rad/s")
+        self._raise_unit_status(out[0])
         if len(b) == 1:  # the kernel's (n, ...) outputs already have the batch shape
             return ImpactResult(*out[1:])
         return ImpactResult(*(a.reshape(b + a.shape[1:]) for a in out[1:]))

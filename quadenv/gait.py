@@ -52,32 +52,42 @@ class SwingTrajectory:
         if np.shape(self.start)[-1:] != (2,) or np.shape(self.end) != np.shape(self.start):
             raise ValueError("swing start and end must both have shape (..., 2) = (x, z)")
 
-    def _control_points(self) -> np.ndarray:
-        a = np.asarray(self.start, dtype=float)
-        b = np.asarray(self.end, dtype=float)
-        top = np.maximum(a[..., 1], b[..., 1]) + self.clearance
-        # A cubic Bezier with both inner points at height c peaks at 0.75*c + 0.25*end height;
-        # lifting them by 4/3 of the clearance puts the apex at the requested height.
-        lift = 4.0 / 3.0 * (top - 0.5 * (a[..., 1] + b[..., 1]))
-        p1 = a.copy()
-        p1[..., 1] = a[..., 1] + lift
-        p2 = b.copy()
-        p2[..., 1] = b[..., 1] + lift
-        return np.stack([a, p1, p2, b], axis=0)
-
     def phase(self, t: float | np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Minimum-jerk phase s(t) of this swing (see ``minimum_jerk_phase``)."""
         return minimum_jerk_phase(t, self.duration)
 
     def foot(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Foot position (m), velocity (m/s) and acceleration (m/s^2) at time ``t`` (s)."""
-        p0, p1, p2, p3 = self._control_points()
-        s, ds, dds = self.phase(t)
-        u = 1.0 - s
-        pos = u**3 * p0 + 3 * u**2 * s * p1 + 3 * u * s**2 * p2 + s**3 * p3
-        dpos = 3 * u**2 * (p1 - p0) + 6 * u * s * (p2 - p1) + 3 * s**2 * (p3 - p2)
-        ddpos = 6 * u * (p2 - 2 * p1 + p0) + 6 * s * (p3 - 2 * p2 + p1)
-        return pos, dpos * ds, ddpos * ds**2 + dpos * dds
+        return bezier_swing(self.start, self.end, self.clearance, *self.phase(t))
+
+
+def bezier_swing(
+    start: np.ndarray,
+    end: np.ndarray,
+    clearance: float | np.ndarray,
+    s: float | np.ndarray,
+    ds: float | np.ndarray,
+    dds: float | np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Foot position (m), velocity (m/s), acceleration (m/s^2) on the swing A -> B, (..., 2).
+
+    ``start``, ``end``: (..., 2) = (x, z) m; ``clearance`` (...) m: apex height above the
+    higher end point; ``s`` in [0, 1] the phase with its time derivatives ``ds`` (1/s) and
+    ``dds`` (1/s^2), each (..., 1) (a trailing axis, so they broadcast against (x, z)).
+    """
+    a = np.asarray(start, dtype=float)
+    b = np.asarray(end, dtype=float)
+    top = np.maximum(a[..., 1], b[..., 1]) + clearance
+    # A cubic Bezier with both inner points at height c peaks at 0.75*c + 0.25*end height;
+    # lifting them by 4/3 of the clearance puts the apex at the requested height.
+    lift = 4.0 / 3.0 * (top - 0.5 * (a[..., 1] + b[..., 1]))
+    up = np.stack([np.zeros_like(lift), lift], axis=-1)
+    p0, p1, p2, p3 = a, a + up, b + up, b
+    u = 1.0 - s
+    pos = u**3 * p0 + 3 * u**2 * s * p1 + 3 * u * s**2 * p2 + s**3 * p3
+    dpos = 3 * u**2 * (p1 - p0) + 6 * u * s * (p2 - p1) + 3 * s**2 * (p3 - p2)
+    ddpos = 6 * u * (p2 - 2 * p1 + p0) + 6 * s * (p3 - 2 * p2 + p1)
+    return pos, dpos * ds, ddpos * ds**2 + dpos * dds
 
 
 def joint_targets(

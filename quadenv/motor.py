@@ -126,15 +126,28 @@ def measure_current(
 ) -> np.ndarray:
     """The driver's noisy reading of ``current`` (A), same shape."""
     current = np.asarray(current, dtype=float)
+    relative, additive = draw_noise(noise, rng, current.shape)
+    return current * relative + additive
+
+
+def draw_noise(
+    noise: DriverNoise, rng: np.random.Generator, shape: tuple[int, ...]
+) -> tuple[np.ndarray, np.ndarray]:
+    """Driver noise for readings of ``shape``: reading = current * relative + additive (A).
+
+    Drawing a block of ticks at once gives the same stream as drawing tick by tick only for
+    one tick; either way it is reproducible from the generator's seed.
+    """
     if noise.kind == "uniform_relative":
-        reading = current * (1.0 + rng.uniform(-noise.level, noise.level, current.shape))
+        relative = 1.0 + rng.uniform(-noise.level, noise.level, shape)
+        additive = np.zeros(shape)
     elif noise.kind == "gaussian":
-        reading = current + rng.normal(0.0, noise.level, current.shape)
+        relative, additive = np.ones(shape), rng.normal(0.0, noise.level, shape)
     else:
-        reading = current.copy()
+        relative, additive = np.ones(shape), np.zeros(shape)
     if noise.floor_std > 0:
-        reading = reading + rng.normal(0.0, noise.floor_std, current.shape)
-    return reading
+        additive = additive + rng.normal(0.0, noise.floor_std, shape)
+    return relative, additive
 
 
 def current_to_torque(current: np.ndarray, params: MotorParams) -> np.ndarray:

@@ -16,10 +16,13 @@ import pybullet
 from pybullet_utils import bullet_client
 
 from estimator.kinematics import LegGeometry
+from quadenv import _actuator
+from quadenv.gait import PDGains
 from quadenv.motor import (
     DriverNoise,
     MotorParams,
     current_to_torque,
+    draw_noise,
     joint_torque,
     measure_current,
     motor_current,
@@ -70,15 +73,20 @@ class Scene:
         friction: float = 0.8,
         stiffness: float | None = None,
         damping: float | None = None,
+        rgba: tuple[float, float, float, float] | None = None,
     ) -> int:
         """A static box obstacle; ``center`` and ``half_extents`` in m, world frame.
 
         With ``stiffness`` (N/m) and ``damping`` (N*s/m) its contacts are compliant (soil,
-        a rubber mat) instead of PyBullet's rigid default.
+        a rubber mat) instead of PyBullet's rigid default. ``rgba`` colours it in renders.
         """
         c = self.client
         shape = c.createCollisionShape(pybullet.GEOM_BOX, halfExtents=list(half_extents))
-        body = c.createMultiBody(0.0, shape, -1, list(center))
+        visual = -1
+        if rgba is not None:
+            visual = c.createVisualShape(pybullet.GEOM_BOX, halfExtents=list(half_extents),
+                                         rgbaColor=list(rgba))
+        body = c.createMultiBody(0.0, shape, visual, list(center))
         c.changeDynamics(body, -1, lateralFriction=friction)
         if stiffness is not None:
             if not (stiffness > 0 and damping is not None and damping >= 0):
@@ -118,6 +126,28 @@ class MotorReading:
     measured_current: np.ndarray
     measured_torque: np.ndarray
     applied_torque: np.ndarray
+
+
+@dataclass(frozen=True)
+class TrackRecord:
+    """A block of control ticks run by ``Quadruped.track``; leading axis = tick.
+
+    Attributes:
+        q, dq: encoder state each tick's command was computed from, (T, 4, 2) rad, rad/s.
+        current: true motor current, (T, 4, 2) A.
+        measured_current: the driver's noisy reading, (T, 4, 2) A.
+        applied_torque: torque the simulator applied, (T, 4, 2) N*m.
+        foot_normal: summed normal force on each foot link after the tick, (T, 4) N.
+        base_contact: whether the base link touched anything after the tick, (T,) bool.
+    """
+
+    q: np.ndarray
+    dq: np.ndarray
+    current: np.ndarray
+    measured_current: np.ndarray
+    applied_torque: np.ndarray
+    foot_normal: np.ndarray
+    base_contact: np.ndarray
 
 
 class Quadruped:
@@ -242,6 +272,49 @@ class Quadruped:
             measured_torque=current_to_torque(measured_current, self.motor),
             applied_torque=applied,
         )
+
+    def track(self, q_des: np.ndarray, dq_des: np.ndarray, gains: PDGains = PDGains()
+              ) -> TrackRecord:
+        """Run one PD control tick per row of ``q_des``, ``dq_des`` (T, 4, 2) rad, rad/s.
+
+        The fast path of ``control.control_tick`` (same PD law and motor chain, compiled;
+        the driver noise for the block is drawn up front from ``rng``), which also records
+        the feet's and the base's contacts after every physics step.
+        """
+        q_des = np.asarray(q_des, dtype=float)
+        dq_des = np.asarray(dq_des, dtype=float)
+        if q_des.ndim != 3 or q_des.shape[1:] != (4, 2) or dq_des.shape != q_des.shape:
+            raise ValueError(f"q_des and dq_des must be (ticks, 4, 2); got {q_des.shape}, "
+                             f"{dq_des.shape}")
+        n = q_des.shape[0]
+        relative, additive = draw_noise(self.noise, self.rng, q_des.shape)
+        q, dq = np.empty((n, 4, 2)), np.empty((n, 4, 2))
+        current, measured, applied = np.empty((n, 4, 2)), np.empty((n, 4, 2)), np.empty((n, 4, 2))
+        foot_normal, base_contact = np.zeros((n, 4)), np.zeros(n, dtype=bool)
+        kp, kd = _actuator.gain_arrays(gains)
+        constants = _actuator.actuator_constants(self.motor)
+        cid, body, joints = self.client._client, self.body_id, self.joint_ids
+        foot_leg = {link: leg for leg, link in enumerate(self.foot_ids)}
+        for k in range(n):
+            states = pybullet.getJointStates(body, joints, physicsClientId=cid)
+            q[k].flat = [s[0] for s in states]
+            dq[k].flat = [s[1] for s in states]
+            _actuator.actuate_tick(q[k], dq[k], q_des[k], dq_des[k], kp, kd, self.torque_limit,
+                                   constants, relative[k], additive[k], applied[k], current[k],
+                                   measured[k])
+            pybullet.setJointMotorControlArray(body, joints, pybullet.TORQUE_CONTROL,
+                                               forces=applied[k].ravel().tolist(),
+                                               physicsClientId=cid)
+            pybullet.stepSimulation(physicsClientId=cid)
+            for point in pybullet.getContactPoints(bodyA=body, physicsClientId=cid):
+                leg = foot_leg.get(point[3])
+                if leg is not None:
+                    foot_normal[k, leg] += point[9]
+                elif point[3] == -1:
+                    base_contact[k] = True
+        return TrackRecord(q=q, dq=dq, current=current, measured_current=measured,
+                           applied_torque=applied, foot_normal=foot_normal,
+                           base_contact=base_contact)
 
     def base_pose(self) -> tuple[np.ndarray, np.ndarray]:
         """Base position (3,) m and orientation quaternion (x, y, z, w) in the world frame."""

@@ -498,6 +498,46 @@ def test_numba_backend_equals_numpy(input_set, mode, shape) -> None:
     assert fused[0].force.shape == shape + (2,) and fused[0].covariance.shape == shape + (2, 2)
 
 
+@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("mode", ["continuous", "swing"])
+def test_run_over_a_block_equals_stepping(backend, mode) -> None:
+    torque_model = random_model("extended", seed=4)
+    rng = np.random.default_rng(11)
+    q, dq = swing(rng, 400, (2, 4))
+    current = torque_model.predict_current(make_inputs(q, dq, np.zeros_like(q)))
+    current[150:300] += rng.normal(0, 2.0, (2, 4, 2))
+    current[rng.random(current.shape[:-1]) < 0.03] = np.nan
+    stepped = ImpactEstimator(torque_model, QUIET, (2, 4), mode=mode, backend=backend)
+    blocked = ImpactEstimator(torque_model, QUIET, (2, 4), mode=mode, backend=backend)
+    for est in (stepped, blocked):
+        est.reset(q[0], dq[0])
+    reference = [stepped.step(*tick) for tick in zip(q[1:], dq[1:], current[1:], strict=True)]
+    blocks = [blocked.run(q[a:b], dq[a:b], current[a:b]) for a, b in ((1, 26), (26, 400))]
+    assert blocks[0].force.shape == (25, 2, 4, 2)
+    for name in FLOAT_FIELDS + BOOL_FIELDS:
+        got = np.concatenate([getattr(block, name) for block in blocks])
+        np.testing.assert_allclose(got, stack(reference, name), rtol=1e-12, atol=1e-12,
+                                   err_msg=name)
+    assert stack(reference, "detected").any()
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_run_rejects_bad_blocks_and_leaves_the_state(backend) -> None:
+    est = ImpactEstimator(random_model(), QUIET, (4,), backend=backend)
+    untouched = ImpactEstimator(random_model(), QUIET, (4,), backend=backend)
+    q, dq = swing(np.random.default_rng(12), 30, (4,))
+    est.reset(q[0], dq[0])
+    untouched.reset(q[0], dq[0])
+    with pytest.raises(ValueError, match=r"shape \(ticks,\) \+ \(4, 2\)"):
+        est.run(q[1], dq[1], dq[1])
+    degrees = np.degrees(q[1:])
+    with pytest.raises(ValueError, match="expected rad"):
+        est.run(degrees, dq[1:], np.zeros_like(dq[1:]))
+    after, expected = (e.step(q[1], dq[1], np.ones((4, 2))) for e in (est, untouched))
+    np.testing.assert_array_equal(after.filtered_torque, expected.filtered_torque)
+    np.testing.assert_array_equal(after.covariance, expected.covariance)
+
+
 def test_numba_backend_torque_measurement() -> None:
     rng = np.random.default_rng(10)
     q, dq = swing(rng, 300, (4,))
