@@ -60,3 +60,22 @@ def foot_force(
 def collision_detected(force: np.ndarray) -> np.ndarray:
     """The paper's rule: a collision when any element of F (eq. 10) is > 0. Shape (...)."""
     return np.any(np.asarray(force) > 0.0, axis=-1)
+
+
+def foot_force_std(
+    q: np.ndarray, covariance: np.ndarray, geometry: LegGeometry = LegGeometry(),
+    min_abs_det: float = 1e-3,
+) -> np.ndarray:
+    """Standard deviation of the foot force (x, z), (..., 2) N, implied by the filter's
+    covariance of T_f, (..., 2, 2) (N*m)^2: cov f = J^-T C J^-1 (the map of ``foot_force``).
+
+    Near the singularity (where ``foot_force`` reports 0) it is 0 too.
+    """
+    jac = jacobian(q, geometry)
+    det = jac[..., 0, 0] * jac[..., 1, 1] - jac[..., 0, 1] * jac[..., 1, 0]
+    safe = np.abs(det) >= min_abs_det
+    inv = np.linalg.inv(np.where(safe[..., None, None], jac, np.eye(2)))
+    inv_t = np.swapaxes(inv, -1, -2)
+    cov_f = inv_t @ np.asarray(covariance, dtype=float) @ inv
+    std = np.sqrt(np.maximum(np.diagonal(cov_f, axis1=-2, axis2=-1), 0.0))
+    return np.where(safe[..., None], std, 0.0)

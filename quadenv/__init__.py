@@ -1,2 +1,39 @@
-"""The simulator side: the quadruped in PyBullet, its motors, gait, data collection and
-evaluation against PyBullet's contact forces. Imports ``estimator``, never the reverse."""
+"""The simulator side: the quadruped in PyBullet, its motors, gait, terrain, the Gymnasium
+environment, data collection and evaluation against PyBullet's contact forces. Imports
+``estimator``, never the reverse.
+
+Importing the package registers the environments (``gymnasium.make("quadenv:QuadImpact-v0")``
+works from a fresh process); ``quadenv.QuadImpactEnv`` is the class.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from gymnasium.envs.registration import register, registry
+
+MAX_EPISODE_STEPS = 800  # 20 s at the default 40 Hz policy rate
+
+ENV_IDS: dict[str, str] = {
+    "QuadImpact-v0": "mixed",
+    "QuadImpactFlat-v0": "flat",
+    "QuadImpactSteps-v0": "steps",
+    "QuadImpactObstacles-v0": "obstacles",
+}
+
+for _env_id, _terrain in ENV_IDS.items():
+    if _env_id not in registry:
+        register(id=_env_id, entry_point="quadenv.env:QuadImpactEnv",
+                 max_episode_steps=MAX_EPISODE_STEPS, kwargs={"terrain": _terrain})
+
+
+def __getattr__(name: str) -> Any:
+    # Lazy, so registering the IDs does not load pybullet and the estimator.
+    if name == "QuadImpactEnv":
+        from quadenv.env import QuadImpactEnv
+
+        return QuadImpactEnv
+    raise AttributeError(f"module 'quadenv' has no attribute {name!r}")
+
+
+__all__ = ["ENV_IDS", "MAX_EPISODE_STEPS", "QuadImpactEnv"]

@@ -54,16 +54,23 @@ class Scene:
         self.client = bullet_client.BulletClient(
             connection_mode=pybullet.GUI if gui else pybullet.DIRECT
         )
-        self.client.setTimeStep(time_step)
+        self.reset()
+
+    def reset(self) -> None:
+        """Remove every body and restore the time step and gravity."""
+        self.client.resetSimulation()
+        self.client.setTimeStep(self.time_step)
         self.client.setGravity(0.0, 0.0, -9.81)
         self.ground_id: int | None = None
 
-    def add_ground(self) -> int:
+    def add_ground(self, friction: float = 0.8) -> int:
         """A static ground plane at z = 0 (a large thin box, so no pybullet_data is needed)."""
         c = self.client
         shape = c.createCollisionShape(pybullet.GEOM_BOX, halfExtents=[50.0, 50.0, 0.05])
-        self.ground_id = c.createMultiBody(0.0, shape, -1, [0.0, 0.0, -0.05])
-        c.changeDynamics(self.ground_id, -1, lateralFriction=0.8)
+        visual = c.createVisualShape(pybullet.GEOM_BOX, halfExtents=[50.0, 50.0, 0.05],
+                                     rgbaColor=[0.35, 0.45, 0.35, 1.0])
+        self.ground_id = c.createMultiBody(0.0, shape, visual, [0.0, 0.0, -0.05])
+        c.changeDynamics(self.ground_id, -1, lateralFriction=friction)
         return self.ground_id
 
     def add_box(
@@ -159,6 +166,8 @@ class Quadruped:
         fixed_base: hang the body in place (no-load data collection).
         motor: actuator constants; noise: driver current-measurement noise.
         rng: random generator for the driver noise (seed it for reproducible runs).
+        foot_friction: lateral friction coefficient of the feet.
+        mass_scale: factor on every link's mass and inertia (domain randomisation).
     """
 
     def __init__(
@@ -169,7 +178,12 @@ class Quadruped:
         fixed_base: bool = False,
         motor: MotorParams | None = None,
         noise: DriverNoise | None = None,
+        foot_friction: float = 0.8,
+        mass_scale: float = 1.0,
     ) -> None:
+        if not (foot_friction >= 0 and mass_scale > 0):
+            raise ValueError(f"need foot_friction >= 0 and mass_scale > 0, got {foot_friction}, "
+                             f"{mass_scale}")
         self.scene = scene
         self.client = scene.client
         self.rng = rng
@@ -193,7 +207,13 @@ class Quadruped:
         for link in [-1, *self.joint_ids, *self.foot_ids]:
             self.client.changeDynamics(self.body_id, link, linearDamping=0.0, angularDamping=0.0)
         for foot in self.foot_ids:
-            self.client.changeDynamics(self.body_id, foot, lateralFriction=0.8)
+            self.client.changeDynamics(self.body_id, foot, lateralFriction=foot_friction)
+        if mass_scale != 1.0:
+            for link in [-1, *range(self.client.getNumJoints(self.body_id))]:
+                info = self.client.getDynamicsInfo(self.body_id, link)
+                self.client.changeDynamics(
+                    self.body_id, link, mass=info[0] * mass_scale,
+                    localInertiaDiagonal=[v * mass_scale for v in info[2]])
 
     def _find_by_name(self) -> None:
         index = {}
@@ -315,6 +335,15 @@ class Quadruped:
         return TrackRecord(q=q, dq=dq, current=current, measured_current=measured,
                            applied_torque=applied, foot_normal=foot_normal,
                            base_contact=base_contact)
+
+    def base_state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Base position (3,) m, roll-pitch-yaw (3,) rad, linear velocity (3,) m/s (world
+        frame) and angular velocity (3,) rad/s in the body frame (what a gyro reports)."""
+        pos, orn = self.client.getBasePositionAndOrientation(self.body_id)
+        lin, ang = self.client.getBaseVelocity(self.body_id)
+        rot = np.array(self.client.getMatrixFromQuaternion(orn)).reshape(3, 3)
+        return (np.array(pos), np.array(self.client.getEulerFromQuaternion(orn)), np.array(lin),
+                rot.T @ np.array(ang))
 
     def base_pose(self) -> tuple[np.ndarray, np.ndarray]:
         """Base position (3,) m and orientation quaternion (x, y, z, w) in the world frame."""

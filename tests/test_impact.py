@@ -8,6 +8,7 @@ import pytest
 from estimator.impact import (
     collision_detected,
     foot_force,
+    foot_force_std,
     lever_arm_force,
     torque_diff,
     torque_excess,
@@ -116,3 +117,17 @@ def test_foot_force_mixed_singular_batch() -> None:
     np.testing.assert_allclose(out[regular], f[regular], atol=1e-9)
     # Zero torque gap, zero force.
     np.testing.assert_array_equal(foot_force(q, np.zeros((5, 4, 2))), 0.0)
+
+
+def test_foot_force_std_matches_sampled_torque_noise() -> None:
+    """Torque noise with covariance C maps through foot_force to the predicted spread."""
+    rng = np.random.default_rng(4)
+    q = regular_q(rng, (3,))
+    sigma = rng.uniform(0.05, 0.5, (3, 2))
+    cov = np.zeros((3, 2, 2))
+    cov[:, 0, 0], cov[:, 1, 1] = sigma[:, 0] ** 2, sigma[:, 1] ** 2
+    samples = rng.normal(0.0, 1.0, (200_000, 3, 2)) * sigma
+    sampled = foot_force(q, samples).std(axis=0)
+    np.testing.assert_allclose(foot_force_std(q, cov), sampled, rtol=0.01)
+    straight = foot_force_std(np.array([0.3, 0.0]), cov[0])
+    np.testing.assert_array_equal(straight, [0.0, 0.0])

@@ -1,0 +1,371 @@
+"""``QuadImpactEnv``: the quadruped trotting over random steps and obstacles, with the
+sensor-free impact estimate as an observation. Composes robot, terrain, gait, task and
+estimator; each lives in its own module."""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+import warnings
+from typing import Any, Literal
+
+import gymnasium as gym
+import numpy as np
+import pybullet
+from gymnasium import spaces
+from gymnasium.utils import EzPickle
+
+from estimator.estimator import ImpactEstimator
+from estimator.impact import foot_force_std
+from quadenv.observation import ObservationLayout, observation_layout
+from quadenv.randomization import DomainRandomization, EpisodePhysics, sample_physics
+from quadenv.robot import CONTROL_RATE_HZ, Quadruped, Scene
+from quadenv.task import FallLimits, RewardWeights, fall_reason, reward_terms
+from quadenv.terrain import TERRAIN_KINDS, Course, TerrainParams, build_course, generate_course
+from quadenv.trot import N_SWING_PARAMS, TrotGenerator, TrotParams, action_to_swing_params
+
+ImpactObs = Literal["estimated", "true", "none"]
+CONTACT_THRESHOLD = 1.0  # N: a foot is in contact above this normal force (DESIGN.md)
+FOOT_RADIUS = 0.02  # m, the URDF's sphere foot
+SETTLE_TIME = 0.2  # s of standing before the first observation
+
+
+def _display_available() -> bool:
+    if not sys.platform.startswith("linux"):
+        return True
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
+class QuadImpactEnv(gym.Env, EzPickle):
+    """A 2-DoF-leg quadruped trots along a course of random steps and obstacles; the policy
+    reshapes each leg's swing, seeing foot impacts only through motor currents.
+
+    ## Description
+    A 10 kg quadruped (hip + knee per leg, links 0.25 m) trots forward (+x) along a course
+    made of slabs (steps up and down) and bars across the path. Beneath the policy runs a
+    nominal trot (``quadenv.trot``: period 0.4 s, half of it in swing, Bezier swings timed by
+    a minimum-jerk phase) tracked by joint PD control through a motor model at 1 kHz, one
+    PyBullet step per control tick. The policy acts at 40 Hz (25 ticks per step) and adjusts
+    the swing of each leg. The sensor-free impact estimator of Huynh & Bae (ANN no-load
+    torque + UKF on the measured motor currents, ``estimator``) runs on all four legs every
+    control tick, and its foot-force estimate is part of the observation.
+
+    ## Action Space
+    ``Box(-1, 1, (12,), float32)``: per leg (FL, FR, HL, HR, in that order) three numbers,
+    each mapped piecewise linearly (-1 -> low, 0 -> nominal, +1 -> high); the zero action is
+    the nominal gait. Out-of-range values are clipped to [-1, 1]; NaN or inf raises
+    ``ValueError``. The parameters reach the trajectory through a 20 ms low-pass.
+
+    | index | quantity (leg = index // 3) | low | nominal | high | unit |
+    |---|---|---|---|---|---|
+    | 3 leg + 0 | swing clearance: apex above the higher end point | 0.02 | 0.05 | 0.16 | m |
+    | 3 leg + 1 | step length: swing from x0 - L/2 to x0 + L/2 | 0.0 | 0.10 | 0.20 | m |
+    | 3 leg + 2 | touchdown height offset (swing end and the stance that follows), + up | -0.08 | 0.0 | 0.10 | m |
+
+    ## Observation Space
+    ``Box(low, high, (n,), float32)``, SI units, legs in the order FL, FR, HL, HR and joints
+    (hip, knee) within a leg; values are clipped to the bounds. ``env.unwrapped.layout``
+    names every slice (``layout["q"]``); ``quadenv.observation`` defines it.
+
+    | index | quantity | unit | bounds |
+    |---|---|---|---|
+    | 0-1 | body roll, pitch (IMU) | rad | +-pi |
+    | 2-4 | body angular velocity, body frame (x, y, z) (gyro) | rad/s | +-50 |
+    | 5-12 | joint angles, (leg, joint) | rad | +-2 pi |
+    | 13-20 | joint velocities | rad/s | +-200 |
+    | 21-28 | measured motor currents (the driver's noisy reading) | A | +-50 |
+    | 29-30 | gait phase: sin(2 pi phi), cos(2 pi phi), phi of FL | - | +-1 |
+    | 31-34 | swing flags per leg (1 = commanded swing) | - | 0..1 |
+    | 35-46 | the last action (clipped) | - | +-1 |
+    | 47-54 | impact channel: foot force (x, z) per leg, body frame | N | +-5000 |
+    | 55-58 | impact channel: contact/impact flag per leg | - | 0..1 |
+    | 59-66 | (``impact_uncertainty=True``) std of the foot force (x, z) per leg | N | 0..5000 |
+
+    The impact channel depends on ``impact_obs``: ``"estimated"`` gives the estimator's
+    F = -J^-T (T_f - T_p, dead-banded) and its detection flag at the step's last tick;
+    ``"true"`` gives PyBullet's contact force on the foot link (normal + friction; privileged,
+    for comparison) and normal force >= 1 N; ``"none"`` drops indices 47 onwards (n = 47).
+    The uncertainty block exists only with ``impact_obs="estimated"``.
+
+    ## Rewards
+    The reward is the sum of five terms (``quadenv.task.reward_terms``, weights in
+    ``RewardWeights``), each reported in ``info["reward_terms"]``:
+
+    - ``forward`` = w_f * dx / dt: base displacement along +x over the step (dt = 0.025 s);
+    - ``upright`` = w_u * cos(roll) * cos(pitch);
+    - ``energy`` = -w_e * sum over ticks and joints |tau * omega| * dt_tick (J);
+    - ``smoothness`` = -w_s * ||a_t - a_(t-1)||^2;
+    - ``impact`` = -w_i * sum_legs max(0, F_peak - F_soft), F_peak the foot's true peak
+      normal force in the step (privileged: used in the reward, never in the observation
+      unless ``impact_obs="true"``), F_soft = 200 N.
+
+    ## Starting State
+    The robot stands at x = 0 on the flat run-up (features start at 1 m), base 0.425 m above
+    the ground, joints at the nominal stance plus U(-0.02, 0.02) rad, and settles for 0.2 s
+    of standing control before the first observation; the estimator starts with it.
+
+    ## Episode End
+    Terminated on a fall (base below 0.22 m above the course surface, |roll| or |pitch| >
+    0.7 rad, or the base touching anything; ``info["fall"]`` says which), or on success: the
+    base crossing the finish line at x = 6 m (``info["is_success"]``). Truncated by the
+    registration's ``max_episode_steps`` (800 steps = 20 s).
+
+    ## Arguments
+    ``gymnasium.make("quadenv:QuadImpact-v0", **kwargs)`` with
+
+    | argument | default | meaning |
+    |---|---|---|
+    | terrain | "mixed" | "flat", "steps", "obstacles" or "mixed" |
+    | difficulty | 1.0 | in [0, 1], scales every height (0 = flat) |
+    | impact_obs | "estimated" | impact channel: "estimated", "true" or "none" |
+    | impact_uncertainty | False | add the estimator's force std to the observation |
+    | run_estimator | None | run the estimator (info keys ``estimated_*``) even when it is not observed; None: only with impact_obs="estimated" |
+    | estimator_preset | "calibrated" | filter preset, "calibrated" or "paper" |
+    | policy_hz | 40.0 | policy rate; 1000 / policy_hz ticks per step (an integer) |
+    | domain_randomization | False | randomise friction, masses, k_t and current noise per episode |
+    | render_mode | None | "rgb_array" (TinyRenderer, headless) or "human" (GUI) |
+    | render_width, render_height | 320, 240 | rgb_array image size, px |
+    | course_length | 6.0 | x of the finish line, m |
+
+    Physical constants are grouped in frozen dataclasses (``TrotParams``, ``TerrainParams``,
+    ``RewardWeights``, ``FallLimits``, ``DomainRandomization``), passed as ``trot``,
+    ``terrain_params``, ``reward_weights``, ``fall_limits``, ``randomization``.
+
+    ## Version History
+    - v0: initial release.
+    """
+
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 40}
+
+    def __init__(
+        self,
+        terrain: str = "mixed",
+        difficulty: float = 1.0,
+        impact_obs: ImpactObs = "estimated",
+        impact_uncertainty: bool = False,
+        run_estimator: bool | None = None,
+        estimator_preset: Literal["calibrated", "paper"] = "calibrated",
+        policy_hz: float = 40.0,
+        domain_randomization: bool = False,
+        render_mode: str | None = None,
+        render_width: int = 320,
+        render_height: int = 240,
+        course_length: float = 6.0,
+        trot: TrotParams | None = None,
+        terrain_params: TerrainParams | None = None,
+        reward_weights: RewardWeights | None = None,
+        fall_limits: FallLimits | None = None,
+        randomization: DomainRandomization | None = None,
+    ) -> None:
+        EzPickle.__init__(
+            self, terrain=terrain, difficulty=difficulty, impact_obs=impact_obs,
+            impact_uncertainty=impact_uncertainty, run_estimator=run_estimator,
+            estimator_preset=estimator_preset, policy_hz=policy_hz,
+            domain_randomization=domain_randomization, render_mode=render_mode,
+            render_width=render_width, render_height=render_height,
+            course_length=course_length, trot=trot, terrain_params=terrain_params,
+            reward_weights=reward_weights, fall_limits=fall_limits, randomization=randomization)
+        if terrain not in TERRAIN_KINDS:
+            raise ValueError(f"terrain must be one of {TERRAIN_KINDS}, got {terrain!r}")
+        if not 0.0 <= difficulty <= 1.0:
+            raise ValueError(f"difficulty must be in [0, 1], got {difficulty}")
+        if impact_obs not in ("estimated", "true", "none"):
+            raise ValueError(f"impact_obs must be 'estimated', 'true' or 'none', got "
+                             f"{impact_obs!r}")
+        if impact_uncertainty and impact_obs != "estimated":
+            raise ValueError("impact_uncertainty=True needs impact_obs='estimated'")
+        ticks = CONTROL_RATE_HZ / policy_hz
+        if not (policy_hz > 0 and abs(ticks - round(ticks)) < 1e-9 and 20 <= round(ticks)):
+            raise ValueError(f"policy_hz must divide {CONTROL_RATE_HZ:g} Hz into >= 20 ticks "
+                             f"(e.g. 25, 40, 50), got {policy_hz}")
+        if render_mode not in (None, *self.metadata["render_modes"]):
+            raise ValueError(f"render_mode must be None, 'human' or 'rgb_array', got "
+                             f"{render_mode!r}")
+        self.terrain = terrain
+        self.difficulty = float(difficulty)
+        self.impact_obs = impact_obs
+        self.run_estimator = impact_obs == "estimated" if run_estimator is None else run_estimator
+        if impact_obs == "estimated" and not self.run_estimator:
+            raise ValueError("impact_obs='estimated' needs the estimator: run_estimator=True")
+        self.render_mode = render_mode
+        self.render_size = (int(render_width), int(render_height))
+        self.ticks_per_step = int(round(ticks))
+        self.dt = self.ticks_per_step / CONTROL_RATE_HZ
+        self.metadata = {**self.metadata, "render_fps": policy_hz}
+        self.trot = trot or TrotParams()
+        base_terrain = terrain_params or TerrainParams()
+        self.terrain_params = TerrainParams(**{**vars(base_terrain), "length": course_length})
+        self.reward_weights = reward_weights or RewardWeights()
+        self.fall_limits = fall_limits or FallLimits()
+        self.randomization = (randomization or DomainRandomization()) if domain_randomization \
+            else None
+        self.layout: ObservationLayout = observation_layout(impact_obs, impact_uncertainty)
+        self.action_space = spaces.Box(-1.0, 1.0, (4 * N_SWING_PARAMS,), np.float32)
+        low, high = self.layout.bounds()
+        self.observation_space = spaces.Box(low, high, dtype=np.float32)
+        self._obs_low, self._obs_high = low, high
+        if render_mode == "human" and not _display_available():
+            raise RuntimeError("render_mode='human' opens PyBullet's GUI and needs a display "
+                               "(DISPLAY is unset); use render_mode='rgb_array' headless")
+        self.scene = Scene(gui=render_mode == "human")
+        self._estimator = (ImpactEstimator.from_pretrained(preset=estimator_preset,
+                                                           batch_shape=(4,))
+                           if self.run_estimator else None)
+        self._robot: Quadruped | None = None
+        self.course: Course | None = None
+        self._last_frame_time = 0.0
+
+    # ------------------------------------------------------------------ reset / step
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        rng = self.np_random
+        self.course = generate_course(self.terrain, self.difficulty, rng, self.terrain_params)
+        self.physics: EpisodePhysics = sample_physics(self.randomization, rng)
+        self.scene.reset()
+        self.scene.add_ground(friction=self.physics.friction)
+        build_course(self.scene, self.course, friction=self.physics.friction)
+        self._robot = robot = Quadruped(
+            self.scene, rng, base_position=(0.0, 0.0, self.trot.stance_depth + FOOT_RADIUS + 0.005),
+            motor=self.physics.motor, noise=self.physics.noise,
+            foot_friction=self.physics.friction, mass_scale=self.physics.mass_scale)
+        self.gait = TrotGenerator(self.trot, robot.geometry, 1.0 / CONTROL_RATE_HZ)
+        q_stand, dq_stand = self.gait.stand()
+        robot.reset_joints(q_stand + rng.uniform(-0.02, 0.02, (4, 2)))
+        n_settle = int(round(SETTLE_TIME * CONTROL_RATE_HZ))
+        record = robot.track(np.repeat(q_stand[None], n_settle, 0),
+                             np.zeros((n_settle, 4, 2)))
+        if self._estimator is not None:
+            self._estimator.reset(record.q[0], record.dq[0])
+            self._estimate = self._estimator.run(record.q[1:], record.dq[1:],
+                                                 record.measured_current[1:])
+        self._record = record
+        self._swing = np.zeros(4, dtype=bool)
+        self._action = np.zeros(self.action_space.shape, dtype=float)
+        self._x = robot.base_state()[0][0]
+        obs = self._observation()
+        if self.render_mode == "human":
+            self.render()
+        return obs, self._info(record, obs_only=True)
+
+    def step(self, action: np.ndarray):
+        if self._robot is None:
+            raise RuntimeError("call reset() before step()")
+        action = np.asarray(action, dtype=float)
+        if action.shape != self.action_space.shape:
+            raise ValueError(f"action must have shape {self.action_space.shape} = (4 legs x "
+                             f"[clearance, step length, touchdown offset]), got {action.shape}")
+        if not np.all(np.isfinite(action)):
+            raise ValueError(f"action contains NaN or inf: {action}")
+        action = np.clip(action, -1.0, 1.0)
+        robot = self._robot
+        block = self.gait.advance(action_to_swing_params(action.reshape(4, N_SWING_PARAMS),
+                                                         self.trot), self.ticks_per_step)
+        record = robot.track(block.q_des, block.dq_des)
+        if self._estimator is not None:
+            self._estimate = self._estimator.run(record.q, record.dq, record.measured_current)
+        self._record = record
+        self._swing = block.swing[-1]
+        position, rpy, _, _ = robot.base_state()
+        progress = float(position[0] - self._x)
+        self._x = float(position[0])
+        joint_work = float(np.abs(record.applied_torque * record.dq).sum() / CONTROL_RATE_HZ)
+        peak = record.foot_normal.max(axis=0)
+        terms = reward_terms(progress, self.dt, rpy[0], rpy[1], joint_work, action,
+                             self._action, peak, self.reward_weights)
+        self._action = action
+        reward = float(sum(terms.values()))
+        surface = self.course.max_height_between(position[0] - 0.3, position[0] + 0.3)
+        fall = fall_reason(position[2] - surface, rpy[0], rpy[1],
+                           bool(record.base_contact.any()), self.fall_limits)
+        success = fall is None and position[0] >= self.course.finish_x
+        obs = self._observation()
+        diverged = not (np.all(np.isfinite(obs)) and np.isfinite(reward))
+        if diverged:  # never hand NaN to a learner; end the episode and say so
+            warnings.warn("the simulation diverged (non-finite state); episode terminated",
+                          RuntimeWarning, stacklevel=2)
+            obs, reward, fall = np.nan_to_num(obs, nan=0.0, posinf=0.0, neginf=0.0), 0.0, \
+                "diverged"
+        info = self._info(record, obs_only=False)
+        info.update(reward_terms=terms, is_success=bool(success), fall=fall,
+                    joint_work=joint_work)
+        if self.render_mode == "human":
+            self.render()
+        return obs, reward, bool(fall is not None or success), False, info
+
+    # ------------------------------------------------------------------ observation / info
+
+    def _observation(self) -> np.ndarray:
+        robot, record, layout = self._robot, self._record, self.layout
+        _, rpy, _, gyro = robot.base_state()
+        q, dq = robot.joint_state()
+        phase = self.gait.phase()
+        obs = np.empty(layout.size)
+        obs[layout["orientation"]] = rpy[:2]
+        obs[layout["angular_velocity"]] = gyro
+        obs[layout["q"]] = q.ravel()
+        obs[layout["dq"]] = dq.ravel()
+        obs[layout["current"]] = record.measured_current[-1].ravel()
+        obs[layout["phase"]] = (np.sin(2 * np.pi * phase), np.cos(2 * np.pi * phase))
+        obs[layout["swing"]] = self._swing
+        obs[layout["last_action"]] = self._action
+        if self.impact_obs == "estimated":
+            est = self._last_estimate()
+            obs[layout["impact_force"]] = est["force"].ravel()
+            obs[layout["impact_flag"]] = est["detected"]
+            if "impact_force_std" in layout:
+                obs[layout["impact_force_std"]] = est["force_std"].ravel()
+        elif self.impact_obs == "true":
+            _, force, _ = robot.foot_contact_forces()
+            obs[layout["impact_force"]] = force.ravel()
+            obs[layout["impact_flag"]] = record.foot_normal[-1] >= CONTACT_THRESHOLD
+        return np.clip(obs, self._obs_low, self._obs_high).astype(np.float32)
+
+    def _last_estimate(self) -> dict[str, np.ndarray]:
+        est = self._estimate
+        q = self._record.q[-1]
+        return {"force": est.force[-1], "detected": est.detected[-1],
+                "force_std": foot_force_std(q, est.covariance[-1], self._estimator.geometry)}
+
+    def _info(self, record, obs_only: bool) -> dict[str, Any]:
+        info: dict[str, Any] = {
+            "x_position": self._x,
+            "swing": self._swing.copy(),
+            "true_normal_force": record.foot_normal.max(axis=0),
+            "true_contact_ticks": record.foot_normal >= CONTACT_THRESHOLD,
+        }
+        if self._estimator is not None:
+            est = self._last_estimate()
+            info.update(estimated_force=est["force"], estimated_detected=est["detected"],
+                        estimated_contact_ticks=self._estimate.detected.copy())
+            if obs_only:  # the settle block has one tick fewer for the estimator
+                info["true_contact_ticks"] = info["true_contact_ticks"][1:]
+        return info
+
+    # ------------------------------------------------------------------ rendering / close
+
+    def render(self):
+        if self.render_mode is None or self._robot is None:
+            return None
+        target, _ = self._robot.base_pose()
+        if self.render_mode == "human":
+            self.scene.client.resetDebugVisualizerCamera(1.2, 50.0, -20.0, target.tolist())
+            wait = self.dt - (time.perf_counter() - self._last_frame_time)
+            if wait > 0:
+                time.sleep(wait)
+            self._last_frame_time = time.perf_counter()
+            return None
+        width, height = self.render_size
+        c = self.scene.client
+        view = c.computeViewMatrixFromYawPitchRoll(target.tolist(), 1.3, 50.0, -20.0, 0.0, 2)
+        proj = c.computeProjectionMatrixFOV(60.0, width / height, 0.05, 20.0)
+        _, _, rgba, _, _ = c.getCameraImage(width, height, view, proj,
+                                            renderer=pybullet.ER_TINY_RENDERER)
+        return np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4)[..., :3]
+
+    def close(self) -> None:
+        if getattr(self, "scene", None) is not None:
+            self.scene.close()
+            self.scene = None
+        self._robot = None

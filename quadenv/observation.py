@@ -1,0 +1,107 @@
+"""The named layout of ``QuadImpactEnv``'s flat observation vector.
+
+Users (and saved policies) index blocks by name, ``layout["q"]``, never by magic numbers;
+``ObservationLayout.describe()`` gives the table the env docstring shows. Each block has
+physical bounds; the env clips into them, so an observation always lies in its space.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from estimator.estimator import MAX_ABS_ANGLE, MAX_ABS_VELOCITY
+
+MAX_ANGULAR_RATE = 50.0  # rad/s: a body turning faster has already crashed
+MAX_CURRENT = 50.0  # A: twice the driver limit, room for the reading's noise
+MAX_FORCE = 5000.0  # N: ~50x the robot's weight
+
+
+@dataclass(frozen=True)
+class Block:
+    """One named slice: ``size`` entries bounded by [low, high] in ``unit``."""
+
+    name: str
+    size: int
+    low: float
+    high: float
+    unit: str
+    description: str
+
+
+BASE_BLOCKS: tuple[Block, ...] = (
+    Block("orientation", 2, -np.pi, np.pi, "rad", "body roll, pitch"),
+    Block("angular_velocity", 3, -MAX_ANGULAR_RATE, MAX_ANGULAR_RATE, "rad/s",
+          "body angular velocity (x, y, z), body frame"),
+    Block("q", 8, -MAX_ABS_ANGLE, MAX_ABS_ANGLE, "rad", "joint angles (leg, [hip, knee])"),
+    Block("dq", 8, -MAX_ABS_VELOCITY, MAX_ABS_VELOCITY, "rad/s", "joint velocities"),
+    Block("current", 8, -MAX_CURRENT, MAX_CURRENT, "A", "measured motor currents"),
+    Block("phase", 2, -1.0, 1.0, "-", "gait phase sin, cos"),
+    Block("swing", 4, 0.0, 1.0, "-", "swing flag per leg"),
+    Block("last_action", 12, -1.0, 1.0, "-", "last action (clipped)"),
+)
+IMPACT_BLOCKS: tuple[Block, ...] = (
+    Block("impact_force", 8, -MAX_FORCE, MAX_FORCE, "N", "foot force (x, z) per leg, body frame"),
+    Block("impact_flag", 4, 0.0, 1.0, "-", "contact/impact flag per leg"),
+)
+UNCERTAINTY_BLOCK = Block("impact_force_std", 8, 0.0, MAX_FORCE, "N",
+                          "std of the estimated foot force (x, z)")
+
+
+@dataclass(frozen=True)
+class ObservationLayout:
+    """Ordered named slices of the observation; ``impact_obs`` says what fills the impact
+    blocks ("estimated", "true" or "none")."""
+
+    impact_obs: str
+    blocks: tuple[Block, ...]
+
+    @property
+    def size(self) -> int:
+        return sum(b.size for b in self.blocks)
+
+    @property
+    def slices(self) -> dict[str, slice]:
+        out, start = {}, 0
+        for b in self.blocks:
+            out[b.name] = slice(start, start + b.size)
+            start += b.size
+        return out
+
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """(low, high), each (size,) float32: the observation space's bounds."""
+        low = np.concatenate([np.full(b.size, b.low) for b in self.blocks])
+        high = np.concatenate([np.full(b.size, b.high) for b in self.blocks])
+        return low.astype(np.float32), high.astype(np.float32)
+
+    def __getitem__(self, name: str) -> slice:
+        try:
+            return self.slices[name]
+        except KeyError:
+            raise KeyError(f"no observation block {name!r}; this layout has "
+                           f"{[b.name for b in self.blocks]}") from None
+
+    def __contains__(self, name: str) -> bool:
+        return name in self.slices
+
+    def describe(self) -> list[dict[str, str | int]]:
+        """One row per block: name, first and last index, size, unit, description."""
+        return [{"name": b.name, "start": s.start, "stop": s.stop - 1, "size": b.size,
+                 "unit": b.unit, "description": b.description}
+                for b, s in zip(self.blocks, self.slices.values(), strict=True)]
+
+    def signature(self) -> dict[str, object]:
+        """What a saved policy records to check it is loaded into a matching env."""
+        return {"impact_obs": self.impact_obs, "size": self.size,
+                "blocks": [[b.name, b.size] for b in self.blocks]}
+
+
+def observation_layout(impact_obs: str, impact_uncertainty: bool = False) -> ObservationLayout:
+    """The layout for an ``impact_obs`` mode ("estimated", "true" or "none")."""
+    blocks = BASE_BLOCKS
+    if impact_obs != "none":
+        blocks = blocks + IMPACT_BLOCKS
+    if impact_uncertainty:
+        blocks = blocks + (UNCERTAINTY_BLOCK,)
+    return ObservationLayout(impact_obs=impact_obs, blocks=blocks)

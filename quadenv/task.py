@@ -1,0 +1,100 @@
+"""The locomotion task: reward terms and episode end, as pure functions of one env step.
+
+Each term is a formula of named physical quantities (SI), so it can be tested without a
+simulator; the env sums them and reports each in ``info["reward_terms"]``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class RewardWeights:
+    """Weights of the reward terms (see ``reward_terms`` for the formulas).
+
+    Attributes:
+        forward: per m/s of forward body speed.
+        upright: per step, times cos(roll) * cos(pitch).
+        energy: per J of mechanical joint work, |tau * omega| summed over joints and ticks.
+        smoothness: per unit of squared action change ||a_t - a_(t-1)||^2.
+        impact: per N of each foot's peak normal force above ``impact_soft_limit``.
+        impact_soft_limit: foot normal force tolerated without penalty, N (about twice the
+            robot's weight: a stance foot carries ~50 N, a clean touchdown ~100-200 N).
+    """
+
+    forward: float = 1.0
+    upright: float = 0.05
+    energy: float = 0.01
+    smoothness: float = 0.01
+    impact: float = 0.001
+    impact_soft_limit: float = 200.0
+
+
+@dataclass(frozen=True)
+class FallLimits:
+    """When an episode ends in a fall.
+
+    Attributes:
+        min_body_height: lowest base height above the course surface under it, m (nominal
+            standing height ~0.42 m).
+        max_tilt: largest |roll| or |pitch|, rad.
+        base_contact: whether the base link touching anything is a fall.
+    """
+
+    min_body_height: float = 0.22
+    max_tilt: float = 0.7
+    base_contact: bool = True
+
+
+def reward_terms(
+    progress: float,
+    step_time: float,
+    roll: float,
+    pitch: float,
+    joint_work: float,
+    action: np.ndarray,
+    previous_action: np.ndarray,
+    peak_foot_force: np.ndarray,
+    weights: RewardWeights,
+) -> dict[str, float]:
+    """The reward terms of one env step; the reward is their sum.
+
+    Args:
+        progress: forward displacement of the base over the step, m.
+        step_time: duration of the step, s.
+        roll, pitch: body orientation at the end of the step, rad.
+        joint_work: sum over ticks and joints of |tau * omega| * dt, J.
+        action, previous_action: this and the last policy action, each (12,) in [-1, 1].
+        peak_foot_force: each foot's peak normal contact force during the step, (4,) N.
+
+    Returns:
+        forward = w_f * progress / step_time; upright = w_u * cos(roll) * cos(pitch);
+        energy = -w_e * joint_work; smoothness = -w_s * ||action - previous_action||^2;
+        impact = -w_i * sum_legs max(0, peak_foot_force - impact_soft_limit).
+    """
+    excess = np.maximum(0.0, np.asarray(peak_foot_force) - weights.impact_soft_limit)
+    change = np.asarray(action) - np.asarray(previous_action)
+    return {
+        "forward": weights.forward * progress / step_time,
+        "upright": weights.upright * float(np.cos(roll) * np.cos(pitch)),
+        "energy": -weights.energy * joint_work,
+        "smoothness": -weights.smoothness * float(change @ change),
+        "impact": -weights.impact * float(excess.sum()),
+    }
+
+
+def fall_reason(
+    body_height: float, roll: float, pitch: float, base_contact: bool, limits: FallLimits
+) -> str | None:
+    """Why the robot counts as fallen (``None`` if it has not): body height above the
+    surface (m), orientation (rad), whether the base touched anything this step."""
+    if body_height < limits.min_body_height:
+        return "body_low"
+    if max(abs(roll), abs(pitch)) > limits.max_tilt:
+        return "tilt"
+    if limits.base_contact and base_contact:
+        return "base_contact"
+    return None
