@@ -16,7 +16,7 @@ import pybullet
 from gymnasium import spaces
 from gymnasium.utils import EzPickle
 
-from estimator.estimator import ImpactEstimator
+from estimator.estimator import ImpactEstimator, ImpactResult
 from estimator.impact import foot_force_std
 from quadenv.observation import ObservationLayout, observation_layout
 from quadenv.randomization import DomainRandomization, EpisodePhysics, sample_physics
@@ -61,7 +61,7 @@ class QuadImpactEnv(gym.Env, EzPickle):
     |---|---|---|---|---|---|
     | 3 leg + 0 | swing clearance: apex above the higher end point | 0.02 | 0.05 | 0.16 | m |
     | 3 leg + 1 | step length: swing from x0 - L/2 to x0 + L/2 | 0.0 | 0.10 | 0.20 | m |
-    | 3 leg + 2 | touchdown height offset (swing end and the stance that follows), + up | -0.08 | 0.0 | 0.10 | m |
+    | 3 leg + 2 | touchdown height, + up (swing end and next stance) | -0.08 | 0.0 | 0.10 | m |
 
     ## Observation Space
     ``Box(low, high, (n,), float32)``, SI units, legs in the order FL, FR, HL, HR and joints
@@ -120,7 +120,7 @@ class QuadImpactEnv(gym.Env, EzPickle):
     | difficulty | 1.0 | in [0, 1], scales every height (0 = flat) |
     | impact_obs | "estimated" | impact channel: "estimated", "true" or "none" |
     | impact_uncertainty | False | add the estimator's force std to the observation |
-    | run_estimator | None | run the estimator (info keys ``estimated_*``) even when it is not observed; None: only with impact_obs="estimated" |
+    | run_estimator | None | run the estimator for info (``estimated_*``); None: if observed |
     | estimator_preset | "calibrated" | filter preset, "calibrated" or "paper" |
     | policy_hz | 40.0 | policy rate; 1000 / policy_hz ticks per step (an integer) |
     | domain_randomization | False | randomise friction, masses, k_t and current noise per episode |
@@ -213,6 +213,7 @@ class QuadImpactEnv(gym.Env, EzPickle):
                                                            batch_shape=(4,))
                            if self.run_estimator else None)
         self._robot: Quadruped | None = None
+        self._estimate: ImpactResult | None = None  # the last block's, leading axis = tick
         self.course: Course | None = None
         self._last_frame_time = 0.0
 
@@ -236,11 +237,11 @@ class QuadImpactEnv(gym.Env, EzPickle):
         n_settle = int(round(SETTLE_TIME * CONTROL_RATE_HZ))
         record = robot.track(np.repeat(q_stand[None], n_settle, 0),
                              np.zeros((n_settle, 4, 2)))
+        self._record = record
         if self._estimator is not None:
             self._estimator.reset(record.q[0], record.dq[0])
             self._estimate = self._estimator.run(record.q[1:], record.dq[1:],
                                                  record.measured_current[1:])
-        self._record = record
         self._swing = np.zeros(4, dtype=bool)
         self._action = np.zeros(self.action_space.shape, dtype=float)
         self._x = robot.base_state()[0][0]
@@ -263,9 +264,10 @@ class QuadImpactEnv(gym.Env, EzPickle):
         block = self.gait.advance(action_to_swing_params(action.reshape(4, N_SWING_PARAMS),
                                                          self.trot), self.ticks_per_step)
         record = robot.track(block.q_des, block.dq_des)
-        if self._estimator is not None:
-            self._estimate = self._estimator.run(record.q, record.dq, record.measured_current)
         self._record = record
+        if self._estimator is not None:
+            self._estimate = self._estimator.run(record.q, record.dq,
+                                                 record.measured_current)
         self._swing = block.swing[-1]
         position, rpy, _, _ = robot.base_state()
         progress = float(position[0] - self._x)
@@ -311,22 +313,17 @@ class QuadImpactEnv(gym.Env, EzPickle):
         obs[layout["swing"]] = self._swing
         obs[layout["last_action"]] = self._action
         if self.impact_obs == "estimated":
-            est = self._last_estimate()
-            obs[layout["impact_force"]] = est["force"].ravel()
-            obs[layout["impact_flag"]] = est["detected"]
+            est = self._estimate
+            obs[layout["impact_force"]] = est.force[-1].ravel()
+            obs[layout["impact_flag"]] = est.detected[-1]
             if "impact_force_std" in layout:
-                obs[layout["impact_force_std"]] = est["force_std"].ravel()
+                obs[layout["impact_force_std"]] = foot_force_std(
+                    record.q[-1], est.covariance[-1], self._estimator.geometry).ravel()
         elif self.impact_obs == "true":
             _, force, _ = robot.foot_contact_forces()
             obs[layout["impact_force"]] = force.ravel()
             obs[layout["impact_flag"]] = record.foot_normal[-1] >= CONTACT_THRESHOLD
         return np.clip(obs, self._obs_low, self._obs_high).astype(np.float32)
-
-    def _last_estimate(self) -> dict[str, np.ndarray]:
-        est = self._estimate
-        q = self._record.q[-1]
-        return {"force": est.force[-1], "detected": est.detected[-1],
-                "force_std": foot_force_std(q, est.covariance[-1], self._estimator.geometry)}
 
     def _info(self, record, obs_only: bool) -> dict[str, Any]:
         info: dict[str, Any] = {
@@ -336,9 +333,10 @@ class QuadImpactEnv(gym.Env, EzPickle):
             "true_contact_ticks": record.foot_normal >= CONTACT_THRESHOLD,
         }
         if self._estimator is not None:
-            est = self._last_estimate()
-            info.update(estimated_force=est["force"], estimated_detected=est["detected"],
-                        estimated_contact_ticks=self._estimate.detected.copy())
+            est = self._estimate
+            info.update(estimated_force=est.force[-1].copy(),
+                        estimated_detected=est.detected[-1].copy(),
+                        estimated_contact_ticks=est.detected.copy())
             if obs_only:  # the settle block has one tick fewer for the estimator
                 info["true_contact_ticks"] = info["true_contact_ticks"][1:]
         return info

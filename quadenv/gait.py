@@ -102,8 +102,12 @@ def joint_targets(
     """
     q = inverse_kinematics(foot_pos, geometry)
     jac = jacobian(q, geometry)
-    dq = np.linalg.solve(jac, foot_vel[..., None])[..., 0]
-    ddq = np.linalg.solve(jac, (foot_acc - jacobian_dot_qdot(q, dq, geometry))[..., None])[..., 0]
+    # Explicit 2x2 inverse: batched np.linalg.solve costs more than the rest of the gait.
+    det = jac[..., 0, 0] * jac[..., 1, 1] - jac[..., 0, 1] * jac[..., 1, 0]
+    inv = np.stack([np.stack([jac[..., 1, 1], -jac[..., 0, 1]], -1),
+                    np.stack([-jac[..., 1, 0], jac[..., 0, 0]], -1)], -2) / det[..., None, None]
+    dq = np.einsum("...ij,...j->...i", inv, foot_vel)
+    ddq = np.einsum("...ij,...j->...i", inv, foot_acc - jacobian_dot_qdot(q, dq, geometry))
     return q, dq, ddq
 
 

@@ -8,6 +8,7 @@ physical bounds; the env clips into them, so an observation always lies in its s
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -61,7 +62,7 @@ class ObservationLayout:
     def size(self) -> int:
         return sum(b.size for b in self.blocks)
 
-    @property
+    @cached_property
     def slices(self) -> dict[str, slice]:
         out, start = {}, 0
         for b in self.blocks:

@@ -317,8 +317,8 @@ class Quadruped:
         foot_leg = {link: leg for leg, link in enumerate(self.foot_ids)}
         for k in range(n):
             states = pybullet.getJointStates(body, joints, physicsClientId=cid)
-            q[k].flat = [s[0] for s in states]
-            dq[k].flat = [s[1] for s in states]
+            positions, velocities, _, _ = zip(*states, strict=True)
+            q[k].flat, dq[k].flat = positions, velocities
             _actuator.actuate_tick(q[k], dq[k], q_des[k], dq_des[k], kp, kd, self.torque_limit,
                                    constants, relative[k], additive[k], applied[k], current[k],
                                    measured[k])

@@ -1,0 +1,124 @@
+"""Speed of ``QuadImpactEnv``: simulated seconds per wall second, side by side in one run.
+
+    python benchmarks/bench_env.py [--steps 400] [--repeats 3] [--terrain mixed]
+
+(a) one env in this process for impact_obs = "estimated", "true" and "none": env steps per
+    second and the real-time factor (simulated s per wall s), with the estimator's share of
+    step time, timed inside the env (its ``ImpactEstimator.run`` calls) and, as a check, as
+    the difference to "none" (which does not run the estimator);
+(b) two SB3 ``SubprocVecEnv`` workers ("estimated"), total throughput.
+
+Each figure is the median over ``--repeats`` runs of ``--steps`` zero-action steps after a
+warm-up; episodes that end are reset (reset time is counted in (b), not in (a)).
+Targets: >= 10x real time with the estimator on, estimator <= 25 % of step time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import statistics
+import time
+
+import numpy as np
+
+TARGET_REALTIME = 10.0
+TARGET_ESTIMATOR_SHARE = 0.25
+
+
+def time_single(impact_obs: str, terrain: str, steps: int, seed: int) -> tuple[float, float]:
+    """(wall seconds per step, seconds per step inside the estimator)."""
+    from quadenv.env import QuadImpactEnv
+
+    env = QuadImpactEnv(terrain=terrain, impact_obs=impact_obs, course_length=50.0)
+    spent = [0.0]
+    if env._estimator is not None:
+        run = env._estimator.run
+
+        def timed_run(*args):
+            start = time.perf_counter()
+            out = run(*args)
+            spent[0] += time.perf_counter() - start
+            return out
+
+        env._estimator.run = timed_run
+    env.reset(seed=seed)
+    action = np.zeros(12)
+    for _ in range(20):  # warm-up (compiled kernels, caches)
+        env.step(action)
+    spent[0], total = 0.0, 0.0
+    for _ in range(steps):
+        start = time.perf_counter()
+        _, _, terminated, truncated, _ = env.step(action)
+        total += time.perf_counter() - start
+        if terminated or truncated:
+            env.reset()
+    env.close()
+    return total / steps, spent[0] / steps
+
+
+def time_subproc(n_envs: int, terrain: str, steps: int, seed: int) -> float:
+    """Wall seconds per vectorised step of ``n_envs`` SubprocVecEnv workers."""
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import SubprocVecEnv
+
+    venv = make_vec_env("quadenv:QuadImpact-v0", n_envs=n_envs, seed=seed,
+                        vec_env_cls=SubprocVecEnv, env_kwargs={"terrain": terrain})
+    venv.reset()
+    action = np.zeros((n_envs, 12))
+    for _ in range(20):
+        venv.step(action)
+    start = time.perf_counter()
+    for _ in range(steps):
+        venv.step(action)
+    elapsed = time.perf_counter() - start
+    venv.close()
+    return elapsed / steps
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--steps", type=int, default=400, help="env steps per timed run")
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--terrain", default="mixed")
+    parser.add_argument("--workers", type=int, default=2)
+    args = parser.parse_args(argv)
+    if args.steps < 10 or args.repeats < 1 or args.workers < 1:
+        parser.error("need --steps >= 10, --repeats >= 1, --workers >= 1")
+    from quadenv.env import QuadImpactEnv
+
+    step_time = QuadImpactEnv().dt
+    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores; "
+          f"terrain {args.terrain}, {args.steps} steps x {args.repeats} repeats, "
+          f"{step_time * 1e3:.0f} ms simulated per step")
+    rows = {}
+    for mode in ("estimated", "true", "none"):
+        runs = [time_single(mode, args.terrain, args.steps, seed) for seed in range(args.repeats)]
+        wall = statistics.median(r[0] for r in runs)
+        est = statistics.median(r[1] for r in runs)
+        rows[mode] = (wall, est)
+    print()
+    print("| impact_obs | env steps/s | real-time factor | estimator share of step |")
+    print("|---|---|---|---|")
+    for mode, (wall, est) in rows.items():
+        share = f"{est / wall:.1%}" if mode == "estimated" else "-"
+        print(f"| {mode} | {1 / wall:.0f} | {step_time / wall:.1f}x | {share} |")
+    wall_est, wall_none = rows["estimated"][0], rows["none"][0]
+    share = rows["estimated"][1] / wall_est
+    print(f"\nestimator share by difference to 'none': {(wall_est - wall_none) / wall_est:.1%}")
+    vec = statistics.median(time_subproc(args.workers, args.terrain, args.steps, seed)
+                            for seed in range(args.repeats))
+    total = args.workers / vec
+    print(f"\n{args.workers} SubprocVecEnv workers (estimated): {total:.0f} env steps/s in "
+          f"all, {total * step_time:.1f}x real time in all; "
+          f"{total * wall_est:.2f}x one in-process env")
+    realtime = step_time / wall_est
+    print(f"\ntargets: real time {realtime:.1f}x (>= {TARGET_REALTIME:g}x) "
+          f"{'met' if realtime >= TARGET_REALTIME else 'MISSED'}; estimator share "
+          f"{share:.1%} (<= {TARGET_ESTIMATOR_SHARE:.0%}) "
+          f"{'met' if share <= TARGET_ESTIMATOR_SHARE else 'MISSED'}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,40 @@
+"""Reward terms and fall rules: known answers for the pure task functions."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from quadenv.task import FallLimits, RewardWeights, fall_reason, reward_terms
+
+W = RewardWeights()
+
+
+def test_reward_terms_known_answers() -> None:
+    action, previous = np.full(12, 0.5), np.zeros(12)
+    terms = reward_terms(progress=0.01, step_time=0.025, roll=0.1, pitch=-0.2, joint_work=2.0,
+                         action=action, previous_action=previous,
+                         peak_foot_force=np.array([100.0, 250.0, 200.0, 300.0]), weights=W)
+    assert terms["forward"] == pytest.approx(W.forward * 0.4)
+    assert terms["upright"] == pytest.approx(W.upright * np.cos(0.1) * np.cos(0.2))
+    assert terms["energy"] == pytest.approx(-W.energy * 2.0)
+    assert terms["smoothness"] == pytest.approx(-W.smoothness * 12 * 0.25)
+    assert terms["impact"] == pytest.approx(-W.impact * (50.0 + 100.0))
+    assert set(terms) == {"forward", "upright", "energy", "smoothness", "impact"}
+
+
+def test_penalties_vanish_for_a_gentle_steady_step() -> None:
+    terms = reward_terms(0.0, 0.025, 0.0, 0.0, 0.0, np.zeros(12), np.zeros(12),
+                         np.full(4, W.impact_soft_limit), W)
+    assert terms == {"forward": 0.0, "upright": W.upright, "energy": -0.0,
+                     "smoothness": -0.0, "impact": -0.0}
+
+
+def test_fall_reasons() -> None:
+    limits = FallLimits()
+    assert fall_reason(0.4, 0.1, -0.1, False, limits) is None
+    assert fall_reason(0.1, 0.0, 0.0, False, limits) == "body_low"
+    assert fall_reason(0.4, 0.0, -0.8, False, limits) == "tilt"
+    assert fall_reason(0.4, 0.9, 0.0, False, limits) == "tilt"
+    assert fall_reason(0.4, 0.0, 0.0, True, limits) == "base_contact"
+    assert fall_reason(0.4, 0.0, 0.0, True, FallLimits(base_contact=False)) is None
