@@ -1,12 +1,14 @@
 """Speed of ``QuadImpactEnv``: simulated seconds per wall second, side by side in one run.
 
-    python benchmarks/bench_env.py [--steps 400] [--repeats 3] [--terrain mixed]
+    python benchmarks/bench_env.py [--steps 400] [--repeats 3] [--terrain flat mixed]
 
-(a) one env in this process for impact_obs = "estimated", "true" and "none": env steps per
-    second and the real-time factor (simulated s per wall s), with the estimator's share of
-    step time, timed inside the env (its ``ImpactEstimator.run`` calls) and, as a check, as
-    the difference to "none" (which does not run the estimator);
-(b) two SB3 ``SubprocVecEnv`` workers ("estimated"), total throughput.
+(a) one env in this process, per terrain, for impact_obs = "estimated", "true" and "none":
+    env steps per second and the real-time factor (simulated s per wall s), with the
+    estimator's share of step time, timed inside the env (its ``ImpactEstimator.run``
+    calls) and, as a check, as the difference to "none" (which does not run the estimator);
+(b) two SB3 ``SubprocVecEnv`` workers ("estimated", the last terrain), total throughput.
+
+The course is 50 m long here, so that no episode ends at the finish line.
 
 Each figure is the median over ``--repeats`` runs of ``--steps`` zero-action steps after a
 warm-up; episodes that end are reset (reset time is counted in (b), not in (a)).
@@ -81,7 +83,7 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--steps", type=int, default=400, help="env steps per timed run")
     parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--terrain", default="mixed")
+    parser.add_argument("--terrain", nargs="+", default=["flat", "mixed"])
     parser.add_argument("--workers", type=int, default=2)
     args = parser.parse_args(argv)
     if args.steps < 10 or args.repeats < 1 or args.workers < 1:
@@ -90,34 +92,40 @@ def main(argv: list[str] | None = None) -> None:
 
     step_time = QuadImpactEnv().dt
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores; "
-          f"terrain {args.terrain}, {args.steps} steps x {args.repeats} repeats, "
-          f"{step_time * 1e3:.0f} ms simulated per step")
+          f"{args.steps} steps x {args.repeats} repeats, {step_time * 1e3:.0f} ms simulated "
+          "per step")
     rows = {}
-    for mode in ("estimated", "true", "none"):
-        runs = [time_single(mode, args.terrain, args.steps, seed) for seed in range(args.repeats)]
-        wall = statistics.median(r[0] for r in runs)
-        est = statistics.median(r[1] for r in runs)
-        rows[mode] = (wall, est)
+    for terrain in args.terrain:
+        for mode in ("estimated", "true", "none"):
+            runs = [time_single(mode, terrain, args.steps, seed) for seed in range(args.repeats)]
+            rows[terrain, mode] = (statistics.median(r[0] for r in runs),
+                                   statistics.median(r[1] for r in runs))
     print()
-    print("| impact_obs | env steps/s | real-time factor | estimator share of step |")
-    print("|---|---|---|---|")
-    for mode, (wall, est) in rows.items():
+    print("| terrain | impact_obs | env steps/s | real-time factor | estimator share of step |")
+    print("|---|---|---|---|---|")
+    for (terrain, mode), (wall, est) in rows.items():
         share = f"{est / wall:.1%}" if mode == "estimated" else "-"
-        print(f"| {mode} | {1 / wall:.0f} | {step_time / wall:.1f}x | {share} |")
-    wall_est, wall_none = rows["estimated"][0], rows["none"][0]
-    share = rows["estimated"][1] / wall_est
-    print(f"\nestimator share by difference to 'none': {(wall_est - wall_none) / wall_est:.1%}")
-    vec = statistics.median(time_subproc(args.workers, args.terrain, args.steps, seed)
+        print(f"| {terrain} | {mode} | {1 / wall:.0f} | {step_time / wall:.1f}x | {share} |")
+    verdicts = []
+    for terrain in args.terrain:
+        wall_est, est = rows[terrain, "estimated"]
+        wall_none = rows[terrain, "none"][0]
+        realtime, share = step_time / wall_est, est / wall_est
+        print(f"{terrain}: estimator share by difference to 'none': "
+              f"{(wall_est - wall_none) / wall_est:.1%}")
+        verdicts.append(
+            f"{terrain}: real time {realtime:.1f}x (>= {TARGET_REALTIME:g}x) "
+            f"{'met' if realtime >= TARGET_REALTIME else 'MISSED'}, estimator share {share:.1%} "
+            f"(<= {TARGET_ESTIMATOR_SHARE:.0%}) "
+            f"{'met' if share <= TARGET_ESTIMATOR_SHARE else 'MISSED'}")
+    terrain = args.terrain[-1]
+    vec = statistics.median(time_subproc(args.workers, terrain, args.steps, seed)
                             for seed in range(args.repeats))
     total = args.workers / vec
-    print(f"\n{args.workers} SubprocVecEnv workers (estimated): {total:.0f} env steps/s in "
-          f"all, {total * step_time:.1f}x real time in all; "
-          f"{total * wall_est:.2f}x one in-process env")
-    realtime = step_time / wall_est
-    print(f"\ntargets: real time {realtime:.1f}x (>= {TARGET_REALTIME:g}x) "
-          f"{'met' if realtime >= TARGET_REALTIME else 'MISSED'}; estimator share "
-          f"{share:.1%} (<= {TARGET_ESTIMATOR_SHARE:.0%}) "
-          f"{'met' if share <= TARGET_ESTIMATOR_SHARE else 'MISSED'}")
+    print(f"\n{args.workers} SubprocVecEnv workers ({terrain}, estimated): {total:.0f} env "
+          f"steps/s in all, {total * step_time:.1f}x real time in all; "
+          f"{total * rows[terrain, 'estimated'][0]:.2f}x one in-process env")
+    print("\ntargets:\n  " + "\n  ".join(verdicts))
 
 
 if __name__ == "__main__":

@@ -226,7 +226,8 @@ class QuadImpactEnv(gym.Env, EzPickle):
         self.physics: EpisodePhysics = sample_physics(self.randomization, rng)
         self.scene.reset()
         self.scene.add_ground(friction=self.physics.friction)
-        build_course(self.scene, self.course, friction=self.physics.friction)
+        build_course(self.scene, self.course, friction=self.physics.friction,
+                     visual=self.render_mode is not None)
         self._robot = robot = Quadruped(
             self.scene, rng, base_position=(0.0, 0.0, self.trot.stance_depth + FOOT_RADIUS + 0.005),
             motor=self.physics.motor, noise=self.physics.noise,

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
+import pybullet
 
 from quadenv.robot import Scene
 
@@ -165,12 +166,36 @@ def _bars(rng: np.random.Generator, difficulty: float, p: TerrainParams,
     return [b for b in bars if b.top > b.base]
 
 
-def build_course(scene: Scene, course: Course, friction: float = 0.8) -> list[int]:
-    """Add the course's boxes to ``scene`` (static bodies); returns their body ids."""
-    ids = []
+# pybullet 3.2.7's shape arrays hold at most 16 shapes: collision arrays drop the rest
+# silently, visual arrays crash. Bodies are built in parts of this many boxes.
+MAX_SHAPE_ARRAY = 16
+
+
+def build_course(scene: Scene, course: Course, friction: float = 0.8,
+                 visual: bool = True) -> list[int]:
+    """Add the course to ``scene`` as static bodies of up to 16 boxes each (compound
+    shapes: PyBullet's step cost grows with the body count, ~0.4 us per body per step).
+
+    With ``visual`` the boxes are also coloured for rendering. Returns the body ids.
+    """
+    c = scene.client
+    centers, halves, colors = [], [], []
     for box in course.boxes:
-        center = np.array([0.5 * (box.x0 + box.x1), 0.0, 0.5 * (box.base + box.top)])
-        half = np.array([0.5 * (box.x1 - box.x0), 0.5 * course.width, 0.5 * (box.top - box.base)])
-        color = STEP_COLOR if box.kind == "step" else OBSTACLE_COLOR
-        ids.append(scene.add_box(center, half, friction=friction, rgba=color))
-    return ids
+        centers.append([0.5 * (box.x0 + box.x1), 0.0, 0.5 * (box.base + box.top)])
+        halves.append([0.5 * (box.x1 - box.x0), 0.5 * course.width, 0.5 * (box.top - box.base)])
+        colors.append(STEP_COLOR if box.kind == "step" else OBSTACLE_COLOR)
+    bodies = []
+    for start in range(0, len(centers), MAX_SHAPE_ARRAY):
+        part = slice(start, start + MAX_SHAPE_ARRAY)
+        kinds = [pybullet.GEOM_BOX] * len(centers[part])
+        shape = c.createCollisionShapeArray(kinds, halfExtents=halves[part],
+                                            collisionFramePositions=centers[part])
+        look = -1
+        if visual:
+            look = c.createVisualShapeArray(kinds, halfExtents=halves[part],
+                                            visualFramePositions=centers[part],
+                                            rgbaColors=colors[part])
+        body = c.createMultiBody(0.0, shape, look, [0.0, 0.0, 0.0])
+        c.changeDynamics(body, -1, lateralFriction=friction)
+        bodies.append(body)
+    return bodies

@@ -78,9 +78,24 @@ def test_built_boxes_match_the_course_surface() -> None:
     course = generate_course("mixed", 1.0, np.random.default_rng(3))
     with Scene() as scene:
         scene.add_ground()
-        ids = build_course(scene, course)
-        assert len(ids) == len(course.boxes)
+        bodies = build_course(scene, course, visual=False)
+        assert len(bodies) == 1 and scene.client.getNumBodies() == 2  # ground + course
         c = scene.client
         for x in np.linspace(0.5, P.length, 60):
             hit = c.rayTest([x, 0.0, 1.0], [x, 0.0, -0.5])[0]
             assert hit[3][2] == pytest.approx(float(course.height_at(x)), abs=1e-6)
+        assert build_course(scene, generate_course("flat", 1.0, np.random.default_rng(0))) == []
+
+
+def test_long_courses_collide_everywhere() -> None:
+    """More boxes than one PyBullet shape array holds: built in parts, every box solid."""
+    course = generate_course("mixed", 1.0, np.random.default_rng(0), TerrainParams(length=50.0))
+    assert len(course.boxes) > 40
+    with Scene() as scene:
+        bodies = build_course(scene, course)
+        assert len(bodies) == -(-len(course.boxes) // 16)
+        for x in np.linspace(1.001, 50.0, 400):
+            hit = scene.client.rayTest([x, 0.0, 1.0], [x, 0.0, -0.5])[0]
+            surface = hit[3][2] if hit[0] >= 0 else 0.0
+            # float32 shapes: ~3e-6 m of rounding at 50 m from the origin
+            assert surface == pytest.approx(float(course.height_at(x)), abs=1e-5), x
