@@ -1,0 +1,108 @@
+"""Run a policy for whole episodes on seeded courses and summarise what happened.
+
+A policy is any callable ``obs -> action`` (e.g. the zero action, the nominal gait, or a
+trained SB3 model's ``predict``). Used by ``python -m quadenv.nominal`` and ``agents``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable
+from dataclasses import asdict, dataclass
+
+import gymnasium as gym
+import numpy as np
+
+Policy = Callable[[np.ndarray], np.ndarray]
+
+
+@dataclass(frozen=True)
+class EpisodeStats:
+    """One episode's outcome.
+
+    Attributes:
+        seed: the course seed passed to ``reset``.
+        success: the base crossed the finish line.
+        fall: why it fell (``FallLimits`` reasons), or None.
+        distance: forward base displacement, m.
+        time: episode length, s; ``time_to_cross`` the same if it succeeded, else None.
+        mean_impact, peak_impact: over the steps with a foot in contact, the mean and the
+            max of each step's highest true foot normal force, N.
+        contact_agreement: share of (tick, leg) where the estimator's contact state equals
+            PyBullet's (normal >= 1 N), or None without the estimator.
+        contact_f1: F1 of the estimator's contact state against PyBullet's, or None.
+    """
+
+    seed: int
+    success: bool
+    fall: str | None
+    distance: float
+    time: float
+    time_to_cross: float | None
+    mean_impact: float
+    peak_impact: float
+    contact_agreement: float | None
+    contact_f1: float | None
+
+
+def zero_policy(action_space: gym.spaces.Box) -> Policy:
+    """The nominal gait: always the zero action."""
+    zero = np.zeros(action_space.shape, dtype=action_space.dtype)
+    return lambda obs: zero
+
+
+def run_episode(env: gym.Env, policy: Policy, seed: int) -> EpisodeStats:
+    """One episode from ``reset(seed=seed)`` until it terminates or is truncated."""
+    obs, info = env.reset(seed=seed)
+    start_x, dt = info["x_position"], env.unwrapped.dt
+    steps, impacts, estimated, true = 0, [], [], []
+    while True:
+        obs, _, terminated, truncated, info = env.step(policy(obs))
+        steps += 1
+        impacts.append(float(np.max(info["true_normal_force"])))
+        if "estimated_contact_ticks" in info:
+            estimated.append(info["estimated_contact_ticks"])
+            true.append(info["true_contact_ticks"])
+        if terminated or truncated:
+            break
+    touching = [f for f in impacts if f >= 1.0]
+    agreement = f1 = None
+    if estimated:
+        est, tru = np.concatenate(estimated), np.concatenate(true)
+        agreement = float((est == tru).mean())
+        hits = 2 * np.sum(est & tru)
+        f1 = float(hits / (hits + np.sum(est ^ tru))) if hits + np.sum(est ^ tru) else 1.0
+    success = bool(info["is_success"])
+    return EpisodeStats(
+        seed=seed, success=success, fall=info["fall"],
+        distance=float(info["x_position"] - start_x), time=steps * dt,
+        time_to_cross=steps * dt if success else None,
+        mean_impact=float(np.mean(touching)) if touching else 0.0,
+        peak_impact=max(touching, default=0.0), contact_agreement=agreement, contact_f1=f1)
+
+
+def summarise(episodes: Iterable[EpisodeStats]) -> dict[str, float | int | None]:
+    """Rates and means over episodes (time to cross over the successful ones only)."""
+    eps = list(episodes)
+    if not eps:
+        raise ValueError("summarise needs at least one episode")
+
+    def mean(values):
+        values = [v for v in values if v is not None]
+        return float(np.mean(values)) if values else None
+
+    return {
+        "episodes": len(eps),
+        "success_rate": mean(e.success for e in eps),
+        "fall_rate": mean(e.fall is not None for e in eps),
+        "distance_m": mean(e.distance for e in eps),
+        "time_to_cross_s": mean(e.time_to_cross for e in eps),
+        "mean_impact_n": mean(e.mean_impact for e in eps),
+        "peak_impact_n": mean(e.peak_impact for e in eps),
+        "contact_agreement": mean(e.contact_agreement for e in eps),
+        "contact_f1": mean(e.contact_f1 for e in eps),
+    }
+
+
+def episode_rows(episodes: Iterable[EpisodeStats]) -> list[dict]:
+    """Episodes as plain dicts (for JSON)."""
+    return [asdict(e) for e in episodes]

@@ -1,0 +1,40 @@
+"""Episode statistics: a real flat-ground episode and the summary arithmetic."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import pytest
+
+from quadenv.rollout import EpisodeStats, run_episode, summarise, zero_policy
+
+
+def test_nominal_gait_crosses_a_short_flat_course() -> None:
+    env = gym.make("quadenv:QuadImpactFlat-v0", course_length=1.5)
+    stats = run_episode(env, zero_policy(env.action_space), seed=5)
+    env.close()
+    assert stats.success and stats.fall is None
+    assert stats.distance > 1.4  # from where it stood after settling
+    assert stats.time_to_cross == stats.time and 2.0 < stats.time < 6.0  # ~0.47 m/s
+    assert 20.0 < stats.mean_impact < stats.peak_impact
+    assert stats.contact_agreement > 0.9 and stats.contact_f1 > 0.9
+
+
+def episode(**kw) -> EpisodeStats:
+    base = dict(seed=0, success=False, fall=None, distance=1.0, time=20.0, time_to_cross=None,
+                mean_impact=50.0, peak_impact=100.0, contact_agreement=None, contact_f1=None)
+    return EpisodeStats(**{**base, **kw})
+
+
+def test_summary_rates_and_means() -> None:
+    summary = summarise([episode(success=True, time_to_cross=10.0, distance=6.0),
+                         episode(fall="tilt", distance=2.0),
+                         episode(distance=1.0, peak_impact=400.0)])
+    assert summary["episodes"] == 3
+    assert summary["success_rate"] == pytest.approx(1 / 3)
+    assert summary["fall_rate"] == pytest.approx(1 / 3)
+    assert summary["distance_m"] == pytest.approx(3.0)
+    assert summary["time_to_cross_s"] == 10.0  # over the successful episode only
+    assert summary["peak_impact_n"] == pytest.approx(200.0)
+    assert summary["contact_agreement"] is None
+    with pytest.raises(ValueError, match="at least one"):
+        summarise([])
