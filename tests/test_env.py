@@ -288,4 +288,4 @@ def test_make_close_cycles_leak_no_clients_and_no_memory() -> None:
         cycle()
     growth = _rss_mib() - before
     assert _connected_clients() == clients
-    assert growth < 20.0, f"RSS grew {growth:.1f} MiB over 500 cycles"  # measured: ~0 MiB
+    assert growth < 20.0, f"RSS grew {growth:.1f} MiB over 500 cycles"  # measured: 0.2 MiB
