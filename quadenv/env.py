@@ -89,11 +89,13 @@ class QuadImpactEnv(gym.Env, EzPickle):
     The uncertainty block exists only with ``impact_obs="estimated"``.
 
     ## Rewards
-    The reward is the sum of five terms (``quadenv.task.reward_terms``, weights in
+    The reward is the sum of six terms (``quadenv.task.reward_terms``, weights in
     ``RewardWeights``), each reported in ``info["reward_terms"]``:
 
-    - ``forward`` = w_f * dx / dt: base displacement along +x over the step (dt = 0.025 s);
+    - ``forward`` = w_f * min(dx / dt, v_max): base displacement along +x over the step
+      (dt = 0.025 s), speed counted up to v_max = 0.6 m/s;
     - ``upright`` = w_u * cos(roll) * cos(pitch);
+    - ``fall`` = -w_fall (50) on the step that ends in a fall, else 0;
     - ``energy`` = -w_e * sum over ticks and joints |tau * omega| * dt_tick (J);
     - ``smoothness`` = -w_s * ||a_t - a_(t-1)||^2;
     - ``impact`` = -w_i * sum_legs max(0, F_peak - F_soft), F_peak the foot's true peak
@@ -217,6 +219,12 @@ class QuadImpactEnv(gym.Env, EzPickle):
         self.course: Course | None = None
         self._last_frame_time = 0.0
 
+    def set_difficulty(self, difficulty: float) -> None:
+        """Terrain difficulty in [0, 1] from the next ``reset`` on (for curricula)."""
+        if not 0.0 <= difficulty <= 1.0:
+            raise ValueError(f"difficulty must be in [0, 1], got {difficulty}")
+        self.difficulty = float(difficulty)
+
     # ------------------------------------------------------------------ reset / step
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
@@ -275,14 +283,14 @@ class QuadImpactEnv(gym.Env, EzPickle):
         self._x = float(position[0])
         joint_work = float(np.abs(record.applied_torque * record.dq).sum() / CONTROL_RATE_HZ)
         peak = record.foot_normal.max(axis=0)
-        terms = reward_terms(progress, self.dt, rpy[0], rpy[1], joint_work, action,
-                             self._action, peak, self.reward_weights)
-        self._action = action
-        reward = float(sum(terms.values()))
         surface = self.course.max_height_between(position[0] - 0.3, position[0] + 0.3)
         fall = fall_reason(position[2] - surface, rpy[0], rpy[1],
                            bool(record.base_contact.any()), self.fall_limits)
         success = fall is None and position[0] >= self.course.finish_x
+        terms = reward_terms(progress, self.dt, rpy[0], rpy[1], joint_work, action,
+                             self._action, peak, fall is not None, self.reward_weights)
+        self._action = action
+        reward = float(sum(terms.values()))
         obs = self._observation()
         diverged = not (np.all(np.isfinite(obs)) and np.isfinite(reward))
         if diverged:  # never hand NaN to a learner; end the episode and say so
@@ -290,6 +298,7 @@ class QuadImpactEnv(gym.Env, EzPickle):
                           RuntimeWarning, stacklevel=2)
             obs, reward, fall = np.nan_to_num(obs, nan=0.0, posinf=0.0, neginf=0.0), 0.0, \
                 "diverged"
+            terms = dict.fromkeys(terms, 0.0)
         info = self._info(record, obs_only=False)
         info.update(reward_terms=terms, is_success=bool(success), fall=fall,
                     joint_work=joint_work)

@@ -4,8 +4,8 @@
 
 Prints a markdown table per terrain (success rate, falls, distance, time to cross, true
 impact forces, the in-env estimator's contact agreement and F1 against PyBullet) and, with
-``--out``, writes ``nominal.json``. Course seeds are ``EVAL_SEED_BASE + i``, the held-out
-range that training never uses.
+``--out``, writes ``nominal.json``. Course seeds are ``TEST_SEED_BASE + i``, the held-out
+range that training and model selection never use.
 """
 
 from __future__ import annotations
@@ -19,15 +19,13 @@ import gymnasium as gym
 
 from estimator.fileio import atomic_path
 from quadenv import ENV_IDS
-from quadenv.rollout import episode_rows, run_episode, summarise, zero_policy
-
-EVAL_SEED_BASE = 1_000_000  # held-out course seeds; training seeds stay below this
+from quadenv.rollout import TEST_SEED_BASE, episode_rows, run_episode, summarise, zero_policy
 
 
 def evaluate_terrain(env_id: str, episodes: int, difficulty: float) -> list:
     env = gym.make(env_id, difficulty=difficulty)
     policy = zero_policy(env.action_space)
-    stats = [run_episode(env, policy, EVAL_SEED_BASE + i) for i in range(episodes)]
+    stats = [run_episode(env, policy, TEST_SEED_BASE + i) for i in range(episodes)]
     env.close()
     return stats
 

@@ -13,6 +13,10 @@ import gymnasium as gym
 import numpy as np
 
 Policy = Callable[[np.ndarray], np.ndarray]
+# Course seeds: training draws its courses from its own seed's stream; model selection during
+# training uses VALIDATION_SEED_BASE + i, reported evaluations TEST_SEED_BASE + i.
+VALIDATION_SEED_BASE = 1_000_000
+TEST_SEED_BASE = 1_010_000
 
 
 @dataclass(frozen=True)
@@ -21,6 +25,7 @@ class EpisodeStats:
 
     Attributes:
         seed: the course seed passed to ``reset``.
+        episode_return: the sum of the rewards.
         success: the base crossed the finish line.
         fall: why it fell (``FallLimits`` reasons), or None.
         distance: forward base displacement, m.
@@ -33,6 +38,7 @@ class EpisodeStats:
     """
 
     seed: int
+    episode_return: float
     success: bool
     fall: str | None
     distance: float
@@ -54,10 +60,11 @@ def run_episode(env: gym.Env, policy: Policy, seed: int) -> EpisodeStats:
     """One episode from ``reset(seed=seed)`` until it terminates or is truncated."""
     obs, info = env.reset(seed=seed)
     start_x, dt = info["x_position"], env.unwrapped.dt
-    steps, impacts, estimated, true = 0, [], [], []
+    steps, total, impacts, estimated, true = 0, 0.0, [], [], []
     while True:
-        obs, _, terminated, truncated, info = env.step(policy(obs))
+        obs, reward, terminated, truncated, info = env.step(policy(obs))
         steps += 1
+        total += float(reward)
         impacts.append(float(np.max(info["true_normal_force"])))
         if "estimated_contact_ticks" in info:
             estimated.append(info["estimated_contact_ticks"])
@@ -73,7 +80,7 @@ def run_episode(env: gym.Env, policy: Policy, seed: int) -> EpisodeStats:
         f1 = float(hits / (hits + np.sum(est ^ tru))) if hits + np.sum(est ^ tru) else 1.0
     success = bool(info["is_success"])
     return EpisodeStats(
-        seed=seed, success=success, fall=info["fall"],
+        seed=seed, episode_return=total, success=success, fall=info["fall"],
         distance=float(info["x_position"] - start_x), time=steps * dt,
         time_to_cross=steps * dt if success else None,
         mean_impact=float(np.mean(touching)) if touching else 0.0,
@@ -92,6 +99,7 @@ def summarise(episodes: Iterable[EpisodeStats]) -> dict[str, float | int | None]
 
     return {
         "episodes": len(eps),
+        "return": mean(e.episode_return for e in eps),
         "success_rate": mean(e.success for e in eps),
         "fall_rate": mean(e.fall is not None for e in eps),
         "distance_m": mean(e.distance for e in eps),

@@ -16,8 +16,12 @@ class RewardWeights:
     """Weights of the reward terms (see ``reward_terms`` for the formulas).
 
     Attributes:
-        forward: per m/s of forward body speed.
+        forward: per m/s of forward body speed, counted up to ``max_speed``.
+        max_speed: forward speed beyond which running faster earns nothing more, m/s (the
+            course needs ~0.3 m/s to be crossed in time; rewarding speed without a cap
+            teaches a policy to sprint and fall).
         upright: per step, times cos(roll) * cos(pitch).
+        fall: once, on the step that ends in a fall.
         energy: per J of mechanical joint work, |tau * omega| summed over joints and ticks.
         smoothness: per unit of squared action change ||a_t - a_(t-1)||^2.
         impact: per N of each foot's peak normal force above ``impact_soft_limit``.
@@ -26,7 +30,9 @@ class RewardWeights:
     """
 
     forward: float = 1.0
+    max_speed: float = 0.6
     upright: float = 0.05
+    fall: float = 50.0
     energy: float = 0.01
     smoothness: float = 0.01
     impact: float = 0.001
@@ -58,6 +64,7 @@ def reward_terms(
     action: np.ndarray,
     previous_action: np.ndarray,
     peak_foot_force: np.ndarray,
+    fell: bool,
     weights: RewardWeights,
 ) -> dict[str, float]:
     """The reward terms of one env step; the reward is their sum.
@@ -69,17 +76,20 @@ def reward_terms(
         joint_work: sum over ticks and joints of |tau * omega| * dt, J.
         action, previous_action: this and the last policy action, each (12,) in [-1, 1].
         peak_foot_force: each foot's peak normal contact force during the step, (4,) N.
+        fell: whether the step ended in a fall.
 
     Returns:
-        forward = w_f * progress / step_time; upright = w_u * cos(roll) * cos(pitch);
+        forward = w_f * min(progress / step_time, max_speed); upright = w_u * cos(roll) *
+        cos(pitch); fall = -w_fall if fell else 0;
         energy = -w_e * joint_work; smoothness = -w_s * ||action - previous_action||^2;
         impact = -w_i * sum_legs max(0, peak_foot_force - impact_soft_limit).
     """
     excess = np.maximum(0.0, np.asarray(peak_foot_force) - weights.impact_soft_limit)
     change = np.asarray(action) - np.asarray(previous_action)
     return {
-        "forward": weights.forward * progress / step_time,
+        "forward": weights.forward * min(progress / step_time, weights.max_speed),
         "upright": weights.upright * float(np.cos(roll) * np.cos(pitch)),
+        "fall": -weights.fall if fell else 0.0,
         "energy": -weights.energy * joint_work,
         "smoothness": -weights.smoothness * float(change @ change),
         "impact": -weights.impact * float(excess.sum()),

@@ -16,12 +16,14 @@ def test_nominal_gait_crosses_a_short_flat_course() -> None:
     assert stats.distance > 1.4  # from where it stood after settling
     assert stats.time_to_cross == stats.time and 2.0 < stats.time < 6.0  # ~0.47 m/s
     assert 20.0 < stats.mean_impact < stats.peak_impact
+    assert stats.episode_return > 0
     assert stats.contact_agreement > 0.9 and stats.contact_f1 > 0.9
 
 
 def episode(**kw) -> EpisodeStats:
-    base = dict(seed=0, success=False, fall=None, distance=1.0, time=20.0, time_to_cross=None,
-                mean_impact=50.0, peak_impact=100.0, contact_agreement=None, contact_f1=None)
+    base = dict(seed=0, episode_return=1.0, success=False, fall=None, distance=1.0, time=20.0,
+                time_to_cross=None, mean_impact=50.0, peak_impact=100.0, contact_agreement=None,
+                contact_f1=None)
     return EpisodeStats(**{**base, **kw})
 
 

@@ -1,0 +1,129 @@
+"""Training callbacks: the difficulty curriculum, evaluation on held-out seeded courses
+(keeping the best policy), and the env-step throughput."""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.vec_env import VecNormalize
+
+from agents.config import TrainConfig
+from agents.factory import save_policy
+from estimator.fileio import atomic_path
+from quadenv.rollout import VALIDATION_SEED_BASE, run_episode, summarise
+
+EVALUATIONS_FILE = "evaluations.json"
+
+
+class CurriculumCallback(BaseCallback):
+    """Sets the training envs' difficulty from ``config.difficulty_at`` (applies at each
+    env's next reset) at the start of every rollout."""
+
+    def __init__(self, config: TrainConfig) -> None:
+        super().__init__()
+        self.config = config
+        self.difficulty: float | None = None
+
+    def _on_rollout_start(self) -> None:
+        difficulty = round(self.config.difficulty_at(self.num_timesteps), 3)
+        if difficulty != self.difficulty:
+            self.training_env.env_method("set_difficulty", difficulty)
+            self.difficulty = difficulty
+        self.logger.record("curriculum/difficulty", difficulty)
+
+    def _on_step(self) -> bool:
+        return True
+
+
+class HeldOutEvalCallback(BaseCallback):
+    """Every ``config.eval_freq`` env steps, run the deterministic policy on the same
+    ``config.eval_episodes`` held-out courses (seeds ``VALIDATION_SEED_BASE + i``) at the target
+    difficulty; keep the best policy (success rate, then distance) in ``run_dir/best``.
+
+    Each evaluation is appended to ``run_dir/evaluations.json`` (the learning curve) and
+    logged under ``eval/``. ``resumed_at``: the checkpoint's step count when resuming; the
+    curve continues from there (later points, from after the checkpoint, are dropped).
+    """
+
+    def __init__(self, config: TrainConfig, run_dir: Path, resumed_at: int | None = None) -> None:
+        super().__init__()
+        self.config = config
+        self.run_dir = Path(run_dir)
+        self.env = gym.make(f"quadenv:{config.env_id}", **config.env_make_kwargs())
+        self.history: list[dict] = []
+        path = self.run_dir / EVALUATIONS_FILE
+        if resumed_at is not None and path.is_file():
+            self.history = [h for h in json.loads(path.read_text())
+                            if h["timesteps"] <= resumed_at]
+        self.best = max(((h["success_rate"], h["distance_m"]) for h in self.history),
+                        default=(-1.0, -np.inf))
+        self._last_eval = self.history[-1]["timesteps"] if self.history else 0
+
+    def _on_step(self) -> bool:
+        if self.num_timesteps - self._last_eval >= self.config.eval_freq:
+            self.evaluate()
+        return True
+
+    def _on_training_end(self) -> None:
+        if self.num_timesteps != self._last_eval:
+            self.evaluate()
+        self.env.close()
+
+    def evaluate(self) -> dict:
+        self._last_eval = self.num_timesteps
+        vecnormalize = self.model.get_vec_normalize_env()
+
+        def policy(obs: np.ndarray) -> np.ndarray:
+            if isinstance(vecnormalize, VecNormalize):
+                obs = vecnormalize.normalize_obs(obs)
+            return self.model.predict(obs, deterministic=True)[0]
+
+        episodes = [run_episode(self.env, policy, VALIDATION_SEED_BASE + i)
+                    for i in range(self.config.eval_episodes)]
+        summary = {"timesteps": int(self.num_timesteps), **summarise(episodes)}
+        self.history.append(summary)
+        for key in ("success_rate", "fall_rate", "distance_m", "return", "peak_impact_n"):
+            if summary[key] is not None:
+                self.logger.record(f"eval/{key}", summary[key])
+        score = (summary["success_rate"], summary["distance_m"])
+        if score > self.best and vecnormalize is not None:
+            self.best = score
+            save_policy(self.model, vecnormalize, self.run_dir / "best")
+            with atomic_path(self.run_dir / "best" / "eval.json") as tmp:
+                tmp.write_text(json.dumps(summary, indent=2))
+        with atomic_path(self.run_dir / EVALUATIONS_FILE) as tmp:
+            tmp.write_text(json.dumps(self.history, indent=2))
+        return summary
+
+
+class ThroughputCallback(BaseCallback):
+    """Env steps per second while collecting rollouts (policy inference included, gradient
+    updates and evaluations excluded), logged as ``time/collect_steps_per_s``."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.collect_seconds = 0.0
+        self.collected = 0
+        self._start = 0.0
+        self._start_steps = 0
+
+    def _on_rollout_start(self) -> None:
+        self._start, self._start_steps = time.perf_counter(), self.num_timesteps
+
+    def _on_rollout_end(self) -> None:
+        self.collect_seconds += time.perf_counter() - self._start
+        self.collected += self.num_timesteps - self._start_steps
+        if self.collect_seconds > 0:
+            self.logger.record("time/collect_steps_per_s", self.collected / self.collect_seconds)
+
+    def _on_step(self) -> bool:
+        return True
+
+    @property
+    def steps_per_second(self) -> float | None:
+        return self.collected / self.collect_seconds if self.collect_seconds > 0 else None

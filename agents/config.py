@@ -1,0 +1,138 @@
+"""A training run's full configuration, written to its run folder so it can be reproduced,
+resumed and evaluated with the env it was trained on."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import platform
+import sys
+from dataclasses import dataclass, field
+from importlib import metadata
+from pathlib import Path
+from typing import Any, Literal
+
+from estimator.fileio import atomic_path
+
+CONFIG_FILE = "config.json"
+ALGOS = ("ppo", "sac")
+IMPACT_OBS = ("estimated", "true", "none")
+TRACKED_PACKAGES = ("quadimpact", "stable-baselines3", "torch", "gymnasium", "pybullet",
+                    "numpy", "numba", "filterpy")
+
+# Defaults tuned once on this 2-core CPU machine (see the README's training figures).
+PPO_DEFAULTS: dict[str, Any] = {
+    "learning_rate": 3e-4, "n_steps": 1024, "batch_size": 256, "n_epochs": 10,
+    "gamma": 0.99, "gae_lambda": 0.95, "clip_range": 0.2, "ent_coef": 0.0,
+    "policy_kwargs": {"net_arch": {"pi": [128, 128], "vf": [128, 128]},
+                      "log_std_init": -1.0},
+}
+SAC_DEFAULTS: dict[str, Any] = {
+    "learning_rate": 3e-4, "buffer_size": 200_000, "batch_size": 256, "learning_starts": 2000,
+    "train_freq": 1, "gradient_steps": 1, "gamma": 0.99, "tau": 0.005,
+    "policy_kwargs": {"net_arch": [128, 128]},
+}
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Everything a run depends on.
+
+    Attributes:
+        algo: "ppo" or "sac".
+        env_id: a registered ID (``quadenv.ENV_IDS``), e.g. "QuadImpact-v0".
+        impact_obs: the env's impact channel: "estimated", "true" or "none".
+        difficulty: terrain difficulty in [0, 1]; the target with a curriculum.
+        curriculum: ramp the difficulty from ``curriculum_start`` to ``difficulty`` over the
+            first ``curriculum_fraction`` of the timesteps.
+        timesteps: total env steps (all workers together).
+        n_envs: parallel envs (``SubprocVecEnv`` when > 1).
+        seed: seeds the envs (worker i gets seed + i), the policy and torch.
+        eval_freq: env steps between evaluations on held-out courses.
+        eval_episodes: held-out courses per evaluation.
+        checkpoint_freq: env steps between checkpoints.
+        hyperparams: algorithm keyword arguments (defaults: ``PPO_DEFAULTS``/``SAC_DEFAULTS``).
+        env_kwargs: extra keyword arguments for the env.
+    """
+
+    algo: Literal["ppo", "sac"] = "ppo"
+    env_id: str = "QuadImpact-v0"
+    impact_obs: str = "estimated"
+    difficulty: float = 1.0
+    curriculum: bool = True
+    curriculum_start: float = 0.3
+    curriculum_fraction: float = 0.5
+    timesteps: int = 400_000
+    n_envs: int = 2
+    seed: int = 0
+    eval_freq: int = 40_000
+    eval_episodes: int = 10
+    checkpoint_freq: int = 100_000
+    hyperparams: dict[str, Any] = field(default_factory=dict)
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        import quadenv
+
+        if self.algo not in ALGOS:
+            raise ValueError(f"algo must be one of {ALGOS}, got {self.algo!r}")
+        if self.env_id not in quadenv.ENV_IDS:
+            raise ValueError(f"env_id must be one of {list(quadenv.ENV_IDS)}, got "
+                             f"{self.env_id!r}")
+        if self.impact_obs not in IMPACT_OBS:
+            raise ValueError(f"impact_obs must be one of {IMPACT_OBS}, got {self.impact_obs!r}")
+        if not (0 <= self.curriculum_start <= 1 and 0 <= self.difficulty <= 1
+                and 0 < self.curriculum_fraction <= 1):
+            raise ValueError("difficulty and curriculum_start must be in [0, 1], "
+                             "curriculum_fraction in (0, 1]")
+        for name in ("timesteps", "n_envs", "eval_freq", "eval_episodes", "checkpoint_freq"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+
+    def algo_kwargs(self) -> dict[str, Any]:
+        """The algorithm's keyword arguments: defaults updated by ``hyperparams``."""
+        base = PPO_DEFAULTS if self.algo == "ppo" else SAC_DEFAULTS
+        return {**json.loads(json.dumps(base)), **self.hyperparams}
+
+    def env_make_kwargs(self, difficulty: float | None = None) -> dict[str, Any]:
+        return {"impact_obs": self.impact_obs,
+                "difficulty": self.difficulty if difficulty is None else difficulty,
+                **self.env_kwargs}
+
+    def difficulty_at(self, timestep: int) -> float:
+        """The curriculum's difficulty after ``timestep`` env steps."""
+        if not self.curriculum:
+            return self.difficulty
+        progress = min(1.0, timestep / (self.curriculum_fraction * self.timesteps))
+        return self.curriculum_start + progress * (self.difficulty - self.curriculum_start)
+
+
+def package_versions() -> dict[str, str]:
+    versions = {"python": sys.version.split()[0], "platform": platform.platform()}
+    for name in TRACKED_PACKAGES:
+        try:
+            versions[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            versions[name] = "not installed"
+    return versions
+
+
+def save_run_config(run_dir: Path, config: TrainConfig, layout_signature: dict,
+                    argv: list[str] | None = None) -> None:
+    payload = {"config": dataclasses.asdict(config), "observation_layout": layout_signature,
+               "versions": package_versions(), "argv": argv}
+    run_dir.mkdir(parents=True, exist_ok=True)
+    with atomic_path(run_dir / CONFIG_FILE) as tmp:
+        tmp.write_text(json.dumps(payload, indent=2))
+
+
+def load_run_config(run_dir: Path) -> tuple[TrainConfig, dict]:
+    """(config, the whole saved record) of a run folder."""
+    path = Path(run_dir) / CONFIG_FILE
+    if not path.is_file():
+        raise FileNotFoundError(f"{path} not found: not a run folder written by train_rl.py")
+    record = json.loads(path.read_text())
+    try:
+        return TrainConfig(**record["config"]), record
+    except (KeyError, TypeError) as err:
+        raise ValueError(f"{path}: not a valid run config ({err})") from None

@@ -1,0 +1,144 @@
+"""Evaluate a trained policy against the nominal gait on held-out seeded courses.
+
+    python -m agents.evaluate RUN [--episodes 100] [--envs QuadImpact-v0 ...] [--out DIR]
+    python -m agents.evaluate --pretrained [--episodes 20]
+
+Per env (default: every registered terrain, at the run's difficulty), the policy and the
+zero-action nominal gait run on the same courses, seeds ``TEST_SEED_BASE + i`` (never used
+in training or model selection): success rate
+(course end reached), falls, distance, time to cross, mean and peak true impact force.
+Writes ``results.json``, ``results.md`` and ``frames.png`` (a frame strip of one episode on
+the first env) to ``--out`` (default ``RUN/evaluation``, or ``results/pretrained``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+from agents.policy import SavedPolicy, pretrained_dir
+from estimator.fileio import atomic_path
+from quadenv import ENV_IDS
+from quadenv.rollout import (
+    TEST_SEED_BASE,
+    EpisodeStats,
+    episode_rows,
+    run_episode,
+    summarise,
+    zero_policy,
+)
+
+COLUMNS = (("success_rate", "success", "{:.2f}"), ("fall_rate", "falls", "{:.2f}"),
+           ("distance_m", "distance (m)", "{:.2f}"), ("time_to_cross_s", "time to cross (s)",
+                                                       "{:.1f}"),
+           ("mean_impact_n", "mean impact (N)", "{:.0f}"),
+           ("peak_impact_n", "peak impact (N)", "{:.0f}"))
+
+
+def evaluate_policy(run_dir: Path, env_id: str, episodes: int, which: str = "best",
+                    mask_impact: bool = False, nominal: bool = True,
+                    first_seed: int = TEST_SEED_BASE) -> dict[str, list[EpisodeStats]]:
+    """Episodes of the saved policy (and of the nominal gait) on ``env_id``'s held-out courses."""
+    saved = SavedPolicy(run_dir, which, mask_impact=mask_impact)
+    env = saved.make_env(env_id)
+    policy = saved.bind(env)
+    out = {"policy": [run_episode(env, policy, first_seed + i) for i in range(episodes)]}
+    if nominal:
+        zero = zero_policy(env.action_space)
+        out["nominal"] = [run_episode(env, zero, first_seed + i) for i in range(episodes)]
+    env.close()
+    return out
+
+
+def frame_strip(run_dir: Path, env_id: str, path: Path, seed: int = TEST_SEED_BASE,
+                frames: int = 8, which: str = "best") -> None:
+    """A PNG of ``frames`` evenly spaced frames of one episode of the policy."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    saved = SavedPolicy(run_dir, which)
+    env = saved.make_env(env_id, render_mode="rgb_array")
+    policy = saved.bind(env)
+    obs, _ = env.reset(seed=seed)
+    images, times, done, step = [env.render()], [0.0], False, 0
+    while not done:
+        obs, _, terminated, truncated, info = env.step(policy(obs))
+        step += 1
+        done = terminated or truncated
+        images.append(env.render())
+        times.append(step * env.unwrapped.dt)
+    env.close()
+    picks = np.linspace(0, len(images) - 1, min(frames, len(images))).round().astype(int)
+    fig, axes = plt.subplots(1, len(picks), figsize=(2.2 * len(picks), 2.0))
+    for ax, k in zip(np.atleast_1d(axes), picks, strict=True):
+        ax.imshow(images[k])
+        ax.set_title(f"t = {times[k]:.1f} s", fontsize=8)
+        ax.axis("off")
+    outcome = "reached the end" if info["is_success"] else f"fell ({info['fall']})" \
+        if info["fall"] else "timed out"
+    fig.suptitle(f"{env_id}, course seed {seed}: {outcome} at x = {info['x_position']:.2f} m",
+                 fontsize=9)
+    fig.tight_layout()
+    with atomic_path(path, suffix=".png") as tmp:
+        fig.savefig(tmp, dpi=90)
+    plt.close(fig)
+
+
+def markdown(results: dict[str, dict[str, dict]]) -> str:
+    head = "| env | policy | " + " | ".join(title for _, title, _ in COLUMNS) + " |"
+    lines = [head, "|" + "---|" * (len(COLUMNS) + 2)]
+    for env_id, by_policy in results.items():
+        for name, summary in by_policy.items():
+            cells = [fmt.format(summary[key]) if summary[key] is not None else "-"
+                     for key, _, fmt in COLUMNS]
+            lines.append(f"| {env_id} | {name} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("run", type=Path, nargs="?", help="run folder written by train_rl.py")
+    parser.add_argument("--pretrained", action="store_true", help="the shipped policy")
+    parser.add_argument("--episodes", type=int, default=100)
+    parser.add_argument("--envs", nargs="+", default=list(ENV_IDS), choices=list(ENV_IDS))
+    parser.add_argument("--which", choices=("best", "final"), default="best")
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--out", type=Path, default=None)
+    args = parser.parse_args(argv)
+    if args.pretrained == (args.run is not None):
+        parser.error("give a RUN folder or --pretrained (one of them)")
+    if args.episodes < 1 or args.workers < 1:
+        parser.error("need --episodes >= 1 and --workers >= 1")
+    run_dir = pretrained_dir() if args.pretrained else args.run
+    out = args.out or (Path("results/pretrained") if args.pretrained
+                       else run_dir / "evaluation")
+    SavedPolicy(run_dir, args.which)  # fail fast on a bad folder, before spawning workers
+    with ProcessPoolExecutor(args.workers) as pool:
+        runs = list(pool.map(evaluate_policy, [run_dir] * len(args.envs), args.envs,
+                             [args.episodes] * len(args.envs), [args.which] * len(args.envs)))
+    results = {env_id: {name: summarise(eps) for name, eps in run.items()}
+               for env_id, run in zip(args.envs, runs, strict=True)}
+    out.mkdir(parents=True, exist_ok=True)
+    payload = {"run": str(run_dir), "episodes": args.episodes, "first_seed": TEST_SEED_BASE,
+               "summary": results,
+               "per_episode": {env_id: {name: episode_rows(eps) for name, eps in run.items()}
+                               for env_id, run in zip(args.envs, runs, strict=True)}}
+    with atomic_path(out / "results.json") as tmp:
+        tmp.write_text(json.dumps(payload, indent=2))
+    table = markdown(results)
+    with atomic_path(out / "results.md") as tmp:
+        tmp.write_text(f"{args.episodes} held-out courses per env (seeds {TEST_SEED_BASE}+)"
+                       f"\n\n{table}\n")
+    frame_strip(run_dir, args.envs[0], out / "frames.png", which=args.which)
+    print(table)
+    print(f"\nwrote {out / 'results.json'}, {out / 'results.md'}, {out / 'frames.png'}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,72 @@
+"""Vectorised, normalised training and evaluation envs, and loading a saved policy into an
+env whose observation layout must match the one it was trained on."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from stable_baselines3 import PPO, SAC
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv, VecNormalize
+
+from agents.config import TrainConfig
+from quadenv.observation import ObservationLayout
+
+ALGORITHMS: dict[str, type[BaseAlgorithm]] = {"ppo": PPO, "sac": SAC}
+MODEL_FILE = "model.zip"
+VECNORM_FILE = "vecnormalize.pkl"
+
+
+class LayoutMismatchError(ValueError):
+    """A policy was loaded into an env whose observation layout differs from its own."""
+
+
+def make_training_env(config: TrainConfig, difficulty: float | None = None,
+                      seed_offset: int = 0) -> VecEnv:
+    """``config.n_envs`` monitored envs (``SubprocVecEnv`` when more than one); env i is
+    seeded with ``config.seed + seed_offset + i``."""
+    return make_vec_env(
+        f"quadenv:{config.env_id}", n_envs=config.n_envs, seed=config.seed + seed_offset,
+        vec_env_cls=SubprocVecEnv if config.n_envs > 1 else DummyVecEnv,
+        env_kwargs=config.env_make_kwargs(difficulty),
+        monitor_kwargs={"info_keywords": ("is_success",)})
+
+
+def normalize(venv: VecEnv, config: TrainConfig) -> VecNormalize:
+    return VecNormalize(venv, norm_obs=True, norm_reward=True, clip_obs=10.0,
+                        gamma=config.algo_kwargs().get("gamma", 0.99))
+
+
+def check_layout(saved_signature: dict, layout: ObservationLayout, source: str) -> None:
+    """Raise ``LayoutMismatchError`` unless ``layout`` (an env's) is the saved one."""
+    current = layout.signature()
+    if current != saved_signature:
+        raise LayoutMismatchError(
+            f"{source} was trained with impact_obs={saved_signature.get('impact_obs')!r} "
+            f"({saved_signature.get('size')} observations: "
+            f"{[b[0] for b in saved_signature.get('blocks', [])]}), but this env has "
+            f"impact_obs={current['impact_obs']!r} ({current['size']}: "
+            f"{[b[0] for b in current['blocks']]}); make the env with "
+            f"impact_obs={saved_signature.get('impact_obs')!r} (and the same "
+            "impact_uncertainty) to evaluate this policy")
+
+
+def save_policy(model: BaseAlgorithm, vecnormalize: VecNormalize, folder: Path) -> None:
+    """The model and its observation-normalisation statistics, side by side."""
+    folder.mkdir(parents=True, exist_ok=True)
+    model.save(folder / MODEL_FILE)
+    vecnormalize.save(str(folder / VECNORM_FILE))
+
+
+def load_policy(folder: Path, algo: str, env: VecEnv) -> tuple[BaseAlgorithm, VecNormalize]:
+    """A saved policy and its normalisation wrapped around ``env`` (evaluation mode)."""
+    folder = Path(folder)
+    for name in (MODEL_FILE, VECNORM_FILE):
+        if not (folder / name).is_file():
+            raise FileNotFoundError(f"{folder / name} is missing: not a saved policy folder")
+    vecnormalize = VecNormalize.load(str(folder / VECNORM_FILE), env)
+    vecnormalize.training = False
+    vecnormalize.norm_reward = False
+    model = ALGORITHMS[algo].load(folder / MODEL_FILE, env=vecnormalize, device="cpu")
+    return model, vecnormalize

@@ -1,0 +1,100 @@
+"""A saved policy as a plain ``obs -> action`` callable for one (unvectorised) env.
+
+Checks that the env's observation layout is the one the policy was trained on, and applies
+the run's saved VecNormalize statistics to each observation.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from importlib import resources
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+from agents.config import TrainConfig, load_run_config
+from agents.factory import ALGORITHMS, MODEL_FILE, VECNORM_FILE, check_layout
+
+
+def pretrained_dir() -> Path:
+    """The policy that ships with the package (``agents/pretrained``)."""
+    return Path(str(resources.files("agents") / "pretrained"))
+
+
+def policy_folder(run_dir: Path, which: str = "best") -> Path:
+    """``run_dir/best`` (the best on held-out courses) if it exists and ``which`` is
+    "best", else the run's final policy in ``run_dir``."""
+    run_dir = Path(run_dir)
+    best = run_dir / "best"
+    if which == "best" and (best / MODEL_FILE).is_file():
+        return best
+    if which not in ("best", "final"):
+        raise ValueError(f"which must be 'best' or 'final', got {which!r}")
+    return run_dir
+
+
+class SavedPolicy:
+    """A trained policy from a run folder (or the shipped one), for one env at a time.
+
+    Args:
+        run_dir: the run folder (``config.json`` + saved models).
+        which: "best" or "final".
+        mask_impact: replace the impact channel with zeros ("no contact") before the
+            policy sees it: an ablation of what the policy does with the channel.
+    """
+
+    def __init__(self, run_dir: Path, which: str = "best", mask_impact: bool = False) -> None:
+        self.run_dir = Path(run_dir)
+        self.config, self.record = load_run_config(self.run_dir)
+        folder = policy_folder(self.run_dir, which)
+        for name in (MODEL_FILE, VECNORM_FILE):
+            if not (folder / name).is_file():
+                raise FileNotFoundError(f"{folder / name} is missing: the run has no saved "
+                                        "policy yet")
+        self.model = ALGORITHMS[self.config.algo].load(folder / MODEL_FILE, device="cpu")
+        self._stats_path = folder / VECNORM_FILE
+        self.mask_impact = mask_impact
+
+    @property
+    def train_config(self) -> TrainConfig:
+        return self.config
+
+    def make_env(self, env_id: str | None = None, **overrides) -> gym.Env:
+        """An env like the training one (its impact channel and difficulty), on ``env_id``."""
+        kwargs = {**self.config.env_make_kwargs(), **overrides}
+        return gym.make(f"quadenv:{env_id or self.config.env_id}", **kwargs)
+
+    def bind(self, env: gym.Env) -> Callable[[np.ndarray], np.ndarray]:
+        """The deterministic policy for ``env``; raises ``LayoutMismatchError`` if ``env``'s
+        observation layout is not the training one."""
+        layout = env.unwrapped.layout
+        check_layout(self.record["observation_layout"], layout, f"the policy in {self.run_dir}")
+        # VecNormalize.load needs a vec env; a single-env wrapper of the same spaces will do.
+        stats = VecNormalize.load(str(self._stats_path), DummyVecEnv([lambda: _Spaces(env)]))
+        stats.training, stats.norm_reward = False, False
+        masked = [layout[name] for name in ("impact_force", "impact_flag", "impact_force_std")
+                  if name in layout] if self.mask_impact else []
+
+        def policy(obs: np.ndarray) -> np.ndarray:
+            if masked:
+                obs = obs.copy()
+                for part in masked:
+                    obs[part] = 0.0
+            return self.model.predict(stats.normalize_obs(obs), deterministic=True)[0]
+
+        return policy
+
+
+class _Spaces(gym.Env):
+    """Carries an env's spaces (VecNormalize.load checks them) without touching the env."""
+
+    def __init__(self, env: gym.Env) -> None:
+        self.observation_space, self.action_space = env.observation_space, env.action_space
+
+    def reset(self, *, seed=None, options=None):
+        raise RuntimeError("a spaces-only placeholder")
+
+    def step(self, action):
+        raise RuntimeError("a spaces-only placeholder")

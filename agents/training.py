@@ -1,0 +1,126 @@
+"""Train a policy on a QuadImpact env: the function behind ``train_rl.py`` and the study.
+
+Run folder layout::
+
+    RUN/config.json            the full TrainConfig, observation layout, package versions
+    RUN/model.zip, RUN/vecnormalize.pkl           the final policy and its obs statistics
+    RUN/best/                  the best policy on the held-out courses (+ eval.json)
+    RUN/checkpoints/           periodic checkpoints (model + VecNormalize), for --resume
+    RUN/evaluations.json       the learning curve on the held-out courses
+    RUN/tb/                    TensorBoard logs
+    RUN/summary.json           wall time, throughput, final evaluation
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import re
+import time
+from pathlib import Path
+
+import torch
+from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
+from stable_baselines3.common.utils import set_random_seed
+from stable_baselines3.common.vec_env import VecNormalize
+
+from agents.callbacks import CurriculumCallback, HeldOutEvalCallback, ThroughputCallback
+from agents.config import TrainConfig, load_run_config, save_run_config
+from agents.factory import (
+    ALGORITHMS,
+    MODEL_FILE,
+    VECNORM_FILE,
+    check_layout,
+    make_training_env,
+    normalize,
+    save_policy,
+)
+from agents.progress import ProgressBarCallback
+from estimator.fileio import atomic_path
+from quadenv.observation import observation_layout
+
+CHECKPOINT_PREFIX = "ckpt"
+
+
+def latest_checkpoint(run_dir: Path) -> tuple[Path, Path, int] | None:
+    """(model, vecnormalize, timesteps) of the newest checkpoint in ``run_dir``, or None."""
+    found = []
+    for model in (Path(run_dir) / "checkpoints").glob(f"{CHECKPOINT_PREFIX}_*_steps.zip"):
+        steps = int(re.search(r"_(\d+)_steps\.zip$", model.name).group(1))
+        stats = model.with_name(f"{CHECKPOINT_PREFIX}_vecnormalize_{steps}_steps.pkl")
+        if stats.is_file():
+            found.append((model, stats, steps))
+    return max(found, key=lambda item: item[2], default=None)
+
+
+def train(config: TrainConfig, run_dir: Path, resume: bool = False, progress_bar: bool = False,
+          argv: list[str] | None = None, verbose: int = 0) -> dict:
+    """Train (or, with ``resume``, continue from the newest checkpoint in ``run_dir``).
+
+    Returns the run summary (also written to ``run_dir/summary.json``).
+    """
+    run_dir = Path(run_dir)
+    if resume:
+        saved, record = load_run_config(run_dir)
+        if dataclasses.replace(saved, timesteps=config.timesteps) != config:
+            raise ValueError(f"--resume continues {run_dir} with its saved config; only "
+                             "--timesteps may change")
+    elif (run_dir / "config.json").exists():
+        raise FileExistsError(f"{run_dir} already holds a run; pass --resume to continue it "
+                              "or choose another --out")
+    layout = observation_layout(config.impact_obs,
+                                config.env_kwargs.get("impact_uncertainty", False))
+    save_run_config(run_dir, config, layout.signature(), argv)
+    set_random_seed(config.seed)
+    torch.set_num_threads(1)  # the envs need the cores; a 128x128 MLP gains nothing from more
+    curriculum = CurriculumCallback(config)
+    algo = ALGORITHMS[config.algo]
+    checkpoint = latest_checkpoint(run_dir) if resume else None
+    if resume and checkpoint is None:
+        raise FileNotFoundError(f"no checkpoint in {run_dir / 'checkpoints'} to resume from")
+    done = checkpoint[2] if checkpoint else 0
+    # A resumed run draws new courses: its envs are seeded past the steps already taken.
+    venv = make_training_env(config, difficulty=config.difficulty_at(done), seed_offset=done)
+    if checkpoint is not None:
+        model_path, stats_path, _ = checkpoint
+        vecnormalize = VecNormalize.load(str(stats_path), venv)
+        model = algo.load(model_path, env=vecnormalize, device="cpu")
+    else:
+        vecnormalize = normalize(venv, config)
+        model = algo("MlpPolicy", vecnormalize, seed=config.seed, device="cpu", verbose=verbose,
+                     tensorboard_log=str(run_dir / "tb"), **config.algo_kwargs())
+    if resume:
+        check_layout(record["observation_layout"], venv.get_attr("layout", [0])[0],
+                     f"the run in {run_dir}")
+    throughput = ThroughputCallback()
+    evaluation = HeldOutEvalCallback(config, run_dir, resumed_at=done if resume else None)
+    progress = [ProgressBarCallback(config.timesteps, model.num_timesteps)] if progress_bar else []
+    callbacks = CallbackList([
+        *progress, curriculum, throughput, evaluation,
+        CheckpointCallback(max(config.checkpoint_freq // config.n_envs, 1),
+                           str(run_dir / "checkpoints"), name_prefix=CHECKPOINT_PREFIX,
+                           save_vecnormalize=True),
+    ])
+    start = time.perf_counter()
+    remaining = config.timesteps - model.num_timesteps
+    if remaining > 0:
+        model.learn(remaining, callback=callbacks, reset_num_timesteps=not resume,
+                    tb_log_name="run")
+    wall = time.perf_counter() - start
+    save_policy(model, vecnormalize, run_dir)
+    venv.close()
+    summary = {
+        "timesteps": int(model.num_timesteps),
+        "wall_seconds": wall,
+        "collect_steps_per_s": throughput.steps_per_second,
+        "overall_steps_per_s": remaining / wall if remaining > 0 and wall > 0 else None,
+        "final_eval": evaluation.history[-1] if evaluation.history else None,
+        "best_eval": max(evaluation.history,
+                         key=lambda h: (h["success_rate"], h["distance_m"]), default=None),
+    }
+    with atomic_path(run_dir / "summary.json") as tmp:
+        tmp.write_text(json.dumps(summary, indent=2))
+    return summary
+
+
+__all__ = ["MODEL_FILE", "VECNORM_FILE", "latest_checkpoint", "train"]

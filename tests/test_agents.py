@@ -1,0 +1,140 @@
+"""Training, saving, reloading and evaluating SB3 agents on the real env (tiny budgets)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from agents.config import TrainConfig, load_run_config
+from agents.evaluate import evaluate_policy
+from agents.factory import LayoutMismatchError
+from agents.policy import SavedPolicy
+from agents.training import latest_checkpoint, train
+from quadenv.rollout import summarise
+
+REPO = Path(__file__).resolve().parents[1]
+# Short courses (the finish 1.5 m out) keep episodes, and so evaluations, short.
+TINY = {"ppo": {"n_steps": 128, "batch_size": 64, "n_epochs": 2},
+        "sac": {"learning_starts": 100, "batch_size": 64, "buffer_size": 5000}}
+
+
+def tiny_config(algo: str = "ppo", **overrides) -> TrainConfig:
+    base = dict(algo=algo, timesteps=512, n_envs=2, seed=3, eval_freq=256, eval_episodes=1,
+                checkpoint_freq=256, hyperparams=TINY[algo],
+                env_kwargs={"course_length": 1.5})
+    return TrainConfig(**{**base, **overrides})
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("algo", ["ppo", "sac"])
+def test_smoke_training_saves_reloads_and_evaluates_deterministically(algo, tmp_path) -> None:
+    config = tiny_config(algo)
+    summary = train(config, tmp_path / "run")
+    run = tmp_path / "run"
+    assert summary["timesteps"] == 512
+    for name in ("config.json", "model.zip", "vecnormalize.pkl", "best/model.zip",
+                 "best/vecnormalize.pkl", "evaluations.json", "summary.json"):
+        assert (run / name).is_file(), name
+    assert list((run / "tb").rglob("events.out.tfevents.*"))
+    saved, record = load_run_config(run)
+    assert saved == config
+    assert record["versions"]["stable-baselines3"] != "not installed"
+    assert record["observation_layout"]["impact_obs"] == "estimated"
+    curve = json.loads((run / "evaluations.json").read_text())
+    assert [point["timesteps"] for point in curve] == [256, 512]
+    first = evaluate_policy(run, "QuadImpact-v0", 2, nominal=False)["policy"]
+    again = evaluate_policy(run, "QuadImpact-v0", 2, nominal=False)["policy"]
+    assert first == again
+    assert all(np.isfinite(e.episode_return) for e in first)
+
+
+@pytest.mark.slow
+def test_training_is_reproducible_given_a_seed(tmp_path) -> None:
+    config = tiny_config(timesteps=256, eval_freq=256)
+    train(config, tmp_path / "a")
+    train(config, tmp_path / "b")
+    curves = [json.loads((tmp_path / r / "evaluations.json").read_text()) for r in "ab"]
+    assert curves[0] == curves[1]
+    obs = np.random.default_rng(0).normal(size=(5, 59)).astype(np.float32)
+    actions = [SavedPolicy(tmp_path / r, "final").model.predict(obs, deterministic=True)[0]
+               for r in "ab"]
+    np.testing.assert_array_equal(actions[0], actions[1])
+
+
+@pytest.mark.slow
+def test_resume_continues_from_the_newest_checkpoint(tmp_path) -> None:
+    run = tmp_path / "run"
+    config = tiny_config()
+    train(config, run)
+    assert latest_checkpoint(run)[2] == 512
+    longer = dataclasses.replace(config, timesteps=768)
+    summary = train(longer, run, resume=True)
+    assert summary["timesteps"] == 768
+    curve = json.loads((run / "evaluations.json").read_text())
+    assert [point["timesteps"] for point in curve] == [256, 512, 768]
+    with pytest.raises(ValueError, match="only --timesteps may change"):
+        train(dataclasses.replace(longer, seed=9), run, resume=True)
+    with pytest.raises(FileExistsError, match="--resume"):
+        train(config, run)
+
+
+@pytest.mark.slow
+def test_a_policy_refuses_an_env_with_another_observation_layout(tmp_path) -> None:
+    run = tmp_path / "none"
+    train(tiny_config(impact_obs="none", timesteps=256, eval_freq=256), run)
+    saved = SavedPolicy(run)
+    env = gym.make("quadenv:QuadImpact-v0", impact_obs="estimated")
+    with pytest.raises(LayoutMismatchError, match=r"impact_obs='none' \(47 observations"):
+        saved.bind(env)
+    env.close()
+    matching = saved.make_env()
+    assert matching.observation_space.shape == (47,)
+    saved.bind(matching)(matching.reset(seed=0)[0])
+    matching.close()
+
+
+def test_config_rejects_bad_options() -> None:
+    for kwargs, message in (({"algo": "dqn"}, "algo"), ({"env_id": "Ant-v5"}, "env_id"),
+                            ({"impact_obs": "sensor"}, "impact_obs"),
+                            ({"difficulty": 1.5}, "difficulty"), ({"n_envs": 0}, "n_envs")):
+        with pytest.raises(ValueError, match=message):
+            TrainConfig(**kwargs)
+
+
+def test_curriculum_ramps_to_the_target() -> None:
+    config = TrainConfig(timesteps=1000, curriculum_start=0.2, difficulty=1.0,
+                         curriculum_fraction=0.5)
+    assert [config.difficulty_at(t) for t in (0, 250, 500, 1000)] == pytest.approx(
+        [0.2, 0.6, 1.0, 1.0])
+    flat = dataclasses.replace(config, curriculum=False)
+    assert flat.difficulty_at(0) == 1.0
+
+
+def test_train_rl_help() -> None:
+    out = subprocess.run([sys.executable, str(REPO / "train_rl.py"), "--help"],
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    for option in ("--algo", "--env", "--impact-obs", "--difficulty", "--timesteps",
+                   "--n-envs", "--seed", "--out", "--resume"):
+        assert option in out.stdout
+    bad = subprocess.run([sys.executable, str(REPO / "train_rl.py"), "--difficulty", "3"],
+                         capture_output=True, text=True, timeout=120)
+    assert bad.returncode != 0 and "difficulty" in bad.stderr
+
+
+@pytest.mark.slow
+def test_shipped_policy_beats_the_nominal_gait_on_the_mixed_course() -> None:
+    from agents.policy import pretrained_dir
+
+    result = evaluate_policy(pretrained_dir(), "QuadImpact-v0", 6)
+    policy, nominal = summarise(result["policy"]), summarise(result["nominal"])
+    # Measured on these six held-out courses: see the README's training figures.
+    assert policy["success_rate"] - nominal["success_rate"] >= 0.5
+    assert policy["distance_m"] - nominal["distance_m"] >= 2.0

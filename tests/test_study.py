@@ -1,0 +1,85 @@
+"""The impact-channel study end to end on tiny budgets: local processes and a Ray cluster."""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from agents.study import run_study, study_configs
+
+TINY = {"hyperparams": {"n_steps": 128, "batch_size": 64, "n_epochs": 2},
+        "env_kwargs": {"course_length": 1.5}}
+
+
+def tiny_configs(seeds: int = 1):
+    return study_configs(seeds=seeds, timesteps=256, eval_episodes=1, **TINY)
+
+
+def check_outputs(out: Path, payload: dict, n_runs: int) -> None:
+    assert len(payload["runs"]) == n_runs
+    table = payload["table"]
+    assert {"none", "estimated", "true", "estimated, impact zeroed at test",
+            "nominal gait"} <= set(table)
+    for row in table.values():
+        assert 0.0 <= row["success_rate"]["mean"] <= 1.0
+    saved = json.loads((out / "results.json").read_text())
+    assert saved["table"] == table
+    assert "| nominal gait |" in (out / "results.md").read_text()
+    assert (out / "learning_curves.png").stat().st_size > 5000
+
+
+@pytest.mark.slow
+def test_study_runs_as_local_processes(tmp_path) -> None:
+    payload = run_study(tiny_configs(), tmp_path / "runs", tmp_path / "out", final_episodes=1,
+                        workers=2)
+    check_outputs(tmp_path / "out", payload, 3)
+    # A finished run is not trained again: its summary stays as it was.
+    before = (tmp_path / "runs" / "none-s0" / "summary.json").stat().st_mtime_ns
+    run_study(tiny_configs()[:1], tmp_path / "runs", tmp_path / "again", final_episodes=1)
+    assert (tmp_path / "runs" / "none-s0" / "summary.json").stat().st_mtime_ns == before
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture
+def ray_cluster(tmp_path):
+    """A local Ray head node started for the test, stopped afterwards."""
+    pytest.importorskip("ray")
+    ray_cli = Path(sys.executable).with_name("ray")
+    port = _free_port()
+    env = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0"}
+    start = subprocess.run(
+        [str(ray_cli), "start", "--head", "--port", str(port), "--num-cpus", "2",
+         "--include-dashboard", "false", "--object-store-memory", str(200 * 2**20),
+         "--temp-dir", str(tmp_path / "ray")],
+        capture_output=True, text=True, timeout=180, env=env)
+    assert start.returncode == 0, start.stderr
+    try:
+        yield f"127.0.0.1:{port}"
+    finally:
+        import ray
+
+        ray.shutdown()
+        subprocess.run([str(ray_cli), "stop", "--force"], capture_output=True, timeout=120,
+                       env=env)
+
+
+@pytest.mark.slow
+def test_study_runs_as_ray_tasks_on_an_existing_cluster(ray_cluster, tmp_path) -> None:
+    import ray
+
+    payload = run_study(tiny_configs(), tmp_path / "runs", tmp_path / "out", final_episodes=1,
+                        ray_address=ray_cluster)
+    check_outputs(tmp_path / "out", payload, 3)
+    assert ray.is_initialized()
+    assert ray.cluster_resources().get("CPU") == 2.0
