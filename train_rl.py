@@ -24,29 +24,36 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(
         description=__doc__.split("\n")[0],
         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    parser.add_argument("--algo", choices=ALGOS, default=defaults.algo)
+    parser.add_argument("--algo", choices=ALGOS, default=defaults.algo, help="SB3 algorithm")
     parser.add_argument("--env", default=defaults.env_id,
                         help="registered ID: QuadImpact-v0 (mixed), QuadImpactFlat-v0, "
                              "QuadImpactSteps-v0, QuadImpactObstacles-v0")
-    parser.add_argument("--impact-obs", choices=IMPACT_OBS, default=defaults.impact_obs)
+    parser.add_argument("--impact-obs", choices=IMPACT_OBS, default=defaults.impact_obs,
+                        help="impact channel: from motor currents, PyBullet's contact, or none")
     parser.add_argument("--difficulty", type=float, default=defaults.difficulty,
-                        help="terrain difficulty in [0, 1] (the target of the curriculum)")
-    parser.add_argument("--no-curriculum", action="store_true",
-                        help="train at --difficulty from the start instead of ramping up from "
-                             f"{defaults.curriculum_start} over the first "
-                             f"{defaults.curriculum_fraction:.0%} of the steps")
+                        help="terrain difficulty in [0, 1] (with --curriculum, the target)")
+    parser.add_argument("--curriculum", action="store_true",
+                        help=f"ramp the difficulty up from {defaults.curriculum_start} to "
+                             "--difficulty over the first "
+                             f"{defaults.curriculum_fraction * 100:.0f}%% of the steps, instead "
+                             "of training at --difficulty throughout")
     parser.add_argument("--timesteps", type=int, default=None,
-                        help=f"total env steps (default {defaults.timesteps})")
+                        help=f"total env steps, all envs together; None: {defaults.timesteps}, "
+                             "or the resumed run's own")
     parser.add_argument("--n-envs", type=int, default=defaults.n_envs,
                         help="parallel envs (SubprocVecEnv when > 1)")
-    parser.add_argument("--seed", type=int, default=defaults.seed)
-    parser.add_argument("--eval-freq", type=int, default=defaults.eval_freq)
-    parser.add_argument("--eval-episodes", type=int, default=defaults.eval_episodes)
+    parser.add_argument("--seed", type=int, default=defaults.seed,
+                        help="seeds the envs (env i: seed + i), the policy and torch")
+    parser.add_argument("--eval-freq", type=int, default=defaults.eval_freq,
+                        help="env steps between evaluations on held-out courses")
+    parser.add_argument("--eval-episodes", type=int, default=defaults.eval_episodes,
+                        help="held-out courses per evaluation")
     parser.add_argument("--out", type=Path, default=None,
-                        help="run folder (default runs/<algo>-<impact-obs>-s<seed>)")
+                        help="run folder; None: runs/<algo>-<impact-obs>-s<seed>")
     parser.add_argument("--resume", type=Path, default=None, metavar="RUN",
-                        help="continue RUN from its newest checkpoint (its saved options)")
-    parser.add_argument("--no-progress-bar", action="store_true")
+                        help="continue RUN from its newest checkpoint with its saved options "
+                             "(--timesteps may raise the total)")
+    parser.add_argument("--no-progress-bar", action="store_true", help="no progress bar")
     return parser.parse_args(argv)
 
 
@@ -64,10 +71,11 @@ def main(argv: list[str] | None = None) -> None:
         try:
             config = TrainConfig(
                 algo=args.algo, env_id=args.env, impact_obs=args.impact_obs,
-                difficulty=args.difficulty, curriculum=not args.no_curriculum,
+                difficulty=args.difficulty, curriculum=args.curriculum,
                 n_envs=args.n_envs, seed=args.seed, eval_freq=args.eval_freq,
                 eval_episodes=args.eval_episodes,
-                **({"timesteps": args.timesteps} if args.timesteps is not None else {}))
+                timesteps=args.timesteps if args.timesteps is not None
+                else TrainConfig().timesteps)
         except ValueError as err:
             sys.exit(f"train_rl.py: error: {err}")
         run_dir = args.out or Path("runs") / f"{args.algo}-{args.impact_obs}-s{args.seed}"

@@ -59,7 +59,7 @@ class TrainConfig:
     env_id: str = "QuadImpact-v0"
     impact_obs: str = "estimated"
     difficulty: float = 1.0
-    curriculum: bool = True
+    curriculum: bool = False
     curriculum_start: float = 0.3
     curriculum_fraction: float = 0.5
     timesteps: int = 400_000

@@ -1,6 +1,6 @@
 """Does the sensor-free impact estimate help a policy? The impact-channel ablation.
 
-    python -m agents.study [--seeds 3] [--timesteps 150000] [--out results/study]
+    python -m agents.study [--seeds 3] [--timesteps 100000] [--out results/study]
                            [--runs runs/study] [--workers 2] [--ray ADDRESS|auto]
 
 Trains PPO on the mixed course for impact_obs in {none, estimated, true}, ``--seeds`` seeds
@@ -37,7 +37,7 @@ def study_configs(seeds: int, timesteps: int, env_id: str = "QuadImpact-v0",
     """One config per (impact_obs, seed), equal budgets; one env per run (runs run in
     parallel instead)."""
     return [TrainConfig(env_id=env_id, impact_obs=mode, seed=seed, timesteps=timesteps,
-                        n_envs=1, eval_freq=max(timesteps // 10, 1), eval_episodes=eval_episodes,
+                        n_envs=1, eval_freq=max(timesteps // 5, 1), eval_episodes=eval_episodes,
                         checkpoint_freq=max(timesteps // 2, 1), **overrides)
             for mode in IMPACT_OBS for seed in range(seeds)]
 
@@ -204,7 +204,7 @@ def run_study(configs: list[TrainConfig], runs_dir: Path, out: Path, final_episo
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--seeds", type=int, default=3)
-    parser.add_argument("--timesteps", type=int, default=150_000)
+    parser.add_argument("--timesteps", type=int, default=100_000)
     parser.add_argument("--final-episodes", type=int, default=30,
                         help="held-out courses for each run's final evaluation")
     parser.add_argument("--out", type=Path, default=Path("results/study"))

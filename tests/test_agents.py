@@ -109,8 +109,8 @@ def test_config_rejects_bad_options() -> None:
 
 
 def test_curriculum_ramps_to_the_target() -> None:
-    config = TrainConfig(timesteps=1000, curriculum_start=0.2, difficulty=1.0,
-                         curriculum_fraction=0.5)
+    config = TrainConfig(timesteps=1000, curriculum=True, curriculum_start=0.2,
+                         difficulty=1.0, curriculum_fraction=0.5)
     assert [config.difficulty_at(t) for t in (0, 250, 500, 1000)] == pytest.approx(
         [0.2, 0.6, 1.0, 1.0])
     flat = dataclasses.replace(config, curriculum=False)
