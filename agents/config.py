@@ -20,9 +20,10 @@ IMPACT_OBS = ("estimated", "true", "none")
 TRACKED_PACKAGES = ("quadimpact", "stable-baselines3", "torch", "gymnasium", "pybullet",
                     "numpy", "numba", "filterpy")
 
-# Defaults tuned once on this 2-core CPU machine (see the README's training figures).
+# PPO: 3e-4 with 10 epochs clipped 35-45 % of the samples here (approx. KL 0.03-0.05), so
+# the steps are smaller and fewer.
 PPO_DEFAULTS: dict[str, Any] = {
-    "learning_rate": 3e-4, "n_steps": 1024, "batch_size": 256, "n_epochs": 10,
+    "learning_rate": 1e-4, "n_steps": 2048, "batch_size": 256, "n_epochs": 5,
     "gamma": 0.99, "gae_lambda": 0.95, "clip_range": 0.2, "ent_coef": 0.0,
     "policy_kwargs": {"net_arch": {"pi": [128, 128], "vf": [128, 128]},
                       "log_std_init": -1.0},

@@ -108,10 +108,10 @@ class QuadImpactEnv(gym.Env, EzPickle):
     of standing control before the first observation; the estimator starts with it.
 
     ## Episode End
-    Terminated on a fall (base below 0.22 m above the course surface, |roll| or |pitch| >
-    0.7 rad, or the base touching anything; ``info["fall"]`` says which), or on success: the
-    base crossing the finish line at x = 6 m (``info["is_success"]``). Truncated by the
-    registration's ``max_episode_steps`` (800 steps = 20 s).
+    Terminated on a fall (base centre below 0.15 m above the surface under it, |roll| or
+    |pitch| > 0.7 rad, or the base touching anything; ``info["fall"]`` says which), or on
+    success: the base crossing the finish line at x = 6 m (``info["is_success"]``).
+    Truncated by the registration's ``max_episode_steps`` (800 steps = 20 s).
 
     ## Arguments
     ``gymnasium.make("quadenv:QuadImpact-v0", **kwargs)`` with
@@ -283,7 +283,7 @@ class QuadImpactEnv(gym.Env, EzPickle):
         self._x = float(position[0])
         joint_work = float(np.abs(record.applied_torque * record.dq).sum() / CONTROL_RATE_HZ)
         peak = record.foot_normal.max(axis=0)
-        surface = self.course.max_height_between(position[0] - 0.3, position[0] + 0.3)
+        surface = float(self.course.height_at(position[0]))
         fall = fall_reason(position[2] - surface, rpy[0], rpy[1],
                            bool(record.base_contact.any()), self.fall_limits)
         success = fall is None and position[0] >= self.course.finish_x

@@ -44,13 +44,14 @@ class FallLimits:
     """When an episode ends in a fall.
 
     Attributes:
-        min_body_height: lowest base height above the course surface under it, m (nominal
-            standing height ~0.42 m).
+        min_body_height: lowest height of the base centre above the course surface right
+            under it, m (nominal standing height ~0.42 m; at 0.15 m the body's underside is
+            0.10 m off the surface: it has collapsed).
         max_tilt: largest |roll| or |pitch|, rad.
         base_contact: whether the base link touching anything is a fall.
     """
 
-    min_body_height: float = 0.22
+    min_body_height: float = 0.15
     max_tilt: float = 0.7
     base_contact: bool = True
 
