@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import multiprocessing
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
@@ -32,6 +33,9 @@ from quadenv.rollout import (
     zero_policy,
 )
 
+# Workers start fresh: forking a parent that has loaded torch or numba can deadlock.
+SPAWN = multiprocessing.get_context("spawn")
+RENDER_EVERY = 10  # steps between candidate frames of the strip
 COLUMNS = (("success_rate", "success", "{:.2f}"), ("fall_rate", "falls", "{:.2f}"),
            ("distance_m", "distance (m)", "{:.2f}"), ("time_to_cross_s", "time to cross (s)",
                                                        "{:.1f}"),
@@ -71,8 +75,9 @@ def frame_strip(run_dir: Path, env_id: str, path: Path, seed: int = TEST_SEED_BA
         obs, _, terminated, truncated, info = env.step(policy(obs))
         step += 1
         done = terminated or truncated
-        images.append(env.render())
-        times.append(step * env.unwrapped.dt)
+        if step % RENDER_EVERY == 0 or done:  # rendering costs ~20 ms a frame
+            images.append(env.render())
+            times.append(step * env.unwrapped.dt)
     env.close()
     picks = np.linspace(0, len(images) - 1, min(frames, len(images))).round().astype(int)
     fig, axes = plt.subplots(1, len(picks), figsize=(2.2 * len(picks), 2.0))
@@ -119,7 +124,7 @@ def main(argv: list[str] | None = None) -> None:
     out = args.out or (Path("results/pretrained") if args.pretrained
                        else run_dir / "evaluation")
     SavedPolicy(run_dir, args.which)  # fail fast on a bad folder, before spawning workers
-    with ProcessPoolExecutor(args.workers) as pool:
+    with ProcessPoolExecutor(args.workers, mp_context=SPAWN) as pool:
         runs = list(pool.map(evaluate_policy, [run_dir] * len(args.envs), args.envs,
                              [args.episodes] * len(args.envs), [args.which] * len(args.envs)))
     results = {env_id: {name: summarise(eps) for name, eps in run.items()}

@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import multiprocessing
 from collections.abc import Callable, Iterable
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -30,6 +31,8 @@ from estimator.fileio import atomic_path
 from quadenv.rollout import TEST_SEED_BASE
 
 METRICS = ("success_rate", "fall_rate", "distance_m", "time_to_cross_s", "peak_impact_n")
+# Workers start fresh: forking a parent that has loaded torch or numba can deadlock.
+SPAWN = multiprocessing.get_context("spawn")
 
 
 def study_configs(seeds: int, timesteps: int, env_id: str = "QuadImpact-v0",
@@ -85,7 +88,7 @@ def nominal_task(env_id: str, env_kwargs: dict, episodes: int) -> dict:
 
 
 def run_local(tasks: Iterable[tuple[Callable, tuple]], workers: int) -> list:
-    with ProcessPoolExecutor(workers) as pool:
+    with ProcessPoolExecutor(workers, mp_context=SPAWN) as pool:
         futures = [pool.submit(fn, *args) for fn, args in tasks]
         return [f.result() for f in futures]
 

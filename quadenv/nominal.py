@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import multiprocessing
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
@@ -20,6 +21,9 @@ import gymnasium as gym
 from estimator.fileio import atomic_path
 from quadenv import ENV_IDS
 from quadenv.rollout import TEST_SEED_BASE, episode_rows, run_episode, summarise, zero_policy
+
+# Workers start fresh: forking a parent that has loaded torch or numba can deadlock.
+SPAWN = multiprocessing.get_context("spawn")
 
 
 def evaluate_terrain(env_id: str, episodes: int, difficulty: float) -> list:
@@ -52,7 +56,7 @@ def main(argv: list[str] | None = None) -> None:
     if args.episodes < 1 or args.workers < 1 or not 0 <= args.difficulty <= 1:
         parser.error("need --episodes >= 1, --workers >= 1 and --difficulty in [0, 1]")
     env_ids = [f"quadenv:{env_id}" for env_id in ENV_IDS]
-    with ProcessPoolExecutor(args.workers) as pool:
+    with ProcessPoolExecutor(args.workers, mp_context=SPAWN) as pool:
         runs = list(pool.map(evaluate_terrain, env_ids, [args.episodes] * len(env_ids),
                              [args.difficulty] * len(env_ids)))
     results = {env_id.split(":")[1]: summarise(stats) for env_id, stats in zip(env_ids, runs,

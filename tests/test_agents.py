@@ -138,3 +138,19 @@ def test_shipped_policy_beats_the_nominal_gait_on_the_mixed_course() -> None:
     # Measured on these six held-out courses: see the README's training figures.
     assert policy["success_rate"] - nominal["success_rate"] >= 0.5
     assert policy["distance_m"] - nominal["distance_m"] >= 2.0
+
+
+@pytest.mark.slow
+def test_evaluate_cli_writes_json_markdown_and_frames(tmp_path) -> None:
+    from agents import evaluate
+
+    evaluate.main(["--pretrained", "--episodes", "1", "--envs", "QuadImpactFlat-v0",
+                   "--workers", "1", "--out", str(tmp_path)])
+    results = json.loads((tmp_path / "results.json").read_text())
+    summary = results["summary"]["QuadImpactFlat-v0"]
+    assert set(summary) == {"policy", "nominal"}
+    assert summary["nominal"]["success_rate"] == 1.0  # the nominal trot crosses flat ground
+    assert "| QuadImpactFlat-v0 | policy |" in (tmp_path / "results.md").read_text()
+    assert (tmp_path / "frames.png").stat().st_size > 10_000
+    with pytest.raises(SystemExit):
+        evaluate.main([])  # neither a run nor --pretrained

@@ -4,9 +4,12 @@ from __future__ import annotations
 
 import json
 import os
+import secrets
+import shutil
 import socket
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -52,16 +55,23 @@ def _free_port() -> int:
 
 
 @pytest.fixture
-def ray_cluster(tmp_path):
-    """A local Ray head node started for the test, stopped afterwards."""
+def ray_cluster(tmp_path, monkeypatch):
+    """A local Ray head node started for the test (token authentication, as Ray >= 2.61
+    requires), stopped afterwards; the test process gets the token to connect."""
     pytest.importorskip("ray")
     ray_cli = Path(sys.executable).with_name("ray")
     port = _free_port()
-    env = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0"}
+    auth = {"RAY_AUTH_MODE": "token", "RAY_AUTH_TOKEN": secrets.token_hex(16),
+            "RAY_USAGE_STATS_ENABLED": "0"}
+    for key, value in auth.items():
+        monkeypatch.setenv(key, value)
+    env = {**os.environ, **auth}
+    # Ray's socket paths must stay under 107 bytes: pytest's tmp_path is too deep.
+    temp_dir = tempfile.mkdtemp(prefix="qi-ray-")
     start = subprocess.run(
         [str(ray_cli), "start", "--head", "--port", str(port), "--num-cpus", "2",
          "--include-dashboard", "false", "--object-store-memory", str(200 * 2**20),
-         "--temp-dir", str(tmp_path / "ray")],
+         "--temp-dir", temp_dir],
         capture_output=True, text=True, timeout=180, env=env)
     assert start.returncode == 0, start.stderr
     try:
@@ -72,6 +82,7 @@ def ray_cluster(tmp_path):
         ray.shutdown()
         subprocess.run([str(ray_cli), "stop", "--force"], capture_output=True, timeout=120,
                        env=env)
+        shutil.rmtree(temp_dir, ignore_errors=True)
 
 
 @pytest.mark.slow
