@@ -217,6 +217,7 @@ class QuadImpactEnv(gym.Env, EzPickle):
         self._robot: Quadruped | None = None
         self._estimate: ImpactResult | None = None  # the last block's, leading axis = tick
         self.course: Course | None = None
+        self.physics = EpisodePhysics()  # this episode's constants (drawn at reset)
         self._last_frame_time = 0.0
 
     def set_difficulty(self, difficulty: float) -> None:
@@ -231,7 +232,7 @@ class QuadImpactEnv(gym.Env, EzPickle):
         super().reset(seed=seed)
         rng = self.np_random
         self.course = generate_course(self.terrain, self.difficulty, rng, self.terrain_params)
-        self.physics: EpisodePhysics = sample_physics(self.randomization, rng)
+        self.physics = sample_physics(self.randomization, rng)
         self.scene.reset()
         self.scene.add_ground(friction=self.physics.friction)
         build_course(self.scene, self.course, friction=self.physics.friction,
@@ -241,7 +242,7 @@ class QuadImpactEnv(gym.Env, EzPickle):
             motor=self.physics.motor, noise=self.physics.noise,
             foot_friction=self.physics.friction, mass_scale=self.physics.mass_scale)
         self.gait = TrotGenerator(self.trot, robot.geometry, 1.0 / CONTROL_RATE_HZ)
-        q_stand, dq_stand = self.gait.stand()
+        q_stand, _ = self.gait.stand()
         robot.reset_joints(q_stand + rng.uniform(-0.02, 0.02, (4, 2)))
         n_settle = int(round(SETTLE_TIME * CONTROL_RATE_HZ))
         record = robot.track(np.repeat(q_stand[None], n_settle, 0),
@@ -251,7 +252,7 @@ class QuadImpactEnv(gym.Env, EzPickle):
             self._estimator.reset(record.q[0], record.dq[0])
             self._estimate = self._estimator.run(record.q[1:], record.dq[1:],
                                                  record.measured_current[1:])
-        self._swing = np.zeros(4, dtype=bool)
+        self._swing = np.zeros(4, dtype=bool)  # no swing commanded yet (the robot stood)
         self._action = np.zeros(self.action_space.shape, dtype=float)
         self._x = robot.base_state()[0][0]
         obs = self._observation()
