@@ -130,7 +130,9 @@ def main(argv: list[str] | None = None) -> None:
     results = {env_id: {name: summarise(eps) for name, eps in run.items()}
                for env_id, run in zip(args.envs, runs, strict=True)}
     out.mkdir(parents=True, exist_ok=True)
-    payload = {"run": str(run_dir), "episodes": args.episodes, "first_seed": TEST_SEED_BASE,
+    # The shipped policy is named, not located: an install path says nothing to a reader.
+    name = "pretrained" if args.pretrained else str(run_dir)
+    payload = {"run": name, "episodes": args.episodes, "first_seed": TEST_SEED_BASE,
                "summary": results,
                "per_episode": {env_id: {name: episode_rows(eps) for name, eps in run.items()}
                                for env_id, run in zip(args.envs, runs, strict=True)}}
