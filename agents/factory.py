@@ -57,16 +57,3 @@ def save_policy(model: BaseAlgorithm, vecnormalize: VecNormalize, folder: Path) 
     folder.mkdir(parents=True, exist_ok=True)
     model.save(folder / MODEL_FILE)
     vecnormalize.save(str(folder / VECNORM_FILE))
-
-
-def load_policy(folder: Path, algo: str, env: VecEnv) -> tuple[BaseAlgorithm, VecNormalize]:
-    """A saved policy and its normalisation wrapped around ``env`` (evaluation mode)."""
-    folder = Path(folder)
-    for name in (MODEL_FILE, VECNORM_FILE):
-        if not (folder / name).is_file():
-            raise FileNotFoundError(f"{folder / name} is missing: not a saved policy folder")
-    vecnormalize = VecNormalize.load(str(folder / VECNORM_FILE), env)
-    vecnormalize.training = False
-    vecnormalize.norm_reward = False
-    model = ALGORITHMS[algo].load(folder / MODEL_FILE, env=vecnormalize, device="cpu")
-    return model, vecnormalize

@@ -14,7 +14,7 @@ import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
-from agents.config import TrainConfig, load_run_config
+from agents.config import load_run_config
 from agents.factory import ALGORITHMS, MODEL_FILE, VECNORM_FILE, check_layout
 
 
@@ -56,10 +56,6 @@ class SavedPolicy:
         self.model = ALGORITHMS[self.config.algo].load(folder / MODEL_FILE, device="cpu")
         self._stats_path = folder / VECNORM_FILE
         self.mask_impact = mask_impact
-
-    @property
-    def train_config(self) -> TrainConfig:
-        return self.config
 
     def make_env(self, env_id: str | None = None, **overrides) -> gym.Env:
         """An env like the training one (its impact channel and difficulty), on ``env_id``."""

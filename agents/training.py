@@ -28,8 +28,6 @@ from agents.callbacks import CurriculumCallback, HeldOutEvalCallback, Throughput
 from agents.config import TrainConfig, load_run_config, save_run_config
 from agents.factory import (
     ALGORITHMS,
-    MODEL_FILE,
-    VECNORM_FILE,
     check_layout,
     make_training_env,
     normalize,
@@ -122,5 +120,3 @@ def train(config: TrainConfig, run_dir: Path, resume: bool = False, progress_bar
         tmp.write_text(json.dumps(summary, indent=2))
     return summary
 
-
-__all__ = ["MODEL_FILE", "VECNORM_FILE", "latest_checkpoint", "train"]

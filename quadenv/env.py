@@ -254,8 +254,9 @@ class QuadImpactEnv(gym.Env, EzPickle):
                                                  record.measured_current[1:])
         self._swing = np.zeros(4, dtype=bool)  # no swing commanded yet (the robot stood)
         self._action = np.zeros(self.action_space.shape, dtype=float)
-        self._x = robot.base_state()[0][0]
-        obs = self._observation()
+        position, rpy, _, gyro = robot.base_state()
+        self._x = position[0]
+        obs = self._observation(rpy, gyro)
         if self.render_mode == "human":
             self.render()
         return obs, self._info(record, obs_only=True)
@@ -279,7 +280,7 @@ class QuadImpactEnv(gym.Env, EzPickle):
             self._estimate = self._estimator.run(record.q, record.dq,
                                                  record.measured_current)
         self._swing = block.swing[-1]
-        position, rpy, _, _ = robot.base_state()
+        position, rpy, _, gyro = robot.base_state()
         progress = float(position[0] - self._x)
         self._x = float(position[0])
         joint_work = float(np.abs(record.applied_torque * record.dq).sum() / CONTROL_RATE_HZ)
@@ -292,7 +293,7 @@ class QuadImpactEnv(gym.Env, EzPickle):
                              self._action, peak, fall is not None, self.reward_weights)
         self._action = action
         reward = float(sum(terms.values()))
-        obs = self._observation()
+        obs = self._observation(rpy, gyro)
         diverged = not (np.all(np.isfinite(obs)) and np.isfinite(reward))
         if diverged:  # never hand NaN to a learner; end the episode and say so
             warnings.warn("the simulation diverged (non-finite state); episode terminated",
@@ -309,9 +310,10 @@ class QuadImpactEnv(gym.Env, EzPickle):
 
     # ------------------------------------------------------------------ observation / info
 
-    def _observation(self) -> np.ndarray:
+    def _observation(self, rpy: np.ndarray, gyro: np.ndarray) -> np.ndarray:
+        """The observation at the end of a block; ``rpy`` (rad) and ``gyro`` (rad/s, body
+        frame) from ``Quadruped.base_state``, read once per step by the caller."""
         robot, record, layout = self._robot, self._record, self.layout
-        _, rpy, _, gyro = robot.base_state()
         q, dq = robot.joint_state()
         phase = self.gait.phase()
         obs = np.empty(layout.size)

@@ -1,8 +1,8 @@
 """The named layout of ``QuadImpactEnv``'s flat observation vector.
 
-Users (and saved policies) index blocks by name, ``layout["q"]``, never by magic numbers;
-``ObservationLayout.describe()`` gives the table the env docstring shows. Each block has
-physical bounds; the env clips into them, so an observation always lies in its space.
+Users (and saved policies) index blocks by name, ``layout["q"]``, never by magic numbers.
+Each block has physical bounds; the env clips into them, so an observation always lies in
+its space.
 """
 
 from __future__ import annotations
@@ -85,12 +85,6 @@ class ObservationLayout:
 
     def __contains__(self, name: str) -> bool:
         return name in self.slices
-
-    def describe(self) -> list[dict[str, str | int]]:
-        """One row per block: name, first and last index, size, unit, description."""
-        return [{"name": b.name, "start": s.start, "stop": s.stop - 1, "size": b.size,
-                 "unit": b.unit, "description": b.description}
-                for b, s in zip(self.blocks, self.slices.values(), strict=True)]
 
     def signature(self) -> dict[str, object]:
         """What a saved policy records to check it is loaded into a matching env."""

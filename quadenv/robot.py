@@ -80,20 +80,15 @@ class Scene:
         friction: float = 0.8,
         stiffness: float | None = None,
         damping: float | None = None,
-        rgba: tuple[float, float, float, float] | None = None,
     ) -> int:
         """A static box obstacle; ``center`` and ``half_extents`` in m, world frame.
 
         With ``stiffness`` (N/m) and ``damping`` (N*s/m) its contacts are compliant (soil,
-        a rubber mat) instead of PyBullet's rigid default. ``rgba`` colours it in renders.
+        a rubber mat) instead of PyBullet's rigid default.
         """
         c = self.client
         shape = c.createCollisionShape(pybullet.GEOM_BOX, halfExtents=list(half_extents))
-        visual = -1
-        if rgba is not None:
-            visual = c.createVisualShape(pybullet.GEOM_BOX, halfExtents=list(half_extents),
-                                         rgbaColor=list(rgba))
-        body = c.createMultiBody(0.0, shape, visual, list(center))
+        body = c.createMultiBody(0.0, shape, -1, list(center))
         c.changeDynamics(body, -1, lateralFriction=friction)
         if stiffness is not None:
             if not (stiffness > 0 and damping is not None and damping >= 0):

@@ -105,11 +105,6 @@ class Course:
             height = np.where(inside, np.maximum(height, box.top), height)
         return height
 
-    def max_height_between(self, x0: float, x1: float) -> float:
-        """Highest surface (m) anywhere in [x0, x1] m."""
-        tops = [b.top for b in self.boxes if b.x1 >= x0 and b.x0 <= x1]
-        return max(tops, default=0.0)
-
 
 def generate_course(
     kind: TerrainKind,

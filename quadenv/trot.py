@@ -76,11 +76,6 @@ class TrotParams:
         """(3, 2) = per parameter (low, high), m."""
         return np.array([getattr(self, f"{name}_range") for name in SWING_PARAM_NAMES])
 
-    @property
-    def nominal_speed(self) -> float:
-        """Body speed the nominal gait would reach with no slip, m/s."""
-        return self.step_length / (self.period * (1.0 - self.swing_fraction))
-
 
 def action_to_swing_params(action: np.ndarray, params: TrotParams) -> np.ndarray:
     """Map an action (4, 3) in [-1, 1] to swing parameters (4, 3), m.
@@ -165,8 +160,3 @@ class TrotGenerator:
     def phase(self) -> float:
         """Current cycle phase of FL in [0, 1)."""
         return float(np.mod(self.time / self.params.period, 1.0))
-
-    def swing_flags(self) -> np.ndarray:
-        """(4,) bool: which legs are in swing now."""
-        phi = np.mod(self.time / self.params.period + LEG_PHASE_OFFSET, 1.0)
-        return phi < self.params.swing_fraction

@@ -16,7 +16,7 @@ def test_spawn_area_is_always_clear(kind) -> None:
     for seed in range(200):
         course = generate_course(kind, 1.0, np.random.default_rng(seed))
         assert all(box.x0 >= P.start_pad for box in course.boxes)
-        assert course.max_height_between(-0.6, 0.6) == 0.0
+        assert not course.height_at(np.linspace(-0.6, P.start_pad, 200)[:-1]).any()
 
 
 def test_same_seed_same_course_other_seed_other_course() -> None:
