@@ -21,7 +21,13 @@ from estimator.impact import foot_force_std
 from quadenv.observation import ObservationLayout, observation_layout
 from quadenv.randomization import DomainRandomization, EpisodePhysics, sample_physics
 from quadenv.robot import CONTROL_RATE_HZ, Quadruped, Scene
-from quadenv.task import FallLimits, RewardWeights, fall_reason, reward_terms
+from quadenv.task import (
+    REWARD_TERM_NAMES,
+    FallLimits,
+    RewardWeights,
+    fall_reason,
+    reward_terms,
+)
 from quadenv.terrain import TERRAIN_KINDS, Course, TerrainParams, build_course, generate_course
 from quadenv.trot import N_SWING_PARAMS, TrotGenerator, TrotParams, action_to_swing_params
 
@@ -109,8 +115,9 @@ class QuadImpactEnv(gym.Env, EzPickle):
 
     ## Episode End
     Terminated on a fall (base centre below 0.15 m above the surface under it, |roll| or
-    |pitch| > 0.7 rad, or the base touching anything; ``info["fall"]`` says which), or on
-    success: the base crossing the finish line at x = 6 m (``info["is_success"]``).
+    |pitch| > 0.7 rad, or the base touching anything; ``info["fall"]`` names it, and is ""
+    otherwise), or on success: the base crossing the finish line at x = 6 m
+    (``info["is_success"]``).
     Truncated by the registration's ``max_episode_steps`` (800 steps = 20 s).
 
     ## Arguments
@@ -220,6 +227,17 @@ class QuadImpactEnv(gym.Env, EzPickle):
         self.physics = EpisodePhysics()  # this episode's constants (drawn at reset)
         self._last_frame_time = 0.0
 
+    def __getstate__(self) -> dict[str, Any]:
+        # EzPickle rebuilds the env from its arguments; the spec that gym.make attached (and
+        # the wrappers read: max_episode_steps, id) travels with them.
+        return {**EzPickle.__getstate__(self), "spec": self.spec}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        state = dict(state)
+        spec = state.pop("spec", None)
+        EzPickle.__setstate__(self, state)
+        self.spec = spec
+
     def set_difficulty(self, difficulty: float) -> None:
         """Terrain difficulty in [0, 1] from the next ``reset`` on (for curricula)."""
         if not 0.0 <= difficulty <= 1.0:
@@ -257,9 +275,13 @@ class QuadImpactEnv(gym.Env, EzPickle):
         position, rpy, _, gyro = robot.base_state()
         self._x = position[0]
         obs = self._observation(rpy, gyro)
+        info = self._info(record)
+        # Same keys, shapes and dtypes as a step's info (vector envs stack them): no reward yet.
+        info.update(reward_terms=dict.fromkeys(REWARD_TERM_NAMES, 0.0),
+                    is_success=False, fall="", joint_work=0.0)
         if self.render_mode == "human":
             self.render()
-        return obs, self._info(record, obs_only=True)
+        return obs, info
 
     def step(self, action: np.ndarray):
         if self._robot is None:
@@ -301,8 +323,8 @@ class QuadImpactEnv(gym.Env, EzPickle):
             obs, reward, fall = np.nan_to_num(obs, nan=0.0, posinf=0.0, neginf=0.0), 0.0, \
                 "diverged"
             terms = dict.fromkeys(terms, 0.0)
-        info = self._info(record, obs_only=False)
-        info.update(reward_terms=terms, is_success=bool(success), fall=fall,
+        info = self._info(record)
+        info.update(reward_terms=terms, is_success=bool(success), fall=fall or "",
                     joint_work=joint_work)
         if self.render_mode == "human":
             self.render()
@@ -338,20 +360,22 @@ class QuadImpactEnv(gym.Env, EzPickle):
             obs[layout["impact_flag"]] = record.foot_normal[-1] >= CONTACT_THRESHOLD
         return np.clip(obs, self._obs_low, self._obs_high).astype(np.float32)
 
-    def _info(self, record, obs_only: bool) -> dict[str, Any]:
+    def _info(self, record) -> dict[str, Any]:
+        """Diagnostics of the last block. Every entry has the same shape and dtype on every
+        step and on reset, as vector envs require: the per-tick arrays hold the block's last
+        ``ticks_per_step`` ticks (on reset, the end of the settle block)."""
+        n = self.ticks_per_step
         info: dict[str, Any] = {
-            "x_position": self._x,
+            "x_position": float(self._x),
             "swing": self._swing.copy(),
-            "true_normal_force": record.foot_normal.max(axis=0),
-            "true_contact_ticks": record.foot_normal >= CONTACT_THRESHOLD,
+            "true_normal_force": record.foot_normal[-n:].max(axis=0),
+            "true_contact_ticks": record.foot_normal[-n:] >= CONTACT_THRESHOLD,
         }
         if self._estimator is not None:
             est = self._estimate
             info.update(estimated_force=est.force[-1].copy(),
                         estimated_detected=est.detected[-1].copy(),
-                        estimated_contact_ticks=est.detected.copy())
-            if obs_only:  # the settle block has one tick fewer for the estimator
-                info["true_contact_ticks"] = info["true_contact_ticks"][1:]
+                        estimated_contact_ticks=est.detected[-n:].copy())
         return info
 
     # ------------------------------------------------------------------ rendering / close

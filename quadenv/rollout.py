@@ -80,7 +80,7 @@ def run_episode(env: gym.Env, policy: Policy, seed: int) -> EpisodeStats:
         f1 = float(hits / (hits + np.sum(est ^ tru))) if hits + np.sum(est ^ tru) else 1.0
     success = bool(info["is_success"])
     return EpisodeStats(
-        seed=seed, episode_return=total, success=success, fall=info["fall"],
+        seed=seed, episode_return=total, success=success, fall=info["fall"] or None,
         distance=float(info["x_position"] - start_x), time=steps * dt,
         time_to_cross=steps * dt if success else None,
         mean_impact=float(np.mean(touching)) if touching else 0.0,

@@ -56,6 +56,10 @@ class FallLimits:
     base_contact: bool = True
 
 
+# The keys of ``reward_terms``, in order (``info["reward_terms"]`` has them on reset too).
+REWARD_TERM_NAMES = ("forward", "upright", "fall", "energy", "smoothness", "impact")
+
+
 def reward_terms(
     progress: float,
     step_time: float,

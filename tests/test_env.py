@@ -123,7 +123,7 @@ def test_zero_action_walks_on_flat_ground_and_the_estimator_sees_the_contacts() 
     env = gym.make("QuadImpactFlat-v0", course_length=50.0)
     _, _, infos = rollout(env, seed=0, n_steps=800)
     assert len(infos) == 801, f"episode ended early: {infos[-1].get('fall')}"
-    assert all(info["fall"] is None for info in infos[1:])
+    assert all(info["fall"] == "" for info in infos[1:])
     distance = infos[-1]["x_position"]
     assert distance >= 2.0  # measured: 9.4 m
     estimated = np.concatenate([info["estimated_contact_ticks"] for info in infos[1:]])
