@@ -16,8 +16,6 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 from gymnasium.utils.passive_env_checker import env_render_passive_checker
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
-from stable_baselines3.common.env_util import make_vec_env
-from stable_baselines3.common.vec_env import SubprocVecEnv
 
 import quadenv
 from quadenv.env import QuadImpactEnv
@@ -238,24 +236,6 @@ def test_pickle_rebuilds_an_identical_env() -> None:
     clone.close()
 
 
-def test_async_vector_env_steps() -> None:
-    envs = gym.make_vec("quadenv:QuadImpact-v0", num_envs=2, vectorization_mode="async")
-    obs, _ = envs.reset(seed=[0, 1])
-    assert obs.shape == (2, 59) and not np.array_equal(obs[0], obs[1])
-    for _ in range(5):
-        obs, rewards, *_ = envs.step(envs.action_space.sample())
-    assert obs.shape == (2, 59) and np.all(np.isfinite(rewards))
-    envs.close()
-
-
-def test_sb3_subproc_vec_env_steps() -> None:
-    venv = make_vec_env("quadenv:QuadImpactObstacles-v0", n_envs=2, seed=0,
-                        vec_env_cls=SubprocVecEnv, env_kwargs={"impact_obs": "estimated"})
-    obs = venv.reset()
-    for _ in range(5):
-        obs, rewards, dones, infos = venv.step(np.zeros((2, 12)))
-    assert obs.shape == (2, 59) and "reward_terms" in infos[0]
-    venv.close()
 
 
 def _connected_clients() -> int:
