@@ -6,7 +6,7 @@ callbacks.py  curriculum, held-out evaluation keeping the best policy, throughpu
 progress.py   a light progress bar
 training.py   ``train``: what ``train_rl.py`` calls
 policy.py     a saved policy as ``obs -> action`` for one env
-evaluate.py   ``python -m agents.evaluate RUN``: policy vs nominal gait on held-out courses
-study.py      ``python -m agents.study``: does the impact estimate help? (local or Ray)
-pretrained/   the shipped policy (``python -m agents.evaluate --pretrained``)
+evaluate.py   ``quadimpact-evaluate RUN``: policy vs nominal gait on held-out courses
+study.py      ``quadimpact-study``: does the impact estimate help? (local or Ray)
+pretrained/   the shipped policy (``quadimpact-evaluate --pretrained``)
 """

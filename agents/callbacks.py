@@ -14,8 +14,8 @@ from stable_baselines3.common.vec_env import VecNormalize
 
 from agents.config import TrainConfig
 from agents.factory import save_policy
+from agents.rollout import VALIDATION_SEED_BASE, run_episode, summarise
 from estimator.fileio import atomic_path
-from quadenv.rollout import VALIDATION_SEED_BASE, run_episode, summarise
 
 EVALUATIONS_FILE = "evaluations.json"
 

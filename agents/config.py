@@ -13,10 +13,11 @@ from pathlib import Path
 from typing import Any, Literal
 
 from estimator.fileio import atomic_path
+from quadenv.observation import IMPACT_OBS
 
 CONFIG_FILE = "config.json"
 ALGOS = ("ppo", "sac")
-IMPACT_OBS = ("estimated", "true", "none")
+
 TRACKED_PACKAGES = ("quadimpact", "stable-baselines3", "torch", "gymnasium", "pybullet",
                     "numpy", "numba", "filterpy")
 

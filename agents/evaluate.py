@@ -1,14 +1,16 @@
-"""Evaluate a trained policy against the nominal gait on held-out seeded courses.
+"""Evaluate a trained policy, or the nominal gait alone, on held-out seeded courses.
 
-    python -m agents.evaluate RUN [--episodes 100] [--envs QuadImpact-v0 ...] [--out DIR]
-    python -m agents.evaluate --pretrained [--episodes 20]
+    quadimpact-evaluate RUN [--episodes 100] [--envs QuadImpact-v0 ...] [--out DIR]
+    quadimpact-evaluate --pretrained [--episodes 20]
+    quadimpact-evaluate --nominal [--episodes 30] [--difficulty 1.0] [--out results/nominal]
 
 Per env (default: every registered terrain, at the run's difficulty), the policy and the
 zero-action nominal gait run on the same courses, seeds ``TEST_SEED_BASE + i`` (never used
-in training or model selection): success rate
-(course end reached), falls, distance, time to cross, mean and peak true impact force.
-Writes ``results.json``, ``results.md`` and ``frames.png`` (a frame strip of one episode on
-the first env) to ``--out`` (default ``RUN/evaluation``, or ``results/pretrained``).
+in training or model selection): success rate (course end reached), falls, distance, time to
+cross, mean and peak true impact force, and the in-env estimator's contact agreement and F1
+against PyBullet where it runs. Writes ``results.json``, ``results.md`` and (for a policy)
+``frames.png``, a frame strip of one episode on the first env, to ``--out`` (default
+``RUN/evaluation``, ``results/pretrained`` or ``results/nominal``).
 """
 
 from __future__ import annotations
@@ -19,12 +21,11 @@ import multiprocessing
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
 
 from agents.policy import SavedPolicy, pretrained_dir
-from estimator.fileio import atomic_path
-from quadenv import ENV_IDS
-from quadenv.rollout import (
+from agents.rollout import (
     TEST_SEED_BASE,
     EpisodeStats,
     episode_rows,
@@ -32,6 +33,8 @@ from quadenv.rollout import (
     summarise,
     zero_policy,
 )
+from estimator.fileio import atomic_path
+from quadenv import ENV_IDS
 
 # Workers start fresh: forking a parent that has loaded torch or numba can deadlock.
 SPAWN = multiprocessing.get_context("spawn")
@@ -40,7 +43,23 @@ COLUMNS = (("success_rate", "success", "{:.2f}"), ("fall_rate", "falls", "{:.2f}
            ("distance_m", "distance (m)", "{:.2f}"), ("time_to_cross_s", "time to cross (s)",
                                                        "{:.1f}"),
            ("mean_impact_n", "mean impact (N)", "{:.0f}"),
-           ("peak_impact_n", "peak impact (N)", "{:.0f}"))
+           ("peak_impact_n", "peak impact (N)", "{:.0f}"),
+           ("contact_agreement", "contact agreement", "{:.3f}"),
+           ("contact_f1", "contact F1", "{:.3f}"))
+
+
+def run_episodes(env: gym.Env, policy, episodes: int, first_seed: int) -> list[EpisodeStats]:
+    """``episodes`` episodes of ``policy`` on courses ``first_seed + i``."""
+    return [run_episode(env, policy, first_seed + i) for i in range(episodes)]
+
+
+def evaluate_nominal(env_id: str, episodes: int, first_seed: int = TEST_SEED_BASE,
+                     **env_kwargs) -> list[EpisodeStats]:
+    """The zero-action nominal gait on ``env_id`` (``env_kwargs`` passed to ``gym.make``)."""
+    env = gym.make(env_id, **env_kwargs)
+    stats = run_episodes(env, zero_policy(env.action_space), episodes, first_seed)
+    env.close()
+    return stats
 
 
 def evaluate_policy(run_dir: Path, env_id: str, episodes: int, which: str = "best",
@@ -50,10 +69,9 @@ def evaluate_policy(run_dir: Path, env_id: str, episodes: int, which: str = "bes
     saved = SavedPolicy(run_dir, which, mask_impact=mask_impact)
     env = saved.make_env(env_id)
     policy = saved.bind(env)
-    out = {"policy": [run_episode(env, policy, first_seed + i) for i in range(episodes)]}
-    if nominal:
-        zero = zero_policy(env.action_space)
-        out["nominal"] = [run_episode(env, zero, first_seed + i) for i in range(episodes)]
+    out = {"policy": run_episodes(env, policy, episodes, first_seed)}
+    if nominal:  # on the policy's own env: same kwargs, same courses
+        out["nominal"] = run_episodes(env, zero_policy(env.action_space), episodes, first_seed)
     env.close()
     return out
 
@@ -106,45 +124,66 @@ def markdown(results: dict[str, dict[str, dict]]) -> str:
     return "\n".join(lines)
 
 
+def _nominal_only(env_id: str, episodes: int, difficulty: float) -> dict[str, list]:
+    return {"nominal": evaluate_nominal(f"quadenv:{env_id}", episodes, difficulty=difficulty)}
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("run", type=Path, nargs="?", help="run folder written by train_rl.py")
     parser.add_argument("--pretrained", action="store_true", help="the shipped policy")
+    parser.add_argument("--nominal", action="store_true",
+                        help="the zero-action nominal gait alone (no policy)")
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--envs", nargs="+", default=list(ENV_IDS), choices=list(ENV_IDS))
     parser.add_argument("--which", choices=("best", "final"), default="best")
+    parser.add_argument("--difficulty", type=float, default=1.0,
+                        help="terrain difficulty of --nominal (a policy uses its run's)")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--out", type=Path, default=None)
     args = parser.parse_args(argv)
-    if args.pretrained == (args.run is not None):
-        parser.error("give a RUN folder or --pretrained (one of them)")
-    if args.episodes < 1 or args.workers < 1:
-        parser.error("need --episodes >= 1 and --workers >= 1")
-    run_dir = pretrained_dir() if args.pretrained else args.run
-    out = args.out or (Path("results/pretrained") if args.pretrained
-                       else run_dir / "evaluation")
-    SavedPolicy(run_dir, args.which)  # fail fast on a bad folder, before spawning workers
-    with ProcessPoolExecutor(args.workers, mp_context=SPAWN) as pool:
-        runs = list(pool.map(evaluate_policy, [run_dir] * len(args.envs), args.envs,
-                             [args.episodes] * len(args.envs), [args.which] * len(args.envs)))
-    results = {env_id: {name: summarise(eps) for name, eps in run.items()}
+    if sum([args.pretrained, args.nominal, args.run is not None]) != 1:
+        parser.error("give one of: a RUN folder, --pretrained or --nominal")
+    if args.episodes < 1 or args.workers < 1 or not 0 <= args.difficulty <= 1:
+        parser.error("need --episodes >= 1, --workers >= 1 and --difficulty in [0, 1]")
+    n = len(args.envs)
+    if args.nominal:
+        out = args.out or Path("results/nominal")
+        name = "nominal gait"
+        with ProcessPoolExecutor(args.workers, mp_context=SPAWN) as pool:
+            runs = list(pool.map(_nominal_only, args.envs, [args.episodes] * n,
+                                 [args.difficulty] * n))
+    else:
+        run_dir = pretrained_dir() if args.pretrained else args.run
+        out = args.out or (Path("results/pretrained") if args.pretrained
+                           else run_dir / "evaluation")
+        # The shipped policy is named, not located: an install path says nothing to a reader.
+        name = "pretrained" if args.pretrained else str(run_dir)
+        SavedPolicy(run_dir, args.which)  # fail fast on a bad folder, before spawning workers
+        with ProcessPoolExecutor(args.workers, mp_context=SPAWN) as pool:
+            runs = list(pool.map(evaluate_policy, [run_dir] * n, args.envs,
+                                 [args.episodes] * n, [args.which] * n))
+    results = {env_id: {arm: summarise(eps) for arm, eps in run.items()}
                for env_id, run in zip(args.envs, runs, strict=True)}
     out.mkdir(parents=True, exist_ok=True)
-    # The shipped policy is named, not located: an install path says nothing to a reader.
-    name = "pretrained" if args.pretrained else str(run_dir)
     payload = {"run": name, "episodes": args.episodes, "first_seed": TEST_SEED_BASE,
                "summary": results,
-               "per_episode": {env_id: {name: episode_rows(eps) for name, eps in run.items()}
+               "per_episode": {env_id: {arm: episode_rows(eps) for arm, eps in run.items()}
                                for env_id, run in zip(args.envs, runs, strict=True)}}
+    if args.nominal:
+        payload["difficulty"] = args.difficulty
     with atomic_path(out / "results.json") as tmp:
         tmp.write_text(json.dumps(payload, indent=2))
     table = markdown(results)
     with atomic_path(out / "results.md") as tmp:
         tmp.write_text(f"{args.episodes} held-out courses per env (seeds {TEST_SEED_BASE}+)"
                        f"\n\n{table}\n")
-    frame_strip(run_dir, args.envs[0], out / "frames.png", which=args.which)
+    written = [out / "results.json", out / "results.md"]
+    if not args.nominal:
+        frame_strip(run_dir, args.envs[0], out / "frames.png", which=args.which)
+        written.append(out / "frames.png")
     print(table)
-    print(f"\nwrote {out / 'results.json'}, {out / 'results.md'}, {out / 'frames.png'}")
+    print("\nwrote " + ", ".join(str(p) for p in written))
 
 
 if __name__ == "__main__":

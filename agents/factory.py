@@ -48,8 +48,7 @@ def check_layout(saved_signature: dict, layout: ObservationLayout, source: str) 
             f"{[b[0] for b in saved_signature.get('blocks', [])]}), but this env has "
             f"impact_obs={current['impact_obs']!r} ({current['size']}: "
             f"{[b[0] for b in current['blocks']]}); make the env with "
-            f"impact_obs={saved_signature.get('impact_obs')!r} (and the same "
-            "impact_uncertainty) to evaluate this policy")
+            f"impact_obs={saved_signature.get('impact_obs')!r} to evaluate this policy")
 
 
 def save_policy(model: BaseAlgorithm, vecnormalize: VecNormalize, folder: Path) -> None:

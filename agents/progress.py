@@ -8,7 +8,11 @@ from tqdm import tqdm
 
 
 class ProgressBarCallback(BaseCallback):
-    """tqdm bar over the run's env steps; redraws at most twice a second."""
+    """tqdm bar over the run's env steps; redraws at most twice a second.
+
+    PPO collects whole rollouts, so a run ends up to one rollout past ``total``; the bar stops
+    at ``total`` (tqdm drops the total from its display once it is passed).
+    """
 
     def __init__(self, total: int, initial: int = 0) -> None:
         super().__init__()
@@ -20,7 +24,7 @@ class ProgressBarCallback(BaseCallback):
                         smoothing=0.05, dynamic_ncols=True)
 
     def _on_step(self) -> bool:
-        self.bar.update(self.training_env.num_envs)
+        self.bar.update(min(self.training_env.num_envs, self.total - self.bar.n))
         return True
 
     def _on_training_end(self) -> None:

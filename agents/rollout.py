@@ -1,7 +1,8 @@
 """Run a policy for whole episodes on seeded courses and summarise what happened.
 
 A policy is any callable ``obs -> action`` (e.g. the zero action, the nominal gait, or a
-trained SB3 model's ``predict``). Used by ``python -m quadenv.nominal`` and ``agents``.
+trained SB3 model's ``predict``). Used by ``agents.evaluate``, the training callbacks and the
+study.
 """
 
 from __future__ import annotations

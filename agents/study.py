@@ -1,6 +1,6 @@
 """Does the sensor-free impact estimate help a policy? The impact-channel ablation.
 
-    python -m agents.study [--seeds 3] [--timesteps 100000] [--out results/study]
+    quadimpact-study [--seeds 3] [--timesteps 100000] [--out results/study]
                            [--runs runs/study] [--workers 2] [--ray ADDRESS|auto]
 
 Trains PPO on the mixed course for impact_obs in {none, estimated, true}, ``--seeds`` seeds
@@ -26,13 +26,15 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.config import IMPACT_OBS, TrainConfig
+from agents.config import TrainConfig
+from agents.rollout import TEST_SEED_BASE
 from estimator.fileio import atomic_path
-from quadenv.rollout import TEST_SEED_BASE
 
 METRICS = ("success_rate", "fall_rate", "distance_m", "time_to_cross_s", "peak_impact_n")
 # Workers start fresh: forking a parent that has loaded torch or numba can deadlock.
 SPAWN = multiprocessing.get_context("spawn")
+# The impact channels compared (the std block of "estimated_with_std" is not an arm).
+STUDY_ARMS = ("estimated", "true", "none")
 
 
 def study_configs(seeds: int, timesteps: int, env_id: str = "QuadImpact-v0",
@@ -42,7 +44,7 @@ def study_configs(seeds: int, timesteps: int, env_id: str = "QuadImpact-v0",
     return [TrainConfig(env_id=env_id, impact_obs=mode, seed=seed, timesteps=timesteps,
                         n_envs=1, eval_freq=max(timesteps // 5, 1), eval_episodes=eval_episodes,
                         checkpoint_freq=max(timesteps // 2, 1), **overrides)
-            for mode in IMPACT_OBS for seed in range(seeds)]
+            for mode in STUDY_ARMS for seed in range(seeds)]
 
 
 def run_name(config: TrainConfig) -> str:
@@ -55,8 +57,8 @@ def study_task(config_dict: dict, run_dir: str, final_episodes: int) -> dict:
     Takes and returns plain data, so it can run in a process pool or as a Ray task.
     """
     from agents.evaluate import evaluate_policy
+    from agents.rollout import summarise
     from agents.training import train
-    from quadenv.rollout import summarise
 
     config = TrainConfig(**config_dict)
     run = Path(run_dir)
@@ -76,15 +78,10 @@ def study_task(config_dict: dict, run_dir: str, final_episodes: int) -> dict:
 
 def nominal_task(env_id: str, env_kwargs: dict, episodes: int) -> dict:
     """The zero-action nominal gait on the final courses."""
-    import gymnasium as gym
+    from agents.evaluate import evaluate_nominal
+    from agents.rollout import summarise
 
-    from quadenv.rollout import run_episode, summarise, zero_policy
-
-    env = gym.make(f"quadenv:{env_id}", **env_kwargs)
-    stats = [run_episode(env, zero_policy(env.action_space), TEST_SEED_BASE + i)
-             for i in range(episodes)]
-    env.close()
-    return summarise(stats)
+    return summarise(evaluate_nominal(f"quadenv:{env_id}", episodes, **env_kwargs))
 
 
 def run_local(tasks: Iterable[tuple[Callable, tuple]], workers: int) -> list:
@@ -154,7 +151,7 @@ def plot_curves(results: list[dict], nominal: dict, path: Path) -> None:
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
-    for mode, color in zip(IMPACT_OBS, ("tab:blue", "tab:orange", "tab:green"), strict=True):
+    for mode, color in zip(STUDY_ARMS, ("tab:blue", "tab:orange", "tab:green"), strict=True):
         curves = [r["curve"] for r in results if r["config"]["impact_obs"] == mode]
         if not curves:
             continue

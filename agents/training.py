@@ -66,8 +66,7 @@ def train(config: TrainConfig, run_dir: Path, resume: bool = False, progress_bar
     elif (run_dir / "config.json").exists():
         raise FileExistsError(f"{run_dir} already holds a run; pass --resume to continue it "
                               "or choose another --out")
-    layout = observation_layout(config.impact_obs,
-                                config.env_kwargs.get("impact_uncertainty", False))
+    layout = observation_layout(config.impact_obs)
     save_run_config(run_dir, config, layout.signature(), argv)
     set_random_seed(config.seed)
     torch.set_num_threads(1)  # the envs need the cores; a 128x128 MLP gains nothing from more

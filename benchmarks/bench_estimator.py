@@ -1,6 +1,7 @@
 """Time per control tick: the naive per-leg path vs the production ``ImpactEstimator``.
 
     python benchmarks/bench_estimator.py [--model paper|extended] [--repeats 7] [--ticks 2000]
+        [--baseline results/bench_estimator.json] [--label after] [--out-dir results]
 
 (a) naive: for each of the 4 legs, a torch forward pass of the shipped MLP, filterpy's
     UnscentedKalmanFilter predict/update (``estimator.ukf.reference_ukf``) and the impact
@@ -14,27 +15,34 @@ default.
 Each figure is the median over ``--repeats`` runs of ``--ticks`` ticks after a warm-up, timed
 with ``time.perf_counter``. Both paths see the same synthetic swing and noisy current; the
 script checks that they agree before timing.
+
+The table is printed and written to ``OUT_DIR/bench_estimator.json`` and ``.md`` (atomically).
+With ``--baseline`` (a JSON written by an earlier run, e.g. on the code before a change) each
+row also gets the earlier figure and the ratio this run / baseline (< 1: faster now).
 """
 
 from __future__ import annotations
 
 import argparse
 import inspect
+import json
 import os
 import platform
 import statistics
 import time
+from pathlib import Path
 
 import numpy as np
 import torch
 from torch import nn
 
 from estimator.ann import TorqueModel, load_pretrained, make_inputs
-from estimator.estimator import ImpactEstimator
+from estimator.fileio import atomic_path
 from estimator.impact import foot_force, lever_arm_force, torque_excess
+from estimator.pipeline import ImpactEstimator
 from estimator.ukf import FilterParams, paper_params, reference_ukf
 
-TARGET_TICK_US = 20.0  # per control tick, 4 legs
+TARGET_TICK_US = 15.0  # per control tick, 4 legs
 TARGET_LEG_STEP_US = 1.0  # per leg-step, batched over 1024 envs
 DT = 1e-3
 
@@ -127,6 +135,10 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--batched-ticks", type=int, default=200,
                         help="ticks per timed run for the (1024, 4) batch")
     parser.add_argument("--torch-threads", type=int, default=1)
+    parser.add_argument("--baseline", default=None,
+                        help="JSON of an earlier run: adds its figures and the ratio")
+    parser.add_argument("--label", default="after", help="name of this run in the results")
+    parser.add_argument("--out-dir", default="results", help="where the JSON/MD tables go")
     args = parser.parse_args(argv)
     if args.repeats < 1 or args.ticks < 10 or args.batched_ticks < 10:
         parser.error("need --repeats >= 1, --ticks >= 10, --batched-ticks >= 10")
@@ -170,6 +182,38 @@ def main(argv: list[str] | None = None) -> None:
         t_batch[backend] = median_time(lambda b=backend: make_production(qb, dqb, b), qb, dqb,
                                        currentb, args.repeats, min(20, args.batched_ticks - 1))
 
+    rows = [("naive", "(a) naive: torch + filterpy UKF + mapping/leg", t_naive, 4)]
+    for backend in backends:
+        tag = f" [{backend or 'default'}]" if has_backend else ""
+        rows.append((f"step (4,) {backend or 'default'}",
+                     f"(b) ImpactEstimator.step, batch (4,){tag}", t_prod[backend], 4))
+        rows.append((f"step (1024, 4) {backend or 'default'}",
+                     f"(c) ImpactEstimator.step, batch (1024, 4){tag}", t_batch[backend], 4096))
+    table = {
+        "label": args.label,
+        "model": args.model,
+        "preset": "paper",
+        "repeats": args.repeats,
+        "ticks": args.ticks,
+        "batched_ticks": args.batched_ticks,
+        "versions": {"numpy": np.__version__, "torch": torch.__version__,
+                     "python": platform.python_version()},
+        "cpus": os.cpu_count(),
+        "naive_forces_agree_to_N": worst,
+        "rows": [{"key": key, "path": label, "us_per_tick": t * 1e6,
+                  "us_per_leg_step": t * 1e6 / legs, "legs": legs}
+                 for key, label, t, legs in rows],
+    }
+    tick, per_leg_step = t_prod[None], t_batch[None] / 4096
+    table["targets"] = {
+        "us_per_tick_4_legs": {"target": TARGET_TICK_US, "value": tick * 1e6,
+                               "met": tick * 1e6 <= TARGET_TICK_US},
+        "us_per_leg_step_1024x4": {"target": TARGET_LEG_STEP_US, "value": per_leg_step * 1e6,
+                                   "met": per_leg_step * 1e6 <= TARGET_LEG_STEP_US},
+    }
+    if args.baseline is not None:
+        add_baseline(table, json.loads(Path(args.baseline).read_text()))
+
     print(f"model {args.model} ({model.n_inputs} inputs, "
           f"{len(model.weights) - 1}x{model.weights[0].shape[1]} tanh), preset paper; "
           f"median of {args.repeats} runs x {args.ticks} ticks ({args.batched_ticks} batched)")
@@ -177,25 +221,55 @@ def main(argv: list[str] | None = None) -> None:
           f"python {platform.python_version()}, {os.cpu_count()} CPUs")
     print(f"naive and production forces agree to {worst:.1e} N")
     print()
-    print(f"{'path':<56}{'us/tick (4 legs)':>18}{'us/leg-step':>14}")
-    print(f"{'(a) naive: torch + filterpy UKF + mapping/leg':<56}{t_naive * 1e6:>18.1f}"
-          f"{t_naive * 1e6 / 4:>14.2f}")
-    for backend in backends:
-        tag = f" [{backend or 'default'}]" if has_backend else ""
-        tick, batch = t_prod[backend], t_batch[backend]
-        label = f"(b) ImpactEstimator.step, batch (4,){tag}"
-        print(f"{label:<56}{tick * 1e6:>18.1f}{tick * 1e6 / 4:>14.2f}")
-        label = f"(c) ImpactEstimator.step, batch (1024, 4){tag}"
-        print(f"{label:<56}{batch * 1e6:>18.1f}{batch * 1e6 / 4096:>14.3f}")
+    print(markdown_table(table))
     print()
-    tick, per_leg_step = t_prod[None], t_batch[None] / 4096
     print(f"speed-up naive / production (4 legs): {t_naive / tick:.1f}x")
-    ok_tick = tick * 1e6 <= TARGET_TICK_US
-    ok_leg = per_leg_step * 1e6 <= TARGET_LEG_STEP_US
-    print(f"target <= {TARGET_TICK_US:g} us per tick (4 legs):        "
-          f"{tick * 1e6:7.1f} us  {'met' if ok_tick else 'MISSED'}")
-    print(f"target <= {TARGET_LEG_STEP_US:g} us per leg-step (1024 x 4):   "
-          f"{per_leg_step * 1e6:7.3f} us  {'met' if ok_leg else 'MISSED'}")
+    for name, target in table["targets"].items():
+        print(f"target {name} <= {target['target']:g} us: {target['value']:.3f} us "
+              f"{'met' if target['met'] else 'MISSED'}")
+    write_results(table, Path(args.out_dir))
+
+
+def add_baseline(table: dict, baseline: dict) -> None:
+    """Each row gets the baseline's figure (matched by key) and the ratio now / baseline."""
+    earlier = {row["key"]: row for row in baseline.get("rows", [])}
+    table["baseline_label"] = baseline.get("label", "baseline")
+    for row in table["rows"]:
+        if row["key"] in earlier:
+            row["baseline_us_per_tick"] = earlier[row["key"]]["us_per_tick"]
+            row["ratio_to_baseline"] = row["us_per_tick"] / row["baseline_us_per_tick"]
+
+
+def markdown_table(table: dict) -> str:
+    with_baseline = "baseline_label" in table
+    head = "| path | µs per tick | µs per leg-step |"
+    rule = "|---|---|---|"
+    if with_baseline:
+        head += f" {table['baseline_label']}: µs per tick | now / {table['baseline_label']} |"
+        rule += "---|---|"
+    lines = [head, rule]
+    for row in table["rows"]:
+        line = f"| {row['path']} | {row['us_per_tick']:.1f} | {row['us_per_leg_step']:.3f} |"
+        if with_baseline:
+            if "ratio_to_baseline" in row:
+                line += f" {row['baseline_us_per_tick']:.1f} | {row['ratio_to_baseline']:.3f} |"
+            else:
+                line += " – | – |"
+        lines.append(line)
+    return "\n".join(lines)
+
+
+def write_results(table: dict, out_dir: Path) -> None:
+    """``bench_estimator.json`` and ``bench_estimator.md`` in ``out_dir``, atomically."""
+    with atomic_path(out_dir / "bench_estimator.json", suffix=".json") as tmp:
+        tmp.write_text(json.dumps(table, indent=2) + "\n")
+    header = (f"# Estimator speed ({table['label']})\n\nModel {table['model']}, preset "
+              f"{table['preset']}; median of {table['repeats']} runs x {table['ticks']} ticks "
+              f"({table['batched_ticks']} for the (1024, 4) batch); numpy "
+              f"{table['versions']['numpy']}, python {table['versions']['python']}, "
+              f"{table['cpus']} CPUs. Written by `benchmarks/bench_estimator.py`.\n\n")
+    with atomic_path(out_dir / "bench_estimator.md", suffix=".md") as tmp:
+        tmp.write_text(header + markdown_table(table) + "\n")
 
 
 if __name__ == "__main__":

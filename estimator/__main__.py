@@ -1,4 +1,4 @@
-"""Command line: ``python -m estimator run LOG.csv --out F.csv [--plot F.png]``.
+"""Command line: ``quadimpact-estimate run LOG.csv --out F.csv [--plot F.png]``.
 
 Exit status: 0 on success; 2 when the log is missing, unreadable or malformed (the message
 names the line and column, see ``estimator.logs``) or the arguments are wrong; 1 on any other
@@ -24,7 +24,7 @@ def _positive(text: str) -> float:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog="python -m estimator",
+        prog="quadimpact-estimate",
         description="Sensor-free foot impact estimation (ANN + UKF on motor currents).",
     )
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")

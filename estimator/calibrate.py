@@ -1,6 +1,6 @@
 """Calibrate the filter from no-load data: noise levels and the threshold T_thr.
 
-``python -m estimator.calibrate DATASET [--model extended] [--out FILE]``
+``quadimpact-calibrate DATASET [--model extended] [--out FILE]``
 
 Uses only quantities a real robot logs (measured torque, encoder state), never the
 simulator's true current:
@@ -96,7 +96,7 @@ def calibrate(model: TorqueModel, dataset: NoLoadDataset, margin: float = THRESH
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("dataset", type=Path, help="no-load dataset (python -m quadenv.collect)")
+    parser.add_argument("dataset", type=Path, help="no-load dataset (quadimpact-collect)")
     parser.add_argument("--model", default="extended",
                         help="shipped model name or a model file path")
     parser.add_argument("--out", type=Path, default=None,

@@ -88,7 +88,7 @@ def load_dataset(path: Path) -> NoLoadDataset:
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(
-            f"no dataset at {path}; make one with `python -m quadenv.collect --out {path}`"
+            f"no dataset at {path}; make one with `quadimpact-collect --out {path}`"
         )
     with np.load(path, allow_pickle=False) as data:
         missing = [n for n in (*ARRAY_NAMES, "segment", "kind", "metadata") if n not in data]

@@ -1,13 +1,42 @@
 """Impact intensity from the torque gap (paper eq. 9-10), and the foot force it implies.
 
-All functions are pure and batched over leading axes; the last axis is (hip, knee).
+All functions are pure and batched over leading axes; the last axis is (hip, knee). They are
+numpy ufuncs built from ``estimator.tick``'s scalar functions, the ones the estimator's tick
+runs, so the mapping is written once.
 """
 
 from __future__ import annotations
 
 import numpy as np
+from numba import guvectorize, vectorize
 
+from estimator import tick
 from estimator.kinematics import LegGeometry, jacobian
+
+tick.refresh_cache_of(__file__)
+
+
+@vectorize(["f8(f8, f8)"], cache=True)
+def _dead_band(gap, threshold):
+    return tick.dead_band(gap, threshold)
+
+
+@vectorize(["f8(f8, f8)"], cache=True)
+def _lever_arm(t_diff, link):
+    return tick.lever_arm(t_diff, link)
+
+
+@guvectorize(["void(f8[:], b1[:])"], "(j)->()", cache=True)
+def _any_impact(intensity, out):
+    out[0] = False
+    for j in range(intensity.shape[0]):
+        if tick.is_impact(intensity[j]):
+            out[0] = True
+
+
+@guvectorize(["void(f8[:], f8[:], f8, f8, f8, f8[:])"], "(j),(j),(),(),()->(j)", cache=True)
+def _foot_force(q, excess, link1, link2, min_abs_det, out):
+    out[0], out[1] = tick.foot_force(q[0], q[1], excess[0], excess[1], link1, link2, min_abs_det)
 
 
 def torque_excess(
@@ -18,7 +47,7 @@ def torque_excess(
     sign(T_f - T_p) * max(0, |T_f - T_p| - T_thr); its absolute value is eq. 9's T_diff.
     """
     gap = np.asarray(filtered, dtype=float) - np.asarray(predicted, dtype=float)
-    return np.sign(gap) * np.maximum(0.0, np.abs(gap) - np.asarray(threshold, dtype=float))
+    return _dead_band(gap, np.asarray(threshold, dtype=float))
 
 
 def torque_diff(filtered: np.ndarray, predicted: np.ndarray, threshold: np.ndarray) -> np.ndarray:
@@ -32,8 +61,7 @@ def lever_arm_force(t_diff: np.ndarray, geometry: LegGeometry = LegGeometry()) -
     Each joint's torque excess over the link it drives (the paper's lever arms, link 1 and
     link 2). The two components are intensities per joint, not a force vector.
     """
-    arms = np.array([geometry.link1, geometry.link2])
-    return np.asarray(t_diff, dtype=float) / arms
+    return _lever_arm(np.asarray(t_diff, dtype=float), np.array([geometry.link1, geometry.link2]))
 
 
 def foot_force(
@@ -46,20 +74,16 @@ def foot_force(
     motors' surplus dT = T_f - T_p maps to f = -J(q)^-T dT. Near the straight-leg singularity
     (|det J| < ``min_abs_det`` m^2) the force is not observable and 0 is returned.
     """
-    jac = jacobian(q, geometry)
-    det = jac[..., 0, 0] * jac[..., 1, 1] - jac[..., 0, 1] * jac[..., 1, 0]
-    safe = np.abs(det) >= min_abs_det
-    det = np.where(safe, det, 1.0)
-    # Solve J^T f = -dT with the explicit 2x2 inverse (batched, no linalg call).
-    dt_h, dt_k = excess[..., 0], excess[..., 1]
-    fx = -(jac[..., 1, 1] * dt_h - jac[..., 1, 0] * dt_k) / det
-    fz = -(-jac[..., 0, 1] * dt_h + jac[..., 0, 0] * dt_k) / det
-    return np.where(safe[..., None], np.stack([fx, fz], axis=-1), 0.0)
+    q, excess = np.asarray(q, dtype=float), np.asarray(excess, dtype=float)
+    for name, value in (("q", q), ("excess", excess)):
+        if value.shape[-1:] != (2,):
+            raise ValueError(f"{name} must have shape (..., 2) = (hip, knee); got {value.shape}")
+    return _foot_force(q, excess, geometry.link1, geometry.link2, min_abs_det)
 
 
 def collision_detected(force: np.ndarray) -> np.ndarray:
     """The paper's rule: a collision when any element of F (eq. 10) is > 0. Shape (...)."""
-    return np.any(np.asarray(force) > 0.0, axis=-1)
+    return _any_impact(np.asarray(force, dtype=float))
 
 
 def foot_force_std(

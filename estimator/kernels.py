@@ -1,37 +1,100 @@
-"""The estimator's control-tick hot path compiled with numba: ANN + filter + impact in one call.
+"""Compiled block kernels: ``estimator.tick``'s per-leg functions looped over legs and ticks.
 
-Numerically the same computation as ``ImpactEstimator``'s numpy path (a test holds them
-equal); it exists because the numpy path pays ~1 us of dispatch per array operation, about
-60 operations per tick. Works on flattened legs: every array is (n_legs, ...).
+Two ways to get T_p, one tick specification:
+
+* ``fused_step`` / ``fused_run`` evaluate the MLP inside the loop, leg by leg (small batches:
+  numpy would pay ~1 us of dispatch per array operation);
+* ``torque_model_inputs`` + any torque model's ``predict_torque`` + ``advance_legs`` leave
+  T_p to numpy (large batches, where BLAS and numpy's tanh win; other torque models).
+
+Arrays are flattened over legs: q, dq, measured (n, 2); ``legs`` is a ``LEG_STATE`` array
+(n,), updated in place; ``params`` a 1-element ``TICK_PARAMS`` array; the ``out_*`` arguments
+are the fields of a ``TickOutputs`` from ``tick.empty_outputs``, filled in place (passed one
+by one: numba checks a tuple argument's type ~10x slower than an array's). Entry points that
+check units return ``tick.unit_status``'s code: when it is not ``UNITS_OK`` nothing changed.
 """
 
 from __future__ import annotations
 
+import math
+from typing import NamedTuple
+
 import numpy as np
 from numba import njit
 
-BAD_ANGLE = 1
-BAD_VELOCITY = 2
+from estimator.tick import (
+    UNITS_OK,
+    TickOutputs,
+    advance_leg,
+    joint_acceleration,
+    outputs_at,
+    read_encoders,
+    refresh_cache_of,
+    unit_status,
+)
+
+refresh_cache_of(__file__)
 
 
-# Rows of the packed per-leg state array (n_legs, N_STATE_ROWS, 2).
-X, VAR, PREV_TP, PREV_DQ, PREV_Q = 0, 1, 2, 3, 4
-F_FORCE, F_INTENSITY, F_TP, F_TF, F_TM, F_VAR = 5, 6, 7, 8, 9, 10
-N_STATE_ROWS = 11
-# Entries of the parameter vector.
-P_DT, P_SCALE, P_LINK1, P_LINK2, P_MIN_DET, P_MAX_ANGLE, P_MAX_VELOCITY = 0, 1, 2, 3, 4, 5, 6
-P_Q0, P_Q1, P_R0, P_R1, P_THR0, P_THR1, P_USE_ACC, P_SWING = 7, 8, 9, 10, 11, 12, 13, 14
-N_PARAMS = 15
+class MlpWeights(NamedTuple):
+    """An MLP with equal hidden widths, weights transposed to (fan_out, fan_in).
+
+    The input normalisation is folded into ``w_in``, ``b_in`` and the output scaling into
+    ``w_out``, ``b_out``, which give T_p in N*m.
+    """
+
+    w_in: np.ndarray  # (width, n_inputs)
+    b_in: np.ndarray  # (width,)
+    w_hidden: np.ndarray  # (n_hidden - 1, width, width)
+    b_hidden: np.ndarray  # (n_hidden - 1, width)
+    w_out: np.ndarray  # (2, width)
+    b_out: np.ndarray  # (2,)
 
 
-@njit(cache=True)
-def _tanh(v):
-    # 1 - 2 / (e^2v + 1): exact to ~3e-16 and about twice as fast as libm's tanh here.
-    if v > 20.0:
-        return 1.0
-    if v < -20.0:
-        return -1.0
-    return 1.0 - 2.0 / (np.exp(2.0 * v) + 1.0)
+def mlp_weights(layers: list[tuple[np.ndarray, np.ndarray]], output_scale: float) -> MlpWeights:
+    """``MlpWeights`` from (weight (fan_in, fan_out), bias) layers; outputs times
+    ``output_scale`` (e.g. N*m per A)."""
+    width = layers[0][0].shape[1]
+    hidden = layers[1:-1]
+    return MlpWeights(
+        np.ascontiguousarray(layers[0][0].T), np.ascontiguousarray(layers[0][1]),
+        np.ascontiguousarray(np.stack([w.T for w, _ in hidden]) if hidden
+                             else np.zeros((0, width, width))),
+        np.ascontiguousarray(np.stack([b for _, b in hidden]) if hidden
+                             else np.zeros((0, width))),
+        np.ascontiguousarray(layers[-1][0].T * output_scale),
+        np.ascontiguousarray(layers[-1][1] * output_scale),
+    )
+
+
+# exp(r) = sum r^k / k! to k = 13: below 1e-17 relative for |r| <= ln 2 / 2.
+_EXP_TAYLOR = tuple(1.0 / math.factorial(k) for k in range(14))
+_LN2_HI, _LN2_LO = 6.93147180369123816490e-01, 1.90821492927058770002e-10  # ln 2 = HI + LO
+_INV_LN2 = 1.0 / math.log(2.0)
+_TANH_CLIP = 40.0  # |2 z| beyond it: tanh(z) is +-1 to double precision
+
+
+@njit(cache=True, fastmath={"contract"})
+def _tanh_inplace(z, bits):
+    """z = tanh(z) in place, (width,), within 3.4e-16 (absolute) of numpy's tanh; ``bits``
+    (width,) int64 scratch.
+
+    1 - 2 / (e^2z + 1) with e^2z = 2^k e^r (2z = k ln 2 + r, e^r by its Taylor series, 2^k
+    from its bit pattern): no libm call, so LLVM vectorises the loop, ~2x faster than
+    calling exp per unit.
+    """
+    scale = bits.view(np.float64)
+    for m in range(z.shape[0]):
+        v = min(max(2.0 * z[m], -_TANH_CLIP), _TANH_CLIP)
+        k = np.floor(v * _INV_LN2 + 0.5)
+        r = (v - k * _LN2_HI) - k * _LN2_LO
+        p = _EXP_TAYLOR[13]
+        for c in range(12, -1, -1):
+            p = p * r + _EXP_TAYLOR[c]
+        bits[m] = (np.int64(k) + 1023) << 52  # the float64 2^k
+        z[m] = p
+    for m in range(z.shape[0]):
+        z[m] = 1.0 - 2.0 / (z[m] * scale[m] + 1.0)
 
 
 @njit(cache=True, fastmath={"reassoc", "contract"})
@@ -44,194 +107,135 @@ def _dot(a, b):
 
 
 @njit(cache=True)
-def _leg(i, q, dq, measured, w_in, b_in, w_hidden, b_hidden, w_out, b_out, params, state,
-         flags, out):
-    """Advance leg ``i``: the whole tick (ANN, filter, impact, lifecycle) for one leg."""
-    force, magnitude, intensity, detected, tp_out, tf_out, tm_out, cov, used, running_out = out
-    dt, scale = params[P_DT], params[P_SCALE]
-    link1, link2, min_abs_det = params[P_LINK1], params[P_LINK2], params[P_MIN_DET]
-    use_acceleration, swing_mode = params[P_USE_ACC] > 0, params[P_SWING] > 0
-    n_in = w_in.shape[1]
-    width = w_in.shape[0]
-    n_hidden = w_hidden.shape[0]
-    features = np.empty(n_in)
-    h = np.empty(width)
-    h2 = np.empty(width)
-    state_ok = True
-    sample_ok = True
-    for j in range(2):
-        if not (np.isfinite(q[i, j]) and np.isfinite(dq[i, j])):
-            state_ok = False
-        if not np.isfinite(measured[i, j]):
-            sample_ok = False
-    sample_ok = sample_ok and state_ok
-    if state_ok:
-        qi0, qi1, dqi0, dqi1 = q[i, 0], q[i, 1], dq[i, 0], dq[i, 1]
-    else:  # encoders dropped out: hold the last good state
-        qi0, qi1 = state[i, PREV_Q, 0], state[i, PREV_Q, 1]
-        dqi0, dqi1 = state[i, PREV_DQ, 0], state[i, PREV_DQ, 1]
-    # --- T_p = ANN(p_r) (normalisation folded into the first and last layers) ---
-    if state_ok:
-        features[0], features[1], features[2], features[3] = qi0, qi1, dqi0, dqi1
-        if use_acceleration:
-            features[4] = (dqi0 - state[i, PREV_DQ, 0]) / dt
-            features[5] = (dqi1 - state[i, PREV_DQ, 1]) / dt
-        # Weights are stored transposed, (fan_out, fan_in): each unit is a contiguous dot.
+def mlp_torques(weights, inputs, predicted):
+    """T_p = MLP(inputs) for n legs: inputs (n, n_inputs) -> ``predicted`` (n, 2) N*m."""
+    width = weights.w_in.shape[0]
+    h, h2, bits = np.empty(width), np.empty(width), np.empty(width, np.int64)
+    for i in range(inputs.shape[0]):
+        x = inputs[i]
         for k in range(width):
-            h[k] = _tanh(b_in[k] + _dot(w_in[k], features))
-        for layer in range(n_hidden):
+            h[k] = weights.b_in[k] + _dot(weights.w_in[k], x)
+        _tanh_inplace(h, bits)
+        for layer in range(weights.w_hidden.shape[0]):
             for k in range(width):
-                h2[k] = _tanh(b_hidden[layer, k] + _dot(w_hidden[layer, k], h))
-            h[:] = h2
-        tp0 = b_out[0] + _dot(w_out[0], h)
-        tp1 = b_out[1] + _dot(w_out[1], h)
-    else:
-        tp0, tp1 = state[i, PREV_TP, 0], state[i, PREV_TP, 1]
-    # --- the filter (closed-form UKF, per joint) ---
-    running = flags[i, 0] and not (swing_mode and flags[i, 1])
-    tp = (tp0, tp1)
-    for j in range(2):
-        if running:
-            state[i, X, j] += tp[j] - state[i, PREV_TP, j]
-            state[i, VAR, j] += params[P_Q0 + j]
-            if state_ok and np.isfinite(measured[i, j]):  # per joint, like the numpy path
-                gain = state[i, VAR, j] / (state[i, VAR, j] + params[P_R0 + j])
-                state[i, X, j] += gain * (measured[i, j] * scale - state[i, X, j])
-                state[i, VAR, j] = (1.0 - gain) * state[i, VAR, j]
-    state[i, PREV_TP, 0], state[i, PREV_TP, 1] = tp0, tp1
-    state[i, PREV_DQ, 0], state[i, PREV_DQ, 1] = dqi0, dqi1
-    state[i, PREV_Q, 0], state[i, PREV_Q, 1] = qi0, qi1
-    # --- eq. 9-10 and the Jacobian force ---
-    ex = np.empty(2)
-    hit = False
-    for j in range(2):
-        gap = state[i, X, j] - tp[j]
-        # A leg never reset has no filter running: it reports no impact.
-        mag = max(0.0, abs(gap) - params[P_THR0 + j]) if flags[i, 0] else 0.0
-        ex[j] = mag if gap > 0 else -mag
-        intensity[i, j] = mag / (link1 if j == 0 else link2)
-        if intensity[i, j] > 0.0:
-            hit = True
-    c1, s1 = np.cos(qi0), np.sin(qi0)
-    c12, s12 = np.cos(qi0 + qi1), np.sin(qi0 + qi1)
-    j00 = -link1 * c1 - link2 * c12
-    j01 = -link2 * c12
-    j10 = link1 * s1 + link2 * s12
-    j11 = link2 * s12
-    det = j00 * j11 - j01 * j10
-    if abs(det) >= min_abs_det:
-        force[i, 0] = -(j11 * ex[0] - j10 * ex[1]) / det
-        force[i, 1] = -(-j01 * ex[0] + j00 * ex[1]) / det
-    else:
-        force[i, 0] = 0.0
-        force[i, 1] = 0.0
-    magnitude[i] = np.hypot(force[i, 0], force[i, 1])
-    detected[i] = hit
-    tp_out[i, 0], tp_out[i, 1] = tp0, tp1
-    tf_out[i, 0], tf_out[i, 1] = state[i, X, 0], state[i, X, 1]
-    for j in range(2):
-        ok = state_ok and np.isfinite(measured[i, j])
-        tm_out[i, j] = measured[i, j] * scale if ok else np.nan
-        cov[i, j, j] = state[i, VAR, j]
-    used[i] = sample_ok and running
-    running_out[i] = running
-    # --- the paper's swing lifecycle: stop at the first detection, report that tick ---
-    if swing_mode:
-        if hit and not flags[i, 1]:
-            flags[i, 1] = True
-            for j in range(2):
-                state[i, F_FORCE, j] = force[i, j]
-                state[i, F_INTENSITY, j] = intensity[i, j]
-                state[i, F_TP, j] = tp_out[i, j]
-                state[i, F_TF, j] = tf_out[i, j]
-                state[i, F_TM, j] = tm_out[i, j]
-                state[i, F_VAR, j] = state[i, VAR, j]
-        elif flags[i, 1]:
-            for j in range(2):
-                force[i, j] = state[i, F_FORCE, j]
-                intensity[i, j] = state[i, F_INTENSITY, j]
-                tp_out[i, j] = state[i, F_TP, j]
-                tf_out[i, j] = state[i, F_TF, j]
-                tm_out[i, j] = state[i, F_TM, j]
-                cov[i, j, j] = state[i, F_VAR, j]
-            magnitude[i] = np.hypot(force[i, 0], force[i, 1])
-            detected[i] = True
-            used[i] = False
-        running_out[i] = flags[i, 0] and not flags[i, 1]
+                h2[k] = weights.b_hidden[layer, k] + _dot(weights.w_hidden[layer, k], h)
+            _tanh_inplace(h2, bits)
+            h, h2 = h2, h
+        predicted[i, 0] = weights.b_out[0] + _dot(weights.w_out[0], h)
+        predicted[i, 1] = weights.b_out[1] + _dot(weights.w_out[1], h)
 
 
 @njit(cache=True)
-def _unit_status(q, dq, params):
+def write_model_inputs(q, dq, params, legs, inputs):
+    """The torque model's inputs for this tick into ``inputs`` (n, 4 or 6): (q, dq) or
+    (q, dq, ddq), the leg's held state where an encoder dropped out. Changes no state."""
     for i in range(q.shape[0]):
-        for j in range(2):
-            if np.isfinite(q[i, j]) and abs(q[i, j]) > params[P_MAX_ANGLE]:
-                return BAD_ANGLE
-            if np.isfinite(dq[i, j]) and abs(dq[i, j]) > params[P_MAX_VELOCITY]:
-                return BAD_VELOCITY
-    return 0
+        leg = legs[i]
+        _, q0, q1, dq0, dq1 = read_encoders(q[i, 0], q[i, 1], dq[i, 0], dq[i, 1], leg)
+        inputs[i, 0], inputs[i, 1], inputs[i, 2], inputs[i, 3] = q0, q1, dq0, dq1
+        if params.uses_acceleration:
+            inputs[i, 4], inputs[i, 5] = joint_acceleration(dq0, dq1, leg, params)
 
 
 @njit(cache=True)
-def fused_step(q, dq, measured, w_in, b_in, w_hidden, b_hidden, w_out, b_out, params,
-               state, flags):
-    """One tick for n legs; updates ``state`` and ``flags`` in place, returns the outputs.
-
-    q, dq, measured: (n, 2). ``measured * params[P_SCALE]`` is the measured torque (N*m);
-    weights are transposed, (fan_out, fan_in), and the output layer gives T_p in N*m.
-    ``state``: (n, 11, 2) rows X..F_VAR; ``flags``: (n, 2) bool (active, latched).
-
-    Returns (status, force (n, 2), force magnitude (n,), intensity (n, 2), detected (n,),
-    T_p (n, 2), T_f (n, 2), T_m (n, 2), covariance (n, 2, 2), used (n,), running (n,)).
-    ``status`` is 0, or BAD_ANGLE / BAD_VELOCITY when an input looks like the wrong unit
-    (then nothing has been changed).
-    """
-    n = q.shape[0]
-    out = _empty_outputs(n)
-    status = _unit_status(q, dq, params)
-    if status == 0:
-        for i in range(n):
-            _leg(i, q, dq, measured, w_in, b_in, w_hidden, b_hidden, w_out, b_out, params,
-                 state, flags, out)
-    return (status,) + out
-
-
-@njit(cache=True)
-def _empty_outputs(n):
-    return (
-        np.zeros((n, 2)), np.zeros(n), np.zeros((n, 2)), np.zeros(n, np.bool_),
-        np.zeros((n, 2)), np.zeros((n, 2)), np.zeros((n, 2)), np.zeros((n, 2, 2)),
-        np.zeros(n, np.bool_), np.zeros(n, np.bool_),
-    )
+def advance_legs_given_torque(q, dq, measured, predicted, params, legs, out):
+    """``tick.advance_leg`` for n legs given T_p (n, 2) N*m; fills the ``TickOutputs``."""
+    # The rows are written here, not in a per-leg function: passing arrays to a function
+    # costs numba two atomic reference-count updates per array per call.
+    for i in range(q.shape[0]):
+        leg = legs[i]
+        ok, q0, q1, dq0, dq1 = read_encoders(q[i, 0], q[i, 1], dq[i, 0], dq[i, 1], leg)
+        row = advance_leg(leg, params, ok, q0, q1, dq0, dq1, predicted[i, 0], predicted[i, 1],
+                          measured[i, 0], measured[i, 1])
+        out.force[i, 0], out.force[i, 1] = row.force_x, row.force_z
+        out.force_magnitude[i] = row.force_magnitude
+        out.intensity[i, 0], out.intensity[i, 1] = row.intensity_hip, row.intensity_knee
+        out.detected[i] = row.detected
+        out.predicted_torque[i, 0] = row.predicted_hip
+        out.predicted_torque[i, 1] = row.predicted_knee
+        out.filtered_torque[i, 0], out.filtered_torque[i, 1] = row.filtered_hip, row.filtered_knee
+        out.measured_torque[i, 0], out.measured_torque[i, 1] = row.measured_hip, row.measured_knee
+        out.covariance[i, 0, 0], out.covariance[i, 1, 1] = row.variance_hip, row.variance_knee
+        out.measurement_used[i] = row.measurement_used
+        out.active[i] = row.active
 
 
 @njit(cache=True)
-def fused_run(q, dq, measured, w_in, b_in, w_hidden, b_hidden, w_out, b_out, params,
-              state, flags):
-    """``fused_step`` over a block of ticks: q, dq, measured (T, n, 2), outputs (T, n, ...).
-
-    Checks the units of the whole block first, so an error leaves the state untouched.
-    """
-    n_ticks, n = q.shape[0], q.shape[1]
-    out = _empty_outputs_run(n_ticks, n)
-    status = 0
-    for t in range(n_ticks):
-        status = _unit_status(q[t], dq[t], params)
-        if status != 0:
-            return (status,) + out
-    for t in range(n_ticks):
-        out_t = (out[0][t], out[1][t], out[2][t], out[3][t], out[4][t], out[5][t],
-                 out[6][t], out[7][t], out[8][t], out[9][t])
-        for i in range(n):
-            _leg(i, q[t], dq[t], measured[t], w_in, b_in, w_hidden, b_hidden, w_out, b_out,
-                 params, state, flags, out_t)
-    return (status,) + out
+def _fused_tick(q, dq, measured, weights, params, legs, out, inputs, predicted):
+    write_model_inputs(q, dq, params, legs, inputs)
+    mlp_torques(weights, inputs, predicted)
+    advance_legs_given_torque(q, dq, measured, predicted, params, legs, out)
 
 
 @njit(cache=True)
-def _empty_outputs_run(n_ticks, n):
-    return (
-        np.zeros((n_ticks, n, 2)), np.zeros((n_ticks, n)), np.zeros((n_ticks, n, 2)),
-        np.zeros((n_ticks, n), np.bool_), np.zeros((n_ticks, n, 2)), np.zeros((n_ticks, n, 2)),
-        np.zeros((n_ticks, n, 2)), np.zeros((n_ticks, n, 2, 2)), np.zeros((n_ticks, n), np.bool_),
-        np.zeros((n_ticks, n), np.bool_),
-    )
+def fused_step(q, dq, measured, w_in, b_in, w_hidden, b_hidden, w_out, b_out, params, legs,
+               out_force, out_force_magnitude, out_intensity, out_detected, out_predicted,
+               out_filtered, out_measured, out_covariance, out_used, out_active):
+    """One tick for n legs, T_p from the MLP (``MlpWeights`` fields); fills the (n, ...)
+    ``out_*`` arrays. Returns the unit status (when bad, nothing changed)."""
+    p = params[0]
+    status = unit_status(q, dq, p)
+    if status == UNITS_OK:
+        out = TickOutputs(out_force, out_force_magnitude, out_intensity, out_detected,
+                          out_predicted, out_filtered, out_measured, out_covariance, out_used,
+                          out_active)
+        weights = MlpWeights(w_in, b_in, w_hidden, b_hidden, w_out, b_out)
+        n = q.shape[0]
+        _fused_tick(q, dq, measured, weights, p, legs, out, np.empty((n, w_in.shape[1])),
+                    np.empty((n, 2)))
+    return status
+
+
+@njit(cache=True)
+def fused_run(q, dq, measured, w_in, b_in, w_hidden, b_hidden, w_out, b_out, params, legs,
+              out_force, out_force_magnitude, out_intensity, out_detected, out_predicted,
+              out_filtered, out_measured, out_covariance, out_used, out_active):
+    """``fused_step`` over a block: q, dq, measured (T, n, 2), outputs (T, n, ...). The
+    whole block's units are checked first. Returns the unit status."""
+    p = params[0]
+    status = block_unit_status(q, dq, params)
+    if status == UNITS_OK:
+        block = TickOutputs(out_force, out_force_magnitude, out_intensity, out_detected,
+                            out_predicted, out_filtered, out_measured, out_covariance, out_used,
+                            out_active)
+        weights = MlpWeights(w_in, b_in, w_hidden, b_hidden, w_out, b_out)
+        n = q.shape[1]
+        inputs, predicted = np.empty((n, w_in.shape[1])), np.empty((n, 2))
+        for t in range(q.shape[0]):
+            _fused_tick(q[t], dq[t], measured[t], weights, p, legs, outputs_at(block, t),
+                        inputs, predicted)
+    return status
+
+
+@njit(cache=True)
+def torque_model_inputs(q, dq, params, legs):
+    """(status, the torque model's inputs (n, 4 or 6)) for ``advance_legs``; changes no
+    state."""
+    p = params[0]
+    inputs = np.empty((q.shape[0], 6 if p.uses_acceleration else 4))
+    status = unit_status(q, dq, p)
+    if status == UNITS_OK:
+        write_model_inputs(q, dq, p, legs, inputs)
+    return status, inputs
+
+
+@njit(cache=True)
+def advance_legs(q, dq, measured, predicted, params, legs, out_force, out_force_magnitude,
+                 out_intensity, out_detected, out_predicted, out_filtered, out_measured,
+                 out_covariance, out_used, out_active):
+    """One tick for n legs given T_p (n, 2) N*m, computed by a torque model from
+    ``torque_model_inputs`` (which checks the units); fills the (n, ...) ``out_*`` arrays."""
+    out = TickOutputs(out_force, out_force_magnitude, out_intensity, out_detected,
+                      out_predicted, out_filtered, out_measured, out_covariance, out_used,
+                      out_active)
+    advance_legs_given_torque(q, dq, measured, predicted, params[0], legs, out)
+
+
+@njit(cache=True)
+def block_unit_status(q, dq, params):
+    """``tick.unit_status`` over a block q, dq (T, n, 2): the first bad tick's status."""
+    for t in range(q.shape[0]):
+        status = unit_status(q[t], dq[t], params[0])
+        if status != UNITS_OK:
+            return status
+    return UNITS_OK

@@ -2,7 +2,7 @@
 
     result = run_log("walk.csv", out="walk.impact.csv", plot="walk.png")
 
-or ``python -m estimator run walk.csv --out walk.impact.csv --plot walk.png``. Only numpy and
+or ``quadimpact-estimate run walk.csv --out walk.impact.csv --plot walk.png``. Only numpy and
 the csv module are needed (matplotlib only for the plot), so this runs on a real robot's logs.
 
 Input log
@@ -80,8 +80,8 @@ from pathlib import Path
 
 import numpy as np
 
-from estimator.estimator import MAX_ABS_ANGLE, MAX_ABS_VELOCITY, ImpactEstimator, Mode
 from estimator.fileio import atomic_path
+from estimator.pipeline import MAX_ABS_ANGLE, MAX_ABS_VELOCITY, ImpactEstimator, Mode
 
 LEG_NAMES: tuple[str, ...] = ("FL", "FR", "HL", "HR")
 JOINTS: tuple[str, ...] = ("hip", "knee")

@@ -11,7 +11,6 @@ N*m with ``measurement="torque"``), forces N, torques N*m.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 from dataclasses import dataclass
 from importlib import resources
@@ -20,10 +19,20 @@ from typing import Literal
 
 import numpy as np
 
+from estimator import kernels
 from estimator.ann import TorqueModel, load_model, pretrained_path
-from estimator.impact import collision_detected, foot_force, lever_arm_force, torque_excess
+from estimator.kernels import MlpWeights, mlp_weights
 from estimator.kinematics import LegGeometry
-from estimator.ukf import FilterParams, KalmanTorqueFilter, paper_params
+from estimator.tick import (
+    BAD_ANGLE,
+    BAD_VELOCITY,
+    TickOutputs,
+    empty_outputs,
+    new_leg_states,
+    start_legs,
+    tick_params,
+)
+from estimator.ukf import FilterParams, paper_params
 
 Mode = Literal["continuous", "swing"]
 MAX_ABS_ANGLE = 2 * np.pi  # rad: larger values are degrees or unwrapped encoder counts
@@ -75,7 +84,7 @@ def load_calibration(path: Path) -> FilterParams:
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(
-            f"no calibration at {path}; write one with `python -m estimator.calibrate DATASET`"
+            f"no calibration at {path}; write one with `quadimpact-calibrate DATASET`"
         )
     data = json.loads(path.read_text())
     try:
@@ -95,6 +104,9 @@ def load_calibration(path: Path) -> FilterParams:
 class ImpactEstimator:
     """Sensor-free foot impact estimator for 2-DoF legs (Huynh & Bae), batched.
 
+    Checks inputs, picks the backend and builds the ``ImpactResult``; the tick itself (filter,
+    impact mapping, swing lifecycle) is ``estimator.tick``, run by ``estimator.kernels``.
+
     Args:
         model: the no-load torque model T_p = ANN(p_r) (``paper``: 4 inputs; ``extended``:
             adds the joint acceleration, computed here as (dq[k] - dq[k-1]) / dt).
@@ -107,10 +119,12 @@ class ImpactEstimator:
         measurement: ``"current"`` (A, converted with the model's torque per amp) or
             ``"torque"`` (N*m).
         geometry: link lengths for the force mapping (default: the model's metadata).
-        backend: ``numba`` runs the tick as one compiled kernel (``estimator._fused``);
-            ``numpy`` is the reference path, and the only one for other torque models (e.g.
-            inverse dynamics). ``auto``: numba for an MLP ``TorqueModel`` with equal hidden
-            widths and at most ``FUSED_MAX_LEGS`` legs, numpy otherwise.
+        backend: where T_p is computed; the rest of the tick is the same compiled code.
+            ``numba``: the MLP runs inside the compiled loop over legs (fast for few legs);
+            ``numpy``: the torque model's own ``predict_torque`` on the whole batch (BLAS;
+            the only choice for other torque models, e.g. inverse dynamics). ``auto``: numba
+            for an MLP ``TorqueModel`` with equal hidden widths and at most
+            ``FUSED_MAX_LEGS`` legs, numpy otherwise. The chosen one is ``self.backend``.
     """
 
     def __init__(
@@ -130,6 +144,8 @@ class ImpactEstimator:
             raise ValueError(f"measurement must be 'current' or 'torque', got {measurement!r}")
         if not dt > 0:
             raise ValueError(f"dt must be > 0 s, got {dt}")
+        if backend not in ("auto", "numpy", "numba"):
+            raise ValueError(f"backend must be 'auto', 'numpy' or 'numba', got {backend!r}")
         self.model = model
         self.params = params
         self.batch_shape = tuple(batch_shape)
@@ -139,18 +155,26 @@ class ImpactEstimator:
         self.uses_acceleration = model.n_inputs == 6
         geom = model.metadata.get("geometry")
         self.geometry = geometry or (LegGeometry(**geom) if geom else LegGeometry())
-        self._scale = model.torque_per_amp if measurement == "current" else 1.0
-        self._threshold = np.asarray(params.threshold, dtype=float)
-        self.filter = KalmanTorqueFilter(params, self.batch_shape)
         self._shape = self.batch_shape + (2,)
-        self._prev_tp = np.zeros(self._shape)
-        self._prev_dq = np.zeros(self._shape)
-        self._prev_q = np.zeros(self._shape)
-        self._active = np.zeros(self.batch_shape, dtype=bool)
-        self._latched = np.zeros(self.batch_shape, dtype=bool)
-        self._frozen: ImpactResult | None = None
+        self._n_legs = int(np.prod(self.batch_shape, dtype=int))
+        self._tick_params = tick_params(
+            dt=dt,
+            measurement_scale=model.torque_per_amp if measurement == "current" else 1.0,
+            link1=self.geometry.link1,
+            link2=self.geometry.link2,
+            min_abs_det=MIN_ABS_DET,
+            max_abs_angle=MAX_ABS_ANGLE,
+            max_abs_velocity=MAX_ABS_VELOCITY,
+            process_var=np.square(params.sigma_process),
+            measurement_var=np.square(params.sigma_measurement),
+            threshold=params.threshold,
+            uses_acceleration=self.uses_acceleration,
+            swing_mode=mode == "swing",
+        )
+        self._legs = new_leg_states(self._n_legs)
         self._started = False
-        self._kernel = self._make_kernel(backend)
+        self._weights = self._fused_weights(backend)
+        self.backend: Literal["numpy", "numba"] = "numpy" if self._weights is None else "numba"
 
     @classmethod
     def from_pretrained(
@@ -173,21 +197,6 @@ class ImpactEstimator:
             raise ValueError(f"preset must be 'calibrated' or 'paper', got {preset!r}")
         return cls(torque_model, params, **kwargs)
 
-    def _check(self, name: str, value: np.ndarray, limit: float | None, unit: str) -> np.ndarray:
-        arr = np.asarray(value, dtype=float)
-        if arr.shape != self._shape:
-            raise ValueError(
-                f"{name} must have shape {self._shape} = batch {self.batch_shape} x (hip, knee)"
-                f", got {arr.shape}"
-            )
-        if limit is not None and np.any(np.abs(arr[np.isfinite(arr)]) > limit):
-            raise _unit_error(name, limit, unit)
-        return arr
-
-    def _predict_torque(self, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray) -> np.ndarray:
-        parts = (q, dq, ddq) if self.uses_acceleration else (q, dq)
-        return self.model.predict_torque(np.concatenate(parts, axis=-1))
-
     def reset(
         self, q: np.ndarray, dq: np.ndarray, mask: np.ndarray | None = None
     ) -> None:
@@ -195,81 +204,47 @@ class ImpactEstimator:
 
         T_f = ANN(p_r at the start point) and C_p = N_p, as in the paper.
         """
-        q = self._check("q", q, MAX_ABS_ANGLE, "rad")
-        dq = self._check("dq", dq, MAX_ABS_VELOCITY, "rad/s")
+        q, dq = self._legs_view("q", q), self._legs_view("dq", dq)
+        self._raise_for_units(kernels.block_unit_status(q[None], dq[None], self._tick_params))
         if not (np.all(np.isfinite(q)) and np.all(np.isfinite(dq))):
             raise ValueError("reset needs finite q and dq (the swing's start state)")
         restart = np.ones(self.batch_shape, bool) if mask is None else np.asarray(mask, bool)
         if restart.shape != self.batch_shape:
             raise ValueError(f"mask must have the batch shape {self.batch_shape}, got "
                              f"{restart.shape}")
-        if self._kernel is not None and self._started:
-            self._unpack()
-        tp = self._predict_torque(q, dq, np.zeros(self._shape))
-        self.filter.reset(tp, restart)
-        where = restart[..., None]
-        self._prev_tp = np.where(where, tp, self._prev_tp)
-        self._prev_dq = np.where(where, dq, self._prev_dq)
-        self._prev_q = np.where(where, q, self._prev_q)
-        self._active = self._active | restart
-        self._latched = self._latched & ~restart
+        restart = restart.reshape(self._n_legs)
+        inputs = (q, dq, np.zeros_like(dq)) if self.uses_acceleration else (q, dq)
+        start = np.concatenate(inputs, axis=-1).reshape(self.batch_shape + (-1,))
+        predicted = self.model.predict_torque(start).reshape(self._n_legs, 2)
+        start_legs(self._legs, self._tick_params, restart, predicted, q, dq)
         self._started = True
-        if self._kernel is not None:
-            self._pack()
 
     def step(self, q: np.ndarray, dq: np.ndarray, measured: np.ndarray) -> ImpactResult:
         """Advance one control tick with encoder state and the driver's reading.
 
-        ``q`` rad, ``dq`` rad/s, ``measured`` A (or N*m), each ``batch_shape + (2,)``. A leg
-        whose measurement is NaN/inf (or whose q/dq is) runs the prediction only and is
-        flagged in ``measurement_used``; no NaN reaches the outputs.
+        ``q`` rad, ``dq`` rad/s, ``measured`` A (or N*m), each ``batch_shape + (2,)``.
+
+        Missing data (documented in ``estimator.tick.advance_leg``): a joint whose reading is
+        NaN/inf runs the filter's prediction only (``measured_torque`` NaN there,
+        ``measurement_used`` False for the leg); the other joint still fuses its reading. A
+        leg whose q or dq has a NaN/inf holds its last good state and T_p and fuses nothing.
+        No NaN reaches the other outputs.
         """
         if not self._started:
             raise RuntimeError("call reset(q, dq) with the start state before step()")
-        if self._kernel is not None:
-            return self._step_fused(q, dq, measured)
-        q = self._check("q", q, MAX_ABS_ANGLE, "rad")
-        dq = self._check("dq", dq, MAX_ABS_VELOCITY, "rad/s")
-        measured_torque = self._check("measured", measured, None, "") * self._scale
-        state_ok = np.all(np.isfinite(q), -1) & np.all(np.isfinite(dq), -1)
-        # Per joint: a missing hip current does not discard a good knee reading.
-        joint_ok = np.isfinite(measured_torque) & state_ok[..., None]
-        sample_ok = np.all(joint_ok, -1)
-        if not np.all(state_ok):  # hold the last good state where the encoders dropped out
-            q = np.where(state_ok[..., None], q, self._prev_q)
-            dq = np.where(state_ok[..., None], dq, self._prev_dq)
-        ddq = (dq - self._prev_dq) / self.dt
-        tp = self._predict_torque(q, dq, ddq)
-        tp = np.where(state_ok[..., None], tp, self._prev_tp)
-        running = self._active & ~self._latched if self.mode == "swing" else self._active
-        self.filter.predict(tp - self._prev_tp, running)
-        self.filter.update(measured_torque, joint_ok & running[..., None])
-        self._prev_tp, self._prev_dq, self._prev_q = tp, dq, q
-        # A leg never reset has no filter running: it reports no impact.
-        excess = np.where(self._active[..., None],
-                          torque_excess(self.filter.x, tp, self._threshold), 0.0)
-        intensity = lever_arm_force(np.abs(excess), self.geometry)
-        force = foot_force(q, excess, self.geometry, MIN_ABS_DET)
-        detected = collision_detected(intensity)
-        result = ImpactResult(
-            force=force,
-            force_magnitude=np.hypot(force[..., 0], force[..., 1]),
-            intensity=intensity,
-            detected=detected,
-            predicted_torque=tp,
-            filtered_torque=self.filter.x.copy(),
-            measured_torque=np.where(joint_ok, measured_torque, np.nan),
-            covariance=self.filter.covariance,
-            measurement_used=sample_ok & running,
-            active=running,
-        )
-        if self.mode == "swing":
-            result = self._swing_lifecycle(result)
-        return result
+        q, dq = self._legs_view("q", q), self._legs_view("dq", dq)
+        measured = self._legs_view("measured", measured)
+        if self._weights is None:
+            return self._result(self._step_with_torque_model(q, dq, measured), self.batch_shape)
+        out = empty_outputs((self._n_legs,))
+        self._raise_for_units(kernels.fused_step(q, dq, measured, *self._weights,
+                                                 self._tick_params, self._legs, *out))
+        return self._result(out, self.batch_shape)
 
     def run(self, q: np.ndarray, dq: np.ndarray, measured: np.ndarray) -> ImpactResult:
         """``step`` over a block of ticks: inputs (T,) + batch_shape + (2,), outputs with
-        the same leading tick axis. One compiled call on the numba backend."""
+        the same leading tick axis. One compiled call on the numba backend. The whole
+        block's units are checked first: an error leaves the estimator unchanged."""
         shape = (np.shape(q)[0],) + self._shape if np.ndim(q) == len(self._shape) + 1 else None
         for name, value in (("q", q), ("dq", dq), ("measured", measured)):
             if shape is None or np.shape(value) != shape:
@@ -277,109 +252,71 @@ class ImpactEstimator:
                                  f"{np.shape(value)}")
         if not self._started:
             raise RuntimeError("call reset(q, dq) with the start state before run()")
-        if self._kernel is None:
-            steps = [self.step(*tick) for tick in zip(q, dq, measured, strict=True)]
-            return ImpactResult(*(np.stack([getattr(r, f.name) for r in steps])
-                                  for f in dataclasses.fields(ImpactResult)))
-        k, n_ticks = self._kernel, shape[0]
-        inputs = [np.ascontiguousarray(value, dtype=float).reshape(n_ticks, k["n"], 2)
-                  for value in (q, dq, measured)]
-        out = k["module"].fused_run(*inputs, *k["args"], k["state"], k["flags"])
-        self._raise_unit_status(out[0])
+        n_ticks = shape[0]
+        q, dq, measured = (np.ascontiguousarray(value, dtype=float).reshape(n_ticks, -1, 2)
+                           for value in (q, dq, measured))
         lead = (n_ticks,) + self.batch_shape
-        return ImpactResult(*(a.reshape(lead + a.shape[2:]) for a in out[1:]))
+        if self._weights is not None:
+            out = empty_outputs((n_ticks, self._n_legs))
+            self._raise_for_units(kernels.fused_run(q, dq, measured, *self._weights,
+                                                    self._tick_params, self._legs, *out))
+            return self._result(out, lead)
+        self._raise_for_units(kernels.block_unit_status(q, dq, self._tick_params))
+        ticks = [self._step_with_torque_model(*tick) for tick in zip(q, dq, measured,
+                                                                     strict=True)]
+        return self._result(TickOutputs(*(np.stack(field) for field in zip(*ticks,
+                                                                            strict=True))),
+                            lead)
 
-    def _raise_unit_status(self, status: int) -> None:
-        if status == self._kernel["module"].BAD_ANGLE:
+    def _step_with_torque_model(self, q, dq, measured) -> TickOutputs:
+        """The numpy backend's tick: T_p from ``model.predict_torque`` on the whole batch."""
+        status, inputs = kernels.torque_model_inputs(q, dq, self._tick_params, self._legs)
+        self._raise_for_units(status)
+        predicted = self.model.predict_torque(inputs.reshape(self.batch_shape + (-1,)))
+        predicted = np.ascontiguousarray(predicted, dtype=float).reshape(self._n_legs, 2)
+        out = empty_outputs((self._n_legs,))
+        kernels.advance_legs(q, dq, measured, predicted, self._tick_params, self._legs, *out)
+        return out
+
+    def _legs_view(self, name: str, value: np.ndarray) -> np.ndarray:
+        """``value`` checked for the shape batch_shape + (2,), as a (n_legs, 2) float array."""
+        arr = np.asarray(value, dtype=float)
+        if arr.shape != self._shape:
+            raise ValueError(
+                f"{name} must have shape {self._shape} = batch {self.batch_shape} x (hip, knee)"
+                f", got {arr.shape}"
+            )
+        return np.ascontiguousarray(arr).reshape(self._n_legs, 2)
+
+    @staticmethod
+    def _result(out: TickOutputs, lead: tuple[int, ...]) -> ImpactResult:
+        """``ImpactResult`` from kernel outputs, (n_legs, ...) -> lead + (...)."""
+        if out.force.shape[:-1] == lead:  # already the batch shape: no reshape
+            return ImpactResult(*out)
+        return ImpactResult(*(a.reshape(lead + a.shape[a.ndim - _CORE_NDIM[k]:])
+                              for k, a in enumerate(out)))
+
+    @staticmethod
+    def _raise_for_units(status: int) -> None:
+        if status == BAD_ANGLE:
             raise _unit_error("q", MAX_ABS_ANGLE, "rad")
-        if status == self._kernel["module"].BAD_VELOCITY:
+        if status == BAD_VELOCITY:
             raise _unit_error("dq", MAX_ABS_VELOCITY, "rad/s")
 
-    def _make_kernel(self, backend: str) -> dict | None:
-        """Weights and parameters for ``estimator._fused.fused_step``, or None (numpy path)."""
-        if backend not in ("auto", "numpy", "numba"):
-            raise ValueError(f"backend must be 'auto', 'numpy' or 'numba', got {backend!r}")
+    def _fused_weights(self, backend: str) -> MlpWeights | None:
+        """The MLP for ``kernels.fused_step``, or None where T_p comes from numpy."""
         layers = getattr(self.model, "_layers", None)
         fusable = bool(layers) and len({w.shape[1] for w, _ in layers[:-1]}) == 1
-        n = int(np.prod(self.batch_shape, dtype=int))
-        if backend == "numpy" or (backend == "auto" and not (fusable and n <= FUSED_MAX_LEGS)):
+        if backend == "numpy" or (backend == "auto" and not (
+                fusable and self._n_legs <= FUSED_MAX_LEGS)):
             return None
         if not fusable:
             raise ValueError("the numba backend needs an MLP TorqueModel with equal hidden widths")
-        from estimator import _fused
+        return mlp_weights(layers, self.model.torque_per_amp)
 
-        width = layers[0][0].shape[1]
-        hidden = layers[1:-1]
-        params = np.zeros(_fused.N_PARAMS)
-        params[[_fused.P_DT, _fused.P_SCALE, _fused.P_LINK1, _fused.P_LINK2, _fused.P_MIN_DET,
-                _fused.P_MAX_ANGLE, _fused.P_MAX_VELOCITY]] = (
-            self.dt, self._scale, self.geometry.link1, self.geometry.link2, MIN_ABS_DET,
-            MAX_ABS_ANGLE, MAX_ABS_VELOCITY)
-        params[_fused.P_Q0:_fused.P_Q0 + 2] = np.square(self.params.sigma_process)
-        params[_fused.P_R0:_fused.P_R0 + 2] = np.square(self.params.sigma_measurement)
-        params[_fused.P_THR0:_fused.P_THR0 + 2] = self._threshold
-        params[_fused.P_USE_ACC] = float(self.uses_acceleration)
-        params[_fused.P_SWING] = float(self.mode == "swing")
-        return {
-            "module": _fused,
-            # Weights transposed to (fan_out, fan_in); the output layer gives T_p in N*m.
-            "args": (
-                np.ascontiguousarray(layers[0][0].T), np.ascontiguousarray(layers[0][1]),
-                np.ascontiguousarray(np.stack([w.T for w, _ in hidden]) if hidden
-                                     else np.zeros((0, width, width))),
-                np.ascontiguousarray(np.stack([b for _, b in hidden]) if hidden
-                                     else np.zeros((0, width))),
-                np.ascontiguousarray(layers[-1][0].T * self.model.torque_per_amp),
-                np.ascontiguousarray(layers[-1][1] * self.model.torque_per_amp),
-                params,
-            ),
-            "state": np.zeros((n, _fused.N_STATE_ROWS, 2)),
-            "flags": np.zeros((n, 2), dtype=bool),
-            "n": n,
-        }
 
-    def _state_rows(self) -> dict[int, np.ndarray]:
-        f = self._kernel["module"]
-        return {f.X: self.filter.x, f.VAR: self.filter.variance, f.PREV_TP: self._prev_tp,
-                f.PREV_DQ: self._prev_dq, f.PREV_Q: self._prev_q}
-
-    def _unpack(self) -> None:
-        """Kernel state -> the numpy-path attributes (before a reset edits them)."""
-        k, n = self._kernel, self._kernel["n"]
-        for row, target in self._state_rows().items():
-            target.reshape(n, 2)[...] = k["state"][:, row]
-        self._active = k["flags"][:, 0].reshape(self.batch_shape).copy()
-        self._latched = k["flags"][:, 1].reshape(self.batch_shape).copy()
-
-    def _pack(self) -> None:
-        """The numpy-path attributes -> kernel state (after a reset)."""
-        k, n = self._kernel, self._kernel["n"]
-        for row, source in self._state_rows().items():
-            k["state"][:, row] = source.reshape(n, 2)
-        k["flags"][:, 0] = self._active.reshape(n)
-        k["flags"][:, 1] = self._latched.reshape(n)
-
-    def _step_fused(self, q, dq, measured) -> ImpactResult:
-        k = self._kernel
-        n, b = k["n"], self.batch_shape
-        # Unit limits are checked inside the kernel, in the same pass as the tick.
-        inputs = [np.ascontiguousarray(self._check(name, value, None, "")).reshape(n, 2)
-                  for name, value in (("q", q), ("dq", dq), ("measured", measured))]
-        out = k["module"].fused_step(*inputs, *k["args"], k["state"], k["flags"])
-        self._raise_unit_status(out[0])
-        if len(b) == 1:  # the kernel's (n, ...) outputs already have the batch shape
-            return ImpactResult(*out[1:])
-        return ImpactResult(*(a.reshape(b + a.shape[1:]) for a in out[1:]))
-
-    def _swing_lifecycle(self, result: ImpactResult) -> ImpactResult:
-        """Stop a leg at its first detection: it reports that tick's estimate until reset."""
-        newly = result.detected & ~self._latched
-        self._frozen = result if self._frozen is None else _select(newly, result, self._frozen)
-        self._latched = self._latched | newly
-        out = _select(self._latched, self._frozen, result)
-        # A stopped leg uses no measurement (the live result knows: its filter is idle).
-        return dataclasses.replace(out, active=self._active & ~self._latched,
-                                   measurement_used=result.measurement_used)
+# Trailing (per-leg) dimensions of each ImpactResult field, in field order.
+_CORE_NDIM = (1, 0, 1, 0, 1, 1, 1, 2, 0, 0)
 
 
 def _unit_error(name: str, limit: float, unit: str) -> ValueError:
@@ -388,11 +325,3 @@ def _unit_error(name: str, limit: float, unit: str) -> ValueError:
         "motor-side units must be converted first)"
     )
 
-
-def _select(mask: np.ndarray, a: ImpactResult, b: ImpactResult) -> ImpactResult:
-    """Field-wise ``a`` where ``mask`` (batch_shape) is True, else ``b``."""
-    fields = {}
-    for name, value in vars(a).items():
-        m = mask.reshape(mask.shape + (1,) * (np.ndim(value) - mask.ndim))
-        fields[name] = np.where(m, value, getattr(b, name))
-    return ImpactResult(**fields)

@@ -1,6 +1,6 @@
 """Train the no-load torque ANN from a dataset file (no simulator needed).
 
-``python -m estimator.train data/noload_train.npz --inputs paper --out model.npz
+``quadimpact-train-ann data/noload_train.npz --inputs paper --out model.npz
 [--heldout data/noload_heldout.npz]``
 
 MSE loss on the standardised measured motor current, Adam, a validation split by trajectory

@@ -15,9 +15,10 @@ The noise terms v_p, v_m enter as the covariances N_p, N_m (their mean, zero, is
 mean propagates); the paper's bounds [-3.4, 3.4] N*cm are kept in the preset for reference.
 
 g and h are affine, so the unscented transform is exact and the UKF equals a linear Kalman
-filter with F = H = I and input u, whatever alpha, beta, kappa. ``KalmanTorqueFilter`` is
-that closed form, batched over any leading shape (envs, legs); ``reference_ukf`` builds the
-filterpy UKF the tests hold it equal to.
+filter with F = H = I and input u, whatever alpha, beta, kappa. That closed form is written
+once, per joint, in ``estimator.tick`` (``kalman_predict``, ``kalman_update``: what
+``ImpactEstimator`` runs); ``KalmanTorqueFilter`` applies it batched over any leading shape
+(envs, legs), and ``reference_ukf`` builds the filterpy UKF the tests hold it equal to.
 """
 
 from __future__ import annotations
@@ -25,6 +26,12 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 
 import numpy as np
+from numba import guvectorize
+
+from estimator.tick import kalman_predict, kalman_update, refresh_cache_of
+
+refresh_cache_of(__file__)
+
 
 N_CM = 0.01  # N*m per N*cm: the paper's Table I is in N*cm
 
@@ -134,26 +141,20 @@ class KalmanTorqueFilter:
 
     def predict(self, u: np.ndarray, mask: np.ndarray | None = None) -> None:
         """x' = x + u, C_p' = C_p + N_p (eq. 3 with g affine); only where ``mask`` (...)."""
-        if mask is None:
-            self.x = self.x + u
-            self.variance = self.variance + self._q
-        else:
-            on = np.asarray(mask, dtype=bool)[..., None]
-            self.x = np.where(on, self.x + u, self.x)
-            self.variance = np.where(on, self.variance + self._q, self.variance)
+        on = True if mask is None else np.asarray(mask, dtype=bool)[..., None]
+        self.x, self.variance = _predict(self.x, self.variance, np.asarray(u, dtype=float),
+                                         self._q, on)
 
     def update(self, z: np.ndarray, valid: np.ndarray | None = None) -> None:
         """K = C_p' / (C_p' + N_m), x = x' + K (z - x'), C_p = (1 - K) C_p' (eq. 6-8)."""
-        gain = self.variance / (self.variance + self._r)
-        innovation = z - self.x
-        if valid is not None:
+        if valid is None:
+            valid = True
+        else:
             valid = np.asarray(valid, dtype=bool)
             if valid.shape != self.x.shape:  # per leg (...) rather than per joint (..., 2)
                 valid = valid[..., None]
-            gain = np.where(valid, gain, 0.0)
-            innovation = np.where(valid, innovation, 0.0)
-        self.x = self.x + gain * innovation
-        self.variance = (1.0 - gain) * self.variance
+        self.x, self.variance = _update(self.x, self.variance, np.asarray(z, dtype=float),
+                                        self._r, valid)
 
     @property
     def covariance(self) -> np.ndarray:
@@ -169,6 +170,21 @@ class KalmanTorqueFilter:
         q, r = self._q, self._r
         prior = (q + np.sqrt(q**2 + 4 * q * r)) / 2
         return prior / (prior + r)
+
+
+# The filter update as numpy ufuncs of ``estimator.tick``'s scalar functions (written once).
+@guvectorize(["void(f8, f8, f8, f8, b1, f8[:], f8[:])"], "(),(),(),(),()->(),()", cache=True)
+def _predict(x, variance, u, process_var, on, x_out, variance_out):
+    x_out[0], variance_out[0] = x, variance
+    if on:
+        x_out[0], variance_out[0] = kalman_predict(x, variance, u, process_var)
+
+
+@guvectorize(["void(f8, f8, f8, f8, b1, f8[:], f8[:])"], "(),(),(),(),()->(),()", cache=True)
+def _update(x, variance, z, measurement_var, valid, x_out, variance_out):
+    x_out[0], variance_out[0] = x, variance
+    if valid:
+        x_out[0], variance_out[0] = kalman_update(x, variance, z, measurement_var)
 
 
 def reference_ukf(params: FilterParams, x0: np.ndarray):

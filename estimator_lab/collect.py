@@ -1,6 +1,6 @@
 """No-load data collection: the robot hung in the air, legs driven across the workspace.
 
-``python -m quadenv.collect --out data/noload.npz --seconds 120 --seed 0``
+``quadimpact-collect --out data/noload.npz --seconds 120 --seed 0``
 
 Every leg runs its own random sequence of segments, each tracked by the 1 kHz PD controller:
 
@@ -27,10 +27,9 @@ import numpy as np
 
 from estimator.dataset import NoLoadDataset, save_dataset
 from estimator.kinematics import LegGeometry, forward_kinematics, inverse_kinematics
-from quadenv.control import control_tick
-from quadenv.gait import PDGains, SwingTrajectory, joint_targets, minimum_jerk_phase
-from quadenv.motor import DriverNoise, MotorParams
+from quadenv.motor import DriverNoise, MotorParams, current_to_torque
 from quadenv.robot import CONTROL_RATE_HZ, LEG_NAMES, Quadruped, Scene, urdf_path
+from quadenv.swing import PDGains, SwingTrajectory, joint_targets, minimum_jerk_phase
 
 HANG_HEIGHT = 1.5  # m; feet reach at most 0.5 m below the hips
 
@@ -252,27 +251,27 @@ def collect(
             des = [p.targets(dt) for p in programs]
             q_des = np.stack([d[0] for d in des])
             dq_des = np.stack([d[1] for d in des])
-            record = control_tick(robot, q_des, dq_des, gains)
-            _, _, n_contacts = robot.foot_contact_forces()
-            if n_contacts:
+            # A block of one tick: the driver noise is drawn tick by tick.
+            record = robot.track(q_des[None], dq_des[None], gains)
+            if record.contact_points[0]:
                 raise RuntimeError(
-                    f"tick {tick}: PyBullet reports {n_contacts} contact points on the hung "
-                    "robot; the no-load data would be corrupted (raise hang_height)"
+                    f"tick {tick}: PyBullet reports {record.contact_points[0]} contact points on "
+                    "the hung robot; the no-load data would be corrupted (raise hang_height)"
                 )
+            q, dq = record.q[0], record.dq[0]
             # Backward-difference acceleration: what a controller knows at this tick.
-            ddq = np.zeros((4, 2)) if previous_dq is None else (record.dq - previous_dq) / dt
-            previous_dq = record.dq
+            ddq = np.zeros((4, 2)) if previous_dq is None else (dq - previous_dq) / dt
+            previous_dq = dq
             if tick % config.record_stride:
                 continue
             k = tick // config.record_stride
-            arrays["q"][k], arrays["dq"][k], arrays["ddq"][k] = record.q, record.dq, ddq
+            arrays["q"][k], arrays["dq"][k], arrays["ddq"][k] = q, dq, ddq
             arrays["q_des"][k], arrays["dq_des"][k] = q_des, dq_des
             arrays["ddq_des"][k] = np.stack([d[2] for d in des])
-            r = record.reading
-            arrays["commanded_torque"][k] = r.commanded_torque
-            arrays["current"][k] = r.current
-            arrays["measured_current"][k] = r.measured_current
-            arrays["measured_torque"][k] = r.measured_torque
+            arrays["commanded_torque"][k] = record.commanded_torque[0]
+            arrays["current"][k] = record.current[0]
+            arrays["measured_current"][k] = record.measured_current[0]
+            arrays["measured_torque"][k] = current_to_torque(record.measured_current[0], motor)
             segment[k] = [p.segment_id for p in programs]
             kinds[k] = [p.kind for p in programs]
             if progress and tick and tick % 20000 == 0:

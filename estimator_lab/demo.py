@@ -1,6 +1,6 @@
 """A two-minute tour: fresh no-load data, the shipped ANNs' accuracy, and a few impacts.
 
-``python -m quadenv.demo [--seconds 5] [--episodes 4]``
+``quadimpact-demo [--seconds 5] [--episodes 4]``
 
 1. Collects ``--seconds`` of never-seen no-load swings (hung robot) and prints the shipped
    models' current-prediction accuracy next to the figures they shipped with and the paper's.
@@ -16,10 +16,10 @@ import time
 import numpy as np
 
 from estimator.ann import accuracy, load_pretrained
-from estimator.estimator import ImpactEstimator
-from quadenv.collect import CollectionConfig, collect, swings_only
+from estimator.pipeline import ImpactEstimator
+from estimator_lab.collect import CollectionConfig, collect, swings_only
+from estimator_lab.scenarios import run_scenario
 from quadenv.robot import LEG_NAMES
-from quadenv.scenarios import run_episode
 
 DEMO_SEED = 4242
 PAPER_MSE, PAPER_MAX = 1.18e-3, 0.1208  # A^2, A (paper Sec. V.A)
@@ -44,7 +44,7 @@ def ann_accuracy(seconds: float) -> None:
 def impacts(episodes: int) -> None:
     print(f"\n{'episode':>8s} {'leg':>4s} {'contact at (ms)':>16s} {'detected at (ms)':>17s}")
     for i in range(episodes):
-        ep = run_episode(DEMO_SEED + i, "contact")
+        ep = run_scenario(DEMO_SEED + i, "contact")
         est = ImpactEstimator.from_pretrained(preset="calibrated", mode="swing")
         est.reset(ep.q[0], ep.dq[0])
         detected_at = np.full(4, -1)

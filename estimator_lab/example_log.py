@@ -1,6 +1,6 @@
 """A small example robot log, made with the simulator, in the estimator's CSV log format.
 
-``python -m quadenv.example_log --out estimator/data/example_log.csv [--seconds 1.0 --seed 0]``
+``quadimpact-example-log --out estimator/data/example_log.csv [--seconds 1.0 --seed 0]``
 
 The robot hangs with a fixed base (no ground in reach) and every leg swings its foot back and
 forth along ``SwingTrajectory`` paths (Bezier + minimum-jerk timing), tracked by the 1 kHz PD
@@ -27,9 +27,8 @@ import numpy as np
 
 from estimator.fileio import atomic_path
 from estimator.kinematics import LegGeometry
-from quadenv.control import control_tick
-from quadenv.gait import SwingTrajectory, joint_targets
 from quadenv.robot import CONTROL_RATE_HZ, LEG_NAMES, Quadruped, Scene
+from quadenv.swing import SwingTrajectory, joint_targets
 
 HANG_HEIGHT = 1.0  # m: the feet reach at most 0.5 m below the hips, the ground is not added
 JOINTS = ("hip", "knee")
@@ -106,13 +105,12 @@ def generate(seconds: float = 1.0, seed: int = 0) -> dict[str, np.ndarray]:
                for name in names}
         for k in range(n_ticks):
             targets = [c.targets(k * dt, geometry) for c in CYCLES]
-            record = control_tick(
-                robot, np.stack([t[0] for t in targets]), np.stack([t[1] for t in targets])
+            record = robot.track(  # a block of one tick
+                np.stack([t[0] for t in targets])[None], np.stack([t[1] for t in targets])[None]
             )
-            normal, _, _ = robot.foot_contact_forces()
-            out["q"][k], out["dq"][k] = record.q, record.dq
-            out["current"][k] = record.reading.measured_current
-            out["normal"][k] = normal
+            out["q"][k], out["dq"][k] = record.q[0], record.dq[0]
+            out["current"][k] = record.measured_current[0]
+            out["normal"][k] = record.foot_normal[0]
     columns: dict[str, np.ndarray] = {"time": np.arange(n_ticks) * dt}
     for i, leg in enumerate(LEG_NAMES):
         for j, joint in enumerate(JOINTS):

@@ -1,10 +1,10 @@
 """Evaluate impact estimators against PyBullet's contact forces.
 
-``python -m quadenv.evaluate_estimator --calibration-data data/noload_calibration.npz``
+``quadimpact-report --calibration-data data/noload_calibration.npz``
 (defaults: 60 contact, 40 gentle, 60 soft and 260 contact-free episodes of 4 legs each,
 report in ``results/estimator``)
 
-Runs seeded ``quadenv.scenarios`` episodes (seeds disjoint from the no-load data used for
+Runs seeded ``estimator_lab.scenarios`` episodes (seeds disjoint from the no-load data used for
 training and calibration), then every estimator offline on exactly the same recordings:
 
 * ``raw residual``: |T_m - T_p| against the calibrated no-load maximum, no filter;
@@ -33,12 +33,12 @@ from scipy import stats
 from estimator.ann import load_pretrained
 from estimator.calibrate import calibrate
 from estimator.dataset import load_dataset
-from estimator.estimator import ImpactEstimator, calibration_path, load_calibration
 from estimator.fileio import atomic_path
 from estimator.impact import foot_force, lever_arm_force, torque_excess
+from estimator.pipeline import ImpactEstimator, calibration_path, load_calibration
 from estimator.ukf import FilterParams, paper_params
-from quadenv.dynamics import InverseDynamicsModel
-from quadenv.scenarios import Episode, run_episode
+from estimator_lab.inverse_dynamics import InverseDynamicsModel
+from estimator_lab.scenarios import Scenario, run_scenario
 
 CONTACT_SEED0 = 100_000  # scenario seeds: disjoint from collection seeds 0..9999
 GENTLE_SEED0 = 150_000
@@ -59,10 +59,10 @@ class Batch:
     normal_force: np.ndarray
     foot_force: np.ndarray
     inside: np.ndarray
-    episodes: list[Episode]
+    episodes: list[Scenario]
 
     @classmethod
-    def stack(cls, episodes: list[Episode]) -> Batch:
+    def stack(cls, episodes: list[Scenario]) -> Batch:
         n_t = max(ep.q.shape[0] for ep in episodes)
 
         def pad(name: str) -> np.ndarray:
@@ -226,7 +226,7 @@ def simulate(counts: dict[str, int], log=print) -> tuple[dict[str, Batch], float
     """Run ``counts[kind]`` seeded episodes of each scenario kind."""
     start = time.perf_counter()
     batches = {
-        kind: Batch.stack([run_episode(SEED0[kind] + i, kind) for i in range(n)])
+        kind: Batch.stack([run_scenario(SEED0[kind] + i, kind) for i in range(n)])
         for kind, n in counts.items() if n > 0
     }
     elapsed = time.perf_counter() - start

@@ -25,9 +25,8 @@ from typing import Literal
 import numpy as np
 
 from estimator.kinematics import forward_kinematics, inverse_kinematics, knee_position
-from quadenv.control import control_tick
-from quadenv.gait import SwingTrajectory, joint_targets
 from quadenv.robot import LEG_NAMES, Quadruped, Scene
+from quadenv.swing import SwingTrajectory, joint_targets
 
 HIP_HEIGHT = 1.0  # m above the world floor; the terrain patches are placed relative to it
 HOLD_AFTER_SWING = 0.15  # s spent pressing towards B after the swing (the paper kept moving)
@@ -59,7 +58,7 @@ PRESETS = {"contact": ScenarioConfig(), "gentle": GENTLE, "soft": SOFT, "free": 
 
 
 @dataclass
-class Episode:
+class Scenario:
     """One recorded episode. Arrays are (ticks, 4, ...) over legs ``LEG_NAMES``.
 
     Attributes:
@@ -87,11 +86,11 @@ class Episode:
     seed: int
 
 
-def run_episode(
+def run_scenario(
     seed: int,
     kind: Literal["contact", "gentle", "soft", "free"],
     config: ScenarioConfig | None = None,
-) -> Episode:
+) -> Scenario:
     """Simulate one episode; everything random comes from ``seed``."""
     if kind not in PRESETS:
         raise ValueError(f"kind must be one of {sorted(PRESETS)}, got {kind!r}")
@@ -140,14 +139,16 @@ def run_episode(
             targets = [joint_targets(*s.foot(t), robot.geometry) for s in swings]
             q_des = np.stack([d[0] for d in targets])
             dq_des = np.stack([d[1] for d in targets])
-            record = control_tick(robot, q_des, dq_des)
-            rec["q"][tick], rec["dq"][tick] = record.q, record.dq
-            rec["ddq"][tick] = (record.dq - prev_dq) / scene.time_step if tick else 0.0
-            prev_dq = record.dq
-            rec["current"][tick] = record.reading.current
-            rec["measured_current"][tick] = record.reading.measured_current
-            normal[tick], rec["foot_force"][tick] = _leg_contacts(robot)
-    return Episode(
+            record = robot.track(q_des[None], dq_des[None])  # a block of one tick
+            q, dq = record.q[0], record.dq[0]
+            rec["q"][tick], rec["dq"][tick] = q, dq
+            rec["ddq"][tick] = (dq - prev_dq) / scene.time_step if tick else 0.0
+            prev_dq = dq
+            rec["current"][tick] = record.current[0]
+            rec["measured_current"][tick] = record.measured_current[0]
+            contact = robot.contacts(foot_force=True)
+            normal[tick], rec["foot_force"][tick] = contact.leg_normal, contact.foot_force
+    return Scenario(
         normal_force=normal, swing_ticks=swing_ticks, window_ticks=window, obstacle=obstacles,
         ground_depth=depths, kind=kind, seed=seed, **rec,
     )
@@ -191,18 +192,3 @@ def _add_obstacle(scene: Scene, hip: np.ndarray, x_center: float, width: float,
     height = top + depth
     center = np.array([hip[0] + x_center, hip[1], base + 0.5 * height])
     scene.add_box(center, np.array([0.5 * width, 0.08, 0.5 * height]), **compliance)
-
-
-def _leg_contacts(robot: Quadruped) -> tuple[np.ndarray, np.ndarray]:
-    """(normal force on any link of each leg (4,) N, foot contact force (4, 2) N)."""
-    _, foot_force, _ = robot.foot_contact_forces()
-    normal = np.zeros(4)
-    leg_of = {}
-    for leg in range(len(LEG_NAMES)):
-        for joint_id in robot.joint_ids[2 * leg: 2 * leg + 2] + [robot.foot_ids[leg]]:
-            leg_of[joint_id] = leg
-    for point in robot.client.getContactPoints(bodyA=robot.body_id):
-        leg = leg_of.get(point[3])
-        if leg is not None:
-            normal[leg] += point[9]
-    return normal, foot_force

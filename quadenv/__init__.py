@@ -1,6 +1,7 @@
-"""The simulator side: the quadruped in PyBullet, its motors, gait, terrain, the Gymnasium
-environment, data collection and evaluation against PyBullet's contact forces. Imports
-``estimator``, never the reverse.
+"""The Gymnasium environment and what it needs at run time: the quadruped in PyBullet, its
+motors, the swing curve and the trot, terrain, task and observation layout. Imports
+``estimator``, never the reverse; the estimator's lab (``estimator_lab``) and the agents
+(``agents``) import it.
 
 Importing the package registers the environments (``gymnasium.make("quadenv:QuadImpact-v0")``
 works from a fresh process); ``quadenv.QuadImpactEnv`` is the class.

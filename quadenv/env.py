@@ -12,26 +12,26 @@ from typing import Any, Literal
 
 import gymnasium as gym
 import numpy as np
-import pybullet
 from gymnasium import spaces
 from gymnasium.utils import EzPickle
 
-from estimator.estimator import ImpactEstimator, ImpactResult
 from estimator.impact import foot_force_std
-from quadenv.observation import ObservationLayout, observation_layout
+from estimator.pipeline import ImpactEstimator, ImpactResult
+from quadenv.bullet import pybullet
+from quadenv.observation import IMPACT_OBS, ImpactObs, ObservationLayout, observation_layout
 from quadenv.randomization import DomainRandomization, EpisodePhysics, sample_physics
 from quadenv.robot import CONTROL_RATE_HZ, Quadruped, Scene
 from quadenv.task import (
     REWARD_TERM_NAMES,
     FallLimits,
     RewardWeights,
+    StepOutcome,
     fall_reason,
     reward_terms,
 )
 from quadenv.terrain import TERRAIN_KINDS, Course, TerrainParams, build_course, generate_course
 from quadenv.trot import N_SWING_PARAMS, TrotGenerator, TrotParams, action_to_swing_params
 
-ImpactObs = Literal["estimated", "true", "none"]
 CONTACT_THRESHOLD = 1.0  # N: a foot is in contact above this normal force (DESIGN.md)
 FOOT_RADIUS = 0.02  # m, the URDF's sphere foot
 SETTLE_TIME = 0.2  # s of standing before the first observation
@@ -86,13 +86,14 @@ class QuadImpactEnv(gym.Env, EzPickle):
     | 35-46 | the last action (clipped) | - | +-1 |
     | 47-54 | impact channel: foot force (x, z) per leg, body frame | N | +-5000 |
     | 55-58 | impact channel: contact/impact flag per leg | - | 0..1 |
-    | 59-66 | (``impact_uncertainty=True``) std of the foot force (x, z) per leg | N | 0..5000 |
+    | 59-66 | (``"estimated_with_std"`` only) std of the foot force (x, z) per leg | N | 0..5000 |
 
     The impact channel depends on ``impact_obs``: ``"estimated"`` gives the estimator's
     F = -J^-T (T_f - T_p, dead-banded) and its detection flag at the step's last tick;
-    ``"true"`` gives PyBullet's contact force on the foot link (normal + friction; privileged,
-    for comparison) and normal force >= 1 N; ``"none"`` drops indices 47 onwards (n = 47).
-    The uncertainty block exists only with ``impact_obs="estimated"``.
+    ``"estimated_with_std"`` adds the estimate's standard deviation (n = 67); ``"true"``
+    gives PyBullet's contact force on the foot link (normal + friction; privileged, for
+    comparison) and normal force >= 1 N; ``"none"`` drops indices 47 onwards (n = 47). The
+    estimator runs in every mode, so ``info`` has the same keys whatever is observed.
 
     ## Rewards
     The reward is the sum of six terms (``quadenv.task.reward_terms``, weights in
@@ -127,19 +128,17 @@ class QuadImpactEnv(gym.Env, EzPickle):
     |---|---|---|
     | terrain | "mixed" | "flat", "steps", "obstacles" or "mixed" |
     | difficulty | 1.0 | in [0, 1], scales every height (0 = flat) |
-    | impact_obs | "estimated" | impact channel: "estimated", "true" or "none" |
-    | impact_uncertainty | False | add the estimator's force std to the observation |
-    | run_estimator | None | run the estimator for info (``estimated_*``); None: if observed |
+    | impact_obs | "estimated" | impact channel: "estimated", "estimated_with_std", "true", "none" |
     | estimator_preset | "calibrated" | filter preset, "calibrated" or "paper" |
     | policy_hz | 40.0 | policy rate; 1000 / policy_hz ticks per step (an integer) |
-    | domain_randomization | False | randomise friction, masses, k_t and current noise per episode |
+    | randomization | None | a ``DomainRandomization`` (friction, masses, k_t, noise), or None |
     | render_mode | None | "rgb_array" (TinyRenderer, headless) or "human" (GUI) |
     | render_width, render_height | 320, 240 | rgb_array image size, px |
     | course_length | 6.0 | x of the finish line, m |
 
     Physical constants are grouped in frozen dataclasses (``TrotParams``, ``TerrainParams``,
-    ``RewardWeights``, ``FallLimits``, ``DomainRandomization``), passed as ``trot``,
-    ``terrain_params``, ``reward_weights``, ``fall_limits``, ``randomization``.
+    ``RewardWeights``, ``FallLimits``), passed as ``trot``, ``terrain_params``,
+    ``reward_weights``, ``fall_limits``.
 
     ## Version History
     - v0: initial release.
@@ -152,11 +151,9 @@ class QuadImpactEnv(gym.Env, EzPickle):
         terrain: str = "mixed",
         difficulty: float = 1.0,
         impact_obs: ImpactObs = "estimated",
-        impact_uncertainty: bool = False,
-        run_estimator: bool | None = None,
         estimator_preset: Literal["calibrated", "paper"] = "calibrated",
         policy_hz: float = 40.0,
-        domain_randomization: bool = False,
+        randomization: DomainRandomization | None = None,
         render_mode: str | None = None,
         render_width: int = 320,
         render_height: int = 240,
@@ -165,25 +162,22 @@ class QuadImpactEnv(gym.Env, EzPickle):
         terrain_params: TerrainParams | None = None,
         reward_weights: RewardWeights | None = None,
         fall_limits: FallLimits | None = None,
-        randomization: DomainRandomization | None = None,
     ) -> None:
         EzPickle.__init__(
             self, terrain=terrain, difficulty=difficulty, impact_obs=impact_obs,
-            impact_uncertainty=impact_uncertainty, run_estimator=run_estimator,
-            estimator_preset=estimator_preset, policy_hz=policy_hz,
-            domain_randomization=domain_randomization, render_mode=render_mode,
-            render_width=render_width, render_height=render_height,
+            estimator_preset=estimator_preset, policy_hz=policy_hz, randomization=randomization,
+            render_mode=render_mode, render_width=render_width, render_height=render_height,
             course_length=course_length, trot=trot, terrain_params=terrain_params,
-            reward_weights=reward_weights, fall_limits=fall_limits, randomization=randomization)
+            reward_weights=reward_weights, fall_limits=fall_limits)
         if terrain not in TERRAIN_KINDS:
             raise ValueError(f"terrain must be one of {TERRAIN_KINDS}, got {terrain!r}")
         if not 0.0 <= difficulty <= 1.0:
             raise ValueError(f"difficulty must be in [0, 1], got {difficulty}")
-        if impact_obs not in ("estimated", "true", "none"):
-            raise ValueError(f"impact_obs must be 'estimated', 'true' or 'none', got "
-                             f"{impact_obs!r}")
-        if impact_uncertainty and impact_obs != "estimated":
-            raise ValueError("impact_uncertainty=True needs impact_obs='estimated'")
+        if impact_obs not in IMPACT_OBS:
+            raise ValueError(f"impact_obs must be one of {IMPACT_OBS}, got {impact_obs!r}")
+        if randomization is not None and not isinstance(randomization, DomainRandomization):
+            raise TypeError(f"randomization must be a DomainRandomization or None, got "
+                            f"{type(randomization).__name__}")
         ticks = CONTROL_RATE_HZ / policy_hz
         if not (policy_hz > 0 and abs(ticks - round(ticks)) < 1e-9 and 20 <= round(ticks)):
             raise ValueError(f"policy_hz must divide {CONTROL_RATE_HZ:g} Hz into >= 20 ticks "
@@ -194,9 +188,6 @@ class QuadImpactEnv(gym.Env, EzPickle):
         self.terrain = terrain
         self.difficulty = float(difficulty)
         self.impact_obs = impact_obs
-        self.run_estimator = impact_obs == "estimated" if run_estimator is None else run_estimator
-        if impact_obs == "estimated" and not self.run_estimator:
-            raise ValueError("impact_obs='estimated' needs the estimator: run_estimator=True")
         self.render_mode = render_mode
         self.render_size = (int(render_width), int(render_height))
         self.ticks_per_step = int(round(ticks))
@@ -207,9 +198,8 @@ class QuadImpactEnv(gym.Env, EzPickle):
         self.terrain_params = TerrainParams(**{**vars(base_terrain), "length": course_length})
         self.reward_weights = reward_weights or RewardWeights()
         self.fall_limits = fall_limits or FallLimits()
-        self.randomization = (randomization or DomainRandomization()) if domain_randomization \
-            else None
-        self.layout: ObservationLayout = observation_layout(impact_obs, impact_uncertainty)
+        self.randomization = randomization
+        self.layout: ObservationLayout = observation_layout(impact_obs)
         self.action_space = spaces.Box(-1.0, 1.0, (4 * N_SWING_PARAMS,), np.float32)
         low, high = self.layout.bounds()
         self.observation_space = spaces.Box(low, high, dtype=np.float32)
@@ -218,9 +208,8 @@ class QuadImpactEnv(gym.Env, EzPickle):
             raise RuntimeError("render_mode='human' opens PyBullet's GUI and needs a display "
                                "(DISPLAY is unset); use render_mode='rgb_array' headless")
         self.scene = Scene(gui=render_mode == "human")
-        self._estimator = (ImpactEstimator.from_pretrained(preset=estimator_preset,
-                                                           batch_shape=(4,))
-                           if self.run_estimator else None)
+        self._estimator = ImpactEstimator.from_pretrained(preset=estimator_preset,
+                                                          batch_shape=(4,))
         self._robot: Quadruped | None = None
         self._estimate: ImpactResult | None = None  # the last block's, leading axis = tick
         self.course: Course | None = None
@@ -266,10 +255,9 @@ class QuadImpactEnv(gym.Env, EzPickle):
         record = robot.track(np.repeat(q_stand[None], n_settle, 0),
                              np.zeros((n_settle, 4, 2)))
         self._record = record
-        if self._estimator is not None:
-            self._estimator.reset(record.q[0], record.dq[0])
-            self._estimate = self._estimator.run(record.q[1:], record.dq[1:],
-                                                 record.measured_current[1:])
+        self._estimator.reset(record.q[0], record.dq[0])
+        self._estimate = self._estimator.run(record.q[1:], record.dq[1:],
+                                             record.measured_current[1:])
         self._swing = np.zeros(4, dtype=bool)  # no swing commanded yet (the robot stood)
         self._action = np.zeros(self.action_space.shape, dtype=float)
         position, rpy, _, gyro = robot.base_state()
@@ -298,23 +286,22 @@ class QuadImpactEnv(gym.Env, EzPickle):
                                                          self.trot), self.ticks_per_step)
         record = robot.track(block.q_des, block.dq_des)
         self._record = record
-        if self._estimator is not None:
-            self._estimate = self._estimator.run(record.q, record.dq,
-                                                 record.measured_current)
+        self._estimate = self._estimator.run(record.q, record.dq, record.measured_current)
         self._swing = block.swing[-1]
         position, rpy, _, gyro = robot.base_state()
-        progress = float(position[0] - self._x)
+        outcome = StepOutcome(
+            progress=float(position[0] - self._x), step_time=self.dt, roll=float(rpy[0]),
+            pitch=float(rpy[1]),
+            body_height=float(position[2] - self.course.height_at(position[0])),
+            base_contact=bool(record.base_contact.any()),
+            joint_work=float(np.abs(record.applied_torque * record.dq).sum() / CONTROL_RATE_HZ),
+            action=action, previous_action=self._action,
+            peak_foot_force=record.foot_normal.max(axis=0))
         self._x = float(position[0])
-        joint_work = float(np.abs(record.applied_torque * record.dq).sum() / CONTROL_RATE_HZ)
-        peak = record.foot_normal.max(axis=0)
-        surface = float(self.course.height_at(position[0]))
-        fall = fall_reason(position[2] - surface, rpy[0], rpy[1],
-                           bool(record.base_contact.any()), self.fall_limits)
+        fall = fall_reason(outcome, self.fall_limits)
         success = fall is None and position[0] >= self.course.finish_x
-        terms = reward_terms(progress, self.dt, rpy[0], rpy[1], joint_work, action,
-                             self._action, peak, fall is not None, self.reward_weights)
+        reward, terms = self._get_rew(outcome, fell=fall is not None)
         self._action = action
-        reward = float(sum(terms.values()))
         obs = self._observation(rpy, gyro)
         diverged = not (np.all(np.isfinite(obs)) and np.isfinite(reward))
         if diverged:  # never hand NaN to a learner; end the episode and say so
@@ -325,10 +312,14 @@ class QuadImpactEnv(gym.Env, EzPickle):
             terms = dict.fromkeys(terms, 0.0)
         info = self._info(record)
         info.update(reward_terms=terms, is_success=bool(success), fall=fall or "",
-                    joint_work=joint_work)
+                    joint_work=outcome.joint_work)
         if self.render_mode == "human":
             self.render()
         return obs, reward, bool(fall is not None or success), False, info
+
+    def _get_rew(self, outcome: StepOutcome, fell: bool) -> tuple[float, dict[str, float]]:
+        terms = reward_terms(outcome, fell, self.reward_weights)
+        return float(sum(terms.values())), terms
 
     # ------------------------------------------------------------------ observation / info
 
@@ -347,7 +338,7 @@ class QuadImpactEnv(gym.Env, EzPickle):
         obs[layout["phase"]] = (np.sin(2 * np.pi * phase), np.cos(2 * np.pi * phase))
         obs[layout["swing"]] = self._swing
         obs[layout["last_action"]] = self._action
-        if self.impact_obs == "estimated":
+        if self.impact_obs.startswith("estimated"):
             est = self._estimate
             obs[layout["impact_force"]] = est.force[-1].ravel()
             obs[layout["impact_flag"]] = est.detected[-1]
@@ -355,7 +346,7 @@ class QuadImpactEnv(gym.Env, EzPickle):
                 obs[layout["impact_force_std"]] = foot_force_std(
                     record.q[-1], est.covariance[-1], self._estimator.geometry).ravel()
         elif self.impact_obs == "true":
-            _, force, _ = robot.foot_contact_forces()
+            force = robot.contacts(foot_force=True).foot_force
             obs[layout["impact_force"]] = force.ravel()
             obs[layout["impact_flag"]] = record.foot_normal[-1] >= CONTACT_THRESHOLD
         return np.clip(obs, self._obs_low, self._obs_high).astype(np.float32)
@@ -370,12 +361,10 @@ class QuadImpactEnv(gym.Env, EzPickle):
             "swing": self._swing.copy(),
             "true_normal_force": record.foot_normal[-n:].max(axis=0),
             "true_contact_ticks": record.foot_normal[-n:] >= CONTACT_THRESHOLD,
+            "estimated_force": self._estimate.force[-1].copy(),
+            "estimated_detected": self._estimate.detected[-1].copy(),
+            "estimated_contact_ticks": self._estimate.detected[-n:].copy(),
         }
-        if self._estimator is not None:
-            est = self._estimate
-            info.update(estimated_force=est.force[-1].copy(),
-                        estimated_detected=est.detected[-1].copy(),
-                        estimated_contact_ticks=est.detected[-n:].copy())
         return info
 
     # ------------------------------------------------------------------ rendering / close

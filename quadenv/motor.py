@@ -1,6 +1,7 @@
 """BLDC joint motor with gear reduction, and the motor driver that measures its current.
 
-Signal chain per joint (all functions pure and vectorized over any leading shape)::
+Signal chain per joint (all functions pure and vectorized over any broadcastable shapes; the
+formulas themselves live once, compiled, in ``quadenv.kernels``, which the control tick runs)::
 
     commanded joint torque (N*m)
       -> current command i = tau / (k_t * N), clipped to the driver limit and to the
@@ -16,10 +17,13 @@ usual DC-motor model (as in pybullet's Minitaur ``motor.py``): k_e = k_t in SI u
 
 from __future__ import annotations
 
+import functools
 from dataclasses import asdict, dataclass
 from typing import Literal
 
 import numpy as np
+
+from quadenv import kernels
 
 NoiseKind = Literal["uniform_relative", "gaussian", "none"]
 
@@ -61,6 +65,20 @@ class MotorParams:
         """Joint torque per ampere of motor current, N*m/A."""
         return self.torque_constant * self.gear_ratio
 
+    def as_record(self) -> np.ndarray:
+        """These constants as the 0-d, read-only record (``kernels.MOTOR_RECORD``) the
+        compiled actuator reads."""
+        return _motor_record(self)
+
+
+@functools.lru_cache(maxsize=256)
+def _motor_record(params: MotorParams) -> np.ndarray:
+    return kernels.make_record(
+        kernels.MOTOR_RECORD, torque_per_amp=params.torque_per_amp,
+        supply_voltage=params.supply_voltage, resistance=params.resistance,
+        current_limit=params.current_limit, viscous_friction=params.viscous_friction,
+        coulomb_friction=params.coulomb_friction, coulomb_smoothing=params.coulomb_smoothing)
+
 
 @dataclass(frozen=True)
 class DriverNoise:
@@ -87,9 +105,7 @@ class DriverNoise:
 
 def friction_torque(omega: np.ndarray, params: MotorParams) -> np.ndarray:
     """Joint-side friction torque opposing the motion, N*m. ``omega``: joint velocity, rad/s."""
-    omega = np.asarray(omega, dtype=float)
-    coulomb = params.coulomb_friction * np.tanh(omega / params.coulomb_smoothing)
-    return params.viscous_friction * omega + coulomb
+    return kernels.friction(_values(omega), params.as_record()[()])
 
 
 def current_limits(omega: np.ndarray, params: MotorParams) -> tuple[np.ndarray, np.ndarray]:
@@ -98,27 +114,21 @@ def current_limits(omega: np.ndarray, params: MotorParams) -> tuple[np.ndarray, 
     The back-EMF k_e * N * omega eats into the supply voltage, so the current available in
     the direction of motion shrinks with speed (and grows against it, capped by the limit).
     """
-    back_emf = params.torque_constant * params.gear_ratio * np.asarray(omega, dtype=float)
-    upper = (params.supply_voltage - back_emf) / params.resistance
-    lower = (-params.supply_voltage - back_emf) / params.resistance
-    limit = params.current_limit
-    return np.clip(lower, -limit, limit), np.clip(upper, -limit, limit)
+    return kernels.current_bounds(_values(omega), params.as_record()[()])
 
 
 def motor_current(
     commanded_torque: np.ndarray, omega: np.ndarray, params: MotorParams
 ) -> np.ndarray:
     """Motor current the driver delivers for a commanded joint torque (N*m) at ``omega``, A."""
-    wanted = np.asarray(commanded_torque, dtype=float) / params.torque_per_amp
-    lower, upper = current_limits(omega, params)
-    return np.clip(wanted, lower, upper)
+    return kernels.driver_current(_values(commanded_torque), _values(omega),
+                                  params.as_record()[()])
 
 
 def joint_torque(current: np.ndarray, omega: np.ndarray, params: MotorParams) -> np.ndarray:
     """Torque reaching the joint (what the simulator applies), N*m."""
-    return params.torque_per_amp * np.asarray(current, dtype=float) - friction_torque(
-        omega, params
-    )
+    return kernels.delivered_torque(_values(current), _values(omega),
+                                    params.as_record()[()])
 
 
 def measure_current(
@@ -127,7 +137,7 @@ def measure_current(
     """The driver's noisy reading of ``current`` (A), same shape."""
     current = np.asarray(current, dtype=float)
     relative, additive = draw_noise(noise, rng, current.shape)
-    return current * relative + additive
+    return kernels.driver_reading(_values(current), _values(relative), _values(additive))
 
 
 def draw_noise(
@@ -158,3 +168,9 @@ def current_to_torque(current: np.ndarray, params: MotorParams) -> np.ndarray:
 def torque_to_current(torque: np.ndarray, params: MotorParams) -> np.ndarray:
     """Motor current equivalent of a joint torque, A."""
     return np.asarray(torque, dtype=float) / params.torque_per_amp
+
+
+def _values(x: np.ndarray | float) -> np.ndarray | float:
+    """A float array for the compiled formulas in ``kernels`` (a float for a scalar)."""
+    arr = np.asarray(x, dtype=float)
+    return arr if arr.ndim else float(arr)

@@ -9,10 +9,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cached_property
+from typing import Literal
 
 import numpy as np
 
-from estimator.estimator import MAX_ABS_ANGLE, MAX_ABS_VELOCITY
+from estimator.pipeline import MAX_ABS_ANGLE, MAX_ABS_VELOCITY
+
+# The impact channel of the observation: the estimator's, with its std, PyBullet's, or none.
+ImpactObs = Literal["estimated", "estimated_with_std", "true", "none"]
+IMPACT_OBS: tuple[str, ...] = ("estimated", "estimated_with_std", "true", "none")
 
 MAX_ANGULAR_RATE = 50.0  # rad/s: a body turning faster has already crashed
 MAX_CURRENT = 50.0  # A: twice the driver limit, room for the reading's noise
@@ -92,11 +97,13 @@ class ObservationLayout:
                 "blocks": [[b.name, b.size] for b in self.blocks]}
 
 
-def observation_layout(impact_obs: str, impact_uncertainty: bool = False) -> ObservationLayout:
-    """The layout for an ``impact_obs`` mode ("estimated", "true" or "none")."""
+def observation_layout(impact_obs: ImpactObs) -> ObservationLayout:
+    """The layout for an ``impact_obs`` mode (one of ``IMPACT_OBS``)."""
+    if impact_obs not in IMPACT_OBS:
+        raise ValueError(f"impact_obs must be one of {IMPACT_OBS}, got {impact_obs!r}")
     blocks = BASE_BLOCKS
     if impact_obs != "none":
         blocks = blocks + IMPACT_BLOCKS
-    if impact_uncertainty:
+    if impact_obs == "estimated_with_std":
         blocks = blocks + (UNCERTAINTY_BLOCK,)
     return ObservationLayout(impact_obs=impact_obs, blocks=blocks)

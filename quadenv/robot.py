@@ -7,26 +7,19 @@ Array conventions: per-leg quantities have shape (4, 2) = (leg, [hip, knee]) in 
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
-import pybullet
-from pybullet_utils import bullet_client
 
 from estimator.kinematics import LegGeometry
-from quadenv import _actuator
-from quadenv.gait import PDGains
-from quadenv.motor import (
-    DriverNoise,
-    MotorParams,
-    current_to_torque,
-    draw_noise,
-    joint_torque,
-    measure_current,
-    motor_current,
-)
+from quadenv import kernels
+from quadenv.bullet import connect, pybullet
+from quadenv.motor import DriverNoise, MotorParams, draw_noise
+from quadenv.swing import PDGains
 
 LEG_NAMES: tuple[str, ...] = ("FL", "FR", "HL", "HR")
 JOINTS_PER_LEG = 2
@@ -51,9 +44,7 @@ class Scene:
         if not (0 < time_step <= 0.01):
             raise ValueError(f"time_step must be in (0, 0.01] s, got {time_step}")
         self.time_step = time_step
-        self.client = bullet_client.BulletClient(
-            connection_mode=pybullet.GUI if gui else pybullet.DIRECT
-        )
+        self.client = connect(gui)
         self.reset()
 
     def reset(self) -> None:
@@ -111,23 +102,25 @@ class Scene:
         self.close()
 
 
-@dataclass(frozen=True)
-class MotorReading:
-    """What one control tick's actuation produced, each (4, 2) = (leg, [hip, knee]).
+class Contacts(NamedTuple):
+    """One read of PyBullet's contact points of the robot with anything (``Quadruped.contacts``).
 
     Attributes:
-        commanded_torque: torque asked of the driver, N*m.
-        current: true motor current, A.
-        measured_current: the driver's noisy reading, A.
-        measured_torque: T_m = torque per amp * measured_current, N*m.
-        applied_torque: torque the simulator applied to the joint (after friction), N*m.
+        foot_normal: summed normal force on each foot link, (4,) N.
+        leg_normal: summed normal force on any link of each leg (thigh, shank, foot), (4,) N.
+        link_contact: whether the thigh or the shank of each leg touches anything, (4,) bool.
+        base_contact: whether the base link touches anything.
+        points: number of contact points of any link of the robot.
+        foot_force: total contact force on each foot (normal + friction) in the leg plane,
+            (4, 2) = (x, z) N in the body frame; None unless asked for.
     """
 
-    commanded_torque: np.ndarray
-    current: np.ndarray
-    measured_current: np.ndarray
-    measured_torque: np.ndarray
-    applied_torque: np.ndarray
+    foot_normal: np.ndarray
+    leg_normal: np.ndarray
+    link_contact: np.ndarray
+    base_contact: bool
+    points: int
+    foot_force: np.ndarray | None
 
 
 @dataclass(frozen=True)
@@ -136,20 +129,24 @@ class TrackRecord:
 
     Attributes:
         q, dq: encoder state each tick's command was computed from, (T, 4, 2) rad, rad/s.
+        commanded_torque: the PD torque asked of the driver, (T, 4, 2) N*m.
         current: true motor current, (T, 4, 2) A.
         measured_current: the driver's noisy reading, (T, 4, 2) A.
-        applied_torque: torque the simulator applied, (T, 4, 2) N*m.
+        applied_torque: torque the simulator applied (after friction), (T, 4, 2) N*m.
         foot_normal: summed normal force on each foot link after the tick, (T, 4) N.
         base_contact: whether the base link touched anything after the tick, (T,) bool.
+        contact_points: number of contact points of any robot link after the tick, (T,).
     """
 
     q: np.ndarray
     dq: np.ndarray
+    commanded_torque: np.ndarray
     current: np.ndarray
     measured_current: np.ndarray
     applied_torque: np.ndarray
     foot_normal: np.ndarray
     base_contact: np.ndarray
+    contact_points: np.ndarray
 
 
 class Quadruped:
@@ -222,10 +219,16 @@ class Quadruped:
             ]
             self.foot_ids = [index[f"link:{leg}_foot"] for leg in LEG_NAMES]
             self.shank_ids = [index[f"link:{leg}_shank"] for leg in LEG_NAMES]
+            thigh_ids = [index[f"link:{leg}_thigh"] for leg in LEG_NAMES]
         except KeyError as missing:
             raise ValueError(
                 f"URDF lacks joint or link {missing}; expected names like FL_hip"
             ) from None
+        # Link index -> (leg, is the foot), for reading contact points.
+        self._links: dict[int, tuple[int, bool]] = {}
+        for leg, links in enumerate(zip(thigh_ids, self.shank_ids, self.foot_ids, strict=True)):
+            for link in links:
+                self._links[link] = (leg, link == self.foot_ids[leg])
         limits = [self.client.getJointInfo(self.body_id, j) for j in self.joint_ids]
         self.joint_lower = np.array([info[8] for info in limits]).reshape(4, 2)
         self.joint_upper = np.array([info[9] for info in limits]).reshape(4, 2)
@@ -267,34 +270,16 @@ class Quadruped:
         dq = np.array([s[1] for s in states]).reshape(4, 2)
         return q, dq
 
-    def actuate(self, commanded_torque: np.ndarray) -> MotorReading:
-        """Send joint torque commands (4, 2) N*m through the motor model to the simulator.
-
-        Call ``scene.step()`` afterwards. Returns the currents and torques of this tick.
-        """
-        commanded = _check_leg_array(commanded_torque, "commanded_torque")
-        _, dq = self.joint_state()
-        current = motor_current(commanded, dq, self.motor)
-        applied = joint_torque(current, dq, self.motor)
-        measured_current = measure_current(current, self.noise, self.rng)
-        self.client.setJointMotorControlArray(
-            self.body_id, self.joint_ids, pybullet.TORQUE_CONTROL, forces=applied.ravel().tolist()
-        )
-        return MotorReading(
-            commanded_torque=commanded,
-            current=current,
-            measured_current=measured_current,
-            measured_torque=current_to_torque(measured_current, self.motor),
-            applied_torque=applied,
-        )
-
     def track(self, q_des: np.ndarray, dq_des: np.ndarray, gains: PDGains = PDGains()
               ) -> TrackRecord:
         """Run one PD control tick per row of ``q_des``, ``dq_des`` (T, 4, 2) rad, rad/s.
 
-        The fast path of ``control.control_tick`` (same PD law and motor chain, compiled;
-        the driver noise for the block is drawn up front from ``rng``), which also records
-        the feet's and the base's contacts after every physics step.
+        The robot's control loop (a single tick is a block of one). Every tick reads the
+        encoders, runs the PD law and the motor chain (``kernels.actuate_tick``), applies the
+        joint torques, advances the physics by one time step and reads the contacts. The
+        driver noise of the block is drawn up front from ``rng`` (``motor.draw_noise``): blocks
+        of one draw the same stream as ``motor.measure_current`` tick by tick would; longer
+        blocks draw a different one, as reproducible from the seed.
         """
         q_des = np.asarray(q_des, dtype=float)
         dq_des = np.asarray(dq_des, dtype=float)
@@ -303,33 +288,45 @@ class Quadruped:
                              f"{dq_des.shape}")
         n = q_des.shape[0]
         relative, additive = draw_noise(self.noise, self.rng, q_des.shape)
-        q, dq = np.empty((n, 4, 2)), np.empty((n, 4, 2))
+        q, dq, commanded = np.empty((n, 4, 2)), np.empty((n, 4, 2)), np.empty((n, 4, 2))
         current, measured, applied = np.empty((n, 4, 2)), np.empty((n, 4, 2)), np.empty((n, 4, 2))
-        foot_normal, base_contact = np.zeros((n, 4)), np.zeros(n, dtype=bool)
-        kp, kd = _actuator.gain_arrays(gains)
-        constants = _actuator.actuator_constants(self.motor)
-        cid, body, joints = self.client._client, self.body_id, self.joint_ids
-        foot_leg = {link: leg for leg, link in enumerate(self.foot_ids)}
+        q_flat, dq_flat, applied_flat = q.reshape(n, 8), dq.reshape(n, 8), applied.reshape(n, 8)
+        gain_record, motor_record = gains.as_record(), self.motor.as_record()
+        cid, body, joints, links = self.client._client, self.body_id, self.joint_ids, self._links
+        feet, base, counts = [], [], []
         for k in range(n):
             states = pybullet.getJointStates(body, joints, physicsClientId=cid)
-            positions, velocities, _, _ = zip(*states, strict=True)
-            q[k].flat, dq[k].flat = positions, velocities
-            _actuator.actuate_tick(q[k], dq[k], q_des[k], dq_des[k], kp, kd, self.torque_limit,
-                                   constants, relative[k], additive[k], applied[k], current[k],
-                                   measured[k])
+            q_flat[k], dq_flat[k], _, _ = zip(*states, strict=True)
+            kernels.actuate_tick(k, q, dq, q_des, dq_des, gain_record, self.torque_limit,
+                                 motor_record, relative, additive, commanded, current, applied,
+                                 measured)
             pybullet.setJointMotorControlArray(body, joints, pybullet.TORQUE_CONTROL,
-                                               forces=applied[k].ravel().tolist(),
+                                               forces=applied_flat[k].tolist(),
                                                physicsClientId=cid)
             pybullet.stepSimulation(physicsClientId=cid)
-            for point in pybullet.getContactPoints(bodyA=body, physicsClientId=cid):
-                leg = foot_leg.get(point[3])
-                if leg is not None:
-                    foot_normal[k, leg] += point[9]
-                elif point[3] == -1:
-                    base_contact[k] = True
-        return TrackRecord(q=q, dq=dq, current=current, measured_current=measured,
-                           applied_torque=applied, foot_normal=foot_normal,
-                           base_contact=base_contact)
+            points = pybullet.getContactPoints(bodyA=body, physicsClientId=cid)
+            foot, _, _, touches, _ = _scan_contacts(points, links)
+            feet.append(foot)
+            base.append(touches)
+            counts.append(len(points))
+        return TrackRecord(q=q, dq=dq, commanded_torque=commanded, current=current,
+                           measured_current=measured, applied_torque=applied,
+                           foot_normal=np.array(feet, dtype=float).reshape(n, 4),
+                           base_contact=np.array(base, dtype=bool),
+                           contact_points=np.array(counts, dtype=np.int64))
+
+    def contacts(self, foot_force: bool = False) -> Contacts:
+        """The robot's contacts now, from one read of PyBullet's contact points.
+
+        With ``foot_force`` also the total contact force on each foot (see ``Contacts``).
+        """
+        points = self.client.getContactPoints(bodyA=self.body_id)
+        foot, leg, link, base, force = _scan_contacts(points, self._links, foot_force)
+        if force is not None:
+            force = (force @ self._world_to_body().T)[:, [0, 2]]
+        return Contacts(foot_normal=np.array(foot), leg_normal=np.array(leg),
+                        link_contact=np.array(link), base_contact=base, points=len(points),
+                        foot_force=force)
 
     def base_state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Base position (3,) m, roll-pitch-yaw (3,) rad, linear velocity (3,) m/s (world
@@ -358,32 +355,38 @@ class Quadruped:
         rel = feet_body - self.hip_offsets
         return rel[:, [0, 2]]
 
-    def foot_contact_forces(self) -> tuple[np.ndarray, np.ndarray, int]:
-        """Ground-truth contact at each foot link from PyBullet.
-
-        Returns (normal, force, n_points): the summed normal force per foot (4,) N, the total
-        contact force on each foot (normal + friction) in the leg plane (4, 2) = (x, z) N in
-        the body frame, and the number of contact points of any robot link with anything.
-        """
-        c = self.client
-        rot = self._world_to_body()
-        normal = np.zeros(4)
-        force = np.zeros((4, 3))
-        points = c.getContactPoints(bodyA=self.body_id)
-        for p in points:
-            link = p[3]
-            if link not in self.foot_ids:
-                continue
-            leg = self.foot_ids.index(link)
-            normal[leg] += p[9]
-            # contactNormalOnB points from B towards A: the force on A (the foot) is along it.
-            force[leg] += p[9] * np.array(p[7])
-            force[leg] += p[10] * np.array(p[11]) + p[12] * np.array(p[13])
-        force_body = force @ rot.T
-        return normal, force_body[:, [0, 2]], len(points)
-
     def remove(self) -> None:
         self.client.removeBody(self.body_id)
+
+
+def _scan_contacts(
+    points: Sequence[tuple], links: dict[int, tuple[int, bool]], foot_force: bool = False
+) -> tuple[list[float], list[float], list[bool], bool, np.ndarray | None]:
+    """Sum PyBullet contact points (``getContactPoints(bodyA=robot)``) per leg.
+
+    ``links`` maps a link index to (leg, is the foot). Returns the foot normal force (4,) N,
+    the normal force on any link of each leg (4,) N, whether a thigh or shank touches (4,),
+    whether the base (link -1) touches and, with ``foot_force``, the total force on each
+    foot in the world frame (4, 3) N (else None). Sums run in PyBullet's point order.
+    """
+    foot, leg, link, base = [0.0] * 4, [0.0] * 4, [False] * 4, False
+    force = np.zeros((4, 3)) if foot_force else None
+    for point in points:
+        role = links.get(point[3])
+        if role is None:
+            base = base or point[3] == -1
+            continue
+        i, is_foot = role
+        leg[i] += point[9]
+        if not is_foot:
+            link[i] = True
+            continue
+        foot[i] += point[9]
+        if force is not None:
+            # contactNormalOnB points from B towards A: the force on A (the foot) is along it.
+            force[i] += point[9] * np.array(point[7])
+            force[i] += point[10] * np.array(point[11]) + point[12] * np.array(point[13])
+    return foot, leg, link, base, force
 
 
 def _check_leg_array(value: np.ndarray, name: str) -> np.ndarray:

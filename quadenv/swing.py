@@ -3,11 +3,13 @@
 A swing moves the foot from start point A to end point B (leg plane, hip frame, m) along a
 cubic Bezier curve lifted by a clearance height, timed with a minimum-jerk phase so that the
 foot starts and ends at rest. Inverse kinematics gives the joint targets; the PD law runs at
-the control rate (1 kHz, one PyBullet step per tick) and outputs joint torques (N*m).
+the control rate (1 kHz, one PyBullet step per tick) and outputs joint torques (N*m); its
+formula lives, compiled, in ``quadenv.kernels``.
 """
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -18,6 +20,7 @@ from estimator.kinematics import (
     jacobian,
     jacobian_dot_qdot,
 )
+from quadenv import kernels
 
 
 def minimum_jerk_phase(
@@ -118,6 +121,21 @@ class PDGains:
     kp: tuple[float, float] = (80.0, 60.0)
     kd: tuple[float, float] = (2.0, 1.2)
 
+    def __post_init__(self) -> None:
+        if len(self.kp) != 2 or len(self.kd) != 2:
+            raise ValueError(f"PDGains.kp and kd need 2 values (hip, knee), got {self.kp}, "
+                             f"{self.kd}")
+
+    def as_record(self) -> np.ndarray:
+        """These gains as the 0-d, read-only record (``kernels.GAIN_RECORD``) the compiled
+        control tick reads."""
+        return _gain_record(self)
+
+
+@functools.lru_cache(maxsize=256)
+def _gain_record(gains: PDGains) -> np.ndarray:
+    return kernels.make_record(kernels.GAIN_RECORD, kp=gains.kp, kd=gains.kd)
+
 
 def pd_torque(
     q_des: np.ndarray,
@@ -127,6 +145,6 @@ def pd_torque(
     gains: PDGains = PDGains(),
     torque_limit: np.ndarray | float = np.inf,
 ) -> np.ndarray:
-    """PD joint torque (..., 2), N*m, clipped to +-``torque_limit``."""
-    tau = np.asarray(gains.kp) * (q_des - q) + np.asarray(gains.kd) * (dq_des - dq)
-    return np.clip(tau, -torque_limit, torque_limit)
+    """PD joint torque (..., 2), N*m, clipped to +-``torque_limit`` (``kernels.pd_law``)."""
+    values = [np.asarray(x, dtype=float) for x in (q_des, dq_des, q, dq, gains.kp, gains.kd)]
+    return kernels.pd_law(*values, np.asarray(torque_limit, dtype=float))

@@ -56,60 +56,65 @@ class FallLimits:
     base_contact: bool = True
 
 
+@dataclass(frozen=True)
+class StepOutcome:
+    """What one env step did, as the task sees it: feeds the reward terms, the fall rule and
+    ``info``.
+
+    Attributes:
+        progress: forward displacement of the base over the step, m.
+        step_time: duration of the step, s.
+        roll, pitch: body orientation at the end of the step, rad.
+        body_height: height of the base centre above the course surface under it, m.
+        base_contact: whether the base link touched anything during the step.
+        joint_work: sum over ticks and joints of |tau * omega| * dt, J.
+        action, previous_action: this and the last policy action, each (12,) in [-1, 1].
+        peak_foot_force: each foot's peak normal contact force during the step, (4,) N.
+    """
+
+    progress: float
+    step_time: float
+    roll: float
+    pitch: float
+    body_height: float
+    base_contact: bool
+    joint_work: float
+    action: np.ndarray
+    previous_action: np.ndarray
+    peak_foot_force: np.ndarray
+
+
 # The keys of ``reward_terms``, in order (``info["reward_terms"]`` has them on reset too).
 REWARD_TERM_NAMES = ("forward", "upright", "fall", "energy", "smoothness", "impact")
 
 
-def reward_terms(
-    progress: float,
-    step_time: float,
-    roll: float,
-    pitch: float,
-    joint_work: float,
-    action: np.ndarray,
-    previous_action: np.ndarray,
-    peak_foot_force: np.ndarray,
-    fell: bool,
-    weights: RewardWeights,
-) -> dict[str, float]:
+def reward_terms(outcome: StepOutcome, fell: bool, weights: RewardWeights) -> dict[str, float]:
     """The reward terms of one env step; the reward is their sum.
 
-    Args:
-        progress: forward displacement of the base over the step, m.
-        step_time: duration of the step, s.
-        roll, pitch: body orientation at the end of the step, rad.
-        joint_work: sum over ticks and joints of |tau * omega| * dt, J.
-        action, previous_action: this and the last policy action, each (12,) in [-1, 1].
-        peak_foot_force: each foot's peak normal contact force during the step, (4,) N.
-        fell: whether the step ended in a fall.
-
-    Returns:
-        forward = w_f * min(progress / step_time, max_speed); upright = w_u * cos(roll) *
-        cos(pitch); fall = -w_fall if fell else 0;
-        energy = -w_e * joint_work; smoothness = -w_s * ||action - previous_action||^2;
-        impact = -w_i * sum_legs max(0, peak_foot_force - impact_soft_limit).
+    With o = ``outcome``: forward = w_f * min(o.progress / o.step_time, max_speed);
+    upright = w_u * cos(o.roll) * cos(o.pitch); fall = -w_fall if ``fell`` else 0;
+    energy = -w_e * o.joint_work; smoothness = -w_s * ||o.action - o.previous_action||^2;
+    impact = -w_i * sum_legs max(0, o.peak_foot_force - impact_soft_limit).
     """
-    excess = np.maximum(0.0, np.asarray(peak_foot_force) - weights.impact_soft_limit)
-    change = np.asarray(action) - np.asarray(previous_action)
+    o = outcome
+    excess = np.maximum(0.0, np.asarray(o.peak_foot_force) - weights.impact_soft_limit)
+    change = np.asarray(o.action) - np.asarray(o.previous_action)
     return {
-        "forward": weights.forward * min(progress / step_time, weights.max_speed),
-        "upright": weights.upright * float(np.cos(roll) * np.cos(pitch)),
+        "forward": weights.forward * min(o.progress / o.step_time, weights.max_speed),
+        "upright": weights.upright * float(np.cos(o.roll) * np.cos(o.pitch)),
         "fall": -weights.fall if fell else 0.0,
-        "energy": -weights.energy * joint_work,
+        "energy": -weights.energy * o.joint_work,
         "smoothness": -weights.smoothness * float(change @ change),
         "impact": -weights.impact * float(excess.sum()),
     }
 
 
-def fall_reason(
-    body_height: float, roll: float, pitch: float, base_contact: bool, limits: FallLimits
-) -> str | None:
-    """Why the robot counts as fallen (``None`` if it has not): body height above the
-    surface (m), orientation (rad), whether the base touched anything this step."""
-    if body_height < limits.min_body_height:
+def fall_reason(outcome: StepOutcome, limits: FallLimits) -> str | None:
+    """Why the robot counts as fallen after ``outcome`` (``None`` if it has not)."""
+    if outcome.body_height < limits.min_body_height:
         return "body_low"
-    if max(abs(roll), abs(pitch)) > limits.max_tilt:
+    if max(abs(outcome.roll), abs(outcome.pitch)) > limits.max_tilt:
         return "tilt"
-    if limits.base_contact and base_contact:
+    if limits.base_contact and outcome.base_contact:
         return "base_contact"
     return None

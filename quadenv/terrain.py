@@ -23,8 +23,8 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
-import pybullet
 
+from quadenv.bullet import pybullet
 from quadenv.robot import Scene
 
 TerrainKind = Literal["flat", "steps", "obstacles", "mixed"]

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from estimator.kinematics import LegGeometry
-from quadenv.gait import bezier_swing, joint_targets, minimum_jerk_phase
+from quadenv.swing import bezier_swing, joint_targets, minimum_jerk_phase
 
 # FL, FR, HL, HR: the diagonal pairs FL+HR and FR+HL swing together.
 LEG_PHASE_OFFSET = np.array([0.0, 0.5, 0.5, 0.0])

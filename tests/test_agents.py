@@ -7,17 +7,20 @@ import json
 import subprocess
 import sys
 from pathlib import Path
+from types import SimpleNamespace
 
 import gymnasium as gym
 import numpy as np
 import pytest
+import torch
 
 from agents.config import TrainConfig, load_run_config
 from agents.evaluate import evaluate_policy
-from agents.factory import LayoutMismatchError
+from agents.factory import ALGORITHMS, LayoutMismatchError
 from agents.policy import SavedPolicy
+from agents.progress import ProgressBarCallback
+from agents.rollout import VALIDATION_SEED_BASE, summarise
 from agents.training import latest_checkpoint, train
-from quadenv.rollout import summarise
 
 REPO = Path(__file__).resolve().parents[1]
 # Short courses (the finish 1.5 m out) keep episodes, and so evaluations, short.
@@ -53,6 +56,19 @@ def test_smoke_training_saves_reloads_and_evaluates_deterministically(algo, tmp_
     again = evaluate_policy(run, "QuadImpact-v0", 2, nominal=False)["policy"]
     assert first == again
     assert all(np.isfinite(e.episode_return) for e in first)
+    # The kept "best" policy is the one the held-out evaluation scored: re-running it on the
+    # same validation courses gives the recorded figures.
+    best = max(curve, key=lambda h: (h["success_rate"], h["distance_m"]))
+    assert summary["best_eval"] == best
+    rerun = summarise(evaluate_policy(run, config.env_id, config.eval_episodes, which="best",
+                                      nominal=False, first_seed=VALIDATION_SEED_BASE)["policy"])
+    assert rerun["distance_m"] == pytest.approx(best["distance_m"], abs=1e-9)
+    assert rerun["success_rate"] == best["success_rate"]
+    # Training moved the policy away from its initialisation.
+    trained = SavedPolicy(run, "final").model.policy.state_dict()
+    initial = ALGORITHMS[algo]("MlpPolicy", gym.make(config.env_id), seed=config.seed,
+                               device="cpu", **config.algo_kwargs()).policy.state_dict()
+    assert any(not torch.equal(trained[k], initial[k]) for k in trained if "log_std" not in k)
 
 
 @pytest.mark.slow
@@ -98,6 +114,18 @@ def test_a_policy_refuses_an_env_with_another_observation_layout(tmp_path) -> No
     assert matching.observation_space.shape == (47,)
     saved.bind(matching)(matching.reset(seed=0)[0])
     matching.close()
+
+
+def test_progress_bar_stops_at_its_total() -> None:
+    """PPO overshoots the requested steps by up to a rollout; the bar keeps its total."""
+    bar = ProgressBarCallback(total=10)
+    bar.model = SimpleNamespace(get_env=lambda: SimpleNamespace(num_envs=4))
+    bar._on_training_start()
+    for _ in range(5):  # 20 steps
+        bar._on_step()
+    assert (bar.bar.n, bar.bar.total) == (10, 10)
+    assert "10/10" in str(bar.bar)
+    bar._on_training_end()
 
 
 def test_config_rejects_bad_options() -> None:

@@ -19,7 +19,7 @@ from estimator.ann import (
     make_inputs,
 )
 from estimator.train import TrainConfig, build_mlp, export, train
-from quadenv.collect import CollectionConfig, collect, swings_only
+from estimator_lab.collect import CollectionConfig, collect, swings_only
 
 STATS = {
     "input_mean": np.array([0.1, 1.2, 0.0, 0.0]),

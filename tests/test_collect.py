@@ -7,7 +7,7 @@ import pytest
 
 from estimator.dataset import load_dataset, save_dataset
 from estimator.kinematics import forward_kinematics
-from quadenv.collect import CollectionConfig, Workspace, collect, swings_only
+from estimator_lab.collect import CollectionConfig, Workspace, collect, swings_only
 
 
 @pytest.fixture(scope="module")
@@ -71,5 +71,5 @@ def test_loading_a_wrong_file_names_the_problem(tmp_path) -> None:
     np.savez(path, q=np.zeros((3, 4, 2)))
     with pytest.raises(ValueError, match="missing arrays"):
         load_dataset(path)
-    with pytest.raises(FileNotFoundError, match="quadenv.collect"):
+    with pytest.raises(FileNotFoundError, match="quadimpact-collect"):
         load_dataset(tmp_path / "absent.npz")

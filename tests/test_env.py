@@ -19,9 +19,10 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import quadenv
 from quadenv.env import QuadImpactEnv
+from quadenv.randomization import DomainRandomization
 
 IMPACT_MODES = ({}, {"impact_obs": "true"}, {"impact_obs": "none"},
-                {"impact_uncertainty": True})
+                {"impact_obs": "estimated_with_std"})
 
 
 def rollout(env: gym.Env, seed: int, n_steps: int, action_seed: int | None = None):
@@ -141,12 +142,12 @@ def test_true_impact_channel_is_pybullets_contact() -> None:
     np.testing.assert_array_equal(flags, last_tick)
     force = obs[1:, layout["impact_force"]].reshape(-1, 4, 2)
     assert np.all(force[flags.astype(bool)][:, 1] > 0)  # the ground pushes the feet up
-    assert "estimated_force" not in infos[-1]
+    assert "estimated_force" in infos[-1]  # the estimator runs for info in every mode
     env.close()
 
 
 def test_observations_stay_finite_and_in_bounds_under_random_actions() -> None:
-    env = gym.make("QuadImpact-v0", impact_uncertainty=True)
+    env = gym.make("QuadImpact-v0", impact_obs="estimated_with_std")
     for seed in range(3):
         obs, _, infos = rollout(env, seed=seed, n_steps=800, action_seed=seed)
         assert np.all(np.isfinite(obs))
@@ -173,11 +174,12 @@ def test_bad_arguments_raise() -> None:
     for kwargs, message in (({"terrain": "lava"}, "terrain must be one of"),
                             ({"difficulty": 2.0}, "difficulty"),
                             ({"impact_obs": "sensor"}, "impact_obs"),
-                            ({"impact_obs": "none", "impact_uncertainty": True}, "needs"),
                             ({"policy_hz": 33.0}, "policy_hz"),
                             ({"render_mode": "ascii"}, "render_mode")):
         with pytest.raises(ValueError, match=message):
             QuadImpactEnv(**kwargs)
+    with pytest.raises(TypeError, match="DomainRandomization"):
+        QuadImpactEnv(randomization=True)
     with pytest.raises(RuntimeError, match="reset"):
         QuadImpactEnv().step(np.zeros(12))
 
@@ -211,7 +213,7 @@ def test_domain_randomisation_is_seeded_and_off_by_default() -> None:
     plain = gym.make("QuadImpact-v0")
     plain.reset(seed=0)
     assert plain.unwrapped.physics.mass_scale == 1.0
-    env = gym.make("QuadImpact-v0", domain_randomization=True)
+    env = gym.make("QuadImpact-v0", randomization=DomainRandomization())
     draws = []
     for seed in (0, 0, 1):
         env.reset(seed=seed)

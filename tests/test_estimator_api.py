@@ -14,13 +14,14 @@ import pytest
 import torch
 
 from estimator.ann import INPUT_SETS, TorqueModel, make_inputs
-from estimator.estimator import (
+from estimator.kinematics import jacobian
+from estimator.pipeline import (
     ImpactEstimator,
     ImpactResult,
     calibration_path,
     load_calibration,
 )
-from estimator.kinematics import jacobian
+from estimator.tick import TickOutputs
 from estimator.train import build_mlp, export
 from estimator.ukf import FilterParams, paper_params
 
@@ -498,6 +499,18 @@ def test_numba_backend_equals_numpy(input_set, mode, shape) -> None:
     assert fused[0].force.shape == shape + (2,) and fused[0].covariance.shape == shape + (2, 2)
 
 
+def test_compiled_tanh_matches_numpy() -> None:
+    """The numba backend's tanh (its own exp, so that it vectorises) is numpy's to 3.4e-16."""
+    from estimator.kernels import _tanh_inplace
+
+    z = np.concatenate([np.linspace(-30.0, 30.0, 20001), [0.0, -0.0, 1e-300, 19.9, 20.1, -700.0,
+                                                          700.0, 1e300, -1e300]])
+    got = z.copy()
+    _tanh_inplace(got, np.empty(z.size, np.int64))
+    np.testing.assert_allclose(got, np.tanh(z), rtol=0, atol=3.4e-16)
+    assert np.all(np.abs(got) <= 1.0)
+
+
 @pytest.mark.parametrize("backend", BACKENDS)
 @pytest.mark.parametrize("mode", ["continuous", "swing"])
 def test_run_over_a_block_equals_stepping(backend, mode) -> None:
@@ -574,6 +587,120 @@ def test_from_pretrained_calibrated(name: str) -> None:
     results = run(est, q, dq, np.zeros_like(q))
     assert_no_nan(results)
     assert dataclasses.is_dataclass(results[0])
+    # Zero current is a valid reading of 0 N*m: every tick fuses it, and the outputs are the
+    # paper's equations evaluated by hand (``reference_tick``).
+    expected = reference_run(est, q, dq, np.zeros_like(q))
+    for field in FLOAT_FIELDS + BOOL_FIELDS:
+        np.testing.assert_allclose(stack(results, field), expected[field], rtol=1e-12,
+                                   atol=1e-12, err_msg=field)
+    np.testing.assert_array_equal(stack(results, "measured_torque"), 0.0)
+    assert stack(results, "measurement_used").all() and stack(results, "active").all()
+    gap = stack(results, "filtered_torque") - stack(results, "predicted_torque")
+    assert np.abs(gap).max() > 0.01  # the zero reading really moves the filter
+
+
+def reference_run(est: ImpactEstimator, q, dq, measured) -> dict[str, np.ndarray]:
+    """Eq. 1-10 for a continuous-mode ``est``, per leg and joint in plain Python, from a reset
+    at tick 0: the known answers for ticks 1.. (missing readings run the prediction only)."""
+    n_ticks = q.shape[0]
+    flat = [a.reshape(n_ticks, -1, 2) for a in (q, dq, measured)]
+    ddq = np.diff(flat[1], axis=0, prepend=flat[1][:1]) / est.dt
+    ddq[0] = 0.0  # the reset's start state has no acceleration
+    inputs = (flat[0], flat[1], ddq) if est.uses_acceleration else flat[:2]
+    tp = est.model.predict_torque(np.concatenate(inputs, axis=-1))
+    scale = est.model.torque_per_amp if est.measurement == "current" else 1.0
+    var_p, var_m = np.square(est.params.sigma_process), np.square(est.params.sigma_measurement)
+    links = (est.geometry.link1, est.geometry.link2)
+    legs = flat[0].shape[1]
+    out = {f: np.zeros((n_ticks - 1, legs, 2)) for f in
+           ("force", "intensity", "predicted_torque", "filtered_torque", "measured_torque")}
+    out["covariance"] = np.zeros((n_ticks - 1, legs, 2, 2))
+    for leg in range(legs):
+        x, var = tp[0, leg].copy(), var_p.copy()
+        for k in range(1, n_ticks):
+            excess = np.zeros(2)
+            for j in range(2):
+                z = flat[2][k, leg, j] * scale
+                x[j] += tp[k, leg, j] - tp[k - 1, leg, j]
+                var[j] += var_p[j]
+                if np.isfinite(z):
+                    gain = var[j] / (var[j] + var_m[j])
+                    x[j] += gain * (z - x[j])
+                    var[j] *= 1.0 - gain
+                gap = x[j] - tp[k, leg, j]
+                excess[j] = np.sign(gap) * max(0.0, abs(gap) - est.params.threshold[j])
+                out["intensity"][k - 1, leg, j] = abs(excess[j]) / links[j]
+                out["measured_torque"][k - 1, leg, j] = z if np.isfinite(z) else np.nan
+                out["covariance"][k - 1, leg, j, j] = var[j]
+            jac = jacobian(flat[0][k, leg], est.geometry)
+            out["force"][k - 1, leg] = -np.linalg.solve(jac.T, excess)
+            out["predicted_torque"][k - 1, leg] = tp[k, leg]
+            out["filtered_torque"][k - 1, leg] = x
+    lead = (n_ticks - 1,) + est.batch_shape
+    out = {name: a.reshape(lead + a.shape[2:]) for name, a in out.items()}
+    out["force_magnitude"] = np.linalg.norm(out["force"], axis=-1)
+    out["detected"] = np.any(out["intensity"] > 0, axis=-1)
+    out["measurement_used"] = np.all(np.isfinite(out["measured_torque"]), axis=-1)
+    out["active"] = np.ones(lead, bool)
+    return out
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_zero_and_missing_readings_have_known_outputs(model, backend) -> None:
+    """Zero input: a static leg with T_m = T_p feels no force, and C_p follows the Riccati
+    recursion. A NaN reading is a missing measurement: that joint runs the prediction only
+    (T_f' = T_f + dT_p, C_p' = C_p + N_p), reports T_m NaN and measurement_used False, and the
+    other joint fuses its reading; NaN encoders hold the last pose and T_p."""
+    q = np.broadcast_to(static_pose(), (60, 4, 2)).copy()
+    dq = np.zeros_like(q)
+    current = exact_current(model, q, dq)
+    gappy = current.copy()
+    gappy[30, 1, 0] = np.nan  # hip reading of leg 1 missing
+    gappy[31, 2] = np.inf  # both readings of leg 2 bad
+    q_bad = q.copy()
+    q_bad[32, 3, 1] = np.nan  # an encoder dropout on leg 3
+    est = ImpactEstimator(model, QUIET, (4,), backend=backend)
+    results = run(est, q_bad, dq, gappy)
+    # Everywhere the data are good the answer is the hand-evaluated filter.
+    expected = reference_run(est, q, dq, gappy)
+    for field in FLOAT_FIELDS:
+        got, want = stack(results, field), expected[field]
+        np.testing.assert_allclose(got[:31], want[:31], rtol=1e-12, atol=1e-12, err_msg=field)
+    # Zero input (T_m = T_p on a static leg): no force, no detection, T_f = T_p.
+    np.testing.assert_array_equal(stack(results, "force"), 0.0)
+    np.testing.assert_array_equal(stack(results, "intensity"), 0.0)
+    assert not stack(results, "detected").any()
+    tp = stack(results, "predicted_torque")
+    np.testing.assert_allclose(stack(results, "filtered_torque"), tp, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(tp, np.broadcast_to(tp[0], tp.shape), rtol=0, atol=1e-15)
+    var_p, var_m = np.square(QUIET.sigma_process), np.square(QUIET.sigma_measurement)
+    var = stack(results, "covariance")[..., [0, 1], [0, 1]]  # (ticks, legs, joints)
+    np.testing.assert_array_equal(stack(results, "covariance")[..., 0, 1], 0.0)
+    prior = var[28] + var_p  # tick 29 -> 30 (results index k is tick k + 1)
+    # Leg 1's hip: prediction only; its knee fuses the reading.
+    assert var[29, 1, 0] == prior[1, 0]
+    assert var[29, 1, 1] == pytest.approx(prior[1, 1] * var_m[1] / (prior[1, 1] + var_m[1]),
+                                          rel=1e-12)
+    r30 = results[29]
+    assert np.isnan(r30.measured_torque[1, 0]) and np.isfinite(r30.measured_torque[1, 1])
+    np.testing.assert_array_equal(r30.measurement_used, [True, False, True, True])
+    # Leg 2: no reading at all at tick 31.
+    r31 = results[30]
+    assert np.all(np.isnan(r31.measured_torque[2])) and not r31.measurement_used[2]
+    np.testing.assert_array_equal(var[30, 2], var[29, 2] + var_p)
+    np.testing.assert_array_equal(r31.filtered_torque[2], results[29].filtered_torque[2])
+    # Leg 3: the encoder dropout holds T_p and the pose; nothing is fused on that leg.
+    r32 = results[31]
+    np.testing.assert_array_equal(r32.predicted_torque[3], results[30].predicted_torque[3])
+    np.testing.assert_array_equal(r32.filtered_torque[3], results[30].filtered_torque[3])
+    assert np.all(np.isnan(r32.measured_torque[3])) and not r32.measurement_used[3]
+    np.testing.assert_array_equal(var[31, 3], var[30, 3] + var_p)
+    assert r32.active.all() and not r32.detected.any()
+    np.testing.assert_array_equal(r32.force, 0.0)
+
+
+def test_tick_outputs_follow_the_result_fields() -> None:
+    assert TickOutputs._fields == tuple(f.name for f in dataclasses.fields(ImpactResult))
 
 
 def test_from_pretrained_rejects_unknown_names() -> None:

@@ -14,29 +14,29 @@ import numpy as np
 import pytest
 
 from estimator.ann import load_pretrained
-from estimator.estimator import calibration_path, load_calibration
-from quadenv.evaluate_estimator import (
+from estimator.pipeline import calibration_path, load_calibration
+from estimator_lab.report import (
     Batch,
     Detector,
     detection_metrics,
     force_metrics,
     run_detector,
 )
-from quadenv.scenarios import run_episode
+from estimator_lab.scenarios import run_scenario
 
 SEED0 = 300_000  # disjoint from training (0), held-out (1000), calibration (2000), report
 
 
 @pytest.fixture(scope="module")
 def scenario_runs():
-    contact = Batch.stack([run_episode(SEED0 + i, "contact") for i in range(13)])
-    free = Batch.stack([run_episode(SEED0 + 500 + i, "free") for i in range(13)])
+    contact = Batch.stack([run_scenario(SEED0 + i, "contact") for i in range(13)])
+    free = Batch.stack([run_scenario(SEED0 + 500 + i, "free") for i in range(13)])
     return contact, free
 
 
 @pytest.fixture(scope="module")
 def soft_runs():
-    return Batch.stack([run_episode(SEED0 + 1000 + i, "soft") for i in range(13)])
+    return Batch.stack([run_scenario(SEED0 + 1000 + i, "soft") for i in range(13)])
 
 
 @pytest.fixture(scope="module")

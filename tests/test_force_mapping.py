@@ -5,11 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from estimator.estimator import ImpactEstimator
 from estimator.impact import foot_force
 from estimator.kinematics import inverse_kinematics
-from quadenv.control import control_tick
-from quadenv.dynamics import InverseDynamicsModel
+from estimator.pipeline import ImpactEstimator
+from estimator_lab.inverse_dynamics import InverseDynamicsModel
 from quadenv.motor import DriverNoise
 from quadenv.robot import Quadruped, Scene
 
@@ -19,7 +18,7 @@ HIP_Z = 1.0
 def press_foot(target_x: float, box_top_depth: float, push: float, seconds: float = 1.5):
     """Hold FL's foot target ``push`` m below a box surface ``box_top_depth`` m under the hip.
 
-    Returns the per-tick records and the final contact force on FL's foot (x, z) N.
+    Returns the ``TrackRecord`` of the ticks and the final contact force on FL's foot (x, z) N.
     """
     with Scene() as scene:
         robot = Quadruped(scene, np.random.default_rng(3), base_position=(0.0, 0.0, HIP_Z),
@@ -34,21 +33,20 @@ def press_foot(target_x: float, box_top_depth: float, push: float, seconds: floa
         q_start = q_des.copy()
         q_start[0] = inverse_kinematics(np.array([target_x, -(box_top_depth - 0.005)]))
         robot.reset_joints(q_start)
-        records = [control_tick(robot, q_des, np.zeros((4, 2)))
-                   for _ in range(int(seconds * 1000))]
-        _, force, _ = robot.foot_contact_forces()
-        return records, force[0], robot
+        ticks = int(seconds * 1000)
+        record = robot.track(np.repeat(q_des[None], ticks, 0), np.zeros((ticks, 4, 2)))
+        return record, robot.contacts(foot_force=True).foot_force[0], robot
 
 
 @pytest.mark.parametrize("target_x,push", [(0.0, 0.02), (0.08, 0.01), (-0.06, 0.03)])
 def test_jacobian_mapping_recovers_the_static_contact_force(target_x, push) -> None:
-    records, true_force, _ = press_foot(target_x, box_top_depth=0.40, push=push)
-    last = records[-1]
-    assert np.all(np.abs(last.dq[0]) < 1e-3), "the leg has not settled"
+    record, true_force, _ = press_foot(target_x, box_top_depth=0.40, push=push)
+    q, dq = record.q[-1], record.dq[-1]
+    assert np.all(np.abs(dq[0]) < 1e-3), "the leg has not settled"
     idm = InverseDynamicsModel()
-    no_load = idm.predict_torque(np.concatenate([last.q, last.dq, np.zeros((4, 2))], -1))
-    motor_torque = last.reading.current * idm.torque_per_amp
-    estimate = foot_force(last.q[0], motor_torque[0] - no_load[0])
+    no_load = idm.predict_torque(np.concatenate([q, dq, np.zeros((4, 2))], -1))
+    motor_torque = record.current[-1] * idm.torque_per_amp
+    estimate = foot_force(q[0], motor_torque[0] - no_load[0])
     assert np.linalg.norm(true_force) > 20.0
     # Stated tolerance: 4 % of |f| plus 0.2 N. The mapping puts the force at the foot centre;
     # PyBullet applies it at the sphere's contact point 0.02 m lower, so the friction force's
@@ -57,11 +55,11 @@ def test_jacobian_mapping_recovers_the_static_contact_force(target_x, push) -> N
 
 
 def test_estimator_end_to_end_on_a_pressed_leg() -> None:
-    records, true_force, _ = press_foot(0.0, box_top_depth=0.40, push=0.02)
+    record, true_force, _ = press_foot(0.0, box_top_depth=0.40, push=0.02)
     est = ImpactEstimator.from_pretrained(preset="calibrated", model="extended")
-    est.reset(records[0].q, records[0].dq)
-    for rec in records:
-        result = est.step(rec.q, rec.dq, rec.reading.measured_current)
+    est.reset(record.q[0], record.dq[0])
+    for q, dq, current in zip(record.q, record.dq, record.measured_current, strict=True):
+        result = est.step(q, dq, current)
     assert result.detected[0] and not result.detected[1:].any()
     magnitude = np.linalg.norm(true_force)
     # The dead band T_thr (~1.4 N*m hip) and the ANN's static error bias the estimate low:

@@ -6,8 +6,7 @@ import numpy as np
 import pytest
 
 from estimator.kinematics import LegGeometry, forward_kinematics, jacobian
-from quadenv.control import control_tick
-from quadenv.gait import PDGains, SwingTrajectory, joint_targets, pd_torque
+from quadenv.swing import PDGains, SwingTrajectory, joint_targets, pd_torque
 
 A, B = np.array([0.10, -0.40]), np.array([-0.08, -0.38])
 
@@ -66,8 +65,8 @@ def test_pd_tracks_a_swing_in_pybullet(hung_robot) -> None:
     errors, currents = [], []
     for tick in range(400):
         q_des, dq_des, _ = joint_targets(*traj.foot(tick * 1e-3), robot.geometry)
-        record = control_tick(robot, q_des, dq_des)
+        record = robot.track(q_des[None], dq_des[None])  # a block of one tick
         errors.append(np.abs(robot.foot_positions() - traj.foot((tick + 1) * 1e-3)[0]).max())
-        currents.append(np.abs(record.reading.current).max())
+        currents.append(np.abs(record.current).max())
     assert max(errors) < 0.02, f"foot tracking error {max(errors) * 1e3:.1f} mm"
     assert 0.3 < max(currents) < 10.0, "swing currents should be in the few-amp range"

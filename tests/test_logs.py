@@ -23,7 +23,7 @@ from estimator.logs import (
 )
 
 EXAMPLE = Path(str(resources.files("estimator") / "data" / "example_log.csv"))
-OBSTACLE_LEG = "FL"  # quadenv.example_log puts the box under the front-left foot
+OBSTACLE_LEG = "FL"  # estimator_lab.example_log puts the box under the front-left foot
 
 
 def run_cli(*args: str | Path) -> subprocess.CompletedProcess:
@@ -57,7 +57,7 @@ def cli_run(tmp_path_factory):
 
 
 def test_example_log_is_shipped_small_and_valid() -> None:
-    assert EXAMPLE.is_file(), "generate it: python -m quadenv.example_log"
+    assert EXAMPLE.is_file(), "generate it: quadimpact-example-log"
     assert EXAMPLE.stat().st_size < 1_000_000
     log = read_log(EXAMPLE)
     assert 500 <= log.n_rows <= 2000

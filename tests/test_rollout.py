@@ -5,7 +5,7 @@ from __future__ import annotations
 import gymnasium as gym
 import pytest
 
-from quadenv.rollout import EpisodeStats, run_episode, summarise, zero_policy
+from agents.rollout import EpisodeStats, run_episode, summarise, zero_policy
 
 
 def test_nominal_gait_crosses_a_short_flat_course() -> None:

@@ -14,6 +14,8 @@ from pathlib import Path
 
 import pytest
 
+from agents.evaluate import evaluate_nominal
+from agents.rollout import summarise
 from agents.study import run_study, study_configs
 
 TINY = {"hyperparams": {"n_steps": 128, "batch_size": 64, "n_epochs": 2},
@@ -25,15 +27,32 @@ def tiny_configs(seeds: int = 1):
 
 
 def check_outputs(out: Path, payload: dict, n_runs: int) -> None:
-    assert len(payload["runs"]) == n_runs
+    runs = payload["runs"]
+    assert len(runs) == n_runs
+    assert sorted(r["config"]["impact_obs"] for r in runs) == ["estimated", "none", "true"]
     table = payload["table"]
-    assert {"none", "estimated", "true", "estimated, impact zeroed at test",
-            "nominal gait"} <= set(table)
-    for row in table.values():
-        assert 0.0 <= row["success_rate"]["mean"] <= 1.0
+    assert set(table) == {"none", "estimated", "true", "estimated, impact zeroed at test",
+                          "nominal gait"}
+    # Each arm's row is the mean over its runs of their own final evaluations.
+    for run in runs:
+        mode = run["config"]["impact_obs"]
+        final = run["final"]["policy"]
+        assert final["episodes"] == payload["final_episodes"]
+        assert table[mode]["success_rate"]["mean"] == pytest.approx(final["success_rate"])
+        assert table[mode]["distance_m"]["mean"] == pytest.approx(final["distance_m"])
+        # The learning curve is the run's own held-out evaluations, in step order.
+        steps = [point["timesteps"] for point in run["curve"]]
+        assert steps == sorted(steps) and steps[-1] == run["train"]["timesteps"]
+    # The nominal row is the zero action on the same final courses, as evaluated elsewhere.
+    first = runs[0]["config"]
+    nominal = summarise(evaluate_nominal(
+        f"quadenv:{first['env_id']}", payload["final_episodes"],
+        difficulty=first["difficulty"], **first["env_kwargs"]))
+    assert table["nominal gait"]["distance_m"]["mean"] == pytest.approx(nominal["distance_m"])
     saved = json.loads((out / "results.json").read_text())
     assert saved["table"] == table
-    assert "| nominal gait |" in (out / "results.md").read_text()
+    markdown = (out / "results.md").read_text()
+    assert f"| nominal gait | {nominal['success_rate']:.2f} +- 0.00 |" in markdown
     assert (out / "learning_curves.png").stat().st_size > 5000
 
 

@@ -20,7 +20,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 import quadenv
 
 IMPACT_MODES = ({}, {"impact_obs": "true"}, {"impact_obs": "none"},
-                {"impact_uncertainty": True})
+                {"impact_obs": "estimated_with_std"})
 MODE_IDS = ["estimated", "true", "none", "std"]
 # Steps: with these seeds, random actions fall within it in some episodes and time out in others.
 SHORT_EPISODE = 40

@@ -1,0 +1,100 @@
+"""Train a terrain-adaptive policy on a QuadImpact env with Stable-Baselines3 (the main job).
+
+``quadimpact-train`` and ``python train_rl.py`` both run ``main``.
+
+    python train_rl.py                       # PPO, mixed course, estimated impact channel
+    python train_rl.py --algo sac --impact-obs none --timesteps 200000 --out runs/sac-none
+    python train_rl.py --resume runs/ppo-estimated-s0 [--timesteps 600000]
+
+Only parses arguments; the work is in ``agents.training.train``. Writes the run folder
+described there (config with package versions, TensorBoard logs, checkpoints, the best
+policy on held-out courses, VecNormalize statistics next to every saved model).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+from pathlib import Path
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    from agents.config import ALGOS, IMPACT_OBS, TrainConfig
+
+    defaults = TrainConfig()
+    parser = argparse.ArgumentParser(
+        description=__doc__.split("\n")[0],
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    parser.add_argument("--algo", choices=ALGOS, default=defaults.algo, help="SB3 algorithm")
+    parser.add_argument("--env", default=defaults.env_id,
+                        help="registered ID: QuadImpact-v0 (mixed), QuadImpactFlat-v0, "
+                             "QuadImpactSteps-v0, QuadImpactObstacles-v0")
+    parser.add_argument("--impact-obs", choices=IMPACT_OBS, default=defaults.impact_obs,
+                        help="impact channel: from motor currents, PyBullet's contact, or none")
+    parser.add_argument("--difficulty", type=float, default=defaults.difficulty,
+                        help="terrain difficulty in [0, 1] (with --curriculum, the target)")
+    parser.add_argument("--curriculum", action="store_true",
+                        help=f"ramp the difficulty up from {defaults.curriculum_start} to "
+                             "--difficulty over the first "
+                             f"{defaults.curriculum_fraction * 100:.0f}%% of the steps, instead "
+                             "of training at --difficulty throughout")
+    parser.add_argument("--timesteps", type=int, default=None,
+                        help=f"total env steps, all envs together; None: {defaults.timesteps}, "
+                             "or the resumed run's own")
+    parser.add_argument("--n-envs", type=int, default=defaults.n_envs,
+                        help="parallel envs (SubprocVecEnv when > 1)")
+    parser.add_argument("--seed", type=int, default=defaults.seed,
+                        help="seeds the envs (env i: seed + i), the policy and torch")
+    parser.add_argument("--eval-freq", type=int, default=defaults.eval_freq,
+                        help="env steps between evaluations on held-out courses")
+    parser.add_argument("--eval-episodes", type=int, default=defaults.eval_episodes,
+                        help="held-out courses per evaluation")
+    parser.add_argument("--out", type=Path, default=None,
+                        help="run folder; None: runs/<algo>-<impact-obs>-s<seed>")
+    parser.add_argument("--resume", type=Path, default=None, metavar="RUN",
+                        help="continue RUN from its newest checkpoint with its saved options "
+                             "(--timesteps may raise the total)")
+    parser.add_argument("--no-progress-bar", action="store_true", help="no progress bar")
+    return parser.parse_args(argv)
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = parse_args(argv)
+    from agents.config import TrainConfig, load_run_config
+    from agents.training import train
+
+    if args.resume is not None:
+        config, _ = load_run_config(args.resume)
+        if args.timesteps is not None:
+            config = dataclasses.replace(config, timesteps=args.timesteps)
+        run_dir = args.resume
+    else:
+        try:
+            config = TrainConfig(
+                algo=args.algo, env_id=args.env, impact_obs=args.impact_obs,
+                difficulty=args.difficulty, curriculum=args.curriculum,
+                n_envs=args.n_envs, seed=args.seed, eval_freq=args.eval_freq,
+                eval_episodes=args.eval_episodes,
+                timesteps=args.timesteps if args.timesteps is not None
+                else TrainConfig().timesteps)
+        except ValueError as err:
+            sys.exit(f"quadimpact-train: error: {err}")
+        run_dir = args.out or Path("runs") / f"{args.algo}-{args.impact_obs}-s{args.seed}"
+    print(f"training {config.algo.upper()} on {config.env_id} (impact_obs="
+          f"{config.impact_obs}) for {config.timesteps} steps -> {run_dir}")
+    summary = train(config, run_dir, resume=args.resume is not None,
+                    progress_bar=not args.no_progress_bar, argv=sys.argv[1:] if argv is None
+                    else argv)
+    best = summary["best_eval"]
+    rate = summary["collect_steps_per_s"]
+    print(f"done in {summary['wall_seconds'] / 60:.1f} min"
+          + (f", {rate:.0f} env steps/s while collecting" if rate else ""))
+    if best is not None:
+        print(f"best on {config.eval_episodes} held-out courses: success "
+              f"{best['success_rate']:.2f}, distance {best['distance_m']:.2f} m "
+              f"(at {best['timesteps']} steps) -> {run_dir / 'best'}")
+
+
+if __name__ == "__main__":
+    main()
