@@ -86,21 +86,27 @@ def test_cli_runs_the_example_end_to_end(cli_run) -> None:
 
 
 def test_the_leg_that_hits_the_obstacle_is_detected(cli_run) -> None:
+    """What the README states of the shipped log (measured: PyBullet's contact on ticks
+    247-457, flags on 248-458, 99.5 % of the contact ticks flagged, 32.4 N estimated against
+    40.4 N true while pressing, no other leg flagged), held with a little room."""
     _, out, _ = cli_run
     truth, est = columns_of(EXAMPLE), columns_of(out)
     contact = truth[f"{OBSTACLE_LEG}_true_normal_force"] > 1.0
     detected = est[f"{OBSTACLE_LEG}_detected"] == 1
-    assert contact.sum() > 50, "the example log should hold a real contact"
-    assert np.any(detected & contact)
-    assert (detected & contact).sum() >= 0.5 * contact.sum()
+    assert contact.sum() > 150, "the example log should hold a real contact"
+    assert (detected & contact).sum() >= 0.95 * contact.sum()
+    assert (detected & ~contact).sum() <= 2  # the one-tick lag at the end, at most
     onset, first = np.flatnonzero(contact)[0], np.flatnonzero(detected)[0]
-    assert onset <= first <= onset + 20, "detection should follow the impact within 20 ms"
-    in_contact_force = est[f"{OBSTACLE_LEG}_force"][contact & detected]
-    assert np.median(in_contact_force) > 5.0
-    for leg in LEG_NAMES:  # the other feet touch nothing
+    # The current at tick k reflects the contact from tick k - 1: one control period late.
+    assert 1 <= first - onset <= 2, f"flagged {first - onset} ticks after the impact"
+    pressing = contact & detected
+    ratio = est[f"{OBSTACLE_LEG}_force"][pressing].mean() / \
+        truth[f"{OBSTACLE_LEG}_true_normal_force"][pressing].mean()
+    assert 0.7 <= ratio <= 1.1, f"estimated / true force while pressing: {ratio:.2f}"
+    for leg in LEG_NAMES:  # the other feet touch nothing and are never flagged
         if leg != OBSTACLE_LEG:
             assert truth[f"{leg}_true_normal_force"].max() == 0.0
-            assert est[f"{leg}_detected"].mean() < 0.05, leg
+            assert not est[f"{leg}_detected"].any(), leg
 
 
 # --- malformed logs -----------------------------------------------------------------------
