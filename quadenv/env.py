@@ -20,7 +20,7 @@ from estimator.pipeline import ImpactEstimator, ImpactResult
 from quadenv.bullet import pybullet
 from quadenv.observation import IMPACT_OBS, ImpactObs, ObservationLayout, observation_layout
 from quadenv.randomization import DomainRandomization, EpisodePhysics, sample_physics
-from quadenv.robot import CONTROL_RATE_HZ, Quadruped, Scene
+from quadenv.robot import CONTROL_RATE_HZ, Quadruped, Scene, TrackRecord
 from quadenv.task import (
     REWARD_TERM_NAMES,
     FallLimits,
@@ -211,6 +211,7 @@ class QuadImpactEnv(gym.Env, EzPickle):
         self._estimator = ImpactEstimator.from_pretrained(preset=estimator_preset,
                                                           batch_shape=(4,))
         self._robot: Quadruped | None = None
+        self._record: TrackRecord | None = None  # the last block's, leading axis = tick
         self._estimate: ImpactResult | None = None  # the last block's, leading axis = tick
         self.course: Course | None = None
         self.physics = EpisodePhysics()  # this episode's constants (drawn at reset)
@@ -232,6 +233,18 @@ class QuadImpactEnv(gym.Env, EzPickle):
         if not 0.0 <= difficulty <= 1.0:
             raise ValueError(f"difficulty must be in [0, 1], got {difficulty}")
         self.difficulty = float(difficulty)
+
+    @property
+    def last_block(self) -> tuple[TrackRecord | None, ImpactResult | None]:
+        """Read-only view of the last ``reset``/``step`` block: ``(record, estimate)``.
+
+        ``record`` is the ``quadenv.robot.TrackRecord`` the robot ran and ``estimate`` the
+        estimator's ``ImpactResult`` on it, both with leading axis = tick (a step's
+        ``ticks_per_step`` ticks; on reset the settle block, whose estimate starts at the
+        record's tick 1 because tick 0 reset the filter). ``(None, None)`` before ``reset``.
+        Do not modify the arrays.
+        """
+        return self._record, self._estimate
 
     # ------------------------------------------------------------------ reset / step
 

@@ -134,6 +134,8 @@ class TrackRecord:
         measured_current: the driver's noisy reading, (T, 4, 2) A.
         applied_torque: torque the simulator applied (after friction), (T, 4, 2) N*m.
         foot_normal: summed normal force on each foot link after the tick, (T, 4) N.
+        leg_normal: summed normal force on any link of each leg (thigh, shank, foot) after
+            the tick, (T, 4) N.
         base_contact: whether the base link touched anything after the tick, (T,) bool.
         contact_points: number of contact points of any robot link after the tick, (T,).
     """
@@ -145,6 +147,7 @@ class TrackRecord:
     measured_current: np.ndarray
     applied_torque: np.ndarray
     foot_normal: np.ndarray
+    leg_normal: np.ndarray
     base_contact: np.ndarray
     contact_points: np.ndarray
 
@@ -293,7 +296,7 @@ class Quadruped:
         q_flat, dq_flat, applied_flat = q.reshape(n, 8), dq.reshape(n, 8), applied.reshape(n, 8)
         gain_record, motor_record = gains.as_record(), self.motor.as_record()
         cid, body, joints, links = self.client._client, self.body_id, self.joint_ids, self._links
-        feet, base, counts = [], [], []
+        feet, legs, base, counts = [], [], [], []
         for k in range(n):
             states = pybullet.getJointStates(body, joints, physicsClientId=cid)
             q_flat[k], dq_flat[k], _, _ = zip(*states, strict=True)
@@ -305,13 +308,15 @@ class Quadruped:
                                                physicsClientId=cid)
             pybullet.stepSimulation(physicsClientId=cid)
             points = pybullet.getContactPoints(bodyA=body, physicsClientId=cid)
-            foot, _, _, touches, _ = _scan_contacts(points, links)
+            foot, leg, _, touches, _ = _scan_contacts(points, links)
             feet.append(foot)
+            legs.append(leg)
             base.append(touches)
             counts.append(len(points))
         return TrackRecord(q=q, dq=dq, commanded_torque=commanded, current=current,
                            measured_current=measured, applied_torque=applied,
                            foot_normal=np.array(feet, dtype=float).reshape(n, 4),
+                           leg_normal=np.array(legs, dtype=float).reshape(n, 4),
                            base_contact=np.array(base, dtype=bool),
                            contact_points=np.array(counts, dtype=np.int64))
 

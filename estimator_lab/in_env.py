@@ -1,0 +1,664 @@
+"""Judge the impact estimator where it is used: in the walking env, under the actions a policy
+can take, on every terrain (issue 11, item 4).
+
+    quadimpact-evaluate-in-env [--steps 200] [--episodes 3] [--terrains ...] [--out results/in_env]
+
+Grid: each registered terrain x action group
+
+* ``zero``: the nominal trot;
+* ``random``: uniform in the action box, a fresh draw every env step (40 Hz), from
+  ``numpy.random.default_rng([RANDOM_ACTION_SALT, seed])`` for the episode's course seed;
+* ``const(c,s,t)``: the 27 constant actions with clearance c, step length s and touchdown
+  offset t each at -1 / 0 / +1, the same for all four legs (``const(0,0,0)`` is ``zero``);
+* ``policy``: the shipped policy (``agents/pretrained``), deterministic.
+
+Episodes: course seeds ``agents.rollout.TEST_SEED_BASE + i`` (the held-out test courses of
+``quadimpact-evaluate``), i < ``--episodes``, difficulty 1, ``impact_obs="estimated"`` (the
+shipped policy's env). Each episode runs ``--steps`` env steps (25 ticks of 1 ms each) or
+until it terminates (fall or finish), whichever is first; the 0.2 s settle block of ``reset``
+is not scored. Every episode of a cell uses the same courses, so cells differ only by action.
+
+Ground truth per (tick, leg), both ways: ``foot`` = PyBullet's normal force on the foot link
+after the tick >= 1 N (the env's ``true_contact_ticks``); ``leg`` = the normal force on any
+link of the leg (thigh, shank, foot) >= 1 N (``TrackRecord.leg_normal``). The estimate of tick
+k (from the encoders and the current of tick k) is compared with the contact after tick k, as
+the env's ``info`` does.
+
+Metrics (per leg and pooled over the legs; every episode scored separately, then pooled):
+
+* contact F1 = 2 TP / (2 TP + FP + FN) and agreement = share of (tick, leg) where the flag
+  equals the truth;
+* free swing ticks flagged: the share of *truly free* swing ticks that are flagged. A tick is
+  truly free when the gait commands swing for that leg and the truth (foot, or any link of the
+  leg, per the column) shows no contact at any tick within +-``FREE_MARGIN`` (15) ticks, the
+  window clipped to the episode's scored ticks;
+* touchdown delay: a contact event is a maximal run of true-contact ticks of one leg; events
+  already under way at the episode's first scored tick are skipped (no touchdown seen). The
+  delay is the first flagged tick inside the event minus its first tick, in ms (a flag that is
+  already up at the first tick counts 0). An event with no flag inside it is a *miss*: misses
+  are reported as a share of the events and left out of the median and p95;
+* force: per contact event of >= ``MIN_EVENT_TICKS`` (20) ticks, the Spearman rank correlation
+  of the estimate's |F| with the true normal force (foot, or whole leg) over the event; the
+  median over those events, beside the pooled Spearman over all their ticks. An event where
+  the estimate is constant (e.g. never above the dead band) has no ranking information and
+  counts as 0; where the truth is constant it is skipped.
+
+Detectors, all given the same inputs (the encoders and the measured currents of the run):
+
+* ``estimator``: the env's own estimator (extended ANN + calibrated filter, continuous mode),
+  read from ``env.unwrapped.last_block``;
+* ``raw``: the raw residual |T_m - T_p| of the same ANN (its T_p and T_m from the same run)
+  against 1.1 x the largest no-load raw residual of the calibration, no filter (as
+  ``quadimpact-report``);
+* ``model_based``: PyBullet's exact inverse dynamics of the *fixed-base* robot + the motor
+  friction, with the filter parameters the report calibrated for it
+  (``results/estimator/metrics.json``, ``model_based_calibration``), reset and run like the
+  env's estimator. On the walking robot it is the leg's own rigid-body model with the body's
+  acceleration and rotation missing, so the torque that moving the body puts on a swinging leg
+  reads as an impact. Left out (with a note in the output) if that calibration is absent.
+
+Targets (issue 11): F1 >= 0.95 and at most 2 % of free swing ticks flagged, per cell.
+Writes ``results.json`` (every cell, per leg) and ``results.md`` (tables) to ``--out``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import multiprocessing
+import time
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+from estimator.fileio import atomic_path
+from estimator.impact import foot_force, lever_arm_force, torque_excess
+from estimator.pipeline import calibration_path
+from estimator.ukf import FilterParams
+
+# Workers start fresh: forking a parent that has loaded torch or numba can deadlock.
+SPAWN = multiprocessing.get_context("spawn")
+CONTACT_FORCE = 1.0  # N: true contact at or above this normal force (DESIGN.md)
+FREE_MARGIN = 15  # ticks either side of a truly free swing tick without any true contact
+MIN_EVENT_TICKS = 20  # ticks: shortest contact event for the per-contact Spearman
+DT_MS = 1.0  # one control tick
+RANDOM_ACTION_SALT = 11_004  # with the course seed, seeds the uniform random actions
+TARGET_F1 = 0.95
+TARGET_FREE_FLAGGED = 0.02
+DEFAULT_STEPS = 200
+DEFAULT_EPISODES = 3
+LEGS = ("FL", "FR", "HL", "HR")
+TRUTHS = ("foot", "leg")
+DETECTORS = ("estimator", "raw", "model_based")
+CONSTANT_ACTIONS = tuple(itertools.product((-1, 0, 1), repeat=3))
+GROUP_KINDS = ("zero", "random", "constants", "policy")
+MODEL_BASED_CALIBRATION = (Path(__file__).resolve().parents[1] / "results" / "estimator"
+                           / "metrics.json")
+
+
+# ---------------------------------------------------------------------- pure metrics
+
+
+def confusion(flag: np.ndarray, truth: np.ndarray) -> np.ndarray:
+    """Counts (TP, FP, FN, TN) per leg of (T, L) bool arrays -> (L, 4) int."""
+    flag, truth = np.asarray(flag, bool), np.asarray(truth, bool)
+    return np.stack([np.sum(flag & truth, 0), np.sum(flag & ~truth, 0),
+                     np.sum(~flag & truth, 0), np.sum(~flag & ~truth, 0)], axis=-1)
+
+
+def f1_agreement(counts: np.ndarray) -> tuple[float | None, float | None]:
+    """F1 and agreement from (TP, FP, FN, TN); F1 is 1 when neither side has a contact."""
+    tp, fp, fn, tn = (int(c) for c in counts)
+    total = tp + fp + fn + tn
+    if total == 0:
+        return None, None
+    f1 = 2 * tp / (2 * tp + fp + fn) if 2 * tp + fp + fn else 1.0
+    return f1, (tp + tn) / total
+
+
+def near_contact(truth: np.ndarray, margin: int = FREE_MARGIN) -> np.ndarray:
+    """(T, L) bool: some true contact within +-``margin`` ticks (window clipped to [0, T))."""
+    truth = np.asarray(truth, bool)
+    n = truth.shape[0]
+    csum = np.concatenate([np.zeros((1,) + truth.shape[1:], int), np.cumsum(truth, 0)])
+    k = np.arange(n)
+    lo, hi = np.clip(k - margin, 0, n), np.clip(k + margin + 1, 0, n)
+    return (csum[hi] - csum[lo]) > 0
+
+
+def free_swing(swing: np.ndarray, truth: np.ndarray, margin: int = FREE_MARGIN) -> np.ndarray:
+    """Truly free swing ticks (T, L): commanded swing and no true contact within +-margin."""
+    return np.asarray(swing, bool) & ~near_contact(truth, margin)
+
+
+def contact_events(truth: np.ndarray) -> list[tuple[int, int]]:
+    """Maximal runs of True in a (T,) bool array as (start, stop) tick pairs, stop exclusive."""
+    t = np.concatenate([[False], np.asarray(truth, bool), [False]])
+    edges = np.flatnonzero(t[1:] != t[:-1])
+    return list(zip(edges[0::2].tolist(), edges[1::2].tolist(), strict=True))
+
+
+def touchdown_delays(flag: np.ndarray, truth: np.ndarray) -> tuple[list[float], int]:
+    """Delays (ms) of one leg's touchdowns in (T,) arrays, and the number of misses.
+
+    Events under way at tick 0 are skipped; the delay is the first flagged tick in the event
+    minus its first tick; an event never flagged is a miss (not in the delays).
+    """
+    flag = np.asarray(flag, bool)
+    delays, misses = [], 0
+    for start, stop in contact_events(truth):
+        if start == 0:
+            continue
+        hits = np.flatnonzero(flag[start:stop])
+        if hits.size:
+            delays.append(float(hits[0]) * DT_MS)
+        else:
+            misses += 1
+    return delays, misses
+
+
+def _ranks(x: np.ndarray) -> np.ndarray:
+    """Average ranks (1-based, ties share their mean rank), as ``scipy.stats.rankdata``."""
+    order = np.argsort(x, kind="mergesort")
+    inverse = np.empty(x.size, np.intp)
+    inverse[order] = np.arange(x.size)
+    xs = x[order]
+    new = np.concatenate([[True], xs[1:] != xs[:-1]])
+    dense = np.cumsum(new)[inverse]
+    bounds = np.concatenate([np.flatnonzero(new), [x.size]])
+    return 0.5 * (bounds[dense] + bounds[dense - 1] + 1)
+
+
+def spearman(x: np.ndarray, y: np.ndarray) -> float | None:
+    """Spearman's rho (average ranks for ties); None if y is constant, 0 if only x is."""
+    x, y = np.asarray(x, float), np.asarray(y, float)
+    if x.size < 2 or np.ptp(y) == 0:
+        return None
+    if np.ptp(x) == 0:
+        return 0.0
+    rx, ry = _ranks(x), _ranks(y)
+    rx, ry = rx - rx.mean(), ry - ry.mean()
+    return float(np.dot(rx, ry) / np.sqrt(np.dot(rx, rx) * np.dot(ry, ry)))
+
+
+def per_contact_spearman(estimate: np.ndarray, true_force: np.ndarray, truth: np.ndarray,
+                         min_ticks: int = MIN_EVENT_TICKS
+                         ) -> tuple[list[float], np.ndarray, np.ndarray]:
+    """One leg's (T,) arrays: the Spearman of each contact event of >= ``min_ticks`` ticks,
+    and the (estimate, truth) samples of those events for the pooled figure."""
+    rhos, xs, ys = [], [], []
+    for start, stop in contact_events(truth):
+        if stop - start < min_ticks:
+            continue
+        x, y = estimate[start:stop], true_force[start:stop]
+        xs.append(x)
+        ys.append(y)
+        rho = spearman(x, y)
+        if rho is not None:
+            rhos.append(rho)
+    empty = np.zeros(0)
+    return rhos, np.concatenate(xs) if xs else empty, np.concatenate(ys) if ys else empty
+
+
+def _pct(values: list[float], q: float) -> float | None:
+    return float(np.percentile(values, q)) if values else None
+
+
+# ---------------------------------------------------------------------- accumulation
+
+
+class Tally:
+    """Running sums of one (detector, truth) pair over episodes, per leg."""
+
+    def __init__(self) -> None:
+        self.counts = np.zeros((4, 4), np.int64)
+        self.free = np.zeros(4, np.int64)
+        self.free_flagged = np.zeros(4, np.int64)
+        self.delays: list[list[float]] = [[] for _ in LEGS]
+        self.misses = np.zeros(4, np.int64)
+        self.rhos: list[list[float]] = [[] for _ in LEGS]
+        self.samples: list[list[tuple[np.ndarray, np.ndarray]]] = [[] for _ in LEGS]
+
+    def add(self, flag: np.ndarray, force: np.ndarray, truth_force: np.ndarray,
+            swing: np.ndarray) -> None:
+        """One episode's (T, 4) flag, estimated |F| (N), true normal force (N), swing."""
+        truth = truth_force >= CONTACT_FORCE
+        self.counts += confusion(flag, truth)
+        free = free_swing(swing, truth)
+        self.free += free.sum(0)
+        self.free_flagged += (free & flag).sum(0)
+        for leg in range(4):
+            delays, misses = touchdown_delays(flag[:, leg], truth[:, leg])
+            self.delays[leg] += delays
+            self.misses[leg] += misses
+            rhos, x, y = per_contact_spearman(force[:, leg], truth_force[:, leg], truth[:, leg])
+            self.rhos[leg] += rhos
+            self.samples[leg].append((x, y))
+
+    def summary(self, legs: list[int]) -> dict:
+        f1, agreement = f1_agreement(self.counts[legs].sum(0))
+        free, flagged = int(self.free[legs].sum()), int(self.free_flagged[legs].sum())
+        delays = [d for i in legs for d in self.delays[i]]
+        misses = int(self.misses[legs].sum())
+        rhos = [r for i in legs for r in self.rhos[i]]
+        x = np.concatenate([s[0] for i in legs for s in self.samples[i]] or [np.zeros(0)])
+        y = np.concatenate([s[1] for i in legs for s in self.samples[i]] or [np.zeros(0)])
+        n_events = len(delays) + misses
+        return {
+            "f1": f1, "agreement": agreement,
+            "free_swing_ticks": free,
+            "free_flagged_share": flagged / free if free else None,
+            "touchdowns": n_events, "misses": misses,
+            "miss_share": misses / n_events if n_events else None,
+            "delay_median_ms": _pct(delays, 50), "delay_p95_ms": _pct(delays, 95),
+            "contact_events_for_force": len(rhos),
+            "spearman_per_contact_median": float(np.median(rhos)) if rhos else None,
+            "spearman_pooled": spearman(x, y),
+            "targets_met": (f1 is not None and f1 >= TARGET_F1 and free > 0
+                            and flagged / free <= TARGET_FREE_FLAGGED),
+        }
+
+    def report(self) -> dict:
+        out = {name: self.summary([i]) for i, name in enumerate(LEGS)}
+        out["pooled"] = self.summary(list(range(4)))
+        return out
+
+
+# ---------------------------------------------------------------------- detectors
+
+
+def raw_threshold() -> np.ndarray:
+    """The raw residual detector's threshold (N*m): 1.1 x the largest no-load raw residual
+    of the extended ANN's calibration, as ``quadimpact-report``."""
+    summary = json.loads(calibration_path("extended").read_text())["summary"]
+    return summary["margin"] * np.asarray(summary["raw_residual_max"])
+
+
+def model_based_params(path: Path = MODEL_BASED_CALIBRATION) -> FilterParams | None:
+    """The filter parameters ``quadimpact-report`` calibrated for the inverse-dynamics model,
+    or None if its metrics file (or that entry) is absent."""
+    try:
+        data = json.loads(Path(path).read_text())["model_based_calibration"]["filter"]
+        return FilterParams(sigma_process=tuple(data["sigma_process"]),
+                            sigma_measurement=tuple(data["sigma_measurement"]),
+                            threshold=tuple(data["threshold"]), alpha=data["alpha"],
+                            beta=data["beta"], kappa=data["kappa"])
+    except (OSError, KeyError, TypeError, ValueError):
+        return None
+
+
+def raw_detector(q: np.ndarray, predicted: np.ndarray, measured: np.ndarray,
+                 threshold: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Flags (T, 4) and |F| (T, 4) N of the raw residual |T_m - T_p| over ``threshold``."""
+    excess = torque_excess(measured, predicted, threshold)
+    flag = np.any(lever_arm_force(np.abs(excess)) > 0, axis=-1)
+    f = foot_force(q, excess)
+    return flag, np.hypot(f[..., 0], f[..., 1])
+
+
+# ---------------------------------------------------------------------- running a cell
+
+_WORKER: dict = {}  # per-process cache: envs by terrain ID, the policy, the ID model
+
+
+def _env(env_id: str):
+    import gymnasium as gym
+
+    if env_id not in _WORKER:
+        _WORKER[env_id] = gym.make(f"quadenv:{env_id}", impact_obs="estimated", difficulty=1.0)
+    return _WORKER[env_id]
+
+
+def _policy(env) -> Callable[[np.ndarray], np.ndarray]:
+    from agents.policy import SavedPolicy, pretrained_dir
+
+    if "policy" not in _WORKER:
+        _WORKER["policy"] = SavedPolicy(pretrained_dir())
+    key = ("bound", id(env))
+    if key not in _WORKER:
+        _WORKER[key] = _WORKER["policy"].bind(env)
+    return _WORKER[key]
+
+
+def _model_based():
+    if "model_based" not in _WORKER:
+        params = model_based_params()
+        if params is None:
+            _WORKER["model_based"] = None
+        else:
+            from estimator.pipeline import ImpactEstimator
+            from estimator_lab.inverse_dynamics import InverseDynamicsModel
+
+            _WORKER["model_based"] = ImpactEstimator(InverseDynamicsModel(), params,
+                                                     batch_shape=(4,), backend="numpy")
+    return _WORKER["model_based"]
+
+
+def _actor(group: str, env, seed: int) -> Callable[[np.ndarray], np.ndarray]:
+    if group == "zero":
+        return lambda obs: np.zeros(12)
+    if group == "random":
+        rng = np.random.default_rng([RANDOM_ACTION_SALT, seed])
+        return lambda obs: rng.uniform(-1.0, 1.0, 12)
+    if group == "policy":
+        return _policy(env)
+    if group.startswith("const(") and group.endswith(")"):
+        value = np.tile(np.array([float(v) for v in group[6:-1].split(",")]), 4)
+        return lambda obs: value
+    raise ValueError(f"unknown action group {group!r}")
+
+
+def constant_name(action: tuple[int, int, int]) -> str:
+    return "const({},{},{})".format(*action)
+
+
+def _swing_ticks(gait, n_ticks: int) -> np.ndarray:
+    """The commanded swing (n_ticks, 4) of the block ``gait.advance`` is about to produce."""
+    from quadenv.trot import LEG_PHASE_OFFSET
+
+    p = gait.params
+    times = gait.time + np.arange(1, n_ticks + 1) * gait.dt
+    phi = np.mod(times[:, None] / p.period + LEG_PHASE_OFFSET, 1.0)
+    return phi < p.swing_fraction
+
+
+def run_episode(env, group: str, seed: int, steps: int) -> dict[str, np.ndarray]:
+    """One scored episode: per-tick arrays of the step ticks (the settle block left out)."""
+    obs, _ = env.reset(seed=seed)
+    base = env.unwrapped
+    settle, _ = base.last_block
+    actor = _actor(group, env, seed)
+    parts: dict[str, list[np.ndarray]] = {k: [] for k in (
+        "q", "dq", "current", "foot", "leg", "swing", "flag", "force", "tp", "tm")}
+    for _ in range(steps):
+        swing = _swing_ticks(base.gait, base.ticks_per_step)
+        obs, _, terminated, truncated, _ = env.step(actor(obs))
+        record, estimate = base.last_block
+        for key, value in (("q", record.q), ("dq", record.dq),
+                           ("current", record.measured_current), ("foot", record.foot_normal),
+                           ("leg", record.leg_normal), ("swing", swing),
+                           ("flag", estimate.detected), ("force", estimate.force_magnitude),
+                           ("tp", estimate.predicted_torque), ("tm", estimate.measured_torque)):
+            parts[key].append(np.asarray(value))
+        if terminated or truncated:
+            break
+    out = {k: np.concatenate(v) for k, v in parts.items()}
+    out["settle"] = (settle.q, settle.dq, settle.measured_current)
+    return out
+
+
+def run_cell(env_id: str, group: str, episodes: int, steps: int, first_seed: int) -> dict:
+    """Every detector and truth on ``episodes`` episodes of ``group`` on ``env_id``."""
+    env = _env(env_id)
+    model_based = _model_based()
+    thr = raw_threshold()
+    tallies = {(d, t): Tally() for d in DETECTORS for t in TRUTHS
+               if d != "model_based" or model_based is not None}
+    ticks, falls, sim_time = 0, 0, 0.0
+    for i in range(episodes):
+        start = time.perf_counter()
+        ep = run_episode(env, group, first_seed + i, steps)
+        sim_time += time.perf_counter() - start
+        n = ep["q"].shape[0]
+        ticks += n
+        falls += n < steps * env.unwrapped.ticks_per_step
+        flags = {"estimator": (ep["flag"], ep["force"]),
+                 "raw": raw_detector(ep["q"], ep["tp"], ep["tm"], thr)}
+        if model_based is not None:
+            sq, sdq, scur = ep["settle"]
+            model_based.reset(sq[0], sdq[0])
+            res = model_based.run(np.concatenate([sq[1:], ep["q"]]),
+                                  np.concatenate([sdq[1:], ep["dq"]]),
+                                  np.concatenate([scur[1:], ep["current"]]))
+            flags["model_based"] = (res.detected[-n:], res.force_magnitude[-n:])
+        for (det, truth), tally in tallies.items():
+            flag, force = flags[det]
+            tally.add(flag, force, ep[truth], ep["swing"])
+    metrics: dict = {det: {} for det in DETECTORS if any(d == det for d, _ in tallies)}
+    for (det, truth), tally in tallies.items():
+        metrics[det][truth] = tally.report()
+    return {"env_id": env_id, "group": group, "episodes": episodes, "ticks": int(ticks),
+            "ended_early": int(falls), "sim_seconds": sim_time, "metrics": metrics}
+
+
+def _run_cell_args(args: tuple) -> dict:
+    return run_cell(*args)
+
+
+# ---------------------------------------------------------------------- tables
+
+
+def _f(value, fmt: str = "{:.3f}") -> str:
+    return "-" if value is None else fmt.format(value)
+
+
+def _share(value) -> str:
+    return "-" if value is None else f"{100 * value:.1f} %"
+
+
+def _mark(ok: bool) -> str:
+    return "met" if ok else "missed"
+
+
+def _pooled(cell: dict, det: str, truth: str) -> dict:
+    return cell["metrics"][det][truth]["pooled"]
+
+
+def constants_summary(cells: list[dict], det: str, truth: str) -> dict:
+    """min / median / max over the constant-action cells of one terrain, the worst named
+    (lowest F1; ties broken by the larger free-swing share)."""
+    rows = [(c["group"], _pooled(c, det, truth)) for c in cells]
+    out: dict = {"constants": len(rows)}
+    for key in ("f1", "agreement", "free_flagged_share", "delay_median_ms", "delay_p95_ms",
+                "miss_share", "spearman_per_contact_median", "spearman_pooled"):
+        vals = [m[key] for _, m in rows if m[key] is not None]
+        out[key] = ({"min": float(np.min(vals)), "median": float(np.median(vals)),
+                     "max": float(np.max(vals))} if vals else None)
+    worst = min(rows, key=lambda r: ((r[1]["f1"] if r[1]["f1"] is not None else -1.0),
+                                     -(r[1]["free_flagged_share"] or 0.0)))
+    out["worst"] = worst[0]
+    out["targets_met"] = sum(m["targets_met"] for _, m in rows)
+    return out
+
+
+def _mmm(summary: dict, key: str, share: bool = False) -> str:
+    s = summary[key]
+    if s is None:
+        return "-"
+    fmt = _share if share else (lambda v: _f(v, "{:.2f}"))
+    return f"{fmt(s['median'])} ({fmt(s['min'])}–{fmt(s['max'])})"
+
+
+def markdown_table(results: dict, det: str = "estimator") -> str:
+    """Rows: terrain x action group; the constants as min / median / max."""
+    head = ("| terrain | actions | F1 foot | agree foot | free flagged foot | F1 leg | "
+            "free flagged leg | delay med / p95 ms (foot) | misses (foot) | "
+            "ρ per-contact median / pooled (foot) | targets foot | targets leg |")
+    lines = [head, "|" + "---|" * 12]
+    for env_id, groups in results.items():
+        for group, entry in groups.items():
+            if group == "constants":
+                ft, lt = entry[det]["foot"], entry[det]["leg"]
+                n = ft["constants"]
+                lines.append(
+                    f"| {env_id} | 27 constants: median (min–max), worst {ft['worst']} | "
+                    f"{_mmm(ft, 'f1')} | {_mmm(ft, 'agreement')} | "
+                    f"{_mmm(ft, 'free_flagged_share', True)} | {_mmm(lt, 'f1')} | "
+                    f"{_mmm(lt, 'free_flagged_share', True)} | "
+                    f"{_f(ft['delay_median_ms'] and ft['delay_median_ms']['median'], '{:.0f}')}"
+                    f" / {_f(ft['delay_p95_ms'] and ft['delay_p95_ms']['max'], '{:.0f}')} "
+                    f"(worst p95) | "
+                    f"{_mmm(ft, 'miss_share', True)} | "
+                    f"{_mmm(ft, 'spearman_per_contact_median')} / "
+                    f"{_f(ft['spearman_pooled'] and ft['spearman_pooled']['median'], '{:.2f}')}"
+                    f" | "
+                    f"{ft['targets_met']}/{n} met | {lt['targets_met']}/{n} met |")
+                continue
+            ft, lt = entry[det]["foot"]["pooled"], entry[det]["leg"]["pooled"]
+            lines.append(
+                f"| {env_id} | {group} | {_f(ft['f1'])} | {_f(ft['agreement'])} | "
+                f"{_share(ft['free_flagged_share'])} | {_f(lt['f1'])} | "
+                f"{_share(lt['free_flagged_share'])} | "
+                f"{_f(ft['delay_median_ms'], '{:.0f}')} / {_f(ft['delay_p95_ms'], '{:.0f}')} | "
+                f"{_share(ft['miss_share'])} | {_f(ft['spearman_per_contact_median'], '{:.2f}')}"
+                f" / {_f(ft['spearman_pooled'], '{:.2f}')} | {_mark(ft['targets_met'])} | "
+                f"{_mark(lt['targets_met'])} |")
+    return "\n".join(lines)
+
+
+def per_leg_table(cells: list[dict], det: str = "estimator") -> str:
+    """F1 and free-swing share per leg (foot truth), the non-constant cells."""
+    head = "| terrain | actions | " + " | ".join(f"{leg} F1 / free" for leg in LEGS) + " |"
+    lines = [head, "|" + "---|" * (2 + len(LEGS))]
+    for c in cells:
+        if c["group"].startswith("const("):
+            continue
+        m = c["metrics"][det]["foot"]
+        legs = " | ".join(f"{_f(m[leg]['f1'])} / {_share(m[leg]['free_flagged_share'])}"
+                          for leg in LEGS)
+        lines.append(f"| {c['env_id']} | {c['group']} | {legs} |")
+    return "\n".join(lines)
+
+
+def arrange(cells: list[dict], detectors: list[str]) -> dict:
+    """``{env_id: {group: {det: {truth: pooled / per leg}}}}`` with the constants folded."""
+    out: dict = {}
+    for env_id in dict.fromkeys(c["env_id"] for c in cells):
+        mine = [c for c in cells if c["env_id"] == env_id]
+        groups: dict = {}
+        for c in mine:
+            if not c["group"].startswith("const("):
+                groups[c["group"]] = c["metrics"]
+        consts = [c for c in mine if c["group"].startswith("const(")]
+        if consts:
+            groups["constants"] = {det: {t: constants_summary(consts, det, t) for t in TRUTHS}
+                                   for det in detectors}
+        out[env_id] = groups
+    return out
+
+
+# ---------------------------------------------------------------------- command
+
+
+def groups_for(kinds: list[str]) -> list[str]:
+    out = []
+    for kind in kinds:
+        out += [constant_name(a) for a in CONSTANT_ACTIONS] if kind == "constants" else [kind]
+    return out
+
+
+def main(argv: list[str] | None = None) -> None:
+    from agents.rollout import TEST_SEED_BASE
+    from quadenv import ENV_IDS
+
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--steps", type=int, default=DEFAULT_STEPS,
+                        help="env steps per episode (25 ticks each; fewer if it ends)")
+    parser.add_argument("--episodes", type=int, default=DEFAULT_EPISODES,
+                        help="episodes per cell, course seeds TEST_SEED_BASE + i")
+    parser.add_argument("--terrains", nargs="+", default=list(ENV_IDS), choices=list(ENV_IDS))
+    parser.add_argument("--groups", nargs="+", default=list(GROUP_KINDS), choices=GROUP_KINDS,
+                        help="action groups (constants = the 27 constant actions)")
+    parser.add_argument("--workers", type=int, default=2,
+                        help="worker processes (1 runs in this process)")
+    parser.add_argument("--out", type=Path, default=Path("results/in_env"))
+    args = parser.parse_args(argv)
+    if args.steps < 1 or args.episodes < 1 or args.workers < 1:
+        parser.error("need --steps, --episodes and --workers >= 1")
+    if "policy" in args.groups:  # fail fast on a missing policy, before spawning workers
+        from agents.policy import SavedPolicy, pretrained_dir
+
+        SavedPolicy(pretrained_dir())
+    start = time.perf_counter()
+    # Group-major, terrains interleaved, so both workers stay busy to the end.
+    jobs = [(env_id, group, args.episodes, args.steps, TEST_SEED_BASE)
+            for group in groups_for(args.groups) for env_id in args.terrains]
+    if args.workers == 1:
+        cells = [_run_cell_args(job) for job in jobs]
+    else:
+        with ProcessPoolExecutor(args.workers, mp_context=SPAWN) as pool:
+            cells = list(pool.map(_run_cell_args, jobs))
+    wall = time.perf_counter() - start
+    order = {env_id: i for i, env_id in enumerate(args.terrains)}
+    cells.sort(key=lambda c: order[c["env_id"]])  # stable: group order kept per terrain
+    detectors = [d for d in DETECTORS if d in cells[0]["metrics"]]
+    mb = model_based_params()
+    payload = {
+        "command": "quadimpact-evaluate-in-env",
+        "steps": args.steps, "episodes": args.episodes, "first_seed": TEST_SEED_BASE,
+        "terrains": args.terrains, "groups": args.groups, "workers": args.workers,
+        "wall_seconds": wall,
+        "definitions": {
+            "contact_force_n": CONTACT_FORCE, "free_margin_ticks": FREE_MARGIN,
+            "min_event_ticks": MIN_EVENT_TICKS, "tick_ms": DT_MS,
+            "random_action_seed": f"default_rng([{RANDOM_ACTION_SALT}, course seed])",
+            "targets": {"f1_min": TARGET_F1, "free_flagged_max": TARGET_FREE_FLAGGED},
+        },
+        "detectors": {
+            "estimator": "env estimator: extended ANN + calibrated filter (continuous)",
+            "raw": {"threshold_nm": raw_threshold().tolist()},
+            "model_based": ({"filter": {"sigma_process": mb.sigma_process,
+                                        "sigma_measurement": mb.sigma_measurement,
+                                        "threshold": mb.threshold},
+                             "note": "fixed-base inverse dynamics: body motion is missing"}
+                            if mb is not None else "left out: no model-based calibration"),
+        },
+        "summary": arrange(cells, detectors),
+        "cells": cells,
+    }
+    write_outputs(payload, args.out)
+
+
+def _rounded(value):
+    """Floats to 4 significant digits for a compact JSON."""
+    if isinstance(value, dict):
+        return {k: _rounded(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_rounded(v) for v in value]
+    if isinstance(value, float | np.floating):
+        return float(f"{value:.4g}")
+    return value
+
+
+def write_outputs(payload: dict, out: Path) -> None:
+    """``results.json`` and ``results.md`` (tables) to ``out``, atomically; prints the md."""
+    steps, episodes, wall = payload["steps"], payload["episodes"], payload["wall_seconds"]
+    first_seed, workers = payload["first_seed"], payload["workers"]
+    cells = payload["cells"]
+    detectors = [d for d in DETECTORS if d in cells[0]["metrics"]]
+    md = ["# In-env evaluation of the impact estimator\n",
+          f"`quadimpact-evaluate-in-env --steps {steps} --episodes {episodes}`: "
+          f"{episodes} episodes per cell on the test courses (seeds {first_seed}+), "
+          f"up to {steps} env steps ({steps * 25 / 1000:g} s) each, difficulty 1; "
+          f"wall time {wall:.0f} s with {workers} workers. Truth: normal force ≥ 1 N on "
+          f"the foot link (foot) or on any link of the leg (leg). Free swing: commanded swing, "
+          f"no true contact within ±{FREE_MARGIN} ticks. Misses are left out of the delay "
+          f"percentiles and given as a share of touchdowns. ρ: Spearman of |F| with the true "
+          f"normal force, median over contacts of ≥ {MIN_EVENT_TICKS} ticks / pooled over "
+          f"their ticks. Targets (issue 11): F1 ≥ {TARGET_F1} and ≤ "
+          f"{100 * TARGET_FREE_FLAGGED:g} % free swing ticks flagged.\n"]
+    titles = {"estimator": "Default estimator (extended ANN + calibrated filter)",
+              "raw": "Raw residual baseline (|T_m − T_p| over the calibrated threshold, "
+                     "no filter)",
+              "model_based": "Model-based baseline (fixed-base PyBullet inverse dynamics + "
+                             "its calibrated filter; the body's motion is not modelled)"}
+    for det in detectors:
+        md.append(f"## {titles[det]}\n\n{markdown_table(payload['summary'], det)}\n")
+    if "model_based" not in detectors:
+        md.append("The model-based baseline is left out: no model-based calibration found.\n")
+    md.append(f"## Default estimator per leg (foot truth): F1 / free swing ticks flagged\n\n"
+              f"{per_leg_table(cells)}\n")
+    text = "\n".join(md)
+    with atomic_path(out / "results.json") as tmp:
+        tmp.write_text(json.dumps(_rounded(payload), indent=1))
+    with atomic_path(out / "results.md") as tmp:
+        tmp.write_text(text)
+    print(text)
+    print(f"wrote {out / 'results.json'}, {out / 'results.md'} ({wall:.0f} s)")
+
+
+if __name__ == "__main__":
+    main()
