@@ -11,7 +11,10 @@ swings every leg once from A to B at the same time, then holds B. The kinds:
 * ``soft``: the paper experiment on compliant ground and obstacles (contact stiffness
   3-20 kN/m, like soil or a rubber mat): the force ramps up over milliseconds instead of
   jumping, which is what tests detection delay and sensitivity;
-* ``free``: the same swings with the terrain far below: nothing is touched (false alarms).
+* ``free``: the same swings with the terrain far below: nothing is touched (false alarms);
+* ``trot_contact``, ``trot_soft``, ``trot_free``: ``contact``, ``soft`` and ``free`` at trot
+  speed, swings of 0.15-0.30 s (the env's trot swing lasts 0.2 s; the others last 0.3-0.7 s),
+  every other range unchanged.
 
 Each tick records what a real robot would log (q, dq, measured current) and PyBullet's ground
 truth (normal force on each leg's links, the foot's contact force vector).
@@ -25,6 +28,7 @@ from typing import Literal
 import numpy as np
 
 from estimator.kinematics import forward_kinematics, inverse_kinematics, knee_position
+from quadenv.motor import DriverNoise
 from quadenv.robot import LEG_NAMES, Quadruped, Scene
 from quadenv.swing import SwingTrajectory, joint_targets
 
@@ -54,7 +58,14 @@ class ScenarioConfig:
 # B 2-15 mm below the surface (foot radius 0.02 m): touchdown at the end of the minimum-jerk swing.
 GENTLE = ScenarioConfig(ground_depth=(0.465, 0.478), p_obstacle=0.0)
 SOFT = ScenarioConfig(stiffness=(3e3, 2e4))
-PRESETS = {"contact": ScenarioConfig(), "gentle": GENTLE, "soft": SOFT, "free": ScenarioConfig()}
+# Trot speed: the env's trot swings last 0.2 s; the no-load data's swings last 0.25-0.8 s.
+TROT_DURATION = (0.15, 0.30)
+TROT = ScenarioConfig(duration=TROT_DURATION)
+TROT_SOFT = ScenarioConfig(duration=TROT_DURATION, stiffness=SOFT.stiffness)
+PRESETS = {"contact": ScenarioConfig(), "gentle": GENTLE, "soft": SOFT, "free": ScenarioConfig(),
+           "trot_contact": TROT, "trot_soft": TROT_SOFT, "trot_free": TROT}
+FREE_KINDS = ("free", "trot_free")  # the terrain sits ``free_drop`` lower: no contact
+Kind = Literal["contact", "gentle", "soft", "free", "trot_contact", "trot_soft", "trot_free"]
 
 
 @dataclass
@@ -68,7 +79,7 @@ class Scenario:
         foot_force: contact force on the foot in the leg plane (x, z), (T, 4, 2) N.
         swing_ticks: swing length per leg, (4,) ticks; the window is swing + hold.
         obstacle: per leg, (x_center, width, top) of the obstacle in the hip frame, or NaN.
-        kind: "contact", "gentle", "soft" or "free"; seed: the episode seed.
+        kind: a ``PRESETS`` key; seed: the episode seed.
     """
 
     q: np.ndarray
@@ -88,10 +99,16 @@ class Scenario:
 
 def run_scenario(
     seed: int,
-    kind: Literal["contact", "gentle", "soft", "free"],
+    kind: Kind,
     config: ScenarioConfig | None = None,
+    noise: DriverNoise | None = None,
 ) -> Scenario:
-    """Simulate one episode; everything random comes from ``seed``."""
+    """Simulate one episode; everything random comes from ``seed``.
+
+    ``noise``: the driver's current-measurement noise (default: ``DriverNoise()``). The
+    reading does not feed back into the physics, so ``DriverNoise("none", 0.0, 0.0)`` gives
+    the same swing with ``measured_current`` equal to the true current.
+    """
     if kind not in PRESETS:
         raise ValueError(f"kind must be one of {sorted(PRESETS)}, got {kind!r}")
     if config is None:
@@ -100,7 +117,7 @@ def run_scenario(
     with Scene() as scene:
         robot = Quadruped(
             scene, np.random.default_rng(rng.integers(2**63)),
-            base_position=(0.0, 0.0, HIP_HEIGHT), fixed_base=True,
+            base_position=(0.0, 0.0, HIP_HEIGHT), fixed_base=True, noise=noise,
         )
         hips = robot.hip_offsets
         swings, obstacles, depths = [], np.full((4, 3), np.nan), np.zeros(4)
@@ -113,7 +130,7 @@ def run_scenario(
             swing = SwingTrajectory(start, end, rng.uniform(*config.clearance),
                                     rng.uniform(*config.duration))
             swings.append(swing)
-            drop = config.free_drop if kind == "free" else 0.0
+            drop = config.free_drop if kind in FREE_KINDS else 0.0
             compliance = {}
             if config.stiffness is not None:
                 compliance = {"stiffness": rng.uniform(*config.stiffness),
@@ -121,7 +138,7 @@ def run_scenario(
             _add_patch(scene, hips[leg], depth + drop, **compliance)
             if rng.random() < config.p_obstacle:
                 obstacle = _place_obstacle(rng, config, swing, depth, robot.geometry)
-                if obstacle is not None and kind != "free":
+                if obstacle is not None and kind not in FREE_KINDS:
                     obstacles[leg] = obstacle
                     _add_obstacle(scene, hips[leg], *obstacle, depth, **compliance)
         swing_ticks = np.array([int(round(s.duration / scene.time_step)) for s in swings])

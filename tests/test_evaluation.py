@@ -16,13 +16,17 @@ import pytest
 from estimator.ann import load_pretrained
 from estimator.pipeline import calibration_path, load_calibration
 from estimator_lab.report import (
+    GAP_PARTS,
+    QUIET_DRIVER,
     Batch,
     Detector,
     detection_metrics,
     force_metrics,
+    gap_decomposition,
+    per_contact_spearman,
     run_detector,
 )
-from estimator_lab.scenarios import run_scenario
+from estimator_lab.scenarios import PRESETS, run_scenario
 
 SEED0 = 300_000  # disjoint from training (0), held-out (1000), calibration (2000), report
 
@@ -91,3 +95,67 @@ def test_raw_batch_padding_keeps_windows(scenario_runs) -> None:
     contact, _ = scenario_runs
     windows = np.stack([ep.window_ticks for ep in contact.episodes])
     assert np.array_equal(contact.inside.sum(axis=1), windows)
+
+
+def test_trot_presets_swing_at_trot_speed() -> None:
+    for kind in ("trot_contact", "trot_soft", "trot_free"):
+        lo, hi = PRESETS[kind].duration
+        assert 0.15 <= lo < hi <= 0.30, (kind, lo, hi)
+    assert PRESETS["trot_soft"].stiffness == PRESETS["soft"].stiffness
+    episode = run_scenario(SEED0 + 2000, "trot_free")
+    assert np.all((episode.swing_ticks >= 150) & (episode.swing_ticks <= 300))
+    assert episode.normal_force.max() == 0.0  # the terrain sits below reach
+
+
+def test_per_contact_spearman_on_a_known_answer() -> None:
+    t = np.arange(20.0)
+    true = np.zeros((1, 20, 4))
+    est = np.zeros((1, 20, 4))
+    touching = np.zeros((1, 20, 4), bool)
+    touching[0, 5:17, :3] = True
+    true[0, :, 0], est[0, :, 0] = t, t ** 3  # monotone: rho 1
+    true[0, :, 1], est[0, :, 1] = t, -t  # reversed: rho -1
+    true[0, :, 2], est[0, :, 2] = t, 5.0  # constant estimate: skipped
+    touching[0, 2:8, 3] = True  # only 6 ticks: skipped
+    true[0, :, 3], est[0, :, 3] = t, t
+    rhos, n_events = per_contact_spearman(est, true, touching)
+    assert n_events == 4
+    assert np.allclose(rhos, [1.0, -1.0])
+    # Ties and a partial order: rho of [1, 2, 3, 4] against [1, 3, 2, 4] is 0.8.
+    touching = np.zeros((1, 4, 4), bool)
+    touching[0, :, 0] = True
+    true = np.zeros((1, 4, 4))
+    est = np.zeros((1, 4, 4))
+    true[0, :, 0], est[0, :, 0] = [1, 2, 3, 4], [1, 3, 2, 4]
+    rhos, _ = per_contact_spearman(est, true, touching, min_ticks=4)
+    assert np.allclose(rhos, [0.8])
+
+
+def test_gap_decomposition_parts_on_a_tiny_run(calibrated) -> None:
+    from estimator_lab.inverse_dynamics import InverseDynamicsModel
+
+    seeds = [SEED0 + 3000, SEED0 + 3001]
+    noisy = Batch.stack([run_scenario(s, "trot_contact") for s in seeds])
+    quiet = Batch.stack([run_scenario(s, "trot_contact", noise=QUIET_DRIVER) for s in seeds])
+    out = run_detector(calibrated, noisy, "continuous")
+    idm = InverseDynamicsModel()
+    try:
+        d = gap_decomposition(noisy, quiet, calibrated.model, calibrated.params, idm,
+                              out["tf"] - out["tp"])
+    finally:
+        idm.close()
+    assert d["ticks"] > 100
+    assert d["check"]["max_abs_dq_difference"] == 0.0  # noise does not act on the physics
+    assert d["check"]["max_abs_sum_minus_total_ncm"] < 1e-6
+    assert d["check"]["max_abs_total_minus_estimator_ncm"] < 1e-6
+    for label in ("filtered", "raw"):
+        for joint in ("hip", "knee"):
+            r = d[label][joint]
+            for key in ("alone_max", "rms"):
+                values = np.array([r[key][p] for p in GAP_PARTS])
+                assert np.all(np.isfinite(values)) and np.all(values >= 0), (label, joint, r)
+            assert np.isfinite(r["total_max"]) and r["total_max"] > 0
+            assert sum(r["at_max"].values()) == pytest.approx(r["total_max"], rel=1e-9)
+            assert r["total_max"] <= sum(r["alone_max"].values()) + 1e-9
+            assert r["alone_max"]["residue"] < 1e-6  # the exact model is exact here
+            assert r["alone_max"]["noise"] > 0 and r["alone_max"]["lag"] > 0
