@@ -1,6 +1,7 @@
 """The import graph is the architecture: agents -> quadenv -> estimator, the lab
-(estimator_lab) -> quadenv + estimator, and no arrow back; the estimator never loads the
-simulator, and making the env loads neither the lab, the agents nor torch."""
+(estimator_lab) on top of them all (it evaluates the shipped policy too), and no arrow back;
+the estimator never loads the simulator, and making the env loads neither the lab, the agents
+nor torch."""
 
 from __future__ import annotations
 
@@ -16,7 +17,7 @@ REPO = Path(__file__).resolve().parents[1]
 ALLOWED = {
     "estimator": set(),
     "quadenv": {"estimator"},
-    "estimator_lab": {"quadenv", "estimator"},
+    "estimator_lab": {"quadenv", "estimator", "agents"},  # agents: the shipped policy
     "agents": {"quadenv", "estimator"},
 }
 SIMULATOR = {"pybullet", "pybullet_utils", "pybullet_data"}
