@@ -20,15 +20,19 @@ from typing import Any
 
 import numpy as np
 
+from estimator.body import BODY_FEATURES
 from estimator.dataset import NoLoadDataset
 from estimator.fileio import save_npz
 
 # Named input sets. "extended" adds the encoder's joint acceleration (dq[k] - dq[k-1]) / dt,
 # which the instantaneous p_r cannot tell: under PD tracking the no-load current is mostly
-# inertial, so p_r alone leaves an error of the size of M(q) ddq (see README).
+# inertial, so p_r alone leaves an error of the size of M(q) ddq (see README). "body" adds
+# the IMU's per-leg features (estimator.body): on a walking robot the body's own motion
+# loads the swing leg, which no hung-robot model can see.
 INPUT_SETS: dict[str, tuple[str, ...]] = {
     "paper": ("q_hip", "q_knee", "dq_hip", "dq_knee"),
     "extended": ("q_hip", "q_knee", "dq_hip", "dq_knee", "ddq_hip", "ddq_knee"),
+    "body": ("q_hip", "q_knee", "dq_hip", "dq_knee", "ddq_hip", "ddq_knee", *BODY_FEATURES),
 }
 PAPER_HIDDEN = (26, 26, 26, 26, 26, 26)
 MODEL_DIR = "models"
@@ -36,19 +40,25 @@ MODEL_DIR = "models"
 
 def dataset_inputs(dataset: NoLoadDataset, input_set: str) -> np.ndarray:
     """Model inputs for every (tick, leg) sample: (n_samples, n_inputs)."""
-    columns = [dataset.flat("q"), dataset.flat("dq")]
-    if input_set == "extended":
-        columns.append(dataset.flat("ddq"))
-    elif input_set != "paper":
+    if input_set not in INPUT_SETS:
         raise ValueError(f"unknown input set {input_set!r}; choose from {sorted(INPUT_SETS)}")
+    columns = [dataset.flat("q"), dataset.flat("dq")]
+    if input_set in ("extended", "body"):
+        columns.append(dataset.flat("ddq"))
+    if input_set == "body":
+        columns.append(dataset.flat_body())
     return np.concatenate(columns, axis=1)
 
 
-def make_inputs(q: np.ndarray, dq: np.ndarray, ddq: np.ndarray | None = None) -> np.ndarray:
-    """Stack joint state into model inputs: q, dq (and ddq) each (..., 2) -> (..., 4 or 6)."""
+def make_inputs(q: np.ndarray, dq: np.ndarray, ddq: np.ndarray | None = None,
+                body: np.ndarray | None = None) -> np.ndarray:
+    """Stack joint state into model inputs: q, dq (and ddq) each (..., 2), body (..., 4)
+    -> (..., 4, 6 or 10)."""
     parts = [np.asarray(q, dtype=float), np.asarray(dq, dtype=float)]
     if ddq is not None:
         parts.append(np.asarray(ddq, dtype=float))
+    if body is not None:
+        parts.append(np.asarray(body, dtype=float))
     return np.concatenate(parts, axis=-1)
 
 
@@ -190,7 +200,7 @@ def load_model(path: Path, expect_inputs: tuple[str, ...] | None = None) -> Torq
 
 
 def pretrained_path(name: str = "paper") -> Path:
-    """Path of a model shipped inside the package (``paper`` or ``extended``)."""
+    """Path of a model shipped inside the package (``paper``, ``extended`` or ``body``)."""
     path = Path(str(resources.files("estimator") / MODEL_DIR / f"{name}.npz"))
     if not path.is_file():
         shipped = sorted(p.stem for p in path.parent.glob("*.npz"))
@@ -199,20 +209,23 @@ def pretrained_path(name: str = "paper") -> Path:
 
 
 def load_pretrained(name: str = "paper") -> TorqueModel:
-    """Load a shipped model: ``paper`` (4 inputs, p_r) or ``extended`` (p_r + ddq)."""
+    """Load a shipped model: ``paper`` (4 inputs, p_r), ``extended`` (p_r + ddq) or ``body``
+    (p_r + ddq + the IMU's per-leg features)."""
     return load_model(pretrained_path(name), expect_inputs=INPUT_SETS.get(name))
 
 
 def accuracy(model: TorqueModel, dataset: NoLoadDataset, input_set: str) -> dict[str, Any]:
-    """Current-prediction accuracy on a dataset, in A and A^2, per joint and overall.
+    """Current-prediction accuracy on a dataset's usable samples, in A and A^2, per joint and
+    overall.
 
     ``*_measured`` compares with the driver's noisy reading (what the paper could measure);
     ``*_true`` with the simulator's noise-free current.
     """
-    predicted = model.predict_current(dataset_inputs(dataset, input_set))
+    usable = dataset.flat_usable()
+    predicted = model.predict_current(dataset_inputs(dataset, input_set)[usable])
     out: dict[str, Any] = {"n_samples": int(predicted.shape[0])}
     for target in ("measured", "true"):
-        ref = dataset.flat("measured_current" if target == "measured" else "current")
+        ref = dataset.flat("measured_current" if target == "measured" else "current")[usable]
         err = predicted - ref
         out[f"mse_{target}"] = float(np.mean(err**2))
         out[f"mse_{target}_per_joint"] = np.mean(err**2, axis=0).tolist()

@@ -16,7 +16,16 @@ simulator's true current:
   be set by a numerical floor rather than by the data (see README), so the paper's rule is
   used;
 * threshold: the filter is run over every leg's whole no-load record and T_thr is the largest
-  |T_f - T_p| seen (the paper's Table II rule), times a safety margin.
+  |T_f - T_p| seen (the paper's Table II rule), times a safety margin;
+* state-dependent threshold (``--state-threshold``): T_thr = T_0 + sum_m c_m |x_m - x0_m|
+  over the model inputs after the angles (see ``STATE_FEATURES``), the linear envelope of
+  margin * |T_f - T_p| over every no-load sample (so, like the paper's rule, no calibration
+  sample exceeds it) that is lowest on average over those samples: a linear programme.
+  Where the robot moves gently the threshold stays low, where the model's error is larger
+  (fast swings, a lurching body) it rises.
+
+Datasets with a ``usable`` mask (the walking robot's) are filtered whole in time, through
+their contacts, and only their usable samples count.
 """
 
 from __future__ import annotations
@@ -27,13 +36,19 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from scipy.optimize import linprog
 
 from estimator.ann import TorqueModel, dataset_inputs, load_model, pretrained_path
-from estimator.dataset import NoLoadDataset, file_sha256, load_dataset
+from estimator.body import BODY_FEATURES, REST_FEATURES
+from estimator.dataset import NoLoadDataset, concatenate, file_sha256, load_dataset
 from estimator.fileio import atomic_path
 from estimator.ukf import FilterParams, KalmanTorqueFilter
 
 THRESHOLD_MARGIN = 1.1
+# Inputs a state-dependent threshold may grow with. Not ddq: an impact decelerates the leg
+# at once, so a threshold that grew with |ddq| would rise with the very impact it must see.
+STATE_FEATURES = ("dq_hip", "dq_knee", *BODY_FEATURES)
+LP_MAX_ROWS = 150_000  # samples in the linear programme (the largest gaps are always kept)
 
 
 def residuals(model: TorqueModel | Any, dataset: NoLoadDataset) -> tuple[np.ndarray, np.ndarray]:
@@ -45,11 +60,16 @@ def residuals(model: TorqueModel | Any, dataset: NoLoadDataset) -> tuple[np.ndar
     return tp, tm - tp
 
 
-def noise_levels(residual: np.ndarray, floor: float = 1e-4) -> tuple[np.ndarray, np.ndarray]:
-    """(sigma_p, sigma_m) per joint, N*m, from residuals (ticks, legs, 2)."""
-    r = residual - residual.mean(axis=0)
-    var = (r**2).mean(axis=(0, 1))
-    lag1 = (r[1:] * r[:-1]).mean(axis=(0, 1))
+def noise_levels(residual: np.ndarray, floor: float = 1e-4,
+                 usable: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(sigma_p, sigma_m) per joint, N*m, from residuals (ticks, legs, 2); with ``usable``
+    (ticks, legs) only usable samples (and pairs of them) count."""
+    if usable is None:
+        usable = np.ones(residual.shape[:2], bool)
+    pair = usable[1:] & usable[:-1]
+    r = residual - residual[usable].mean(axis=0)
+    var = (r[usable] ** 2).mean(axis=0)
+    lag1 = (r[1:] * r[:-1])[pair].mean(axis=0)
     noise_var = np.maximum(var - lag1, floor**2)
     model_var = np.maximum(lag1, floor**2)
     return np.sqrt(model_var), np.sqrt(noise_var)
@@ -69,50 +89,120 @@ def filter_gap(
     return gap
 
 
-def calibrate(model: TorqueModel, dataset: NoLoadDataset, margin: float = THRESHOLD_MARGIN):
+def threshold_features(model: TorqueModel | Any, inputs: np.ndarray,
+                       allowed: tuple[str, ...] = STATE_FEATURES) -> np.ndarray:
+    """|x_m - x0_m| for the model inputs after the angles, (..., n_inputs - 2); columns
+    not in ``allowed`` are 0 (they get no slope)."""
+    names = list(model.metadata["input_names"])[2:]
+    rest = dict(zip(BODY_FEATURES, REST_FEATURES, strict=True))
+    origin = np.array([rest.get(name, 0.0) for name in names])
+    keep = np.array([name in allowed for name in names])
+    return np.abs(inputs[..., 2:] - origin) * keep
+
+
+def envelope(features: np.ndarray, gap: np.ndarray, rng: np.random.Generator,
+             max_rows: int = LP_MAX_ROWS) -> tuple[float, np.ndarray]:
+    """(T_0, slopes (k,)) of the lowest-on-average linear envelope T_0 + features @ slopes
+    >= gap over samples ``features`` (n, k) >= 0 and ``gap`` (n,), all terms >= 0."""
+    n, k = features.shape
+    used = np.flatnonzero(features.any(axis=0))
+    if n > max_rows:  # the largest gaps bind; keep them and a random rest
+        top = np.argsort(gap)[-max_rows // 2:]
+        rest = rng.choice(np.setdiff1d(np.arange(n), top), max_rows - top.size, replace=False)
+        rows = np.concatenate([top, rest])
+    else:
+        rows = np.arange(n)
+    x = features[np.ix_(rows, used)]
+    scale = x.max(axis=0) + 1e-12  # well-conditioned columns
+    xs = x / scale
+    cost = np.concatenate([[1.0], features[:, used].mean(axis=0) / scale])
+    a_ub = -np.hstack([np.ones((rows.size, 1)), xs])
+    solution = linprog(cost, A_ub=a_ub, b_ub=-gap[rows], bounds=(0, None), method="highs")
+    if not solution.success:
+        raise RuntimeError(f"state-dependent threshold: the linear programme failed "
+                           f"({solution.message})")
+    slopes = np.zeros(k)
+    slopes[used] = solution.x[1:] / scale
+    # The programme saw a subset: lift T_0 so that every sample is under the envelope.
+    base = max(float(solution.x[0]), float(np.max(gap - features @ slopes)))
+    return base, slopes
+
+
+def calibrate(model: TorqueModel, dataset: NoLoadDataset, margin: float = THRESHOLD_MARGIN,
+              state_threshold: bool = False, seed: int = 0):
     """Calibrated ``FilterParams`` and a summary (Table II figures, noise estimates)."""
     stride = dataset.metadata.get("config", {}).get("record_stride", 1)
     if stride != 1:
         raise ValueError(f"calibration needs every control tick; the dataset keeps 1 in {stride}")
+    usable = dataset.usable if dataset.usable is not None else np.ones(dataset.segment.shape,
+                                                                       bool)
+    if not usable.any():
+        raise ValueError("the dataset has no usable (no-load) samples")
     tp, r = residuals(model, dataset)
-    sigma_p, sigma_m = noise_levels(r)
+    sigma_p, sigma_m = noise_levels(r, usable=usable)
     provisional = FilterParams(tuple(sigma_p), tuple(sigma_m), threshold=(0.0, 0.0))
-    gap = filter_gap(tp, tp + r, provisional)
-    threshold = margin * gap.max(axis=(0, 1))
-    params = FilterParams(tuple(sigma_p), tuple(sigma_m), tuple(threshold))
-    summary = {
+    gap = filter_gap(tp, tp + r, provisional)[usable]  # (n_usable, 2)
+    threshold = margin * gap.max(axis=0)
+    slopes = None
+    summary: dict[str, Any] = {}
+    if state_threshold:
+        shape = dataset.arrays["q"].shape
+        inputs = dataset_inputs(dataset, model.metadata["input_set"]).reshape(
+            shape[:-1] + (-1,))[usable]
+        features = threshold_features(model, inputs)
+        rng = np.random.default_rng(seed)
+        rows = [envelope(features, margin * gap[:, j], rng) for j in range(2)]
+        fixed_mean = threshold.copy()
+        threshold = np.array([base for base, _ in rows])
+        slopes = tuple(tuple(row.tolist()) for _, row in rows)
+        state_mean = threshold + np.stack([features @ row for _, row in rows], axis=1).mean(0)
+        summary["state_threshold"] = {
+            "features": list(model.metadata["input_names"][2:]),
+            "allowed": list(STATE_FEATURES),
+            "mean_threshold": state_mean.tolist(),
+            "fixed_threshold": fixed_mean.tolist(),
+            "unit": "N*m",
+        }
+    params = FilterParams(tuple(sigma_p), tuple(sigma_m), tuple(threshold),
+                          threshold_slopes=slopes)
+    summary.update({
         "table_ii": {
             "hip_min": float(gap[..., 0].min()), "hip_max": float(gap[..., 0].max()),
             "knee_min": float(gap[..., 1].min()), "knee_max": float(gap[..., 1].max()),
             "unit": "N*m",
         },
-        "raw_residual_max": np.abs(r).max(axis=(0, 1)).tolist(),
-        "raw_residual_std": r.std(axis=(0, 1)).tolist(),
+        "raw_residual_max": np.abs(r[usable]).max(axis=0).tolist(),
+        "raw_residual_std": r[usable].std(axis=0).tolist(),
         "steady_gain": KalmanTorqueFilter(params).gain_steady_state.tolist(),
         "margin": margin,
-    }
+        "n_usable": int(usable.sum()),
+    })
     return params, summary
 
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("dataset", type=Path, help="no-load dataset (quadimpact-collect)")
+    parser.add_argument("dataset", type=Path, nargs="+",
+                        help="no-load datasets (quadimpact-collect, quadimpact-collect-walking)")
     parser.add_argument("--model", default="extended",
                         help="shipped model name or a model file path")
     parser.add_argument("--out", type=Path, default=None,
                         help="default: <model>.calibration.json beside the model file")
     parser.add_argument("--margin", type=float, default=THRESHOLD_MARGIN)
+    parser.add_argument("--state-threshold", action="store_true",
+                        help="a state-dependent threshold (linear envelope) instead of a fixed "
+                             "one")
     args = parser.parse_args(argv)
     model_path = Path(args.model) if args.model.endswith(".npz") else pretrained_path(args.model)
     model = load_model(model_path)
-    dataset = load_dataset(args.dataset)
-    params, summary = calibrate(model, dataset, args.margin)
+    dataset = concatenate([load_dataset(path) for path in args.dataset])
+    params, summary = calibrate(model, dataset, args.margin, args.state_threshold)
     out = args.out or model_path.with_name(model_path.stem + ".calibration.json")
     record = {
         "filter": params.to_dict(),
         "summary": summary,
         "model_sha256": file_sha256(model_path),
-        "dataset_sha256": file_sha256(args.dataset),
+        "dataset_sha256": [file_sha256(path) for path in args.dataset],
         "dataset_seed": dataset.metadata.get("config", {}).get("seed"),
         "units": "N*m",
     }
@@ -125,6 +215,12 @@ def main(argv: list[str] | None = None) -> None:
     print(f"no-load |T_f - T_p|: hip {t['hip_min']:.4f}..{t['hip_max']:.4f}, "
           f"knee {t['knee_min']:.4f}..{t['knee_max']:.4f} N*m -> T_thr = "
           f"{np.round(params.threshold, 4).tolist()} N*m")
+    if params.threshold_slopes is not None:
+        state = summary["state_threshold"]
+        print(f"state-dependent: mean T_thr over the no-load samples "
+              f"{np.round(state['mean_threshold'], 4).tolist()} N*m against the fixed rule's "
+              f"{np.round(state['fixed_threshold'], 4).tolist()}; slopes "
+              f"{[np.round(row, 4).tolist() for row in params.threshold_slopes]}")
     print(f"wrote {out}")
 
 

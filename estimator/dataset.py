@@ -7,8 +7,8 @@ name               unit       meaning
 =================  =========  =====================================================
 q, dq              rad, rad/s encoder angles and velocities (the paper's p_r)
 ddq                rad/s^2    (dq[k] - dq[k-1]) / dt, the encoder acceleration
-q_des, dq_des      rad, rad/s desired joint state from the trajectory (p_d)
-ddq_des            rad/s^2    desired joint acceleration from the trajectory
+q_des, dq_des      rad, rad/s desired joint state from the trajectory (p_d; optional)
+ddq_des            rad/s^2    desired joint acceleration from the trajectory (optional)
 commanded_torque   N*m        PD torque asked of the driver
 current            A          true motor current
 measured_current   A          the driver's noisy reading (the ANN's training target)
@@ -16,8 +16,12 @@ measured_torque    N*m        T_m = torque per amp * measured_current
 =================  =========  =====================================================
 
 plus ``segment`` (ticks, 4) trajectory ids, ``kind`` (ticks, 4) segment kinds and a JSON
-``metadata`` string (seed, motor, noise, gains, control rate, URDF hash). Only numpy is needed
-to read it, so the estimator side never imports the simulator.
+``metadata`` string (seed, motor, noise, gains, control rate, URDF hash). Two optional arrays:
+``body`` (ticks, 4, 4), the IMU's per-leg features (``estimator.body``), and ``usable``
+(ticks, 4) bool, False where a sample is not no-load (a walking robot's leg near a contact)
+and must not train or calibrate the model; records stay whole in time, so the filter can run
+through them. Only numpy is needed to read it, so the estimator side never imports the
+simulator.
 """
 
 from __future__ import annotations
@@ -36,6 +40,8 @@ ARRAY_NAMES = (
     "q", "dq", "ddq", "q_des", "dq_des", "ddq_des", "commanded_torque",
     "current", "measured_current", "measured_torque",
 )
+OPTIONAL_ARRAYS = ("q_des", "dq_des", "ddq_des")  # the hung collector's trajectory targets
+REQUIRED_ARRAYS = tuple(n for n in ARRAY_NAMES if n not in OPTIONAL_ARRAYS)
 
 
 @dataclass
@@ -46,6 +52,8 @@ class NoLoadDataset:
     segment: np.ndarray
     kind: np.ndarray
     metadata: dict[str, Any] = field(default_factory=dict)
+    body: np.ndarray | None = None  # (ticks, 4, 4) IMU features; None: not recorded
+    usable: np.ndarray | None = None  # (ticks, 4) bool; None: every sample is no-load
 
     @property
     def n_ticks(self) -> int:
@@ -59,6 +67,19 @@ class NoLoadDataset:
     def flat(self, name: str) -> np.ndarray:
         """Array ``name`` flattened over (tick, leg): shape (n_samples, 2)."""
         return self.arrays[name].reshape(-1, 2)
+
+    def flat_body(self) -> np.ndarray:
+        """The per-leg IMU features flattened over (tick, leg): (n_samples, 4)."""
+        if self.body is None:
+            raise ValueError("this dataset has no IMU features ('body'); collect it again with "
+                             "a collector that records the IMU")
+        return self.body.reshape(-1, self.body.shape[-1])
+
+    def flat_usable(self) -> np.ndarray:
+        """Which flattened samples are no-load: (n_samples,) bool."""
+        if self.usable is None:
+            return np.ones(self.n_samples, bool)
+        return self.usable.reshape(-1)
 
     def flat_segments(self) -> np.ndarray:
         """A trajectory id per flattened sample, unique across legs: (n_samples,)."""
@@ -80,6 +101,8 @@ def save_dataset(dataset: NoLoadDataset, path: Path) -> None:
         segment=dataset.segment,
         kind=dataset.kind,
         metadata=np.array(json.dumps(dataset.metadata)),
+        **({} if dataset.body is None else {"body": dataset.body}),
+        **({} if dataset.usable is None else {"usable": dataset.usable}),
     )
 
 
@@ -91,12 +114,15 @@ def load_dataset(path: Path) -> NoLoadDataset:
             f"no dataset at {path}; make one with `quadimpact-collect --out {path}`"
         )
     with np.load(path, allow_pickle=False) as data:
-        missing = [n for n in (*ARRAY_NAMES, "segment", "kind", "metadata") if n not in data]
+        missing = [n for n in (*REQUIRED_ARRAYS, "segment", "kind", "metadata")
+                   if n not in data]
         if missing:
             raise ValueError(f"{path} is not a no-load dataset: missing arrays {missing}")
-        arrays = {n: data[n] for n in ARRAY_NAMES}
+        arrays = {n: data[n] for n in ARRAY_NAMES if n in data}
         segment, kind = data["segment"], data["kind"]
         metadata = json.loads(str(data["metadata"]))
+        body = data["body"] if "body" in data else None
+        usable = data["usable"] if "usable" in data else None
     ticks = segment.shape[0]
     for name, arr in arrays.items():
         if arr.shape != (ticks, segment.shape[1], 2):
@@ -106,7 +132,39 @@ def load_dataset(path: Path) -> NoLoadDataset:
             )
         if not np.all(np.isfinite(arr)):
             raise ValueError(f"{path}: array {name!r} contains NaN or inf")
-    return NoLoadDataset(arrays=arrays, segment=segment, kind=kind, metadata=metadata)
+    if body is not None and (body.shape[:2] != segment.shape or not np.all(np.isfinite(body))):
+        raise ValueError(f"{path}: 'body' must be finite with shape ({ticks}, "
+                         f"{segment.shape[1]}, n), got {body.shape}")
+    if usable is not None and usable.shape != segment.shape:
+        raise ValueError(f"{path}: 'usable' must have shape {segment.shape}, got {usable.shape}")
+    return NoLoadDataset(arrays=arrays, segment=segment, kind=kind, metadata=metadata,
+                         body=body, usable=None if usable is None else usable.astype(bool))
+
+
+def concatenate(datasets: list[NoLoadDataset]) -> NoLoadDataset:
+    """Datasets one after the other in time (segment ids kept apart). Body features are kept
+    only when every dataset has them; ``metadata`` is the first's, with the parts listed."""
+    if not datasets:
+        raise ValueError("concatenate needs at least one dataset")
+    if len(datasets) == 1:
+        return datasets[0]
+    segments, offset = [], 0
+    for d in datasets:
+        segments.append(d.segment + offset)
+        offset = int(segments[-1].max()) + 1
+    with_body = all(d.body is not None for d in datasets)
+    metadata = dict(datasets[0].metadata)
+    metadata["parts"] = [d.metadata.get("kind", "?") for d in datasets]
+    return NoLoadDataset(
+        arrays={n: np.concatenate([d.arrays[n] for d in datasets]) for n in ARRAY_NAMES
+                if all(n in d.arrays for d in datasets)},
+        segment=np.concatenate(segments),
+        kind=np.concatenate([d.kind.astype("U10") for d in datasets]),
+        metadata=metadata,
+        body=np.concatenate([d.body for d in datasets]) if with_body else None,
+        usable=np.concatenate([d.usable if d.usable is not None
+                               else np.ones(d.segment.shape, bool) for d in datasets]),
+    )
 
 
 def file_sha256(path: Path) -> str:

@@ -30,6 +30,7 @@ from estimator.tick import (
     outputs_at,
     read_encoders,
     refresh_cache_of,
+    state_threshold,
     unit_status,
 )
 
@@ -126,27 +127,45 @@ def mlp_torques(weights, inputs, predicted):
 
 
 @njit(cache=True)
-def write_model_inputs(q, dq, params, legs, inputs):
-    """The torque model's inputs for this tick into ``inputs`` (n, 4 or 6): (q, dq) or
-    (q, dq, ddq), the leg's held state where an encoder dropped out. Changes no state."""
+def write_model_inputs(q, dq, body, params, legs, inputs):
+    """The torque model's inputs for this tick into ``inputs`` (n, 4, 6 or 10): (q, dq),
+    then ddq, then the IMU's body features ``body`` (n, n_body) (n_body may be 0), the leg's
+    held state where an encoder dropped out. Returns (n,) bool: False where an encoder
+    dropped out or a body feature is not finite (that leg holds T_p). Changes no state."""
+    ok = np.empty(q.shape[0], np.bool_)
+    n_body = body.shape[1]
     for i in range(q.shape[0]):
         leg = legs[i]
-        _, q0, q1, dq0, dq1 = read_encoders(q[i, 0], q[i, 1], dq[i, 0], dq[i, 1], leg)
+        good, q0, q1, dq0, dq1 = read_encoders(q[i, 0], q[i, 1], dq[i, 0], dq[i, 1], leg)
         inputs[i, 0], inputs[i, 1], inputs[i, 2], inputs[i, 3] = q0, q1, dq0, dq1
+        column = 4
         if params.uses_acceleration:
             inputs[i, 4], inputs[i, 5] = joint_acceleration(dq0, dq1, leg, params)
+            column = 6
+        for m in range(n_body):
+            value = body[i, m]
+            good = good and np.isfinite(value)
+            inputs[i, column + m] = value if np.isfinite(value) else 0.0
+        ok[i] = good
+    return ok
 
 
 @njit(cache=True)
-def advance_legs_given_torque(q, dq, measured, predicted, params, legs, out):
-    """``tick.advance_leg`` for n legs given T_p (n, 2) N*m; fills the ``TickOutputs``."""
+def advance_legs_given_torque(q, dq, measured, predicted, inputs, ok, slopes, origin, params,
+                              legs, out):
+    """``tick.advance_leg`` for n legs given T_p (n, 2) N*m and the model inputs (n, k)
+    with their ``ok`` flags (``write_model_inputs``); T_thr from ``tick.state_threshold``
+    with ``slopes`` (2, k - 2) and ``origin`` (k - 2,). Fills the ``TickOutputs``."""
     # The rows are written here, not in a per-leg function: passing arrays to a function
     # costs numba two atomic reference-count updates per array per call.
     for i in range(q.shape[0]):
         leg = legs[i]
-        ok, q0, q1, dq0, dq1 = read_encoders(q[i, 0], q[i, 1], dq[i, 0], dq[i, 1], leg)
-        row = advance_leg(leg, params, ok, q0, q1, dq0, dq1, predicted[i, 0], predicted[i, 1],
-                          measured[i, 0], measured[i, 1])
+        _, q0, q1, dq0, dq1 = read_encoders(q[i, 0], q[i, 1], dq[i, 0], dq[i, 1], leg)
+        x = inputs[i]
+        row = advance_leg(leg, params, ok[i], q0, q1, dq0, dq1, predicted[i, 0],
+                          predicted[i, 1], measured[i, 0], measured[i, 1],
+                          state_threshold(params.hip.threshold, slopes[0], origin, x),
+                          state_threshold(params.knee.threshold, slopes[1], origin, x))
         out.force[i, 0], out.force[i, 1] = row.force_x, row.force_z
         out.force_magnitude[i] = row.force_magnitude
         out.intensity[i, 0], out.intensity[i, 1] = row.intensity_hip, row.intensity_knee
@@ -158,77 +177,86 @@ def advance_legs_given_torque(q, dq, measured, predicted, params, legs, out):
         out.covariance[i, 0, 0], out.covariance[i, 1, 1] = row.variance_hip, row.variance_knee
         out.measurement_used[i] = row.measurement_used
         out.active[i] = row.active
+        out.threshold[i, 0], out.threshold[i, 1] = row.threshold_hip, row.threshold_knee
 
 
 @njit(cache=True)
-def _fused_tick(q, dq, measured, weights, params, legs, out, inputs, predicted):
-    write_model_inputs(q, dq, params, legs, inputs)
+def _fused_tick(q, dq, body, measured, weights, slopes, origin, params, legs, out, inputs,
+                predicted):
+    ok = write_model_inputs(q, dq, body, params, legs, inputs)
     mlp_torques(weights, inputs, predicted)
-    advance_legs_given_torque(q, dq, measured, predicted, params, legs, out)
+    advance_legs_given_torque(q, dq, measured, predicted, inputs, ok, slopes, origin, params,
+                              legs, out)
 
 
 @njit(cache=True)
-def fused_step(q, dq, measured, w_in, b_in, w_hidden, b_hidden, w_out, b_out, params, legs,
-               out_force, out_force_magnitude, out_intensity, out_detected, out_predicted,
-               out_filtered, out_measured, out_covariance, out_used, out_active):
-    """One tick for n legs, T_p from the MLP (``MlpWeights`` fields); fills the (n, ...)
-    ``out_*`` arrays. Returns the unit status (when bad, nothing changed)."""
+def fused_step(q, dq, body, measured, w_in, b_in, w_hidden, b_hidden, w_out, b_out, slopes,
+               origin, params, legs, out_force, out_force_magnitude, out_intensity,
+               out_detected, out_predicted, out_filtered, out_measured, out_covariance,
+               out_used, out_active, out_threshold):
+    """One tick for n legs, T_p from the MLP (``MlpWeights`` fields); q, dq, measured
+    (n, 2), body (n, n_body); fills the (n, ...) ``out_*`` arrays. Returns the unit status
+    (when bad, nothing changed)."""
     p = params[0]
     status = unit_status(q, dq, p)
     if status == UNITS_OK:
         out = TickOutputs(out_force, out_force_magnitude, out_intensity, out_detected,
                           out_predicted, out_filtered, out_measured, out_covariance, out_used,
-                          out_active)
+                          out_active, out_threshold)
         weights = MlpWeights(w_in, b_in, w_hidden, b_hidden, w_out, b_out)
         n = q.shape[0]
-        _fused_tick(q, dq, measured, weights, p, legs, out, np.empty((n, w_in.shape[1])),
-                    np.empty((n, 2)))
+        _fused_tick(q, dq, body, measured, weights, slopes, origin, p, legs, out,
+                    np.empty((n, w_in.shape[1])), np.empty((n, 2)))
     return status
 
 
 @njit(cache=True)
-def fused_run(q, dq, measured, w_in, b_in, w_hidden, b_hidden, w_out, b_out, params, legs,
-              out_force, out_force_magnitude, out_intensity, out_detected, out_predicted,
-              out_filtered, out_measured, out_covariance, out_used, out_active):
-    """``fused_step`` over a block: q, dq, measured (T, n, 2), outputs (T, n, ...). The
-    whole block's units are checked first. Returns the unit status."""
+def fused_run(q, dq, body, measured, w_in, b_in, w_hidden, b_hidden, w_out, b_out, slopes,
+              origin, params, legs, out_force, out_force_magnitude, out_intensity,
+              out_detected, out_predicted, out_filtered, out_measured, out_covariance,
+              out_used, out_active, out_threshold):
+    """``fused_step`` over a block: q, dq, measured (T, n, 2), body (T, n, n_body), outputs
+    (T, n, ...). The whole block's units are checked first. Returns the unit status."""
     p = params[0]
     status = block_unit_status(q, dq, params)
     if status == UNITS_OK:
         block = TickOutputs(out_force, out_force_magnitude, out_intensity, out_detected,
                             out_predicted, out_filtered, out_measured, out_covariance, out_used,
-                            out_active)
+                            out_active, out_threshold)
         weights = MlpWeights(w_in, b_in, w_hidden, b_hidden, w_out, b_out)
         n = q.shape[1]
         inputs, predicted = np.empty((n, w_in.shape[1])), np.empty((n, 2))
         for t in range(q.shape[0]):
-            _fused_tick(q[t], dq[t], measured[t], weights, p, legs, outputs_at(block, t),
-                        inputs, predicted)
+            _fused_tick(q[t], dq[t], body[t], measured[t], weights, slopes, origin, p, legs,
+                        outputs_at(block, t), inputs, predicted)
     return status
 
 
 @njit(cache=True)
-def torque_model_inputs(q, dq, params, legs):
-    """(status, the torque model's inputs (n, 4 or 6)) for ``advance_legs``; changes no
-    state."""
+def torque_model_inputs(q, dq, body, n_inputs, params, legs):
+    """(status, the torque model's inputs (n, ``n_inputs``), their ok flags (n,)) for
+    ``advance_legs``; changes no state."""
     p = params[0]
-    inputs = np.empty((q.shape[0], 6 if p.uses_acceleration else 4))
+    inputs = np.zeros((q.shape[0], n_inputs))
+    ok = np.zeros(q.shape[0], np.bool_)
     status = unit_status(q, dq, p)
     if status == UNITS_OK:
-        write_model_inputs(q, dq, p, legs, inputs)
-    return status, inputs
+        ok = write_model_inputs(q, dq, body, p, legs, inputs)
+    return status, inputs, ok
 
 
 @njit(cache=True)
-def advance_legs(q, dq, measured, predicted, params, legs, out_force, out_force_magnitude,
-                 out_intensity, out_detected, out_predicted, out_filtered, out_measured,
-                 out_covariance, out_used, out_active):
+def advance_legs(q, dq, measured, predicted, inputs, ok, slopes, origin, params, legs,
+                 out_force, out_force_magnitude, out_intensity, out_detected, out_predicted,
+                 out_filtered, out_measured, out_covariance, out_used, out_active,
+                 out_threshold):
     """One tick for n legs given T_p (n, 2) N*m, computed by a torque model from
     ``torque_model_inputs`` (which checks the units); fills the (n, ...) ``out_*`` arrays."""
     out = TickOutputs(out_force, out_force_magnitude, out_intensity, out_detected,
                       out_predicted, out_filtered, out_measured, out_covariance, out_used,
-                      out_active)
-    advance_legs_given_torque(q, dq, measured, predicted, params[0], legs, out)
+                      out_active, out_threshold)
+    advance_legs_given_torque(q, dq, measured, predicted, inputs, ok, slopes, origin,
+                              params[0], legs, out)
 
 
 @njit(cache=True)

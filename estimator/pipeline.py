@@ -2,11 +2,13 @@
 
     est = ImpactEstimator.from_pretrained(preset="calibrated", batch_shape=(4,))
     est.reset(q, dq)                       # at a swing's start point (or once, continuous)
-    result = est.step(q, dq, current)      # every control tick
+    result = est.step(q, dq, current, body)  # every control tick
 
 Shapes: ``batch_shape + (2,)`` for per-leg (hip, knee) inputs, e.g. (4, 2) for one robot or
-(n_envs, 4, 2) for vectorised environments. Units: q rad, dq rad/s, current A (or torque
-N*m with ``measurement="torque"``), forces N, torques N*m.
+(n_envs, 4, 2) for vectorised environments; ``body`` (the IMU's per-leg features,
+``estimator.body.leg_body_features``) is ``batch_shape + (4,)`` and needed only by a model
+with the ``body`` inputs (the default). Units: q rad, dq rad/s, current A (or torque N*m
+with ``measurement="torque"``), forces N, torques N*m.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ import numpy as np
 
 from estimator import kernels
 from estimator.ann import TorqueModel, load_model, pretrained_path
+from estimator.body import BODY_FEATURES, REST_FEATURES
 from estimator.kernels import MlpWeights, mlp_weights
 from estimator.kinematics import LegGeometry
 from estimator.tick import (
@@ -61,6 +64,8 @@ class ImpactResult:
         measurement_used: (...) bool, False where a joint's sample was missing or
             non-finite (that joint ran the prediction only; the other still updates).
         active: (...) bool, False where the swing-mode filter has stopped.
+        threshold: the tick's T_thr (state-dependent with a calibration that has threshold
+            slopes, else the fixed one), (..., 2) N*m.
     """
 
     force: np.ndarray
@@ -73,6 +78,7 @@ class ImpactResult:
     covariance: np.ndarray
     measurement_used: np.ndarray
     active: np.ndarray
+    threshold: np.ndarray
 
 
 def calibration_path(model_name: str) -> Path:
@@ -96,6 +102,7 @@ def load_calibration(path: Path) -> FilterParams:
             alpha=params.get("alpha", 10.0),
             beta=params.get("beta", 2.0),
             kappa=params.get("kappa", 0.0),
+            threshold_slopes=params.get("threshold_slopes"),
         )
     except (KeyError, TypeError, ValueError) as err:
         raise ValueError(f"{path}: not a valid calibration file ({err})") from None
@@ -109,7 +116,8 @@ class ImpactEstimator:
 
     Args:
         model: the no-load torque model T_p = ANN(p_r) (``paper``: 4 inputs; ``extended``:
-            adds the joint acceleration, computed here as (dq[k] - dq[k-1]) / dt).
+            adds the joint acceleration, computed here as (dq[k] - dq[k-1]) / dt; ``body``:
+            adds the IMU's per-leg features too, passed to ``step``/``run``).
         params: filter noise levels and threshold (``paper_params()`` or a calibration).
         batch_shape: leading shape of every input, e.g. (4,) legs or (n_envs, 4).
         mode: ``"continuous"`` keeps filtering through stance; ``"swing"`` is the paper's
@@ -152,11 +160,29 @@ class ImpactEstimator:
         self.mode = mode
         self.dt = dt
         self.measurement = measurement
-        self.uses_acceleration = model.n_inputs == 6
+        names = tuple(model.metadata.get("input_names", ()))
+        self.uses_acceleration = "ddq_hip" in names or model.n_inputs == 6
+        self.n_body = sum(name in BODY_FEATURES for name in names)
+        if model.n_inputs != (6 if self.uses_acceleration else 4) + self.n_body:
+            raise ValueError(f"the torque model's inputs {names} are not (q, dq[, ddq][, body "
+                             f"features {BODY_FEATURES}])")
+        rest = dict(zip(BODY_FEATURES, REST_FEATURES, strict=True))
+        self._threshold_origin = np.array([rest.get(name, 0.0) for name in names[2:]]) \
+            if names else np.zeros(model.n_inputs - 2)
+        slopes = params.threshold_slopes
+        if slopes is None:
+            self._threshold_slopes = np.zeros((2, model.n_inputs - 2))
+        else:
+            self._threshold_slopes = np.ascontiguousarray(slopes, dtype=float)
+            if self._threshold_slopes.shape != (2, model.n_inputs - 2):
+                raise ValueError(f"threshold_slopes must be 2 rows of {model.n_inputs - 2} "
+                                 f"(one per model input after the angles), got "
+                                 f"{self._threshold_slopes.shape}")
         geom = model.metadata.get("geometry")
         self.geometry = geometry or (LegGeometry(**geom) if geom else LegGeometry())
         self._shape = self.batch_shape + (2,)
         self._n_legs = int(np.prod(self.batch_shape, dtype=int))
+        self._no_body = np.zeros((self._n_legs, 0))
         self._tick_params = tick_params(
             dt=dt,
             measurement_scale=model.torque_per_amp if measurement == "current" else 1.0,
@@ -183,7 +209,8 @@ class ImpactEstimator:
         model: str = "extended",
         **kwargs,
     ) -> ImpactEstimator:
-        """The shipped ``model`` (``extended`` or ``paper``) with the ``preset`` filter.
+        """The shipped ``model`` (``body``, ``extended`` or ``paper``) with the ``preset``
+        filter.
 
         ``paper``: Table I of the paper in SI; ``calibrated``: noise levels and threshold
         estimated from this simulator's no-load data for that model.
@@ -198,11 +225,14 @@ class ImpactEstimator:
         return cls(torque_model, params, **kwargs)
 
     def reset(
-        self, q: np.ndarray, dq: np.ndarray, mask: np.ndarray | None = None
+        self, q: np.ndarray, dq: np.ndarray, mask: np.ndarray | None = None,
+        body: np.ndarray | None = None,
     ) -> None:
         """Start (or restart, where ``mask`` (batch_shape) is True) the filters at (q, dq).
 
-        T_f = ANN(p_r at the start point) and C_p = N_p, as in the paper.
+        T_f = ANN(p_r at the start point) and C_p = N_p, as in the paper. ``body``
+        (batch_shape + (4,)): the IMU features there, for a ``body`` model (default: a body
+        at rest).
         """
         q, dq = self._legs_view("q", q), self._legs_view("dq", dq)
         self._raise_for_units(kernels.block_unit_status(q[None], dq[None], self._tick_params))
@@ -213,38 +243,48 @@ class ImpactEstimator:
             raise ValueError(f"mask must have the batch shape {self.batch_shape}, got "
                              f"{restart.shape}")
         restart = restart.reshape(self._n_legs)
-        inputs = (q, dq, np.zeros_like(dq)) if self.uses_acceleration else (q, dq)
+        inputs = [q, dq, np.zeros_like(dq)] if self.uses_acceleration else [q, dq]
+        if self.n_body:
+            inputs.append(np.broadcast_to(REST_FEATURES, (self._n_legs, self.n_body))
+                          if body is None else self._body_view(body, ticks=None))
         start = np.concatenate(inputs, axis=-1).reshape(self.batch_shape + (-1,))
         predicted = self.model.predict_torque(start).reshape(self._n_legs, 2)
         start_legs(self._legs, self._tick_params, restart, predicted, q, dq)
         self._started = True
 
-    def step(self, q: np.ndarray, dq: np.ndarray, measured: np.ndarray) -> ImpactResult:
+    def step(self, q: np.ndarray, dq: np.ndarray, measured: np.ndarray,
+             body: np.ndarray | None = None) -> ImpactResult:
         """Advance one control tick with encoder state and the driver's reading.
 
-        ``q`` rad, ``dq`` rad/s, ``measured`` A (or N*m), each ``batch_shape + (2,)``.
+        ``q`` rad, ``dq`` rad/s, ``measured`` A (or N*m), each ``batch_shape + (2,)``;
+        ``body`` ``batch_shape + (4,)`` the IMU's per-leg features (a ``body`` model only).
 
         Missing data (documented in ``estimator.tick.advance_leg``): a joint whose reading is
         NaN/inf runs the filter's prediction only (``measured_torque`` NaN there,
         ``measurement_used`` False for the leg); the other joint still fuses its reading. A
-        leg whose q or dq has a NaN/inf holds its last good state and T_p and fuses nothing.
-        No NaN reaches the other outputs.
+        leg whose q or dq (or body feature) has a NaN/inf holds its last good state, T_p and
+        T_thr, and fuses nothing. No NaN reaches the other outputs.
         """
         if not self._started:
             raise RuntimeError("call reset(q, dq) with the start state before step()")
         q, dq = self._legs_view("q", q), self._legs_view("dq", dq)
         measured = self._legs_view("measured", measured)
+        body = self._body_view(body, ticks=None)
         if self._weights is None:
-            return self._result(self._step_with_torque_model(q, dq, measured), self.batch_shape)
+            return self._result(self._step_with_torque_model(q, dq, body, measured),
+                                self.batch_shape)
         out = empty_outputs((self._n_legs,))
-        self._raise_for_units(kernels.fused_step(q, dq, measured, *self._weights,
-                                                 self._tick_params, self._legs, *out))
+        self._raise_for_units(kernels.fused_step(
+            q, dq, body, measured, *self._weights, self._threshold_slopes,
+            self._threshold_origin, self._tick_params, self._legs, *out))
         return self._result(out, self.batch_shape)
 
-    def run(self, q: np.ndarray, dq: np.ndarray, measured: np.ndarray) -> ImpactResult:
-        """``step`` over a block of ticks: inputs (T,) + batch_shape + (2,), outputs with
-        the same leading tick axis. One compiled call on the numba backend. The whole
-        block's units are checked first: an error leaves the estimator unchanged."""
+    def run(self, q: np.ndarray, dq: np.ndarray, measured: np.ndarray,
+            body: np.ndarray | None = None) -> ImpactResult:
+        """``step`` over a block of ticks: inputs (T,) + batch_shape + (2,) (``body``
+        (T,) + batch_shape + (4,)), outputs with the same leading tick axis. One compiled
+        call on the numba backend. The whole block's units are checked first: an error
+        leaves the estimator unchanged."""
         shape = (np.shape(q)[0],) + self._shape if np.ndim(q) == len(self._shape) + 1 else None
         for name, value in (("q", q), ("dq", dq), ("measured", measured)):
             if shape is None or np.shape(value) != shape:
@@ -255,28 +295,49 @@ class ImpactEstimator:
         n_ticks = shape[0]
         q, dq, measured = (np.ascontiguousarray(value, dtype=float).reshape(n_ticks, -1, 2)
                            for value in (q, dq, measured))
+        body = self._body_view(body, ticks=n_ticks)
         lead = (n_ticks,) + self.batch_shape
         if self._weights is not None:
             out = empty_outputs((n_ticks, self._n_legs))
-            self._raise_for_units(kernels.fused_run(q, dq, measured, *self._weights,
-                                                    self._tick_params, self._legs, *out))
+            self._raise_for_units(kernels.fused_run(
+                q, dq, body, measured, *self._weights, self._threshold_slopes,
+                self._threshold_origin, self._tick_params, self._legs, *out))
             return self._result(out, lead)
         self._raise_for_units(kernels.block_unit_status(q, dq, self._tick_params))
-        ticks = [self._step_with_torque_model(*tick) for tick in zip(q, dq, measured,
+        ticks = [self._step_with_torque_model(*tick) for tick in zip(q, dq, body, measured,
                                                                      strict=True)]
         return self._result(TickOutputs(*(np.stack(field) for field in zip(*ticks,
                                                                             strict=True))),
                             lead)
 
-    def _step_with_torque_model(self, q, dq, measured) -> TickOutputs:
+    def _step_with_torque_model(self, q, dq, body, measured) -> TickOutputs:
         """The numpy backend's tick: T_p from ``model.predict_torque`` on the whole batch."""
-        status, inputs = kernels.torque_model_inputs(q, dq, self._tick_params, self._legs)
+        status, inputs, ok = kernels.torque_model_inputs(q, dq, body, self.model.n_inputs,
+                                                         self._tick_params, self._legs)
         self._raise_for_units(status)
         predicted = self.model.predict_torque(inputs.reshape(self.batch_shape + (-1,)))
         predicted = np.ascontiguousarray(predicted, dtype=float).reshape(self._n_legs, 2)
         out = empty_outputs((self._n_legs,))
-        kernels.advance_legs(q, dq, measured, predicted, self._tick_params, self._legs, *out)
+        kernels.advance_legs(q, dq, measured, predicted, inputs, ok, self._threshold_slopes,
+                             self._threshold_origin, self._tick_params, self._legs, *out)
         return out
+
+    def _body_view(self, body: np.ndarray | None, ticks: int | None) -> np.ndarray:
+        """The IMU features as (n_legs, n_body) (or (ticks, n_legs, n_body)), n_body = 0
+        for a model without them."""
+        lead = () if ticks is None else (ticks,)
+        if not self.n_body:
+            if body is not None:
+                raise ValueError("this torque model takes no body features; pass body=None")
+            return self._no_body if ticks is None else np.zeros((ticks, self._n_legs, 0))
+        expected = lead + self.batch_shape + (self.n_body,)
+        if body is None or np.shape(body) != expected:
+            raise ValueError(
+                f"this torque model needs the IMU's per-leg features {BODY_FEATURES} "
+                f"(estimator.body.leg_body_features): body must have shape {expected}, got "
+                f"{None if body is None else np.shape(body)}")
+        return np.ascontiguousarray(body, dtype=float).reshape(lead + (self._n_legs,
+                                                                       self.n_body))
 
     def _legs_view(self, name: str, value: np.ndarray) -> np.ndarray:
         """``value`` checked for the shape batch_shape + (2,), as a (n_legs, 2) float array."""
@@ -316,7 +377,7 @@ class ImpactEstimator:
 
 
 # Trailing (per-leg) dimensions of each ImpactResult field, in field order.
-_CORE_NDIM = (1, 0, 1, 0, 1, 1, 1, 2, 0, 0)
+_CORE_NDIM = (1, 0, 1, 0, 1, 1, 1, 2, 0, 0, 1)
 
 
 def _unit_error(name: str, limit: float, unit: str) -> ValueError:

@@ -44,7 +44,7 @@ JOINT_PARAMS = np.dtype(
     [
         ("process_var", "f8"),  # N_p diagonal entry, (N*m)^2
         ("measurement_var", "f8"),  # N_m diagonal entry, (N*m)^2
-        ("threshold", "f8"),  # T_thr of eq. 9, N*m
+        ("threshold", "f8"),  # T_thr of eq. 9 at rest (the state-dependent rule's base), N*m
     ],
     align=True,
 )
@@ -73,12 +73,14 @@ JOINT_STATE = np.dtype(
         ("prev_predicted", "f8"),  # T_p of the previous tick, N*m
         ("prev_q", "f8"),  # last good angle, rad
         ("prev_dq", "f8"),  # last good rate, rad/s
+        ("prev_threshold", "f8"),  # T_thr of the last good tick, N*m
         # Swing mode: the detecting tick's outputs, reported while latched.
         ("held_intensity", "f8"),  # N
         ("held_predicted", "f8"),  # N*m
         ("held_filtered", "f8"),  # N*m
         ("held_measured", "f8"),  # N*m (NaN where missing)
         ("held_variance", "f8"),  # (N*m)^2
+        ("held_threshold", "f8"),  # N*m
     ],
     align=True,
 )
@@ -111,6 +113,7 @@ class TickOutputs(NamedTuple):
     covariance: np.ndarray  # (n, 2, 2) (N*m)^2
     measurement_used: np.ndarray  # (n,) bool
     active: np.ndarray  # (n,) bool
+    threshold: np.ndarray  # (n, 2) N*m
 
 
 def tick_params(
@@ -151,6 +154,7 @@ def start_legs(legs: np.ndarray, params: np.ndarray, restart: np.ndarray,
         state["prev_predicted"][restart] = predicted[restart, j]
         state["prev_q"][restart] = q[restart, j]
         state["prev_dq"][restart] = dq[restart, j]
+        state["prev_threshold"][restart] = params[joint]["threshold"][0]
     legs["active"] |= restart
     legs["latched"] &= ~restart
 
@@ -277,22 +281,39 @@ class LegOutputs(NamedTuple):
     variance_knee: float
     measurement_used: bool
     active: bool
+    threshold_hip: float
+    threshold_knee: float
+
+
+@njit(cache=True)
+def state_threshold(base, slopes, origin, inputs):
+    """The state-dependent T_thr, N*m: ``base`` + sum_m slopes[m] * |inputs[2 + m] -
+    origin[m]|, over the model inputs after the angles (|dq|, |ddq|, the body features'
+    departure from rest). All slopes 0 is the paper's fixed rule."""
+    value = base
+    for m in range(slopes.shape[0]):
+        if slopes[m] != 0.0:
+            value += slopes[m] * abs(inputs[2 + m] - origin[m])
+    return value
 
 
 @njit(cache=True)
 def advance_leg(leg, params, encoders_ok, q_hip, q_knee, dq_hip, dq_knee, tp_hip, tp_knee,
-                reading_hip, reading_knee):
+                reading_hip, reading_knee, threshold_hip, threshold_knee):
     """Advance one leg (a ``LEG_STATE`` record, in place) by a tick; its ``LegOutputs``.
 
     ``q_*``, ``dq_*``: the joint state from ``read_encoders``; ``tp_*``: T_p, N*m (ignored
     when ``encoders_ok`` is False: T_p holds); ``reading_*``: the driver's reading, NaN/inf
-    where missing. The filter runs while the leg is active (and, in swing mode, not latched);
-    a joint with a missing reading (or a leg whose encoders dropped out) runs the prediction
-    only and reports a NaN measured torque.
+    where missing; ``threshold_*``: this tick's T_thr, N*m (``state_threshold``; held too
+    when ``encoders_ok`` is False). The filter runs while the leg is active (and, in swing
+    mode, not latched); a joint with a missing reading (or a leg whose encoders dropped out)
+    runs the prediction only and reports a NaN measured torque.
     """
     hip, knee = leg.hip, leg.knee
     if not encoders_ok:
         tp_hip, tp_knee = hip.prev_predicted, knee.prev_predicted
+        threshold_hip, threshold_knee = hip.prev_threshold, knee.prev_threshold
+    hip.prev_threshold, knee.prev_threshold = threshold_hip, threshold_knee
     running = leg.active and not (params.swing_mode and leg.latched)
     z_hip = reading_hip * params.measurement_scale
     z_knee = reading_knee * params.measurement_scale
@@ -304,8 +325,8 @@ def advance_leg(leg, params, encoders_ok, q_hip, q_knee, dq_hip, dq_knee, tp_hip
     # Eq. 9-10 and the foot force; a leg never reset reports no impact.
     excess_hip, excess_knee = 0.0, 0.0
     if leg.active:
-        excess_hip = dead_band(hip.filtered - tp_hip, params.hip.threshold)
-        excess_knee = dead_band(knee.filtered - tp_knee, params.knee.threshold)
+        excess_hip = dead_band(hip.filtered - tp_hip, threshold_hip)
+        excess_knee = dead_band(knee.filtered - tp_knee, threshold_knee)
     intensity_hip = lever_arm(abs(excess_hip), params.link1)
     intensity_knee = lever_arm(abs(excess_knee), params.link2)
     force_x, force_z = foot_force(q_hip, q_knee, excess_hip, excess_knee, params.link1,
@@ -315,7 +336,7 @@ def advance_leg(leg, params, encoders_ok, q_hip, q_knee, dq_hip, dq_knee, tp_hip
         is_impact(intensity_hip) or is_impact(intensity_knee), tp_hip, tp_knee,
         hip.filtered, knee.filtered, z_hip if fuse_hip else np.nan,
         z_knee if fuse_knee else np.nan, hip.variance, knee.variance,
-        fuse_hip and fuse_knee and running, running,
+        fuse_hip and fuse_knee and running, running, threshold_hip, threshold_knee,
     )
     return swing_latch(leg, row) if params.swing_mode else row
 
@@ -328,14 +349,15 @@ def swing_latch(leg, row):
         leg.latched = True
         leg.held_force_x, leg.held_force_z = row.force_x, row.force_z
         hold_joint(leg.hip, row.intensity_hip, row.predicted_hip, row.filtered_hip,
-                   row.measured_hip, row.variance_hip)
+                   row.measured_hip, row.variance_hip, row.threshold_hip)
         hold_joint(leg.knee, row.intensity_knee, row.predicted_knee, row.filtered_knee,
-                   row.measured_knee, row.variance_knee)
+                   row.measured_knee, row.variance_knee, row.threshold_knee)
         return LegOutputs(
             row.force_x, row.force_z, row.force_magnitude, row.intensity_hip,
             row.intensity_knee, True, row.predicted_hip, row.predicted_knee, row.filtered_hip,
             row.filtered_knee, row.measured_hip, row.measured_knee, row.variance_hip,
-            row.variance_knee, row.measurement_used, False,
+            row.variance_knee, row.measurement_used, False, row.threshold_hip,
+            row.threshold_knee,
         )
     if leg.latched:  # a stopped leg uses no measurement
         hip, knee = leg.hip, leg.knee
@@ -344,15 +366,17 @@ def swing_latch(leg, row):
             hip.held_intensity, knee.held_intensity, True, hip.held_predicted,
             knee.held_predicted, hip.held_filtered, knee.held_filtered, hip.held_measured,
             knee.held_measured, hip.held_variance, knee.held_variance, False, False,
+            hip.held_threshold, knee.held_threshold,
         )
     return row
 
 
 @njit(cache=True)
-def hold_joint(joint, intensity, predicted, filtered, measured, variance):
+def hold_joint(joint, intensity, predicted, filtered, measured, variance, threshold):
     """Keep a joint's outputs of the detecting tick in its ``held_*`` fields."""
     joint.held_intensity, joint.held_predicted = intensity, predicted
     joint.held_filtered, joint.held_measured, joint.held_variance = filtered, measured, variance
+    joint.held_threshold = threshold
 
 
 def empty_outputs(lead: tuple[int, ...]) -> TickOutputs:
@@ -366,7 +390,7 @@ def empty_outputs(lead: tuple[int, ...]) -> TickOutputs:
     return TickOutputs(
         np.empty(float2), np.empty(lead), np.empty(float2), np.empty(lead, flag),
         np.empty(float2), np.empty(float2), np.empty(float2), np.zeros(lead + (2, 2)),
-        np.empty(lead, flag), np.empty(lead, flag),
+        np.empty(lead, flag), np.empty(lead, flag), np.empty(float2),
     )
 
 
@@ -376,5 +400,5 @@ def outputs_at(block, t):
     return TickOutputs(
         block.force[t], block.force_magnitude[t], block.intensity[t], block.detected[t],
         block.predicted_torque[t], block.filtered_torque[t], block.measured_torque[t],
-        block.covariance[t], block.measurement_used[t], block.active[t],
+        block.covariance[t], block.measurement_used[t], block.active[t], block.threshold[t],
     )

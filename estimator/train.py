@@ -1,7 +1,10 @@
 """Train the no-load torque ANN from a dataset file (no simulator needed).
 
-``quadimpact-train-ann data/noload_train.npz --inputs paper --out model.npz
+``quadimpact-train-ann data/noload_train.npz [more.npz ...] --inputs paper --out model.npz
 [--heldout data/noload_heldout.npz]``
+
+Several dataset files train one model (e.g. the hung robot's and the walking robot's no-load
+data); only their usable (no-load) samples are used.
 
 MSE loss on the standardised measured motor current, Adam, a validation split by trajectory
 (whole segments, so neighbouring 1 kHz samples never straddle the split), learning-rate decay
@@ -23,7 +26,7 @@ import torch
 from torch import nn
 
 from estimator.ann import INPUT_SETS, PAPER_HIDDEN, TorqueModel, accuracy, dataset_inputs
-from estimator.dataset import NoLoadDataset, file_sha256, load_dataset
+from estimator.dataset import NoLoadDataset, concatenate, file_sha256, load_dataset
 
 
 @dataclass(frozen=True)
@@ -81,6 +84,8 @@ def train(dataset: NoLoadDataset, config: TrainConfig, log=print) -> tuple[Torqu
     train_mask, val_mask = split_by_segment(
         dataset.flat_segments(), config.validation_fraction, rng
     )
+    usable = dataset.flat_usable()
+    train_mask, val_mask = train_mask & usable, val_mask & usable
     stats = {
         "input_mean": x[train_mask].mean(0),
         "input_std": x[train_mask].std(0) + 1e-9,
@@ -150,11 +155,13 @@ def train(dataset: NoLoadDataset, config: TrainConfig, log=print) -> tuple[Torqu
 def _subset(dataset: NoLoadDataset, mask: np.ndarray) -> NoLoadDataset:
     """A flat (ticks = samples, 1 leg) view of the masked samples, for ``accuracy``."""
     arrays = {k: v.reshape(-1, 1, 2)[mask] for k, v in dataset.arrays.items()}
+    body = None if dataset.body is None else dataset.flat_body()[mask][:, None]
     return NoLoadDataset(
         arrays=arrays,
         segment=dataset.flat_segments()[mask][:, None],
         kind=dataset.kind.reshape(-1)[mask][:, None],
         metadata=dataset.metadata,
+        body=body,
     )
 
 
@@ -168,29 +175,33 @@ def _report(name: str, acc: dict) -> str:
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("dataset", type=Path)
+    parser.add_argument("dataset", type=Path, nargs="+", help="one or more dataset files")
     parser.add_argument("--inputs", choices=sorted(INPUT_SETS), default="paper")
     parser.add_argument("--out", type=Path, default=None, help="default: <inputs>.npz")
-    parser.add_argument("--heldout", type=Path, default=None, help="held-out dataset file")
+    parser.add_argument("--heldout", type=Path, nargs="*", default=[],
+                        help="held-out dataset files, each reported on its own")
     parser.add_argument("--max-epochs", type=int, default=TrainConfig.max_epochs)
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
-    dataset = load_dataset(args.dataset)
+    dataset = concatenate([load_dataset(path) for path in args.dataset])
     config = TrainConfig(inputs=args.inputs, max_epochs=args.max_epochs, seed=args.seed)
-    print(f"training '{args.inputs}' on {dataset.n_samples} samples from {args.dataset}")
+    n_usable = int(dataset.flat_usable().sum())
+    print(f"training '{args.inputs}' on {n_usable} usable samples from "
+          f"{', '.join(map(str, args.dataset))}")
     model, summary = train(dataset, config)
-    model.metadata["dataset"]["sha256"] = file_sha256(args.dataset)
-    model.metadata["dataset"]["n_samples"] = dataset.n_samples
+    model.metadata["dataset"]["sha256"] = [file_sha256(path) for path in args.dataset]
+    model.metadata["dataset"]["n_samples"] = n_usable
     print(
         f"best epoch {summary['best_epoch']} of {summary['epochs_run']}, "
         f"{summary['train_seconds']:.0f} s"
     )
     print(_report("validation", summary["validation"]))
-    if args.heldout is not None:
-        held = load_dataset(args.heldout)
-        summary["heldout"] = accuracy(model, held, args.inputs)
-        summary["heldout"]["sha256"] = file_sha256(args.heldout)
-        print(_report("held-out", summary["heldout"]))
+    for path in args.heldout:
+        held = accuracy(model, load_dataset(path), args.inputs)
+        held["sha256"] = file_sha256(path)
+        summary.setdefault("heldout", held)  # the first set: what model files always carried
+        summary.setdefault("heldout_sets", {})[path.name] = held
+        print(_report(f"held-out {path.name}", held))
     model.metadata["training_summary"] = summary
     out = args.out if args.out is not None else Path(f"{args.inputs}.npz")
     out.parent.mkdir(parents=True, exist_ok=True)

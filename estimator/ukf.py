@@ -43,7 +43,11 @@ class FilterParams:
     Attributes:
         sigma_process: sigma_p, std of the process noise per tick, N*m (N_p = diag(sigma_p^2)).
         sigma_measurement: sigma_m, std of the measured torque, N*m (N_m = diag(sigma_m^2)).
-        threshold: T_threshold of eq. 9, N*m.
+        threshold: T_threshold of eq. 9, N*m (at rest, with ``threshold_slopes``).
+        threshold_slopes: None for the paper's fixed threshold, or per joint (hip, knee) the
+            slopes of a state-dependent one, T_thr = threshold + sum_m slope_m |x_m - x0_m|
+            over the torque model's inputs after the angles (|dq|, |ddq|, the IMU features'
+            departure from rest; ``estimator.calibrate``), N*m per input unit.
         alpha, beta, kappa: Merwe sigma-point parameters (lambda = alpha^2 (d + kappa) - d).
         process_bound, measurement_bound: the paper's v_p, v_m ranges, N*m (documentation).
     """
@@ -56,8 +60,21 @@ class FilterParams:
     kappa: float = 0.0
     process_bound: float | None = None
     measurement_bound: float | None = None
+    threshold_slopes: tuple[tuple[float, ...], tuple[float, ...]] | None = None
 
     def __post_init__(self) -> None:
+        if self.threshold_slopes is not None:
+            try:
+                slopes = np.asarray(self.threshold_slopes, dtype=float)
+            except (TypeError, ValueError):
+                slopes = np.full(0, np.nan)
+            if slopes.ndim != 2 or slopes.shape[0] != 2 or not np.all(np.isfinite(slopes)) \
+                    or np.any(slopes < 0):
+                raise ValueError(
+                    f"FilterParams.threshold_slopes must be (hip, knee) rows of finite values "
+                    f">= 0, got {self.threshold_slopes}")
+            object.__setattr__(self, "threshold_slopes",
+                               tuple(tuple(float(v) for v in row) for row in slopes))
         for name in ("sigma_process", "sigma_measurement", "threshold"):
             try:
                 value = np.asarray(getattr(self, name), dtype=float)

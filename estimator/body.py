@@ -1,0 +1,83 @@
+"""The moving body as the torque model sees it: per-leg features from the base IMU.
+
+A swing leg hangs from a hip that accelerates and rotates with the body. In the body frame
+its dynamics are those of a leg on a fixed base under an effective gravity equal to minus
+the hip's specific force, plus the Euler and centrifugal terms of the body's pitch motion
+(both joint axes are the body's y axis). A hung robot sees none of this, which is why a
+model learned on it false-alarms on a walking robot (README, "The moving body").
+
+From one IMU at the base (gyro omega (3,) rad/s and accelerometer specific force f (3,)
+m/s^2, body frame) and each hip's offset r (body frame, m), rigid-body kinematics give the
+specific force at the hip:
+
+    f_hip = f + alpha x r + omega x (omega x r),   alpha = (omega[k] - omega[k-1]) / dt
+
+Each leg gets ``BODY_FEATURES`` (the leg-plane components, x forward and z up):
+
+=================  =========  ===============================================
+name               unit       meaning
+=================  =========  ===============================================
+hip_force_x        m/s^2      f_hip along the body's x (forward)
+hip_force_z        m/s^2      f_hip along the body's z (up); +9.81 at rest
+pitch_rate         rad/s      omega_y
+pitch_accel        rad/s^2    alpha_y, the backward difference of omega_y
+=================  =========  ===============================================
+
+A hung (fixed) robot reads (0, 9.81, 0, 0) up to the IMU's noise and bias. Numpy only: the
+same function serves the env, the collectors and a real robot's logs.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+BODY_FEATURES: tuple[str, ...] = ("hip_force_x", "hip_force_z", "pitch_rate", "pitch_accel")
+N_BODY_FEATURES = len(BODY_FEATURES)
+REST_FEATURES = np.array([0.0, 9.81, 0.0, 0.0])  # a level body at rest
+
+
+def leg_body_features(
+    gyro: np.ndarray,
+    accel: np.ndarray,
+    hip_offsets: np.ndarray,
+    dt: float,
+    previous_gyro: np.ndarray | None = None,
+) -> np.ndarray:
+    """Per-leg body features over a block of IMU readings.
+
+    Args:
+        gyro: body rates, (T, 3) rad/s, body frame.
+        accel: specific force, (T, 3) m/s^2, body frame (a resting body reads +g up).
+        hip_offsets: hip positions relative to the IMU, (legs, 3) m, body frame.
+        dt: sample period, s.
+        previous_gyro: the gyro reading before the block's first, (3,) rad/s; None takes
+            the first reading itself (zero angular acceleration at the first tick).
+
+    Returns:
+        (T, legs, 4) in the order of ``BODY_FEATURES``.
+    """
+    gyro = np.asarray(gyro, dtype=float)
+    accel = np.asarray(accel, dtype=float)
+    r = np.asarray(hip_offsets, dtype=float)
+    if gyro.ndim != 2 or gyro.shape[1] != 3 or accel.shape != gyro.shape:
+        raise ValueError(f"gyro and accel must both be (ticks, 3) in the body frame; got "
+                         f"{gyro.shape} and {accel.shape}")
+    if r.ndim != 2 or r.shape[1] != 3:
+        raise ValueError(f"hip_offsets must be (legs, 3) m, got {r.shape}")
+    if not dt > 0:
+        raise ValueError(f"dt must be > 0 s, got {dt}")
+    before = gyro[:1] if previous_gyro is None else np.asarray(previous_gyro, float).reshape(1, 3)
+    alpha = np.diff(np.concatenate([before, gyro]), axis=0) / dt  # (T, 3)
+    w = gyro[:, None, :]  # (T, 1, 3)
+    hip = (accel[:, None, :] + np.cross(alpha[:, None, :], r[None])
+           + np.cross(w, np.cross(w, r[None])))  # (T, legs, 3)
+    out = np.empty(hip.shape[:2] + (N_BODY_FEATURES,))
+    out[..., 0], out[..., 1] = hip[..., 0], hip[..., 2]
+    out[..., 2] = gyro[:, None, 1]
+    out[..., 3] = alpha[:, None, 1]
+    return out
+
+
+def resting_features(n_ticks: int, n_legs: int = 4) -> np.ndarray:
+    """Features of a level body at rest (a hung robot with an ideal IMU): (T, legs, 4)."""
+    return np.broadcast_to(REST_FEATURES, (n_ticks, n_legs, N_BODY_FEATURES)).copy()
