@@ -40,8 +40,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help="also plot torques and forces (needs matplotlib)")
     run.add_argument("--preset", choices=["calibrated", "paper"], default="calibrated",
                      help="filter parameters: calibrated for the model, or the paper's Table I")
-    run.add_argument("--model", choices=["extended", "paper"], default="extended",
-                     help="shipped no-load torque model")
+    run.add_argument("--model", choices=["auto", "body", "extended", "paper"], default="auto",
+                     help="shipped no-load torque model (auto: body if the log has the IMU "
+                     "columns, else extended)")
     run.add_argument("--mode", choices=["continuous", "swing"], default="continuous",
                      help="continuous: filter through the whole log; swing: the log is one "
                      "swing, each leg stops at its first detection")

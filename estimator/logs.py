@@ -25,6 +25,13 @@ column                         unit   meaning
 ``L_current_knee``             A      knee motor current, likewise
 =============================  =====  ==========================================================
 
+Optional, for the ``body`` model (the moving body as an input, ``estimator.body``): the base
+IMU's six columns ``imu_gyro_x``, ``imu_gyro_y``, ``imu_gyro_z`` (rad/s, body frame: x
+forward, y left, z up) and ``imu_accel_x``, ``imu_accel_y``, ``imu_accel_z`` (m/s^2, the
+accelerometer's specific force: +9.81 on z at rest). All six or none; every cell finite.
+With them the default model is ``body``, without them ``extended``. The hip offsets from the
+IMU come from the model's metadata (the robot it was trained on).
+
 Columns may come in any order; other columns are ignored (e.g. ``L_true_normal_force`` in the
 shipped simulator example ``estimator/data/example_log.csv``). Completely empty lines are
 skipped. A missing current sample makes the estimator run the prediction only for that leg and
@@ -80,6 +87,7 @@ from pathlib import Path
 
 import numpy as np
 
+from estimator.body import leg_body_features
 from estimator.fileio import atomic_path
 from estimator.pipeline import MAX_ABS_ANGLE, MAX_ABS_VELOCITY, ImpactEstimator, Mode
 
@@ -89,6 +97,8 @@ QUANTITIES: tuple[str, ...] = ("theta", "omega", "current")
 REQUIRED_COLUMNS: tuple[str, ...] = ("time",) + tuple(
     f"{leg}_{qty}_{joint}" for leg in LEG_NAMES for qty in QUANTITIES for joint in JOINTS
 )
+IMU_COLUMNS: tuple[str, ...] = tuple(f"imu_{kind}_{axis}" for kind in ("gyro", "accel")
+                                     for axis in "xyz")
 OUTPUT_FIELDS: tuple[str, ...] = (
     "detected",
     "force_x",
@@ -134,7 +144,8 @@ class LogTimingWarning(UserWarning):
 @dataclass(frozen=True)
 class RobotLog:
     """A parsed log. ``time`` (n,) s; ``q`` rad, ``dq`` rad/s, ``current`` A (NaN = missing),
-    each (n, 4, 2) = (row, leg ``LEG_NAMES``, [hip, knee]); ``dt`` the median time step, s."""
+    each (n, 4, 2) = (row, leg ``LEG_NAMES``, [hip, knee]); ``dt`` the median time step, s;
+    ``gyro`` (n, 3) rad/s and ``accel`` (n, 3) m/s^2 the IMU's readings, or None."""
 
     time: np.ndarray
     q: np.ndarray
@@ -142,6 +153,8 @@ class RobotLog:
     current: np.ndarray
     dt: float
     source: str = "<log>"
+    gyro: np.ndarray | None = None
+    accel: np.ndarray | None = None
 
     @property
     def n_rows(self) -> int:
@@ -178,7 +191,12 @@ def parse_log(lines: Iterable[str], source: str = "<log>") -> RobotLog:
             "to know the sample time", source, (row_lines[-1] + 1) if rows else 2, "time",
         )
     values, first_error = {}, None
-    for name in REQUIRED_COLUMNS:
+    imu = [name for name in IMU_COLUMNS if name in index]
+    if imu and len(imu) != len(IMU_COLUMNS):
+        missing = [name for name in IMU_COLUMNS if name not in index]
+        raise LogFormatError(f"IMU columns come all six or none: {missing} missing", source, 1,
+                             missing[0])
+    for name in REQUIRED_COLUMNS + tuple(imu):
         column, error = _parse_column(name, [row[index[name]] for row in rows])
         values[name] = column
         if error is not None:
@@ -220,9 +238,13 @@ def parse_log(lines: Iterable[str], source: str = "<log>") -> RobotLog:
             [np.stack([values[f"{leg}_{qty}_{j}"] for j in JOINTS], -1) for leg in LEG_NAMES], 1
         )
 
+    gyro = accel = None
+    if imu:
+        gyro = np.stack([values[f"imu_gyro_{axis}"] for axis in "xyz"], -1)
+        accel = np.stack([values[f"imu_accel_{axis}"] for axis in "xyz"], -1)
     return RobotLog(
         time=time, q=stack("theta"), dq=stack("omega"), current=stack("current"), dt=dt,
-        source=source,
+        source=source, gyro=gyro, accel=accel,
     )
 
 
@@ -397,6 +419,18 @@ def estimate(log: RobotLog, estimator: ImpactEstimator) -> LogResult:
             LogTimingWarning,
             stacklevel=2,
         )
+    body = None
+    if estimator.n_body:
+        hips = estimator.model.metadata.get("hip_offsets")
+        if log.gyro is None:
+            raise LogFormatError(
+                f"the {estimator.model.metadata.get('input_set', '')!r} model needs the IMU "
+                f"columns {', '.join(IMU_COLUMNS)}; add them or use model='extended'",
+                log.source, 1)
+        if hips is None:
+            raise ValueError("the model's metadata lacks 'hip_offsets' (m, body frame), needed "
+                             "to turn the IMU's readings into per-leg features")
+        body = leg_body_features(log.gyro, log.accel, np.asarray(hips), estimator.dt)
     n = log.n_rows
     legs, joints = (n, len(LEG_NAMES)), (n, len(LEG_NAMES), 2)
     out = {
@@ -405,9 +439,10 @@ def estimate(log: RobotLog, estimator: ImpactEstimator) -> LogResult:
         "predicted_torque": np.zeros(joints), "filtered_torque": np.zeros(joints),
         "measured_torque": np.zeros(joints), "measurement_used": np.zeros(legs, bool),
     }
-    estimator.reset(log.q[0], log.dq[0])
+    estimator.reset(log.q[0], log.dq[0], body=None if body is None else body[0])
     for k in range(n):
-        step = estimator.step(log.q[k], log.dq[k], log.current[k])
+        step = estimator.step(log.q[k], log.dq[k], log.current[k],
+                              None if body is None else body[k])
         for name, array in out.items():
             array[k] = getattr(step, name)
     return LogResult(time=log.time, dt=estimator.dt, source=log.source, **out)
@@ -493,7 +528,7 @@ def run_log(
     *,
     plot: str | Path | None = None,
     preset: str = "calibrated",
-    model: str = "extended",
+    model: str = "auto",
     mode: Mode = "continuous",
     dt: float | None = None,
     estimator_factory: EstimatorFactory | None = None,
@@ -501,9 +536,12 @@ def run_log(
     """Read ``path``, run the estimator, write ``out`` (CSV) and ``plot`` if given.
 
     The estimator is ``estimator_factory(dt)`` or the shipped ``model`` with the ``preset``
-    filter (``ImpactEstimator.from_pretrained``); ``dt`` defaults to the log's median step.
+    filter (``ImpactEstimator.from_pretrained``; ``auto``: ``body`` for a log with the IMU
+    columns, else ``extended``); ``dt`` defaults to the log's median step.
     """
     log = read_log(path)
+    if model == "auto":
+        model = "body" if log.gyro is not None else "extended"
     if dt is None:
         dt = log.dt
     elif abs(dt - log.dt) > DT_TOLERANCE * log.dt:

@@ -135,6 +135,7 @@ def train(dataset: NoLoadDataset, config: TrainConfig, log=print) -> tuple[Torqu
         "activation": "tanh",
         "motor": dataset.metadata["motor"],
         "geometry": dataset.metadata["geometry"],
+        "hip_offsets": dataset.metadata.get("hip_offsets"),  # m, body frame (for body inputs)
         "dataset": {k: dataset.metadata.get(k) for k in ("config", "noise", "urdf_sha256",
                                                          "control_rate_hz", "gains")},
         "train": asdict(config),
