@@ -21,6 +21,7 @@ from quadenv.bullet import pybullet
 from quadenv.observation import IMPACT_OBS, ImpactObs, ObservationLayout, observation_layout
 from quadenv.randomization import DomainRandomization, EpisodePhysics, sample_physics
 from quadenv.robot import CONTROL_RATE_HZ, Quadruped, Scene, TrackRecord
+from quadenv.sensors import SensorParams
 from quadenv.task import (
     REWARD_TERM_NAMES,
     FallLimits,
@@ -35,6 +36,7 @@ from quadenv.trot import N_SWING_PARAMS, TrotGenerator, TrotParams, action_to_sw
 CONTACT_THRESHOLD = 1.0  # N: a foot is in contact above this normal force (DESIGN.md)
 FOOT_RADIUS = 0.02  # m, the URDF's sphere foot
 SETTLE_TIME = 0.2  # s of standing before the first observation
+DEFAULT_SENSORS = SensorParams()  # the robot's sensors unless told otherwise
 
 
 def _display_available() -> bool:
@@ -57,6 +59,11 @@ class QuadImpactEnv(gym.Env, EzPickle):
     torque + UKF on the measured motor currents, ``estimator``) runs on all four legs every
     control tick, and its foot-force estimate is part of the observation.
 
+    The robot sees itself through the sensors a real one has (``sensors``, see Sensors
+    below): quantised encoders (the PD law runs on them), the driver's current ADC and a
+    base IMU. Policy and estimator get only these readings; PyBullet's exact state is used
+    for the reward, the fall rules and the privileged ``impact_obs="true"`` channel.
+
     ## Action Space
     ``Box(-1, 1, (12,), float32)``: per leg (FL, FR, HL, HR, in that order) three numbers,
     each mapped piecewise linearly (-1 -> low, 0 -> nominal, +1 -> high); the zero action is
@@ -76,11 +83,11 @@ class QuadImpactEnv(gym.Env, EzPickle):
 
     | index | quantity | unit | bounds |
     |---|---|---|---|
-    | 0-1 | body roll, pitch (IMU) | rad | +-pi |
-    | 2-4 | body angular velocity, body frame (x, y, z) (gyro) | rad/s | +-50 |
-    | 5-12 | joint angles, (leg, joint) | rad | +-2 pi |
-    | 13-20 | joint velocities | rad/s | +-200 |
-    | 21-28 | measured motor currents (the driver's noisy reading) | A | +-50 |
+    | 0-1 | body roll, pitch (the IMU's attitude filter) | rad | +-pi |
+    | 2-4 | body angular velocity, body frame (x, y, z) (gyro reading) | rad/s | +-50 |
+    | 5-12 | joint angles, (leg, joint) (encoder readings) | rad | +-2 pi |
+    | 13-20 | joint velocities (the drivers' filtered difference) | rad/s | +-200 |
+    | 21-28 | measured motor currents (the driver's ADC reading) | A | +-50 |
     | 29-30 | gait phase: sin(2 pi phi), cos(2 pi phi), phi of FL | - | +-1 |
     | 31-34 | swing flags per leg (1 = commanded swing) | - | 0..1 |
     | 35-46 | the last action (clipped) | - | +-1 |
@@ -88,8 +95,14 @@ class QuadImpactEnv(gym.Env, EzPickle):
     | 55-58 | impact channel: contact/impact flag per leg | - | 0..1 |
     | 59-66 | (``"estimated_with_std"`` only) std of the foot force (x, z) per leg | N | 0..5000 |
 
+    Every sensor entry is the reading at the step's last control tick (taken at that tick's
+    start, the last reading the robot's software has); joint readings hold their last value
+    over a dropped sample, so no observation is ever NaN.
+
     The impact channel depends on ``impact_obs``: ``"estimated"`` gives the estimator's
-    F = -J^-T (T_f - T_p, dead-banded) and its detection flag at the step's last tick;
+    F = -J^-T (T_f - T_p, dead-banded) and its detection flag at the step's last tick (the
+    estimator takes the readings, with flagged samples as missing data,
+    ``TrackRecord.estimator_inputs``);
     ``"estimated_with_std"`` adds the estimate's standard deviation (n = 67); ``"true"``
     gives PyBullet's contact force on the foot link (normal + friction; privileged, for
     comparison) and normal force >= 1 N; ``"none"`` drops indices 47 onwards (n = 47). The
@@ -132,6 +145,7 @@ class QuadImpactEnv(gym.Env, EzPickle):
     | estimator_preset | "calibrated" | filter preset, "calibrated" or "paper" |
     | policy_hz | 40.0 | policy rate; 1000 / policy_hz ticks per step (an integer) |
     | randomization | None | a ``DomainRandomization`` (friction, masses, k_t, noise), or None |
+    | sensors | ``SensorParams()`` | the robot's sensors (table below); None: ideal (exact state) |
     | render_mode | None | "rgb_array" (TinyRenderer, headless) or "human" (GUI) |
     | render_width, render_height | 320, 240 | rgb_array image size, px |
     | course_length | 6.0 | x of the finish line, m |
@@ -140,8 +154,35 @@ class QuadImpactEnv(gym.Env, EzPickle):
     ``RewardWeights``, ``FallLimits``), passed as ``trot``, ``terrain_params``,
     ``reward_weights``, ``fall_limits``.
 
+    ## Sensors
+    ``sensors`` is a frozen ``quadenv.sensors.SensorParams`` (its docstring gives the reason
+    for each value); offsets and biases are drawn per episode from the env's seeded
+    generator, so a seed fixes every reading. Defaults:
+
+    | parameter | default | unit | meaning |
+    |---|---|---|---|
+    | encoder_bits | 14 | bit | motor-shaft encoder: 2 pi / (2^14 * 9) = 4.26e-5 rad at the joint |
+    | velocity_cutoff_hz | 200 | Hz | low-pass on the angle's difference: 0.90 ms lag on a ramp |
+    | velocity_range | 100 | rad/s | full scale of the velocity reading (3x no-load speed) |
+    | current_adc_bits | 12 | bit | current ADC over +-current_range: a step of 0.0195 A |
+    | current_range | 40 | A | the ADC's rails; a reading beyond is clipped and flagged |
+    | current_offset_std | 0.02 | A | per-episode, per-joint offset of the reading |
+    | current_latency_ticks | 0 | tick | 1: tick k reports the sample of tick k-1 |
+    | gyro_noise_std | 0.005 | rad/s | white noise per 1 kHz sample (BMI088-class) |
+    | gyro_bias_range | 0.01 | rad/s | per-episode bias U(-range, range) per axis |
+    | accel_noise_std | 0.05 | m/s^2 | white noise per 1 kHz sample (BMI088-class) |
+    | accel_bias_range | 0.1 | m/s^2 | per-episode bias U(-range, range) per axis |
+    | attitude_time_constant | 1.0 | s | complementary filter: gyro pulled to the accel's tilt |
+    | faults | none | - | ``SensorFaults``: dropped samples, stuck encoders, saturation |
+
+    The driver's current noise (the paper's +-10 % uniform relative noise and a 0.02 A
+    floor, ``DriverNoise``, randomised with ``randomization``) comes before the ADC.
+    ``sensors=None`` gives the simulator's exact joint state and IMU (the driver noise
+    stays): the ablation of the sensor model.
+
     ## Version History
-    - v0: initial release.
+    - v0: initial release. Later in v0: observations and the estimator's inputs come from
+      the sensor model (``sensors``, on by default); ``sensors=None`` gives the exact state.
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 40}
@@ -154,6 +195,7 @@ class QuadImpactEnv(gym.Env, EzPickle):
         estimator_preset: Literal["calibrated", "paper"] = "calibrated",
         policy_hz: float = 40.0,
         randomization: DomainRandomization | None = None,
+        sensors: SensorParams | None = DEFAULT_SENSORS,
         render_mode: str | None = None,
         render_width: int = 320,
         render_height: int = 240,
@@ -166,9 +208,10 @@ class QuadImpactEnv(gym.Env, EzPickle):
         EzPickle.__init__(
             self, terrain=terrain, difficulty=difficulty, impact_obs=impact_obs,
             estimator_preset=estimator_preset, policy_hz=policy_hz, randomization=randomization,
-            render_mode=render_mode, render_width=render_width, render_height=render_height,
-            course_length=course_length, trot=trot, terrain_params=terrain_params,
-            reward_weights=reward_weights, fall_limits=fall_limits)
+            sensors=sensors, render_mode=render_mode, render_width=render_width,
+            render_height=render_height, course_length=course_length, trot=trot,
+            terrain_params=terrain_params, reward_weights=reward_weights,
+            fall_limits=fall_limits)
         if terrain not in TERRAIN_KINDS:
             raise ValueError(f"terrain must be one of {TERRAIN_KINDS}, got {terrain!r}")
         if not 0.0 <= difficulty <= 1.0:
@@ -178,6 +221,9 @@ class QuadImpactEnv(gym.Env, EzPickle):
         if randomization is not None and not isinstance(randomization, DomainRandomization):
             raise TypeError(f"randomization must be a DomainRandomization or None, got "
                             f"{type(randomization).__name__}")
+        if sensors is not None and not isinstance(sensors, SensorParams):
+            raise TypeError(f"sensors must be a SensorParams or None, got "
+                            f"{type(sensors).__name__}")
         ticks = CONTROL_RATE_HZ / policy_hz
         if not (policy_hz > 0 and abs(ticks - round(ticks)) < 1e-9 and 20 <= round(ticks)):
             raise ValueError(f"policy_hz must divide {CONTROL_RATE_HZ:g} Hz into >= 20 ticks "
@@ -199,6 +245,7 @@ class QuadImpactEnv(gym.Env, EzPickle):
         self.reward_weights = reward_weights or RewardWeights()
         self.fall_limits = fall_limits or FallLimits()
         self.randomization = randomization
+        self.sensors = sensors
         self.layout: ObservationLayout = observation_layout(impact_obs)
         self.action_space = spaces.Box(-1.0, 1.0, (4 * N_SWING_PARAMS,), np.float32)
         low, high = self.layout.bounds()
@@ -260,7 +307,8 @@ class QuadImpactEnv(gym.Env, EzPickle):
         self._robot = robot = Quadruped(
             self.scene, rng, base_position=(0.0, 0.0, self.trot.stance_depth + FOOT_RADIUS + 0.005),
             motor=self.physics.motor, noise=self.physics.noise,
-            foot_friction=self.physics.friction, mass_scale=self.physics.mass_scale)
+            foot_friction=self.physics.friction, mass_scale=self.physics.mass_scale,
+            sensors=self.sensors)
         self.gait = TrotGenerator(self.trot, robot.geometry, 1.0 / CONTROL_RATE_HZ)
         q_stand, _ = self.gait.stand()
         robot.reset_joints(q_stand + rng.uniform(-0.02, 0.02, (4, 2)))
@@ -268,14 +316,14 @@ class QuadImpactEnv(gym.Env, EzPickle):
         record = robot.track(np.repeat(q_stand[None], n_settle, 0),
                              np.zeros((n_settle, 4, 2)))
         self._record = record
+        # The readings the driver holds are never NaN: tick 0 starts the filter whatever.
         self._estimator.reset(record.q[0], record.dq[0])
-        self._estimate = self._estimator.run(record.q[1:], record.dq[1:],
-                                             record.measured_current[1:])
+        q, dq, current = record.estimator_inputs()
+        self._estimate = self._estimator.run(q[1:], dq[1:], current[1:])
         self._swing = np.zeros(4, dtype=bool)  # no swing commanded yet (the robot stood)
         self._action = np.zeros(self.action_space.shape, dtype=float)
-        position, rpy, _, gyro = robot.base_state()
-        self._x = position[0]
-        obs = self._observation(rpy, gyro)
+        self._x = robot.base_state()[0][0]
+        obs = self._observation()
         info = self._info(record)
         # Same keys, shapes and dtypes as a step's info (vector envs stack them): no reward yet.
         info.update(reward_terms=dict.fromkeys(REWARD_TERM_NAMES, 0.0),
@@ -299,15 +347,16 @@ class QuadImpactEnv(gym.Env, EzPickle):
                                                          self.trot), self.ticks_per_step)
         record = robot.track(block.q_des, block.dq_des)
         self._record = record
-        self._estimate = self._estimator.run(record.q, record.dq, record.measured_current)
+        self._estimate = self._estimator.run(*record.estimator_inputs())
         self._swing = block.swing[-1]
-        position, rpy, _, gyro = robot.base_state()
+        position, rpy, _, _ = robot.base_state()  # the truth: task, reward and fall rules
         outcome = StepOutcome(
             progress=float(position[0] - self._x), step_time=self.dt, roll=float(rpy[0]),
             pitch=float(rpy[1]),
             body_height=float(position[2] - self.course.height_at(position[0])),
             base_contact=bool(record.base_contact.any()),
-            joint_work=float(np.abs(record.applied_torque * record.dq).sum() / CONTROL_RATE_HZ),
+            joint_work=float(np.abs(record.applied_torque * record.true_dq).sum()
+                             / CONTROL_RATE_HZ),
             action=action, previous_action=self._action,
             peak_foot_force=record.foot_normal.max(axis=0))
         self._x = float(position[0])
@@ -315,7 +364,7 @@ class QuadImpactEnv(gym.Env, EzPickle):
         success = fall is None and position[0] >= self.course.finish_x
         reward, terms = self._get_rew(outcome, fell=fall is not None)
         self._action = action
-        obs = self._observation(rpy, gyro)
+        obs = self._observation()
         diverged = not (np.all(np.isfinite(obs)) and np.isfinite(reward))
         if diverged:  # never hand NaN to a learner; end the episode and say so
             warnings.warn("the simulation diverged (non-finite state); episode terminated",
@@ -336,17 +385,17 @@ class QuadImpactEnv(gym.Env, EzPickle):
 
     # ------------------------------------------------------------------ observation / info
 
-    def _observation(self, rpy: np.ndarray, gyro: np.ndarray) -> np.ndarray:
-        """The observation at the end of a block; ``rpy`` (rad) and ``gyro`` (rad/s, body
-        frame) from ``Quadruped.base_state``, read once per step by the caller."""
+    def _observation(self) -> np.ndarray:
+        """The observation at the end of a block, from the sensor readings of its last tick
+        (encoders, current, gyro, attitude filter); only the ``"true"`` impact channel reads
+        PyBullet."""
         robot, record, layout = self._robot, self._record, self.layout
-        q, dq = robot.joint_state()
         phase = self.gait.phase()
         obs = np.empty(layout.size)
-        obs[layout["orientation"]] = rpy[:2]
-        obs[layout["angular_velocity"]] = gyro
-        obs[layout["q"]] = q.ravel()
-        obs[layout["dq"]] = dq.ravel()
+        obs[layout["orientation"]] = record.attitude[-1]
+        obs[layout["angular_velocity"]] = record.imu_gyro[-1]
+        obs[layout["q"]] = record.q[-1].ravel()
+        obs[layout["dq"]] = record.dq[-1].ravel()
         obs[layout["current"]] = record.measured_current[-1].ravel()
         obs[layout["phase"]] = (np.sin(2 * np.pi * phase), np.cos(2 * np.pi * phase))
         obs[layout["swing"]] = self._swing

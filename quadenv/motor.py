@@ -10,6 +10,9 @@ formulas themselves live once, compiled, in ``quadenv.kernels``, which the contr
       -> driver reading i_meas = i + noise                                  [measure_current]
       -> measured torque T_m = k_t * N * i_meas                             [current_to_torque]
 
+With the sensor model (``quadenv.sensors``, the env's default) the reading then gets a
+per-episode offset and goes through the driver's ADC (resolution, rails, latency, faults).
+
 Friction is joint-side (gearbox): the motor has to supply it, so it shows in the current, which
 is why the estimator needs a learned no-load model at all. The electrical side follows the
 usual DC-motor model (as in pybullet's Minitaur ``motor.py``): k_e = k_t in SI units.

@@ -36,13 +36,18 @@ class Block:
     description: str
 
 
+# The sensor blocks hold readings (``quadenv.sensors``), never the simulator's exact state.
 BASE_BLOCKS: tuple[Block, ...] = (
-    Block("orientation", 2, -np.pi, np.pi, "rad", "body roll, pitch"),
+    Block("orientation", 2, -np.pi, np.pi, "rad",
+          "body roll, pitch (the IMU's attitude filter)"),
     Block("angular_velocity", 3, -MAX_ANGULAR_RATE, MAX_ANGULAR_RATE, "rad/s",
-          "body angular velocity (x, y, z), body frame"),
-    Block("q", 8, -MAX_ABS_ANGLE, MAX_ABS_ANGLE, "rad", "joint angles (leg, [hip, knee])"),
-    Block("dq", 8, -MAX_ABS_VELOCITY, MAX_ABS_VELOCITY, "rad/s", "joint velocities"),
-    Block("current", 8, -MAX_CURRENT, MAX_CURRENT, "A", "measured motor currents"),
+          "body angular velocity (x, y, z), body frame (gyro reading)"),
+    Block("q", 8, -MAX_ABS_ANGLE, MAX_ABS_ANGLE, "rad",
+          "joint angles (leg, [hip, knee]) (encoder readings)"),
+    Block("dq", 8, -MAX_ABS_VELOCITY, MAX_ABS_VELOCITY, "rad/s",
+          "joint velocities (the drivers' filtered encoder difference)"),
+    Block("current", 8, -MAX_CURRENT, MAX_CURRENT, "A",
+          "measured motor currents (the drivers' ADC readings)"),
     Block("phase", 2, -1.0, 1.0, "-", "gait phase sin, cos"),
     Block("swing", 4, 0.0, 1.0, "-", "swing flag per leg"),
     Block("last_action", 12, -1.0, 1.0, "-", "last action (clipped)"),

@@ -19,9 +19,12 @@ from estimator.kinematics import LegGeometry
 from quadenv import kernels
 from quadenv.bullet import connect, pybullet
 from quadenv.motor import DriverNoise, MotorParams, draw_noise
+from quadenv.sensors import SensorModel, SensorParams, estimator_inputs
 from quadenv.swing import PDGains
 
 LEG_NAMES: tuple[str, ...] = ("FL", "FR", "HL", "HR")
+# The per-joint block arrays of ``Quadruped.track``, rows of one buffer.
+_JOINT_ROWS = ("true_q", "true_dq", "q", "dq", "commanded", "current", "applied", "measured")
 JOINTS_PER_LEG = 2
 CONTROL_RATE_HZ = 1000.0  # one physics step per control tick: the paper's drivers run at ~kHz
 
@@ -127,11 +130,28 @@ class Contacts(NamedTuple):
 class TrackRecord:
     """A block of control ticks run by ``Quadruped.track``; leading axis = tick.
 
+    The readings are what the robot's software sees (``quadenv.sensors``; with ideal
+    sensors, ``sensors=None``, they equal the truth and the driver's noisy current); the
+    ``true_*`` fields are PyBullet's exact values, for diagnostics and privileged use.
+    Every reading is taken at the tick's start, before its physics step; the contact fields
+    after it.
+
     Attributes:
-        q, dq: encoder state each tick's command was computed from, (T, 4, 2) rad, rad/s.
+        q, dq: encoder readings the tick's PD law used, (T, 4, 2) rad, rad/s; never NaN (on
+            a dropped sample the driver holds the last value).
+        true_q, true_dq: PyBullet's joint state at the tick's start, (T, 4, 2).
         commanded_torque: the PD torque asked of the driver, (T, 4, 2) N*m.
         current: true motor current, (T, 4, 2) A.
-        measured_current: the driver's noisy reading, (T, 4, 2) A.
+        measured_current: the driver's current reading, (T, 4, 2) A; never NaN.
+        sample_valid: (T, 4, 2) bool, False where the joint's sample was dropped or its
+            current reading sits at the ADC rail (the driver flags both).
+        faults: (T, 4, 2) uint8, the injected faults (bits ``sensors.FAULT_DROPPED``,
+            ``FAULT_STUCK``, ``FAULT_SATURATED``): ground truth, for diagnostics.
+        imu_gyro: gyro reading, body frame, (T, 3) rad/s.
+        imu_accel: accelerometer reading, body-frame specific force, (T, 3) m/s^2.
+        attitude: (roll, pitch) from the IMU's attitude filter, (T, 2) rad.
+        true_gyro, true_accel, true_attitude: their exact values (the accelerometer's from
+            the base velocity's difference over the previous step).
         applied_torque: torque the simulator applied (after friction), (T, 4, 2) N*m.
         foot_normal: summed normal force on each foot link after the tick, (T, 4) N.
         leg_normal: summed normal force on any link of each leg (thigh, shank, foot) after
@@ -150,6 +170,30 @@ class TrackRecord:
     leg_normal: np.ndarray
     base_contact: np.ndarray
     contact_points: np.ndarray
+    true_q: np.ndarray
+    true_dq: np.ndarray
+    sample_valid: np.ndarray
+    faults: np.ndarray
+    imu_gyro: np.ndarray
+    imu_accel: np.ndarray
+    attitude: np.ndarray
+    true_gyro: np.ndarray
+    true_accel: np.ndarray
+    true_attitude: np.ndarray
+
+    @classmethod
+    def _from_fields(cls, **fields: np.ndarray) -> TrackRecord:
+        """The record without the frozen dataclass's per-field ``__init__`` (~3 us a block,
+        which blocks of one tick pay every tick); every field must be given."""
+        record = object.__new__(cls)
+        record.__dict__.update(fields)
+        return record
+
+    def estimator_inputs(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(q, dq, measured_current), NaN where ``sample_valid`` is False: the estimator's
+        inputs (``ImpactEstimator.run`` treats NaN as missing; see
+        ``sensors.estimator_inputs``)."""
+        return estimator_inputs(self.q, self.dq, self.measured_current, self.sample_valid)
 
 
 class Quadruped:
@@ -160,9 +204,16 @@ class Quadruped:
         base_position: initial base position, m, world frame.
         fixed_base: hang the body in place (no-load data collection).
         motor: actuator constants; noise: driver current-measurement noise.
-        rng: random generator for the driver noise (seed it for reproducible runs).
+        rng: random generator for the driver noise and the sensors (seed it for
+            reproducible runs).
         foot_friction: lateral friction coefficient of the feet.
         mass_scale: factor on every link's mass and inertia (domain randomisation).
+        sensors: the robot's sensors (``quadenv.sensors.SensorParams``): encoders, current
+            ADC, IMU, faults; their per-episode offsets and biases are drawn from ``rng``
+            here. None (the default here; ``QuadImpactEnv`` defaults to ``SensorParams()``)
+            gives ideal sensors: the PD law reads PyBullet's exact joint state, the current
+            reading is the driver's noise alone, the IMU is exact, and nothing more is drawn
+            from ``rng`` than that noise.
     """
 
     def __init__(
@@ -175,7 +226,11 @@ class Quadruped:
         noise: DriverNoise | None = None,
         foot_friction: float = 0.8,
         mass_scale: float = 1.0,
+        sensors: SensorParams | None = None,
     ) -> None:
+        if sensors is not None and not isinstance(sensors, SensorParams):
+            raise TypeError(f"sensors must be a SensorParams or None, got "
+                            f"{type(sensors).__name__}")
         if not (foot_friction >= 0 and mass_scale > 0):
             raise ValueError(f"need foot_friction >= 0 and mass_scale > 0, got {foot_friction}, "
                              f"{mass_scale}")
@@ -209,6 +264,10 @@ class Quadruped:
                 self.client.changeDynamics(
                     self.body_id, link, mass=info[0] * mass_scale,
                     localInertiaDiagonal=[v * mass_scale for v in info[2]])
+        self.sensors = SensorModel(sensors, self.noise, self.motor.gear_ratio,
+                                   scene.time_step, rng)
+        self.sensors.reset_encoders(*self.joint_state())
+        self.sensors.start_imu(np.array(self.client.getBaseVelocity(self.body_id)[0]))
 
     def _find_by_name(self) -> None:
         index = {}
@@ -265,9 +324,12 @@ class Quadruped:
         dq = np.zeros((4, 2)) if dq is None else _check_leg_array(dq, "dq")
         for jid, angle, rate in zip(self.joint_ids, q.ravel(), dq.ravel(), strict=True):
             self.client.resetJointState(self.body_id, jid, float(angle), float(rate))
+        self.sensors.reset_encoders(q, dq)
 
     def joint_state(self) -> tuple[np.ndarray, np.ndarray]:
-        """Joint angles (4, 2) rad and velocities (4, 2) rad/s, as the encoders report them."""
+        """PyBullet's exact joint angles (4, 2) rad and velocities (4, 2) rad/s: the
+        simulator's truth, not what the robot's encoders report (``TrackRecord.q``, ``dq``;
+        observations use those)."""
         states = self.client.getJointStates(self.body_id, self.joint_ids)
         q = np.array([s[0] for s in states]).reshape(4, 2)
         dq = np.array([s[1] for s in states]).reshape(4, 2)
@@ -278,11 +340,20 @@ class Quadruped:
         """Run one PD control tick per row of ``q_des``, ``dq_des`` (T, 4, 2) rad, rad/s.
 
         The robot's control loop (a single tick is a block of one). Every tick reads the
-        encoders, runs the PD law and the motor chain (``kernels.actuate_tick``), applies the
-        joint torques, advances the physics by one time step and reads the contacts. The
-        driver noise of the block is drawn up front from ``rng`` (``motor.draw_noise``): blocks
-        of one draw the same stream as ``motor.measure_current`` tick by tick would; longer
-        blocks draw a different one, as reproducible from the seed.
+        joint state and the base's motion from PyBullet, turns them into the encoder
+        readings (``sensors``), runs the PD law on the readings and the motor chain
+        (``kernels.sensed_actuate_tick``), applies the joint torques, advances the physics
+        by one time step and reads the contacts. The current and IMU readings, which do not
+        feed back, are made for the whole block afterwards (``kernels.sense_currents``,
+        ``kernels.sense_imu``). The sensor state persists across calls, and the sensors'
+        noise comes one row per tick from their own streams, so blocks of one tick give the
+        same record as one long block.
+
+        With ideal sensors (``sensors=None``) the PD law reads PyBullet's state
+        (``kernels.actuate_tick``) and the driver noise of the block is drawn up front from
+        ``rng`` (``motor.draw_noise``): blocks of one draw the same stream as
+        ``motor.measure_current`` tick by tick would; longer blocks draw a different one, as
+        reproducible from the seed.
         """
         q_des = np.asarray(q_des, dtype=float)
         dq_des = np.asarray(dq_des, dtype=float)
@@ -290,19 +361,36 @@ class Quadruped:
             raise ValueError(f"q_des and dq_des must be (ticks, 4, 2); got {q_des.shape}, "
                              f"{dq_des.shape}")
         n = q_des.shape[0]
-        relative, additive = draw_noise(self.noise, self.rng, q_des.shape)
-        q, dq, commanded = np.empty((n, 4, 2)), np.empty((n, 4, 2)), np.empty((n, 4, 2))
-        current, measured, applied = np.empty((n, 4, 2)), np.empty((n, 4, 2)), np.empty((n, 4, 2))
-        q_flat, dq_flat, applied_flat = q.reshape(n, 8), dq.reshape(n, 8), applied.reshape(n, 8)
+        sensors = self.sensors
+        ideal = sensors.ideal
+        # One buffer per kind of field (each row a contiguous block array): fewer allocations.
+        joint = np.empty((len(_JOINT_ROWS), n, 4, 2))
+        true_q, true_dq, q, dq, commanded, current, applied, measured = joint
+        tq_flat, tdq_flat, applied_flat = (true_q.reshape(n, 8), true_dq.reshape(n, 8),
+                                           applied.reshape(n, 8))
         gain_record, motor_record = gains.as_record(), self.motor.as_record()
+        faults = np.zeros((n, 4, 2), np.uint8)
+        if ideal:
+            relative, additive = draw_noise(self.noise, self.rng, q_des.shape)
+        else:
+            uniforms, normals = sensors.draw(n)
+            enc_state, sensor_record = sensors.encoder_state, sensors.record
         cid, body, joints, links = self.client._client, self.body_id, self.joint_ids, self._links
-        feet, legs, base, counts = [], [], [], []
+        feet, legs, base, counts, velocities, poses = [], [], [], [], [], []
         for k in range(n):
-            states = pybullet.getJointStates(body, joints, physicsClientId=cid)
-            q_flat[k], dq_flat[k], _, _ = zip(*states, strict=True)
-            kernels.actuate_tick(k, q, dq, q_des, dq_des, gain_record, self.torque_limit,
-                                 motor_record, relative, additive, commanded, current, applied,
-                                 measured)
+            states = pybullet.getJointStates(body, joints, cid)  # positional: ~0.3 us less
+            tq_flat[k], tdq_flat[k], _, _ = zip(*states, strict=True)
+            velocities.append(pybullet.getBaseVelocity(body, cid))
+            poses.append(pybullet.getBasePositionAndOrientation(body, cid)[1])
+            if ideal:
+                kernels.actuate_tick(k, true_q, true_dq, q_des, dq_des, gain_record,
+                                     self.torque_limit, motor_record, relative, additive,
+                                     commanded, current, applied, measured)
+            else:
+                kernels.sensed_actuate_tick(k, true_q, true_dq, q, dq, uniforms, faults,
+                                            enc_state, sensor_record, q_des, dq_des,
+                                            gain_record, self.torque_limit, motor_record,
+                                            commanded, current, applied)
             pybullet.setJointMotorControlArray(body, joints, pybullet.TORQUE_CONTROL,
                                                forces=applied_flat[k].tolist(),
                                                physicsClientId=cid)
@@ -313,12 +401,32 @@ class Quadruped:
             legs.append(leg)
             base.append(touches)
             counts.append(len(points))
-        return TrackRecord(q=q, dq=dq, commanded_torque=commanded, current=current,
-                           measured_current=measured, applied_torque=applied,
-                           foot_normal=np.array(feet, dtype=float).reshape(n, 4),
-                           leg_normal=np.array(legs, dtype=float).reshape(n, 4),
-                           base_contact=np.array(base, dtype=bool),
-                           contact_points=np.array(counts, dtype=np.int64))
+        motion = np.array(velocities, dtype=float).reshape(n, 6)
+        linear, angular = motion[:, :3].copy(), motion[:, 3:].copy()
+        orientation = np.array(poses, dtype=float)
+        imu, attitude = np.empty((kernels.IMU_ROWS, n, 3)), np.empty((2, n, 2))
+        if ideal:
+            q[:], dq[:] = true_q, true_dq
+            valid = np.ones((n, 4, 2), bool)
+            kernels.sense_imu(linear, angular, orientation, _NO_NORMALS, sensors.bias,
+                              sensors.imu_state, sensors.record, True, imu, attitude)
+        else:
+            valid = np.empty((n, 4, 2), bool)
+            kernels.sense_block(current, uniforms, normals, sensors.current_offset, faults,
+                                sensors.current_state, linear, angular, orientation,
+                                sensors.bias, sensors.imu_state, sensors.record, measured,
+                                valid, imu, attitude)
+        return TrackRecord._from_fields(
+            q=q, dq=dq, commanded_torque=commanded, current=current,
+            measured_current=measured, applied_torque=applied,
+            foot_normal=np.array(feet, dtype=float).reshape(n, 4),
+            leg_normal=np.array(legs, dtype=float).reshape(n, 4),
+            base_contact=np.array(base, dtype=bool),
+            contact_points=np.array(counts, dtype=np.int64),
+            true_q=true_q, true_dq=true_dq, sample_valid=valid, faults=faults,
+            imu_gyro=imu[kernels.IMU_GYRO], imu_accel=imu[kernels.IMU_ACCEL],
+            attitude=attitude[0], true_gyro=imu[kernels.IMU_TRUE_GYRO],
+            true_accel=imu[kernels.IMU_TRUE_ACCEL], true_attitude=attitude[1])
 
     def contacts(self, foot_force: bool = False) -> Contacts:
         """The robot's contacts now, from one read of PyBullet's contact points.
@@ -362,6 +470,9 @@ class Quadruped:
 
     def remove(self) -> None:
         self.client.removeBody(self.body_id)
+
+
+_NO_NORMALS = np.zeros((1, kernels.NORMAL_COLUMNS))  # ideal sensors: the IMU reads no noise
 
 
 def _scan_contacts(
