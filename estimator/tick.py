@@ -93,6 +93,7 @@ LEG_STATE = np.dtype(
         ("knee", JOINT_STATE),
         ("held_force_x", "f8"),  # N, swing mode: the detecting tick's foot force
         ("held_force_z", "f8"),
+        ("ticks_since_good", "f8"),  # ticks from the last good encoder sample to this one
         ("active", "?"),  # reset at least once (a leg never reset reports no impact)
         ("latched", "?"),  # swing mode: stopped at a detection until the next reset
     ],
@@ -155,6 +156,7 @@ def start_legs(legs: np.ndarray, params: np.ndarray, restart: np.ndarray,
         state["prev_q"][restart] = q[restart, j]
         state["prev_dq"][restart] = dq[restart, j]
         state["prev_threshold"][restart] = params[joint]["threshold"][0]
+    legs["ticks_since_good"][restart] = 1.0
     legs["active"] |= restart
     legs["latched"] &= ~restart
 
@@ -245,8 +247,10 @@ def read_encoders(q_hip, q_knee, dq_hip, dq_knee, leg):
 
 @njit(cache=True)
 def joint_acceleration(dq_hip, dq_knee, leg, params):
-    """(ddq_hip, ddq_knee) rad/s^2 = (dq - dq[k-1]) / dt, the extended model's extra input."""
-    return (dq_hip - leg.hip.prev_dq) / params.dt, (dq_knee - leg.knee.prev_dq) / params.dt
+    """(ddq_hip, ddq_knee) rad/s^2 = (dq - dq[k-1]) / dt, the extended model's extra input;
+    after dropped samples the difference spans the ticks since the last good one."""
+    span = params.dt * leg.ticks_since_good
+    return (dq_hip - leg.hip.prev_dq) / span, (dq_knee - leg.knee.prev_dq) / span
 
 
 @njit(cache=True)
@@ -322,6 +326,7 @@ def advance_leg(leg, params, encoders_ok, q_hip, q_knee, dq_hip, dq_knee, tp_hip
     filter_joint(hip, params.hip, tp_hip, z_hip, running, fuse_hip)
     filter_joint(knee, params.knee, tp_knee, z_knee, running, fuse_knee)
     hip.prev_q, knee.prev_q, hip.prev_dq, knee.prev_dq = q_hip, q_knee, dq_hip, dq_knee
+    leg.ticks_since_good = 1.0 if encoders_ok else leg.ticks_since_good + 1.0
     # Eq. 9-10 and the foot force; a leg never reset reports no impact.
     excess_hip, excess_knee = 0.0, 0.0
     if leg.active:

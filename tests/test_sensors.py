@@ -421,11 +421,6 @@ def test_dropouts_raise_no_false_alarm_with_the_paper_model() -> None:
     assert not detected.any(), f"{detected.sum(axis=0)} ticks flagged with 2 % dropouts"
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "estimator.tick.joint_acceleration divides the velocity change since the leg's last good "
-    "sample by one dt, so the tick after a dropout feeds the extended model twice the joint "
-    "acceleration and T_p jumps: measured 4/17/21/7 false ticks per leg in 3 s at 2 % "
-    "dropouts, none without faults and none with the paper model (no acceleration input)"))
 def test_dropouts_raise_no_false_alarm_with_the_shipped_model() -> None:
     detected, valid = _free_swings(SensorFaults(dropout_probability=0.02))
     assert (~valid).mean() == pytest.approx(0.02, rel=0.25)
