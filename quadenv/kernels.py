@@ -84,6 +84,10 @@ CURRENT_STATE_ROWS = 4
 # estimate (body frame), primed flags.
 IMU_VX, IMU_VY, IMU_VZ, IMU_GX, IMU_GY, IMU_GZ, IMU_V_PRIMED, IMU_ATT_PRIMED = range(8)
 IMU_STATE_SIZE = 8
+# Columns of the per-tick base state ``sense_imu`` reads: linear and angular velocity (world
+# frame), orientation quaternion (x, y, z, w).
+BASE_LINEAR, BASE_ANGULAR, BASE_QUATERNION = 0, 3, 6
+BASE_COLUMNS = 10
 # Rows of the IMU output (IMU_ROWS, ticks, 3) of ``sense_imu``.
 IMU_GYRO, IMU_ACCEL, IMU_TRUE_GYRO, IMU_TRUE_ACCEL = range(4)
 IMU_ROWS = 4
@@ -370,11 +374,12 @@ def attitude_update(state, p, q, r, fx, fy, fz, sensor):
 
 
 @njit(cache=True)
-def sense_imu(linear, angular, orientation, normals, bias, state, sensor, ideal, imu, attitude):
+def sense_imu(base, normals, bias, state, sensor, ideal, imu, attitude):
     """The base IMU over a block, read at each tick's start (before the physics step).
 
-    Inputs per tick from PyBullet: base ``linear`` and ``angular`` velocity (ticks, 3),
-    world frame, and ``orientation`` (ticks, 4) quaternions (x, y, z, w). Writes ``imu``
+    Input per tick from PyBullet, ``base`` (ticks, ``BASE_COLUMNS``): the base's linear
+    (m/s) and angular (rad/s) velocity, world frame, and its orientation quaternion
+    (x, y, z, w) (columns ``BASE_LINEAR``, ``BASE_ANGULAR``, ``BASE_QUATERNION``). Writes ``imu``
     (``IMU_ROWS``, ticks, 3): the gyro and accelerometer readings and the exact body-frame
     rate (rad/s) and specific force R^T (a - g) (m/s^2; a resting body reads (0, 0, +g)),
     a the base acceleration over the previous step from the velocity difference; and
@@ -386,22 +391,23 @@ def sense_imu(linear, angular, orientation, normals, bias, state, sensor, ideal,
     """
     s = sensor[()]
     a = np.empty(3)
-    for k in range(linear.shape[0]):
-        rot = rotation_from_quaternion(orientation[k, 0], orientation[k, 1],
-                                       orientation[k, 2], orientation[k, 3])
+    for k in range(base.shape[0]):
+        rot = rotation_from_quaternion(base[k, BASE_QUATERNION], base[k, BASE_QUATERNION + 1],
+                                       base[k, BASE_QUATERNION + 2],
+                                       base[k, BASE_QUATERNION + 3])
         if state[IMU_V_PRIMED] == 0.0:
             for c in range(3):
-                state[IMU_VX + c] = linear[k, c]
+                state[IMU_VX + c] = base[k, BASE_LINEAR + c]
             state[IMU_V_PRIMED] = 1.0
         for c in range(3):
-            a[c] = (linear[k, c] - state[IMU_VX + c]) / s.dt
-            state[IMU_VX + c] = linear[k, c]
+            a[c] = (base[k, BASE_LINEAR + c] - state[IMU_VX + c]) / s.dt
+            state[IMU_VX + c] = base[k, BASE_LINEAR + c]
         a[2] += s.gravity
         for c in range(3):
             w_body = 0.0
             f_body = 0.0
             for m in range(3):
-                w_body += rot[m, c] * angular[k, m]
+                w_body += rot[m, c] * base[k, BASE_ANGULAR + m]
                 f_body += rot[m, c] * a[m]
             imu[IMU_TRUE_GYRO, k, c] = w_body
             imu[IMU_TRUE_ACCEL, k, c] = f_body
@@ -430,11 +436,10 @@ def sense_imu(linear, angular, orientation, normals, bias, state, sensor, ideal,
 
 
 @njit(cache=True)
-def sense_block(current, uniforms, normals, offset, faults, current_state, linear, angular,
-                orientation, bias, imu_state, sensor, measured, valid, imu, attitude):
+def sense_block(current, uniforms, normals, offset, faults, current_state, base, bias,
+                imu_state, sensor, measured, valid, imu, attitude):
     """``sense_currents`` then ``sense_imu`` (not ideal) on a block: one compiled call
     after the control loop of ``Quadruped.track``."""
     sense_currents(current, uniforms, normals, offset, faults, current_state, sensor,
                    measured, valid)
-    sense_imu(linear, angular, orientation, normals, bias, imu_state, sensor, False, imu,
-              attitude)
+    sense_imu(base, normals, bias, imu_state, sensor, False, imu, attitude)

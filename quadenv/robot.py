@@ -376,12 +376,15 @@ class Quadruped:
             uniforms, normals = sensors.draw(n)
             enc_state, sensor_record = sensors.encoder_state, sensors.record
         cid, body, joints, links = self.client._client, self.body_id, self.joint_ids, self._links
-        feet, legs, base, counts, velocities, poses = [], [], [], [], [], []
+        # Flat lists, one conversion each after the loop (nested ones convert ~2x slower).
+        feet, legs, base, counts, motion = [], [], [], [], []
         for k in range(n):
             states = pybullet.getJointStates(body, joints, cid)  # positional: ~0.3 us less
             tq_flat[k], tdq_flat[k], _, _ = zip(*states, strict=True)
-            velocities.append(pybullet.getBaseVelocity(body, cid))
-            poses.append(pybullet.getBasePositionAndOrientation(body, cid)[1])
+            linear, angular = pybullet.getBaseVelocity(body, cid)
+            motion += linear
+            motion += angular
+            motion += pybullet.getBasePositionAndOrientation(body, cid)[1]
             if ideal:
                 kernels.actuate_tick(k, true_q, true_dq, q_des, dq_des, gain_record,
                                      self.torque_limit, motor_record, relative, additive,
@@ -397,25 +400,22 @@ class Quadruped:
             pybullet.stepSimulation(physicsClientId=cid)
             points = pybullet.getContactPoints(bodyA=body, physicsClientId=cid)
             foot, leg, _, touches, _ = _scan_contacts(points, links)
-            feet.append(foot)
-            legs.append(leg)
+            feet += foot
+            legs += leg
             base.append(touches)
             counts.append(len(points))
-        motion = np.array(velocities, dtype=float).reshape(n, 6)
-        linear, angular = motion[:, :3].copy(), motion[:, 3:].copy()
-        orientation = np.array(poses, dtype=float)
+        motion = np.array(motion, dtype=float).reshape(n, kernels.BASE_COLUMNS)
         imu, attitude = np.empty((kernels.IMU_ROWS, n, 3)), np.empty((2, n, 2))
         if ideal:
             q[:], dq[:] = true_q, true_dq
             valid = np.ones((n, 4, 2), bool)
-            kernels.sense_imu(linear, angular, orientation, _NO_NORMALS, sensors.bias,
-                              sensors.imu_state, sensors.record, True, imu, attitude)
+            kernels.sense_imu(motion, _NO_NORMALS, sensors.bias, sensors.imu_state,
+                              sensors.record, True, imu, attitude)
         else:
             valid = np.empty((n, 4, 2), bool)
             kernels.sense_block(current, uniforms, normals, sensors.current_offset, faults,
-                                sensors.current_state, linear, angular, orientation,
-                                sensors.bias, sensors.imu_state, sensors.record, measured,
-                                valid, imu, attitude)
+                                sensors.current_state, motion, sensors.bias, sensors.imu_state,
+                                sensors.record, measured, valid, imu, attitude)
         return TrackRecord._from_fields(
             q=q, dq=dq, commanded_torque=commanded, current=current,
             measured_current=measured, applied_torque=applied,
@@ -443,7 +443,9 @@ class Quadruped:
 
     def base_state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Base position (3,) m, roll-pitch-yaw (3,) rad, linear velocity (3,) m/s (world
-        frame) and angular velocity (3,) rad/s in the body frame (what a gyro reports)."""
+        frame) and angular velocity (3,) rad/s in the body frame: PyBullet's truth (what an
+        ideal gyro would report; the robot's readings are ``TrackRecord.imu_gyro`` and
+        ``attitude``)."""
         pos, orn = self.client.getBasePositionAndOrientation(self.body_id)
         lin, ang = self.client.getBaseVelocity(self.body_id)
         rot = np.array(self.client.getMatrixFromQuaternion(orn)).reshape(3, 3)

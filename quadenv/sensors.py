@@ -366,16 +366,16 @@ class SensorModel:
         (T, 3) rad/s velocity and ``orientation`` (T, 4) quaternions (x, y, z, w): a dict of
         gyro, accel, attitude (the readings; exact with ``ideal`` or ideal sensors) and
         true_gyro, true_accel, true_attitude."""
-        linear, angular, orientation = (np.ascontiguousarray(a, dtype=float).reshape(-1, n)
-                                        for a, n in ((linear, 3), (angular, 3),
-                                                     (orientation, 4)))
-        n = linear.shape[0]
+        base = np.concatenate([np.asarray(linear, dtype=float).reshape(-1, 3),
+                               np.asarray(angular, dtype=float).reshape(-1, 3),
+                               np.asarray(orientation, dtype=float).reshape(-1, 4)], axis=1)
+        n = base.shape[0]
         ideal = ideal or self.ideal
         if normals is None:
             normals = (np.zeros((n, kernels.NORMAL_COLUMNS)) if ideal else self.draw(n)[1])
         imu, attitude = np.empty((kernels.IMU_ROWS, n, 3)), np.empty((2, n, 2))
-        kernels.sense_imu(linear, angular, orientation, normals, self.bias, self.imu_state,
-                          self.record, ideal, imu, attitude)
+        kernels.sense_imu(base, normals, self.bias, self.imu_state, self.record, ideal, imu,
+                          attitude)
         return {"gyro": imu[kernels.IMU_GYRO], "accel": imu[kernels.IMU_ACCEL],
                 "true_gyro": imu[kernels.IMU_TRUE_GYRO],
                 "true_accel": imu[kernels.IMU_TRUE_ACCEL], "attitude": attitude[0],
