@@ -10,7 +10,11 @@ From one IMU at the base (gyro omega (3,) rad/s and accelerometer specific force
 m/s^2, body frame) and each hip's offset r (body frame, m), rigid-body kinematics give the
 specific force at the hip:
 
-    f_hip = f + alpha x r + omega x (omega x r),   alpha = (omega[k] - omega[k-1]) / dt
+    f_hip = f + alpha x r + omega x (omega x r),   alpha = (omega[k] - omega[k-n]) / (n dt)
+
+with the angular acceleration differenced over ``ALPHA_WINDOW`` (n = 4) ticks: over one tick a
+gyro's white noise (0.005 rad/s) would put 7 rad/s^2 of noise on alpha and 1.5 m/s^2 on
+f_hip; over four, a quarter of that, for 1.5 ms of lag.
 
 Each leg gets ``BODY_FEATURES`` (the leg-plane components, x forward and z up):
 
@@ -20,7 +24,7 @@ name               unit       meaning
 hip_force_x        m/s^2      f_hip along the body's x (forward)
 hip_force_z        m/s^2      f_hip along the body's z (up); +9.81 at rest
 pitch_rate         rad/s      omega_y
-pitch_accel        rad/s^2    alpha_y, the backward difference of omega_y
+pitch_accel        rad/s^2    alpha_y
 =================  =========  ===============================================
 
 A hung (fixed) robot reads (0, 9.81, 0, 0) up to the IMU's noise and bias. Numpy only: the
@@ -34,6 +38,7 @@ import numpy as np
 BODY_FEATURES: tuple[str, ...] = ("hip_force_x", "hip_force_z", "pitch_rate", "pitch_accel")
 N_BODY_FEATURES = len(BODY_FEATURES)
 REST_FEATURES = np.array([0.0, 9.81, 0.0, 0.0])  # a level body at rest
+ALPHA_WINDOW = 4  # ticks the angular acceleration is differenced over
 
 
 def leg_body_features(
@@ -50,8 +55,9 @@ def leg_body_features(
         accel: specific force, (T, 3) m/s^2, body frame (a resting body reads +g up).
         hip_offsets: hip positions relative to the IMU, (legs, 3) m, body frame.
         dt: sample period, s.
-        previous_gyro: the gyro reading before the block's first, (3,) rad/s; None takes
-            the first reading itself (zero angular acceleration at the first tick).
+        previous_gyro: the ``ALPHA_WINDOW`` gyro readings before the block's first, oldest
+            first, (ALPHA_WINDOW, 3) rad/s (``gyro_history`` of the previous block); None
+            repeats the first reading (zero angular acceleration at the start).
 
     Returns:
         (T, legs, 4) in the order of ``BODY_FEATURES``.
@@ -66,8 +72,15 @@ def leg_body_features(
         raise ValueError(f"hip_offsets must be (legs, 3) m, got {r.shape}")
     if not dt > 0:
         raise ValueError(f"dt must be > 0 s, got {dt}")
-    before = gyro[:1] if previous_gyro is None else np.asarray(previous_gyro, float).reshape(1, 3)
-    alpha = np.diff(np.concatenate([before, gyro]), axis=0) / dt  # (T, 3)
+    if previous_gyro is None:
+        before = np.repeat(gyro[:1], ALPHA_WINDOW, axis=0)
+    else:
+        before = np.asarray(previous_gyro, dtype=float)
+        if before.shape != (ALPHA_WINDOW, 3):
+            raise ValueError(f"previous_gyro must be the last {ALPHA_WINDOW} readings, "
+                             f"({ALPHA_WINDOW}, 3) rad/s, got {before.shape}")
+    padded = np.concatenate([before, gyro])
+    alpha = (padded[ALPHA_WINDOW:] - padded[:-ALPHA_WINDOW]) / (ALPHA_WINDOW * dt)  # (T, 3)
     w = gyro[:, None, :]  # (T, 1, 3)
     hip = (accel[:, None, :] + np.cross(alpha[:, None, :], r[None])
            + np.cross(w, np.cross(w, r[None])))  # (T, legs, 3)
@@ -76,6 +89,15 @@ def leg_body_features(
     out[..., 2] = gyro[:, None, 1]
     out[..., 3] = alpha[:, None, 1]
     return out
+
+
+def gyro_history(previous: np.ndarray | None, gyro: np.ndarray) -> np.ndarray:
+    """The last ``ALPHA_WINDOW`` gyro readings after a block ``gyro`` (T, 3), for the next
+    call's ``previous_gyro``; ``previous`` the history before the block (None: the block's
+    first reading repeated)."""
+    gyro = np.asarray(gyro, dtype=float)
+    before = np.repeat(gyro[:1], ALPHA_WINDOW, axis=0) if previous is None else previous
+    return np.concatenate([before, gyro])[-ALPHA_WINDOW:].copy()
 
 
 def resting_features(n_ticks: int, n_legs: int = 4) -> np.ndarray:

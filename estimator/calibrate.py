@@ -18,11 +18,16 @@ simulator's true current:
 * threshold: the filter is run over every leg's whole no-load record and T_thr is the largest
   |T_f - T_p| seen (the paper's Table II rule), times a safety margin;
 * state-dependent threshold (``--state-threshold``): T_thr = T_0 + sum_m c_m |x_m - x0_m|
-  over the model inputs after the angles (see ``STATE_FEATURES``), the linear envelope of
-  margin * |T_f - T_p| over every no-load sample (so, like the paper's rule, no calibration
-  sample exceeds it) that is lowest on average over those samples: a linear programme.
-  Where the robot moves gently the threshold stays low, where the model's error is larger
-  (fast swings, a lurching body) it rises.
+  over the model inputs after the angles (see ``STATE_FEATURES``), a linear programme:
+  with ``--quantile 1`` the envelope of margin * |T_f - T_p| over every no-load sample (so,
+  like the paper's rule, no calibration sample exceeds it) that is lowest on average over
+  those samples; with a quantile q < 1 the linear quantile regression of margin * |T_f -
+  T_p| at q (a share 1 - q of the no-load samples lies above it, per joint). Where the
+  robot moves gently the threshold stays low, where the model's error is larger (fast
+  swings, a lurching body) it rises;
+* ``--quantile q`` also replaces the fixed rule's maximum by the q-quantile. On a walking
+  robot's no-load data the largest gaps are rare outliers (the max rule put T_thr at 9-13
+  N*m on 10^6 samples), and the env's target allows 2 % of free swing ticks flagged.
 
 Datasets with a ``usable`` mask (the walking robot's) are filtered whole in time, through
 their contacts, and only their usable samples count.
@@ -48,7 +53,8 @@ THRESHOLD_MARGIN = 1.1
 # Inputs a state-dependent threshold may grow with. Not ddq: an impact decelerates the leg
 # at once, so a threshold that grew with |ddq| would rise with the very impact it must see.
 STATE_FEATURES = ("dq_hip", "dq_knee", *BODY_FEATURES)
-LP_MAX_ROWS = 150_000  # samples in the linear programme (the largest gaps are always kept)
+LP_MAX_ROWS = 150_000  # samples in the envelope's programme (the largest gaps always kept)
+QR_MAX_ROWS = 40_000  # samples in the quantile regression (a random subset)
 
 
 def residuals(model: TorqueModel | Any, dataset: NoLoadDataset) -> tuple[np.ndarray, np.ndarray]:
@@ -128,8 +134,39 @@ def envelope(features: np.ndarray, gap: np.ndarray, rng: np.random.Generator,
     return base, slopes
 
 
+def quantile_plane(features: np.ndarray, gap: np.ndarray, quantile: float,
+                   rng: np.random.Generator, max_rows: int = QR_MAX_ROWS
+                   ) -> tuple[float, np.ndarray]:
+    """(T_0, slopes (k,)) >= 0 of the linear quantile regression of ``gap`` (n,) on
+    ``features`` (n, k) at ``quantile`` (pinball loss, as a linear programme)."""
+    from scipy import sparse
+
+    n, k = features.shape
+    used = np.flatnonzero(features.any(axis=0))
+    rows = rng.choice(n, max_rows, replace=False) if n > max_rows else np.arange(n)
+    x = features[np.ix_(rows, used)]
+    scale = x.max(axis=0) + 1e-12
+    m, j = rows.size, used.size
+    eye = sparse.identity(m, format="csr")
+    a_eq = sparse.hstack([np.ones((m, 1)), x / scale, eye, -eye], format="csr")
+    cost = np.concatenate([np.zeros(1 + j), np.full(m, quantile), np.full(m, 1.0 - quantile)])
+    solution = linprog(cost, A_eq=a_eq, b_eq=gap[rows], bounds=(0, None), method="highs")
+    if not solution.success:
+        raise RuntimeError(f"state-dependent threshold: the quantile regression failed "
+                           f"({solution.message})")
+    slopes = np.zeros(k)
+    slopes[used] = solution.x[1:1 + j] / scale
+    return float(solution.x[0]), slopes
+
+
 def calibrate(model: TorqueModel, dataset: NoLoadDataset, margin: float = THRESHOLD_MARGIN,
-              state_threshold: bool = False, seed: int = 0):
+              state_threshold: bool = False, seed: int = 0, quantile: float = 1.0):
+    """Calibrated ``FilterParams`` and a summary (Table II figures, noise estimates).
+
+    ``quantile`` 1 is the paper's max rule; below 1 the thresholds are the gap's quantile
+    (see the module docstring)."""
+    if not 0.5 <= quantile <= 1.0:
+        raise ValueError(f"quantile must be in [0.5, 1], got {quantile}")
     """Calibrated ``FilterParams`` and a summary (Table II figures, noise estimates)."""
     stride = dataset.metadata.get("config", {}).get("record_stride", 1)
     if stride != 1:
@@ -142,7 +179,8 @@ def calibrate(model: TorqueModel, dataset: NoLoadDataset, margin: float = THRESH
     sigma_p, sigma_m = noise_levels(r, usable=usable)
     provisional = FilterParams(tuple(sigma_p), tuple(sigma_m), threshold=(0.0, 0.0))
     gap = filter_gap(tp, tp + r, provisional)[usable]  # (n_usable, 2)
-    threshold = margin * gap.max(axis=0)
+    threshold = margin * (gap.max(axis=0) if quantile == 1.0
+                          else np.quantile(gap, quantile, axis=0))
     slopes = None
     summary: dict[str, Any] = {}
     if state_threshold:
@@ -151,7 +189,11 @@ def calibrate(model: TorqueModel, dataset: NoLoadDataset, margin: float = THRESH
             shape[:-1] + (-1,))[usable]
         features = threshold_features(model, inputs)
         rng = np.random.default_rng(seed)
-        rows = [envelope(features, margin * gap[:, j], rng) for j in range(2)]
+        if quantile == 1.0:
+            rows = [envelope(features, margin * gap[:, j], rng) for j in range(2)]
+        else:
+            rows = [quantile_plane(features, margin * gap[:, j], quantile, rng)
+                    for j in range(2)]
         fixed_mean = threshold.copy()
         threshold = np.array([base for base, _ in rows])
         slopes = tuple(tuple(row.tolist()) for _, row in rows)
@@ -172,9 +214,14 @@ def calibrate(model: TorqueModel, dataset: NoLoadDataset, margin: float = THRESH
             "unit": "N*m",
         },
         "raw_residual_max": np.abs(r[usable]).max(axis=0).tolist(),
+        # The raw-residual baseline's threshold (no filter), by the same rule as T_thr.
+        "raw_residual_threshold": (margin * (np.abs(r[usable]).max(axis=0) if quantile == 1.0
+                                             else np.quantile(np.abs(r[usable]), quantile,
+                                                              axis=0))).tolist(),
         "raw_residual_std": r[usable].std(axis=0).tolist(),
         "steady_gain": KalmanTorqueFilter(params).gain_steady_state.tolist(),
         "margin": margin,
+        "quantile": quantile,
         "n_usable": int(usable.sum()),
     })
     return params, summary
@@ -192,11 +239,15 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--state-threshold", action="store_true",
                         help="a state-dependent threshold (linear envelope) instead of a fixed "
                              "one")
+    parser.add_argument("--quantile", type=float, default=1.0,
+                        help="1: the paper's max rule; q < 1: thresholds at the gap's "
+                             "q-quantile (a share 1 - q of no-load ticks above, per joint)")
     args = parser.parse_args(argv)
     model_path = Path(args.model) if args.model.endswith(".npz") else pretrained_path(args.model)
     model = load_model(model_path)
     dataset = concatenate([load_dataset(path) for path in args.dataset])
-    params, summary = calibrate(model, dataset, args.margin, args.state_threshold)
+    params, summary = calibrate(model, dataset, args.margin, args.state_threshold,
+                                quantile=args.quantile)
     out = args.out or model_path.with_name(model_path.stem + ".calibration.json")
     record = {
         "filter": params.to_dict(),

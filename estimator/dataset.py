@@ -6,7 +6,8 @@ A ``.npz`` holding arrays of shape (ticks, 4, 2) = (tick, leg, [hip, knee]):
 name               unit       meaning
 =================  =========  =====================================================
 q, dq              rad, rad/s encoder angles and velocities (the paper's p_r)
-ddq                rad/s^2    (dq[k] - dq[k-1]) / dt, the encoder acceleration
+ddq                rad/s^2    (dq[k] - dq[k-n]) / (n dt), the encoder acceleration over
+                              n = metadata ``accel_window`` ticks (1 if absent)
 q_des, dq_des      rad, rad/s desired joint state from the trajectory (p_d; optional)
 ddq_des            rad/s^2    desired joint acceleration from the trajectory (optional)
 commanded_torque   N*m        PD torque asked of the driver
@@ -90,6 +91,23 @@ class NoLoadDataset:
     def torque_per_amp(self) -> float:
         motor = self.metadata["motor"]
         return float(motor["torque_constant"] * motor["gear_ratio"])
+
+
+ACCEL_WINDOW = 4  # ticks: the best window measured for 14-bit encoders at 1 kHz (README)
+
+
+def window_acceleration(dq: np.ndarray, window: int, dt: float) -> np.ndarray:
+    """(dq[k] - dq[k-n]) / (n dt) along axis 0 of ``dq`` (T, ...) rad/s -> rad/s^2, the
+    estimator's acceleration input; the first n ticks difference over what there is (0 at
+    tick 0)."""
+    dq = np.asarray(dq, dtype=float)
+    if not 1 <= window <= 4:
+        raise ValueError(f"window must be 1..4 ticks, got {window}")
+    out = np.zeros_like(dq)
+    for k in range(1, min(window, dq.shape[0])):
+        out[k] = (dq[k] - dq[0]) / (k * dt)
+    out[window:] = (dq[window:] - dq[:-window]) / (window * dt)
+    return out
 
 
 def save_dataset(dataset: NoLoadDataset, path: Path) -> None:

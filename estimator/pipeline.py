@@ -163,6 +163,12 @@ class ImpactEstimator:
         names = tuple(model.metadata.get("input_names", ()))
         self.uses_acceleration = "ddq_hip" in names or model.n_inputs == 6
         self.n_body = sum(name in BODY_FEATURES for name in names)
+        # Ticks the model's acceleration input is differenced over (its data's; 1 before
+        # models recorded it).
+        self.accel_window = int(model.metadata.get("accel_window", 1))
+        if not 1 <= self.accel_window <= 4:
+            raise ValueError(f"the model's accel_window must be 1..4 ticks, got "
+                             f"{self.accel_window}")
         if model.n_inputs != (6 if self.uses_acceleration else 4) + self.n_body:
             raise ValueError(f"the torque model's inputs {names} are not (q, dq[, ddq][, body "
                              f"features {BODY_FEATURES}])")
@@ -195,6 +201,7 @@ class ImpactEstimator:
             measurement_var=np.square(params.sigma_measurement),
             threshold=params.threshold,
             uses_acceleration=self.uses_acceleration,
+            accel_window=self.accel_window,
             swing_mode=mode == "swing",
         )
         self._legs = new_leg_states(self._n_legs)

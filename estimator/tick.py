@@ -60,6 +60,7 @@ TICK_PARAMS = np.dtype(
         ("max_abs_velocity", "f8"),  # rad/s: larger joint rates are the wrong unit
         ("hip", JOINT_PARAMS),
         ("knee", JOINT_PARAMS),
+        ("accel_window", "i8"),  # ticks the joint acceleration is differenced over (1..4)
         ("uses_acceleration", "?"),  # the torque model takes (q, dq, ddq), not (q, dq)
         ("swing_mode", "?"),  # the paper's lifecycle: stop and hold at the first detection
     ],
@@ -73,6 +74,9 @@ JOINT_STATE = np.dtype(
         ("prev_predicted", "f8"),  # T_p of the previous tick, N*m
         ("prev_q", "f8"),  # last good angle, rad
         ("prev_dq", "f8"),  # last good rate, rad/s
+        ("dq_lag2", "f8"),  # the good rates before it, rad/s (for ``accel_window`` > 1)
+        ("dq_lag3", "f8"),
+        ("dq_lag4", "f8"),
         ("prev_threshold", "f8"),  # T_thr of the last good tick, N*m
         # Swing mode: the detecting tick's outputs, reported while latched.
         ("held_intensity", "f8"),  # N
@@ -120,7 +124,7 @@ class TickOutputs(NamedTuple):
 def tick_params(
     dt: float, measurement_scale: float, link1: float, link2: float, min_abs_det: float,
     max_abs_angle: float, max_abs_velocity: float, process_var, measurement_var, threshold,
-    uses_acceleration: bool, swing_mode: bool,
+    uses_acceleration: bool, swing_mode: bool, accel_window: int = 1,
 ) -> np.ndarray:
     """A ``TICK_PARAMS`` record as a 1-element array (the form the kernels take).
 
@@ -129,7 +133,7 @@ def tick_params(
     """
     params = np.zeros(1, TICK_PARAMS)
     for name in ("dt", "measurement_scale", "link1", "link2", "min_abs_det", "max_abs_angle",
-                 "max_abs_velocity", "uses_acceleration", "swing_mode"):
+                 "max_abs_velocity", "uses_acceleration", "swing_mode", "accel_window"):
         params[name] = locals()[name]
     for j, joint in enumerate(JOINTS):
         params[joint]["process_var"] = process_var[j]
@@ -154,7 +158,8 @@ def start_legs(legs: np.ndarray, params: np.ndarray, restart: np.ndarray,
         state["variance"][restart] = params[joint]["process_var"][0]
         state["prev_predicted"][restart] = predicted[restart, j]
         state["prev_q"][restart] = q[restart, j]
-        state["prev_dq"][restart] = dq[restart, j]
+        for name in ("prev_dq", "dq_lag2", "dq_lag3", "dq_lag4"):
+            state[name][restart] = dq[restart, j]
         state["prev_threshold"][restart] = params[joint]["threshold"][0]
     legs["ticks_since_good"][restart] = 1.0
     legs["active"] |= restart
@@ -247,10 +252,22 @@ def read_encoders(q_hip, q_knee, dq_hip, dq_knee, leg):
 
 @njit(cache=True)
 def joint_acceleration(dq_hip, dq_knee, leg, params):
-    """(ddq_hip, ddq_knee) rad/s^2 = (dq - dq[k-1]) / dt, the extended model's extra input;
-    after dropped samples the difference spans the ticks since the last good one."""
-    span = params.dt * leg.ticks_since_good
-    return (dq_hip - leg.hip.prev_dq) / span, (dq_knee - leg.knee.prev_dq) / span
+    """(ddq_hip, ddq_knee) rad/s^2 = (dq - dq[k-n]) / (n dt), n = ``accel_window``, the
+    torque model's acceleration input. After dropped samples the difference spans the ticks
+    since the last good one (exact for n = 1; for n > 1 the older samples are taken one tick
+    apart, which overstates the span's length by the dropouts among them)."""
+    n = params.accel_window
+    hip, knee = leg.hip, leg.knee
+    if n == 1:
+        old_hip, old_knee = hip.prev_dq, knee.prev_dq
+    elif n == 2:
+        old_hip, old_knee = hip.dq_lag2, knee.dq_lag2
+    elif n == 3:
+        old_hip, old_knee = hip.dq_lag3, knee.dq_lag3
+    else:
+        old_hip, old_knee = hip.dq_lag4, knee.dq_lag4
+    span = params.dt * (n - 1 + leg.ticks_since_good)
+    return (dq_hip - old_hip) / span, (dq_knee - old_knee) / span
 
 
 @njit(cache=True)
@@ -325,6 +342,9 @@ def advance_leg(leg, params, encoders_ok, q_hip, q_knee, dq_hip, dq_knee, tp_hip
     fuse_knee = encoders_ok and np.isfinite(z_knee)
     filter_joint(hip, params.hip, tp_hip, z_hip, running, fuse_hip)
     filter_joint(knee, params.knee, tp_knee, z_knee, running, fuse_knee)
+    if encoders_ok:
+        shift_rates(hip)
+        shift_rates(knee)
     hip.prev_q, knee.prev_q, hip.prev_dq, knee.prev_dq = q_hip, q_knee, dq_hip, dq_knee
     leg.ticks_since_good = 1.0 if encoders_ok else leg.ticks_since_good + 1.0
     # Eq. 9-10 and the foot force; a leg never reset reports no impact.
@@ -344,6 +364,12 @@ def advance_leg(leg, params, encoders_ok, q_hip, q_knee, dq_hip, dq_knee, tp_hip
         fuse_hip and fuse_knee and running, running, threshold_hip, threshold_knee,
     )
     return swing_latch(leg, row) if params.swing_mode else row
+
+
+@njit(cache=True)
+def shift_rates(joint):
+    """Age a joint's good-rate history by one sample (before ``prev_dq`` takes the new one)."""
+    joint.dq_lag4, joint.dq_lag3, joint.dq_lag2 = joint.dq_lag3, joint.dq_lag2, joint.prev_dq
 
 
 @njit(cache=True)

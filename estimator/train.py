@@ -136,6 +136,7 @@ def train(dataset: NoLoadDataset, config: TrainConfig, log=print) -> tuple[Torqu
         "motor": dataset.metadata["motor"],
         "geometry": dataset.metadata["geometry"],
         "hip_offsets": dataset.metadata.get("hip_offsets"),  # m, body frame (for body inputs)
+        "accel_window": int(dataset.metadata.get("accel_window", 1)),  # ticks, for ddq
         "dataset": {k: dataset.metadata.get(k) for k in ("config", "noise", "urdf_sha256",
                                                          "control_rate_hz", "gains")},
         "train": asdict(config),
@@ -182,10 +183,13 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--heldout", type=Path, nargs="*", default=[],
                         help="held-out dataset files, each reported on its own")
     parser.add_argument("--max-epochs", type=int, default=TrainConfig.max_epochs)
+    parser.add_argument("--batch-size", type=int, default=TrainConfig.batch_size)
+    parser.add_argument("--learning-rate", type=float, default=TrainConfig.learning_rate)
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
     dataset = concatenate([load_dataset(path) for path in args.dataset])
-    config = TrainConfig(inputs=args.inputs, max_epochs=args.max_epochs, seed=args.seed)
+    config = TrainConfig(inputs=args.inputs, max_epochs=args.max_epochs, seed=args.seed,
+                         batch_size=args.batch_size, learning_rate=args.learning_rate)
     n_usable = int(dataset.flat_usable().sum())
     print(f"training '{args.inputs}' on {n_usable} usable samples from "
           f"{', '.join(map(str, args.dataset))}")

@@ -25,13 +25,16 @@ from pathlib import Path
 
 import numpy as np
 
-from estimator.dataset import NoLoadDataset, save_dataset
+from estimator.body import gyro_history, leg_body_features
+from estimator.dataset import ACCEL_WINDOW, NoLoadDataset, save_dataset
 from estimator.kinematics import LegGeometry, forward_kinematics, inverse_kinematics
 from quadenv.motor import DriverNoise, MotorParams, current_to_torque
 from quadenv.robot import CONTROL_RATE_HZ, LEG_NAMES, Quadruped, Scene, urdf_path
+from quadenv.sensors import SensorParams
 from quadenv.swing import PDGains, SwingTrajectory, joint_targets, minimum_jerk_phase
 
 HANG_HEIGHT = 1.5  # m; feet reach at most 0.5 m below the hips
+ROBOT_SENSORS = SensorParams()  # the env's default sensors: what the robot reads
 
 
 @dataclass(frozen=True)
@@ -208,11 +211,17 @@ def collect(
     workspace: Workspace = Workspace(),
     progress: bool = False,
     hang_height: float = HANG_HEIGHT,
+    sensors: SensorParams | None = ROBOT_SENSORS,
+    accel_window: int = ACCEL_WINDOW,
 ) -> NoLoadDataset:
     """Run the hung robot for ``config.seconds`` of simulated time and return the samples.
 
     ``hang_height`` (m) is the fixed base height above the ground plane; the collector raises
-    RuntimeError on the first tick PyBullet reports any contact point.
+    RuntimeError on the first tick PyBullet reports any contact point. ``sensors``: the
+    robot's sensors (default: the env's), whose readings are the samples; None: exact.
+    ``ddq`` is differenced over ``accel_window`` ticks (``estimator.dataset``'s
+    ``window_acceleration``; the shipped ``paper`` and ``extended`` models were trained
+    with 1).
     """
     rng = np.random.default_rng(config.seed)
     motor = motor if motor is not None else MotorParams()
@@ -227,6 +236,7 @@ def collect(
             fixed_base=True,
             motor=motor,
             noise=noise,
+            sensors=sensors,
         )
         dt = scene.time_step
         programs = [
@@ -243,10 +253,12 @@ def collect(
             for name in ("q", "dq", "ddq", "q_des", "dq_des", "ddq_des", "commanded_torque",
                          "current", "measured_current", "measured_torque")
         }
+        body = np.empty((n_keep, 4, 4))
+        hips, previous_gyro = robot.hip_offsets, None
         segment = np.empty((n_keep, 4), dtype=np.int64)
         kinds = np.empty((n_keep, 4), dtype="U10")
         start = time.perf_counter()
-        previous_dq = None
+        recent_dq: list[np.ndarray] = []  # the last accel_window rates, oldest first
         for tick in range(n_ticks):
             des = [p.targets(dt) for p in programs]
             q_des = np.stack([d[0] for d in des])
@@ -259,13 +271,18 @@ def collect(
                     "the hung robot; the no-load data would be corrupted (raise hang_height)"
                 )
             q, dq = record.q[0], record.dq[0]
+            # The hung body's IMU: at rest up to the sensor's noise and bias.
+            features = leg_body_features(record.imu_gyro, record.imu_accel, hips, dt,
+                                         previous_gyro)[0]
+            previous_gyro = gyro_history(previous_gyro, record.imu_gyro)
             # Backward-difference acceleration: what a controller knows at this tick.
-            ddq = np.zeros((4, 2)) if previous_dq is None else (dq - previous_dq) / dt
-            previous_dq = dq
+            ddq = (dq - recent_dq[0]) / (len(recent_dq) * dt) if recent_dq else np.zeros((4, 2))
+            recent_dq = (recent_dq + [dq])[-accel_window:]
             if tick % config.record_stride:
                 continue
             k = tick // config.record_stride
             arrays["q"][k], arrays["dq"][k], arrays["ddq"][k] = q, dq, ddq
+            body[k] = features
             arrays["q_des"][k], arrays["dq_des"][k] = q_des, dq_des
             arrays["ddq_des"][k] = np.stack([d[2] for d in des])
             arrays["commanded_torque"][k] = record.commanded_torque[0]
@@ -282,10 +299,13 @@ def collect(
             "config": asdict(config),
             "motor": asdict(motor),
             "noise": asdict(noise),
+            "sensors": None if sensors is None else asdict(sensors),
             "gains": asdict(gains),
             "workspace": asdict(workspace),
             "geometry": asdict(robot.geometry),
+            "hip_offsets": robot.hip_offsets.tolist(),
             "control_rate_hz": CONTROL_RATE_HZ,
+            "accel_window": accel_window,
             "hang_height_m": hang_height,
             "urdf_sha256": hashlib.sha256(urdf_path().read_bytes()).hexdigest(),
             "legs": list(LEG_NAMES),
@@ -294,7 +314,8 @@ def collect(
         }
     # Round-trip through JSON so in-memory metadata equals what a saved file reads back.
     metadata = json.loads(json.dumps(metadata))
-    return NoLoadDataset(arrays=arrays, segment=segment, kind=kinds, metadata=metadata)
+    return NoLoadDataset(arrays=arrays, segment=segment, kind=kinds, metadata=metadata,
+                         body=body)
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -306,21 +327,38 @@ def main(argv: list[str] | None = None) -> None:
         "--swings-only", action="store_true",
         help="only swings and strokes (the held-out profile: no joint-space excitation)",
     )
+    parser.add_argument(
+        "--wide", action="store_true",
+        help="swings over the env's whole action range (0.15 s and up, clearance to 0.18 m)",
+    )
+    parser.add_argument("--accel-window", type=int, default=ACCEL_WINDOW,
+                        help="ticks ddq is differenced over (the shipped extended model: 1)")
     parser.add_argument("--noise", choices=["uniform_relative", "gaussian", "none"],
                         default="uniform_relative")
     parser.add_argument("--noise-level", type=float, default=0.10,
                         help="relative level (uniform_relative) or std in A (gaussian)")
     args = parser.parse_args(argv)
     config = CollectionConfig(seconds=args.seconds, seed=args.seed)
+    if args.wide:
+        config = wide_range(config)
     if args.swings_only:
         config = swings_only(config)
     noise = DriverNoise(kind=args.noise, level=args.noise_level)
-    dataset = collect(config, noise=noise, progress=True)
+    dataset = collect(config, noise=noise, progress=True, accel_window=args.accel_window)
     save_dataset(dataset, args.out)
     print(
         f"wrote {args.out}: {dataset.n_samples} samples ({dataset.n_ticks} ticks x 4 legs), "
         f"{dataset.metadata['wall_time_s']:.1f} s wall time, 0 contact points"
     )
+
+
+def wide_range(config: CollectionConfig) -> CollectionConfig:
+    """Swings over the env's whole action range: the trot's 0.2 s swings re-planned faster
+    by the policy (from 0.15 s), clearance to 0.18 m (the action's 0.16 m plus a touchdown
+    offset), steps to 0.30 m."""
+    return CollectionConfig(**{**asdict(config), "swing_duration": (0.15, 0.8),
+                               "swing_clearance": (0.01, 0.18),
+                               "swing_length": (0.04, 0.30)})
 
 
 def swings_only(config: CollectionConfig) -> CollectionConfig:

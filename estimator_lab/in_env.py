@@ -2,6 +2,7 @@
 can take, on every terrain (issue 11, item 4).
 
     quadimpact-evaluate-in-env [--steps 200] [--episodes 3] [--terrains ...] [--out results/in_env]
+                               [--encoder-bits 12]
 
 Grid: each registered terrain x action group
 
@@ -14,9 +15,11 @@ Grid: each registered terrain x action group
 
 Episodes: course seeds ``agents.rollout.TEST_SEED_BASE + i`` (the held-out test courses of
 ``quadimpact-evaluate``), i < ``--episodes``, difficulty 1, ``impact_obs="estimated"`` (the
-shipped policy's env). Each episode runs ``--steps`` env steps (25 ticks of 1 ms each) or
-until it terminates (fall or finish), whichever is first; the 0.2 s settle block of ``reset``
-is not scored. Every episode of a cell uses the same courses, so cells differ only by action.
+shipped policy's env), the env's default sensors (``quadenv.sensors.SensorParams``); with
+``--encoder-bits N`` the motor encoders have N bits instead (the robustness row). Each
+episode runs ``--steps`` env steps (25 ticks of 1 ms each) or until it terminates (fall or
+finish), whichever is first; the 0.2 s settle block of ``reset`` is not scored. Every
+episode of a cell uses the same courses, so cells differ only by action.
 
 Ground truth per (tick, leg), both ways: ``foot`` = PyBullet's normal force on the foot link
 after the tick >= 1 N (the env's ``true_contact_ticks``); ``leg`` = the normal force on any
@@ -45,9 +48,12 @@ Metrics (per leg and pooled over the legs; every episode scored separately, then
 
 Detectors, all given the same inputs (the encoders and the measured currents of the run):
 
-* ``estimator``: the env's own estimator (extended ANN + calibrated filter, continuous mode),
-  read from ``env.unwrapped.last_block``;
-* ``raw``: the raw residual |T_m - T_p| of the same ANN (its T_p and T_m from the same run)
+* ``estimator``: the env's own estimator (the ``body`` ANN, with the IMU's body features,
+  and its calibrated filter and state-dependent threshold, continuous mode), read from
+  ``env.unwrapped.last_block``;
+* ``hung``: the ``extended`` ANN learned on the hung robot alone, with its calibration (the
+  paper's method without the moving body), run on the same readings;
+* ``raw``: the raw residual |T_m - T_p| of the env's ANN (its T_p and T_m from the same run)
   against 1.1 x the largest no-load raw residual of the calibration, no filter (as
   ``quadimpact-report``);
 * ``model_based``: PyBullet's exact inverse dynamics of the *fixed-base* robot + the motor
@@ -92,7 +98,8 @@ DEFAULT_STEPS = 200
 DEFAULT_EPISODES = 3
 LEGS = ("FL", "FR", "HL", "HR")
 TRUTHS = ("foot", "leg")
-DETECTORS = ("estimator", "raw", "model_based")
+DETECTORS = ("estimator", "hung", "raw", "model_based")
+HUNG_MODEL = "extended"
 CONSTANT_ACTIONS = tuple(itertools.product((-1, 0, 1), repeat=3))
 GROUP_KINDS = ("zero", "random", "constants", "policy")
 MODEL_BASED_CALIBRATION = (Path(__file__).resolve().parents[1] / "results" / "estimator"
@@ -270,10 +277,12 @@ class Tally:
 # ---------------------------------------------------------------------- detectors
 
 
-def raw_threshold() -> np.ndarray:
+def raw_threshold(model: str = "body") -> np.ndarray:
     """The raw residual detector's threshold (N*m): 1.1 x the largest no-load raw residual
-    of the extended ANN's calibration, as ``quadimpact-report``."""
-    summary = json.loads(calibration_path("extended").read_text())["summary"]
+    of the ``model``'s calibration, as ``quadimpact-report``."""
+    summary = json.loads(calibration_path(model).read_text())["summary"]
+    if "raw_residual_threshold" in summary:  # the calibration's own rule (max or quantile)
+        return np.asarray(summary["raw_residual_threshold"])
     return summary["margin"] * np.asarray(summary["raw_residual_max"])
 
 
@@ -304,12 +313,28 @@ def raw_detector(q: np.ndarray, predicted: np.ndarray, measured: np.ndarray,
 _WORKER: dict = {}  # per-process cache: envs by terrain ID, the policy, the ID model
 
 
-def _env(env_id: str):
+def _env(env_id: str, encoder_bits: int | None = None):
+    import dataclasses
+
     import gymnasium as gym
 
-    if env_id not in _WORKER:
-        _WORKER[env_id] = gym.make(f"quadenv:{env_id}", impact_obs="estimated", difficulty=1.0)
-    return _WORKER[env_id]
+    from quadenv.sensors import SensorParams
+
+    key = (env_id, encoder_bits)
+    if key not in _WORKER:
+        sensors = SensorParams() if encoder_bits is None else dataclasses.replace(
+            SensorParams(), encoder_bits=encoder_bits)
+        _WORKER[key] = gym.make(f"quadenv:{env_id}", impact_obs="estimated", difficulty=1.0,
+                                sensors=sensors)
+    return _WORKER[key]
+
+
+def _hung_estimator():
+    if "hung" not in _WORKER:
+        from estimator.pipeline import ImpactEstimator
+
+        _WORKER["hung"] = ImpactEstimator.from_pretrained(model=HUNG_MODEL, batch_shape=(4,))
+    return _WORKER["hung"]
 
 
 def _policy(env) -> Callable[[np.ndarray], np.ndarray]:
@@ -377,8 +402,9 @@ def run_episode(env, group: str, seed: int, steps: int) -> dict[str, np.ndarray]
         swing = _swing_ticks(base.gait, base.ticks_per_step)
         obs, _, terminated, truncated, _ = env.step(actor(obs))
         record, estimate = base.last_block
-        for key, value in (("q", record.q), ("dq", record.dq),
-                           ("current", record.measured_current), ("foot", record.foot_normal),
+        q, dq, current = _readings(record)
+        for key, value in (("q", q), ("dq", dq),
+                           ("current", current), ("foot", record.foot_normal),
                            ("leg", record.leg_normal), ("swing", swing),
                            ("flag", estimate.detected), ("force", estimate.force_magnitude),
                            ("tp", estimate.predicted_torque), ("tm", estimate.measured_torque)):
@@ -386,15 +412,34 @@ def run_episode(env, group: str, seed: int, steps: int) -> dict[str, np.ndarray]
         if terminated or truncated:
             break
     out = {k: np.concatenate(v) for k, v in parts.items()}
-    out["settle"] = (settle.q, settle.dq, settle.measured_current)
+    out["settle"] = _readings(settle)
     return out
 
 
-def run_cell(env_id: str, group: str, episodes: int, steps: int, first_seed: int) -> dict:
+def _readings(record) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """What the env's estimator saw: the readings, NaN where a sample was flagged."""
+    from quadenv.sensors import estimator_inputs
+
+    return estimator_inputs(record.q, record.dq, record.measured_current, record.sample_valid)
+
+
+def _rerun(estimator, ep: dict, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """(flags, |F|) of another estimator (no body inputs) over an episode's readings, reset
+    and run through the settle block like the env's."""
+    sq, sdq, scur = ep["settle"]
+    estimator.reset(sq[0], sdq[0])
+    res = estimator.run(np.concatenate([sq[1:], ep["q"]]), np.concatenate([sdq[1:], ep["dq"]]),
+                        np.concatenate([scur[1:], ep["current"]]))
+    return res.detected[-n:], res.force_magnitude[-n:]
+
+
+def run_cell(env_id: str, group: str, episodes: int, steps: int, first_seed: int,
+             encoder_bits: int | None = None) -> dict:
     """Every detector and truth on ``episodes`` episodes of ``group`` on ``env_id``."""
-    env = _env(env_id)
+    env = _env(env_id, encoder_bits)
     model_based = _model_based()
-    thr = raw_threshold()
+    hung = _hung_estimator()
+    thr = raw_threshold(env.unwrapped.estimator_model)
     tallies = {(d, t): Tally() for d in DETECTORS for t in TRUTHS
                if d != "model_based" or model_based is not None}
     ticks, falls, sim_time = 0, 0, 0.0
@@ -406,14 +451,10 @@ def run_cell(env_id: str, group: str, episodes: int, steps: int, first_seed: int
         ticks += n
         falls += n < steps * env.unwrapped.ticks_per_step
         flags = {"estimator": (ep["flag"], ep["force"]),
+                 "hung": _rerun(hung, ep, n),
                  "raw": raw_detector(ep["q"], ep["tp"], ep["tm"], thr)}
         if model_based is not None:
-            sq, sdq, scur = ep["settle"]
-            model_based.reset(sq[0], sdq[0])
-            res = model_based.run(np.concatenate([sq[1:], ep["q"]]),
-                                  np.concatenate([sdq[1:], ep["dq"]]),
-                                  np.concatenate([scur[1:], ep["current"]]))
-            flags["model_based"] = (res.detected[-n:], res.force_magnitude[-n:])
+            flags["model_based"] = _rerun(model_based, ep, n)
         for (det, truth), tally in tallies.items():
             flag, force = flags[det]
             tally.add(flag, force, ep[truth], ep["swing"])
@@ -421,6 +462,7 @@ def run_cell(env_id: str, group: str, episodes: int, steps: int, first_seed: int
     for (det, truth), tally in tallies.items():
         metrics[det][truth] = tally.report()
     return {"env_id": env_id, "group": group, "episodes": episodes, "ticks": int(ticks),
+            "encoder_bits": encoder_bits,
             "ended_early": int(falls), "sim_seconds": sim_time, "metrics": metrics}
 
 
@@ -564,6 +606,8 @@ def main(argv: list[str] | None = None) -> None:
                         help="action groups (constants = the 27 constant actions)")
     parser.add_argument("--workers", type=int, default=2,
                         help="worker processes (1 runs in this process)")
+    parser.add_argument("--encoder-bits", type=int, default=None,
+                        help="motor encoder bits (default: the env's sensors)")
     parser.add_argument("--out", type=Path, default=Path("results/in_env"))
     args = parser.parse_args(argv)
     if args.steps < 1 or args.episodes < 1 or args.workers < 1:
@@ -574,7 +618,7 @@ def main(argv: list[str] | None = None) -> None:
         SavedPolicy(pretrained_dir())
     start = time.perf_counter()
     # Group-major, terrains interleaved, so both workers stay busy to the end.
-    jobs = [(env_id, group, args.episodes, args.steps, TEST_SEED_BASE)
+    jobs = [(env_id, group, args.episodes, args.steps, TEST_SEED_BASE, args.encoder_bits)
             for group in groups_for(args.groups) for env_id in args.terrains]
     if args.workers == 1:
         cells = [_run_cell_args(job) for job in jobs]
@@ -589,6 +633,7 @@ def main(argv: list[str] | None = None) -> None:
     payload = {
         "command": "quadimpact-evaluate-in-env",
         "steps": args.steps, "episodes": args.episodes, "first_seed": TEST_SEED_BASE,
+        "encoder_bits": args.encoder_bits,
         "terrains": args.terrains, "groups": args.groups, "workers": args.workers,
         "wall_seconds": wall,
         "definitions": {
@@ -598,7 +643,9 @@ def main(argv: list[str] | None = None) -> None:
             "targets": {"f1_min": TARGET_F1, "free_flagged_max": TARGET_FREE_FLAGGED},
         },
         "detectors": {
-            "estimator": "env estimator: extended ANN + calibrated filter (continuous)",
+            "estimator": "env estimator: body ANN (IMU inputs) + calibrated filter and "
+                         "state-dependent threshold (continuous)",
+            "hung": f"{HUNG_MODEL} ANN (hung robot only) + its calibration, same readings",
             "raw": {"threshold_nm": raw_threshold().tolist()},
             "model_based": ({"filter": {"sigma_process": mb.sigma_process,
                                         "sigma_measurement": mb.sigma_measurement,
@@ -629,8 +676,10 @@ def write_outputs(payload: dict, out: Path) -> None:
     first_seed, workers = payload["first_seed"], payload["workers"]
     cells = payload["cells"]
     detectors = [d for d in DETECTORS if d in cells[0]["metrics"]]
+    bits = payload.get("encoder_bits")
+    flag = f" --encoder-bits {bits}" if bits else ""
     md = ["# In-env evaluation of the impact estimator\n",
-          f"`quadimpact-evaluate-in-env --steps {steps} --episodes {episodes}`: "
+          f"`quadimpact-evaluate-in-env --steps {steps} --episodes {episodes}{flag}`: "
           f"{episodes} episodes per cell on the test courses (seeds {first_seed}+), "
           f"up to {steps} env steps ({steps * 25 / 1000:g} s) each, difficulty 1; "
           f"wall time {wall:.0f} s with {workers} workers. Truth: normal force ≥ 1 N on "
@@ -639,8 +688,11 @@ def write_outputs(payload: dict, out: Path) -> None:
           f"percentiles and given as a share of touchdowns. ρ: Spearman of |F| with the true "
           f"normal force, median over contacts of ≥ {MIN_EVENT_TICKS} ticks / pooled over "
           f"their ticks. Targets (issue 11): F1 ≥ {TARGET_F1} and ≤ "
-          f"{100 * TARGET_FREE_FLAGGED:g} % free swing ticks flagged.\n"]
-    titles = {"estimator": "Default estimator (extended ANN + calibrated filter)",
+          f"{100 * TARGET_FREE_FLAGGED:g} % free swing ticks flagged. Sensors: the env's "
+          f"defaults{f' with a {bits}-bit motor encoder' if bits else ''}.\n"]
+    titles = {"estimator": "Default estimator (body ANN with the IMU + calibrated filter and "
+                           "state-dependent threshold)",
+              "hung": "The hung-robot model (extended ANN + its calibrated filter; no IMU)",
               "raw": "Raw residual baseline (|T_m − T_p| over the calibrated threshold, "
                      "no filter)",
               "model_based": "Model-based baseline (fixed-base PyBullet inverse dynamics + "

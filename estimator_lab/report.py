@@ -64,6 +64,7 @@ class Batch:
     dq: np.ndarray
     ddq: np.ndarray
     measured_current: np.ndarray
+    body: np.ndarray
     normal_force: np.ndarray
     foot_force: np.ndarray
     inside: np.ndarray
@@ -86,6 +87,7 @@ class Batch:
         windows = np.stack([ep.window_ticks for ep in episodes])[:, None, :]
         return cls(
             q=pad("q"), dq=pad("dq"), ddq=pad("ddq"), measured_current=pad("measured_current"),
+            body=pad("body"),
             normal_force=pad("normal_force"), foot_force=pad("foot_force"),
             inside=ticks < windows, episodes=episodes,
         )
@@ -109,10 +111,10 @@ def run_detector(det: Detector, batch: Batch, mode: str) -> dict[str, np.ndarray
     gap = np.zeros((e, n_t, 4, 2))
     tf = np.zeros((e, n_t, 4, 2))
     tp_all = np.zeros((e, n_t, 4, 2))
+    n_body = det.model.n_inputs - 6 if det.model.n_inputs > 6 else 0
     if det.raw:
-        inputs = np.concatenate([batch.q, batch.dq, batch.ddq], axis=-1)
-        if det.model.n_inputs == 4:
-            inputs = inputs[..., :4]
+        inputs = np.concatenate([batch.q, batch.dq, batch.ddq, batch.body], axis=-1)
+        inputs = inputs[..., :det.model.n_inputs]
         tp = det.model.predict_torque(inputs)
         tm = batch.measured_current * det.model.torque_per_amp
         excess = torque_excess(tm, tp, det.params.threshold)
@@ -123,9 +125,10 @@ def run_detector(det: Detector, batch: Batch, mode: str) -> dict[str, np.ndarray
         return {"detected": hit, "force": np.hypot(f[..., 0], f[..., 1]),
                 "gap": np.abs(tm - tp), "tf": tm, "tp": tp}
     est = ImpactEstimator(det.model, det.params, batch_shape=(e, 4), mode=mode)
-    est.reset(batch.q[:, 0], batch.dq[:, 0])
+    est.reset(batch.q[:, 0], batch.dq[:, 0], body=batch.body[:, 0] if n_body else None)
     for t in range(n_t):
-        res = est.step(batch.q[:, t], batch.dq[:, t], batch.measured_current[:, t])
+        res = est.step(batch.q[:, t], batch.dq[:, t], batch.measured_current[:, t],
+                       batch.body[:, t] if n_body else None)
         detected[:, t] = res.detected
         force[:, t] = res.force_magnitude
         gap[:, t] = np.abs(res.filtered_torque - res.predicted_torque)
@@ -282,7 +285,8 @@ def gap_decomposition(noisy: Batch, quiet: Batch, model, params: FilterParams,
     a_f[:, :-1] = (dq[:, 1:] - dq[:, :-1]) / dt
     t_m, t_quiet = k_t * noisy.measured_current, k_t * quiet.measured_current
     inputs_b = np.concatenate([q, dq, a_b], axis=-1)
-    tp = model.predict_torque(inputs_b)
+    tp = model.predict_torque(np.concatenate([inputs_b, noisy.body], axis=-1)
+                              [..., :model.n_inputs])
     id_b = idm.predict_torque(inputs_b)
     id_f = idm.predict_torque(np.concatenate([q, dq, a_f], axis=-1))
     parts = {"noise": t_m - t_quiet, "lag": id_f - id_b, "network": id_b - tp,
@@ -325,20 +329,27 @@ def gap_decomposition(noisy: Batch, quiet: Batch, model, params: FilterParams,
 
 
 def build_detectors(calibration_data: Path | None) -> tuple[list[Detector], dict]:
-    extended, paper = load_pretrained("extended"), load_pretrained("paper")
+    body, extended, paper = (load_pretrained(name) for name in ("body", "extended", "paper"))
+    body_cal = load_calibration(calibration_path("body"))
     ext_cal = load_calibration(calibration_path("extended"))
     paper_cal = load_calibration(calibration_path("paper"))
     # The raw detector thresholds |T_m - T_p| at the calibration's largest no-load raw
     # residual, with the same 1.1 margin; it runs no filter, so its sigmas are unused.
-    summary = json.loads(calibration_path("extended").read_text())["summary"]
-    raw_thr = summary["margin"] * np.asarray(summary["raw_residual_max"])
+    summary = json.loads(calibration_path("body").read_text())["summary"]
+    raw_thr = np.asarray(summary.get("raw_residual_threshold") or
+                         summary["margin"] * np.asarray(summary["raw_residual_max"]))
     raw_params = FilterParams((1.0, 1.0), (1.0, 1.0), tuple(raw_thr))
+    fixed = FilterParams(body_cal.sigma_process, body_cal.sigma_measurement,
+                         tuple(summary["state_threshold"]["fixed_threshold"])
+                         if "state_threshold" in summary else body_cal.threshold)
     info = {}
     detectors = [
-        Detector("raw residual (extended ANN, no filter)", extended, raw_params, raw=True),
+        Detector("raw residual (body ANN, no filter)", body, raw_params, raw=True),
         Detector("paper (paper ANN + Table I)", paper, paper_params()),
         Detector("paper ANN + calibrated filter", paper, paper_cal),
-        Detector("calibrated (extended ANN) [default]", extended, ext_cal),
+        Detector("extended ANN (hung robot only) + calibrated filter", extended, ext_cal),
+        Detector("body ANN + calibrated filter, fixed threshold", body, fixed),
+        Detector(DEFAULT, body, body_cal),
     ]
     if calibration_data is not None:
         idm = InverseDynamicsModel()
@@ -355,7 +366,7 @@ SEED0 = {"contact": CONTACT_SEED0, "gentle": GENTLE_SEED0, "soft": SOFT_SEED0,
 FREE_SET = {"contact": "free", "gentle": "free", "soft": "free", "trot_contact": "trot_free",
             "trot_soft": "trot_free"}  # each contact set's false alarms: these free swings
 DECOMPOSED = ("contact", "trot_contact")  # Table II and its decomposition
-DEFAULT = "calibrated (extended ANN) [default]"
+DEFAULT = "calibrated (body ANN, state-dependent threshold) [default]"
 
 
 def simulate(counts: dict[str, int], log=print) -> tuple[dict[str, Batch], float]:

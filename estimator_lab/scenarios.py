@@ -27,12 +27,15 @@ from typing import Literal
 
 import numpy as np
 
+from estimator.body import gyro_history, leg_body_features
 from estimator.kinematics import forward_kinematics, inverse_kinematics, knee_position
 from quadenv.motor import DriverNoise
 from quadenv.robot import LEG_NAMES, Quadruped, Scene
+from quadenv.sensors import SensorParams
 from quadenv.swing import SwingTrajectory, joint_targets
 
 HIP_HEIGHT = 1.0  # m above the world floor; the terrain patches are placed relative to it
+ROBOT_SENSORS = SensorParams()  # the env's default sensors: what the robot reads
 HOLD_AFTER_SWING = 0.15  # s spent pressing towards B after the swing (the paper kept moving)
 
 
@@ -74,7 +77,9 @@ class Scenario:
 
     Attributes:
         q, dq (rad, rad/s), ddq (rad/s^2, backward difference), current (A, true),
-        measured_current (A): (T, 4, 2).
+        measured_current (A): (T, 4, 2), the readings of the robot's sensors.
+        body: the IMU's per-leg features (``estimator.body``), (T, 4, 4): the hung body at
+            rest, up to the IMU's noise and bias.
         normal_force: total normal force on any link of each leg, (T, 4) N.
         foot_force: contact force on the foot in the leg plane (x, z), (T, 4, 2) N.
         swing_ticks: swing length per leg, (4,) ticks; the window is swing + hold.
@@ -87,6 +92,7 @@ class Scenario:
     ddq: np.ndarray
     current: np.ndarray
     measured_current: np.ndarray
+    body: np.ndarray
     normal_force: np.ndarray
     foot_force: np.ndarray
     swing_ticks: np.ndarray
@@ -102,12 +108,14 @@ def run_scenario(
     kind: Kind,
     config: ScenarioConfig | None = None,
     noise: DriverNoise | None = None,
+    sensors: SensorParams | None = ROBOT_SENSORS,
 ) -> Scenario:
     """Simulate one episode; everything random comes from ``seed``.
 
     ``noise``: the driver's current-measurement noise (default: ``DriverNoise()``). The
     reading does not feed back into the physics, so ``DriverNoise("none", 0.0, 0.0)`` gives
-    the same swing with ``measured_current`` equal to the true current.
+    the same swing with ``measured_current`` equal to the true current (up to the current
+    sensor's ADC and offset). ``sensors``: the robot's (default: the env's); None: exact.
     """
     if kind not in PRESETS:
         raise ValueError(f"kind must be one of {sorted(PRESETS)}, got {kind!r}")
@@ -118,6 +126,7 @@ def run_scenario(
         robot = Quadruped(
             scene, np.random.default_rng(rng.integers(2**63)),
             base_position=(0.0, 0.0, HIP_HEIGHT), fixed_base=True, noise=noise,
+            sensors=sensors,
         )
         hips = robot.hip_offsets
         swings, obstacles, depths = [], np.full((4, 3), np.nan), np.zeros(4)
@@ -150,7 +159,8 @@ def run_scenario(
         rec = {k: np.zeros((n_ticks, 4, 2)) for k in ("q", "dq", "ddq", "current",
                                                        "measured_current", "foot_force")}
         normal = np.zeros((n_ticks, 4))
-        prev_dq = np.zeros((4, 2))
+        body = np.zeros((n_ticks, 4, 4))
+        prev_dq, prev_gyro = np.zeros((4, 2)), None
         for tick in range(n_ticks):
             t = tick * scene.time_step
             targets = [joint_targets(*s.foot(t), robot.geometry) for s in swings]
@@ -163,11 +173,14 @@ def run_scenario(
             prev_dq = dq
             rec["current"][tick] = record.current[0]
             rec["measured_current"][tick] = record.measured_current[0]
+            body[tick] = leg_body_features(record.imu_gyro, record.imu_accel, hips,
+                                           scene.time_step, prev_gyro)[0]
+            prev_gyro = gyro_history(prev_gyro, record.imu_gyro)
             contact = robot.contacts(foot_force=True)
             normal[tick], rec["foot_force"][tick] = contact.leg_normal, contact.foot_force
     return Scenario(
         normal_force=normal, swing_ticks=swing_ticks, window_ticks=window, obstacle=obstacles,
-        ground_depth=depths, kind=kind, seed=seed, **rec,
+        ground_depth=depths, kind=kind, seed=seed, body=body, **rec,
     )
 
 

@@ -15,6 +15,7 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.utils import EzPickle
 
+from estimator.body import gyro_history, leg_body_features
 from estimator.impact import foot_force_std
 from estimator.pipeline import ImpactEstimator, ImpactResult
 from quadenv.bullet import pybullet
@@ -93,7 +94,7 @@ class QuadImpactEnv(gym.Env, EzPickle):
     | 35-46 | the last action (clipped) | - | +-1 |
     | 47-54 | impact channel: foot force (x, z) per leg, body frame | N | +-5000 |
     | 55-58 | impact channel: contact/impact flag per leg | - | 0..1 |
-    | 59-66 | (``"estimated_with_std"`` only) std of the foot force (x, z) per leg | N | 0..5000 |
+    | 59-66 | (``"estimated_with_std"`` only) detection floor (x, z) per leg | N | 0..5000 |
 
     Every sensor entry is the reading at the step's last control tick (taken at that tick's
     start, the last reading the robot's software has); joint readings hold their last value
@@ -103,7 +104,9 @@ class QuadImpactEnv(gym.Env, EzPickle):
     F = -J^-T (T_f - T_p, dead-banded) and its detection flag at the step's last tick (the
     estimator takes the readings, with flagged samples as missing data,
     ``TrackRecord.estimator_inputs``);
-    ``"estimated_with_std"`` adds the estimate's standard deviation (n = 67); ``"true"``
+    ``"estimated_with_std"`` adds the estimate's uncertainty as its detection floor, the
+    foot force (x, z) whose joint torques equal this tick's state-dependent threshold (the
+    no-load error the estimator must tolerate here; n = 67); ``"true"``
     gives PyBullet's contact force on the foot link (normal + friction; privileged, for
     comparison) and normal force >= 1 N; ``"none"`` drops indices 47 onwards (n = 47). The
     estimator runs in every mode, so ``info`` has the same keys whatever is observed.
@@ -143,6 +146,7 @@ class QuadImpactEnv(gym.Env, EzPickle):
     | difficulty | 1.0 | in [0, 1], scales every height (0 = flat) |
     | impact_obs | "estimated" | impact channel: "estimated", "estimated_with_std", "true", "none" |
     | estimator_preset | "calibrated" | filter preset, "calibrated" or "paper" |
+    | estimator_model | "body" | shipped torque model: "body" (with the IMU), "extended", "paper" |
     | policy_hz | 40.0 | policy rate; 1000 / policy_hz ticks per step (an integer) |
     | randomization | None | a ``DomainRandomization`` (friction, masses, k_t, noise), or None |
     | sensors | ``SensorParams()`` | the robot's sensors (table below); None: ideal (exact state) |
@@ -193,6 +197,7 @@ class QuadImpactEnv(gym.Env, EzPickle):
         difficulty: float = 1.0,
         impact_obs: ImpactObs = "estimated",
         estimator_preset: Literal["calibrated", "paper"] = "calibrated",
+        estimator_model: str = "body",
         policy_hz: float = 40.0,
         randomization: DomainRandomization | None = None,
         sensors: SensorParams | None = DEFAULT_SENSORS,
@@ -207,8 +212,9 @@ class QuadImpactEnv(gym.Env, EzPickle):
     ) -> None:
         EzPickle.__init__(
             self, terrain=terrain, difficulty=difficulty, impact_obs=impact_obs,
-            estimator_preset=estimator_preset, policy_hz=policy_hz, randomization=randomization,
-            sensors=sensors, render_mode=render_mode, render_width=render_width,
+            estimator_preset=estimator_preset, estimator_model=estimator_model,
+            policy_hz=policy_hz, randomization=randomization, sensors=sensors,
+            render_mode=render_mode, render_width=render_width,
             render_height=render_height, course_length=course_length, trot=trot,
             terrain_params=terrain_params, reward_weights=reward_weights,
             fall_limits=fall_limits)
@@ -255,8 +261,11 @@ class QuadImpactEnv(gym.Env, EzPickle):
             raise RuntimeError("render_mode='human' opens PyBullet's GUI and needs a display "
                                "(DISPLAY is unset); use render_mode='rgb_array' headless")
         self.scene = Scene(gui=render_mode == "human")
+        self.estimator_model = estimator_model
         self._estimator = ImpactEstimator.from_pretrained(preset=estimator_preset,
+                                                          model=estimator_model,
                                                           batch_shape=(4,))
+        self._gyro_history: np.ndarray | None = None  # for the IMU's body features
         self._robot: Quadruped | None = None
         self._record: TrackRecord | None = None  # the last block's, leading axis = tick
         self._estimate: ImpactResult | None = None  # the last block's, leading axis = tick
@@ -317,9 +326,13 @@ class QuadImpactEnv(gym.Env, EzPickle):
                              np.zeros((n_settle, 4, 2)))
         self._record = record
         # The readings the driver holds are never NaN: tick 0 starts the filter whatever.
-        self._estimator.reset(record.q[0], record.dq[0])
+        self._hips = robot.hip_offsets
+        self._gyro_history = None
+        body = self._body_features(record)
+        self._estimator.reset(record.q[0], record.dq[0], body=None if body is None else body[0])
         q, dq, current = record.estimator_inputs()
-        self._estimate = self._estimator.run(q[1:], dq[1:], current[1:])
+        self._estimate = self._estimator.run(q[1:], dq[1:], current[1:],
+                                             None if body is None else body[1:])
         self._swing = np.zeros(4, dtype=bool)  # no swing commanded yet (the robot stood)
         self._action = np.zeros(self.action_space.shape, dtype=float)
         self._x = robot.base_state()[0][0]
@@ -347,7 +360,8 @@ class QuadImpactEnv(gym.Env, EzPickle):
                                                          self.trot), self.ticks_per_step)
         record = robot.track(block.q_des, block.dq_des)
         self._record = record
-        self._estimate = self._estimator.run(*record.estimator_inputs())
+        self._estimate = self._estimator.run(*record.estimator_inputs(),
+                                             self._body_features(record))
         self._swing = block.swing[-1]
         position, rpy, _, _ = robot.base_state()  # the truth: task, reward and fall rules
         outcome = StepOutcome(
@@ -379,6 +393,16 @@ class QuadImpactEnv(gym.Env, EzPickle):
             self.render()
         return obs, reward, bool(fall is not None or success), False, info
 
+    def _body_features(self, record: TrackRecord) -> np.ndarray | None:
+        """The IMU's per-leg features of a block (``estimator.body``), (T, 4, 4), for a
+        ``body`` model (None otherwise); keeps the gyro history across blocks."""
+        if not self._estimator.n_body:
+            return None
+        body = leg_body_features(record.imu_gyro, record.imu_accel, self._hips,
+                                 1.0 / CONTROL_RATE_HZ, self._gyro_history)
+        self._gyro_history = gyro_history(self._gyro_history, record.imu_gyro)
+        return body
+
     def _get_rew(self, outcome: StepOutcome, fell: bool) -> tuple[float, dict[str, float]]:
         terms = reward_terms(outcome, fell, self.reward_weights)
         return float(sum(terms.values())), terms
@@ -405,8 +429,10 @@ class QuadImpactEnv(gym.Env, EzPickle):
             obs[layout["impact_force"]] = est.force[-1].ravel()
             obs[layout["impact_flag"]] = est.detected[-1]
             if "impact_force_std" in layout:
+                floor = est.threshold[-1]
                 obs[layout["impact_force_std"]] = foot_force_std(
-                    record.q[-1], est.covariance[-1], self._estimator.geometry).ravel()
+                    record.q[-1], floor[:, :, None] * np.eye(2) * floor[:, None, :],
+                    self._estimator.geometry).ravel()
         elif self.impact_obs == "true":
             force = robot.contacts(foot_force=True).foot_force
             obs[layout["impact_force"]] = force.ravel()

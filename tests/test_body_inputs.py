@@ -7,9 +7,15 @@ import pytest
 import torch
 
 from estimator.ann import INPUT_SETS, TorqueModel
-from estimator.body import REST_FEATURES, leg_body_features, resting_features
+from estimator.body import (
+    ALPHA_WINDOW,
+    REST_FEATURES,
+    gyro_history,
+    leg_body_features,
+    resting_features,
+)
 from estimator.calibrate import envelope, threshold_features
-from estimator.dataset import NoLoadDataset, concatenate
+from estimator.dataset import NoLoadDataset, concatenate, window_acceleration
 from estimator.pipeline import ImpactEstimator
 from estimator.train import build_mlp, export
 from estimator.ukf import FilterParams
@@ -25,19 +31,32 @@ def test_resting_body_reads_gravity_at_every_hip() -> None:
 
 
 def test_pitching_body_loads_front_and_hind_hips_oppositely() -> None:
-    # Constant pitch acceleration alpha_y from rest: alpha x r puts -alpha r_x on z.
+    # Constant pitch acceleration alpha_y: alpha x r puts -alpha r_x on z.
     alpha = 20.0
-    gyro = np.zeros((3, 3))
-    gyro[:, 1] = alpha * DT * np.arange(1, 4)
-    accel = np.tile([0.0, 0.0, 9.81], (3, 1))
-    features = leg_body_features(gyro, accel, HIPS, DT, previous_gyro=np.zeros(3))
-    np.testing.assert_allclose(features[:, :, 3], alpha)
+    gyro = np.zeros((12, 3))
+    gyro[:, 1] = alpha * DT * np.arange(12)
+    accel = np.tile([0.0, 0.0, 9.81], (12, 1))
+    features = leg_body_features(gyro, accel, HIPS, DT)
+    np.testing.assert_allclose(features[ALPHA_WINDOW:, :, 3], alpha)
     w = gyro[-1, 1]
     # Front hip (r_x = +0.2): z = 9.81 - 0.2 alpha; x gets the centripetal -w^2 r_x.
     np.testing.assert_allclose(features[-1, 0, 1], 9.81 - 0.2 * alpha, atol=1e-9)
     np.testing.assert_allclose(features[-1, 2, 1], 9.81 + 0.2 * alpha, atol=1e-9)
     np.testing.assert_allclose(features[-1, 0, 0], -w**2 * 0.2, atol=1e-12)
     np.testing.assert_allclose(features[-1, :, 2], w)
+
+
+def test_blocks_with_history_equal_one_long_block() -> None:
+    rng = np.random.default_rng(1)
+    gyro, accel = rng.normal(0, 0.3, (30, 3)), rng.normal(0, 2.0, (30, 3))
+    whole = leg_body_features(gyro, accel, HIPS, DT)
+    history, parts = None, []
+    for lo, hi in ((0, 1), (1, 7), (7, 30)):
+        parts.append(leg_body_features(gyro[lo:hi], accel[lo:hi], HIPS, DT,
+                                       None if history is None else history))
+        history = gyro_history(history if lo else np.repeat(gyro[:1], ALPHA_WINDOW, 0),
+                               gyro[lo:hi])
+    np.testing.assert_allclose(np.concatenate(parts), whole, atol=1e-12)
 
 
 def test_body_features_reject_wrong_shapes() -> None:
@@ -154,3 +173,32 @@ def test_concatenate_keeps_segments_apart_and_masks() -> None:
     assert both.n_ticks == 5 and both.body.shape == (5, 4, 4)
     assert both.flat_usable().sum() == 12
     assert set(both.segment[:3].ravel()) == {0} and set(both.segment[3:].ravel()) == {1}
+
+
+class _AccelerationAsTorque:
+    """T_p = the model's acceleration input (rad/s^2 read as N*m): exposes what the
+    estimator feeds a model."""
+
+    n_inputs = 6
+    torque_per_amp = 1.0
+
+    def __init__(self, window: int) -> None:
+        self.metadata = {"input_names": list(INPUT_SETS["extended"]), "accel_window": window}
+
+    def predict_torque(self, inputs: np.ndarray) -> np.ndarray:
+        return np.asarray(inputs)[..., 4:6].copy()
+
+
+@pytest.mark.parametrize("window", [1, 4])
+def test_acceleration_input_is_the_windowed_difference(window) -> None:
+    rng = np.random.default_rng(window)
+    ticks = 40
+    dq = np.cumsum(rng.normal(0, 0.05, (ticks, 4, 2)), axis=0)
+    q = 0.3 + np.cumsum(dq, axis=0) * DT
+    est = ImpactEstimator(_AccelerationAsTorque(window), FilterParams((0.1,) * 2, (0.1,) * 2,
+                                                                     (1e9,) * 2),
+                          batch_shape=(4,), measurement="torque", backend="numpy")
+    est.reset(q[0], dq[0])
+    result = est.run(q[1:], dq[1:], np.zeros((ticks - 1, 4, 2)))
+    expected = window_acceleration(dq, window, DT)[1:]
+    np.testing.assert_allclose(result.predicted_torque[window:], expected[window:], rtol=1e-9)
