@@ -70,6 +70,10 @@ SENSOR_RECORD = np.dtype([
 """``sensors.SensorParams`` (with the driver's ``DriverNoise``) as the compiled code reads it
 (``SensorModel.record``)."""
 
+# Rows of the joint buffer (JOINT_ROWS, ticks, legs, 2) of ``Quadruped.track``.
+J_TRUE_Q, J_TRUE_DQ, J_Q, J_DQ, J_COMMANDED, J_CURRENT, J_APPLIED, J_MEASURED = range(8)
+JOINT_ROWS = 8
+
 # Bits of the per-sample fault mask (``TrackRecord.faults``).
 FAULT_DROPPED = 1  # the tick's encoder + current sample of the joint was lost
 FAULT_STUCK = 2  # the joint's encoder reading is frozen
@@ -249,24 +253,27 @@ def encoder_block(true_q, q, dq, uniforms, faults, state, sensor):
 
 
 @njit(cache=True)
-def sensed_actuate_tick(k, true_q, true_dq, q, dq, uniforms, faults, state, sensor, q_des,
-                        dq_des, gains, torque_limit, motor, commanded, current, applied):
-    """Tick ``k`` of a block as a real robot runs it: ``encoder_tick`` writes row ``k`` of
-    the readings ``q``, ``dq``; the PD law acts on them; the motor chain's back-EMF limit
-    and friction see the true joint velocity ``true_dq`` (physics). Writes row ``k`` of
-    ``commanded`` (N*m), ``current`` (true, A) and ``applied`` (N*m). Arguments as in
-    ``encoder_tick`` and ``actuate_tick``."""
-    encoder_tick(k, true_q, q, dq, uniforms, faults, state, sensor)
+def sensed_actuate_tick(k, joint, q_des, dq_des, uniforms, faults, state, sensor, gains,
+                        torque_limit, motor):
+    """Tick ``k`` of a block as a real robot runs it, on the block's joint buffer ``joint``
+    (``JOINT_ROWS``, ticks, legs, 2; one array, so one argument to dispatch): from row
+    ``k`` of the true state (``J_TRUE_Q``, ``J_TRUE_DQ``) ``encoder_tick`` writes the
+    readings (``J_Q``, ``J_DQ``); the PD law acts on the readings; the motor chain's back-EMF
+    limit and friction see the true joint velocity (physics). Writes ``J_COMMANDED`` (N*m),
+    ``J_CURRENT`` (true, A) and ``J_APPLIED`` (N*m). Other arguments as in ``encoder_tick``
+    and ``actuate_tick``."""
+    q, dq = joint[J_Q], joint[J_DQ]
+    encoder_tick(k, joint[J_TRUE_Q], q, dq, uniforms, faults, state, sensor)
     gains, motor = gains[()], motor[()]
     for leg in range(q.shape[1]):
         for j in range(2):
-            w = true_dq[k, leg, j]
+            w = joint[J_TRUE_DQ, k, leg, j]
             tau = pd_law(q_des[k, leg, j], dq_des[k, leg, j], q[k, leg, j], dq[k, leg, j],
                          gains.kp[j], gains.kd[j], torque_limit[leg, j])
             i = driver_current(tau, w, motor)
-            commanded[k, leg, j] = tau
-            current[k, leg, j] = i
-            applied[k, leg, j] = delivered_torque(i, w, motor)
+            joint[J_COMMANDED, k, leg, j] = tau
+            joint[J_CURRENT, k, leg, j] = i
+            joint[J_APPLIED, k, leg, j] = delivered_torque(i, w, motor)
 
 
 @njit(cache=True)

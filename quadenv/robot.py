@@ -23,8 +23,6 @@ from quadenv.sensors import SensorModel, SensorParams, estimator_inputs
 from quadenv.swing import PDGains
 
 LEG_NAMES: tuple[str, ...] = ("FL", "FR", "HL", "HR")
-# The per-joint block arrays of ``Quadruped.track``, rows of one buffer.
-_JOINT_ROWS = ("true_q", "true_dq", "q", "dq", "commanded", "current", "applied", "measured")
 JOINTS_PER_LEG = 2
 CONTROL_RATE_HZ = 1000.0  # one physics step per control tick: the paper's drivers run at ~kHz
 
@@ -364,8 +362,8 @@ class Quadruped:
         sensors = self.sensors
         ideal = sensors.ideal
         # One buffer per kind of field (each row a contiguous block array): fewer allocations.
-        joint = np.empty((len(_JOINT_ROWS), n, 4, 2))
-        true_q, true_dq, q, dq, commanded, current, applied, measured = joint
+        joint = np.empty((kernels.JOINT_ROWS, n, 4, 2))
+        true_q, true_dq, q, dq, commanded, current, applied, measured = joint  # J_* order
         tq_flat, tdq_flat, applied_flat = (true_q.reshape(n, 8), true_dq.reshape(n, 8),
                                            applied.reshape(n, 8))
         gain_record, motor_record = gains.as_record(), self.motor.as_record()
@@ -380,7 +378,8 @@ class Quadruped:
         feet, legs, base, counts, motion = [], [], [], [], []
         for k in range(n):
             states = pybullet.getJointStates(body, joints, cid)  # positional: ~0.3 us less
-            tq_flat[k], tdq_flat[k], _, _ = zip(*states, strict=True)
+            # Each state is PyBullet's 4-tuple; strict=True would cost ~0.5 us a tick.
+            tq_flat[k], tdq_flat[k], _, _ = zip(*states, strict=False)
             linear, angular = pybullet.getBaseVelocity(body, cid)
             motion += linear
             motion += angular
@@ -390,10 +389,9 @@ class Quadruped:
                                      self.torque_limit, motor_record, relative, additive,
                                      commanded, current, applied, measured)
             else:
-                kernels.sensed_actuate_tick(k, true_q, true_dq, q, dq, uniforms, faults,
-                                            enc_state, sensor_record, q_des, dq_des,
-                                            gain_record, self.torque_limit, motor_record,
-                                            commanded, current, applied)
+                kernels.sensed_actuate_tick(k, joint, q_des, dq_des, uniforms, faults,
+                                            enc_state, sensor_record, gain_record,
+                                            self.torque_limit, motor_record)
             pybullet.setJointMotorControlArray(body, joints, pybullet.TORQUE_CONTROL,
                                                forces=applied_flat[k].tolist(),
                                                physicsClientId=cid)
