@@ -213,7 +213,7 @@ class ImpactEstimator:
     def from_pretrained(
         cls,
         preset: Literal["calibrated", "paper"] = "calibrated",
-        model: str = "extended",
+        model: str = "body",
         **kwargs,
     ) -> ImpactEstimator:
         """The shipped ``model`` (``body``, ``extended`` or ``paper``) with the ``preset``

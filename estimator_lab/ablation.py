@@ -12,6 +12,13 @@ Rows: the paper's inputs (q, dq) and the extended ones (+ ddq) on the hung robot
 the extended inputs on hung + walking data (data alone); the body inputs (+ the IMU's
 per-leg features) on hung + walking data (the moving body as an input). Writes
 ``ablation.json`` and ``ablation.md`` to ``--out``.
+
+    python -m estimator_lab.ablation --windows [--seconds 4] [--seed 99]
+
+checks the acceleration input before any network is blamed: PyBullet's exact fixed-base
+inverse dynamics, fed the encoder readings of the default sensors and an acceleration
+differenced over n ticks (backward, as the estimator has it, or ending one tick later,
+aligned with the current it explains), against the true current of fresh hung swings.
 """
 
 from __future__ import annotations
@@ -86,8 +93,46 @@ def markdown(rows: list[dict], command: str) -> str:
     return "\n".join(lines) + "\n"
 
 
+def acceleration_windows(seconds: float, seed: int, windows=(1, 2, 4, 6, 8, 16)) -> list[dict]:
+    """Exact inverse dynamics on the readings with ddq over n ticks: current RMS / p99 (A)."""
+    from estimator_lab.collect import CollectionConfig, collect, wide_range
+    from estimator_lab.inverse_dynamics import InverseDynamicsModel
+
+    data = collect(wide_range(CollectionConfig(seconds=seconds, seed=seed)))
+    q, dq, current = data.arrays["q"], data.arrays["dq"], data.arrays["current"]
+    idm, rows, dt, skip = InverseDynamicsModel(), [], 1e-3, 100
+    for n in windows:
+        for aligned in (False, True):
+            shift = int(aligned)
+            ddq = np.zeros_like(dq)
+            ddq[n:len(dq) - shift] = (dq[n + shift:] - dq[shift:len(dq) - n]) / (n * dt)
+            inputs = np.concatenate([q, dq, ddq], -1)[skip:-2]
+            err = np.abs(idm.predict_current(inputs) - current[skip:-2])
+            rows.append({"window": n, "aligned": aligned,
+                         "rms_a": np.sqrt((err**2).mean(axis=(0, 1))).tolist(),
+                         "p99_a": np.percentile(err, 99, axis=(0, 1)).tolist()})
+    idm.close()
+    return rows
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    if argv is None:
+        import sys
+
+        argv = sys.argv[1:]
+    if "--windows" in argv:
+        sub = argparse.ArgumentParser(description="the acceleration window check")
+        sub.add_argument("--windows", action="store_true")
+        sub.add_argument("--seconds", type=float, default=4.0)
+        sub.add_argument("--seed", type=int, default=99)
+        args = sub.parse_args(argv)
+        print("| ddq over n ticks | hip RMS / p99 (A) | knee RMS / p99 (A) |\n|---|---|---|")
+        for row in acceleration_windows(args.seconds, args.seed):
+            name = f"{row['window']}{' (aligned)' if row['aligned'] else ''}"
+            print(f"| {name} | {row['rms_a'][0]:.3f} / {row['p99_a'][0]:.3f} | "
+                  f"{row['rms_a'][1]:.3f} / {row['p99_a'][1]:.3f} |")
+        return
     parser.add_argument("--hung", type=Path, nargs="+", required=True)
     parser.add_argument("--walking", type=Path, nargs="+", required=True)
     parser.add_argument("--test", type=Path, nargs="+", required=True)

@@ -17,7 +17,7 @@ import numpy as np
 
 from estimator.ann import accuracy, load_pretrained
 from estimator.pipeline import ImpactEstimator
-from estimator_lab.collect import CollectionConfig, collect, swings_only
+from estimator_lab.collect import CollectionConfig, collect, swings_only, wide_range
 from estimator_lab.scenarios import run_scenario
 from quadenv.robot import LEG_NAMES
 
@@ -27,14 +27,18 @@ PAPER_MSE, PAPER_MAX = 1.18e-3, 0.1208  # A^2, A (paper Sec. V.A)
 
 def ann_accuracy(seconds: float) -> None:
     start = time.perf_counter()
-    data = collect(swings_only(CollectionConfig(seconds=seconds, seed=DEMO_SEED)))
-    print(f"collected {data.n_samples} fresh no-load samples in "
+    config = swings_only(CollectionConfig(seconds=seconds, seed=DEMO_SEED))
+    # Each model on swings like its own held-out set: paper and extended on the exact state
+    # with a one-tick acceleration, body through the env's sensors over the env's range.
+    exact = collect(config, sensors=None, accel_window=1)
+    read = collect(swings_only(wide_range(config)))
+    print(f"collected 2 x {exact.n_samples} fresh no-load samples in "
           f"{time.perf_counter() - start:.1f} s (0 contact points)")
     print(f"{'model':10s} {'MSE (A^2)':>11s} {'shipped':>11s} {'paper':>9s} "
           f"{'p99 |err| (A)':>14s} {'max |err| (A)':>14s}")
-    for name in ("paper", "extended"):
+    for name in ("paper", "extended", "body"):
         model = load_pretrained(name)
-        acc = accuracy(model, data, model.metadata["input_set"])
+        acc = accuracy(model, read if name == "body" else exact, model.metadata["input_set"])
         shipped = model.metadata["training_summary"]["heldout"]["mse_true"]
         print(f"{name:10s} {acc['mse_true']:11.3e} {shipped:11.3e} {PAPER_MSE:9.2e} "
               f"{acc['p99_abs_true']:14.4f} {acc['max_abs_true']:14.4f}")
@@ -46,10 +50,10 @@ def impacts(episodes: int) -> None:
     for i in range(episodes):
         ep = run_scenario(DEMO_SEED + i, "contact")
         est = ImpactEstimator.from_pretrained(preset="calibrated", mode="swing")
-        est.reset(ep.q[0], ep.dq[0])
+        est.reset(ep.q[0], ep.dq[0], body=ep.body[0])
         detected_at = np.full(4, -1)
         for t in range(ep.q.shape[0]):
-            res = est.step(ep.q[t], ep.dq[t], ep.measured_current[t])
+            res = est.step(ep.q[t], ep.dq[t], ep.measured_current[t], ep.body[t])
             detected_at = np.where((detected_at < 0) & res.detected, t, detected_at)
         for leg, name in enumerate(LEG_NAMES):
             touching = np.nonzero(ep.normal_force[:, leg] >= 1.0)[0]

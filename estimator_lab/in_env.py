@@ -51,6 +51,9 @@ Detectors, all given the same inputs (the encoders and the measured currents of 
 * ``estimator``: the env's own estimator (the ``body`` ANN, with the IMU's body features,
   and its calibrated filter and state-dependent threshold, continuous mode), read from
   ``env.unwrapped.last_block``;
+* ``fixed``: the env's ``body`` ANN and filter with a fixed threshold instead, at the same
+  quantile of the same no-load data (the calibration's ``fixed_threshold``): what the
+  state-dependent rule gains;
 * ``hung``: the ``extended`` ANN learned on the hung robot alone, with its calibration (the
   paper's method without the moving body), run on the same readings;
 * ``raw``: the raw residual |T_m - T_p| of the env's ANN (its T_p and T_m from the same run)
@@ -80,6 +83,7 @@ from pathlib import Path
 
 import numpy as np
 
+from estimator.body import leg_body_features
 from estimator.fileio import atomic_path
 from estimator.impact import foot_force, lever_arm_force, torque_excess
 from estimator.pipeline import calibration_path
@@ -98,7 +102,7 @@ DEFAULT_STEPS = 200
 DEFAULT_EPISODES = 3
 LEGS = ("FL", "FR", "HL", "HR")
 TRUTHS = ("foot", "leg")
-DETECTORS = ("estimator", "hung", "raw", "model_based")
+DETECTORS = ("estimator", "fixed", "hung", "raw", "model_based")
 HUNG_MODEL = "extended"
 CONSTANT_ACTIONS = tuple(itertools.product((-1, 0, 1), repeat=3))
 GROUP_KINDS = ("zero", "random", "constants", "policy")
@@ -329,6 +333,22 @@ def _env(env_id: str, encoder_bits: int | None = None):
     return _WORKER[key]
 
 
+def _fixed_estimator(model: str):
+    """The env's model and filter with the calibration's fixed threshold (same quantile)."""
+    if "fixed" not in _WORKER:
+        from estimator.ann import load_model, pretrained_path
+        from estimator.pipeline import ImpactEstimator, load_calibration
+
+        params = load_calibration(calibration_path(model))
+        summary = json.loads(calibration_path(model).read_text())["summary"]
+        fixed = summary.get("state_threshold", {}).get("fixed_threshold", params.threshold)
+        _WORKER["fixed"] = ImpactEstimator(
+            load_model(pretrained_path(model)),
+            FilterParams(params.sigma_process, params.sigma_measurement, tuple(fixed)),
+            batch_shape=(4,))
+    return _WORKER["fixed"]
+
+
 def _hung_estimator():
     if "hung" not in _WORKER:
         from estimator.pipeline import ImpactEstimator
@@ -397,7 +417,8 @@ def run_episode(env, group: str, seed: int, steps: int) -> dict[str, np.ndarray]
     settle, _ = base.last_block
     actor = _actor(group, env, seed)
     parts: dict[str, list[np.ndarray]] = {k: [] for k in (
-        "q", "dq", "current", "foot", "leg", "swing", "flag", "force", "tp", "tm")}
+        "q", "dq", "current", "foot", "leg", "swing", "flag", "force", "tp", "tm", "gyro",
+        "accel")}
     for _ in range(steps):
         swing = _swing_ticks(base.gait, base.ticks_per_step)
         obs, _, terminated, truncated, _ = env.step(actor(obs))
@@ -407,12 +428,17 @@ def run_episode(env, group: str, seed: int, steps: int) -> dict[str, np.ndarray]
                            ("current", current), ("foot", record.foot_normal),
                            ("leg", record.leg_normal), ("swing", swing),
                            ("flag", estimate.detected), ("force", estimate.force_magnitude),
-                           ("tp", estimate.predicted_torque), ("tm", estimate.measured_torque)):
+                           ("tp", estimate.predicted_torque), ("tm", estimate.measured_torque),
+                           ("gyro", record.imu_gyro), ("accel", record.imu_accel)):
             parts[key].append(np.asarray(value))
         if terminated or truncated:
             break
     out = {k: np.concatenate(v) for k, v in parts.items()}
     out["settle"] = _readings(settle)
+    # The IMU's per-leg features over settle + steps, as the env computed them block by block.
+    gyro = np.concatenate([settle.imu_gyro, out.pop("gyro")])
+    accel = np.concatenate([settle.imu_accel, out.pop("accel")])
+    out["body"] = leg_body_features(gyro, accel, base._robot.hip_offsets, 1e-3)
     return out
 
 
@@ -424,12 +450,14 @@ def _readings(record) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def _rerun(estimator, ep: dict, n: int) -> tuple[np.ndarray, np.ndarray]:
-    """(flags, |F|) of another estimator (no body inputs) over an episode's readings, reset
-    and run through the settle block like the env's."""
+    """(flags, |F|) of another estimator over an episode's readings (and IMU features, for
+    a body model), reset and run through the settle block like the env's."""
     sq, sdq, scur = ep["settle"]
-    estimator.reset(sq[0], sdq[0])
+    body = ep["body"] if getattr(estimator, "n_body", 0) else None
+    estimator.reset(sq[0], sdq[0], body=None if body is None else body[0])
     res = estimator.run(np.concatenate([sq[1:], ep["q"]]), np.concatenate([sdq[1:], ep["dq"]]),
-                        np.concatenate([scur[1:], ep["current"]]))
+                        np.concatenate([scur[1:], ep["current"]]),
+                        None if body is None else body[1:])
     return res.detected[-n:], res.force_magnitude[-n:]
 
 
@@ -439,6 +467,7 @@ def run_cell(env_id: str, group: str, episodes: int, steps: int, first_seed: int
     env = _env(env_id, encoder_bits)
     model_based = _model_based()
     hung = _hung_estimator()
+    fixed = _fixed_estimator(env.unwrapped.estimator_model)
     thr = raw_threshold(env.unwrapped.estimator_model)
     tallies = {(d, t): Tally() for d in DETECTORS for t in TRUTHS
                if d != "model_based" or model_based is not None}
@@ -451,6 +480,7 @@ def run_cell(env_id: str, group: str, episodes: int, steps: int, first_seed: int
         ticks += n
         falls += n < steps * env.unwrapped.ticks_per_step
         flags = {"estimator": (ep["flag"], ep["force"]),
+                 "fixed": _rerun(fixed, ep, n),
                  "hung": _rerun(hung, ep, n),
                  "raw": raw_detector(ep["q"], ep["tp"], ep["tm"], thr)}
         if model_based is not None:
@@ -645,6 +675,7 @@ def main(argv: list[str] | None = None) -> None:
         "detectors": {
             "estimator": "env estimator: body ANN (IMU inputs) + calibrated filter and "
                          "state-dependent threshold (continuous)",
+            "fixed": "the env's model and filter, fixed threshold at the same quantile",
             "hung": f"{HUNG_MODEL} ANN (hung robot only) + its calibration, same readings",
             "raw": {"threshold_nm": raw_threshold().tolist()},
             "model_based": ({"filter": {"sigma_process": mb.sigma_process,
@@ -692,6 +723,7 @@ def write_outputs(payload: dict, out: Path) -> None:
           f"defaults{f' with a {bits}-bit motor encoder' if bits else ''}.\n"]
     titles = {"estimator": "Default estimator (body ANN with the IMU + calibrated filter and "
                            "state-dependent threshold)",
+              "fixed": "The same body ANN and filter with a fixed threshold (same quantile)",
               "hung": "The hung-robot model (extended ANN + its calibrated filter; no IMU)",
               "raw": "Raw residual baseline (|T_m − T_p| over the calibrated threshold, "
                      "no filter)",

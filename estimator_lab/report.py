@@ -426,16 +426,24 @@ def evaluate(counts: dict[str, int], calibration_data: Path | None, log=print) -
 
 
 def decompose_sets(batches: dict[str, Batch], default_gaps: dict) -> dict:
-    """``gap_decomposition`` of the default estimator on each set of ``DECOMPOSED``; the
-    noise-off swings are the same seeds run again with ``QUIET_DRIVER``."""
+    """``gap_decomposition`` of the hung-robot model's gap (``extended`` + its calibration,
+    the paper's method) on each set of ``DECOMPOSED``, on the exact joint state: only there
+    is the inverse dynamics exact (its residue ~0), so only there do the parts add up. The
+    swings are the same seeds run again with ideal sensors, with the driver's noise and
+    with ``QUIET_DRIVER``."""
     out = {}
     idm = InverseDynamicsModel()
+    hung = Detector("extended", load_pretrained("extended"),
+                    load_calibration(calibration_path("extended")))
     try:
-        for kind, (det, gap) in default_gaps.items():
-            noisy = batches[kind]
-            quiet = Batch.stack([run_scenario(ep.seed, ep.kind, noise=QUIET_DRIVER)
-                                 for ep in noisy.episodes])
-            out[kind] = gap_decomposition(noisy, quiet, det.model, det.params, idm, gap)
+        for kind in default_gaps:
+            seeds = [(ep.seed, ep.kind) for ep in batches[kind].episodes]
+            noisy = Batch.stack([run_scenario(s, k, sensors=None) for s, k in seeds])
+            quiet = Batch.stack([run_scenario(s, k, noise=QUIET_DRIVER, sensors=None)
+                                 for s, k in seeds])
+            c_cont = run_detector(hung, noisy, "continuous")
+            out[kind] = gap_decomposition(noisy, quiet, hung.model, hung.params, idm,
+                                          c_cont["tf"] - c_cont["tp"])
     finally:
         idm.close()
     return out
@@ -561,10 +569,12 @@ def decomposition_lines(decomp: dict) -> list[str]:
     if not decomp:
         return []
     lines = [
-        "", "## Table II decomposition: where the default estimator's pre-collision gap "
+        "", "## Table II decomposition: where the hung-robot model's pre-collision gap "
         "comes from", "",
-        "The residual r = T_m - ANN(q, dq, a_b) is split exactly into four parts, each run "
-        "through the default (calibrated extended) filter on its own; the filter is linear in "
+        "On the exact joint state (ideal sensors: only there is the inverse dynamics exact), "
+        "the residual r = T_m - ANN(q, dq, a_b) of the extended model (the paper's method, "
+        "learned on the hung robot) is split exactly into four parts, each run "
+        "through its calibrated filter on its own; the filter is linear in "
         "r, so the filtered parts sum to T_f - T_p. a_b[k] = (dq[k] - dq[k-1]) / dt is the "
         "model's acceleration input, a_f[k] = (dq[k+1] - dq[k]) / dt the acceleration the "
         "current of tick k drives, ID PyBullet's exact fixed-base inverse dynamics plus the "

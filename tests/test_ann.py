@@ -19,7 +19,7 @@ from estimator.ann import (
     make_inputs,
 )
 from estimator.train import TrainConfig, build_mlp, export, train
-from estimator_lab.collect import CollectionConfig, collect, swings_only
+from estimator_lab.collect import CollectionConfig, collect, swings_only, wide_range
 
 STATS = {
     "input_mean": np.array([0.1, 1.2, 0.0, 0.0]),
@@ -102,17 +102,21 @@ def test_training_learns_from_a_small_dataset() -> None:
     assert model.metadata["input_names"] == list(INPUT_SETS["extended"])
 
 
-@pytest.fixture(scope="module")
-def fresh_heldout():
-    # A seed used by no shipped model or report: trajectories never seen in training.
-    return collect(swings_only(CollectionConfig(seconds=8.0, seed=777)))
+def fresh_heldout(name: str):
+    """8 s of fresh swings (a seed used by no shipped model or report) collected as the
+    model's own held-out set was: ``paper`` and ``extended`` on the exact state with a
+    one-tick acceleration, ``body`` through the env's sensors over the env's wide range."""
+    config = swings_only(CollectionConfig(seconds=8.0, seed=777))
+    if name == "body":
+        return collect(swings_only(wide_range(config)))
+    return collect(config, sensors=None, accel_window=1)
 
 
-@pytest.mark.parametrize("name", ["paper", "extended"])
-def test_shipped_model_meets_its_reported_accuracy(name, fresh_heldout) -> None:
+@pytest.mark.parametrize("name", ["paper", "extended", "body"])
+def test_shipped_model_meets_its_reported_accuracy(name) -> None:
     model = load_pretrained(name)
     reported = model.metadata["training_summary"]["heldout"]
-    measured = accuracy(model, fresh_heldout, model.metadata["input_set"])
+    measured = accuracy(model, fresh_heldout(name), model.metadata["input_set"])
     # A fresh 8 s sample of swings scatters around the 30 s held-out figure; 1.5x bounds it.
     assert measured["mse_true"] <= 1.5 * reported["mse_true"], (measured, reported)
     assert measured["p99_abs_true"] <= 1.5 * reported["p99_abs_true"]

@@ -135,8 +135,10 @@ def test_gap_decomposition_parts_on_a_tiny_run(calibrated) -> None:
     from estimator_lab.inverse_dynamics import InverseDynamicsModel
 
     seeds = [SEED0 + 3000, SEED0 + 3001]
-    noisy = Batch.stack([run_scenario(s, "trot_contact") for s in seeds])
-    quiet = Batch.stack([run_scenario(s, "trot_contact", noise=QUIET_DRIVER) for s in seeds])
+    # On the exact state, where inverse dynamics is exact and the parts add up.
+    noisy = Batch.stack([run_scenario(s, "trot_contact", sensors=None) for s in seeds])
+    quiet = Batch.stack([run_scenario(s, "trot_contact", noise=QUIET_DRIVER, sensors=None)
+                         for s in seeds])
     out = run_detector(calibrated, noisy, "continuous")
     idm = InverseDynamicsModel()
     try:

@@ -84,3 +84,41 @@ def test_small_run_writes_files_and_nominal_flat_f1(tmp_path):
     assert set(zero) == {"FL", "FR", "HL", "HR", "pooled"}
     assert {"raw", "estimator"} <= set(summary["zero"])
     assert set(summary["zero"]["estimator"]) == {"foot", "leg"}
+
+
+# Seeded floors of the env's own estimator (default sensors), on courses used nowhere else.
+# Measured on this seed with the shipped body model (F1 / free swing ticks flagged):
+# flat zero 0.972 / 0.0 %, flat random 0.915 / 4.5 %, mixed random 0.883 / 3.8 %; the hung
+# model on the same runs: 0.964 / 4.7 %, 0.528 / 84 %, 0.453 / 85 %.
+FLOOR_SEED = 4_242_000
+ENV_FLOORS = {
+    ("QuadImpactFlat-v0", "zero"): {"f1": 0.95, "free_flagged": 0.01},
+    ("QuadImpactFlat-v0", "random"): {"f1": 0.88, "free_flagged": 0.07},
+    ("QuadImpact-v0", "random"): {"f1": 0.85, "free_flagged": 0.06},
+}
+
+
+@pytest.mark.parametrize(("env_id", "group"), list(ENV_FLOORS))
+def test_env_estimator_holds_its_floor_under_any_action(env_id, group):
+    cell = in_env.run_cell(env_id, group, episodes=1, steps=160, first_seed=FLOOR_SEED)
+    pooled = cell["metrics"]["estimator"]["foot"]["pooled"]
+    floor = ENV_FLOORS[(env_id, group)]
+    assert pooled["free_swing_ticks"] > 500
+    assert pooled["f1"] >= floor["f1"], pooled
+    assert pooled["free_flagged_share"] <= floor["free_flagged"], pooled
+    if group == "random":  # the moving body as an input is what makes the difference
+        hung = cell["metrics"]["hung"]["foot"]["pooled"]
+        assert pooled["free_flagged_share"] <= 0.2 * hung["free_flagged_share"], (pooled, hung)
+
+
+def test_rerun_reproduces_the_envs_own_estimate():
+    # The baselines are re-run on the episode's readings and IMU features; the env's own
+    # estimator re-run that way must give the env's flags and forces exactly.
+    from estimator.pipeline import ImpactEstimator
+
+    env = in_env._env("QuadImpactFlat-v0")
+    ep = in_env.run_episode(env, "random", FLOOR_SEED + 1, 40)
+    flag, force = in_env._rerun(ImpactEstimator.from_pretrained(batch_shape=(4,)), ep,
+                                ep["q"].shape[0])
+    np.testing.assert_array_equal(flag, ep["flag"])
+    np.testing.assert_array_equal(force, ep["force"])
