@@ -116,8 +116,9 @@ class ImpactEstimator:
 
     Args:
         model: the no-load torque model T_p = ANN(p_r) (``paper``: 4 inputs; ``extended``:
-            adds the joint acceleration, computed here as (dq[k] - dq[k-1]) / dt; ``body``:
-            adds the IMU's per-leg features too, passed to ``step``/``run``).
+            adds the joint acceleration, computed here as (dq[k] - dq[k-n]) / (n dt) with
+            n the model's ``accel_window`` (1 if absent); ``body``: adds the IMU's per-leg
+            features too, passed to ``reset``/``step``/``run``).
         params: filter noise levels and threshold (``paper_params()`` or a calibration).
         batch_shape: leading shape of every input, e.g. (4,) legs or (n_envs, 4).
         mode: ``"continuous"`` keeps filtering through stance; ``"swing"`` is the paper's
