@@ -85,8 +85,18 @@ def calibration_path(model_name: str) -> Path:
     return Path(str(resources.files("estimator") / "models" / f"{model_name}.calibration.json"))
 
 
-def load_calibration(path: Path) -> FilterParams:
-    """Filter parameters from a calibration file written by ``estimator.calibrate``."""
+THRESHOLD_RULES = ("state", "fixed")
+
+
+def load_calibration(path: Path, rule: str = "state") -> FilterParams:
+    """Filter parameters from a calibration file written by ``estimator.calibrate``.
+
+    ``rule``: ``state``, the file's threshold as calibrated (state-dependent where it was
+    calibrated with ``--state-threshold``); ``fixed``, the fixed T_thr of the same rule and
+    quantile that such a file also records (a file without one has only a fixed T_thr).
+    """
+    if rule not in THRESHOLD_RULES:
+        raise ValueError(f"rule must be one of {THRESHOLD_RULES}, got {rule!r}")
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(
@@ -95,14 +105,18 @@ def load_calibration(path: Path) -> FilterParams:
     data = json.loads(path.read_text())
     try:
         params = data["filter"]
+        threshold, slopes = tuple(params["threshold"]), params.get("threshold_slopes")
+        if rule == "fixed" and slopes is not None:
+            threshold = tuple(data["summary"]["state_threshold"]["fixed_threshold"])
+            slopes = None
         return FilterParams(
             sigma_process=tuple(params["sigma_process"]),
             sigma_measurement=tuple(params["sigma_measurement"]),
-            threshold=tuple(params["threshold"]),
+            threshold=threshold,
             alpha=params.get("alpha", 10.0),
             beta=params.get("beta", 2.0),
             kappa=params.get("kappa", 0.0),
-            threshold_slopes=params.get("threshold_slopes"),
+            threshold_slopes=slopes,
         )
     except (KeyError, TypeError, ValueError) as err:
         raise ValueError(f"{path}: not a valid calibration file ({err})") from None
@@ -215,19 +229,27 @@ class ImpactEstimator:
         cls,
         preset: Literal["calibrated", "paper"] = "calibrated",
         model: str = "body",
+        threshold: Literal["auto", "state", "fixed"] = "auto",
         **kwargs,
     ) -> ImpactEstimator:
         """The shipped ``model`` (``body``, ``extended`` or ``paper``) with the ``preset``
         filter.
 
         ``paper``: Table I of the paper in SI; ``calibrated``: noise levels and threshold
-        estimated from this simulator's no-load data for that model.
+        estimated from this simulator's no-load data for that model. ``threshold`` (for
+        ``calibrated``; ``load_calibration``'s rule): ``auto`` is the state-dependent rule in
+        continuous mode and the fixed one in swing mode. The state-dependent rule is a
+        per-tick quantile of walking free-swing ticks, which exclude the ticks around
+        liftoff; the swing lifecycle starts the filter at liftoff, where the acceleration
+        input's lag makes the largest gap of a swing and trips it on most trot-speed swings.
         """
         torque_model = load_model(pretrained_path(model))
         if preset == "paper":
             params = paper_params()
         elif preset == "calibrated":
-            params = load_calibration(calibration_path(model))
+            if threshold == "auto":
+                threshold = "fixed" if kwargs.get("mode") == "swing" else "state"
+            params = load_calibration(calibration_path(model), rule=threshold)
         else:
             raise ValueError(f"preset must be 'calibrated' or 'paper', got {preset!r}")
         return cls(torque_model, params, **kwargs)

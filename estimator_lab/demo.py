@@ -49,15 +49,12 @@ def impacts(episodes: int) -> None:
     print(f"\n{'episode':>8s} {'leg':>4s} {'contact at (ms)':>16s} {'detected at (ms)':>17s}")
     for i in range(episodes):
         ep = run_scenario(DEMO_SEED + i, "contact")
-        # The hung-robot model in the paper's swing lifecycle: the body model's state-
-        # dependent threshold is calibrated for the walking robot's continuous estimate and
-        # alarms at a hung swing's first tick (README, "Against PyBullet's contact forces").
-        est = ImpactEstimator.from_pretrained(preset="calibrated", model="extended",
-                                              mode="swing")
-        est.reset(ep.q[0], ep.dq[0])
+        # The default estimator in the paper's swing lifecycle (its fixed threshold there).
+        est = ImpactEstimator.from_pretrained(mode="swing")
+        est.reset(ep.q[0], ep.dq[0], body=ep.body[0])
         detected_at = np.full(4, -1)
         for t in range(ep.q.shape[0]):
-            res = est.step(ep.q[t], ep.dq[t], ep.measured_current[t])
+            res = est.step(ep.q[t], ep.dq[t], ep.measured_current[t], ep.body[t])
             detected_at = np.where((detected_at < 0) & res.detected, t, detected_at)
         for leg, name in enumerate(LEG_NAMES):
             touching = np.nonzero(ep.normal_force[:, leg] >= 1.0)[0]

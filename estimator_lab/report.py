@@ -36,7 +36,7 @@ from scipy import stats
 
 from estimator.ann import load_pretrained
 from estimator.calibrate import calibrate
-from estimator.dataset import load_dataset
+from estimator.dataset import load_dataset, window_acceleration
 from estimator.fileio import atomic_path
 from estimator.impact import foot_force, lever_arm_force, torque_excess
 from estimator.pipeline import ImpactEstimator, calibration_path, load_calibration
@@ -101,6 +101,7 @@ class Detector:
     model: object
     params: FilterParams
     raw: bool = False
+    swing_params: FilterParams | None = None  # swing mode's, where it differs (``params``)
 
 
 def run_detector(det: Detector, batch: Batch, mode: str) -> dict[str, np.ndarray]:
@@ -113,7 +114,11 @@ def run_detector(det: Detector, batch: Batch, mode: str) -> dict[str, np.ndarray
     tp_all = np.zeros((e, n_t, 4, 2))
     n_body = det.model.n_inputs - 6 if det.model.n_inputs > 6 else 0
     if det.raw:
-        inputs = np.concatenate([batch.q, batch.dq, batch.ddq, batch.body], axis=-1)
+        # The model's own acceleration input: the difference over its accel_window.
+        window = int(getattr(det.model, "metadata", {}).get("accel_window", 1))
+        ddq = np.moveaxis(window_acceleration(np.moveaxis(batch.dq, 1, 0), window, DT_MS / 1e3),
+                          0, 1)
+        inputs = np.concatenate([batch.q, batch.dq, ddq, batch.body], axis=-1)
         inputs = inputs[..., :det.model.n_inputs]
         tp = det.model.predict_torque(inputs)
         tm = batch.measured_current * det.model.torque_per_amp
@@ -124,7 +129,8 @@ def run_detector(det: Detector, batch: Batch, mode: str) -> dict[str, np.ndarray
         f = foot_force(batch.q, excess)
         return {"detected": hit, "force": np.hypot(f[..., 0], f[..., 1]),
                 "gap": np.abs(tm - tp), "tf": tm, "tp": tp}
-    est = ImpactEstimator(det.model, det.params, batch_shape=(e, 4), mode=mode)
+    params = det.swing_params if mode == "swing" and det.swing_params else det.params
+    est = ImpactEstimator(det.model, params, batch_shape=(e, 4), mode=mode)
     est.reset(batch.q[:, 0], batch.dq[:, 0], body=batch.body[:, 0] if n_body else None)
     for t in range(n_t):
         res = est.step(batch.q[:, t], batch.dq[:, t], batch.measured_current[:, t],
@@ -280,7 +286,8 @@ def gap_decomposition(noisy: Batch, quiet: Batch, model, params: FilterParams,
     """
     dt = DT_MS / 1000.0
     k_t = model.torque_per_amp
-    q, dq, a_b = noisy.q, noisy.dq, noisy.ddq
+    q, dq, a_b = noisy.q, noisy.dq, noisy.ddq.copy()
+    a_b[:, 0] = 0.0  # the estimator starts at tick 0 with no earlier rate: no acceleration
     a_f = np.zeros_like(dq)
     a_f[:, :-1] = (dq[:, 1:] - dq[:, :-1]) / dt
     t_m, t_quiet = k_t * noisy.measured_current, k_t * quiet.measured_current
@@ -339,9 +346,7 @@ def build_detectors(calibration_data: Path | None) -> tuple[list[Detector], dict
     raw_thr = np.asarray(summary.get("raw_residual_threshold") or
                          summary["margin"] * np.asarray(summary["raw_residual_max"]))
     raw_params = FilterParams((1.0, 1.0), (1.0, 1.0), tuple(raw_thr))
-    fixed = FilterParams(body_cal.sigma_process, body_cal.sigma_measurement,
-                         tuple(summary["state_threshold"]["fixed_threshold"])
-                         if "state_threshold" in summary else body_cal.threshold)
+    fixed = load_calibration(calibration_path("body"), rule="fixed")
     info = {}
     detectors = [
         Detector("raw residual (body ANN, no filter)", body, raw_params, raw=True),
@@ -349,7 +354,8 @@ def build_detectors(calibration_data: Path | None) -> tuple[list[Detector], dict
         Detector("paper ANN + calibrated filter", paper, paper_cal),
         Detector("extended ANN (hung robot only) + calibrated filter", extended, ext_cal),
         Detector("body ANN + calibrated filter, fixed threshold", body, fixed),
-        Detector(DEFAULT, body, body_cal),
+        Detector("body ANN + calibrated filter, state-dependent threshold", body, body_cal),
+        Detector(DEFAULT, body, body_cal, swing_params=fixed),
     ]
     if calibration_data is not None:
         idm = InverseDynamicsModel()
@@ -366,7 +372,9 @@ SEED0 = {"contact": CONTACT_SEED0, "gentle": GENTLE_SEED0, "soft": SOFT_SEED0,
 FREE_SET = {"contact": "free", "gentle": "free", "soft": "free", "trot_contact": "trot_free",
             "trot_soft": "trot_free"}  # each contact set's false alarms: these free swings
 DECOMPOSED = ("contact", "trot_contact")  # Table II and its decomposition
-DEFAULT = "calibrated (body ANN, state-dependent threshold) [default]"
+# ImpactEstimator.from_pretrained's threshold="auto": state-dependent in continuous mode,
+# fixed in the swing lifecycle.
+DEFAULT = "calibrated (body ANN; state-dependent threshold, fixed in swing mode) [default]"
 
 
 def simulate(counts: dict[str, int], log=print) -> tuple[dict[str, Batch], float]:

@@ -37,6 +37,10 @@ from quadenv.swing import SwingTrajectory, joint_targets
 HIP_HEIGHT = 1.0  # m above the world floor; the terrain patches are placed relative to it
 ROBOT_SENSORS = SensorParams()  # the env's default sensors: what the robot reads
 HOLD_AFTER_SWING = 0.15  # s spent pressing towards B after the swing (the paper kept moving)
+# s held at A before the swing, not recorded: the joints are placed at A with no current, so
+# without it the first ticks are the leg sagging under its weight while the model sees no
+# acceleration yet (a startup artefact, not a swing; a robot reaches A by walking there).
+SETTLE_BEFORE_SWING = 0.1
 
 
 @dataclass(frozen=True)
@@ -156,11 +160,13 @@ def run_scenario(
         n_ticks = int(window.max())
         q0 = np.stack([inverse_kinematics(s.start, robot.geometry) for s in swings])
         robot.reset_joints(q0)
+        settle = max(1, int(round(SETTLE_BEFORE_SWING / scene.time_step)))
+        record = robot.track(np.repeat(q0[None], settle, axis=0), np.zeros((settle, 4, 2)))
+        prev_gyro, prev_dq = gyro_history(None, record.imu_gyro), record.dq[-1]
         rec = {k: np.zeros((n_ticks, 4, 2)) for k in ("q", "dq", "ddq", "current",
                                                        "measured_current", "foot_force")}
         normal = np.zeros((n_ticks, 4))
         body = np.zeros((n_ticks, 4, 4))
-        prev_dq, prev_gyro = np.zeros((4, 2)), None
         for tick in range(n_ticks):
             t = tick * scene.time_step
             targets = [joint_targets(*s.foot(t), robot.geometry) for s in swings]
@@ -169,7 +175,7 @@ def run_scenario(
             record = robot.track(q_des[None], dq_des[None])  # a block of one tick
             q, dq = record.q[0], record.dq[0]
             rec["q"][tick], rec["dq"][tick] = q, dq
-            rec["ddq"][tick] = (dq - prev_dq) / scene.time_step if tick else 0.0
+            rec["ddq"][tick] = (dq - prev_dq) / scene.time_step
             prev_dq = dq
             rec["current"][tick] = record.current[0]
             rec["measured_current"][tick] = record.measured_current[0]

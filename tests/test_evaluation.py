@@ -161,3 +161,22 @@ def test_gap_decomposition_parts_on_a_tiny_run(calibrated) -> None:
             assert r["total_max"] <= sum(r["alone_max"].values()) + 1e-9
             assert r["alone_max"]["residue"] < 1e-6  # the exact model is exact here
             assert r["alone_max"]["noise"] > 0 and r["alone_max"]["lag"] > 0
+
+
+def test_default_estimator_in_the_swing_lifecycle_at_trot_speed() -> None:
+    """``from_pretrained(mode="swing")`` (the body model, the fixed rule there: the state-
+    dependent one is calibrated on ticks away from liftoff, where a swing-mode reset starts
+    the filter). Measured on these seeds: recall 1.000 of 40, 0 false alarms of 40."""
+    from estimator.pipeline import ImpactEstimator
+
+    est = ImpactEstimator.from_pretrained(mode="swing", batch_shape=(10, 4))
+    assert est.params.threshold_slopes is None
+    assert ImpactEstimator.from_pretrained().params.threshold_slopes is not None
+    default = Detector("default", est.model, est.params)
+    contact = Batch.stack([run_scenario(SEED0 + 2000 + i, "trot_contact") for i in range(10)])
+    free = Batch.stack([run_scenario(SEED0 + 2500 + i, "trot_free") for i in range(10)])
+    metrics = detection_metrics(contact, run_detector(default, contact, "swing"),
+                                free, run_detector(default, free, "swing"))
+    assert metrics["contact_swings"] >= 38 and metrics["free_swings"] == 40, metrics
+    assert metrics["recall"] >= 0.97, metrics
+    assert metrics["false_alarms_per_1000"] <= 25.0, metrics  # at most 1 of 40
