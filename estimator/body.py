@@ -81,14 +81,36 @@ def leg_body_features(
                              f"({ALPHA_WINDOW}, 3) rad/s, got {before.shape}")
     padded = np.concatenate([before, gyro])
     alpha = (padded[ALPHA_WINDOW:] - padded[:-ALPHA_WINDOW]) / (ALPHA_WINDOW * dt)  # (T, 3)
-    w = gyro[:, None, :]  # (T, 1, 3)
-    hip = (accel[:, None, :] + np.cross(alpha[:, None, :], r[None])
-           + np.cross(w, np.cross(w, r[None])))  # (T, legs, 3)
-    out = np.empty(hip.shape[:2] + (N_BODY_FEATURES,))
-    out[..., 0], out[..., 1] = hip[..., 0], hip[..., 2]
-    out[..., 2] = gyro[:, None, 1]
-    out[..., 3] = alpha[:, None, 1]
+    # alpha x r + omega x (omega x r), the x and z components only, written out: np.cross
+    # on these small arrays cost ~5x the rest of the function.
+    wx, wy, wz = (gyro[:, i, None] for i in range(3))  # (T, 1)
+    ax, ay, az = (alpha[:, i, None] for i in range(3))
+    rx, ry, rz = r[None, :, 0], r[None, :, 1], r[None, :, 2]  # (1, legs)
+    cx, cy, cz = wy * rz - wz * ry, wz * rx - wx * rz, wx * ry - wy * rx  # omega x r
+    out = np.empty((gyro.shape[0], r.shape[0], N_BODY_FEATURES))
+    out[..., 0] = accel[:, 0, None] + ay * rz - az * ry + wy * cz - wz * cy
+    out[..., 1] = accel[:, 2, None] + ax * ry - ay * rx + wx * cy - wy * cx
+    out[..., 2] = wy
+    out[..., 3] = ay
     return out
+
+
+class BodyFeatureStream:
+    """``leg_body_features`` over consecutive blocks of one IMU stream: keeps the gyro
+    history between blocks (what the env, the collectors and the scenarios each did)."""
+
+    def __init__(self, hip_offsets: np.ndarray, dt: float) -> None:
+        self.hip_offsets, self.dt = np.asarray(hip_offsets, dtype=float), float(dt)
+        self.history: np.ndarray | None = None
+
+    def reset(self) -> None:
+        self.history = None
+
+    def __call__(self, gyro: np.ndarray, accel: np.ndarray) -> np.ndarray:
+        """The block's features (T, legs, 4); the next call continues after it."""
+        out = leg_body_features(gyro, accel, self.hip_offsets, self.dt, self.history)
+        self.history = gyro_history(self.history, gyro)
+        return out
 
 
 def gyro_history(previous: np.ndarray | None, gyro: np.ndarray) -> np.ndarray:

@@ -15,7 +15,7 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.utils import EzPickle
 
-from estimator.body import gyro_history, leg_body_features
+from estimator.body import BodyFeatureStream
 from estimator.impact import foot_force_std
 from estimator.pipeline import ImpactEstimator, ImpactResult
 from quadenv.bullet import pybullet
@@ -265,7 +265,7 @@ class QuadImpactEnv(gym.Env, EzPickle):
         self._estimator = ImpactEstimator.from_pretrained(preset=estimator_preset,
                                                           model=estimator_model,
                                                           batch_shape=(4,))
-        self._gyro_history: np.ndarray | None = None  # for the IMU's body features
+        self._body_stream: BodyFeatureStream | None = None  # the IMU's body features
         self._robot: Quadruped | None = None
         self._record: TrackRecord | None = None  # the last block's, leading axis = tick
         self._estimate: ImpactResult | None = None  # the last block's, leading axis = tick
@@ -306,6 +306,22 @@ class QuadImpactEnv(gym.Env, EzPickle):
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
+        self._start_episode()
+        obs = self._observation()
+        info = self._info(self._record)
+        # Same keys, shapes and dtypes as a step's info (vector envs stack them): no reward yet.
+        info.update(reward_terms=dict.fromkeys(REWARD_TERM_NAMES, 0.0),
+                    is_success=False, fall="", joint_work=0.0)
+        if self.render_mode == "human":
+            self.render()
+        return obs, info
+
+    def _new_gait(self, geometry) -> TrotGenerator:
+        return TrotGenerator(self.trot, geometry, 1.0 / CONTROL_RATE_HZ)
+
+    def _start_episode(self) -> None:
+        """A new course and robot from ``np_random``; the robot stands and settles, the
+        estimator starts on it."""
         rng = self.np_random
         self.course = generate_course(self.terrain, self.difficulty, rng, self.terrain_params)
         self.physics = sample_physics(self.randomization, rng)
@@ -318,7 +334,7 @@ class QuadImpactEnv(gym.Env, EzPickle):
             motor=self.physics.motor, noise=self.physics.noise,
             foot_friction=self.physics.friction, mass_scale=self.physics.mass_scale,
             sensors=self.sensors)
-        self.gait = TrotGenerator(self.trot, robot.geometry, 1.0 / CONTROL_RATE_HZ)
+        self.gait = self._new_gait(robot.geometry)
         q_stand, _ = self.gait.stand()
         robot.reset_joints(q_stand + rng.uniform(-0.02, 0.02, (4, 2)))
         n_settle = int(round(SETTLE_TIME * CONTROL_RATE_HZ))
@@ -326,8 +342,7 @@ class QuadImpactEnv(gym.Env, EzPickle):
                              np.zeros((n_settle, 4, 2)))
         self._record = record
         # The readings the driver holds are never NaN: tick 0 starts the filter whatever.
-        self._hips = robot.hip_offsets
-        self._gyro_history = None
+        self._body_stream = BodyFeatureStream(robot.hip_offsets, 1.0 / CONTROL_RATE_HZ)
         body = self._body_features(record)
         self._estimator.reset(record.q[0], record.dq[0], body=None if body is None else body[0])
         q, dq, current = record.estimator_inputs()
@@ -336,14 +351,6 @@ class QuadImpactEnv(gym.Env, EzPickle):
         self._swing = np.zeros(4, dtype=bool)  # no swing commanded yet (the robot stood)
         self._action = np.zeros(self.action_space.shape, dtype=float)
         self._x = robot.base_state()[0][0]
-        obs = self._observation()
-        info = self._info(record)
-        # Same keys, shapes and dtypes as a step's info (vector envs stack them): no reward yet.
-        info.update(reward_terms=dict.fromkeys(REWARD_TERM_NAMES, 0.0),
-                    is_success=False, fall="", joint_work=0.0)
-        if self.render_mode == "human":
-            self.render()
-        return obs, info
 
     def step(self, action: np.ndarray):
         if self._robot is None:
@@ -398,10 +405,7 @@ class QuadImpactEnv(gym.Env, EzPickle):
         ``body`` model (None otherwise); keeps the gyro history across blocks."""
         if not self._estimator.n_body:
             return None
-        body = leg_body_features(record.imu_gyro, record.imu_accel, self._hips,
-                                 1.0 / CONTROL_RATE_HZ, self._gyro_history)
-        self._gyro_history = gyro_history(self._gyro_history, record.imu_gyro)
-        return body
+        return self._body_stream(record.imu_gyro, record.imu_accel)
 
     def _get_rew(self, outcome: StepOutcome, fell: bool) -> tuple[float, dict[str, float]]:
         terms = reward_terms(outcome, fell, self.reward_weights)

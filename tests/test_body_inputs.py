@@ -202,3 +202,23 @@ def test_acceleration_input_is_the_windowed_difference(window) -> None:
     result = est.run(q[1:], dq[1:], np.zeros((ticks - 1, 4, 2)))
     expected = window_acceleration(dq, window, DT)[1:]
     np.testing.assert_allclose(result.predicted_torque[window:], expected[window:], rtol=1e-9)
+
+
+def test_body_features_equal_the_cross_product_formula() -> None:
+    """The written-out components against f + alpha x r + omega x (omega x r) by np.cross,
+    and the stream helper against one long block."""
+    from estimator.body import BodyFeatureStream
+
+    rng = np.random.default_rng(7)
+    gyro, accel, r = rng.normal(size=(30, 3)), rng.normal(size=(30, 3)), rng.normal(size=(4, 3))
+    out = leg_body_features(gyro, accel, r, 1e-3)
+    padded = np.concatenate([np.repeat(gyro[:1], ALPHA_WINDOW, 0), gyro])
+    alpha = (padded[ALPHA_WINDOW:] - padded[:-ALPHA_WINDOW]) / (ALPHA_WINDOW * 1e-3)
+    hip = (accel[:, None] + np.cross(alpha[:, None], r[None])
+           + np.cross(gyro[:, None], np.cross(gyro[:, None], r[None])))
+    np.testing.assert_allclose(out[..., 0], hip[..., 0], atol=1e-9)
+    np.testing.assert_allclose(out[..., 1], hip[..., 2], atol=1e-9)
+    np.testing.assert_allclose(out[..., 3], alpha[:, None, 1].repeat(4, 1), atol=1e-9)
+    stream = BodyFeatureStream(r, 1e-3)
+    parts = [stream(gyro[i:i + 7], accel[i:i + 7]) for i in range(0, 30, 7)]
+    np.testing.assert_allclose(np.concatenate(parts), out, atol=1e-9)
