@@ -22,10 +22,20 @@ ENV_IDS: dict[str, str] = {
     "QuadImpactObstacles-v0": "obstacles",
 }
 
-for _env_id, _terrain in ENV_IDS.items():
-    if _env_id not in registry:
-        register(id=_env_id, entry_point="quadenv.env:QuadImpactEnv",
-                 max_episode_steps=MAX_EPISODE_STEPS, kwargs={"terrain": _terrain})
+# The event-driven gait, contact features and the comparison arms (``channel``).
+EVENT_ENV_IDS: dict[str, str] = {
+    "QuadImpactEvents-v0": "mixed",
+    "QuadImpactEventsFlat-v0": "flat",
+    "QuadImpactEventsSteps-v0": "steps",
+    "QuadImpactEventsObstacles-v0": "obstacles",
+}
+
+for _ids, _entry in ((ENV_IDS, "quadenv.env:QuadImpactEnv"),
+                     (EVENT_ENV_IDS, "quadenv.event_env:QuadImpactEventEnv")):
+    for _env_id, _terrain in _ids.items():
+        if _env_id not in registry:
+            register(id=_env_id, entry_point=_entry, max_episode_steps=MAX_EPISODE_STEPS,
+                     kwargs={"terrain": _terrain})
 
 
 def __getattr__(name: str) -> Any:
@@ -34,7 +44,12 @@ def __getattr__(name: str) -> Any:
         from quadenv.env import QuadImpactEnv
 
         return QuadImpactEnv
+    if name == "QuadImpactEventEnv":
+        from quadenv.event_env import QuadImpactEventEnv
+
+        return QuadImpactEventEnv
     raise AttributeError(f"module 'quadenv' has no attribute {name!r}")
 
 
-__all__ = ["ENV_IDS", "MAX_EPISODE_STEPS", "QuadImpactEnv"]
+__all__ = ["ENV_IDS", "EVENT_ENV_IDS", "MAX_EPISODE_STEPS", "QuadImpactEnv",
+           "QuadImpactEventEnv"]

@@ -46,6 +46,15 @@ def _display_available() -> bool:
     return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
 
 
+def _course_option(options: dict[str, Any] | None) -> Course | None:
+    """``reset(options={"course": Course})``: run that course instead of a random one."""
+    course = (options or {}).get("course")
+    if course is not None and not isinstance(course, Course):
+        raise TypeError(f"options['course'] must be a quadenv.terrain.Course, got "
+                        f"{type(course).__name__}")
+    return course
+
+
 class QuadImpactEnv(gym.Env, EzPickle):
     """A 2-DoF-leg quadruped trots along a course of random steps and obstacles; the policy
     reshapes each leg's swing, seeing foot impacts only through motor currents.
@@ -136,6 +145,8 @@ class QuadImpactEnv(gym.Env, EzPickle):
     otherwise), or on success: the base crossing the finish line at x = 6 m
     (``info["is_success"]``).
     Truncated by the registration's ``max_episode_steps`` (800 steps = 20 s).
+    ``reset(options={"course": course})`` runs a given ``quadenv.terrain.Course`` (e.g. one
+    box to test a reaction) instead of drawing one.
 
     ## Arguments
     ``gymnasium.make("quadenv:QuadImpact-v0", **kwargs)`` with
@@ -306,7 +317,7 @@ class QuadImpactEnv(gym.Env, EzPickle):
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
-        self._start_episode()
+        self._start_episode(_course_option(options))
         obs = self._observation()
         info = self._info(self._record)
         # Same keys, shapes and dtypes as a step's info (vector envs stack them): no reward yet.
@@ -319,11 +330,12 @@ class QuadImpactEnv(gym.Env, EzPickle):
     def _new_gait(self, geometry) -> TrotGenerator:
         return TrotGenerator(self.trot, geometry, 1.0 / CONTROL_RATE_HZ)
 
-    def _start_episode(self) -> None:
-        """A new course and robot from ``np_random``; the robot stands and settles, the
-        estimator starts on it."""
+    def _start_episode(self, course: Course | None = None) -> None:
+        """A new course (``course``, or one drawn from ``np_random``) and robot; the robot
+        stands and settles, the estimator starts on it."""
         rng = self.np_random
-        self.course = generate_course(self.terrain, self.difficulty, rng, self.terrain_params)
+        self.course = course or generate_course(self.terrain, self.difficulty, rng,
+                                                self.terrain_params)
         self.physics = sample_physics(self.randomization, rng)
         self.scene.reset()
         self.scene.add_ground(friction=self.physics.friction)

@@ -112,3 +112,51 @@ def observation_layout(impact_obs: ImpactObs) -> ObservationLayout:
     if impact_obs == "estimated_with_std":
         blocks = blocks + (UNCERTAINTY_BLOCK,)
     return ObservationLayout(impact_obs=impact_obs, blocks=blocks)
+
+
+# ----------------------------------------------------------------- QuadImpactEvents-v0
+
+# The arms of QuadImpactEvents (``channel``): what the policy and the event gait get about contact.
+Channel = Literal["blind", "currents", "estimated", "true"]
+CHANNELS: tuple[str, ...] = ("blind", "currents", "estimated", "true")
+DEFAULT_HISTORY = 3  # env steps of contact features in the observation (75 ms at 40 Hz)
+MAX_TIME_SINCE = 2.0  # s: the time since a touchdown is clipped here
+# Per leg per step, computed from the channel (``quadenv.contact_features``).
+CONTACT_FEATURES: tuple[Block, ...] = (
+    Block("peak_force", 1, 0.0, MAX_FORCE, "N", "the channel's peak force magnitude"),
+    Block("contact_fraction", 1, 0.0, 1.0, "-", "share of the step's ticks in contact"),
+    Block("first_contact", 1, 0.0, 1.0, "-",
+          "first contact tick / ticks per step (1 if none)"),
+    Block("unexpected_contact", 1, 0.0, 1.0, "-",
+          "contact in swing before the collision fraction"),
+    Block("missing_contact", 1, 0.0, 1.0, "-", "a stance tick without contact"),
+    Block("touchdown_height", 1, -0.5, 0.5, "m",
+          "last touchdown point's height, level frame, + the nominal stance depth"),
+    Block("time_since_touchdown", 1, 0.0, MAX_TIME_SINCE, "s", "time since that touchdown"),
+)
+CONTACT_FEATURE_NAMES = tuple(b.name for b in CONTACT_FEATURES)
+
+
+def event_observation_layout(channel: Channel, history: int = DEFAULT_HISTORY,
+                             action_size: int = 28) -> ObservationLayout:
+    """``QuadImpactEvents-v0``'s layout for an arm (one of ``CHANNELS``).
+
+    Every arm has the body, joint, phase, swing and last-action blocks; ``currents`` adds
+    the measured motor currents; ``estimated`` and ``true`` add the contact features of the
+    last ``history`` steps, one block per feature named ``contact_<feature>``, each (history,
+    leg) = ``history * 4`` entries, newest step first. ``blind`` has neither."""
+    if channel not in CHANNELS:
+        raise ValueError(f"channel must be one of {CHANNELS}, got {channel!r}")
+    if not (isinstance(history, int) and history >= 1):
+        raise ValueError(f"history must be an int >= 1 (steps), got {history!r}")
+    by_name = {b.name: b for b in BASE_BLOCKS}
+    blocks = [by_name[name] for name in ("orientation", "angular_velocity", "q", "dq")]
+    if channel == "currents":
+        blocks.append(by_name["current"])
+    blocks += [by_name["phase"], by_name["swing"],
+               Block("last_action", action_size, -1.0, 1.0, "-", "last action (clipped)")]
+    if channel in ("estimated", "true"):
+        blocks += [Block(f"contact_{b.name}", history * 4, b.low, b.high, b.unit,
+                         f"{b.description}; (step, leg), newest first")
+                   for b in CONTACT_FEATURES]
+    return ObservationLayout(impact_obs=channel, blocks=tuple(blocks))

@@ -6,7 +6,7 @@ simulator; the env sums them and reports each in ``info["reward_terms"]``.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -118,3 +118,58 @@ def fall_reason(outcome: StepOutcome, limits: FallLimits) -> str | None:
     if limits.base_contact and outcome.base_contact:
         return "base_contact"
     return None
+
+
+@dataclass(frozen=True)
+class EventRewardWeights(RewardWeights):
+    """``QuadImpactEvents-v0``'s reward: QuadImpact-v0's terms plus three that leave no blind optimum.
+
+    Attributes:
+        clearance: per m of each leg's commanded swing clearance above ``free_clearance``,
+            per step (always swinging high costs; the v0 reward let a blind gait clear every
+            bar at maximum clearance for free).
+        free_clearance: clearance with no cost, m (the nominal 0.05 m).
+        stumble: per N of each foot's true horizontal contact force above
+            ``stumble_soft_limit`` (read at the event sub-blocks' ends, the step's largest).
+        stumble_soft_limit: horizontal foot force tolerated, N (stance friction while
+            pushing the body ~ 10-20 N per foot).
+        success: once, on the step that crosses the finish line.
+    """
+
+    clearance: float = 0.4
+    free_clearance: float = 0.05
+    stumble: float = 0.005
+    stumble_soft_limit: float = 30.0
+    success: float = 20.0
+
+
+@dataclass(frozen=True)
+class EventStepOutcome(StepOutcome):
+    """``StepOutcome`` and what the event env's extra terms read.
+
+    Attributes:
+        clearance: each leg's commanded swing clearance at the step's end, (4,) m.
+        peak_horizontal_force: each foot's largest true horizontal contact force, (4,) N.
+        success: whether the step crossed the finish line.
+    """
+
+    clearance: np.ndarray = field(default_factory=lambda: np.zeros(4))
+    peak_horizontal_force: np.ndarray = field(default_factory=lambda: np.zeros(4))
+    success: bool = False
+
+
+EVENT_REWARD_TERM_NAMES = REWARD_TERM_NAMES + ("clearance", "stumble", "success")
+
+
+def event_reward_terms(outcome: EventStepOutcome, fell: bool,
+                       weights: EventRewardWeights) -> dict[str, float]:
+    """QuadImpact-v0's ``reward_terms`` plus clearance = -w_c * sum_legs max(0, h - h_free);
+    stumble = -w_st * sum_legs max(0, F_h - F_h,soft); success = w_s if it succeeded."""
+    o = outcome
+    terms = reward_terms(o, fell, weights)
+    high = np.maximum(0.0, np.asarray(o.clearance) - weights.free_clearance)
+    push = np.maximum(0.0, np.asarray(o.peak_horizontal_force) - weights.stumble_soft_limit)
+    terms.update(clearance=-weights.clearance * float(high.sum()),
+                 stumble=-weights.stumble * float(push.sum()),
+                 success=weights.success if o.success else 0.0)
+    return terms

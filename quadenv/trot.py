@@ -83,8 +83,14 @@ def action_to_swing_params(action: np.ndarray, params: TrotParams) -> np.ndarray
     Piecewise linear: -1 -> low, 0 -> nominal, +1 -> high, so the zero action is the nominal
     gait. Values outside [-1, 1] are clipped.
     """
+    return map_action(action, params.nominal, params.ranges)
+
+
+def map_action(action: np.ndarray, nominal: np.ndarray, ranges: np.ndarray) -> np.ndarray:
+    """Piecewise-linear map of ``action`` (..., k) in [-1, 1] onto values (..., k): -1 ->
+    ``ranges[:, 0]``, 0 -> ``nominal`` (k,), +1 -> ``ranges[:, 1]`` (ranges (k, 2)).
+    Values outside [-1, 1] are clipped."""
     a = np.clip(np.asarray(action, dtype=float), -1.0, 1.0)
-    nominal, ranges = params.nominal, params.ranges
     return np.where(a >= 0, nominal + a * (ranges[:, 1] - nominal),
                     nominal + a * (nominal - ranges[:, 0]))
 

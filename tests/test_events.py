@@ -1,0 +1,248 @@
+"""The event-driven trot (``quadenv.events``) on scripted contact sequences, and the event
+env (``QuadImpactEvents-v0``) with the true channel on one-box courses in PyBullet."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from estimator.kinematics import LegGeometry
+from quadenv.contact_features import FeatureHistory, step_features
+from quadenv.event_env import next_difficulty
+from quadenv.events import EventTrot, ReflexParams, action_to_reflex_params
+from quadenv.observation import CHANNELS, CONTACT_FEATURE_NAMES, event_observation_layout
+from quadenv.task import EventRewardWeights, EventStepOutcome, event_reward_terms
+from quadenv.terrain import Box, Course
+from quadenv.trot import TrotGenerator, TrotParams
+
+TROT, REFLEX, GEOMETRY, DT = TrotParams(), ReflexParams(), LegGeometry(), 1e-3
+NOMINAL, DEFAULT_REFLEX = np.tile(TROT.nominal, (4, 1)), np.tile(REFLEX.nominal, (4, 1))
+FL = 0  # swings first, from t = 0 (with HR)
+
+
+def run_ticks(gait: EventTrot, n_sub: int, force_of=lambda gait, block: np.zeros((5, 4))):
+    """Advance ``n_sub`` sub-blocks of 5 ticks; the channel reads ``force_of(gait, block)``
+    (5, 4) N and the encoders read the targets (perfect tracking). Returns the blocks."""
+    blocks = []
+    for _ in range(n_sub):
+        block = gait.plan(NOMINAL, DEFAULT_REFLEX, 5)
+        gait.commit(block, 5)
+        gait.observe(block, force_of(gait, block), block.q_des[-1])
+        blocks.append(block)
+    return blocks
+
+
+def force_on(leg: int, when) -> callable:
+    """A channel with 100 N on ``leg`` on the ticks where ``when(block)`` (5,) holds."""
+    def force(gait, block):
+        out = np.zeros((5, 4))
+        out[when(block), leg] = 100.0
+        return out
+    return force
+
+
+def test_without_events_the_gait_is_the_clock_trot() -> None:
+    trot = TrotGenerator(TROT, GEOMETRY, DT)
+    gait = EventTrot(TROT, REFLEX, GEOMETRY, DT, events=False)
+    for _ in range(40):  # 1 s: five cycles over the sub-block boundaries
+        reference = trot.advance(NOMINAL, 25)
+        ours = np.concatenate([gait.advance(NOMINAL, DEFAULT_REFLEX, 5).foot
+                               for _ in range(5)])
+        np.testing.assert_allclose(ours, reference.foot, atol=1e-9)
+
+
+def test_early_touchdown_ends_the_swing_at_the_contact_height() -> None:
+    gait = EventTrot(TROT, REFLEX, GEOMETRY, DT)
+    planned = -TROT.stance_depth
+    blocks = run_ticks(gait, 70, force_on(FL, lambda b: b.swing_fraction[:, FL] >= 0.72))
+    hit = next(i for i, b in enumerate(blocks) if b.swing_fraction[-1, FL] >= 0.72)
+    contact_z = blocks[hit].foot[-1, FL, 1]
+    assert contact_z - planned > REFLEX.early_margin  # the ground is higher than planned
+    assert gait.counts.early_touchdown[FL] == 1 and gait.counts.collision[FL] == 0
+    after = blocks[hit + 1]
+    assert not after.swing[:, FL].any()  # stance from the next tick on
+    assert after.foot[0, FL, 1] == pytest.approx(contact_z - REFLEX.press_depth, abs=2e-3)
+    # ... and back to the planned touchdown height within settle_time.
+    assert blocks[hit + 1 + int(REFLEX.settle_time / 0.005)].foot[-1, FL, 1] == \
+        pytest.approx(planned, abs=1e-9)
+
+
+def test_late_touchdown_searches_down_until_contact() -> None:
+    gait = EventTrot(TROT, REFLEX, GEOMETRY, DT)
+    swing_end = TROT.swing_fraction * TROT.period
+    found_at = swing_end + 0.03  # 30 ms after the planned touchdown: lower ground
+    blocks = run_ticks(gait, 60, force_on(FL, lambda b: b.times >= found_at))
+    stance = [b for b in blocks if not b.swing[:, FL].any() and b.times[-1] <= found_at]
+    drop = -TROT.stance_depth - stance[-1].foot[-1, FL, 1]
+    assert drop == pytest.approx(REFLEX.search_speed * (stance[-1].times[-1] - swing_end),
+                                 abs=1e-3)
+    assert gait.counts.late_touchdown[FL] == 1 and gait.counts.early_touchdown[FL] == 0
+    lowest = min(b.foot[:, FL, 1].min() for b in blocks)
+    assert -TROT.stance_depth - lowest <= REFLEX.search_depth + 1e-9
+
+
+def test_search_stops_at_its_depth_without_contact() -> None:
+    gait = EventTrot(TROT, REFLEX, GEOMETRY, DT)
+    blocks = run_ticks(gait, 75)  # the whole stance in the air
+    lowest = min(b.foot[:, FL, 1].min() for b in blocks)
+    assert lowest == pytest.approx(-TROT.stance_depth - REFLEX.search_depth, abs=1e-9)
+    assert gait.counts.late_touchdown.sum() == 0
+
+
+def test_swing_collision_retracts_lifts_and_extends_the_swing() -> None:
+    gait = EventTrot(TROT, REFLEX, GEOMETRY, DT)
+    nominal_end = TROT.swing_fraction * TROT.period
+    blocks = run_ticks(gait, 60, force_on(FL, lambda b: (b.swing_fraction[:, FL] > 0.3)
+                                                   & (b.swing_fraction[:, FL] < 0.33)))
+    assert gait.counts.collision[FL] == 1 and gait.counts.early_touchdown[FL] == 0
+    hit = next(i for i, b in enumerate(blocks) if b.swing_fraction[-1, FL] > 0.3)
+    x_hit = blocks[hit].foot[-1, FL, 0]
+    following = np.concatenate([b.foot[:, FL] for b in blocks[hit + 1:hit + 8]])
+    assert following[0, 0] == pytest.approx(x_hit - REFLEX.retraction)  # first back ...
+    trot = TrotGenerator(TROT, GEOMETRY, DT)
+    nominal = np.concatenate([trot.advance(NOMINAL, 25).foot for _ in range(8)])
+    apex = max(b.foot[:, FL, 1].max() for b in blocks)
+    assert apex > nominal[:200, FL, 1].max() + 0.5 * REFLEX.lift  # ... then higher
+    swing_ticks = sum(int(b.swing[:, FL].sum()) for b in blocks)  # 0.3 s: one swing
+    assert swing_ticks == pytest.approx((nominal_end + REFLEX.extension) / DT, abs=6)
+
+
+def test_contact_at_liftoff_is_no_event() -> None:
+    """A swing starts with the foot on the ground: its unloading contact is ignored."""
+    gait = EventTrot(TROT, REFLEX, GEOMETRY, DT)
+    run_ticks(gait, 4, force_on(FL, lambda b: np.ones(5, bool)))
+    assert not gait.airborne[FL] and gait.counts.collision[FL] == 0
+
+
+def test_unconfirmed_touchdown_searches_on() -> None:
+    """One sub-block of contact late in the swing (a false alarm in mid-air), then none."""
+    gait = EventTrot(TROT, REFLEX, GEOMETRY, DT)
+    blocks = run_ticks(gait, 75, force_on(FL, lambda b: (b.swing_fraction[:, FL] >= 0.72)
+                                                   & (b.swing_fraction[:, FL] < 0.745)))
+    assert gait.counts.early_touchdown[FL] == 1 and gait.counts.lost_contact[FL] == 1
+    lowest = min(b.foot[:, FL, 1].min() for b in blocks)
+    assert lowest < -TROT.stance_depth - 0.01  # searched below the planned height
+
+
+def test_reflex_actions_map_to_their_ranges() -> None:
+    ranges = REFLEX.ranges
+    np.testing.assert_allclose(action_to_reflex_params(np.zeros((4, 4)), REFLEX),
+                               DEFAULT_REFLEX)
+    np.testing.assert_allclose(action_to_reflex_params(-np.ones((4, 4)), REFLEX)[0],
+                               ranges[:, 0])
+    np.testing.assert_allclose(action_to_reflex_params(np.full((4, 4), 7.0), REFLEX)[0],
+                               ranges[:, 1])
+
+
+def test_step_features_known_answers() -> None:
+    force = np.zeros((25, 4))
+    force[10:, 0] = 50.0  # leg 0: contact from tick 10
+    force[5, 1] = 40.0  # leg 1: one tick, early in its swing
+    swing = np.zeros((25, 4), bool)
+    swing[:, 1] = True
+    fraction = np.where(swing, 0.2, 1.0)
+    out = step_features(force, np.full(4, 25.0), swing, fraction, 0.6,
+                        np.array([0.05, 0.0, -0.02, 0.0]), np.array([0.1, 0.2, 3.0, 0.0]))
+    assert out.shape == (4, len(CONTACT_FEATURE_NAMES))
+    np.testing.assert_allclose(out[0], [50.0, 15 / 25, 10 / 25, 0.0, 1.0, 0.05, 0.1])
+    np.testing.assert_allclose(out[1], [40.0, 1 / 25, 5 / 25, 1.0, 0.0, 0.0, 0.2])
+    np.testing.assert_allclose(out[2], [0.0, 0.0, 1.0, 0.0, 1.0, -0.02, 2.0])  # clipped
+    history = FeatureHistory(3)
+    history.reset(out * 0)
+    history.push(out)
+    assert history.block(0)[:4].tolist() == [50.0, 40.0, 0.0, 0.0]  # newest first
+    assert history.block(0)[4:].tolist() == [0.0] * 8
+
+
+@pytest.mark.parametrize("channel", CHANNELS)
+def test_layout_of_every_arm(channel: str) -> None:
+    layout = event_observation_layout(channel, history=3)
+    names = [b.name for b in layout.blocks]
+    assert ("current" in names) == (channel == "currents")
+    has_features = channel in ("estimated", "true")
+    for feature in CONTACT_FEATURE_NAMES:
+        assert (f"contact_{feature}" in names) == has_features
+        if has_features:
+            assert layout[f"contact_{feature}"].stop - layout[f"contact_{feature}"].start == 12
+    assert layout.size == {"blind": 55, "currents": 63, "estimated": 139, "true": 139}[channel]
+
+
+@pytest.mark.parametrize("channel", CHANNELS)
+def test_env_passes_the_checkers_in_every_arm(channel: str) -> None:
+    from gymnasium.utils.env_checker import check_env
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+    env = gym.make("quadenv:QuadImpactEvents-v0", channel=channel)
+    check_env(env.unwrapped, skip_render_check=True)
+    sb3_check_env(env.unwrapped, warn=True)
+    obs, _ = env.reset(seed=0)
+    assert env.observation_space.contains(obs) and env.action_space.shape == (28,)
+    env.close()
+
+
+def test_event_env_is_deterministic() -> None:
+    def rollout():
+        env = gym.make("quadenv:QuadImpactEvents-v0", channel="estimated")
+        obs, _ = env.reset(seed=11)
+        rng = np.random.default_rng(0)
+        out = [obs]
+        for _ in range(30):
+            out.append(env.step(rng.uniform(-1, 1, 28).astype(np.float32))[0])
+        env.close()
+        return np.array(out)
+
+    np.testing.assert_array_equal(rollout(), rollout())
+
+
+def _walk(course: Course, channel: str, steps: int = 200):
+    env = gym.make("quadenv:QuadImpactEvents-v0", channel=channel)
+    env.reset(seed=3, options={"course": course})
+    firsts, totals, info = {}, {}, {}
+    for _ in range(steps):
+        _, _, terminated, _, info = env.step(np.zeros(28, np.float32))
+        for key in ("early_touchdowns", "late_touchdowns", "collisions"):
+            totals[key] = totals.get(key, 0) + int(info[key].sum())
+            if info[key].any():
+                firsts.setdefault(key, info["x_position"])
+        if terminated:
+            break
+    env.close()
+    return info, totals, firsts
+
+
+@pytest.mark.parametrize("box", [Box(1.0, 4.0, 0.0, 0.06, "step"),
+                                 Box(1.2, 1.24, 0.0, 0.08, "obstacle")], ids=["slab", "bar"])
+def test_true_channel_collides_at_the_box_and_crosses_it(box: Box) -> None:
+    """Measured (seed 3, 200 steps, zero action): slab 0.06 m at 1.0 m: the first collision
+    at base x 0.79 m, the robot reaches 2.6 m (blind: 1.41 m); bar 0.08 m at 1.2 m: first
+    collision at 0.95 m, reaches 2.9 m (blind: 0.94 m, stuck at the bar)."""
+    course = Course("test", 1.0, (box,), 6.0, 1.2)
+    info, totals, firsts = _walk(course, "true")
+    assert info["fall"] == "", info["fall"]
+    assert totals["collisions"] >= 1
+    # The front feet reach ~0.2-0.35 m ahead of the base centre.
+    assert box.x0 - 0.45 <= firsts["collisions"] <= box.x0
+    blind, _, _ = _walk(course, "blind")
+    assert info["x_position"] > box.x1 if box.kind == "obstacle" else info["x_position"] > 2.0
+    assert info["x_position"] > blind["x_position"] + 0.5
+
+
+def test_curriculum_rule() -> None:
+    assert next_difficulty(0.5, 0.9) == pytest.approx(0.6)
+    assert next_difficulty(0.5, 0.1) == pytest.approx(0.4)
+    assert next_difficulty(0.5, 0.5) == 0.5
+    assert next_difficulty(1.0, 1.0) == 1.0 and next_difficulty(0.1, 0.0) == 0.1
+
+
+def test_event_reward_terms_known_answers() -> None:
+    w = EventRewardWeights()
+    outcome = EventStepOutcome(
+        progress=0.0, step_time=0.025, roll=0.0, pitch=0.0, body_height=0.4,
+        base_contact=False, joint_work=0.0, action=np.zeros(28), previous_action=np.zeros(28),
+        peak_foot_force=np.zeros(4), clearance=np.array([0.16, 0.05, 0.05, 0.10]),
+        peak_horizontal_force=np.array([50.0, 0.0, 0.0, 0.0]), success=True)
+    terms = event_reward_terms(outcome, False, w)
+    assert terms["clearance"] == pytest.approx(-w.clearance * (0.11 + 0.05))
+    assert terms["stumble"] == pytest.approx(-w.stumble * (50.0 - w.stumble_soft_limit))
+    assert terms["success"] == w.success
