@@ -38,6 +38,7 @@ from quadenv.swing import bezier_swing, joint_targets, minimum_jerk_phase
 from quadenv.trot import LEG_PHASE_OFFSET, TrotParams, map_action
 
 REFLEX_PARAM_NAMES = ("lift", "retraction", "extension", "trigger")
+MAX_REACH = 0.97  # share of the leg's length a foot target may reach (knee >= 28 deg)
 N_REFLEX_PARAMS = len(REFLEX_PARAM_NAMES)
 
 
@@ -288,6 +289,7 @@ class EventTrot:
         foot = np.where(in_swing[..., None], pos_sw, stance_pos)
         vel = np.where(in_swing[..., None], vel_sw, stance_vel)
         acc = np.where(in_swing[..., None], acc_sw, 0.0)
+        foot, vel, acc = self._within_reach(foot, vel, acc)
         q_des, dq_des, _ = joint_targets(foot, vel, acc, self.geometry)
         lift_off = np.where(new_cycle, self.next_lift_off, self.lift_off)
         fraction = np.where(in_swing, (t - lift_off) / t_swing, 1.0)
@@ -323,6 +325,19 @@ class EventTrot:
         self.time = float(block.times[i])
         self.swing_params = block._blended[i]
         self._last_foot = block.foot[i]
+
+    def _within_reach(self, foot, vel, acc):
+        """Targets beyond ``MAX_REACH`` of the leg's length (a deep search under a low
+        touchdown offset, a reflex start behind a stretched leg) pulled in to it, at rest:
+        a stretched leg is singular (no joint rates for a foot velocity)."""
+        radius = np.hypot(foot[..., 0], foot[..., 1])
+        limit = MAX_REACH * (self.geometry.link1 + self.geometry.link2)
+        out = radius > limit
+        if not out.any():
+            return foot, vel, acc
+        scale = np.where(out, limit / np.maximum(radius, 1e-9), 1.0)[..., None]
+        return (foot * scale, np.where(out[..., None], 0.0, vel),
+                np.where(out[..., None], 0.0, acc))
 
     def _stance_end_at_liftoff(self, stance_end: np.ndarray, times: np.ndarray) -> np.ndarray:
         """The stance's end point at each leg's liftoff tick, broadcast over the block: the

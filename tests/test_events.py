@@ -246,3 +246,20 @@ def test_event_reward_terms_known_answers() -> None:
     assert terms["clearance"] == pytest.approx(-w.clearance * (0.11 + 0.05))
     assert terms["stumble"] == pytest.approx(-w.stumble * (50.0 - w.stumble_soft_limit))
     assert terms["success"] == w.success
+
+
+@pytest.mark.parametrize("channel", ["estimated", "true"])
+def test_any_action_in_the_box_keeps_the_targets_reachable(channel: str) -> None:
+    """Random actions (corners included) on mixed ground: no target out of reach, no NaN,
+    observations in the space."""
+    env = gym.make("quadenv:QuadImpactEvents-v0", channel=channel)
+    rng = np.random.default_rng(5)
+    for episode in range(2):
+        obs, _ = env.reset(seed=100 + episode)
+        for step in range(150):
+            action = rng.choice([-1.0, 1.0], 28) if step % 2 else rng.uniform(-1, 1, 28)
+            obs, reward, terminated, truncated, _ = env.step(action.astype(np.float32))
+            assert env.observation_space.contains(obs) and np.isfinite(reward)
+            if terminated or truncated:
+                break
+    env.close()
