@@ -236,7 +236,8 @@ def markdown(results: dict) -> str:
              f"on {results['workers']} workers. Mean [95 % bootstrap interval over courses]; "
              "peak force: the largest true normal force on any link of a leg in the episode.",
              "", "| terrain | channel | success | falls | distance (m) | peak force (N) | "
-             "collisions / episode | early / late touchdowns |", "|---|---|---|---|---|---|---|---|"]
+             "collisions / episode | early / late touchdowns |",
+             "|---|---|---|---|---|---|---|---|"]
     for terrain, entry in results["summary"].items():
         for channel, m in entry["channels"].items():
             lines.append(
@@ -277,7 +278,7 @@ def main(argv: list[str] | None = None) -> None:
     print(f"{len(tasks)} episodes on {args.workers} workers")
     rows = []
     with ProcessPoolExecutor(args.workers, mp_context=SPAWN) as pool:
-        for k, row in enumerate(pool.map(run_course, *zip(*tasks), chunksize=4)):
+        for k, row in enumerate(pool.map(run_course, *zip(*tasks, strict=True), chunksize=4)):
             rows.append(row)
             if (k + 1) % 100 == 0:
                 print(f"  {k + 1}/{len(tasks)} ({time.perf_counter() - start:.0f} s)",

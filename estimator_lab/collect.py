@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from estimator.body import gyro_history, leg_body_features
+from estimator.body import BodyFeatureStream
 from estimator.dataset import ACCEL_WINDOW, NoLoadDataset, save_dataset
 from estimator.kinematics import LegGeometry, forward_kinematics, inverse_kinematics
 from quadenv.motor import DriverNoise, MotorParams, current_to_torque
@@ -254,7 +254,7 @@ def collect(
                          "current", "measured_current", "measured_torque")
         }
         body = np.empty((n_keep, 4, 4))
-        hips, previous_gyro = robot.hip_offsets, None
+        body_stream = BodyFeatureStream(robot.hip_offsets, dt)
         segment = np.empty((n_keep, 4), dtype=np.int64)
         kinds = np.empty((n_keep, 4), dtype="U10")
         start = time.perf_counter()
@@ -272,9 +272,7 @@ def collect(
                 )
             q, dq = record.q[0], record.dq[0]
             # The hung body's IMU: at rest up to the sensor's noise and bias.
-            features = leg_body_features(record.imu_gyro, record.imu_accel, hips, dt,
-                                         previous_gyro)[0]
-            previous_gyro = gyro_history(previous_gyro, record.imu_gyro)
+            features = body_stream(record.imu_gyro, record.imu_accel)[0]
             # Backward-difference acceleration: what a controller knows at this tick.
             ddq = (dq - recent_dq[0]) / (len(recent_dq) * dt) if recent_dq else np.zeros((4, 2))
             recent_dq = (recent_dq + [dq])[-accel_window:]

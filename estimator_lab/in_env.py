@@ -336,16 +336,10 @@ def _env(env_id: str, encoder_bits: int | None = None):
 def _fixed_estimator(model: str):
     """The env's model and filter with the calibration's fixed threshold (same quantile)."""
     if "fixed" not in _WORKER:
-        from estimator.ann import load_model, pretrained_path
-        from estimator.pipeline import ImpactEstimator, load_calibration
+        from estimator.pipeline import ImpactEstimator
 
-        params = load_calibration(calibration_path(model))
-        summary = json.loads(calibration_path(model).read_text())["summary"]
-        fixed = summary.get("state_threshold", {}).get("fixed_threshold", params.threshold)
-        _WORKER["fixed"] = ImpactEstimator(
-            load_model(pretrained_path(model)),
-            FilterParams(params.sigma_process, params.sigma_measurement, tuple(fixed)),
-            batch_shape=(4,))
+        _WORKER["fixed"] = ImpactEstimator.from_pretrained(model=model, threshold="fixed",
+                                                           batch_shape=(4,))
     return _WORKER["fixed"]
 
 
@@ -438,7 +432,7 @@ def run_episode(env, group: str, seed: int, steps: int) -> dict[str, np.ndarray]
     # The IMU's per-leg features over settle + steps, as the env computed them block by block.
     gyro = np.concatenate([settle.imu_gyro, out.pop("gyro")])
     accel = np.concatenate([settle.imu_accel, out.pop("accel")])
-    out["body"] = leg_body_features(gyro, accel, base._robot.hip_offsets, 1e-3)
+    out["body"] = leg_body_features(gyro, accel, base.robot.hip_offsets, 1e-3)
     return out
 
 

@@ -27,7 +27,7 @@ from typing import Literal
 
 import numpy as np
 
-from estimator.body import gyro_history, leg_body_features
+from estimator.body import BodyFeatureStream
 from estimator.kinematics import forward_kinematics, inverse_kinematics, knee_position
 from quadenv.motor import DriverNoise
 from quadenv.robot import LEG_NAMES, Quadruped, Scene
@@ -162,7 +162,9 @@ def run_scenario(
         robot.reset_joints(q0)
         settle = max(1, int(round(SETTLE_BEFORE_SWING / scene.time_step)))
         record = robot.track(np.repeat(q0[None], settle, axis=0), np.zeros((settle, 4, 2)))
-        prev_gyro, prev_dq = gyro_history(None, record.imu_gyro), record.dq[-1]
+        body_stream = BodyFeatureStream(hips, scene.time_step)
+        body_stream(record.imu_gyro, record.imu_accel)  # the settle primes its history
+        prev_dq = record.dq[-1]
         rec = {k: np.zeros((n_ticks, 4, 2)) for k in ("q", "dq", "ddq", "current",
                                                        "measured_current", "foot_force")}
         normal = np.zeros((n_ticks, 4))
@@ -179,9 +181,7 @@ def run_scenario(
             prev_dq = dq
             rec["current"][tick] = record.current[0]
             rec["measured_current"][tick] = record.measured_current[0]
-            body[tick] = leg_body_features(record.imu_gyro, record.imu_accel, hips,
-                                           scene.time_step, prev_gyro)[0]
-            prev_gyro = gyro_history(prev_gyro, record.imu_gyro)
+            body[tick] = body_stream(record.imu_gyro, record.imu_accel)[0]
             contact = robot.contacts(foot_force=True)
             normal[tick], rec["foot_force"][tick] = contact.leg_normal, contact.foot_force
     return Scenario(

@@ -95,7 +95,7 @@ def free_of_contact(contact: np.ndarray, margin: int) -> np.ndarray:
 def _episode(env: QuadImpactEnv, seed: int, actions: _Actions, config: WalkingConfig):
     """One episode's per-tick arrays (whole in time)."""
     env.reset(seed=seed)
-    robot = env.unwrapped._robot
+    robot = env.unwrapped.robot
     hips = robot.hip_offsets
     blocks = [env.last_block[0]]
     for _ in range(config.max_steps):
@@ -132,7 +132,7 @@ def collect_walking(config: WalkingConfig, progress: bool = False) -> NoLoadData
             cat, ddq, body, usable = _episode(envs[terrain], int(rng.integers(2**31)),
                                               actions, config)
             parts.append((cat, ddq, body, usable, episode, mode))
-            hips = envs[terrain].unwrapped._robot.hip_offsets
+            hips = envs[terrain].unwrapped.robot.hip_offsets
             if progress:
                 print(f"  episode {episode + 1}/{config.episodes} ({terrain}, {mode}): "
                       f"{len(ddq)} ticks, {usable.mean():.0%} usable", flush=True)

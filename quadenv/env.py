@@ -302,6 +302,13 @@ class QuadImpactEnv(gym.Env, EzPickle):
         self.difficulty = float(difficulty)
 
     @property
+    def robot(self) -> Quadruped | None:
+        """The episode's ``quadenv.robot.Quadruped`` (None before ``reset``): its geometry,
+        hip offsets and PyBullet's exact state, for diagnostics and evaluation code; the
+        policy sees only ``step``'s observation."""
+        return self._robot
+
+    @property
     def last_block(self) -> tuple[TrackRecord | None, ImpactResult | None]:
         """Read-only view of the last ``reset``/``step`` block: ``(record, estimate)``.
 

@@ -1,5 +1,5 @@
-"""``QuadImpactEventEnv`` (``QuadImpactEvents-v0``): QuadImpact-v0's robot, course and sensors with the
-event-driven trot (``quadenv.events``), contact features with memory
+"""``QuadImpactEventEnv`` (``QuadImpactEvents-v0``): QuadImpact-v0's robot, course and
+sensors with the event-driven trot (``quadenv.events``), contact features with memory
 (``quadenv.contact_features``), four comparison arms selected by one switch, and a reward
 with no blind optimum (``quadenv.task.EventRewardWeights``)."""
 
@@ -76,14 +76,15 @@ class QuadImpactEventEnv(QuadImpactEnv):
     action space.
 
     ## Action Space
-    ``Box(-1, 1, (28,), float32)``: indices 0-11 are QuadImpact-v0's (per leg clearance, step length,
-    touchdown offset; ``QuadImpactEnv``), 12-27 the reflex parameters, per leg (FL, FR, HL,
-    HR) four numbers, piecewise linear like QuadImpact-v0's (0 = default; ``quadenv.events``):
+    ``Box(-1, 1, (28,), float32)``: indices 0-11 are QuadImpact-v0's (per leg clearance,
+    step length, touchdown offset; ``QuadImpactEnv``), 12-27 the reflex parameters, per leg
+    (FL, FR, HL, HR) four numbers, piecewise linear like QuadImpact-v0's (0 = default;
+    ``quadenv.events``):
 
     | index | quantity (leg = (index - 12) // 4) | low | default | high | unit |
     |---|---|---|---|---|---|
-    | 12 + 4 leg + 0 | lift: extra apex height of a collision's re-planned swing | 0 | 0.04 | 0.10 | m |
-    | 12 + 4 leg + 1 | retraction: how far that swing first pulls the foot back | 0 | 0.03 | 0.08 | m |
+    | 12 + 4 leg + 0 | lift: extra apex height of a collision's new swing | 0 | 0.04 | 0.10 | m |
+    | 12 + 4 leg + 1 | retraction: the target's step back at a collision | 0 | 0.03 | 0.08 | m |
     | 12 + 4 leg + 2 | extension: how much later it may end the swing | 0 | 0.04 | 0.08 | s |
     | 12 + 4 leg + 3 | trigger: channel force counted as contact | 5 | 25 | 100 | N |
 
@@ -146,8 +147,8 @@ class QuadImpactEventEnv(QuadImpactEnv):
         if channel not in CHANNELS:
             raise ValueError(f"channel must be one of {CHANNELS}, got {channel!r}")
         if reward_weights is not None and not isinstance(reward_weights, EventRewardWeights):
-            raise TypeError("QuadImpactEvents-v0 takes an EventRewardWeights as reward_weights, got "
-                            f"{type(reward_weights).__name__}")
+            raise TypeError("QuadImpactEvents-v0 takes an EventRewardWeights as "
+                            f"reward_weights, got {type(reward_weights).__name__}")
         super().__init__(
             terrain=terrain, difficulty=difficulty, impact_obs="none",
             estimator_preset=estimator_preset, estimator_model=estimator_model,
@@ -338,8 +339,8 @@ class QuadImpactEventEnv(QuadImpactEnv):
         return np.clip(obs, self._obs_low, self._obs_high).astype(np.float32)
 
     def _info(self, record) -> dict[str, Any]:
-        """QuadImpact-v0's diagnostics over the step's ticks, plus the difficulty, the events per leg
-        (counts in the step) and the true contact on any link of each leg."""
+        """QuadImpact-v0's diagnostics over the step's ticks, plus the difficulty, the events
+        per leg (counts in the step) and the true contact on any link of each leg."""
         n, arrays = self.ticks_per_step, self._step_arrays
         counts = self._event_counts
         foot = arrays["foot_normal"][-n:]

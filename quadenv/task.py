@@ -122,7 +122,8 @@ def fall_reason(outcome: StepOutcome, limits: FallLimits) -> str | None:
 
 @dataclass(frozen=True)
 class EventRewardWeights(RewardWeights):
-    """``QuadImpactEvents-v0``'s reward: QuadImpact-v0's terms plus three that leave no blind optimum.
+    """``QuadImpactEvents-v0``'s reward: QuadImpact-v0's terms plus three that leave no
+    blind optimum.
 
     Attributes:
         clearance: per m of each leg's commanded swing clearance above ``free_clearance``,

@@ -159,15 +159,14 @@ def test_train_rl_help() -> None:
 
 @pytest.mark.slow
 def test_shipped_policy_beats_the_nominal_gait() -> None:
-    """On the first six held-out courses (measured: obstacles 6/6 against 0/6 crossed;
-    mixed 2/6 against 0/6, 2.96 m against 1.72 m on average).
+    """On the first six held-out courses, in the env it was trained in (its config's
+    ``env_kwargs``: exact sensors, the hung-robot ``extended`` estimator; the env's defaults
+    changed after it was shipped).
 
-    The mixed distance floor was 1.3 m, set when the policy was shipped (3.35 against
-    1.98 m). The policy predates the sensor model and the body estimator (it was trained on
-    the exact state with the hung-robot model's impact channel); with the sensors alone it
-    measured 3.88 against 1.72 m, with the body model's channel 2.96 against 1.72 m. The
-    floor now sits under that figure; retraining on today's env is issue 14's study (a
-    fresh default run, 400 k steps: obstacles 6/6, mixed 0/6 against 0/6, 3.17 m)."""
+    At shipping the mixed distance floor was 1.3 m (3.35 against 1.98 m). In its training
+    env today it measures 3.21 against 1.98 m (the env's own code changed since, the
+    policy is sensitive to it on six courses), so the floor stays lowered to 1.1 m until
+    the shipped policy is retrained (the RL study's issue, which ships a new one)."""
     from agents.policy import pretrained_dir
 
     bars = evaluate_policy(pretrained_dir(), "QuadImpactObstacles-v0", 6)

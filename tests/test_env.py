@@ -220,7 +220,7 @@ def test_domain_randomisation_is_seeded_and_off_by_default() -> None:
         draws.append(env.unwrapped.physics)
     assert draws[0] == draws[1] and draws[0] != draws[2]
     assert draws[0].friction != 0.8 and draws[0].motor.torque_constant != 0.08
-    robot = env.unwrapped._robot
+    robot = env.unwrapped.robot
     base_mass = robot.client.getDynamicsInfo(robot.body_id, -1)[0]
     assert base_mass == pytest.approx(7.0 * draws[2].mass_scale)
     env.close()

@@ -444,7 +444,7 @@ def test_observations_are_the_last_ticks_readings() -> None:
     np.testing.assert_array_equal(obs[layout["current"]], as32(record.measured_current[-1]))
     np.testing.assert_array_equal(obs[layout["angular_velocity"]], as32(record.imu_gyro[-1]))
     np.testing.assert_array_equal(obs[layout["orientation"]], as32(record.attitude[-1]))
-    q_true, _ = unwrapped._robot.joint_state()
+    q_true, _ = unwrapped.robot.joint_state()
     assert not np.array_equal(obs[layout["q"]], as32(q_true))
     assert np.abs(record.attitude[-1] - record.true_attitude[-1]).max() < 0.06
     assert unwrapped.sensors == SensorParams()

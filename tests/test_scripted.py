@@ -1,0 +1,90 @@
+"""The scripted controller's rules on hand-made observations, its episode runner in
+PyBullet, and the study's statistics."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from agents.scripted import (
+    HIGH_CLEARANCE,
+    HIND_DELAY,
+    STEER_LIMIT,
+    ScriptedController,
+    bootstrap_interval,
+    run_course,
+    summarise,
+    targets,
+)
+from quadenv.observation import event_observation_layout
+
+LAYOUT = event_observation_layout("estimated")
+DT = 0.025
+
+
+def observation(**blocks) -> np.ndarray:
+    obs = np.zeros(LAYOUT.size, np.float32)
+    for name, value in blocks.items():
+        obs[LAYOUT[name]] = value
+    return obs
+
+
+def test_heading_hold_steers_back_in_every_arm() -> None:
+    for channel in ("blind", "estimated"):
+        layout = event_observation_layout(channel)
+        controller = ScriptedController(layout, channel, DT)
+        obs = np.zeros(layout.size, np.float32)
+        obs[layout["angular_velocity"]] = (0.0, 0.0, 1.0)  # turning left
+        for _ in range(8):
+            action = controller(obs)
+        step = action[1:12:3]
+        assert step[0] > 0 and step[2] > 0 and step[1] < 0 and step[3] < 0  # left legs longer
+        assert np.abs(step).max() <= STEER_LIMIT
+
+
+def test_front_collision_raises_the_front_pair_now_and_the_hind_pair_later() -> None:
+    controller = ScriptedController(LAYOUT, "estimated", DT)
+    hit = np.zeros(12)
+    hit[0] = 1.0  # FL, newest step
+    first = controller(observation(contact_unexpected_contact=hit))
+    assert first[0] == first[3] == HIGH_CLEARANCE and first[6] == first[9] == 0.0
+    quiet = observation()
+    actions = [controller(quiet) for _ in range(int(HIND_DELAY[1] / DT) + 2)]
+    hind_high = [k for k, a in enumerate(actions, 1) if a[6] == HIGH_CLEARANCE]
+    assert hind_high and hind_high[0] * DT == pytest.approx(HIND_DELAY[0], abs=DT)
+    assert actions[-1][6] == 0.0  # and back down after the window
+
+
+def test_terrain_following_moves_the_pairs_not_the_sides() -> None:
+    controller = ScriptedController(LAYOUT, "estimated", DT, terrain_following=True)
+    height = np.zeros(12)
+    height[:4] = (0.08, 0.06, 0.0, 0.0)  # the front pair found a slab
+    action = controller(observation(contact_touchdown_height=height))
+    offsets = action[2:12:3]
+    assert offsets[0] == offsets[1] > 0 and offsets[2] == offsets[3] < 0
+    plain = ScriptedController(LAYOUT, "estimated", DT)(observation(
+        contact_touchdown_height=height))
+    assert np.all(plain[2:12:3] == 0)  # off by default
+
+
+def test_run_course_on_flat_ground() -> None:
+    row = run_course("flat", "estimated", 1_030_000)
+    assert row["success"] == 1.0 and row["fall"] == 0.0 and row["distance"] > 5.5
+    assert row["early_touchdowns"] + row["late_touchdowns"] > 0 and row["peak_force"] > 50
+
+
+def test_bootstrap_interval_and_paired_differences() -> None:
+    rng = np.random.default_rng(0)
+    values = rng.random(100) < 0.7
+    mean, low, high = bootstrap_interval(values)
+    assert low < mean < high and mean == pytest.approx(0.7, abs=0.1) and high - low < 0.25
+    assert bootstrap_interval(np.ones(5)) == (1.0, 1.0, 1.0)
+    rows = [{"terrain": "steps", "channel": c, "seed": s, "success": float(c == "estimated"),
+             "fall": 0.0, "distance": 1.0, "peak_force": 100.0, "early_touchdowns": 0,
+             "late_touchdowns": 0, "collisions": 0}
+            for c in ("blind", "estimated", "true") for s in range(10)]
+    summary = summarise(rows, ("blind", "estimated", "true"))
+    assert summary["steps"]["differences"]["estimated - blind"]["success"] == (1.0, 1.0, 1.0)
+    met = {t["target"]: t["met"] for t in targets(summary)}
+    assert met["success >= blind + 0.20, intervals apart"]
+    assert met["success within 0.10 of true"]  # estimated above true: within
