@@ -99,3 +99,16 @@ def test_long_courses_collide_everywhere() -> None:
             surface = hit[3][2] if hit[0] >= 0 else 0.0
             # float32 shapes: ~3e-6 m of rounding at 50 m from the origin
             assert surface == pytest.approx(float(course.height_at(x)), abs=1e-5), x
+
+
+@pytest.mark.parametrize("kind", ["flat", "steps", "obstacles", "mixed"])
+def test_height_at_is_the_highest_box_top_under_x(kind: str) -> None:
+    """The vectorised lookup against the definition, box by box, on a 50 m course."""
+    course = generate_course(kind, 1.0, np.random.default_rng(3), TerrainParams(length=50.0))
+    x = np.random.default_rng(4).uniform(-1.0, 55.0, 3000)
+    expected = np.zeros_like(x)
+    for box in course.boxes:
+        expected = np.where((x >= box.x0) & (x <= box.x1), np.maximum(expected, box.top),
+                            expected)
+    np.testing.assert_array_equal(course.height_at(x), expected)
+    assert course.height_at(2.5).shape == ()
