@@ -46,6 +46,30 @@ def _display_available() -> bool:
     return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
 
 
+def checked_action(action: np.ndarray, shape: tuple[int, ...], meaning: str) -> np.ndarray:
+    """``action`` as float, clipped to [-1, 1]; ValueError for a wrong shape (``meaning``
+    says what the entries are) or NaN/inf."""
+    action = np.asarray(action, dtype=float)
+    if action.shape != shape:
+        raise ValueError(f"action must have shape {shape} = {meaning}, got {action.shape}")
+    if not np.all(np.isfinite(action)):
+        raise ValueError(f"action contains NaN or inf: {action}")
+    return np.clip(action, -1.0, 1.0)
+
+
+def finite_or_diverged(obs: np.ndarray, reward: float, fall: str | None,
+                       terms: dict[str, float]):
+    """Never hand NaN to a learner: a non-finite observation or reward ends the episode as
+    a fall ``"diverged"``, with zeros in its place and a warning. Returns (obs, reward,
+    fall, terms)."""
+    if np.all(np.isfinite(obs)) and np.isfinite(reward):
+        return obs, reward, fall, terms
+    warnings.warn("the simulation diverged (non-finite state); episode terminated",
+                  RuntimeWarning, stacklevel=3)
+    return (np.nan_to_num(obs, nan=0.0, posinf=0.0, neginf=0.0), 0.0, "diverged",
+            dict.fromkeys(terms, 0.0))
+
+
 def _course_option(options: dict[str, Any] | None) -> Course | None:
     """``reset(options={"course": Course})``: run that course instead of a random one."""
     course = (options or {}).get("course")
@@ -374,13 +398,8 @@ class QuadImpactEnv(gym.Env, EzPickle):
     def step(self, action: np.ndarray):
         if self._robot is None:
             raise RuntimeError("call reset() before step()")
-        action = np.asarray(action, dtype=float)
-        if action.shape != self.action_space.shape:
-            raise ValueError(f"action must have shape {self.action_space.shape} = (4 legs x "
-                             f"[clearance, step length, touchdown offset]), got {action.shape}")
-        if not np.all(np.isfinite(action)):
-            raise ValueError(f"action contains NaN or inf: {action}")
-        action = np.clip(action, -1.0, 1.0)
+        action = checked_action(action, self.action_space.shape,
+                                "(4 legs x [clearance, step length, touchdown offset])")
         robot = self._robot
         block = self.gait.advance(action_to_swing_params(action.reshape(4, N_SWING_PARAMS),
                                                          self.trot), self.ticks_per_step)
@@ -405,13 +424,7 @@ class QuadImpactEnv(gym.Env, EzPickle):
         reward, terms = self._get_rew(outcome, fell=fall is not None)
         self._action = action
         obs = self._observation()
-        diverged = not (np.all(np.isfinite(obs)) and np.isfinite(reward))
-        if diverged:  # never hand NaN to a learner; end the episode and say so
-            warnings.warn("the simulation diverged (non-finite state); episode terminated",
-                          RuntimeWarning, stacklevel=2)
-            obs, reward, fall = np.nan_to_num(obs, nan=0.0, posinf=0.0, neginf=0.0), 0.0, \
-                "diverged"
-            terms = dict.fromkeys(terms, 0.0)
+        obs, reward, fall, terms = finite_or_diverged(obs, reward, fall, terms)
         info = self._info(record)
         info.update(reward_terms=terms, is_success=bool(success), fall=fall or "",
                     joint_work=outcome.joint_work)

@@ -5,7 +5,6 @@ with no blind optimum (``quadenv.task.EventRewardWeights``)."""
 
 from __future__ import annotations
 
-import warnings
 from typing import Any, Literal
 
 import numpy as np
@@ -14,7 +13,14 @@ from gymnasium.utils import EzPickle
 
 from estimator.pipeline import ImpactResult
 from quadenv.contact_features import FeatureHistory, step_features
-from quadenv.env import CONTACT_THRESHOLD, DEFAULT_SENSORS, QuadImpactEnv, _course_option
+from quadenv.env import (
+    CONTACT_THRESHOLD,
+    DEFAULT_SENSORS,
+    QuadImpactEnv,
+    _course_option,
+    checked_action,
+    finite_or_diverged,
+)
 from quadenv.events import (
     N_REFLEX_PARAMS,
     EventTrot,
@@ -213,13 +219,8 @@ class QuadImpactEventEnv(QuadImpactEnv):
     def step(self, action: np.ndarray):
         if self._robot is None:
             raise RuntimeError("call reset() before step()")
-        action = np.asarray(action, dtype=float)
-        if action.shape != self.action_space.shape:
-            raise ValueError(f"action must have shape {self.action_space.shape} = 12 swing "
-                             f"parameters + 16 reflex parameters, got {action.shape}")
-        if not np.all(np.isfinite(action)):
-            raise ValueError(f"action contains NaN or inf: {action}")
-        action = np.clip(action, -1.0, 1.0)
+        action = checked_action(action, self.action_space.shape,
+                                "12 swing parameters + 16 reflex parameters")
         robot, gait = self._robot, self.gait
         swing = action_to_swing_params(action[:12].reshape(4, N_SWING_PARAMS), self.trot)
         reflex = action_to_reflex_params(action[12:].reshape(4, N_REFLEX_PARAMS), self.reflex)
@@ -275,12 +276,7 @@ class QuadImpactEventEnv(QuadImpactEnv):
         reward = float(sum(terms.values()))
         self._action = action
         obs = self._observation()
-        if not (np.all(np.isfinite(obs)) and np.isfinite(reward)):  # as v0: never hand NaN on
-            warnings.warn("the simulation diverged (non-finite state); episode terminated",
-                          RuntimeWarning, stacklevel=2)
-            obs, reward, fall = np.nan_to_num(obs, nan=0.0, posinf=0.0, neginf=0.0), 0.0, \
-                "diverged"
-            terms = dict.fromkeys(terms, 0.0)
+        obs, reward, fall, terms = finite_or_diverged(obs, reward, fall, terms)
         info = self._info(record)
         info.update(reward_terms=terms, is_success=bool(success), fall=fall or "",
                     joint_work=outcome.joint_work)
