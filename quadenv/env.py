@@ -349,10 +349,14 @@ class QuadImpactEnv(gym.Env, EzPickle):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
         self._start_episode(_course_option(options))
+        return self._first_observation(REWARD_TERM_NAMES)
+
+    def _first_observation(self, reward_term_names: tuple[str, ...]):
+        """``reset``'s (obs, info) once the episode has started."""
         obs = self._observation()
         info = self._info(self._record)
         # Same keys, shapes and dtypes as a step's info (vector envs stack them): no reward yet.
-        info.update(reward_terms=dict.fromkeys(REWARD_TERM_NAMES, 0.0),
+        info.update(reward_terms=dict.fromkeys(reward_term_names, 0.0),
                     is_success=False, fall="", joint_work=0.0)
         if self.render_mode == "human":
             self.render()

@@ -208,13 +208,7 @@ class QuadImpactEventEnv(QuadImpactEnv):
         self._step_arrays = self._arrays_of([(None, self._record, self._estimate, None)])
         self._event_counts = self.gait.take_counts()
         self._progress = 0.0
-        obs = self._observation()
-        info = self._info(self._record)
-        info.update(reward_terms=dict.fromkeys(EVENT_REWARD_TERM_NAMES, 0.0),
-                    is_success=False, fall="", joint_work=0.0)
-        if self.render_mode == "human":
-            self.render()
-        return obs, info
+        return self._first_observation(EVENT_REWARD_TERM_NAMES)
 
     def step(self, action: np.ndarray):
         if self._robot is None:
