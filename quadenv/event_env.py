@@ -220,9 +220,10 @@ class QuadImpactEventEnv(QuadImpactEnv):
         reflex = action_to_reflex_params(action[12:].reshape(4, N_REFLEX_PARAMS), self.reflex)
         parts, horizontal = [], np.zeros(4)
         n = self.ticks_per_step
-        # Without a channel the step is one block; with one, sub-blocks of EVENT_TICKS, and
-        # the rest of the step is planned again only when an event changed the gait.
-        size = EVENT_TICKS if self.events_on else n
+        # Sub-blocks of EVENT_TICKS in every arm (the same contact reads for the stumble
+        # term; without a channel nothing else differs from one block); the rest of the
+        # step is planned again only when an event changed the gait.
+        size = EVENT_TICKS
         plan, planned_at, done = gait.plan(swing, reflex, n), 0, 0
         while done < n:
             begin = done - planned_at
