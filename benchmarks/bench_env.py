@@ -6,7 +6,9 @@
     env steps per second and the real-time factor (simulated s per wall s), with the
     estimator's share of step time, timed inside the env (its ``ImpactEstimator.run``
     calls; the estimator runs in every mode, for ``info``);
-(b) two SB3 ``SubprocVecEnv`` workers ("estimated", the last terrain), total throughput.
+(b) two SB3 ``SubprocVecEnv`` workers ("estimated", the last terrain), total throughput;
+(c) two independent processes, one env each, stepping side by side (how a study's runs
+    share the machine), total throughput.
 
 The course is 50 m long here, so that no episode ends at the finish line.
 
@@ -84,6 +86,42 @@ def time_subproc(n_envs: int, terrain: str, steps: int, seed: int) -> float:
     return elapsed / steps
 
 
+def _independent_worker(terrain: str, steps: int, seed: int, barrier, results) -> None:
+    from quadenv.env import QuadImpactEnv
+
+    env = QuadImpactEnv(terrain=terrain, impact_obs="estimated", course_length=50.0)
+    env.reset(seed=seed)
+    action = np.zeros(12)
+    for _ in range(20):
+        env.step(action)
+    barrier.wait()  # every worker warm, then all time together
+    start = time.perf_counter()
+    for _ in range(steps):
+        _, _, terminated, truncated, _ = env.step(action)
+        if terminated or truncated:
+            env.reset()
+    results.put(steps / (time.perf_counter() - start))
+    env.close()
+
+
+def time_independent(n_procs: int, terrain: str, steps: int, seed: int) -> float:
+    """Env steps per second in all of ``n_procs`` processes, each stepping its own env at
+    the same time (how a study runs its seeds side by side): no pipes, no parent."""
+    import multiprocessing
+
+    ctx = multiprocessing.get_context("spawn")
+    barrier, results = ctx.Barrier(n_procs), ctx.Queue()
+    procs = [ctx.Process(target=_independent_worker,
+                         args=(terrain, steps, seed + i, barrier, results))
+             for i in range(n_procs)]
+    for proc in procs:
+        proc.start()
+    rates = [results.get(timeout=600) for _ in procs]
+    for proc in procs:
+        proc.join()
+    return float(sum(rates))
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--steps", type=int, default=400, help="env steps per timed run")
@@ -133,11 +171,17 @@ def main(argv: list[str] | None = None) -> None:
     workers = (f"{args.workers} SubprocVecEnv workers ({terrain}, estimated): {total:.0f} env "
                f"steps/s in all, {total * step_time:.1f}x real time in all; "
                f"{total * rows[terrain, 'estimated'][0]:.2f}x one in-process env")
+    independent = statistics.median(time_independent(args.workers, terrain, args.steps, seed)
+                                    for seed in range(args.repeats))
+    workers += (f"\n{args.workers} independent processes, one env each ({terrain}, "
+                f"estimated), side by side: {independent:.0f} env steps/s in all, "
+                f"{independent * rows[terrain, 'estimated'][0]:.2f}x one in-process env")
     print(f"\n{workers}")
     print("\ntargets:\n  " + "\n  ".join(verdicts))
     summary = {"machine": machine, "steps": args.steps, "repeats": args.repeats,
                "step_time_s": step_time, "rows": records, "workers": args.workers,
-               "workers_terrain": terrain, "workers_steps_per_s": total, "verdicts": verdicts}
+               "workers_terrain": terrain, "workers_steps_per_s": total,
+               "independent_steps_per_s": independent, "verdicts": verdicts}
     markdown = [f"# bench_env\n\n{machine}\n", *table, "", workers, "",
                 "targets:", *[f"- {v}" for v in verdicts]]
     write_results(args.out_dir, summary, "\n".join(markdown) + "\n")
