@@ -231,8 +231,11 @@ class QuadImpactEventEnv(QuadImpactEnv):
             record = robot.track(sub.q_des, sub.dq_des)
             gait.commit(plan, begin + size, begin)
             done += size
-            estimate = self._estimator.run(*record.estimator_inputs(),
-                                           self._body_features(record))
+            # Only the estimated arm needs the estimate inside the step; the others run the
+            # estimator once on the whole step afterwards (for info; the same recursion).
+            estimate = (self._estimator.run(*record.estimator_inputs(),
+                                            self._body_features(record))
+                        if self.channel == "estimated" else None)
             force = self._channel_force(record, estimate)
             if (force is not None
                     and gait.observe(sub, force, record.q[-1], float(record.attitude[-1, 1]))
@@ -241,8 +244,11 @@ class QuadImpactEventEnv(QuadImpactEnv):
             foot_force = robot.contacts(foot_force=True).foot_force  # (4, 2) body x, z
             horizontal = np.maximum(horizontal, np.abs(foot_force[:, 0]))
             parts.append((sub, record, estimate, force))
+        if estimate is None:
+            estimate = self._estimate_step([part[1] for part in parts])
+            parts = [(sub, rec, None, f) for sub, rec, _, f in parts]
         self._record, self._estimate = record, estimate
-        arrays = self._step_arrays = self._arrays_of(parts)
+        arrays = self._step_arrays = self._arrays_of(parts, estimate)
         self._event_counts = gait.take_counts()
         if self.events_on:
             self._features.push(step_features(
@@ -288,8 +294,20 @@ class QuadImpactEventEnv(QuadImpactEnv):
             return record.leg_normal
         return None
 
-    def _arrays_of(self, parts: list) -> dict[str, np.ndarray]:
-        """What the task, features and info read of a step's sub-blocks, over its ticks."""
+    def _estimate_step(self, records: list[TrackRecord]) -> ImpactResult:
+        """The estimator over a step's sub-block records at once, (ticks, 4, ...)."""
+        q, dq, current = (np.concatenate(parts) for parts in
+                          zip(*(r.estimator_inputs() for r in records), strict=True))
+        body = None
+        if self._estimator.n_body:
+            body = self._body_stream(np.concatenate([r.imu_gyro for r in records]),
+                                     np.concatenate([r.imu_accel for r in records]))
+        return self._estimator.run(q, dq, current, body)
+
+    def _arrays_of(self, parts: list, step_estimate: ImpactResult | None = None
+                   ) -> dict[str, np.ndarray]:
+        """What the task, features and info read of a step's sub-blocks, over its ticks
+        (the estimate per sub-block in ``parts``, or ``step_estimate`` for the step)."""
         def cat(get):
             return np.concatenate([get(*part) for part in parts])
 
@@ -301,7 +319,8 @@ class QuadImpactEventEnv(QuadImpactEnv):
             "base_contact": cat(lambda b, r, e, f: r.base_contact),
             "joint_work": sum(float(np.abs(r.applied_torque * r.true_dq).sum())
                               for _, r, _, _ in parts) / CONTROL_RATE_HZ,
-            "detected": cat(lambda b, r, e, f: e.detected),
+            "detected": (cat(lambda b, r, e, f: e.detected) if parts[0][2] is not None
+                         else step_estimate.detected),
             "swing": (cat(lambda b, r, e, f: b.swing) if parts[0][0] is not None
                       else np.zeros((n, 4), bool)),
             "swing_fraction": (cat(lambda b, r, e, f: b.swing_fraction)
