@@ -167,7 +167,10 @@ def calibrate(model: TorqueModel, dataset: NoLoadDataset, margin: float = THRESH
     (see the module docstring)."""
     if not 0.5 <= quantile <= 1.0:
         raise ValueError(f"quantile must be in [0.5, 1], got {quantile}")
-    """Calibrated ``FilterParams`` and a summary (Table II figures, noise estimates)."""
+
+    def rule(values: np.ndarray) -> np.ndarray:  # per joint: the max, or the quantile
+        return values.max(axis=0) if quantile == 1.0 else np.quantile(values, quantile, axis=0)
+
     stride = dataset.metadata.get("config", {}).get("record_stride", 1)
     if stride != 1:
         raise ValueError(f"calibration needs every control tick; the dataset keeps 1 in {stride}")
@@ -179,8 +182,7 @@ def calibrate(model: TorqueModel, dataset: NoLoadDataset, margin: float = THRESH
     sigma_p, sigma_m = noise_levels(r, usable=usable)
     provisional = FilterParams(tuple(sigma_p), tuple(sigma_m), threshold=(0.0, 0.0))
     gap = filter_gap(tp, tp + r, provisional)[usable]  # (n_usable, 2)
-    threshold = margin * (gap.max(axis=0) if quantile == 1.0
-                          else np.quantile(gap, quantile, axis=0))
+    threshold = margin * rule(gap)
     slopes = None
     summary: dict[str, Any] = {}
     if state_threshold:
@@ -215,9 +217,7 @@ def calibrate(model: TorqueModel, dataset: NoLoadDataset, margin: float = THRESH
         },
         "raw_residual_max": np.abs(r[usable]).max(axis=0).tolist(),
         # The raw-residual baseline's threshold (no filter), by the same rule as T_thr.
-        "raw_residual_threshold": (margin * (np.abs(r[usable]).max(axis=0) if quantile == 1.0
-                                             else np.quantile(np.abs(r[usable]), quantile,
-                                                              axis=0))).tolist(),
+        "raw_residual_threshold": (margin * rule(np.abs(r[usable]))).tolist(),
         "raw_residual_std": r[usable].std(axis=0).tolist(),
         "steady_gain": KalmanTorqueFilter(params).gain_steady_state.tolist(),
         "margin": margin,

@@ -122,6 +122,16 @@ def load_calibration(path: Path, rule: str = "state") -> FilterParams:
         raise ValueError(f"{path}: not a valid calibration file ({err})") from None
 
 
+def raw_residual_threshold(path: Path) -> np.ndarray:
+    """The raw-residual baseline's threshold (2,) N*m from a calibration file: its own rule
+    (the max or the quantile of |T_m - T_p| over no-load samples, times the margin), or,
+    for files written before it was recorded, the margin times the max."""
+    summary = json.loads(Path(path).read_text())["summary"]
+    if "raw_residual_threshold" in summary:
+        return np.asarray(summary["raw_residual_threshold"], dtype=float)
+    return summary["margin"] * np.asarray(summary["raw_residual_max"], dtype=float)
+
+
 class ImpactEstimator:
     """Sensor-free foot impact estimator for 2-DoF legs (Huynh & Bae), batched.
 

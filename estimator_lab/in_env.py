@@ -86,7 +86,7 @@ import numpy as np
 from estimator.body import leg_body_features
 from estimator.fileio import atomic_path
 from estimator.impact import foot_force, lever_arm_force, torque_excess
-from estimator.pipeline import calibration_path
+from estimator.pipeline import calibration_path, raw_residual_threshold
 from estimator.ukf import FilterParams
 
 # Workers start fresh: forking a parent that has loaded torch or numba can deadlock.
@@ -284,10 +284,7 @@ class Tally:
 def raw_threshold(model: str = "body") -> np.ndarray:
     """The raw residual detector's threshold (N*m): 1.1 x the largest no-load raw residual
     of the ``model``'s calibration, as ``quadimpact-report``."""
-    summary = json.loads(calibration_path(model).read_text())["summary"]
-    if "raw_residual_threshold" in summary:  # the calibration's own rule (max or quantile)
-        return np.asarray(summary["raw_residual_threshold"])
-    return summary["margin"] * np.asarray(summary["raw_residual_max"])
+    return raw_residual_threshold(calibration_path(model))
 
 
 def model_based_params(path: Path = MODEL_BASED_CALIBRATION) -> FilterParams | None:
@@ -417,7 +414,7 @@ def run_episode(env, group: str, seed: int, steps: int) -> dict[str, np.ndarray]
         swing = _swing_ticks(base.gait, base.ticks_per_step)
         obs, _, terminated, truncated, _ = env.step(actor(obs))
         record, estimate = base.last_block
-        q, dq, current = _readings(record)
+        q, dq, current = record.estimator_inputs()  # what the env's estimator saw
         for key, value in (("q", q), ("dq", dq),
                            ("current", current), ("foot", record.foot_normal),
                            ("leg", record.leg_normal), ("swing", swing),
@@ -428,19 +425,12 @@ def run_episode(env, group: str, seed: int, steps: int) -> dict[str, np.ndarray]
         if terminated or truncated:
             break
     out = {k: np.concatenate(v) for k, v in parts.items()}
-    out["settle"] = _readings(settle)
+    out["settle"] = settle.estimator_inputs()
     # The IMU's per-leg features over settle + steps, as the env computed them block by block.
     gyro = np.concatenate([settle.imu_gyro, out.pop("gyro")])
     accel = np.concatenate([settle.imu_accel, out.pop("accel")])
     out["body"] = leg_body_features(gyro, accel, base.robot.hip_offsets, 1e-3)
     return out
-
-
-def _readings(record) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """What the env's estimator saw: the readings, NaN where a sample was flagged."""
-    from quadenv.sensors import estimator_inputs
-
-    return estimator_inputs(record.q, record.dq, record.measured_current, record.sample_valid)
 
 
 def _rerun(estimator, ep: dict, n: int) -> tuple[np.ndarray, np.ndarray]:

@@ -39,7 +39,12 @@ from estimator.calibrate import calibrate
 from estimator.dataset import load_dataset, window_acceleration
 from estimator.fileio import atomic_path
 from estimator.impact import foot_force, lever_arm_force, torque_excess
-from estimator.pipeline import ImpactEstimator, calibration_path, load_calibration
+from estimator.pipeline import (
+    ImpactEstimator,
+    calibration_path,
+    load_calibration,
+    raw_residual_threshold,
+)
 from estimator.ukf import FilterParams, paper_params
 from estimator_lab.inverse_dynamics import InverseDynamicsModel
 from estimator_lab.scenarios import Scenario, run_scenario
@@ -342,9 +347,7 @@ def build_detectors(calibration_data: Path | None) -> tuple[list[Detector], dict
     paper_cal = load_calibration(calibration_path("paper"))
     # The raw detector thresholds |T_m - T_p| at the calibration's largest no-load raw
     # residual, with the same 1.1 margin; it runs no filter, so its sigmas are unused.
-    summary = json.loads(calibration_path("body").read_text())["summary"]
-    raw_thr = np.asarray(summary.get("raw_residual_threshold") or
-                         summary["margin"] * np.asarray(summary["raw_residual_max"]))
+    raw_thr = raw_residual_threshold(calibration_path("body"))
     raw_params = FilterParams((1.0, 1.0), (1.0, 1.0), tuple(raw_thr))
     fixed = load_calibration(calibration_path("body"), rule="fixed")
     info = {}
