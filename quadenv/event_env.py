@@ -5,6 +5,7 @@ with no blind optimum (``quadenv.task.EventRewardWeights``)."""
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any, Literal
 
 import numpy as np
@@ -272,7 +273,7 @@ class QuadImpactEventEnv(QuadImpactEnv):
         fall = fall_reason(outcome, self.fall_limits)
         success = fall is None and success_x
         if fall is not None and success_x:
-            outcome = EventStepOutcome(**{**vars(outcome), "success": False})
+            outcome = dataclasses.replace(outcome, success=False)
         terms = event_reward_terms(outcome, fall is not None, self.reward_weights)
         reward = float(sum(terms.values()))
         self._action = action

@@ -35,7 +35,7 @@ import numpy as np
 
 from estimator.kinematics import LegGeometry, forward_kinematics
 from quadenv.swing import bezier_swing, joint_targets, minimum_jerk_phase
-from quadenv.trot import LEG_PHASE_OFFSET, TrotParams, map_action
+from quadenv.trot import LEG_PHASE_OFFSET, TrotParams, map_action, nominal_stance
 
 REFLEX_PARAM_NAMES = ("lift", "retraction", "extension", "trigger")
 MAX_REACH = 0.97  # share of the leg's length a foot target may reach (knee >= 28 deg)
@@ -213,9 +213,7 @@ class EventTrot:
 
     def stand(self) -> tuple[np.ndarray, np.ndarray]:
         """Joint angles (4, 2) rad of the nominal stance at mid-stance, and zero rates."""
-        foot = np.tile([self.params.foot_x, -self.params.stance_depth], (4, 1))
-        q, _, _ = joint_targets(foot, np.zeros((4, 2)), np.zeros((4, 2)), self.geometry)
-        return q, np.zeros((4, 2))
+        return nominal_stance(self.params, self.geometry)
 
     # --------------------------------------------------------------- targets
 

@@ -86,6 +86,14 @@ def action_to_swing_params(action: np.ndarray, params: TrotParams) -> np.ndarray
     return map_action(action, params.nominal, params.ranges)
 
 
+def nominal_stance(params: TrotParams, geometry: LegGeometry
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """Joint angles (4, 2) rad of the nominal stance at mid-stance, and zero velocities."""
+    foot = np.tile([params.foot_x, -params.stance_depth], (4, 1))
+    q, _, _ = joint_targets(foot, np.zeros((4, 2)), np.zeros((4, 2)), geometry)
+    return q, np.zeros((4, 2))
+
+
 def map_action(action: np.ndarray, nominal: np.ndarray, ranges: np.ndarray) -> np.ndarray:
     """Piecewise-linear map of ``action`` (..., k) in [-1, 1] onto values (..., k): -1 ->
     ``ranges[:, 0]``, 0 -> ``nominal`` (k,), +1 -> ``ranges[:, 1]`` (ranges (k, 2)).
@@ -128,9 +136,7 @@ class TrotGenerator:
 
     def stand(self) -> tuple[np.ndarray, np.ndarray]:
         """Joint angles (4, 2) rad of the nominal stance at mid-stance, and zero velocities."""
-        foot = np.tile([self.params.foot_x, -self.params.stance_depth], (4, 1))
-        q, _, _ = joint_targets(foot, np.zeros((4, 2)), np.zeros((4, 2)), self.geometry)
-        return q, np.zeros((4, 2))
+        return nominal_stance(self.params, self.geometry)
 
     def advance(self, swing_params: np.ndarray, n_ticks: int) -> GaitBlock:
         """Targets for the next ``n_ticks`` ticks, with the parameters relaxing towards
