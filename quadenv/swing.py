@@ -14,13 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from estimator.kinematics import (
-    LegGeometry,
-    inverse_kinematics,
-    jacobian,
-    jacobian_dot_qdot,
-)
-from quadenv import kernels
+from estimator.kinematics import LegGeometry, inverse_kinematics, jacobian, jacobian_dot_qdot
+from quadenv import gait_kernels, kernels
 
 
 def minimum_jerk_phase(
@@ -101,8 +96,34 @@ def joint_targets(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Joint angles (rad), velocities (rad/s), accelerations (rad/s^2) for a foot motion.
 
-    All arrays (..., 2). Uses IK for angles and the Jacobian for the rates.
+    All arrays (..., 2), broadcast against each other. IK for the angles (the knee-forward
+    branch of ``estimator.kinematics.inverse_kinematics``), the Jacobian for the rates;
+    compiled (``gait_kernels.leg_targets``), bit-identical to those numpy formulas. A
+    target out of the leg's reach raises ValueError.
     """
+    arrays = np.broadcast_arrays(*(np.asarray(x, dtype=float)
+                                   for x in (foot_pos, foot_vel, foot_acc)))
+    shape = arrays[0].shape
+    if shape[-1:] != (2,):
+        raise ValueError(f"foot position, velocity and acceleration must be (..., 2) = (x, z);"
+                         f" got shapes {[np.shape(x) for x in (foot_pos, foot_vel, foot_acc)]}")
+    foot, vel, acc = (np.ascontiguousarray(x).reshape(-1, 2) for x in arrays)
+    q, dq, ddq = np.empty_like(foot), np.empty_like(foot), np.empty_like(foot)
+    worst = gait_kernels.leg_targets(foot, vel, acc, geometry.link1, geometry.link2, q, dq,
+                                     ddq)
+    if worst >= 0.0:
+        raise out_of_reach(worst, geometry)
+    return q.reshape(shape), dq.reshape(shape), ddq.reshape(shape)
+
+
+def joint_targets_reference(
+    foot_pos: np.ndarray,
+    foot_vel: np.ndarray,
+    foot_acc: np.ndarray,
+    geometry: LegGeometry,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``joint_targets`` in numpy array operations (``estimator.kinematics``): the reference
+    the compiled path is tested and benchmarked against."""
     q = inverse_kinematics(foot_pos, geometry)
     jac = jacobian(q, geometry)
     # Explicit 2x2 inverse: batched np.linalg.solve costs more than the rest of the gait.
@@ -112,6 +133,14 @@ def joint_targets(
     dq = np.einsum("...ij,...j->...i", inv, foot_vel)
     ddq = np.einsum("...ij,...j->...i", inv, foot_acc - jacobian_dot_qdot(q, dq, geometry))
     return q, dq, ddq
+
+
+def out_of_reach(squared_distance: float, geometry: LegGeometry) -> ValueError:
+    """The error for a foot target ``squared_distance`` (m^2) from the hip, out of reach."""
+    return ValueError(
+        f"foot target out of reach: distance {np.sqrt(squared_distance):.4f} m from the hip, "
+        f"the leg reaches {abs(geometry.link1 - geometry.link2):.3f}.."
+        f"{geometry.link1 + geometry.link2:.3f} m; move the swing end points closer to the hip")
 
 
 @dataclass(frozen=True)

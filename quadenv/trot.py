@@ -22,7 +22,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from estimator.kinematics import LegGeometry
-from quadenv.swing import bezier_swing, joint_targets, minimum_jerk_phase
+from quadenv import gait_kernels
+from quadenv.swing import (
+    bezier_swing,
+    joint_targets,
+    joint_targets_reference,
+    minimum_jerk_phase,
+    out_of_reach,
+)
 
 # FL, FR, HL, HR: the diagonal pairs FL+HR and FR+HL swing together.
 LEG_PHASE_OFFSET = np.array([0.0, 0.5, 0.5, 0.0])
@@ -140,7 +147,29 @@ class TrotGenerator:
 
     def advance(self, swing_params: np.ndarray, n_ticks: int) -> GaitBlock:
         """Targets for the next ``n_ticks`` ticks, with the parameters relaxing towards
-        ``swing_params`` (4, 3) m (see ``action_to_swing_params``)."""
+        ``swing_params`` (4, 3) m (see ``action_to_swing_params``); compiled
+        (``gait_kernels.trot_block``, bit-identical to ``advance_reference``)."""
+        p = self.params
+        out = np.empty((gait_kernels.TROT_ROWS, n_ticks, 4, 2))
+        swing = np.empty((n_ticks, 4), dtype=bool)
+        blended = np.empty((n_ticks, 4, N_SWING_PARAMS))
+        worst = gait_kernels.trot_block(
+            self.time, self.dt, n_ticks, self._decay, self.swing_params,
+            np.ascontiguousarray(swing_params, dtype=float), LEG_PHASE_OFFSET, p.period,
+            p.swing_fraction, p.stance_depth, p.foot_x, self.geometry.link1,
+            self.geometry.link2, out, swing, blended)
+        if worst >= 0.0:
+            raise out_of_reach(worst, self.geometry)
+        times = self.time + np.arange(1, n_ticks + 1) * self.dt
+        self.time = float(times[-1])
+        self.swing_params = blended[-1]
+        return GaitBlock(q_des=out[gait_kernels.T_Q], dq_des=out[gait_kernels.T_DQ],
+                         foot=out[gait_kernels.T_FOOT], swing=swing,
+                         phase=np.mod(times / p.period, 1.0))
+
+    def advance_reference(self, swing_params: np.ndarray, n_ticks: int) -> GaitBlock:
+        """``advance`` in numpy array operations: the formulas as written down, the
+        reference the compiled path is tested against (about 20x slower)."""
         p = self.params
         k = np.arange(1, n_ticks + 1)
         times = self.time + k * self.dt
@@ -163,7 +192,7 @@ class TrotGenerator:
         foot = np.where(swing[..., None], pos_sw, pos_st)
         vel = np.where(swing[..., None], vel_sw, vel_st)
         acc = np.where(swing[..., None], acc_sw, 0.0)
-        q_des, dq_des, _ = joint_targets(foot, vel, acc, self.geometry)
+        q_des, dq_des, _ = joint_targets_reference(foot, vel, acc, self.geometry)
         self.time = float(times[-1])
         self.swing_params = blended[-1]
         return GaitBlock(q_des=q_des, dq_des=dq_des, foot=foot, swing=swing,
