@@ -34,7 +34,13 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from estimator.kinematics import LegGeometry, forward_kinematics
-from quadenv.swing import bezier_swing, joint_targets, minimum_jerk_phase
+from quadenv import gait_kernels
+from quadenv.swing import (
+    bezier_swing,
+    joint_targets_reference,
+    minimum_jerk_phase,
+    out_of_reach,
+)
 from quadenv.trot import LEG_PHASE_OFFSET, TrotParams, map_action, nominal_stance
 
 REFLEX_PARAM_NAMES = ("lift", "retraction", "extension", "trigger")
@@ -232,6 +238,30 @@ class EventTrot:
         Changes nothing but the reflex parameters until ``commit``."""
         p, r = self.params, self.reflex
         self.reflex_params = np.asarray(reflex_params, dtype=float)
+        out = np.empty((gait_kernels.TROT_ROWS, n_ticks, 4, 2))
+        swing, new_cycle = np.empty((n_ticks, 4), bool), np.empty((n_ticks, 4), bool)
+        fraction, times = np.empty((n_ticks, 4)), np.empty(n_ticks)
+        blended, start = np.empty((n_ticks, 4, 3)), np.empty((n_ticks, 4, 2))
+        worst = gait_kernels.event_plan_block(
+            self.tick, self.dt, n_ticks, self._decay, self.swing_params,
+            np.ascontiguousarray(swing_params, dtype=float), p.period, p.swing_fraction,
+            p.stance_depth, p.foot_x, r.settle_time, r.search_depth, r.search_speed,
+            self.events, MAX_REACH, self.geometry.link1, self.geometry.link2, self.anchor,
+            self.anchor_time, self.search_start, self.lift_off, self.next_lift_off,
+            self.swing_start, self.swing_end, self.start_point, self.extra_clearance, out,
+            swing, fraction, times, blended, new_cycle, start)
+        if worst >= 0.0:
+            raise out_of_reach(worst, self.geometry)
+        return EventBlock(q_des=out[gait_kernels.T_Q], dq_des=out[gait_kernels.T_DQ],
+                          foot=out[gait_kernels.T_FOOT], swing=swing, swing_fraction=fraction,
+                          times=times, _blended=blended, _new_cycle=new_cycle, _start=start)
+
+    def plan_reference(self, swing_params: np.ndarray, reflex_params: np.ndarray,
+                       n_ticks: int) -> EventBlock:
+        """``plan`` in numpy array operations: the rules as written down, the reference the
+        compiled path (``gait_kernels.event_plan_block``) is tested against."""
+        p, r = self.params, self.reflex
+        self.reflex_params = np.asarray(reflex_params, dtype=float)
         k = np.arange(1, n_ticks + 1)
         times = (self.tick + k) * self.dt  # on the tick grid: no drift over an episode
         decay = self._decay ** k[:, None, None]
@@ -288,7 +318,7 @@ class EventTrot:
         vel = np.where(in_swing[..., None], vel_sw, stance_vel)
         acc = np.where(in_swing[..., None], acc_sw, 0.0)
         foot, vel, acc = self._within_reach(foot, vel, acc)
-        q_des, dq_des, _ = joint_targets(foot, vel, acc, self.geometry)
+        q_des, dq_des, _ = joint_targets_reference(foot, vel, acc, self.geometry)
         lift_off = np.where(new_cycle, self.next_lift_off, self.lift_off)
         fraction = np.where(in_swing, (t - lift_off) / t_swing, 1.0)
         return EventBlock(q_des=q_des, dq_des=dq_des, foot=foot, swing=in_swing,
@@ -367,13 +397,23 @@ class EventTrot:
             return False
         r, now = self.reflex, self.time
         contact = np.asarray(force) >= self.reflex_params[:, 3]
-        foot = forward_kinematics(q_reading, self.geometry)
-        # World vertical of a hip-frame point (x, z) under pitch (nose down positive).
-        level_z = -foot[:, 0] * np.sin(pitch) + foot[:, 1] * np.cos(pitch)
+        hit_any = contact.any(axis=0).tolist()
+        swing_now = block.swing[-1].tolist()
+        geometry = self.geometry
+
+        def measured(leg: int) -> tuple[np.ndarray, float]:
+            """The leg's foot by kinematics (hip frame) and its height in the level frame
+            (world vertical under ``pitch``, nose down positive)."""
+            foot = forward_kinematics(q_reading[leg], geometry)
+            return foot, float(-foot[0] * np.sin(pitch) + foot[1] * np.cos(pitch))
+
         changed = False
         for leg in range(4):
-            hits = contact[:, leg]
-            if block.swing[-1, leg]:
+            if swing_now[leg]:
+                if not hit_any[leg]:  # the swing's last tick is free: airborne (if not yet)
+                    self.airborne[leg] = True
+                    continue
+                hits = contact[:, leg]
                 swinging = block.swing[:, leg]
                 if not self.airborne[leg]:
                     free = swinging & ~hits
@@ -388,26 +428,26 @@ class EventTrot:
                 if block.swing_fraction[first, leg] >= r.collision_fraction:
                     planned = self.swing_params[leg, 2] - self.params.stance_depth
                     if self._last_foot[leg, 1] - planned > r.early_margin:
-                        self._touch_down(leg, foot[leg], now, level_z[leg])
+                        self._touch_down(leg, *measured(leg), now)
                         self.swing_end[leg] = now
                         self.counts.early_touchdown[leg] += 1
                         changed = True
                     else:  # ground where planned: the swing ends as planned
-                        self._note_touchdown(leg, now, level_z[leg])
+                        self._note_touchdown(leg, now, measured(leg)[1])
                 elif self.reflexes[leg] < r.max_reflexes:
-                    self._reflex(leg, foot[leg], now)
+                    self._reflex(leg, measured(leg)[0], now)
                     self.counts.collision[leg] += 1
                     changed = True
                 continue
             anchored = not np.isnan(self.anchor_time[leg])
             searching = not np.isnan(self.search_start[leg])
-            if hits.any() and (not anchored or searching):
+            if hit_any[leg] and (not anchored or searching):
                 if not anchored:
                     self.counts.late_touchdown[leg] += 1
-                self._touch_down(leg, foot[leg], now, level_z[leg])
+                self._touch_down(leg, *measured(leg), now)
                 changed = True
             elif anchored and not searching and not self.confirmed[leg]:
-                if hits.any():
+                if hit_any[leg]:
                     self.confirmed[leg] = True
                 elif now - self.anchor_time[leg] >= r.confirm_time:
                     self.search_start[leg] = now
@@ -415,7 +455,7 @@ class EventTrot:
                     changed = True
         return changed
 
-    def _touch_down(self, leg: int, foot: np.ndarray, now: float, level_z: float) -> None:
+    def _touch_down(self, leg: int, foot: np.ndarray, level_z: float, now: float) -> None:
         """Stance from here, anchored ``press_depth`` below the foot target of this tick:
         the target, not the measured foot, keeps the PD's preload that carries the body
         (the measured foot sits above the target by the leg's sag). ``foot``, ``level_z``:

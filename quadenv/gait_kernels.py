@@ -160,3 +160,117 @@ def trot_block(start_time, dt, n_ticks, decay, previous, target, phase_offset, p
             out[T_Q, k, leg, axis] = q[i, axis]
             out[T_DQ, k, leg, axis] = dq[i, axis]
     return worst
+
+
+@njit(cache=True, error_model="numpy")
+def event_plan_block(first_tick, dt, n_ticks, decay, previous, target, period, swing_fraction,
+                     stance_depth, foot_x, settle_time, search_depth, search_speed, events,
+                     max_reach, link1, link2, anchor, anchor_time, search_start, lift_off,
+                     next_lift_off, swing_start, swing_end, start_point, extra_clearance,
+                     out, swing, fraction, times, blended, new_cycle, start):
+    """The event trot's plan for ``n_ticks`` ticks (``EventTrot.plan``; its docstring and
+    ``plan_reference`` give the rules). State arrays are per leg, (4,) or (4, 2), read only.
+
+    Writes ``out`` (TROT_ROWS, n, 4, 2) (foot, velocity, acceleration, q_des, dq_des),
+    ``swing``, ``fraction``, ``new_cycle`` (n, 4), ``times`` (n,), ``blended`` (n, 4, 3) and
+    ``start`` (n, 4, 2); returns the leg_targets reach flag (-1.0 = all in reach).
+    """
+    t_swing = swing_fraction * period
+    eps = 0.5 * dt
+    n = n_ticks * 4
+    motion = np.empty((3, n, 2))
+    stance = np.empty((n_ticks, 4, 4))  # x, z, vx, vz
+    # Pass 1: the parameters and the stance line on every tick (a new swing starts where
+    # the stance ended, at the leg's liftoff tick).
+    for k in range(n_ticks):
+        times[k] = (first_tick + k + 1) * dt
+        factor = decay ** float(k + 1)
+        t = times[k]
+        for leg in range(4):
+            for j in range(3):
+                blended[k, leg, j] = target[leg, j] + (previous[leg, j] - target[leg, j]) * factor
+            length, offset = blended[k, leg, 1], blended[k, leg, 2]
+            a_x = foot_x - 0.5 * length
+            b_z = -stance_depth + offset
+            anchored = not np.isnan(anchor_time[leg])
+            x0 = anchor[leg, 0] if anchored else foot_x + 0.5 * length
+            z0 = anchor[leg, 1] if anchored else b_z
+            t0 = anchor_time[leg] if anchored else swing_end[leg]
+            span = max(next_lift_off[leg] - t0, dt)
+            sigma = _clip01((t - t0) / span)
+            st_x = x0 + (a_x - x0) * sigma
+            st_vx = (a_x - x0) / span if (t >= t0 - eps and t < next_lift_off[leg] - eps) else 0.0
+            st_z, st_vz = z0, 0.0
+            if events:
+                ramp = _clip01((t - t0) / settle_time)
+                if anchored:
+                    st_z = z0 + (b_z - z0) * ramp
+                    if ramp > 0 and ramp < 1:
+                        st_vz = (b_z - z0) / settle_time
+                searching = (not anchored) or not np.isnan(search_start[leg])
+                since = t - (search_start[leg] if anchored else swing_end[leg])
+                floor = min(b_z - search_depth, st_z)
+                drop = search_speed * since if (searching and since > 0) else 0.0
+                st_z = max(st_z - drop, floor)
+                if searching and since > 0 and st_z > floor:
+                    st_vz = st_vz - search_speed
+            stance[k, leg, 0], stance[k, leg, 1] = st_x, st_z
+            stance[k, leg, 2], stance[k, leg, 3] = st_vx, st_vz
+            new_cycle[k, leg] = t >= next_lift_off[leg] - eps
+    # Pass 2: the swing in flight, or the next cycle's from the stance's end.
+    limit = max_reach * (link1 + link2)
+    for leg in range(4):
+        liftoff_tick = 0
+        for k in range(n_ticks):
+            if times[k] >= next_lift_off[leg] - eps:
+                liftoff_tick = k
+                break
+        at = max(liftoff_tick - 1, 0)
+        for k in range(n_ticks):
+            i = k * 4 + leg
+            t = times[k]
+            clearance, length, offset = blended[k, leg, 0], blended[k, leg, 1], blended[k, leg, 2]
+            b_x, b_z = foot_x + 0.5 * length, -stance_depth + offset
+            rolled = new_cycle[k, leg]
+            if rolled:
+                sx, sz = foot_x - 0.5 * blended[at, leg, 1], stance[at, leg, 1]
+                seg_start, seg_end = next_lift_off[leg], next_lift_off[leg] + t_swing
+                extra = 0.0
+            else:
+                sx, sz = start_point[leg, 0], start_point[leg, 1]
+                seg_start, seg_end = swing_start[leg], swing_end[leg]
+                extra = extra_clearance[leg]
+            start[k, leg, 0], start[k, leg, 1] = sx, sz
+            in_swing = rolled or t < swing_end[leg] - eps
+            swing[k, leg] = in_swing
+            if in_swing:
+                duration = max(seg_end - seg_start, dt)
+                s, ds, dds = minimum_jerk(t - seg_start, duration)
+                bezier_point(sx, sz, b_x, b_z, clearance + extra, s, ds, dds, motion, i)
+                liftoff = next_lift_off[leg] if rolled else lift_off[leg]
+                fraction[k, leg] = (t - liftoff) / t_swing
+            else:
+                motion[0, i, 0], motion[0, i, 1] = stance[k, leg, 0], stance[k, leg, 1]
+                motion[1, i, 0], motion[1, i, 1] = stance[k, leg, 2], stance[k, leg, 3]
+                motion[2, i, 0], motion[2, i, 1] = 0.0, 0.0
+                fraction[k, leg] = 1.0
+            # Beyond MAX_REACH (a deep search, a reflex behind a stretched leg): pulled in,
+            # at rest (a stretched leg is singular).
+            radius = math.hypot(motion[0, i, 0], motion[0, i, 1])
+            if radius > limit:
+                scale = limit / max(radius, 1e-9)
+                motion[0, i, 0] *= scale
+                motion[0, i, 1] *= scale
+                for row in (1, 2):
+                    motion[row, i, 0], motion[row, i, 1] = 0.0, 0.0
+    q, dq, ddq = np.empty((n, 2)), np.empty((n, 2)), np.empty((n, 2))
+    worst = leg_targets(motion[0], motion[1], motion[2], link1, link2, q, dq, ddq)
+    for i in range(n):
+        k, leg = i // 4, i % 4
+        for axis in range(2):
+            out[T_FOOT, k, leg, axis] = motion[0, i, axis]
+            out[T_VEL, k, leg, axis] = motion[1, i, axis]
+            out[T_ACC, k, leg, axis] = motion[2, i, axis]
+            out[T_Q, k, leg, axis] = q[i, axis]
+            out[T_DQ, k, leg, axis] = dq[i, axis]
+    return worst

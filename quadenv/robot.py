@@ -51,6 +51,7 @@ class Scene:
     def reset(self) -> None:
         """Remove every body and restore the time step and gravity."""
         self.client.resetSimulation()
+        self.steps = 0  # physics steps taken through ``step`` and ``Quadruped.track``
         self.client.setTimeStep(self.time_step)
         self.client.setGravity(0.0, 0.0, -9.81)
         self.ground_id: int | None = None
@@ -89,7 +90,10 @@ class Scene:
         return body
 
     def step(self) -> None:
+        """One physics step (use this, not the client's ``stepSimulation``: the robot's
+        cached contact points are keyed on ``steps``)."""
         self.client.stepSimulation()
+        self.steps += 1
 
     def close(self) -> None:
         if self.client is not None:
@@ -262,6 +266,8 @@ class Quadruped:
                 self.client.changeDynamics(
                     self.body_id, link, mass=info[0] * mass_scale,
                     localInertiaDiagonal=[v * mass_scale for v in info[2]])
+        self._points: Sequence[tuple] = ()  # the contact points track read last
+        self._points_at = -1  # the scene's step count when it did
         self.sensors = SensorModel(sensors, self.noise, self.motor.gear_ratio,
                                    scene.time_step, rng)
         self.sensors.reset_encoders(*self.joint_state())
@@ -402,6 +408,8 @@ class Quadruped:
             legs += leg
             base.append(touches)
             counts.append(len(points))
+        self.scene.steps += n
+        self._points, self._points_at = points, self.scene.steps
         motion = np.array(motion, dtype=float).reshape(n, kernels.BASE_COLUMNS)
         imu, attitude = np.empty((kernels.IMU_ROWS, n, 3)), np.empty((2, n, 2))
         if ideal:
@@ -427,14 +435,23 @@ class Quadruped:
             true_accel=imu[kernels.IMU_TRUE_ACCEL], true_attitude=attitude[1])
 
     def contacts(self, foot_force: bool = False) -> Contacts:
-        """The robot's contacts now, from one read of PyBullet's contact points.
+        """The robot's contacts now: PyBullet's contact points of the last physics step
+        (those ``track`` read after its last tick, when no step came since; else one read).
 
         With ``foot_force`` also the total contact force on each foot (see ``Contacts``).
         """
-        points = self.client.getContactPoints(bodyA=self.body_id)
+        if self._points_at == self.scene.steps:
+            points = self._points
+        else:
+            points = self.client.getContactPoints(bodyA=self.body_id)
         foot, leg, link, base, force = _scan_contacts(points, self._links, foot_force)
         if force is not None:
-            force = (force @ self._world_to_body().T)[:, [0, 2]]
+            # Body frame = R^T world, R row-major from the quaternion; only rows x and z.
+            _, orn = pybullet.getBasePositionAndOrientation(self.body_id, self.client._client)
+            r = pybullet.getMatrixFromQuaternion(orn)
+            force = np.array([
+                [f[0] * r[0] + f[1] * r[3] + f[2] * r[6], f[0] * r[2] + f[1] * r[5] + f[2] * r[8]]
+                for f in (force[0:3], force[3:6], force[6:9], force[9:12])])
         return Contacts(foot_normal=np.array(foot), leg_normal=np.array(leg),
                         link_contact=np.array(link), base_contact=base, points=len(points),
                         foot_force=force)
@@ -477,16 +494,17 @@ _NO_NORMALS = np.zeros((1, kernels.NORMAL_COLUMNS))  # ideal sensors: the IMU re
 
 def _scan_contacts(
     points: Sequence[tuple], links: dict[int, tuple[int, bool]], foot_force: bool = False
-) -> tuple[list[float], list[float], list[bool], bool, np.ndarray | None]:
+) -> tuple[list[float], list[float], list[bool], bool, list[float] | None]:
     """Sum PyBullet contact points (``getContactPoints(bodyA=robot)``) per leg.
 
     ``links`` maps a link index to (leg, is the foot). Returns the foot normal force (4,) N,
     the normal force on any link of each leg (4,) N, whether a thigh or shank touches (4,),
     whether the base (link -1) touches and, with ``foot_force``, the total force on each
-    foot in the world frame (4, 3) N (else None). Sums run in PyBullet's point order.
+    foot in the world frame, flat (4 x 3) N (else None). Sums run in PyBullet's point order;
+    plain floats (numpy costs ~1 us per small array).
     """
     foot, leg, link, base = [0.0] * 4, [0.0] * 4, [False] * 4, False
-    force = np.zeros((4, 3)) if foot_force else None
+    force = [0.0] * 12 if foot_force else None
     for point in points:
         role = links.get(point[3])
         if role is None:
@@ -500,8 +518,11 @@ def _scan_contacts(
         foot[i] += point[9]
         if force is not None:
             # contactNormalOnB points from B towards A: the force on A (the foot) is along it.
-            force[i] += point[9] * np.array(point[7])
-            force[i] += point[10] * np.array(point[11]) + point[12] * np.array(point[13])
+            normal, f1, f2 = point[9], point[10], point[12]
+            n, d1, d2 = point[7], point[11], point[13]
+            for axis in range(3):
+                force[3 * i + axis] += normal * n[axis]
+                force[3 * i + axis] += f1 * d1[axis] + f2 * d2[axis]
     return foot, leg, link, base, force
 
 

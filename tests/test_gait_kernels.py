@@ -85,3 +85,62 @@ def test_compiled_trot_raises_like_the_reference_when_out_of_reach():
                     TrotGenerator(params, short, 1e-3).advance_reference):
         with pytest.raises(ValueError, match="out of reach"):
             advance(command, 25)
+
+
+@pytest.mark.parametrize("events", [True, False])
+def test_compiled_event_plan_matches_the_reference_through_random_events(events):
+    """Two event trots, one planning compiled and one in numpy, fed the same random
+    commands, contacts and joint readings: the same plans (to rounding), the same events."""
+    from quadenv.events import EventTrot, ReflexParams, action_to_reflex_params
+
+    rng = np.random.default_rng(2 + events)
+    params, reflex, geometry = TrotParams(), ReflexParams(), LegGeometry()
+    ranges = params.ranges
+    seen = dict.fromkeys(("early_touchdown", "late_touchdown", "collision", "lost_contact"), 0)
+    for episode in range(6):
+        share = (0.03, 0.3, 0.6)[episode % 3]
+        compiled = EventTrot(params, reflex, geometry, 1e-3, events=events)
+        compiled.reset(rng.uniform())
+        reference = copy.deepcopy(compiled)
+        for _ in range(40):
+            command = rng.uniform(ranges[:, 0], ranges[:, 1], (4, 3))
+            reflexes = action_to_reflex_params(rng.uniform(-1, 1, (4, 4)), reflex)
+            plans = [gait.plan(command, reflexes, 25) for gait in (compiled, reference)]
+            planned_at, done = 0, 0
+            while done < 25:
+                begin = done - planned_at
+                got, want = (plan.ticks(begin, begin + 5) for plan in plans)
+                for name in ("swing", "times"):
+                    np.testing.assert_array_equal(getattr(got, name), getattr(want, name))
+                np.testing.assert_allclose(got.swing_fraction, want.swing_fraction, rtol=0,
+                                           atol=1e-12)
+                np.testing.assert_allclose(got.foot, want.foot, rtol=0, atol=1e-12)
+                np.testing.assert_allclose(got.q_des, want.q_des, rtol=0, atol=ANGLE_TOL)
+                np.testing.assert_allclose(got.dq_des, want.dq_des, rtol=1e-9, atol=RATE_TOL)
+                for gait, plan in zip((compiled, reference), plans, strict=True):
+                    gait.commit(plan, begin + 5, begin)
+                done += 5
+                # Contact on 3-60 % of the leg-ticks (rare ones lose touchdowns), strong
+                # enough for any trigger.
+                force = np.where(rng.uniform(size=(5, 4)) < share, 150.0, 0.0)
+                q_reading = got.q_des[-1] + rng.normal(0, 0.01, (4, 2))
+                pitch = rng.normal(0, 0.05)
+                changed = [gait.observe(sub, force, q_reading, pitch)
+                           for gait, sub in ((compiled, got), (reference, want))]
+                assert changed[0] == changed[1]
+                if changed[0] and done < 25:
+                    plans = [gait.plan(command, reflexes, 25 - done)
+                             for gait in (compiled, reference)]
+                    planned_at = done
+            counts, reference_counts = compiled.take_counts(), reference.take_counts()
+            for name in seen:
+                np.testing.assert_array_equal(getattr(counts, name),
+                                              getattr(reference_counts, name))
+                seen[name] += int(getattr(counts, name).sum())
+            for name in ("tick", "reflexes", "airborne", "confirmed"):
+                np.testing.assert_array_equal(getattr(compiled, name), getattr(reference, name))
+            for name in ("anchor", "anchor_time", "search_start", "swing_end", "start_point"):
+                np.testing.assert_allclose(getattr(compiled, name), getattr(reference, name),
+                                           rtol=0, atol=1e-12)
+    # Every kind of event happened (none without events).
+    assert all(seen.values()) if events else not any(seen.values()), seen
