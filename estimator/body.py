@@ -27,13 +27,16 @@ pitch_rate         rad/s      omega_y
 pitch_accel        rad/s^2    alpha_y
 =================  =========  ===============================================
 
-A hung (fixed) robot reads (0, 9.81, 0, 0) up to the IMU's noise and bias. Numpy only: the
-same function serves the env, the collectors and a real robot's logs.
+A hung (fixed) robot reads (0, 9.81, 0, 0) up to the IMU's noise and bias. One function
+serves the env, the collectors and a real robot's logs; its loop is compiled
+(``estimator.kernels.body_features``; ``leg_body_features_reference`` is the numpy form).
 """
 
 from __future__ import annotations
 
 import numpy as np
+
+from estimator import kernels
 
 BODY_FEATURES: tuple[str, ...] = ("hip_force_x", "hip_force_z", "pitch_rate", "pitch_accel")
 N_BODY_FEATURES = len(BODY_FEATURES)
@@ -79,10 +82,21 @@ def leg_body_features(
         if before.shape != (ALPHA_WINDOW, 3):
             raise ValueError(f"previous_gyro must be the last {ALPHA_WINDOW} readings, "
                              f"({ALPHA_WINDOW}, 3) rad/s, got {before.shape}")
+    out = np.empty((gyro.shape[0], r.shape[0], N_BODY_FEATURES))
+    kernels.body_features(gyro, accel, r, np.ascontiguousarray(before), ALPHA_WINDOW * dt, out)
+    return out
+
+
+def leg_body_features_reference(gyro: np.ndarray, accel: np.ndarray, hip_offsets: np.ndarray,
+                                dt: float, previous_gyro: np.ndarray | None = None
+                                ) -> np.ndarray:
+    """``leg_body_features`` in numpy array operations (no argument checks): the formula
+    as written down, the reference its compiled kernel is tested against."""
+    gyro, accel, r = (np.asarray(x, dtype=float) for x in (gyro, accel, hip_offsets))
+    before = (np.repeat(gyro[:1], ALPHA_WINDOW, axis=0) if previous_gyro is None
+              else np.asarray(previous_gyro, dtype=float))
     padded = np.concatenate([before, gyro])
     alpha = (padded[ALPHA_WINDOW:] - padded[:-ALPHA_WINDOW]) / (ALPHA_WINDOW * dt)  # (T, 3)
-    # alpha x r + omega x (omega x r), the x and z components only, written out: np.cross
-    # on these small arrays cost ~5x the rest of the function.
     wx, wy, wz = (gyro[:, i, None] for i in range(3))  # (T, 1)
     ax, ay, az = (alpha[:, i, None] for i in range(3))
     rx, ry, rz = r[None, :, 0], r[None, :, 1], r[None, :, 2]  # (1, legs)

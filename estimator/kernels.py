@@ -267,3 +267,25 @@ def block_unit_status(q, dq, params):
         if status != UNITS_OK:
             return status
     return UNITS_OK
+
+
+@njit(cache=True)
+def body_features(gyro, accel, hip_offsets, before, window_time, out):
+    """``estimator.body.leg_body_features``'s formula, compiled (numpy pays ~1 us for each
+    of its ~40 small-array operations, ~80 us a call; the env calls it per sub-block):
+    gyro, accel (T, 3), hip_offsets (legs, 3), before (window, 3) the readings preceding
+    the block, ``window_time`` = window * dt s; fills ``out`` (T, legs, 4)."""
+    window = before.shape[0]
+    for k in range(gyro.shape[0]):
+        wx, wy, wz = gyro[k, 0], gyro[k, 1], gyro[k, 2]
+        lag = before[k] if k < window else gyro[k - window]
+        ax = (wx - lag[0]) / window_time
+        ay = (wy - lag[1]) / window_time
+        az = (wz - lag[2]) / window_time
+        for leg in range(hip_offsets.shape[0]):
+            rx, ry, rz = hip_offsets[leg, 0], hip_offsets[leg, 1], hip_offsets[leg, 2]
+            cx, cy, cz = wy * rz - wz * ry, wz * rx - wx * rz, wx * ry - wy * rx  # omega x r
+            out[k, leg, 0] = accel[k, 0] + ay * rz - az * ry + wy * cz - wz * cy
+            out[k, leg, 1] = accel[k, 2] + ax * ry - ay * rx + wx * cy - wy * cx
+            out[k, leg, 2] = wy
+            out[k, leg, 3] = ay

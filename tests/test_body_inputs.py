@@ -222,3 +222,16 @@ def test_body_features_equal_the_cross_product_formula() -> None:
     stream = BodyFeatureStream(r, 1e-3)
     parts = [stream(gyro[i:i + 7], accel[i:i + 7]) for i in range(0, 30, 7)]
     np.testing.assert_allclose(np.concatenate(parts), out, atol=1e-9)
+
+
+@pytest.mark.parametrize("ticks", [1, 3, 5, 25])
+def test_compiled_body_features_equal_the_numpy_formula(ticks):
+    from estimator.body import leg_body_features_reference
+
+    rng = np.random.default_rng(ticks)
+    gyro, accel = rng.normal(0, 2, (2, ticks, 3))
+    hips, previous = rng.normal(0, 0.2, (4, 3)), rng.normal(0, 2, (4, 3))
+    for before in (None, previous):
+        np.testing.assert_array_equal(
+            leg_body_features(gyro, accel, hips, 1e-3, before),
+            leg_body_features_reference(gyro, accel, hips, 1e-3, before))
