@@ -4,7 +4,10 @@
 from __future__ import annotations
 
 import json
+import shutil
 import time
+from collections import deque
+from concurrent.futures import Future
 from pathlib import Path
 
 import gymnasium as gym
@@ -13,11 +16,13 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecNormalize
 
 from agents.config import TrainConfig
-from agents.factory import save_policy
+from agents.eval_worker import EvalWorker
+from agents.factory import MODEL_FILE, VECNORM_FILE, save_policy
 from agents.rollout import VALIDATION_SEED_BASE, run_episode, summarise
 from estimator.fileio import atomic_path
 
 EVALUATIONS_FILE = "evaluations.json"
+SNAPSHOT_DIR = "eval_snapshots"  # policies waiting for their evaluation
 
 
 class CurriculumCallback(BaseCallback):
@@ -45,6 +50,11 @@ class HeldOutEvalCallback(BaseCallback):
     ``config.eval_episodes`` held-out courses (seeds ``VALIDATION_SEED_BASE + i``) at the target
     difficulty; keep the best policy (success rate, then distance) in ``run_dir/best``.
 
+    With ``config.eval_workers`` = 1 (the default) the evaluation runs in its own process
+    (``agents.eval_worker``): the policy is saved to ``run_dir/eval_snapshots/STEPS`` and
+    training goes on; each result is recorded when it arrives (at a later step), in order,
+    and the last ones are awaited at the end of training. With 0 it runs here, inline.
+
     Each evaluation is appended to ``run_dir/evaluations.json`` (the learning curve) and
     logged under ``eval/``. ``resumed_at``: the checkpoint's step count when resuming; the
     curve continues from there (later points, from after the checkpoint, are dropped).
@@ -54,7 +64,10 @@ class HeldOutEvalCallback(BaseCallback):
         super().__init__()
         self.config = config
         self.run_dir = Path(run_dir)
-        self.env = gym.make(f"quadenv:{config.env_id}", **config.env_make_kwargs())
+        self.worker = EvalWorker() if config.eval_workers else None
+        self.env = (None if self.worker else
+                    gym.make(f"quadenv:{config.env_id}", **config.env_make_kwargs()))
+        self._pending: deque[tuple[int, Path, Future]] = deque()
         self.history: list[dict] = []
         path = self.run_dir / EVALUATIONS_FILE
         if resumed_at is not None and path.is_file():
@@ -65,6 +78,8 @@ class HeldOutEvalCallback(BaseCallback):
         self._last_eval = self.history[-1]["timesteps"] if self.history else 0
 
     def _on_step(self) -> bool:
+        while self._pending and self._pending[0][2].done():
+            self._collect(*self._pending.popleft())
         if self.num_timesteps - self._last_eval >= self.config.eval_freq:
             self.evaluate()
         return True
@@ -72,33 +87,65 @@ class HeldOutEvalCallback(BaseCallback):
     def _on_training_end(self) -> None:
         if self.num_timesteps != self._last_eval:
             self.evaluate()
-        self.env.close()
+        while self._pending:
+            self._collect(*self._pending.popleft())
+        if self.worker is not None:
+            self.worker.close()
+        if self.env is not None:
+            self.env.close()
 
-    def evaluate(self) -> dict:
-        self._last_eval = self.num_timesteps
+    def evaluate(self) -> None:
+        """Start an evaluation of the policy as it is now (or run it, inline)."""
+        self._last_eval = timesteps = int(self.num_timesteps)
         vecnormalize = self.model.get_vec_normalize_env()
+        if self.worker is not None and isinstance(vecnormalize, VecNormalize):
+            folder = self.run_dir / SNAPSHOT_DIR / str(timesteps)
+            save_policy(self.model, vecnormalize, folder)
+            future = self.worker.submit(self.config.env_id, self.config.env_make_kwargs(),
+                                        self.config.algo, folder,
+                                        self.config.eval_episodes)
+            self._pending.append((timesteps, folder, future))
+            return
 
         def policy(obs: np.ndarray) -> np.ndarray:
             if isinstance(vecnormalize, VecNormalize):
                 obs = vecnormalize.normalize_obs(obs)
             return self.model.predict(obs, deterministic=True)[0]
 
-        episodes = [run_episode(self.env, policy, VALIDATION_SEED_BASE + i)
-                    for i in range(self.config.eval_episodes)]
-        summary = {"timesteps": int(self.num_timesteps), **summarise(episodes)}
+        env = self.env or gym.make(f"quadenv:{self.config.env_id}",
+                                   **self.config.env_make_kwargs())
+        self.env = env
+        summary = summarise(run_episode(env, policy, VALIDATION_SEED_BASE + i)
+                            for i in range(self.config.eval_episodes))
+        self._record(timesteps, summary, None if vecnormalize is None else vecnormalize)
+
+    def _collect(self, timesteps: int, folder: Path, future: Future) -> None:
+        self._record(timesteps, future.result(), folder)
+        shutil.rmtree(folder, ignore_errors=True)
+
+    def _record(self, timesteps: int, summary: dict, policy: Path | VecNormalize | None) -> None:
+        """Append an evaluation; keep its policy (a snapshot folder, or the live model with
+        these statistics) as the best if it scored best."""
+        summary = {"timesteps": timesteps, **summary}
         self.history.append(summary)
         for key in ("success_rate", "fall_rate", "distance_m", "return", "peak_impact_n"):
             if summary[key] is not None:
                 self.logger.record(f"eval/{key}", summary[key])
         score = (summary["success_rate"], summary["distance_m"])
-        if score > self.best and vecnormalize is not None:
+        if score > self.best and policy is not None:
             self.best = score
-            save_policy(self.model, vecnormalize, self.run_dir / "best")
-            with atomic_path(self.run_dir / "best" / "eval.json") as tmp:
+            best = self.run_dir / "best"
+            if isinstance(policy, Path):
+                best.mkdir(parents=True, exist_ok=True)
+                for name in (MODEL_FILE, VECNORM_FILE):
+                    with atomic_path(best / name) as tmp:
+                        shutil.copyfile(policy / name, tmp)
+            else:
+                save_policy(self.model, policy, best)
+            with atomic_path(best / "eval.json") as tmp:
                 tmp.write_text(json.dumps(summary, indent=2))
         with atomic_path(self.run_dir / EVALUATIONS_FILE) as tmp:
             tmp.write_text(json.dumps(self.history, indent=2))
-        return summary
 
 
 class ThroughputCallback(BaseCallback):

@@ -52,6 +52,8 @@ class TrainConfig:
         seed: seeds the envs (worker i gets seed + i), the policy and torch.
         eval_freq: env steps between evaluations on held-out courses.
         eval_episodes: held-out courses per evaluation.
+        eval_workers: 1 runs the evaluations in their own process while training goes
+            on (``agents.eval_worker``); 0 runs them inline in the training process.
         checkpoint_freq: env steps between checkpoints.
         hyperparams: algorithm keyword arguments (defaults: ``PPO_DEFAULTS``/``SAC_DEFAULTS``).
         env_kwargs: extra keyword arguments for the env.
@@ -69,6 +71,7 @@ class TrainConfig:
     seed: int = 0
     eval_freq: int = 40_000
     eval_episodes: int = 10
+    eval_workers: int = 1
     checkpoint_freq: int = 100_000
     hyperparams: dict[str, Any] = field(default_factory=dict)
     env_kwargs: dict[str, Any] = field(default_factory=dict)
@@ -83,6 +86,9 @@ class TrainConfig:
                              f"{self.env_id!r}")
         if self.impact_obs not in IMPACT_OBS:
             raise ValueError(f"impact_obs must be one of {IMPACT_OBS}, got {self.impact_obs!r}")
+        if self.eval_workers not in (0, 1):
+            raise ValueError(f"eval_workers must be 0 (inline) or 1 (own process), got "
+                             f"{self.eval_workers}")
         if not (0 <= self.curriculum_start <= 1 and 0 <= self.difficulty <= 1
                 and 0 < self.curriculum_fraction <= 1):
             raise ValueError("difficulty and curriculum_start must be in [0, 1], "

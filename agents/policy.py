@@ -68,7 +68,7 @@ class SavedPolicy:
         layout = env.unwrapped.layout
         check_layout(self.record["observation_layout"], layout, f"the policy in {self.run_dir}")
         # VecNormalize.load needs a vec env; a single-env wrapper of the same spaces will do.
-        stats = VecNormalize.load(str(self._stats_path), DummyVecEnv([lambda: _Spaces(env)]))
+        stats = VecNormalize.load(str(self._stats_path), DummyVecEnv([spaces_only(env)]))
         stats.training, stats.norm_reward = False, False
         masked = [layout[name] for name in ("impact_force", "impact_flag", "impact_force_std")
                   if name in layout] if self.mask_impact else []
@@ -81,6 +81,12 @@ class SavedPolicy:
             return self.model.predict(stats.normalize_obs(obs), deterministic=True)[0]
 
         return policy
+
+
+def spaces_only(env: gym.Env) -> Callable[[], gym.Env]:
+    """An env factory for ``VecNormalize.load``, which checks the spaces of a vec env:
+    a placeholder with ``env``'s spaces that cannot step."""
+    return lambda: _Spaces(env)
 
 
 class _Spaces(gym.Env):

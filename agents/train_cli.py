@@ -50,6 +50,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                         help="env steps between evaluations on held-out courses")
     parser.add_argument("--eval-episodes", type=int, default=defaults.eval_episodes,
                         help="held-out courses per evaluation")
+    parser.add_argument("--eval-workers", type=int, choices=(0, 1), default=defaults.eval_workers,
+                        help="1: evaluate in an own process while training goes on; 0: inline")
     parser.add_argument("--out", type=Path, default=None,
                         help="run folder; None: runs/<algo>-<impact-obs>-s<seed>")
     parser.add_argument("--resume", type=Path, default=None, metavar="RUN",
@@ -75,7 +77,7 @@ def main(argv: list[str] | None = None) -> None:
                 algo=args.algo, env_id=args.env, impact_obs=args.impact_obs,
                 difficulty=args.difficulty, curriculum=args.curriculum,
                 n_envs=args.n_envs, seed=args.seed, eval_freq=args.eval_freq,
-                eval_episodes=args.eval_episodes,
+                eval_episodes=args.eval_episodes, eval_workers=args.eval_workers,
                 timesteps=args.timesteps if args.timesteps is not None
                 else TrainConfig().timesteps)
         except ValueError as err:

@@ -72,12 +72,17 @@ def test_smoke_training_saves_reloads_and_evaluates_deterministically(algo, tmp_
 
 
 @pytest.mark.slow
-def test_training_is_reproducible_given_a_seed(tmp_path) -> None:
-    config = tiny_config(timesteps=256, eval_freq=256)
-    train(config, tmp_path / "a")
-    train(config, tmp_path / "b")
+def test_training_is_reproducible_given_a_seed_with_evaluations_in_or_out_of_process(
+        tmp_path) -> None:
+    config = tiny_config(timesteps=256, eval_freq=128)
+    train(config, tmp_path / "a")  # evaluations in their own process (the default)
+    train(dataclasses.replace(config, eval_workers=0), tmp_path / "b")  # inline
     curves = [json.loads((tmp_path / r / "evaluations.json").read_text()) for r in "ab"]
+    assert [point["timesteps"] for point in curves[0]] == [128, 256]
     assert curves[0] == curves[1]
+    assert not list((tmp_path / "a").glob("eval_snapshots/*"))  # each removed once scored
+    for name in ("model.zip", "vecnormalize.pkl", "eval.json"):
+        assert (tmp_path / "a" / "best" / name).is_file()
     obs = np.random.default_rng(0).normal(size=(5, 59)).astype(np.float32)
     actions = [SavedPolicy(tmp_path / r, "final").model.predict(obs, deterministic=True)[0]
                for r in "ab"]

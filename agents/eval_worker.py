@@ -1,0 +1,64 @@
+"""Held-out evaluations in their own process: the training process saves a policy snapshot
+and goes on collecting; a worker scores it on the validation courses.
+
+An evaluation is up to ``eval_episodes`` x 800 env steps; run inline it stops collection
+for that long (and counted in the collection rate). A one-env training run leaves the
+second core idle while it collects, which is where the evaluation runs now.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing
+from concurrent.futures import Future, ProcessPoolExecutor
+from pathlib import Path
+
+import gymnasium as gym
+
+from agents.rollout import VALIDATION_SEED_BASE, run_episode, summarise
+
+# Workers start fresh: forking a parent that has loaded torch or numba can deadlock.
+SPAWN = multiprocessing.get_context("spawn")
+_ENVS: dict[str, gym.Env] = {}  # in a worker: one env per (env_id, kwargs), kept
+
+
+def evaluate_folder(env_id: str, env_kwargs: dict, algo: str, folder: str, episodes: int
+                    ) -> dict:
+    """The deterministic policy saved in ``folder`` (model + VecNormalize statistics) on
+    the validation courses ``VALIDATION_SEED_BASE + i``, i < ``episodes``: ``summarise``'s
+    dict. Plain arguments, so it runs in a worker process."""
+    import torch
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    from agents.factory import ALGORITHMS, MODEL_FILE, VECNORM_FILE
+    from agents.policy import spaces_only
+
+    torch.set_num_threads(1)
+    key = json.dumps([env_id, env_kwargs], sort_keys=True)
+    if key not in _ENVS:
+        _ENVS[key] = gym.make(f"quadenv:{env_id}", **env_kwargs)
+    env = _ENVS[key]
+    folder = Path(folder)
+    model = ALGORITHMS[algo].load(folder / MODEL_FILE, device="cpu")
+    stats = VecNormalize.load(str(folder / VECNORM_FILE), DummyVecEnv([spaces_only(env)]))
+    stats.training, stats.norm_reward = False, False
+
+    def policy(obs):
+        return model.predict(stats.normalize_obs(obs), deterministic=True)[0]
+
+    return summarise(run_episode(env, policy, VALIDATION_SEED_BASE + i) for i in range(episodes))
+
+
+class EvalWorker:
+    """One evaluation process; evaluations run one at a time, in submission order."""
+
+    def __init__(self) -> None:
+        self._pool = ProcessPoolExecutor(1, mp_context=SPAWN)
+
+    def submit(self, env_id: str, env_kwargs: dict, algo: str, folder: Path,
+               episodes: int) -> Future:
+        return self._pool.submit(evaluate_folder, env_id, env_kwargs, algo, str(folder),
+                                 episodes)
+
+    def close(self) -> None:
+        self._pool.shutdown(wait=True, cancel_futures=False)
