@@ -12,7 +12,8 @@ specific force at the hip:
 
     f_hip = f + alpha x r + omega x (omega x r),   alpha = (omega[k] - omega[k-n]) / (n dt)
 
-with the angular acceleration differenced over ``ALPHA_WINDOW`` (n = 4) ticks: over one tick a
+with the angular acceleration differenced over ``ALPHA_WINDOW_S`` = 4 ms (n = 4 ticks at
+1 kHz, ``alpha_window``): over one tick a
 gyro's white noise (0.005 rad/s) would put 7 rad/s^2 of noise on alpha and 1.5 m/s^2 on
 f_hip; over four, a quarter of that, for 1.5 ms of lag.
 
@@ -41,7 +42,13 @@ from estimator import kernels
 BODY_FEATURES: tuple[str, ...] = ("hip_force_x", "hip_force_z", "pitch_rate", "pitch_accel")
 N_BODY_FEATURES = len(BODY_FEATURES)
 REST_FEATURES = np.array([0.0, 9.81, 0.0, 0.0])  # a level body at rest
-ALPHA_WINDOW = 4  # ticks the angular acceleration is differenced over
+ALPHA_WINDOW = 4  # ticks at 1 kHz the angular acceleration is differenced over
+ALPHA_WINDOW_S = 0.004  # s: the same window at any sample rate (``alpha_window``)
+
+
+def alpha_window(dt: float) -> int:
+    """Ticks of ``ALPHA_WINDOW_S`` at sample period ``dt`` s (4 at 1 kHz, 2 at 500 Hz)."""
+    return max(1, int(round(ALPHA_WINDOW_S / dt)))
 
 
 def leg_body_features(
@@ -58,8 +65,8 @@ def leg_body_features(
         accel: specific force, (T, 3) m/s^2, body frame (a resting body reads +g up).
         hip_offsets: hip positions relative to the IMU, (legs, 3) m, body frame.
         dt: sample period, s.
-        previous_gyro: the ``ALPHA_WINDOW`` gyro readings before the block's first, oldest
-            first, (ALPHA_WINDOW, 3) rad/s (``gyro_history`` of the previous block); None
+        previous_gyro: the n = ``alpha_window(dt)`` gyro readings before the block's first,
+            oldest first, (n, 3) rad/s (``gyro_history`` of the previous block); None
             repeats the first reading (zero angular acceleration at the start).
 
     Returns:
@@ -75,15 +82,16 @@ def leg_body_features(
         raise ValueError(f"hip_offsets must be (legs, 3) m, got {r.shape}")
     if not dt > 0:
         raise ValueError(f"dt must be > 0 s, got {dt}")
+    window = alpha_window(dt)
     if previous_gyro is None:
-        before = np.repeat(gyro[:1], ALPHA_WINDOW, axis=0)
+        before = np.repeat(gyro[:1], window, axis=0)
     else:
         before = np.asarray(previous_gyro, dtype=float)
-        if before.shape != (ALPHA_WINDOW, 3):
-            raise ValueError(f"previous_gyro must be the last {ALPHA_WINDOW} readings, "
-                             f"({ALPHA_WINDOW}, 3) rad/s, got {before.shape}")
+        if before.shape != (window, 3):
+            raise ValueError(f"previous_gyro must be the last {window} readings at dt = "
+                             f"{dt:g} s, ({window}, 3) rad/s, got {before.shape}")
     out = np.empty((gyro.shape[0], r.shape[0], N_BODY_FEATURES))
-    kernels.body_features(gyro, accel, r, np.ascontiguousarray(before), ALPHA_WINDOW * dt, out)
+    kernels.body_features(gyro, accel, r, np.ascontiguousarray(before), window * dt, out)
     return out
 
 
@@ -93,10 +101,11 @@ def leg_body_features_reference(gyro: np.ndarray, accel: np.ndarray, hip_offsets
     """``leg_body_features`` in numpy array operations (no argument checks): the formula
     as written down, the reference its compiled kernel is tested against."""
     gyro, accel, r = (np.asarray(x, dtype=float) for x in (gyro, accel, hip_offsets))
-    before = (np.repeat(gyro[:1], ALPHA_WINDOW, axis=0) if previous_gyro is None
+    n = alpha_window(dt)
+    before = (np.repeat(gyro[:1], n, axis=0) if previous_gyro is None
               else np.asarray(previous_gyro, dtype=float))
     padded = np.concatenate([before, gyro])
-    alpha = (padded[ALPHA_WINDOW:] - padded[:-ALPHA_WINDOW]) / (ALPHA_WINDOW * dt)  # (T, 3)
+    alpha = (padded[n:] - padded[:-n]) / (n * dt)  # (T, 3)
     wx, wy, wz = (gyro[:, i, None] for i in range(3))  # (T, 1)
     ax, ay, az = (alpha[:, i, None] for i in range(3))
     rx, ry, rz = r[None, :, 0], r[None, :, 1], r[None, :, 2]  # (1, legs)
@@ -123,17 +132,18 @@ class BodyFeatureStream:
     def __call__(self, gyro: np.ndarray, accel: np.ndarray) -> np.ndarray:
         """The block's features (T, legs, 4); the next call continues after it."""
         out = leg_body_features(gyro, accel, self.hip_offsets, self.dt, self.history)
-        self.history = gyro_history(self.history, gyro)
+        self.history = gyro_history(self.history, gyro, alpha_window(self.dt))
         return out
 
 
-def gyro_history(previous: np.ndarray | None, gyro: np.ndarray) -> np.ndarray:
-    """The last ``ALPHA_WINDOW`` gyro readings after a block ``gyro`` (T, 3), for the next
-    call's ``previous_gyro``; ``previous`` the history before the block (None: the block's
-    first reading repeated)."""
+def gyro_history(previous: np.ndarray | None, gyro: np.ndarray,
+                 window: int = ALPHA_WINDOW) -> np.ndarray:
+    """The last ``window`` gyro readings after a block ``gyro`` (T, 3), for the next call's
+    ``previous_gyro`` (``alpha_window(dt)`` of them); ``previous`` the history before the
+    block (None: the block's first reading repeated)."""
     gyro = np.asarray(gyro, dtype=float)
-    before = np.repeat(gyro[:1], ALPHA_WINDOW, axis=0) if previous is None else previous
-    return np.concatenate([before, gyro])[-ALPHA_WINDOW:].copy()
+    before = np.repeat(gyro[:1], window, axis=0) if previous is None else previous
+    return np.concatenate([before, gyro])[-window:].copy()
 
 
 def resting_features(n_ticks: int, n_legs: int = 4) -> np.ndarray:

@@ -227,6 +227,22 @@ def calibrate(model: TorqueModel, dataset: NoLoadDataset, margin: float = THRESH
     return params, summary
 
 
+def write_calibration(out: Path, params: FilterParams, summary: dict, model_path: Path,
+                      dataset: NoLoadDataset, dataset_sha256: list[str]) -> None:
+    """The calibration file ``load_calibration`` reads (written whole or not at all)."""
+    record = {
+        "filter": params.to_dict(),
+        "summary": summary,
+        "model_sha256": file_sha256(model_path),
+        "dataset_sha256": dataset_sha256,
+        "dataset_seed": dataset.metadata.get("config", {}).get("seed"),
+        "control_rate_hz": dataset.metadata.get("control_rate_hz"),
+        "units": "N*m",
+    }
+    with atomic_path(out, suffix=".json") as tmp:
+        tmp.write_text(json.dumps(record, indent=1) + "\n")
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("dataset", type=Path, nargs="+",
@@ -249,16 +265,8 @@ def main(argv: list[str] | None = None) -> None:
     params, summary = calibrate(model, dataset, args.margin, args.state_threshold,
                                 quantile=args.quantile)
     out = args.out or model_path.with_name(model_path.stem + ".calibration.json")
-    record = {
-        "filter": params.to_dict(),
-        "summary": summary,
-        "model_sha256": file_sha256(model_path),
-        "dataset_sha256": [file_sha256(path) for path in args.dataset],
-        "dataset_seed": dataset.metadata.get("config", {}).get("seed"),
-        "units": "N*m",
-    }
-    with atomic_path(out, suffix=".json") as tmp:
-        tmp.write_text(json.dumps(record, indent=1) + "\n")
+    write_calibration(out, params, summary, model_path, dataset,
+                      [file_sha256(path) for path in args.dataset])
     t = summary["table_ii"]
     print(f"sigma_p = {np.round(params.sigma_process, 4).tolist()} N*m, "
           f"sigma_m = {np.round(params.sigma_measurement, 4).tolist()} N*m, "

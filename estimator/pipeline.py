@@ -140,15 +140,16 @@ class ImpactEstimator:
 
     Args:
         model: the no-load torque model T_p = ANN(p_r) (``paper``: 4 inputs; ``extended``:
-            adds the joint acceleration, computed here as (dq[k] - dq[k-n]) / (n dt) with
-            n the model's ``accel_window`` (1 if absent); ``body``: adds the IMU's per-leg
+            adds the joint acceleration, computed here as (dq[k] - dq[k-n]) / (n dt) over
+            the model's window in time (``accel_window_ticks``); ``body``: adds the IMU's per-leg
             features too, passed to ``reset``/``step``/``run``).
         params: filter noise levels and threshold (``paper_params()`` or a calibration).
         batch_shape: leading shape of every input, e.g. (4,) legs or (n_envs, 4).
         mode: ``"continuous"`` keeps filtering through stance; ``"swing"`` is the paper's
             lifecycle: ``reset`` at a swing's start point, the filter stops (and the
             detection latches) at the first collision until the next ``reset``.
-        dt: control period, s (for the joint acceleration).
+        dt: control period, s (for the joint acceleration; a model trained at another rate
+            keeps its window's span in time).
         measurement: ``"current"`` (A, converted with the model's torque per amp) or
             ``"torque"`` (N*m).
         geometry: link lengths for the force mapping (default: the model's metadata).
@@ -190,10 +191,10 @@ class ImpactEstimator:
         self.n_body = sum(name in BODY_FEATURES for name in names)
         # Ticks the model's acceleration input is differenced over (its data's; 1 before
         # models recorded it).
-        self.accel_window = int(model.metadata.get("accel_window", 1))
+        self.accel_window = accel_window_ticks(model.metadata, dt)
         if not 1 <= self.accel_window <= 4:
-            raise ValueError(f"the model's accel_window must be 1..4 ticks, got "
-                             f"{self.accel_window}")
+            raise ValueError(f"the model's acceleration window is {self.accel_window} ticks "
+                             f"at dt = {dt:g} s; the estimator supports 1..4")
         if model.n_inputs != (6 if self.uses_acceleration else 4) + self.n_body:
             raise ValueError(f"the torque model's inputs {names} are not (q, dq[, ddq][, body "
                              f"features {BODY_FEATURES}])")
@@ -414,6 +415,15 @@ class ImpactEstimator:
         if not fusable:
             raise ValueError("the numba backend needs an MLP TorqueModel with equal hidden widths")
         return mlp_weights(layers, self.model.torque_per_amp)
+
+
+def accel_window_ticks(metadata: dict, dt: float) -> int:
+    """Ticks at period ``dt`` s of the model's joint-acceleration window: the same time span
+    as the model's ``accel_window`` ticks at the rate of its training data
+    (``dataset.control_rate_hz``, 1 kHz if absent): 4 ticks at 1 kHz are 2 at 500 Hz."""
+    ticks = int(metadata.get("accel_window", 1))
+    rate = float((metadata.get("dataset") or {}).get("control_rate_hz") or 1000.0)
+    return max(1, int(round(ticks / rate / dt)))
 
 
 # Trailing (per-leg) dimensions of each ImpactResult field, in field order.

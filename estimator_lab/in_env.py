@@ -152,8 +152,10 @@ def contact_events(truth: np.ndarray) -> list[tuple[int, int]]:
     return list(zip(edges[0::2].tolist(), edges[1::2].tolist(), strict=True))
 
 
-def touchdown_delays(flag: np.ndarray, truth: np.ndarray) -> tuple[list[float], int]:
-    """Delays (ms) of one leg's touchdowns in (T,) arrays, and the number of misses.
+def touchdown_delays(flag: np.ndarray, truth: np.ndarray, dt_ms: float = DT_MS
+                     ) -> tuple[list[float], int]:
+    """Delays (ms) of one leg's touchdowns in (T,) arrays of ``dt_ms`` ticks, and the
+    number of misses.
 
     Events under way at tick 0 are skipped; the delay is the first flagged tick in the event
     minus its first tick; an event never flagged is a miss (not in the delays).
@@ -165,7 +167,7 @@ def touchdown_delays(flag: np.ndarray, truth: np.ndarray) -> tuple[list[float], 
             continue
         hits = np.flatnonzero(flag[start:stop])
         if hits.size:
-            delays.append(float(hits[0]) * DT_MS)
+            delays.append(float(hits[0]) * dt_ms)
         else:
             misses += 1
     return delays, misses
@@ -429,7 +431,7 @@ def run_episode(env, group: str, seed: int, steps: int) -> dict[str, np.ndarray]
     # The IMU's per-leg features over settle + steps, as the env computed them block by block.
     gyro = np.concatenate([settle.imu_gyro, out.pop("gyro")])
     accel = np.concatenate([settle.imu_accel, out.pop("accel")])
-    out["body"] = leg_body_features(gyro, accel, base.robot.hip_offsets, 1e-3)
+    out["body"] = leg_body_features(gyro, accel, base.robot.hip_offsets, 1.0 / base.control_hz)
     return out
 
 

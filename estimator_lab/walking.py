@@ -51,10 +51,24 @@ class WalkingConfig:
     terrains: tuple[str, ...] = TERRAIN_KINDS
     mode_weights: tuple[float, ...] = (0.4, 0.25, 0.25, 0.1)
     margin_ticks: int = 15  # no contact on the leg within this many ticks either side
+    control_hz: float = CONTROL_RATE_HZ  # the env's control (= physics) rate
 
     def __post_init__(self) -> None:
         if self.episodes < 1 or self.max_steps < 1 or self.margin_ticks < 0:
             raise ValueError("need episodes >= 1, max_steps >= 1, margin_ticks >= 0")
+        if not 100.0 <= self.control_hz <= 2000.0:
+            raise ValueError(f"control_hz must be in [100, 2000] Hz, got {self.control_hz}")
+
+    @property
+    def env_rates(self) -> dict[str, float]:
+        """The env's control rate and the policy rate nearest 40 Hz that divides it."""
+        ticks = max(10, round(self.control_hz / 40.0))
+        return {"control_hz": self.control_hz, "policy_hz": self.control_hz / ticks}
+
+    @property
+    def accel_window(self) -> int:
+        """``ACCEL_WINDOW`` ticks at 1 kHz, as ticks at ``control_hz`` (the same span)."""
+        return max(1, round(ACCEL_WINDOW * self.control_hz / CONTROL_RATE_HZ))
         unknown = set(self.terrains) - set(TERRAIN_KINDS)
         if unknown:
             raise ValueError(f"unknown terrains {sorted(unknown)}; choose from {TERRAIN_KINDS}")
@@ -106,11 +120,11 @@ def _episode(env: QuadImpactEnv, seed: int, actions: _Actions, config: WalkingCo
     cat = {name: np.concatenate([getattr(b, name) for b in blocks])
            for name in ("q", "dq", "measured_current", "current", "commanded_torque",
                         "leg_normal", "sample_valid", "imu_gyro", "imu_accel")}
-    dt = 1.0 / CONTROL_RATE_HZ
-    ddq = window_acceleration(cat["dq"], ACCEL_WINDOW, dt)
+    dt = 1.0 / config.control_hz
+    ddq = window_acceleration(cat["dq"], config.accel_window, dt)
     body = leg_body_features(cat["imu_gyro"], cat["imu_accel"], hips, dt)
     valid = cat["sample_valid"].all(axis=-1)
-    for lag in range(1, ACCEL_WINDOW + 1):  # ddq needs this tick's and the window's samples
+    for lag in range(1, config.accel_window + 1):  # ddq needs this tick's and the window's
         valid[lag:] &= valid[:-lag]
     usable = free_of_contact(cat["leg_normal"] > 0.0, config.margin_ticks) & valid
     usable[0] = False
@@ -121,7 +135,7 @@ def collect_walking(config: WalkingConfig, progress: bool = False) -> NoLoadData
     """Run ``config.episodes`` episodes and return them as one no-load dataset."""
     rng = np.random.default_rng(config.seed)
     parts, start, hips = [], time.perf_counter(), None
-    envs = {terrain: QuadImpactEnv(terrain=terrain, impact_obs="none")
+    envs = {terrain: QuadImpactEnv(terrain=terrain, impact_obs="none", **config.env_rates)
             for terrain in config.terrains}
     try:
         for episode in range(config.episodes):
@@ -161,8 +175,8 @@ def collect_walking(config: WalkingConfig, progress: bool = False) -> NoLoadData
         "sensors": asdict(env.sensors) if getattr(env, "sensors", None) else None,
         "geometry": {"link1": env.gait.geometry.link1, "link2": env.gait.geometry.link2},
         "hip_offsets": hips.tolist(),
-        "control_rate_hz": CONTROL_RATE_HZ,
-        "accel_window": ACCEL_WINDOW,
+        "control_rate_hz": config.control_hz,
+        "accel_window": config.accel_window,
         "legs": list(LEG_NAMES),
         "wall_time_s": time.perf_counter() - start,
     }))
@@ -177,8 +191,11 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--episodes", type=int, default=WalkingConfig.episodes)
     parser.add_argument("--max-steps", type=int, default=WalkingConfig.max_steps)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--control-hz", type=float, default=CONTROL_RATE_HZ,
+                        help="the env's control (= physics) rate, Hz")
     args = parser.parse_args(argv)
-    config = WalkingConfig(episodes=args.episodes, max_steps=args.max_steps, seed=args.seed)
+    config = WalkingConfig(episodes=args.episodes, max_steps=args.max_steps, seed=args.seed,
+                           control_hz=args.control_hz)
     dataset = collect_walking(config, progress=True)
     save_dataset(dataset, args.out)
     print(f"wrote {args.out}: {dataset.n_ticks} ticks x 4 legs, "

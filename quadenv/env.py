@@ -8,6 +8,7 @@ import os
 import sys
 import time
 import warnings
+from pathlib import Path
 from typing import Any, Literal
 
 import gymnasium as gym
@@ -15,9 +16,10 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.utils import EzPickle
 
+from estimator.ann import load_model, pretrained_path
 from estimator.body import BodyFeatureStream
 from estimator.impact import foot_force_std
-from estimator.pipeline import ImpactEstimator, ImpactResult
+from estimator.pipeline import ImpactEstimator, ImpactResult, load_calibration
 from quadenv.bullet import pybullet
 from quadenv.observation import IMPACT_OBS, ImpactObs, ObservationLayout, observation_layout
 from quadenv.randomization import DomainRandomization, EpisodePhysics, sample_physics
@@ -182,12 +184,14 @@ class QuadImpactEnv(gym.Env, EzPickle):
     | impact_obs | "estimated" | impact channel: "estimated", "estimated_with_std", "true", "none" |
     | estimator_preset | "calibrated" | filter preset, "calibrated" or "paper" |
     | estimator_model | "body" | shipped torque model: "body" (with the IMU), "extended", "paper" |
-    | policy_hz | 40.0 | policy rate; 1000 / policy_hz ticks per step (an integer) |
+    | policy_hz | 40.0 | policy rate; control_hz / policy_hz ticks per step (an integer >= 10) |
     | randomization | None | a ``DomainRandomization`` (friction, masses, k_t, noise), or None |
     | sensors | ``SensorParams()`` | the robot's sensors (table below); None: ideal (exact state) |
     | render_mode | None | "rgb_array" (TinyRenderer, headless) or "human" (GUI) |
     | render_width, render_height | 320, 240 | rgb_array image size, px |
     | course_length | 6.0 | x of the finish line, m |
+    | control_hz | 1000.0 | control rate = physics rate (one PyBullet step per tick), Hz |
+    | estimator_calibration | None | a ``quadimpact-calibrate`` file (replaces the preset) |
 
     Physical constants are grouped in frozen dataclasses (``TrotParams``, ``TerrainParams``,
     ``RewardWeights``, ``FallLimits``), passed as ``trot``, ``terrain_params``,
@@ -244,6 +248,8 @@ class QuadImpactEnv(gym.Env, EzPickle):
         terrain_params: TerrainParams | None = None,
         reward_weights: RewardWeights | None = None,
         fall_limits: FallLimits | None = None,
+        control_hz: float = CONTROL_RATE_HZ,
+        estimator_calibration: str | None = None,
     ) -> None:
         EzPickle.__init__(
             self, terrain=terrain, difficulty=difficulty, impact_obs=impact_obs,
@@ -252,7 +258,8 @@ class QuadImpactEnv(gym.Env, EzPickle):
             render_mode=render_mode, render_width=render_width,
             render_height=render_height, course_length=course_length, trot=trot,
             terrain_params=terrain_params, reward_weights=reward_weights,
-            fall_limits=fall_limits)
+            fall_limits=fall_limits, control_hz=control_hz,
+            estimator_calibration=estimator_calibration)
         if terrain not in TERRAIN_KINDS:
             raise ValueError(f"terrain must be one of {TERRAIN_KINDS}, got {terrain!r}")
         if not 0.0 <= difficulty <= 1.0:
@@ -265,10 +272,13 @@ class QuadImpactEnv(gym.Env, EzPickle):
         if sensors is not None and not isinstance(sensors, SensorParams):
             raise TypeError(f"sensors must be a SensorParams or None, got "
                             f"{type(sensors).__name__}")
-        ticks = CONTROL_RATE_HZ / policy_hz
-        if not (policy_hz > 0 and abs(ticks - round(ticks)) < 1e-9 and 20 <= round(ticks)):
-            raise ValueError(f"policy_hz must divide {CONTROL_RATE_HZ:g} Hz into >= 20 ticks "
-                             f"(e.g. 25, 40, 50), got {policy_hz}")
+        if not 100.0 <= control_hz <= 2000.0:
+            raise ValueError(f"control_hz must be in [100, 2000] Hz (one physics step per "
+                             f"control tick), got {control_hz}")
+        ticks = control_hz / policy_hz if policy_hz > 0 else 0.0
+        if not (abs(ticks - round(ticks)) < 1e-9 and 10 <= round(ticks)):
+            raise ValueError(f"policy_hz must divide control_hz = {control_hz:g} Hz into an "
+                             f"integer >= 10 ticks (at 1 kHz e.g. 25, 40, 50), got {policy_hz}")
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise ValueError(f"render_mode must be None, 'human' or 'rgb_array', got "
                              f"{render_mode!r}")
@@ -278,7 +288,8 @@ class QuadImpactEnv(gym.Env, EzPickle):
         self.render_mode = render_mode
         self.render_size = (int(render_width), int(render_height))
         self.ticks_per_step = int(round(ticks))
-        self.dt = self.ticks_per_step / CONTROL_RATE_HZ
+        self.control_hz = float(control_hz)
+        self.dt = self.ticks_per_step / self.control_hz
         self.metadata = {**self.metadata, "render_fps": policy_hz}
         self.trot = trot or TrotParams()
         base_terrain = terrain_params or TerrainParams()
@@ -295,11 +306,17 @@ class QuadImpactEnv(gym.Env, EzPickle):
         if render_mode == "human" and not _display_available():
             raise RuntimeError("render_mode='human' opens PyBullet's GUI and needs a display "
                                "(DISPLAY is unset); use render_mode='rgb_array' headless")
-        self.scene = Scene(gui=render_mode == "human")
+        self.scene = Scene(time_step=1.0 / self.control_hz, gui=render_mode == "human")
         self.estimator_model = estimator_model
-        self._estimator = ImpactEstimator.from_pretrained(preset=estimator_preset,
-                                                          model=estimator_model,
-                                                          batch_shape=(4,))
+        if estimator_calibration is None:
+            self._estimator = ImpactEstimator.from_pretrained(
+                preset=estimator_preset, model=estimator_model, batch_shape=(4,),
+                dt=1.0 / self.control_hz)
+        else:  # the user's own calibration of the shipped model (e.g. at another rate)
+            self._estimator = ImpactEstimator(
+                load_model(pretrained_path(estimator_model)),
+                load_calibration(Path(estimator_calibration)), batch_shape=(4,),
+                dt=1.0 / self.control_hz)
         self._body_stream: BodyFeatureStream | None = None  # the IMU's body features
         self._robot: Quadruped | None = None
         self._record: TrackRecord | None = None  # the last block's, leading axis = tick
@@ -363,7 +380,7 @@ class QuadImpactEnv(gym.Env, EzPickle):
         return obs, info
 
     def _new_gait(self, geometry) -> TrotGenerator:
-        return TrotGenerator(self.trot, geometry, 1.0 / CONTROL_RATE_HZ)
+        return TrotGenerator(self.trot, geometry, 1.0 / self.control_hz)
 
     def _start_episode(self, course: Course | None = None) -> None:
         """A new course (``course``, or one drawn from ``np_random``) and robot; the robot
@@ -384,12 +401,12 @@ class QuadImpactEnv(gym.Env, EzPickle):
         self.gait = self._new_gait(robot.geometry)
         q_stand, _ = self.gait.stand()
         robot.reset_joints(q_stand + rng.uniform(-0.02, 0.02, (4, 2)))
-        n_settle = int(round(SETTLE_TIME * CONTROL_RATE_HZ))
+        n_settle = int(round(SETTLE_TIME * self.control_hz))
         record = robot.track(np.repeat(q_stand[None], n_settle, 0),
                              np.zeros((n_settle, 4, 2)))
         self._record = record
         # The readings the driver holds are never NaN: tick 0 starts the filter whatever.
-        self._body_stream = BodyFeatureStream(robot.hip_offsets, 1.0 / CONTROL_RATE_HZ)
+        self._body_stream = BodyFeatureStream(robot.hip_offsets, 1.0 / self.control_hz)
         body = self._body_features(record)
         self._estimator.reset(record.q[0], record.dq[0], body=None if body is None else body[0])
         q, dq, current = record.estimator_inputs()
@@ -419,7 +436,7 @@ class QuadImpactEnv(gym.Env, EzPickle):
             body_height=float(position[2] - self.course.height_at(position[0])),
             base_contact=bool(record.base_contact.any()),
             joint_work=float(np.abs(record.applied_torque * record.true_dq).sum()
-                             / CONTROL_RATE_HZ),
+                             / self.control_hz),
             action=action, previous_action=self._action,
             peak_foot_force=record.foot_normal.max(axis=0))
         self._x = float(position[0])

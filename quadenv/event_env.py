@@ -36,7 +36,7 @@ from quadenv.observation import (
     event_observation_layout,
 )
 from quadenv.randomization import DomainRandomization
-from quadenv.robot import CONTROL_RATE_HZ, TrackRecord
+from quadenv.robot import TrackRecord
 from quadenv.sensors import SensorParams
 from quadenv.task import (
     EVENT_REWARD_TERM_NAMES,
@@ -191,7 +191,7 @@ class QuadImpactEventEnv(QuadImpactEnv):
         return self.channel in ("estimated", "true")
 
     def _new_gait(self, geometry) -> EventTrot:
-        return EventTrot(self.trot, self.reflex, geometry, 1.0 / CONTROL_RATE_HZ,
+        return EventTrot(self.trot, self.reflex, geometry, 1.0 / self.control_hz,
                          events=self.events_on)
 
     # ------------------------------------------------------------------ reset / step
@@ -319,7 +319,7 @@ class QuadImpactEventEnv(QuadImpactEnv):
             "leg_normal": cat(lambda b, r, e, f: r.leg_normal),
             "base_contact": cat(lambda b, r, e, f: r.base_contact),
             "joint_work": sum(float(np.abs(r.applied_torque * r.true_dq).sum())
-                              for _, r, _, _ in parts) / CONTROL_RATE_HZ,
+                              for _, r, _, _ in parts) / self.control_hz,
             "detected": (cat(lambda b, r, e, f: e.detected) if parts[0][2] is not None
                          else step_estimate.detected),
             "swing": (cat(lambda b, r, e, f: b.swing) if parts[0][0] is not None

@@ -235,3 +235,16 @@ def test_compiled_body_features_equal_the_numpy_formula(ticks):
         np.testing.assert_array_equal(
             leg_body_features(gyro, accel, hips, 1e-3, before),
             leg_body_features_reference(gyro, accel, hips, 1e-3, before))
+
+
+def test_windows_keep_their_span_in_time_at_other_rates():
+    from estimator.body import alpha_window
+    from estimator.pipeline import accel_window_ticks
+
+    assert alpha_window(1e-3) == 4 and alpha_window(2e-3) == 2 and alpha_window(1e-2) == 1
+    trained_at_1khz = {"accel_window": 4, "dataset": {"control_rate_hz": 1000.0}}
+    assert accel_window_ticks(trained_at_1khz, 1e-3) == 4
+    assert accel_window_ticks(trained_at_1khz, 2e-3) == 2
+    assert accel_window_ticks({"accel_window": 2, "dataset": {"control_rate_hz": 500.0}},
+                              1e-3) == 4
+    assert accel_window_ticks({}, 1e-3) == 1  # a model without one differences one tick

@@ -175,6 +175,8 @@ def test_bad_arguments_raise() -> None:
                             ({"difficulty": 2.0}, "difficulty"),
                             ({"impact_obs": "sensor"}, "impact_obs"),
                             ({"policy_hz": 33.0}, "policy_hz"),
+                            ({"control_hz": 500.0}, "policy_hz"),  # 12.5 ticks at 40 Hz
+                            ({"control_hz": 50.0}, "control_hz"),
                             ({"render_mode": "ascii"}, "render_mode")):
         with pytest.raises(ValueError, match=message):
             QuadImpactEnv(**kwargs)
@@ -182,6 +184,24 @@ def test_bad_arguments_raise() -> None:
         QuadImpactEnv(randomization=True)
     with pytest.raises(RuntimeError, match="reset"):
         QuadImpactEnv().step(np.zeros(12))
+
+
+def test_a_500_hz_control_tick_keeps_time_spans_and_walks() -> None:
+    """control_hz=500: one 2 ms physics step per tick; the gait, the estimator's windows and
+    the step keep their spans in time, and the nominal trot still walks."""
+    env = QuadImpactEnv(terrain="flat", control_hz=500.0, policy_hz=500.0 / 12)
+    obs, info = env.reset(seed=0)
+    assert env.ticks_per_step == 12 and env.dt == pytest.approx(0.024)
+    assert env.scene.time_step == pytest.approx(2e-3) and env.gait.dt == pytest.approx(2e-3)
+    assert env._estimator.dt == pytest.approx(2e-3) and env._estimator.accel_window == 2
+    start = info["x_position"]
+    for _ in range(int(4.0 / env.dt)):
+        obs, _, terminated, truncated, info = env.step(np.zeros(12))
+        assert np.all(np.isfinite(obs)) and not terminated
+    record, estimate = env.last_block
+    assert record.q.shape[0] == estimate.force.shape[0] == 12
+    assert info["x_position"] - start > 1.2  # ~0.47 m/s, as at 1 kHz
+    env.close()
 
 
 @pytest.mark.skipif("DISPLAY" in os.environ, reason="checks the headless error")
