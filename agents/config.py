@@ -48,7 +48,11 @@ class TrainConfig:
         curriculum: ramp the difficulty from ``curriculum_start`` to ``difficulty`` over the
             first ``curriculum_fraction`` of the timesteps.
         timesteps: total env steps (all workers together).
-        n_envs: parallel envs (``SubprocVecEnv`` when > 1).
+        n_envs: envs per run.
+        vec_env: how they run: "subproc", one process each (``SubprocVecEnv``, the default
+            when n_envs > 1), or "dummy", one after the other in the training process
+            (``DummyVecEnv``: no pipes, and the policy's forward pass shared by n_envs
+            steps; see ``benchmarks/bench_training.py``).
         seed: seeds the envs (worker i gets seed + i), the policy and torch.
         eval_freq: env steps between evaluations on held-out courses.
         eval_episodes: held-out courses per evaluation.
@@ -68,6 +72,7 @@ class TrainConfig:
     curriculum_fraction: float = 0.5
     timesteps: int = 400_000
     n_envs: int = 2
+    vec_env: Literal["subproc", "dummy"] = "subproc"
     seed: int = 0
     eval_freq: int = 40_000
     eval_episodes: int = 10
@@ -86,6 +91,8 @@ class TrainConfig:
                              f"{self.env_id!r}")
         if self.impact_obs not in IMPACT_OBS:
             raise ValueError(f"impact_obs must be one of {IMPACT_OBS}, got {self.impact_obs!r}")
+        if self.vec_env not in ("subproc", "dummy"):
+            raise ValueError(f"vec_env must be 'subproc' or 'dummy', got {self.vec_env!r}")
         if self.eval_workers not in (0, 1):
             raise ValueError(f"eval_workers must be 0 (inline) or 1 (own process), got "
                              f"{self.eval_workers}")

@@ -24,11 +24,12 @@ class LayoutMismatchError(ValueError):
 
 def make_training_env(config: TrainConfig, difficulty: float | None = None,
                       seed_offset: int = 0) -> VecEnv:
-    """``config.n_envs`` monitored envs (``SubprocVecEnv`` when more than one); env i is
-    seeded with ``config.seed + seed_offset + i``."""
+    """``config.n_envs`` monitored envs (``SubprocVecEnv`` when more than one, unless
+    ``config.vec_env`` is "dummy"); env i is seeded with ``config.seed + seed_offset + i``."""
+    subproc = config.n_envs > 1 and config.vec_env == "subproc"
     return make_vec_env(
         f"quadenv:{config.env_id}", n_envs=config.n_envs, seed=config.seed + seed_offset,
-        vec_env_cls=SubprocVecEnv if config.n_envs > 1 else DummyVecEnv,
+        vec_env_cls=SubprocVecEnv if subproc else DummyVecEnv,
         env_kwargs=config.env_make_kwargs(difficulty),
         monitor_kwargs={"info_keywords": ("is_success",)})
 

@@ -43,7 +43,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                         help=f"total env steps, all envs together; None: {defaults.timesteps}, "
                              "or the resumed run's own")
     parser.add_argument("--n-envs", type=int, default=defaults.n_envs,
-                        help="parallel envs (SubprocVecEnv when > 1)")
+                        help="envs per run (SubprocVecEnv when > 1, unless --vec-env dummy)")
+    parser.add_argument("--vec-env", choices=("subproc", "dummy"), default=defaults.vec_env,
+                        help="subproc: one process per env; dummy: all in this process")
     parser.add_argument("--seed", type=int, default=defaults.seed,
                         help="seeds the envs (env i: seed + i), the policy and torch")
     parser.add_argument("--eval-freq", type=int, default=defaults.eval_freq,
@@ -76,7 +78,8 @@ def main(argv: list[str] | None = None) -> None:
             config = TrainConfig(
                 algo=args.algo, env_id=args.env, impact_obs=args.impact_obs,
                 difficulty=args.difficulty, curriculum=args.curriculum,
-                n_envs=args.n_envs, seed=args.seed, eval_freq=args.eval_freq,
+                n_envs=args.n_envs, vec_env=args.vec_env, seed=args.seed,
+                eval_freq=args.eval_freq,
                 eval_episodes=args.eval_episodes, eval_workers=args.eval_workers,
                 timesteps=args.timesteps if args.timesteps is not None
                 else TrainConfig().timesteps)

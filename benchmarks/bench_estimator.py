@@ -1,13 +1,18 @@
 """Time per control tick: the naive per-leg path vs the production ``ImpactEstimator``.
 
-    python benchmarks/bench_estimator.py [--model paper|extended] [--repeats 7] [--ticks 2000]
+    python benchmarks/bench_estimator.py [--model paper|extended|body] [--repeats 7]
+        [--ticks 2000]
         [--baseline results/bench_estimator.json] [--label after] [--out-dir results]
 
 (a) naive: for each of the 4 legs, a torch forward pass of the shipped MLP, filterpy's
     UnscentedKalmanFilter predict/update (``estimator.ukf.reference_ukf``) and the impact
     mapping of eq. 9-10 plus the foot force;
 (b) production: ``ImpactEstimator.step`` with batch_shape (4,);
-(c) production batched over (1024, 4) legs, reported per leg-step.
+(c) production batched over (1024, 4) legs, reported per leg-step;
+(d) production ``ImpactEstimator.run`` over blocks of 25 ticks (what the env calls once per
+    policy step), per tick.
+The ``body`` model (the env's default) also takes the IMU's per-leg features: a walking
+body's, synthetic (gravity plus a small sway), the same for every path.
 Where ``ImpactEstimator`` takes a ``backend`` argument, (b) and (c) are timed for the default
 (``auto``) and for each explicit backend (``numpy``, ``numba``); the targets apply to the
 default.
@@ -39,12 +44,13 @@ from torch import nn
 from estimator.ann import TorqueModel, load_pretrained, make_inputs
 from estimator.fileio import atomic_path
 from estimator.impact import foot_force, lever_arm_force, torque_excess
-from estimator.pipeline import ImpactEstimator
+from estimator.pipeline import ImpactEstimator, accel_window_ticks
 from estimator.ukf import FilterParams, paper_params, reference_ukf
 
 TARGET_TICK_US = 15.0  # per control tick, 4 legs
 TARGET_LEG_STEP_US = 1.0  # per leg-step, batched over 1024 envs
 DT = 1e-3
+ENV_BLOCK = 25  # ticks per env step: what the env passes to ImpactEstimator.run
 
 
 def torch_mlp(model: TorqueModel) -> nn.Sequential:
@@ -62,7 +68,8 @@ def torch_mlp(model: TorqueModel) -> nn.Sequential:
 
 
 def record(ticks: int, shape: tuple[int, ...], model: TorqueModel, seed: int = 0):
-    """A smooth swing (q rad, dq rad/s, ddq rad/s^2) and the driver's noisy current, A."""
+    """A smooth swing (q rad, dq rad/s), the driver's noisy current (A) and, for a model
+    with body inputs, the IMU's per-leg features (None otherwise)."""
     rng = np.random.default_rng(seed)
     t = (np.arange(ticks) * DT)[(slice(None),) + (None,) * (len(shape) + 1)]
     amp = rng.uniform(0.1, 0.4, shape + (2,))
@@ -71,65 +78,85 @@ def record(ticks: int, shape: tuple[int, ...], model: TorqueModel, seed: int = 0
     q = np.array([0.0, 1.3]) + amp * np.sin(w * t + phase)
     dq = amp * w * np.cos(w * t + phase)
     ddq = np.diff(dq, axis=0, prepend=dq[:1]) / DT
-    inputs = make_inputs(q, dq, ddq if model.n_inputs == 6 else None)
+    body = None
+    if model.n_inputs == 10:
+        sway = np.sin(2 * np.pi * 2.5 * t[..., 0])
+        body = np.broadcast_to(np.stack([0.5 * sway, 9.81 + 1.0 * sway, 0.2 * sway,
+                                         5.0 * sway], -1), q.shape[:-1] + (4,)).copy()
+    inputs = make_inputs(q, dq, None if model.n_inputs == 4 else ddq, body)
     current = model.predict_current(inputs) + rng.normal(0, 0.05, q.shape)
     current[ticks // 2 :] += rng.normal(0, 3.0, shape + (2,))  # contacts halfway through
-    return q, dq, current
+    return q, dq, current, body
 
 
 class NaivePath:
     """One torch forward, one filterpy UKF and the impact mapping per leg, leg by leg."""
 
-    def __init__(self, model: TorqueModel, params: FilterParams, q0, dq0, legs: int = 4):
+    def __init__(self, model: TorqueModel, params: FilterParams, q0, dq0, body0=None,
+                 legs: int = 4):
         self.model, self.params, self.legs = model, params, legs
         self.mlp = torch_mlp(model)
         self.scale = model.torque_per_amp
         self.threshold = np.asarray(params.threshold)
-        self.uses_acceleration = model.n_inputs == 6
-        self.prev_dq = [np.asarray(dq0[i], float) for i in range(legs)]
-        self.prev_tp = [self._tp(q0[i], dq0[i], np.zeros(2)) for i in range(legs)]
+        self.uses_acceleration = model.n_inputs >= 6
+        # The joint acceleration over the model's window, as the production path takes it.
+        self.window = accel_window_ticks(model.metadata, DT)
+        self.past_dq = [[np.asarray(dq0[i], float)] * self.window for i in range(legs)]
+        self.prev_tp = [self._tp(q0[i], dq0[i], np.zeros(2), None if body0 is None
+                                 else body0[i]) for i in range(legs)]
         self.ukfs = [reference_ukf(params, self.prev_tp[i]) for i in range(legs)]
 
-    def _tp(self, q, dq, ddq) -> np.ndarray:
+    def _tp(self, q, dq, ddq, body=None) -> np.ndarray:
         parts = (q, dq, ddq) if self.uses_acceleration else (q, dq)
+        parts += () if body is None else (body,)
         x = torch.as_tensor(np.concatenate(parts), dtype=torch.float64)
         with torch.no_grad():
             return self.mlp(x).numpy() * self.scale
 
-    def step(self, q, dq, current) -> np.ndarray:
+    def step(self, q, dq, current, body=None) -> np.ndarray:
         forces = np.empty((self.legs, 2))
         for i in range(self.legs):
-            ddq = (dq[i] - self.prev_dq[i]) / DT
-            tp = self._tp(q[i], dq[i], ddq)
+            ddq = (dq[i] - self.past_dq[i][-self.window]) / (self.window * DT)
+            tp = self._tp(q[i], dq[i], ddq, None if body is None else body[i])
             ukf = self.ukfs[i]
             ukf.predict(u=tp - self.prev_tp[i])
             ukf.update(current[i] * self.scale)
             excess = torque_excess(ukf.x, tp, self.threshold)
             lever_arm_force(np.abs(excess))
             forces[i] = foot_force(q[i], excess)
-            self.prev_tp[i], self.prev_dq[i] = tp, dq[i]
+            self.prev_tp[i] = tp
+            self.past_dq[i] = [*self.past_dq[i][1:], np.asarray(dq[i], float)]
         return forces
 
 
-def time_loop(fn, q, dq, current) -> float:
-    """Seconds per tick for one pass over the record."""
+def time_loop(fn, q, dq, current, body=None, block: int = 1) -> float:
+    """Seconds per tick for one pass over the record, ``block`` ticks per call."""
     start = time.perf_counter()
-    for k in range(1, q.shape[0]):
-        fn(q[k], dq[k], current[k])
-    return (time.perf_counter() - start) / (q.shape[0] - 1)
+    n = (q.shape[0] - 1) // block * block
+    for k in range(1, n + 1, block):
+        rows = slice(k, k + block) if block > 1 else k
+        fn(q[rows], dq[rows], current[rows], None if body is None else body[rows])
+    return (time.perf_counter() - start) / n
 
 
-def median_time(make, q, dq, current, repeats: int, warmup: int) -> float:
-    """Median seconds per tick; ``make()`` returns a fresh step function started at tick 0."""
+def median_time(make, q, dq, current, body, repeats: int, warmup: int, block: int = 1
+                ) -> float:
+    """Median seconds per tick; ``make()`` returns a fresh step (or, with ``block`` > 1, run)
+    function started at tick 0."""
     fn = make()
-    for k in range(1, warmup + 1):
-        fn(q[k], dq[k], current[k])
-    return statistics.median(time_loop(make(), q, dq, current) for _ in range(repeats))
+    if block > 1:  # a run function: warm it on whole blocks
+        time_loop(fn, q[:warmup + 1], dq[:warmup + 1], current[:warmup + 1],
+                  None if body is None else body[:warmup + 1], block)
+    else:
+        for k in range(1, warmup + 1):
+            fn(q[k], dq[k], current[k], None if body is None else body[k])
+    return statistics.median(time_loop(make(), q, dq, current, body, block)
+                             for _ in range(repeats))
 
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--model", choices=("paper", "extended"), default="paper")
+    parser.add_argument("--model", choices=("paper", "extended", "body"), default="paper")
     parser.add_argument("--repeats", type=int, default=7)
     parser.add_argument("--ticks", type=int, default=2000, help="ticks per timed run (4 legs)")
     parser.add_argument("--batched-ticks", type=int, default=200,
@@ -146,41 +173,45 @@ def main(argv: list[str] | None = None) -> None:
 
     model = load_pretrained(args.model)
     params = paper_params()
-    q, dq, current = record(args.ticks, (4,), model)
-    qb, dqb, currentb = record(args.batched_ticks, (1024, 4), model, seed=1)
+    q, dq, current, body = record(args.ticks, (4,), model)
+    qb, dqb, currentb, bodyb = record(args.batched_ticks, (1024, 4), model, seed=1)
 
     def make_naive():
-        naive = NaivePath(model, params, q[0], dq[0])
+        naive = NaivePath(model, params, q[0], dq[0], None if body is None else body[0])
         return naive.step
 
     has_backend = "backend" in inspect.signature(ImpactEstimator.__init__).parameters
     backends = [None, "numpy", "numba"] if has_backend else [None]
 
-    def make_production(batch_q=q, batch_dq=dq, backend=None):
+    def make_production(batch_q=q, batch_dq=dq, backend=None, batch_body=body, run=False):
         extra = {} if backend is None else {"backend": backend}
         est = ImpactEstimator(model, params, batch_shape=batch_q.shape[1:-1], **extra)
-        est.reset(batch_q[0], batch_dq[0])
-        return est.step
+        est.reset(batch_q[0], batch_dq[0], body=None if batch_body is None else batch_body[0])
+        return est.run if run else est.step
 
     # The paths compute the same thing (filterpy == closed form, torch == numpy).
     worst = 0.0
     for backend in backends:
         naive, prod = make_naive(), make_production(backend=backend)
         for k in range(1, min(args.ticks, 1000)):
-            f_naive = naive(q[k], dq[k], current[k])
-            f_prod = prod(q[k], dq[k], current[k]).force
+            b = None if body is None else body[k]
+            f_naive = naive(q[k], dq[k], current[k], b)
+            f_prod = prod(q[k], dq[k], current[k], b).force
             worst = max(worst, float(np.max(np.abs(f_naive - f_prod))))
     if worst > 1e-6:
         raise SystemExit(f"naive and production paths disagree: max |dF| = {worst:.3g} N")
 
     warm = min(200, args.ticks - 1)
-    t_naive = median_time(make_naive, q, dq, current, args.repeats, warm)
+    t_naive = median_time(make_naive, q, dq, current, body, args.repeats, warm)
     t_prod, t_batch = {}, {}
     for backend in backends:
         t_prod[backend] = median_time(lambda b=backend: make_production(backend=b), q, dq,
-                                      current, args.repeats, warm)
-        t_batch[backend] = median_time(lambda b=backend: make_production(qb, dqb, b), qb, dqb,
-                                       currentb, args.repeats, min(20, args.batched_ticks - 1))
+                                      current, body, args.repeats, warm)
+        t_batch[backend] = median_time(lambda b=backend: make_production(qb, dqb, b, bodyb),
+                                       qb, dqb, currentb, bodyb, args.repeats,
+                                       min(20, args.batched_ticks - 1))
+    t_run = median_time(lambda: make_production(run=True), q, dq, current, body,
+                        args.repeats, min(4 * ENV_BLOCK, args.ticks - 1), block=ENV_BLOCK)
 
     rows = [("naive", "(a) naive: torch + filterpy UKF + mapping/leg", t_naive, 4)]
     for backend in backends:
@@ -189,6 +220,9 @@ def main(argv: list[str] | None = None) -> None:
                      f"(b) ImpactEstimator.step, batch (4,){tag}", t_prod[backend], 4))
         rows.append((f"step (1024, 4) {backend or 'default'}",
                      f"(c) ImpactEstimator.step, batch (1024, 4){tag}", t_batch[backend], 4096))
+    rows.append(("run (25 ticks, 4) default",
+                 f"(d) ImpactEstimator.run, {ENV_BLOCK}-tick blocks, batch (4,) [default]",
+                 t_run, 4))
     table = {
         "label": args.label,
         "model": args.model,

@@ -8,7 +8,10 @@ Layouts, measured one after the other in this run (the same env, PPO settings an
 (a) one run, one env in its own process (``DummyVecEnv``);
 (b) one run, two ``SubprocVecEnv`` workers (the parent runs the policy);
 (c) two independent runs side by side, one env each (how a study runs its seeds);
-(d) (a) with each PPO batch size of ``--batch-sizes``: the learner's share of the wall time.
+(d) one run, four envs stepped in its own process (``DummyVecEnv``): one policy forward
+    pass per four env steps;
+(e) two independent runs side by side, (d) each;
+(f) (a) with each PPO batch size of ``--batch-sizes``: the learner's share of the wall time.
 
 Each layout reports env steps per second in all (collection + updates), the collection
 rate alone and the learner's share. No evaluation runs here (``train_rl.py`` evaluates in
@@ -35,7 +38,7 @@ SPAWN = multiprocessing.get_context("spawn")
 
 
 def measure(env_id: str, n_envs: int, n_steps: int, batch_size: int, rollouts: int,
-            seed: int = 0) -> dict:
+            seed: int = 0, vec_env: str = "subproc") -> dict:
     """PPO on ``n_envs`` envs: wall seconds of ``rollouts`` rollouts + updates, and how
     they split into collection and learning."""
     import torch
@@ -46,7 +49,7 @@ def measure(env_id: str, n_envs: int, n_steps: int, batch_size: int, rollouts: i
     from agents.factory import make_training_env, normalize
 
     torch.set_num_threads(1)
-    config = TrainConfig(env_id=env_id, n_envs=n_envs, seed=seed,
+    config = TrainConfig(env_id=env_id, n_envs=n_envs, seed=seed, vec_env=vec_env,
                          hyperparams={"n_steps": n_steps, "batch_size": batch_size})
 
     class Timer(BaseCallback):
@@ -84,12 +87,13 @@ def _side_by_side_worker(args: tuple, barrier, results) -> None:
 
 
 def measure_side_by_side(n_runs: int, env_id: str, n_steps: int, batch_size: int,
-                         rollouts: int) -> dict:
-    """``n_runs`` independent one-env runs at once; their rates summed."""
+                         rollouts: int, envs_per_run: int = 1) -> dict:
+    """``n_runs`` independent runs at once, ``envs_per_run`` in-process envs each; their
+    rates summed."""
     barrier, results = SPAWN.Barrier(n_runs), SPAWN.Queue()
     procs = [SPAWN.Process(target=_side_by_side_worker,
-                           args=((env_id, 1, n_steps, batch_size, rollouts, seed), barrier,
-                                 results))
+                           args=((env_id, envs_per_run, n_steps, batch_size, rollouts, seed,
+                                  "dummy"), barrier, results))
              for seed in range(n_runs)]
     for proc in procs:
         proc.start()
@@ -122,13 +126,17 @@ def main(argv: list[str] | None = None) -> None:
         "(a) one run, one env in-process": measure(args.env, 1, *common),
         "(b) one run, 2 SubprocVecEnv workers": measure(args.env, 2, *common),
         "(c) 2 independent runs side by side": measure_side_by_side(2, args.env, *common),
+        "(d) one run, 4 envs in-process (DummyVecEnv)": measure(
+            args.env, 4, *common, vec_env="dummy"),
+        "(e) 2 independent runs side by side, 4 in-process envs each": measure_side_by_side(
+            2, args.env, *common, envs_per_run=4),
     }
     batch_rows = {size: measure(args.env, 1, args.n_steps, size, args.rollouts)
                   for size in args.batch_sizes}
     single = rows["(a) one run, one env in-process"]["steps_per_s"]
-    best_single = max(rows["(a) one run, one env in-process"]["steps_per_s"],
-                      rows["(b) one run, 2 SubprocVecEnv workers"]["steps_per_s"])
-    study = rows["(c) 2 independent runs side by side"]["steps_per_s"]
+    best_single = max(row["steps_per_s"] for name, row in rows.items()
+                      if "one run" in name)
+    study = max(row["steps_per_s"] for name, row in rows.items() if "independent" in name)
     verdicts = {
         "study layout": f"{study:.0f} env steps/s in all (>= {TARGET_STUDY:.0f}) "
                         f"{'met' if study >= TARGET_STUDY else 'MISSED'}",
@@ -151,7 +159,7 @@ def main(argv: list[str] | None = None) -> None:
         lines.append(f"| {name} | {row['steps_per_s']:.0f} | "
                      f"{row['collect_steps_per_s']:.0f} | {100 * row['learner_share']:.1f} % | "
                      f"{row['steps_per_s'] / single:.2f}x |")
-    lines += ["", "PPO batch size, layout (a) (n_epochs 5):", "",
+    lines += ["", "PPO batch size, layout (a) (n_epochs 5; f):", "",
               "| batch size | env steps/s in all | learner share |", "|---|---|---|"]
     for size, row in batch_rows.items():
         lines.append(f"| {size} | {row['steps_per_s']:.0f} | "
