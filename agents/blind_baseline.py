@@ -1,0 +1,201 @@
+"""The best blind gait: one constant action, searched per terrain on validation courses.
+
+    quadimpact-blind-baseline [--clearance -1 -0.5 0 0.5 1] [--step-length 0 0.5]
+                              [--touchdown -1 -0.5 0 0.5 1] [--episodes 6]
+                              [--test-episodes 100] [--terrains flat steps obstacles mixed]
+                              [--workers 2] [--out results/blind_baseline]
+
+The baseline a learned policy must beat (issue 14). The blind arm of ``QuadImpactEvents-v0``
+(channel "blind": no events, the clock's trot) walks with one constant action: the three
+swing parameters (clearance, step length, touchdown offset, each in [-1, 1] as the action
+maps them, ``trot.TrotParams``), the same for the four legs, on the grid of the given
+levels; the reflex dimensions do nothing without events and stay 0. Every candidate runs
+the same ``--episodes`` validation courses per terrain (seeds ``VALIDATION_SEED_BASE + i``)
+and is ranked by success rate, then mean distance. The best per terrain then runs the
+test courses (``TEST_SEED_BASE + i``, the study's) beside the zero action (the nominal
+gait) and issue 14's reference constant (clearance +0.5, touchdown +0.3): success, falls and
+distance with 95 % bootstrap intervals over courses. Writes ``results.json`` and
+``results.md`` to ``--out``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import multiprocessing
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+from agents.rollout import TEST_SEED_BASE, VALIDATION_SEED_BASE
+from estimator.fileio import atomic_path
+
+TERRAINS = ("flat", "steps", "obstacles", "mixed")
+DEFAULT_LEVELS = {"clearance": (-1.0, -0.5, 0.0, 0.5, 1.0), "step_length": (0.0, 0.5),
+                  "touchdown": (-1.0, -0.5, 0.0, 0.5, 1.0)}
+REFERENCE = (0.5, 0.0, 0.3)  # issue 14: clearance +0.5, touchdown +0.3
+NOMINAL = (0.0, 0.0, 0.0)
+SPAWN = multiprocessing.get_context("spawn")
+_ENVS: dict[str, object] = {}  # in a worker: one blind env per terrain
+
+
+def constant_action(candidate: tuple[float, float, float]) -> np.ndarray:
+    """The event env's action (28,) for swing parameters ``candidate`` on every leg."""
+    from quadenv.event_env import N_ACTIONS
+
+    action = np.zeros(N_ACTIONS)
+    action[:12] = np.tile(np.asarray(candidate, dtype=float), 4)
+    return action
+
+
+def run_course(terrain: str, candidate: tuple[float, float, float], seed: int,
+               course_length: float = 6.0) -> dict:
+    """One blind episode with the constant action; its outcome as a plain dict."""
+    import gymnasium as gym
+
+    from quadenv import EVENT_ENV_IDS
+
+    key = f"{terrain}/{course_length}"
+    if key not in _ENVS:
+        env_id = {t: i for i, t in EVENT_ENV_IDS.items()}[terrain]
+        _ENVS[key] = gym.make(f"quadenv:{env_id}", channel="blind",
+                              course_length=course_length)
+    env = _ENVS[key]
+    action = constant_action(candidate)
+    _, info = env.reset(seed=seed)
+    start = info["x_position"]
+    while True:
+        _, _, terminated, truncated, info = env.step(action)
+        if terminated or truncated:
+            break
+    return {"terrain": terrain, "candidate": list(candidate), "seed": seed,
+            "success": float(info["is_success"]), "fall": float(bool(info["fall"])),
+            "distance": float(info["x_position"] - start)}
+
+
+def rank(rows: list[dict]) -> list[dict]:
+    """Candidates of one terrain, best first: mean success, then mean distance."""
+    by_candidate: dict[tuple, list[dict]] = {}
+    for row in rows:
+        by_candidate.setdefault(tuple(row["candidate"]), []).append(row)
+    scored = [{"candidate": list(c), "episodes": len(r),
+               "success": float(np.mean([x["success"] for x in r])),
+               "falls": float(np.mean([x["fall"] for x in r])),
+               "distance": float(np.mean([x["distance"] for x in r]))}
+              for c, r in by_candidate.items()]
+    return sorted(scored, key=lambda s: (-s["success"], -s["distance"], s["candidate"]))
+
+
+def grid(levels: dict[str, tuple[float, ...]]) -> list[tuple[float, float, float]]:
+    return [tuple(float(v) for v in c) for c in itertools.product(
+        levels["clearance"], levels["step_length"], levels["touchdown"])]
+
+
+def summarise_test(rows: list[dict]) -> dict:
+    from agents.scripted import bootstrap_interval
+
+    out = {}
+    for metric, key in (("success", "success"), ("falls", "fall"), ("distance", "distance")):
+        mean, low, high = bootstrap_interval(np.array([r[key] for r in rows]))
+        out[metric] = {"mean": mean, "low": low, "high": high}
+    out["episodes"] = len(rows)
+    return out
+
+
+def search(terrains: tuple[str, ...], levels: dict, episodes: int, test_episodes: int,
+           workers: int, course_length: float = 6.0) -> dict:
+    """The search and the test runs (see the module docstring) as a plain dict."""
+    candidates = grid(levels)
+    start = time.perf_counter()
+    tasks = [(t, c, VALIDATION_SEED_BASE + i, course_length) for t in terrains
+             for c in candidates for i in range(episodes)]
+    with ProcessPoolExecutor(workers, mp_context=SPAWN) as pool:
+        rows = list(pool.map(run_course, *zip(*tasks, strict=True), chunksize=4))
+        ranked = {t: rank([r for r in rows if r["terrain"] == t]) for t in terrains}
+        validation_seconds = time.perf_counter() - start
+        test_policies = {t: {"best blind constant": tuple(ranked[t][0]["candidate"]),
+                             "nominal (zero action)": NOMINAL, "issue 14 reference": REFERENCE}
+                         for t in terrains}
+        tests = [(t, name, c, TEST_SEED_BASE + i) for t in terrains
+                 for name, c in test_policies[t].items() for i in range(test_episodes)]
+        test_rows = list(pool.map(run_course, [x[0] for x in tests], [x[2] for x in tests],
+                                  [x[3] for x in tests], [course_length] * len(tests),
+                                  chunksize=4))
+    test = {t: {name: {"candidate": list(c), **summarise_test(
+        [r for r, x in zip(test_rows, tests, strict=True) if x[0] == t and x[1] == name])}
+        for name, c in test_policies[t].items()} for t in terrains}
+    return {"levels": {k: list(v) for k, v in levels.items()}, "episodes": episodes,
+            "test_episodes": test_episodes, "workers": workers,
+            "validation_seconds": validation_seconds,
+            "wall_seconds": time.perf_counter() - start,
+            "validation_top": {t: ranked[t][:5] for t in terrains}, "test": test,
+            "validation_runs": rows}
+
+
+def markdown(results: dict, command: str) -> str:
+    lines = ["# The best blind gait: a constant action per terrain", "",
+             f"`{command}`: {len(grid({k: tuple(v) for k, v in results['levels'].items()}))} "
+             f"constant actions x {results['episodes']} validation courses per terrain "
+             f"(seeds {VALIDATION_SEED_BASE}+), the best then on {results['test_episodes']} "
+             f"test courses (seeds {TEST_SEED_BASE}+); action = (clearance, step length, "
+             "touchdown offset) on every leg, in [-1, 1]. Wall time "
+             f"{results['wall_seconds']:.0f} s on {results['workers']} workers.", "",
+             "| terrain | policy | action | success [95 %] | falls [95 %] | distance (m) |",
+             "|---|---|---|---|---|---|"]
+
+    def cell(m: dict, fmt: str = "{:.2f}") -> str:
+        return f"{fmt.format(m['mean'])} [{fmt.format(m['low'])}, {fmt.format(m['high'])}]"
+
+    for terrain, policies in results["test"].items():
+        for name, row in policies.items():
+            action = "(" + ", ".join(f"{v:+.1f}" for v in row["candidate"]) + ")"
+            lines.append(f"| {terrain} | {name} | {action} | {cell(row['success'])} | "
+                         f"{cell(row['falls'])} | {cell(row['distance'])} |")
+    lines += ["", "Validation, the five best per terrain (success, falls, distance):", ""]
+    for terrain, top in results["validation_top"].items():
+        best = "; ".join("(" + ", ".join(f"{v:+.1f}" for v in s["candidate"]) +
+                         f") {s['success']:.2f} / {s['falls']:.2f} / {s['distance']:.2f} m"
+                         for s in top)
+        lines.append(f"- {terrain}: {best}")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    for name, levels in DEFAULT_LEVELS.items():
+        parser.add_argument(f"--{name.replace('_', '-')}", type=float, nargs="+",
+                            default=list(levels), help=f"{name} action levels in [-1, 1]")
+    parser.add_argument("--episodes", type=int, default=6, help="validation courses")
+    parser.add_argument("--test-episodes", type=int, default=100)
+    parser.add_argument("--terrains", nargs="+", default=list(TERRAINS), choices=TERRAINS)
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--course-length", type=float, default=6.0, help=argparse.SUPPRESS)
+    parser.add_argument("--out", type=Path, default=Path("results/blind_baseline"))
+    args = parser.parse_args(argv)
+    levels = {name: tuple(getattr(args, name)) for name in DEFAULT_LEVELS}
+    if any(not -1.0 <= v <= 1.0 for values in levels.values() for v in values):
+        parser.error("action levels must lie in [-1, 1]")
+    if args.episodes < 1 or args.test_episodes < 2 or args.workers < 1:
+        parser.error("need --episodes >= 1, --test-episodes >= 2 (an interval needs two) "
+                     "and --workers >= 1")
+    command = "quadimpact-blind-baseline " + " ".join(
+        [f"--{n.replace('_', '-')} " + " ".join(f"{v:g}" for v in levels[n]) for n in levels]
+        + [f"--episodes {args.episodes}", f"--test-episodes {args.test_episodes}",
+           "--terrains", *args.terrains])
+    results = search(tuple(args.terrains), levels, args.episodes, args.test_episodes,
+                     args.workers, args.course_length)
+    results["command"] = command
+    args.out.mkdir(parents=True, exist_ok=True)
+    with atomic_path(args.out / "results.json", suffix=".json") as tmp:
+        tmp.write_text(json.dumps(results, indent=1))
+    text = markdown(results, command)
+    with atomic_path(args.out / "results.md", suffix=".md") as tmp:
+        tmp.write_text(text)
+    print(text)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,48 @@
+"""The blind constant-action search (issue 14's baseline)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from agents.blind_baseline import REFERENCE, constant_action, grid, markdown, rank, search
+
+
+def test_constant_action_sets_the_swing_of_every_leg_and_no_reflex():
+    action = constant_action((0.5, -1.0, 0.3))
+    assert action.shape == (28,)
+    np.testing.assert_array_equal(action[:12].reshape(4, 3), np.tile([0.5, -1.0, 0.3], (4, 1)))
+    assert not action[12:].any()
+
+
+def test_rank_orders_by_success_then_distance():
+    rows = [{"candidate": [0, 0, 0], "success": 1.0, "fall": 0.0, "distance": 5.0},
+            {"candidate": [0, 0, 0], "success": 0.0, "fall": 1.0, "distance": 1.0},
+            {"candidate": [1, 0, 0], "success": 0.5, "fall": 0.0, "distance": 4.0},
+            {"candidate": [1, 0, 0], "success": 0.5, "fall": 0.5, "distance": 4.0},
+            {"candidate": [0, 1, 0], "success": 0.5, "fall": 0.0, "distance": 2.0},
+            {"candidate": [0, 1, 0], "success": 0.5, "fall": 0.0, "distance": 2.0}]
+    ranked = rank(rows)
+    assert [r["candidate"] for r in ranked] == [[1, 0, 0], [0, 0, 0], [0, 1, 0]]
+    assert ranked[0]["falls"] == 0.25 and ranked[0]["episodes"] == 2
+
+
+def test_grid_spans_every_combination():
+    levels = {"clearance": (-1.0, 1.0), "step_length": (0.0,), "touchdown": (0.0, 0.5, 1.0)}
+    cells = grid(levels)
+    assert len(cells) == 6 and len(set(cells)) == 6 and (1.0, 0.0, 0.5) in cells
+
+
+def test_a_tiny_search_runs_the_real_env_and_tests_its_pick():
+    levels = {"clearance": (0.0,), "step_length": (-1.0, 0.0), "touchdown": (0.0,)}
+    results = search(("flat",), levels, episodes=1, test_episodes=2, workers=1,
+                     course_length=1.5)
+    top = results["validation_top"]["flat"]
+    # A zero step length walks nowhere; the nominal one crosses 1.5 m of flat ground.
+    assert top[0]["candidate"] == [0.0, 0.0, 0.0] and top[0]["success"] == 1.0
+    assert top[1]["candidate"] == [0.0, -1.0, 0.0] and top[1]["success"] == 0.0
+    test = results["test"]["flat"]
+    assert set(test) == {"best blind constant", "nominal (zero action)", "issue 14 reference"}
+    assert test["issue 14 reference"]["candidate"] == list(REFERENCE)
+    assert test["best blind constant"]["success"]["mean"] == 1.0
+    assert test["best blind constant"]["episodes"] == 2
+    assert "| flat | best blind constant | (+0.0, +0.0, +0.0) | 1.00" in markdown(results, "x")
