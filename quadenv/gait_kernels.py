@@ -1,10 +1,11 @@
 """The gait's per-tick formulas, compiled with numba: swing curve, inverse kinematics, rates.
 
 A block of 25 ticks x 4 legs through numpy pays ~1-4 us per array operation, about a hundred
-of them per block (the trot's targets cost ~19 us per control tick that way); these loops do
-the same arithmetic once per element. Each formula is written in the same order of
-operations as its numpy reference (``swing.joint_targets_reference``,
-``TrotGenerator.advance_reference``); they agree to the last bits, not bit for bit:
+of them per block (the trot's targets cost ~11 us per control tick that way, the event
+trot's plan more); these loops do the same arithmetic once per element. Each formula is
+written in the same order of operations as its numpy reference
+(``swing.joint_targets_reference``, ``TrotGenerator.advance_reference``,
+``EventTrot.plan_reference``); they agree to the last bits, not bit for bit:
 numpy's arccos, arctan2 and power are its own SIMD routines, which round differently from
 the C library's in ~5-10 % of arguments (tests/test_gait_kernels.py bounds the gap).
 
@@ -21,7 +22,7 @@ import math
 import numpy as np
 from numba import njit
 
-# Per-tick trot inputs and outputs of ``trot_block``, rows of its (ROWS, ticks, 4, 2) output.
+# Rows of the (TROT_ROWS, ticks, 4, 2) output of ``trot_block`` and ``event_plan_block``.
 T_FOOT, T_VEL, T_ACC, T_Q, T_DQ = range(5)
 TROT_ROWS = 5
 
