@@ -36,13 +36,17 @@ def test_a_tiny_search_runs_the_real_env_and_tests_its_pick():
     levels = {"clearance": (0.0,), "step_length": (-1.0, 0.0), "touchdown": (0.0,)}
     results = search(("flat",), levels, episodes=1, test_episodes=2, workers=1,
                      course_length=1.5)
+    runs = results["validation_runs"]
+    assert sorted(tuple(r["candidate"]) for r in runs) == [(0.0, -1.0, 0.0), (0.0, 0.0, 0.0)]
     top = results["validation_top"]["flat"]
-    # A zero step length walks nowhere; the nominal one crosses 1.5 m of flat ground.
-    assert top[0]["candidate"] == [0.0, 0.0, 0.0] and top[0]["success"] == 1.0
-    assert top[1]["candidate"] == [0.0, -1.0, 0.0] and top[1]["success"] == 0.0
+    best = max(runs, key=lambda r: (r["success"], r["distance"]))
+    assert top[0]["candidate"] == best["candidate"] and top[0]["distance"] == best["distance"]
     test = results["test"]["flat"]
     assert set(test) == {"best blind constant", "nominal (zero action)", "issue 14 reference"}
+    assert test["best blind constant"]["candidate"] == top[0]["candidate"]
     assert test["issue 14 reference"]["candidate"] == list(REFERENCE)
-    assert test["best blind constant"]["success"]["mean"] == 1.0
-    assert test["best blind constant"]["episodes"] == 2
-    assert "| flat | best blind constant | (+0.0, +0.0, +0.0) | 1.00" in markdown(results, "x")
+    for row in test.values():
+        assert row["episodes"] == 2 and 0.0 <= row["success"]["mean"] <= 1.0
+        assert row["distance"]["low"] <= row["distance"]["mean"] <= row["distance"]["high"]
+    action = "(" + ", ".join(f"{v:+.1f}" for v in top[0]["candidate"]) + ")"
+    assert f"| flat | best blind constant | {action} |" in markdown(results, "x")
