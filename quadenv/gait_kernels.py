@@ -115,6 +115,25 @@ def leg_targets(foot, vel, acc, link1, link2, q, dq, ddq):
 
 
 @njit(cache=True, error_model="numpy")
+def solve_into(motion, link1, link2, out):
+    """Joint targets for the foot motion ``motion`` (3, n, 2) (position, velocity,
+    acceleration of tick k = i // 4, leg i % 4) into ``out`` (TROT_ROWS, n // 4, 4, 2);
+    returns the ``leg_targets`` reach flag."""
+    n = motion.shape[1]
+    q, dq, ddq = np.empty((n, 2)), np.empty((n, 2)), np.empty((n, 2))
+    worst = leg_targets(motion[0], motion[1], motion[2], link1, link2, q, dq, ddq)
+    for i in range(n):
+        k, leg = i // 4, i % 4
+        for axis in range(2):
+            out[T_FOOT, k, leg, axis] = motion[0, i, axis]
+            out[T_VEL, k, leg, axis] = motion[1, i, axis]
+            out[T_ACC, k, leg, axis] = motion[2, i, axis]
+            out[T_Q, k, leg, axis] = q[i, axis]
+            out[T_DQ, k, leg, axis] = dq[i, axis]
+    return worst
+
+
+@njit(cache=True, error_model="numpy")
 def trot_block(start_time, dt, n_ticks, decay, previous, target, phase_offset, period,
                swing_fraction, stance_depth, foot_x, link1, link2, out, swing, blended):
     """The trot's targets for ``n_ticks`` ticks (``TrotGenerator.advance``).
@@ -150,17 +169,7 @@ def trot_block(start_time, dt, n_ticks, decay, previous, target, phase_offset, p
                 motion[0, i, 1] = z_td + (z_td - z_td) * sigma
                 motion[1, i, 0], motion[1, i, 1] = -length / t_stance, 0.0
                 motion[2, i, 0], motion[2, i, 1] = 0.0, 0.0
-    q, dq, ddq = np.empty((n, 2)), np.empty((n, 2)), np.empty((n, 2))
-    worst = leg_targets(motion[0], motion[1], motion[2], link1, link2, q, dq, ddq)
-    for i in range(n):
-        k, leg = i // 4, i % 4
-        for axis in range(2):
-            out[T_FOOT, k, leg, axis] = motion[0, i, axis]
-            out[T_VEL, k, leg, axis] = motion[1, i, axis]
-            out[T_ACC, k, leg, axis] = motion[2, i, axis]
-            out[T_Q, k, leg, axis] = q[i, axis]
-            out[T_DQ, k, leg, axis] = dq[i, axis]
-    return worst
+    return solve_into(motion, link1, link2, out)
 
 
 @njit(cache=True, error_model="numpy")
@@ -264,14 +273,4 @@ def event_plan_block(first_tick, dt, n_ticks, decay, previous, target, period, s
                 motion[0, i, 1] *= scale
                 for row in (1, 2):
                     motion[row, i, 0], motion[row, i, 1] = 0.0, 0.0
-    q, dq, ddq = np.empty((n, 2)), np.empty((n, 2)), np.empty((n, 2))
-    worst = leg_targets(motion[0], motion[1], motion[2], link1, link2, q, dq, ddq)
-    for i in range(n):
-        k, leg = i // 4, i % 4
-        for axis in range(2):
-            out[T_FOOT, k, leg, axis] = motion[0, i, axis]
-            out[T_VEL, k, leg, axis] = motion[1, i, axis]
-            out[T_ACC, k, leg, axis] = motion[2, i, axis]
-            out[T_Q, k, leg, axis] = q[i, axis]
-            out[T_DQ, k, leg, axis] = dq[i, axis]
-    return worst
+    return solve_into(motion, link1, link2, out)
