@@ -117,7 +117,7 @@ class HeldOutEvalCallback(BaseCallback):
         self.env = env
         summary = summarise(run_episode(env, policy, VALIDATION_SEED_BASE + i)
                             for i in range(self.config.eval_episodes))
-        self._record(timesteps, summary, None if vecnormalize is None else vecnormalize)
+        self._record(timesteps, summary, vecnormalize)
 
     def _collect(self, timesteps: int, folder: Path, future: Future) -> None:
         self._record(timesteps, future.result(), folder)

@@ -1,9 +1,9 @@
 """Held-out evaluations in their own process: the training process saves a policy snapshot
 and goes on collecting; a worker scores it on the validation courses.
 
-An evaluation is up to ``eval_episodes`` x 800 env steps; run inline it stops collection
-for that long (and counted in the collection rate). A one-env training run leaves the
-second core idle while it collects, which is where the evaluation runs now.
+An evaluation is up to ``eval_episodes`` x 800 env steps; run inline, collection stops for
+that long. A one-env training run leaves the second core idle while it collects, which is
+where the evaluation runs now.
 """
 
 from __future__ import annotations
