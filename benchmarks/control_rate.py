@@ -40,16 +40,15 @@ TEST_SEED_BASE = 1_010_000
 FREE_MARGIN_S = 0.015  # s either side of a truly free swing tick (15 ticks at 1 kHz)
 
 
-def rates_of(control_hz: float) -> dict[str, float]:
-    """The env's control rate and the policy rate nearest 40 Hz that divides it."""
-    ticks = max(10, round(control_hz / 40.0))
-    return {"control_hz": control_hz, "policy_hz": control_hz / ticks}
+def margin_ticks(control_hz: float) -> int:
+    """``FREE_MARGIN_S`` in ticks at the rate: the walking data's and the free-swing margin."""
+    return max(1, round(FREE_MARGIN_S * control_hz))
 
 
 def speed(control_hz: float, steps: int = 300) -> float:
-    from quadenv.env import QuadImpactEnv
+    from quadenv.env import QuadImpactEnv, step_rates
 
-    env = QuadImpactEnv(terrain="mixed", course_length=50.0, **rates_of(control_hz))
+    env = QuadImpactEnv(terrain="mixed", course_length=50.0, **step_rates(control_hz))
     env.reset(seed=0)
     action = np.zeros(12)
     for _ in range(20):
@@ -66,11 +65,11 @@ def speed(control_hz: float, steps: int = 300) -> float:
 
 def nominal(control_hz: float, episodes: int) -> dict[str, dict]:
     """The zero action on ``episodes`` held-out courses per terrain."""
-    from quadenv.env import QuadImpactEnv
+    from quadenv.env import QuadImpactEnv, step_rates
 
     out = {}
     for terrain in NOMINAL_TERRAINS:
-        env = QuadImpactEnv(terrain=terrain, impact_obs="none", **rates_of(control_hz))
+        env = QuadImpactEnv(terrain=terrain, impact_obs="none", **step_rates(control_hz))
         success, falls, distance = [], [], []
         for i in range(episodes):
             _, info = env.reset(seed=TEST_SEED_BASE + i)
@@ -94,7 +93,7 @@ def recalibrate(control_hz: float, episodes: int, out: Path) -> Path:
     from estimator.calibrate import calibrate, write_calibration
     from estimator_lab.walking import WalkingConfig, collect_walking
 
-    margin = max(1, round(FREE_MARGIN_S * control_hz))
+    margin = margin_ticks(control_hz)
     dataset = collect_walking(WalkingConfig(episodes=episodes, seed=0, margin_ticks=margin,
                                             control_hz=control_hz))
     model_path = pretrained_path("body")
@@ -115,11 +114,11 @@ def detection(control_hz: float, calibration: Path, episodes: int, steps: int) -
         run_episode,
         touchdown_delays,
     )
-    from quadenv.env import QuadImpactEnv
+    from quadenv.env import QuadImpactEnv, step_rates
 
     env = QuadImpactEnv(terrain="mixed", estimator_calibration=str(calibration),
-                        **rates_of(control_hz))
-    margin = max(1, round(FREE_MARGIN_S * control_hz))
+                        **step_rates(control_hz))
+    margin = margin_ticks(control_hz)
     dt_ms = 1000.0 / control_hz
     out = {}
     for group in ("zero", "random"):

@@ -34,7 +34,7 @@ import numpy as np
 
 from estimator.body import leg_body_features
 from estimator.dataset import ACCEL_WINDOW, NoLoadDataset, save_dataset, window_acceleration
-from quadenv.env import QuadImpactEnv
+from quadenv.env import QuadImpactEnv, step_rates
 from quadenv.robot import CONTROL_RATE_HZ, LEG_NAMES
 from quadenv.terrain import TERRAIN_KINDS
 
@@ -58,12 +58,6 @@ class WalkingConfig:
             raise ValueError("need episodes >= 1, max_steps >= 1, margin_ticks >= 0")
         if not 100.0 <= self.control_hz <= 2000.0:
             raise ValueError(f"control_hz must be in [100, 2000] Hz, got {self.control_hz}")
-
-    @property
-    def env_rates(self) -> dict[str, float]:
-        """The env's control rate and the policy rate nearest 40 Hz that divides it."""
-        ticks = max(10, round(self.control_hz / 40.0))
-        return {"control_hz": self.control_hz, "policy_hz": self.control_hz / ticks}
 
     @property
     def accel_window(self) -> int:
@@ -135,7 +129,8 @@ def collect_walking(config: WalkingConfig, progress: bool = False) -> NoLoadData
     """Run ``config.episodes`` episodes and return them as one no-load dataset."""
     rng = np.random.default_rng(config.seed)
     parts, start, hips = [], time.perf_counter(), None
-    envs = {terrain: QuadImpactEnv(terrain=terrain, impact_obs="none", **config.env_rates)
+    rates = step_rates(config.control_hz)
+    envs = {terrain: QuadImpactEnv(terrain=terrain, impact_obs="none", **rates)
             for terrain in config.terrains}
     try:
         for episode in range(config.episodes):

@@ -48,6 +48,13 @@ def _display_available() -> bool:
     return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
 
 
+def step_rates(control_hz: float, policy_hz: float = 40.0) -> dict[str, float]:
+    """``QuadImpactEnv``'s ``control_hz`` and the policy rate nearest ``policy_hz`` that
+    splits it into a whole number (>= 10) of ticks: 40 Hz at 1 kHz, 500/12 Hz at 500 Hz."""
+    ticks = max(10, round(control_hz / policy_hz))
+    return {"control_hz": control_hz, "policy_hz": control_hz / ticks}
+
+
 def checked_action(action: np.ndarray, shape: tuple[int, ...], meaning: str) -> np.ndarray:
     """``action`` as float, clipped to [-1, 1]; ValueError for a wrong shape (``meaning``
     says what the entries are) or NaN/inf."""
