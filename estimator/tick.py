@@ -204,18 +204,22 @@ def is_impact(intensity):
 
 
 @njit(cache=True)
+def leg_jacobian(q_hip, q_knee, link1, link2):
+    """The foot Jacobian d(x, z)/d(q_hip, q_knee) of one leg, m/rad, as (j00, j01, j10, j11)
+    (``estimator.kinematics.jacobian`` for scalars, compiled)."""
+    c12, s12 = np.cos(q_hip + q_knee), np.sin(q_hip + q_knee)
+    return (-link1 * np.cos(q_hip) - link2 * c12, -link2 * c12,
+            link1 * np.sin(q_hip) + link2 * s12, link2 * s12)
+
+
+@njit(cache=True)
 def foot_force(q_hip, q_knee, excess_hip, excess_knee, link1, link2, min_abs_det):
     """(f_x, f_z) N = -J(q)^-T dT, or (0, 0) where |det J| < ``min_abs_det`` m^2.
 
     A static foot force f needs joint torque -J^T f from the motors, so the motors' surplus
     dT maps back to f = -J^-T dT (explicit 2x2 inverse).
     """
-    c1, s1 = np.cos(q_hip), np.sin(q_hip)
-    c12, s12 = np.cos(q_hip + q_knee), np.sin(q_hip + q_knee)
-    j00 = -link1 * c1 - link2 * c12
-    j01 = -link2 * c12
-    j10 = link1 * s1 + link2 * s12
-    j11 = link2 * s12
+    j00, j01, j10, j11 = leg_jacobian(q_hip, q_knee, link1, link2)
     det = j00 * j11 - j01 * j10
     if not abs(det) >= min_abs_det:
         return 0.0, 0.0

@@ -22,6 +22,10 @@ import math
 import numpy as np
 from numba import njit
 
+from estimator.tick import leg_jacobian, refresh_cache_of
+
+refresh_cache_of(__file__)  # the kernels embed leg_jacobian: recompile when tick.py changes
+
 # Rows of the (TROT_ROWS, ticks, 4, 2) output of ``trot_block`` and ``event_plan_block``.
 T_FOOT, T_VEL, T_ACC, T_Q, T_DQ = range(5)
 TROT_ROWS = 5
@@ -94,20 +98,17 @@ def leg_targets(foot, vel, acc, link1, link2, q, dq, ddq):
         phi = math.atan2(-x, -z)
         th = phi - math.atan2(link2 * math.sin(tk), link1 + link2 * math.cos(tk))
         q[i, 0], q[i, 1] = th, tk
-        c1, s1 = math.cos(th), math.sin(th)
-        c12, s12 = math.cos(th + tk), math.sin(th + tk)
-        j00 = -link1 * c1 - link2 * c12
-        j01 = -link2 * c12
-        j10 = link1 * s1 + link2 * s12
-        j11 = link2 * s12
+        j00, j01, j10, j11 = leg_jacobian(th, tk, link1, link2)
         det = j00 * j11 - j01 * j10
         i00, i01, i10, i11 = j11 / det, -j01 / det, -j10 / det, j00 / det
         wh = i00 * vel[i, 0] + i01 * vel[i, 1]
         wk = i10 * vel[i, 0] + i11 * vel[i, 1]
         dq[i, 0], dq[i, 1] = wh, wk
         w12 = wh + wk
-        ax = link1 * s1 * (wh * wh) + link2 * s12 * (w12 * w12)
-        az = link1 * c1 * (wh * wh) + link2 * c12 * (w12 * w12)
+        # J'(q, dq) dq from J's entries: l1 s1 = j10 - j11, l2 s12 = j11, l1 c1 = j01 - j00,
+        # l2 c12 = -j01.
+        ax = (j10 - j11) * (wh * wh) + j11 * (w12 * w12)
+        az = (j01 - j00) * (wh * wh) - j01 * (w12 * w12)
         rx, rz = acc[i, 0] - ax, acc[i, 1] - az
         ddq[i, 0] = i00 * rx + i01 * rz
         ddq[i, 1] = i10 * rx + i11 * rz
