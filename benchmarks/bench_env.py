@@ -17,7 +17,8 @@
     process, in this run, and the ratio now / then.
 
 Every env runs a 50 m course, so that no episode ends at the finish line; each figure is the
-median over ``--repeats`` runs of ``--steps`` zero-action steps after a warm-up (episodes
+median over ``--repeats`` runs of ``--steps`` steps after a warm-up, zero actions (or, with
+``--actions random``, uniform random ones in (a) and (d); (b) and (c) stay at zero) (episodes
 that end are reset, reset time not counted in (a) and (d), counted in (b) and (c)).
 Target (issue 13): >= 25x real time with the estimator on, mixed course, zero action;
 the estimator <= 25 % of step time. Writes ``results/bench_env.{json,md}`` (``--out-dir``).
@@ -55,9 +56,10 @@ def make_env(env_id: str, terrain: str, channel: str):
     return QuadImpactEnv(terrain=terrain, impact_obs=channel, course_length=50.0)
 
 
-def time_single(env_id: str, channel: str, terrain: str, steps: int, seed: int
-                ) -> tuple[float, float]:
-    """(wall seconds per step, seconds per step inside the estimator)."""
+def time_single(env_id: str, channel: str, terrain: str, steps: int, seed: int,
+                actions: str = "zero") -> tuple[float, float]:
+    """(wall seconds per step, seconds per step inside the estimator); ``actions`` "zero"
+    or "random" (uniform in the box, a new one every step, seeded)."""
     env = make_env(env_id, terrain, channel)
     spent = [0.0]
     run = env._estimator.run
@@ -70,13 +72,18 @@ def time_single(env_id: str, channel: str, terrain: str, steps: int, seed: int
 
     env._estimator.run = timed_run
     env.reset(seed=seed)
-    action = np.zeros(env.action_space.shape)
+    rng, shape = np.random.default_rng(seed), env.action_space.shape
+
+    def action() -> np.ndarray:
+        return rng.uniform(-1.0, 1.0, shape) if actions == "random" else np.zeros(shape)
+
     for _ in range(20):  # warm-up (compiled kernels, caches)
-        env.step(action)
+        env.step(action())
     spent[0], total = 0.0, 0.0
     for _ in range(steps):
+        next_action = action()
         start = time.perf_counter()
-        _, _, terminated, truncated, _ = env.step(action)
+        _, _, terminated, truncated, _ = env.step(next_action)
         total += time.perf_counter() - start
         if terminated or truncated:
             env.reset()
@@ -137,14 +144,14 @@ def time_independent(n_procs: int, terrain: str, steps: int, seed: int) -> float
     return float(sum(rates))
 
 
-def time_baseline(src: Path, cases: list[tuple[str, str]], steps: int, repeats: int
-                  ) -> dict[str, float]:
+def time_baseline(src: Path, cases: list[tuple[str, str]], steps: int, repeats: int,
+                  actions: str = "zero") -> dict[str, float]:
     """Median wall seconds per step of (env_id, channel) on the mixed course with the code
     in ``src``, timed in a child process (``--single``) that imports it first."""
     out = {}
     for env_id, channel in cases:
         command = [sys.executable, str(Path(__file__).resolve()), "--single", env_id, channel,
-                   "--steps", str(steps), "--repeats", str(repeats)]
+                   "--steps", str(steps), "--repeats", str(repeats), "--actions", actions]
         child_env = {**os.environ, "PYTHONPATH": str(Path(src).resolve())}
         done = subprocess.run(command, env=child_env, capture_output=True, text=True,
                               check=False)
@@ -164,6 +171,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--baseline", type=Path, default=None, metavar="SRC",
                         help="a source tree of another version to time beside this one")
+    parser.add_argument("--actions", choices=("zero", "random"), default="zero",
+                        help="the timed steps' actions (a): zero, or uniform in the box")
     parser.add_argument("--single", nargs=2, metavar=("ENV_ID", "CHANNEL"), default=None,
                         help=argparse.SUPPRESS)  # the baseline's child process
     parser.add_argument("--out-dir", type=Path, default=Path("results"),
@@ -172,25 +181,27 @@ def main(argv: list[str] | None = None) -> None:
     if args.steps < 10 or args.repeats < 1 or args.workers < 1:
         parser.error("need --steps >= 10, --repeats >= 1, --workers >= 1")
     if args.single:
-        print(statistics.median(time_single(*args.single, "mixed", args.steps, seed)[0]
+        print(statistics.median(time_single(*args.single, "mixed", args.steps, seed,
+                                            args.actions)[0]
                                 for seed in range(args.repeats)))
         return
     step_time = make_env(V0, "flat", "none").dt
     machine = (f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores; "
                f"{args.steps} steps x {args.repeats} repeats, {step_time * 1e3:.0f} ms simulated "
-               "per step, 50 m courses, zero action")
+               f"per step, 50 m courses, {args.actions} actions in the single-env rows")
     print(machine)
     cases = [(V0, terrain, mode) for terrain in args.terrain
              for mode in ("estimated", "true", "none")]
     cases += [(EVENTS, "mixed", channel) for channel in ("estimated", "blind")]
     rows = {}
     for env_id, terrain, channel in cases:
-        runs = [time_single(env_id, channel, terrain, args.steps, seed)
+        runs = [time_single(env_id, channel, terrain, args.steps, seed, args.actions)
                 for seed in range(args.repeats)]
         rows[env_id, terrain, channel] = (statistics.median(r[0] for r in runs),
                                           statistics.median(r[1] for r in runs))
     baseline = (time_baseline(args.baseline, [(V0, "estimated"), (EVENTS, "estimated")],
-                              args.steps, args.repeats) if args.baseline else {})
+                              args.steps, args.repeats, args.actions)
+                if args.baseline else {})
     table = ["| env | terrain | impact channel | env steps/s | real-time factor | "
              "estimator share of step |", "|---|---|---|---|---|---|"]
     records = []
@@ -231,7 +242,9 @@ def main(argv: list[str] | None = None) -> None:
                 f"{independent * single:.2f}x one in-process env")
     print(f"\n{workers}")
     markdown = [f"# bench_env\n\n`python benchmarks/bench_env.py"
-                f"{' --baseline SRC' if args.baseline else ''}`; {machine}\n", *table, "",
+                f"{' --baseline SRC' if args.baseline else ''}"
+                f"{' --actions random' if args.actions == 'random' else ''}`; {machine}\n",
+                *table, "",
                 workers, ""]
     if comparison:
         markdown += ["Against the baseline source tree, timed in this run (real-time factor):",
