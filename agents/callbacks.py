@@ -27,7 +27,8 @@ SNAPSHOT_DIR = "eval_snapshots"  # policies waiting for their evaluation
 
 class CurriculumCallback(BaseCallback):
     """Sets the training envs' difficulty from ``config.difficulty_at`` (applies at each
-    env's next reset) at the start of every rollout."""
+    env's next reset) at the start of every rollout. An event env with a curriculum sets
+    its own; this then only logs the envs' mean difficulty."""
 
     def __init__(self, config: TrainConfig) -> None:
         super().__init__()
@@ -35,6 +36,10 @@ class CurriculumCallback(BaseCallback):
         self.difficulty: float | None = None
 
     def _on_rollout_start(self) -> None:
+        if self.config.is_event_env and self.config.curriculum:
+            levels = self.training_env.get_attr("difficulty")
+            self.logger.record("curriculum/difficulty", float(np.mean(levels)))
+            return
         difficulty = round(self.config.difficulty_at(self.num_timesteps), 3)
         if difficulty != self.difficulty:
             self.training_env.env_method("set_difficulty", difficulty)
@@ -66,7 +71,8 @@ class HeldOutEvalCallback(BaseCallback):
         self.run_dir = Path(run_dir)
         self.worker = EvalWorker() if config.eval_workers else None
         self.env = (None if self.worker else
-                    gym.make(f"quadenv:{config.env_id}", **config.env_make_kwargs()))
+                    gym.make(f"quadenv:{config.env_id}",
+                             **config.env_make_kwargs(evaluation=True)))
         self._pending: deque[tuple[int, Path, Future]] = deque()
         self.history: list[dict] = []
         path = self.run_dir / EVALUATIONS_FILE
@@ -101,7 +107,8 @@ class HeldOutEvalCallback(BaseCallback):
         if self.worker is not None and isinstance(vecnormalize, VecNormalize):
             folder = self.run_dir / SNAPSHOT_DIR / str(timesteps)
             save_policy(self.model, vecnormalize, folder)
-            future = self.worker.submit(self.config.env_id, self.config.env_make_kwargs(),
+            future = self.worker.submit(self.config.env_id,
+                                        self.config.env_make_kwargs(evaluation=True),
                                         self.config.algo, folder,
                                         self.config.eval_episodes)
             self._pending.append((timesteps, folder, future))
@@ -113,7 +120,7 @@ class HeldOutEvalCallback(BaseCallback):
             return self.model.predict(obs, deterministic=True)[0]
 
         env = self.env or gym.make(f"quadenv:{self.config.env_id}",
-                                   **self.config.env_make_kwargs())
+                                   **self.config.env_make_kwargs(evaluation=True))
         self.env = env
         summary = summarise(run_episode(env, policy, VALIDATION_SEED_BASE + i)
                             for i in range(self.config.eval_episodes))

@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from estimator.fileio import atomic_path
-from quadenv.observation import IMPACT_OBS
+from quadenv.observation import CHANNELS, IMPACT_OBS
 
 CONFIG_FILE = "config.json"
 ALGOS = ("ppo", "sac")
@@ -42,11 +42,18 @@ class TrainConfig:
 
     Attributes:
         algo: "ppo" or "sac".
-        env_id: a registered ID (``quadenv.ENV_IDS``), e.g. "QuadImpact-v0".
-        impact_obs: the env's impact channel: "estimated", "true" or "none".
-        difficulty: terrain difficulty in [0, 1]; the target with a curriculum.
-        curriculum: ramp the difficulty from ``curriculum_start`` to ``difficulty`` over the
-            first ``curriculum_fraction`` of the timesteps.
+        env_id: a registered ID, QuadImpact-v0's family (``quadenv.ENV_IDS``) or the event
+            env's (``quadenv.EVENT_ENV_IDS``, e.g. "QuadImpactEvents-v0").
+        impact_obs: QuadImpact-v0's impact channel: "estimated", "true" or "none" (an
+            event env rejects any other than the default).
+        channel: the event env's arm: "blind", "currents", "estimated" or "true" (a v0 env
+            rejects any other than the default).
+        difficulty: terrain difficulty in [0, 1]; the target with a curriculum, and the
+            difficulty of every evaluation.
+        curriculum: on v0, ramp the difficulty from ``curriculum_start`` to ``difficulty``
+            over the first ``curriculum_fraction`` of the timesteps; on an event env, the
+            env's own adaptive curriculum (per env, on each episode's progress; legged_gym's
+            levels) from ``curriculum_start``. Evaluations run at ``difficulty`` either way.
         timesteps: total env steps (all workers together).
         n_envs: envs per run.
         vec_env: how they run: "subproc", one process each (``SubprocVecEnv``, the default
@@ -66,6 +73,7 @@ class TrainConfig:
     algo: Literal["ppo", "sac"] = "ppo"
     env_id: str = "QuadImpact-v0"
     impact_obs: str = "estimated"
+    channel: str = "estimated"
     difficulty: float = 1.0
     curriculum: bool = False
     curriculum_start: float = 0.3
@@ -86,11 +94,23 @@ class TrainConfig:
 
         if self.algo not in ALGOS:
             raise ValueError(f"algo must be one of {ALGOS}, got {self.algo!r}")
-        if self.env_id not in quadenv.ENV_IDS:
-            raise ValueError(f"env_id must be one of {list(quadenv.ENV_IDS)}, got "
-                             f"{self.env_id!r}")
+        if self.env_id not in {**quadenv.ENV_IDS, **quadenv.EVENT_ENV_IDS}:
+            raise ValueError(f"env_id must be one of {list(quadenv.ENV_IDS)} or "
+                             f"{list(quadenv.EVENT_ENV_IDS)}, got {self.env_id!r}")
         if self.impact_obs not in IMPACT_OBS:
             raise ValueError(f"impact_obs must be one of {IMPACT_OBS}, got {self.impact_obs!r}")
+        if self.channel not in CHANNELS:
+            raise ValueError(f"channel must be one of {CHANNELS}, got {self.channel!r}")
+        default = TrainConfig.__dataclass_fields__
+        if self.is_event_env and self.impact_obs != default["impact_obs"].default:
+            raise ValueError(f"{self.env_id} takes channel (one of {CHANNELS}), not "
+                             f"impact_obs; got impact_obs={self.impact_obs!r}")
+        if not self.is_event_env and self.channel != default["channel"].default:
+            raise ValueError(f"{self.env_id} takes impact_obs (one of {IMPACT_OBS}), not "
+                             f"channel; got channel={self.channel!r}")
+        if self.is_event_env and "curriculum" in self.env_kwargs:
+            raise ValueError("set the event env's curriculum with TrainConfig.curriculum, not "
+                             "env_kwargs (evaluations must run without it)")
         if self.vec_env not in ("subproc", "dummy"):
             raise ValueError(f"vec_env must be 'subproc' or 'dummy', got {self.vec_env!r}")
         if self.eval_workers not in (0, 1):
@@ -109,15 +129,39 @@ class TrainConfig:
         base = PPO_DEFAULTS if self.algo == "ppo" else SAC_DEFAULTS
         return {**json.loads(json.dumps(base)), **self.hyperparams}
 
-    def env_make_kwargs(self, difficulty: float | None = None) -> dict[str, Any]:
-        return {"impact_obs": self.impact_obs,
-                "difficulty": self.difficulty if difficulty is None else difficulty,
-                **self.env_kwargs}
+    @property
+    def is_event_env(self) -> bool:
+        """The env is ``QuadImpactEvents-v0``'s family (it takes ``channel``)."""
+        import quadenv
+
+        return self.env_id in quadenv.EVENT_ENV_IDS
+
+    @property
+    def arm(self) -> str:
+        """What the policy observes: ``channel`` on an event env, else ``impact_obs``."""
+        return self.channel if self.is_event_env else self.impact_obs
+
+    def env_make_kwargs(self, difficulty: float | None = None, evaluation: bool = False
+                        ) -> dict[str, Any]:
+        """``gym.make`` keyword arguments: a training env's (at ``difficulty``, default the
+        curriculum's start) or, with ``evaluation``, an evaluation env's (at the target
+        difficulty, no curriculum)."""
+        if evaluation:
+            difficulty = self.difficulty
+        elif difficulty is None:
+            difficulty = self.difficulty_at(0)
+        if self.is_event_env:
+            return {"channel": self.channel, "difficulty": difficulty,
+                    "curriculum": self.curriculum and not evaluation, **self.env_kwargs}
+        return {"impact_obs": self.impact_obs, "difficulty": difficulty, **self.env_kwargs}
 
     def difficulty_at(self, timestep: int) -> float:
-        """The curriculum's difficulty after ``timestep`` env steps."""
+        """The curriculum's difficulty after ``timestep`` env steps (an event env's
+        curriculum starts at ``curriculum_start`` and then follows the env's own rule)."""
         if not self.curriculum:
             return self.difficulty
+        if self.is_event_env:
+            return self.curriculum_start
         progress = min(1.0, timestep / (self.curriculum_fraction * self.timesteps))
         return self.curriculum_start + progress * (self.difficulty - self.curriculum_start)
 

@@ -44,12 +44,13 @@ def check_layout(saved_signature: dict, layout: ObservationLayout, source: str) 
     current = layout.signature()
     if current != saved_signature:
         raise LayoutMismatchError(
-            f"{source} was trained with impact_obs={saved_signature.get('impact_obs')!r} "
+            f"{source} was trained on the {saved_signature.get('impact_obs')!r} arm "
             f"({saved_signature.get('size')} observations: "
-            f"{[b[0] for b in saved_signature.get('blocks', [])]}), but this env has "
-            f"impact_obs={current['impact_obs']!r} ({current['size']}: "
-            f"{[b[0] for b in current['blocks']]}); make the env with "
-            f"impact_obs={saved_signature.get('impact_obs')!r} to evaluate this policy")
+            f"{[b[0] for b in saved_signature.get('blocks', [])]}), but this env is the "
+            f"{current['impact_obs']!r} arm ({current['size']}: "
+            f"{[b[0] for b in current['blocks']]}); make the env with the policy's arm "
+            f"(impact_obs, or channel on an event env) "
+            f"{saved_signature.get('impact_obs')!r} to evaluate it")
 
 
 def save_policy(model: BaseAlgorithm, vecnormalize: VecNormalize, folder: Path) -> None:

@@ -58,15 +58,21 @@ class SavedPolicy:
         self.mask_impact = mask_impact
 
     def make_env(self, env_id: str | None = None, **overrides) -> gym.Env:
-        """An env like the training one (its impact channel and difficulty), on ``env_id``."""
-        kwargs = {**self.config.env_make_kwargs(), **overrides}
+        """An evaluation env like the training one (its observation arm, at the target
+        difficulty, no curriculum), on ``env_id``."""
+        kwargs = {**self.config.env_make_kwargs(evaluation=True), **overrides}
         return gym.make(f"quadenv:{env_id or self.config.env_id}", **kwargs)
 
-    def bind(self, env: gym.Env) -> Callable[[np.ndarray], np.ndarray]:
+    def bind(self, env: gym.Env, other_arm: bool = False) -> Callable[[np.ndarray], np.ndarray]:
         """The deterministic policy for ``env``; raises ``LayoutMismatchError`` if ``env``'s
-        observation layout is not the training one."""
+        observation layout is not the training one. ``other_arm``: an ablation, the
+        policy on another arm whose observation has the same blocks (e.g. a policy of the
+        event env's "estimated" arm fed the "true" channel)."""
         layout = env.unwrapped.layout
-        check_layout(self.record["observation_layout"], layout, f"the policy in {self.run_dir}")
+        saved = self.record["observation_layout"]
+        if other_arm:
+            saved = {**saved, "impact_obs": layout.impact_obs}
+        check_layout(saved, layout, f"the policy in {self.run_dir}")
         # VecNormalize.load needs a vec env; a single-env wrapper of the same spaces will do.
         stats = VecNormalize.load(str(self._stats_path), DummyVecEnv([spaces_only(env)]))
         stats.training, stats.norm_reward = False, False

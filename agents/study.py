@@ -1,17 +1,27 @@
-"""Does the sensor-free impact estimate help a policy? The impact-channel ablation.
+"""Does the sensor-free impact estimate help a policy? The arms study on the event env.
 
-    quadimpact-study [--seeds 3] [--timesteps 100000] [--out results/study]
-                           [--runs runs/study] [--workers 2] [--ray ADDRESS|auto]
+    python -m agents.study [--seeds 5] [--timesteps 1000000] [--test-episodes 100]
+                           [--arms blind currents estimated true] [--runs runs/study]
+                           [--out results/study] [--workers 2] [--ray ADDRESS] [--report]
 
-Trains PPO on the mixed course for impact_obs in {none, estimated, true}, ``--seeds`` seeds
-each with the same budget, then evaluates every run's best policy on the same held-out
-courses, beside the zero-action nominal gait and, for the "estimated" runs, the same
-policies with their impact channel zeroed at test time (what they lose without it). Writes
-``results.json``, ``results.md`` (mean +- std over seeds) and ``learning_curves.png``.
+Trains PPO on ``QuadImpactEvents-v0`` (the mixed course, the adaptive curriculum) in each
+arm (``channel``: blind, currents, estimated, true) with ``--seeds`` seeds and the same
+budget, then scores every run's final policy on the same ``--test-episodes`` test courses
+per terrain (seeds ``TEST_SEED_BASE + i``), beside the zero action (the nominal gait) and
+the best blind constant per terrain (``results/blind_baseline``). The estimated arm is also
+scored with its channel shuffled across legs and time (``shuffle_channel``) and with
+PyBullet's true channel swapped in. ``agents.study_report`` turns that into the table
+(intervals, Welch tests, bootstrap), the learning curves and the primary test
+(``PRIMARY_HYPOTHESIS``, declared before the runs).
 
-Runs are independent tasks: local processes by default (``--workers`` at a time, one env
-each), or Ray tasks on an existing cluster with ``--ray ADDRESS`` (``pip install
-quadimpact[ray]``). A finished run (its ``summary.json`` exists) is not trained again.
+Resumable run by run: a run with its ``summary.json`` is not trained again, a killed run
+continues from its newest checkpoint (its envs then draw new courses), and each finished
+test evaluation is kept in ``RUN/test/``. Runs go seed by seed (every arm's seed 0 first),
+so a study stopped early is balanced across arms; ``--report`` writes the results of the
+finished runs without training any.
+
+Runs are independent tasks: local processes (``--workers`` at a time, one env each), or
+Ray tasks on an existing cluster with ``--ray ADDRESS`` (``pip install quadimpact[ray]``).
 """
 
 from __future__ import annotations
@@ -20,77 +30,181 @@ import argparse
 import dataclasses
 import json
 import multiprocessing
+import shutil
+import sys
+import time
 from collections.abc import Callable, Iterable
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
-import numpy as np
-
 from agents.config import TrainConfig
 from agents.rollout import TEST_SEED_BASE
 from estimator.fileio import atomic_path
+from quadenv import EVENT_ENV_IDS
 
-METRICS = ("success_rate", "fall_rate", "distance_m", "time_to_cross_s", "peak_impact_n")
 # Workers start fresh: forking a parent that has loaded torch or numba can deadlock.
 SPAWN = multiprocessing.get_context("spawn")
-# The impact channels compared (the std block of "estimated_with_std" is not an arm).
-STUDY_ARMS = ("estimated", "true", "none")
+ARMS = ("blind", "currents", "estimated", "true")
+TRAIN_ENV = "QuadImpactEvents-v0"
+TERRAIN_ENVS = {terrain: env_id for env_id, terrain in EVENT_ENV_IDS.items()}
+TERRAINS = ("flat", "steps", "obstacles", "mixed")
+# Test-time ablations of the estimated arm: env keyword arguments replacing its own.
+ABLATIONS: dict[str, dict] = {"shuffled channel": {"shuffle_channel": True},
+                              "true channel swapped in": {"channel": "true"}}
+ABLATION_TERRAINS = ("steps", "mixed")
+BLIND_BASELINE = Path("results/blind_baseline/results.json")
+# Declared before the runs (issue 14): the one test the study stands or falls by.
+PRIMARY_HYPOTHESIS = {
+    "a": "estimated", "b": "blind", "terrain": "mixed", "metric": "success",
+    "alternative": "greater", "alpha": 0.05, "test": "Welch's t-test on the seed means",
+    "statement": "the estimated arm's success rate on the mixed test courses is higher than "
+                 "the blind arm's (one-sided, alpha 0.05, Welch over seeds)",
+}
+STUDY_DEFAULTS = {"seeds": 5, "timesteps": 1_000_000, "eval_freq": 50_000,
+                  "eval_episodes": 10, "checkpoint_freq": 50_000, "test_episodes": 100}
 
 
-def study_configs(seeds: int, timesteps: int, env_id: str = "QuadImpact-v0",
-                  eval_episodes: int = 10, **overrides) -> list[TrainConfig]:
-    """One config per (impact_obs, seed), equal budgets; one env per run (runs run in
-    parallel instead)."""
-    return [TrainConfig(env_id=env_id, impact_obs=mode, seed=seed, timesteps=timesteps,
-                        n_envs=1, eval_freq=max(timesteps // 5, 1), eval_episodes=eval_episodes,
-                        checkpoint_freq=max(timesteps // 2, 1), **overrides)
-            for mode in STUDY_ARMS for seed in range(seeds)]
+def study_configs(seeds: int, timesteps: int, arms: Iterable[str] = ARMS,
+                  eval_freq: int | None = None, eval_episodes: int = 10,
+                  checkpoint_freq: int | None = None, **overrides) -> list[TrainConfig]:
+    """One config per (arm, seed) with equal budgets, seed by seed; one env per run (runs
+    run side by side instead)."""
+    arms = tuple(arms)
+    unknown = set(arms) - set(ARMS)
+    if unknown:
+        raise ValueError(f"unknown arms {sorted(unknown)}; choose from {ARMS}")
+    settings = {"env_id": TRAIN_ENV, "curriculum": True, "timesteps": timesteps, "n_envs": 1,
+                "eval_freq": eval_freq or max(timesteps // 20, 1),
+                "eval_episodes": eval_episodes,
+                "checkpoint_freq": checkpoint_freq or max(timesteps // 20, 1), **overrides}
+    return [TrainConfig(channel=arm, seed=seed, **settings)
+            for seed in range(seeds) for arm in arms]
 
 
 def run_name(config: TrainConfig) -> str:
-    return f"{config.impact_obs}-s{config.seed}"
+    return f"{config.channel}-s{config.seed}"
 
 
-def study_task(config_dict: dict, run_dir: str, final_episodes: int) -> dict:
-    """Train one run (unless finished) and evaluate its best policy on the final courses.
+def train_or_resume(config: TrainConfig, run: Path) -> dict:
+    """The run's summary: trained now, continued from its newest checkpoint, or as it was
+    when it finished."""
+    from agents.training import latest_checkpoint, train
+
+    if (run / "summary.json").is_file():
+        return json.loads((run / "summary.json").read_text())
+    if latest_checkpoint(run) is not None:
+        return train(config, run, resume=True)
+    if run.exists():  # killed before its first checkpoint: nothing worth keeping
+        shutil.rmtree(run)
+    return train(config, run)
+
+
+def test_variants(channel: str, terrains: tuple[str, ...],
+                  ablation_terrains: tuple[str, ...]) -> list[tuple[str, str]]:
+    """(variant, terrain) pairs a run of ``channel`` is scored on: "policy" everywhere,
+    the estimated arm's ablations on ``ablation_terrains``."""
+    pairs = [("policy", t) for t in terrains]
+    if channel == "estimated":
+        pairs += [(v, t) for v in ABLATIONS for t in ablation_terrains if t in terrains]
+    return pairs
+
+
+def outcome_rows(episodes) -> list[dict]:
+    """Episodes (``EpisodeStats``) as the study's per-course rows."""
+    return [{"seed": e.seed, "success": float(e.success), "fall": float(e.fall is not None),
+             "distance": e.distance, "fall_reason": e.fall} for e in episodes]
+
+
+def score_run(run: Path, variant: str, terrain: str, episodes: int) -> list[dict]:
+    """The run's final policy on ``terrain``'s test courses (one variant), cached in
+    ``RUN/test/VARIANT__TERRAIN.json``."""
+    from agents.evaluate import run_episodes
+    from agents.policy import SavedPolicy
+
+    path = run / "test" / f"{variant.replace(' ', '_')}__{terrain}.json"
+    if path.is_file():
+        cached = json.loads(path.read_text())
+        if cached["episodes"] == episodes:
+            return cached["rows"]
+    start = time.perf_counter()
+    saved = SavedPolicy(run, "final")
+    overrides = ABLATIONS.get(variant, {})
+    env = saved.make_env(TERRAIN_ENVS[terrain], **overrides)
+    policy = saved.bind(env, other_arm="channel" in overrides)
+    rows = outcome_rows(run_episodes(env, policy, episodes, TEST_SEED_BASE))
+    env.close()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_path(path) as tmp:
+        tmp.write_text(json.dumps({"episodes": episodes, "first_seed": TEST_SEED_BASE,
+                                   "seconds": time.perf_counter() - start, "rows": rows}))
+    return rows
+
+
+def run_task(config_dict: dict, run_dir: str, test_episodes: int, terrains: tuple[str, ...],
+             ablation_terrains: tuple[str, ...]) -> dict:
+    """Train one run (or resume it, or take it as finished) and score its final policy.
 
     Takes and returns plain data, so it can run in a process pool or as a Ray task.
     """
-    from agents.evaluate import evaluate_policy
-    from agents.rollout import summarise
-    from agents.training import train
+    import torch
 
+    torch.set_num_threads(1)
     config = TrainConfig(**config_dict)
     run = Path(run_dir)
-    if not (run / "summary.json").is_file():
-        train(config, run)
-    summary = json.loads((run / "summary.json").read_text())
-    evals = {"policy": summarise(evaluate_policy(
-        run, config.env_id, final_episodes, nominal=False, first_seed=TEST_SEED_BASE)["policy"])}
-    if config.impact_obs == "estimated":
-        evals["impact_zeroed"] = summarise(evaluate_policy(
-            run, config.env_id, final_episodes, mask_impact=True, nominal=False,
-            first_seed=TEST_SEED_BASE)["policy"])
+    summary = train_or_resume(config, run)
+    start = time.perf_counter()
+    test: dict[str, dict[str, list]] = {}
+    for variant, terrain in test_variants(config.channel, terrains, ablation_terrains):
+        test.setdefault(variant, {})[terrain] = score_run(run, variant, terrain, test_episodes)
     curve = json.loads((run / "evaluations.json").read_text())
-    return {"name": run_name(config), "config": config_dict, "train": summary,
-            "final": evals, "curve": curve}
+    return {"name": run_name(config), "run_dir": run_dir, "config": config_dict,
+            "train": summary, "curve": curve, "test": test,
+            "test_seconds_now": time.perf_counter() - start}
 
 
-def nominal_task(env_id: str, env_kwargs: dict, episodes: int) -> dict:
-    """The zero-action nominal gait on the final courses."""
-    from agents.evaluate import evaluate_nominal
-    from agents.rollout import summarise
+def baseline_task(name: str, candidate: list[float], terrain: str, episodes: int,
+                  cache: str, course_length: float) -> dict:
+    """A constant blind action on ``terrain``'s test courses (cached in ``cache``)."""
+    from agents.blind_baseline import run_course
 
-    return summarise(evaluate_nominal(f"quadenv:{env_id}", episodes, **env_kwargs))
+    path = Path(cache) / f"{name.replace(' ', '_')}__{terrain}.json"
+    if path.is_file():
+        cached = json.loads(path.read_text())
+        if (cached["episodes"], cached["candidate"], cached["course_length"]) == (
+                episodes, candidate, course_length):
+            return cached
+    rows = [run_course(terrain, tuple(candidate), TEST_SEED_BASE + i, course_length)
+            for i in range(episodes)]
+    result = {"name": name, "terrain": terrain, "candidate": candidate, "episodes": episodes,
+              "course_length": course_length,
+              "rows": [{"seed": r["seed"], "success": r["success"], "fall": r["fall"],
+                        "distance": r["distance"]} for r in rows]}
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_path(path) as tmp:
+        tmp.write_text(json.dumps(result))
+    return result
 
 
-def run_local(tasks: Iterable[tuple[Callable, tuple]], workers: int) -> list:
+def best_blind_constants(path: Path, terrains: tuple[str, ...]) -> dict[str, list[float]]:
+    """The blind baseline search's best constant per terrain (``quadimpact-blind-baseline``)."""
+    if not Path(path).is_file():
+        raise FileNotFoundError(f"{path} not found: run quadimpact-blind-baseline first (or "
+                                "pass --blind-baseline with its results.json)")
+    test = json.loads(Path(path).read_text())["test"]
+    missing = [t for t in terrains if t not in test]
+    if missing:
+        raise ValueError(f"{path} has no best constant for {missing}; rerun "
+                         "quadimpact-blind-baseline with --terrains " + " ".join(terrains))
+    return {t: test[t]["best blind constant"]["candidate"] for t in terrains}
+
+
+def run_local(tasks: list[tuple[Callable, tuple]], workers: int) -> list:
     with ProcessPoolExecutor(workers, mp_context=SPAWN) as pool:
         futures = [pool.submit(fn, *args) for fn, args in tasks]
         return [f.result() for f in futures]
 
 
-def run_ray(tasks: Iterable[tuple[Callable, tuple]], address: str) -> list:
+def run_ray(tasks: list[tuple[Callable, tuple]], address: str) -> list:
     """The tasks as Ray tasks (one CPU each) on the cluster at ``address`` ("auto": the one
     this machine belongs to)."""
     try:
@@ -107,116 +221,96 @@ def run_ray(tasks: Iterable[tuple[Callable, tuple]], address: str) -> list:
     return ray.get(refs)
 
 
-def aggregate(results: list[dict], nominal: dict) -> dict:
-    """Mean and std over seeds of each metric, per impact_obs (and the zeroed ablation)."""
-    groups: dict[str, list[dict]] = {}
-    for r in results:
-        mode = r["config"]["impact_obs"]
-        for kind, summary in r["final"].items():
-            key = mode if kind == "policy" else f"{mode}, impact zeroed at test"
-            groups.setdefault(key, []).append(summary)
-    table = {}
-    for key, summaries in groups.items():
-        row = {}
-        for metric in METRICS:
-            values = [s[metric] for s in summaries if s[metric] is not None]
-            row[metric] = {"mean": float(np.mean(values)) if values else None,
-                           "std": float(np.std(values)) if values else None,
-                           "n": len(values)}
-        table[key] = row
-    table["nominal gait"] = {m: {"mean": nominal[m], "std": 0.0, "n": 1} for m in METRICS}
-    return table
-
-
-def markdown(table: dict, seeds: int, episodes: int, timesteps: int) -> str:
-    head = ("| impact_obs | success | falls | distance (m) | time to cross (s) | "
-            "peak impact (N) |")
-    lines = [f"PPO, {timesteps} steps per run, {seeds} seeds; mean +- std over seeds of each "
-             f"run's best policy on {episodes} held-out mixed courses (difficulty 1).", "",
-             head, "|---|---|---|---|---|---|"]
-    for key, row in table.items():
-        cells = []
-        for metric, fmt in zip(METRICS, ("{:.2f}", "{:.2f}", "{:.2f}", "{:.1f}", "{:.0f}"),
-                               strict=True):
-            m, s = row[metric]["mean"], row[metric]["std"]
-            cells.append("-" if m is None else f"{fmt.format(m)} +- {fmt.format(s)}")
-        lines.append(f"| {key} | " + " | ".join(cells) + " |")
-    return "\n".join(lines)
-
-
-def plot_curves(results: list[dict], nominal: dict, path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
-    for mode, color in zip(STUDY_ARMS, ("tab:blue", "tab:orange", "tab:green"), strict=True):
-        curves = [r["curve"] for r in results if r["config"]["impact_obs"] == mode]
-        if not curves:
+def finished_runs(configs: list[TrainConfig], runs_dir: Path, test_episodes: int,
+                  terrains: tuple[str, ...], ablation_terrains: tuple[str, ...]) -> list[dict]:
+    """``run_task``'s results of the runs already trained and scored (none is trained or
+    scored here)."""
+    results = []
+    for config in configs:
+        run = Path(runs_dir) / run_name(config)
+        pairs = test_variants(config.channel, terrains, ablation_terrains)
+        paths = [run / "test" / f"{v.replace(' ', '_')}__{t}.json" for v, t in pairs]
+        if not (run / "summary.json").is_file() or not all(p.is_file() for p in paths):
             continue
-        n = min(len(c) for c in curves)
-        steps = np.array([curves[0][i]["timesteps"] for i in range(n)])
-        for ax, metric in zip(axes, ("success_rate", "distance_m"), strict=True):
-            values = np.array([[c[i][metric] for i in range(n)] for c in curves])
-            mean, std = values.mean(0), values.std(0)
-            ax.plot(steps, mean, color=color, label=f"{mode} ({len(curves)} seeds)")
-            ax.fill_between(steps, mean - std, mean + std, color=color, alpha=0.2)
-    for ax, metric, label in zip(axes, ("success_rate", "distance_m"),
-                                 ("success rate", "distance (m)"), strict=True):
-        ax.axhline(nominal[metric], color="gray", ls="--", label="nominal gait")
-        ax.set_xlabel("env steps")
-        ax.set_ylabel(f"{label}, held-out courses")
-        ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=8)
-    fig.suptitle("PPO on the mixed course: impact channel from currents, from PyBullet, or none")
-    fig.tight_layout()
-    with atomic_path(path, suffix=".png") as tmp:
-        fig.savefig(tmp, dpi=100)
-    plt.close(fig)
+        if any(json.loads(p.read_text())["episodes"] != test_episodes for p in paths):
+            continue
+        results.append(run_task(dataclasses.asdict(config), str(run), test_episodes,
+                                terrains, ablation_terrains))
+    return results
 
 
-def run_study(configs: list[TrainConfig], runs_dir: Path, out: Path, final_episodes: int,
-              workers: int = 2, ray_address: str | None = None) -> dict:
+def run_study(configs: list[TrainConfig], runs_dir: Path, out: Path, test_episodes: int,
+              workers: int = 2, ray_address: str | None = None,
+              terrains: tuple[str, ...] = TERRAINS,
+              ablation_terrains: tuple[str, ...] = ABLATION_TERRAINS,
+              blind_baseline: Path = BLIND_BASELINE, report_only: bool = False,
+              argv: list[str] | None = None) -> dict:
+    """Train and score every run (``report_only``: only collect the finished ones), score
+    the baselines, and write the report (``agents.study_report.write_report``)."""
+    from agents.study_report import write_report
+
     runs_dir = Path(runs_dir)
-    first = configs[0]
-    tasks = [(study_task, (dataclasses.asdict(c), str(runs_dir / run_name(c)), final_episodes))
-             for c in configs]
-    nominal_kwargs = {"difficulty": first.difficulty, **first.env_kwargs}
-    tasks.append((nominal_task, (first.env_id, nominal_kwargs, final_episodes)))
-    outputs = run_ray(tasks, ray_address) if ray_address else run_local(tasks, workers)
-    results, nominal = outputs[:-1], outputs[-1]
-    table = aggregate(results, nominal)
-    seeds = len({c.seed for c in configs})
-    payload = {"table": table, "nominal": nominal, "runs": results,
-               "final_episodes": final_episodes, "first_seed": TEST_SEED_BASE}
-    out.mkdir(parents=True, exist_ok=True)
-    with atomic_path(out / "results.json") as tmp:
-        tmp.write_text(json.dumps(payload, indent=2))
-    text = markdown(table, seeds, final_episodes, first.timesteps)
-    with atomic_path(out / "results.md") as tmp:
-        tmp.write_text(text + "\n")
-    plot_curves(results, nominal, out / "learning_curves.png")
-    print(text)
-    return payload
+    start = time.perf_counter()
+    if len({json.dumps(c.env_kwargs, sort_keys=True) for c in configs}) != 1:
+        raise ValueError("every run of a study needs the same env_kwargs (the same courses)")
+    # The baselines walk the runs' courses: the same seeds and the same length.
+    course_length = float(configs[0].env_kwargs.get("course_length", 6.0))
+    constants = best_blind_constants(blind_baseline, terrains)
+    cache = str(runs_dir / "baselines")
+    baseline_tasks = [(baseline_task, (name, candidate, t, test_episodes, cache, course_length))
+                      for t in terrains
+                      for name, candidate in (("nominal gait", [0.0, 0.0, 0.0]),
+                                              ("best blind constant", constants[t]))]
+    if report_only:
+        results = finished_runs(configs, runs_dir, test_episodes, terrains, ablation_terrains)
+        baselines = [fn(*args) for fn, args in baseline_tasks
+                     if (Path(cache) / f"{args[0].replace(' ', '_')}__{args[2]}.json").is_file()]
+    else:
+        tasks = [(run_task, (dataclasses.asdict(c), str(runs_dir / run_name(c)), test_episodes,
+                             terrains, ablation_terrains)) for c in configs]
+        outputs = (run_ray(baseline_tasks + tasks, ray_address) if ray_address
+                   else run_local(baseline_tasks + tasks, workers))
+        baselines, results = outputs[:len(baseline_tasks)], outputs[len(baseline_tasks):]
+    return write_report(results, baselines, out, planned=configs, test_episodes=test_episodes,
+                        wall_seconds=time.perf_counter() - start, argv=argv)
 
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--seeds", type=int, default=3)
-    parser.add_argument("--timesteps", type=int, default=100_000)
-    parser.add_argument("--final-episodes", type=int, default=30,
-                        help="held-out courses for each run's final evaluation")
+    d = STUDY_DEFAULTS
+    parser.add_argument("--seeds", type=int, default=d["seeds"])
+    parser.add_argument("--timesteps", type=int, default=d["timesteps"], help="per run")
+    parser.add_argument("--arms", nargs="+", choices=ARMS, default=list(ARMS))
+    parser.add_argument("--test-episodes", type=int, default=d["test_episodes"],
+                        help="test courses per terrain, the same for every run")
+    parser.add_argument("--terrains", nargs="+", choices=TERRAINS, default=list(TERRAINS))
+    parser.add_argument("--eval-freq", type=int, default=d["eval_freq"],
+                        help="env steps between validation evaluations (learning curve)")
+    parser.add_argument("--eval-episodes", type=int, default=d["eval_episodes"])
+    parser.add_argument("--checkpoint-freq", type=int, default=d["checkpoint_freq"],
+                        help="env steps between checkpoints (what a killed run loses)")
+    parser.add_argument("--blind-baseline", type=Path, default=BLIND_BASELINE,
+                        help="quadimpact-blind-baseline's results.json")
     parser.add_argument("--out", type=Path, default=Path("results/study"))
     parser.add_argument("--runs", type=Path, default=Path("runs/study"))
     parser.add_argument("--workers", type=int, default=2, help="local processes at a time")
     parser.add_argument("--ray", default=None, metavar="ADDRESS",
                         help="run as Ray tasks on the cluster at ADDRESS ('auto' to find it)")
+    parser.add_argument("--report", action="store_true",
+                        help="write the results of the finished runs; train nothing")
     args = parser.parse_args(argv)
-    if min(args.seeds, args.timesteps, args.final_episodes, args.workers) < 1:
-        parser.error("--seeds, --timesteps, --final-episodes and --workers must be >= 1")
-    run_study(study_configs(args.seeds, args.timesteps), args.runs, args.out,
-              args.final_episodes, args.workers, args.ray)
+    if min(args.seeds, args.timesteps, args.test_episodes, args.workers, args.eval_freq,
+           args.eval_episodes, args.checkpoint_freq) < 1:
+        parser.error("counts and frequencies must be >= 1")
+    if args.test_episodes < 2:
+        parser.error("--test-episodes must be >= 2 (an interval needs two courses)")
+    configs = study_configs(args.seeds, args.timesteps, args.arms, args.eval_freq,
+                            args.eval_episodes, args.checkpoint_freq)
+    run_study(configs, args.runs, args.out, args.test_episodes, args.workers, args.ray,
+              tuple(args.terrains), blind_baseline=args.blind_baseline,
+              report_only=args.report,
+              argv=["python", "-m", "agents.study",
+                    *(argv if argv is not None else sys.argv[1:])])
 
 
 if __name__ == "__main__":

@@ -4,6 +4,7 @@
 
     python train_rl.py                       # PPO, mixed course, estimated impact channel
     python train_rl.py --algo sac --impact-obs none --timesteps 200000 --out runs/sac-none
+    python train_rl.py --env QuadImpactEvents-v0 --channel true --curriculum
     python train_rl.py --resume runs/ppo-estimated-s0 [--timesteps 600000]
 
 Only parses arguments; the work is in ``agents.training.train``. Writes the run folder
@@ -20,7 +21,8 @@ from pathlib import Path
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
-    from agents.config import ALGOS, IMPACT_OBS, TrainConfig
+    from agents.config import ALGOS, CHANNELS, IMPACT_OBS, TrainConfig
+    from quadenv import ENV_IDS, EVENT_ENV_IDS
 
     defaults = TrainConfig()
     parser = argparse.ArgumentParser(
@@ -28,17 +30,24 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     parser.add_argument("--algo", choices=ALGOS, default=defaults.algo, help="SB3 algorithm")
     parser.add_argument("--env", default=defaults.env_id,
-                        help="registered ID: QuadImpact-v0 (mixed), QuadImpactFlat-v0, "
-                             "QuadImpactSteps-v0, QuadImpactObstacles-v0")
+                        choices=[*ENV_IDS, *EVENT_ENV_IDS],
+                        help="registered ID: QuadImpact-v0's family (clock trot, impact "
+                             "channel) or QuadImpactEvents-v0's (contact events, arms)")
     parser.add_argument("--impact-obs", choices=IMPACT_OBS, default=defaults.impact_obs,
-                        help="impact channel: from motor currents, PyBullet's contact, or none")
+                        help="QuadImpact-v0's impact channel: from motor currents, "
+                             "PyBullet's contact, or none")
+    parser.add_argument("--channel", choices=CHANNELS, default=defaults.channel,
+                        help="QuadImpactEvents-v0's arm: the contact channel its events and "
+                             "features read (blind and currents: none)")
     parser.add_argument("--difficulty", type=float, default=defaults.difficulty,
                         help="terrain difficulty in [0, 1] (with --curriculum, the target)")
     parser.add_argument("--curriculum", action="store_true",
-                        help=f"ramp the difficulty up from {defaults.curriculum_start} to "
+                        help=f"v0: ramp the difficulty up from {defaults.curriculum_start} to "
                              "--difficulty over the first "
-                             f"{defaults.curriculum_fraction * 100:.0f}%% of the steps, instead "
-                             "of training at --difficulty throughout")
+                             f"{defaults.curriculum_fraction * 100:.0f}%% of the steps; event "
+                             "env: its adaptive curriculum from "
+                             f"{defaults.curriculum_start} (instead of --difficulty "
+                             "throughout)")
     parser.add_argument("--timesteps", type=int, default=None,
                         help=f"total env steps, all envs together; None: {defaults.timesteps}, "
                              "or the resumed run's own")
@@ -77,6 +86,7 @@ def main(argv: list[str] | None = None) -> None:
         try:
             config = TrainConfig(
                 algo=args.algo, env_id=args.env, impact_obs=args.impact_obs,
+                channel=args.channel,
                 difficulty=args.difficulty, curriculum=args.curriculum,
                 n_envs=args.n_envs, vec_env=args.vec_env, seed=args.seed,
                 eval_freq=args.eval_freq,
@@ -85,9 +95,9 @@ def main(argv: list[str] | None = None) -> None:
                 else TrainConfig().timesteps)
         except ValueError as err:
             sys.exit(f"quadimpact-train: error: {err}")
-        run_dir = args.out or Path("runs") / f"{args.algo}-{args.impact_obs}-s{args.seed}"
-    print(f"training {config.algo.upper()} on {config.env_id} (impact_obs="
-          f"{config.impact_obs}) for {config.timesteps} steps -> {run_dir}")
+        run_dir = args.out or Path("runs") / f"{args.algo}-{config.arm}-s{args.seed}"
+    print(f"training {config.algo.upper()} on {config.env_id} ({config.arm} arm) for "
+          f"{config.timesteps} steps -> {run_dir}")
     summary = train(config, run_dir, resume=args.resume is not None,
                     progress_bar=not args.no_progress_bar, argv=sys.argv[1:] if argv is None
                     else argv)

@@ -35,7 +35,6 @@ from agents.factory import (
 )
 from agents.progress import ProgressBarCallback
 from estimator.fileio import atomic_path
-from quadenv.observation import observation_layout
 
 CHECKPOINT_PREFIX = "ckpt"
 
@@ -66,8 +65,6 @@ def train(config: TrainConfig, run_dir: Path, resume: bool = False, progress_bar
     elif (run_dir / "config.json").exists():
         raise FileExistsError(f"{run_dir} already holds a run; pass --resume to continue it "
                               "or choose another --out")
-    layout = observation_layout(config.impact_obs)
-    save_run_config(run_dir, config, layout.signature(), argv)
     set_random_seed(config.seed)
     torch.set_num_threads(1)  # the envs need the cores; a 128x128 MLP gains nothing from more
     curriculum = CurriculumCallback(config)
@@ -78,6 +75,10 @@ def train(config: TrainConfig, run_dir: Path, resume: bool = False, progress_bar
     done = checkpoint[2] if checkpoint else 0
     # A resumed run draws new courses: its envs are seeded past the steps already taken.
     venv = make_training_env(config, difficulty=config.difficulty_at(done), seed_offset=done)
+    layout = venv.get_attr("layout", [0])[0]
+    if resume:
+        check_layout(record["observation_layout"], layout, f"the run in {run_dir}")
+    save_run_config(run_dir, config, layout.signature(), argv)
     if checkpoint is not None:
         model_path, stats_path, _ = checkpoint
         vecnormalize = VecNormalize.load(str(stats_path), venv)
@@ -86,9 +87,6 @@ def train(config: TrainConfig, run_dir: Path, resume: bool = False, progress_bar
         vecnormalize = normalize(venv, config)
         model = algo("MlpPolicy", vecnormalize, seed=config.seed, device="cpu", verbose=verbose,
                      tensorboard_log=str(run_dir / "tb"), **config.algo_kwargs())
-    if resume:
-        check_layout(record["observation_layout"], venv.get_attr("layout", [0])[0],
-                     f"the run in {run_dir}")
     throughput = ThroughputCallback()
     evaluation = HeldOutEvalCallback(config, run_dir, resumed_at=done if resume else None)
     progress = [ProgressBarCallback(config.timesteps, model.num_timesteps)] if progress_bar else []

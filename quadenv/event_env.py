@@ -13,6 +13,7 @@ from gymnasium import spaces
 from gymnasium.utils import EzPickle
 
 from estimator.pipeline import ImpactResult
+from quadenv.channel_shuffle import ChannelShuffle
 from quadenv.contact_features import FeatureHistory, step_features
 from quadenv.env import (
     CONTACT_THRESHOLD,
@@ -126,7 +127,10 @@ class QuadImpactEventEnv(QuadImpactEnv):
     ``"estimated"``), ``history`` (steps of contact features, 3), ``reflex``
     (``ReflexParams``) and ``curriculum`` (False: the difficulty stays; True: after each
     episode it rises by 0.1 if the robot crossed 80 % of the course, falls by 0.1, to 0.1 at
-    least, if it covered under 30 %; ``info["difficulty"]`` is the episode's).
+    least, if it covered under 30 %; ``info["difficulty"]`` is the episode's) and
+    ``shuffle_channel`` (False; True: an ablation for evaluating a trained policy, the
+    channel's force values drawn at random from its last second, any leg, any tick,
+    before events and features read them: ``quadenv.channel_shuffle``).
     """
 
     def __init__(
@@ -137,6 +141,7 @@ class QuadImpactEventEnv(QuadImpactEnv):
         history: int = DEFAULT_HISTORY,
         reflex: ReflexParams | None = None,
         curriculum: bool = False,
+        shuffle_channel: bool = False,
         estimator_preset: Literal["calibrated", "paper"] = "calibrated",
         estimator_model: str = "body",
         policy_hz: float = 40.0,
@@ -165,7 +170,8 @@ class QuadImpactEventEnv(QuadImpactEnv):
             reward_weights=reward_weights or EventRewardWeights(), fall_limits=fall_limits)
         EzPickle.__init__(
             self, terrain=terrain, difficulty=difficulty, channel=channel, history=history,
-            reflex=reflex, curriculum=curriculum, estimator_preset=estimator_preset,
+            reflex=reflex, curriculum=curriculum, shuffle_channel=shuffle_channel,
+            estimator_preset=estimator_preset,
             estimator_model=estimator_model, policy_hz=policy_hz, randomization=randomization,
             sensors=sensors, render_mode=render_mode, render_width=render_width,
             render_height=render_height, course_length=course_length, trot=trot,
@@ -178,6 +184,11 @@ class QuadImpactEventEnv(QuadImpactEnv):
         self.history = history
         self.reflex = reflex or ReflexParams()
         self.curriculum = bool(curriculum)
+        if shuffle_channel and not self.events_on:
+            raise ValueError(f"shuffle_channel needs a contact channel (channel 'estimated' or "
+                             f"'true'); the {channel!r} arm has none")
+        self.shuffle_channel = bool(shuffle_channel)
+        self._shuffle: ChannelShuffle | None = None
         self.layout = event_observation_layout(channel, history, N_ACTIONS)
         self.action_space = spaces.Box(-1.0, 1.0, (N_ACTIONS,), np.float32)
         low, high = self.layout.bounds()
@@ -201,6 +212,8 @@ class QuadImpactEventEnv(QuadImpactEnv):
             self.difficulty = next_difficulty(self.difficulty, self._progress)
         super(QuadImpactEnv, self).reset(seed=seed)
         self._start_episode(_course_option(options))
+        if self.shuffle_channel:
+            self._shuffle = ChannelShuffle(self.np_random)
         self._action = np.zeros(N_ACTIONS)
         self._features.reset(step_features(
             np.zeros((1, 4)), self.gait.reflex_params[:, 3], np.zeros((1, 4), bool),
@@ -290,10 +303,12 @@ class QuadImpactEventEnv(QuadImpactEnv):
                        ) -> np.ndarray | None:
         """The arm's contact channel per tick and leg (T, 4) N, None without one."""
         if self.channel == "estimated":
-            return estimate.force_magnitude
-        if self.channel == "true":
-            return record.leg_normal
-        return None
+            force = estimate.force_magnitude
+        elif self.channel == "true":
+            force = record.leg_normal
+        else:
+            return None
+        return self._shuffle(force) if self._shuffle is not None else force
 
     def _estimate_step(self, records: list[TrackRecord]) -> ImpactResult:
         """The estimator over a step's sub-block records at once, (ticks, 4, ...)."""

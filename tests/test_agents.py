@@ -112,7 +112,7 @@ def test_a_policy_refuses_an_env_with_another_observation_layout(tmp_path) -> No
     train(tiny_config(impact_obs="none", timesteps=256, eval_freq=256), run)
     saved = SavedPolicy(run)
     env = gym.make("quadenv:QuadImpact-v0", impact_obs="estimated")
-    with pytest.raises(LayoutMismatchError, match=r"impact_obs='none' \(47 observations"):
+    with pytest.raises(LayoutMismatchError, match=r"the 'none' arm \(47 observations"):
         saved.bind(env)
     env.close()
     matching = saved.make_env()
@@ -136,9 +136,28 @@ def test_progress_bar_stops_at_its_total() -> None:
 def test_config_rejects_bad_options() -> None:
     for kwargs, message in (({"algo": "dqn"}, "algo"), ({"env_id": "Ant-v5"}, "env_id"),
                             ({"impact_obs": "sensor"}, "impact_obs"),
-                            ({"difficulty": 1.5}, "difficulty"), ({"n_envs": 0}, "n_envs")):
+                            ({"difficulty": 1.5}, "difficulty"), ({"n_envs": 0}, "n_envs"),
+                            ({"channel": "sonar"}, "channel must be one of"),
+                            ({"channel": "true"}, "takes impact_obs"),
+                            ({"env_id": "QuadImpactEvents-v0", "impact_obs": "true"},
+                             "takes channel"),
+                            ({"env_id": "QuadImpactEvents-v0",
+                              "env_kwargs": {"curriculum": True}}, "TrainConfig.curriculum")):
         with pytest.raises(ValueError, match=message):
             TrainConfig(**kwargs)
+
+
+def test_event_env_config_trains_with_its_curriculum_and_evaluates_without() -> None:
+    config = TrainConfig(env_id="QuadImpactEvents-v0", channel="true", curriculum=True,
+                         curriculum_start=0.4)
+    assert config.arm == "true" and config.is_event_env
+    assert config.env_make_kwargs() == {"channel": "true", "difficulty": 0.4,
+                                        "curriculum": True}
+    assert config.env_make_kwargs(evaluation=True) == {"channel": "true", "difficulty": 1.0,
+                                                       "curriculum": False}
+    v0 = TrainConfig(impact_obs="none")
+    assert v0.arm == "none" and v0.env_make_kwargs(evaluation=True) == {
+        "impact_obs": "none", "difficulty": 1.0}
 
 
 def test_curriculum_ramps_to_the_target() -> None:

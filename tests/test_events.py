@@ -9,7 +9,7 @@ import pytest
 
 from estimator.kinematics import LegGeometry
 from quadenv.contact_features import FeatureHistory, step_features
-from quadenv.event_env import next_difficulty
+from quadenv.event_env import QuadImpactEventEnv, next_difficulty
 from quadenv.events import EventTrot, ReflexParams, action_to_reflex_params
 from quadenv.observation import CHANNELS, CONTACT_FEATURE_NAMES, event_observation_layout
 from quadenv.task import EventRewardWeights, EventStepOutcome, event_reward_terms
@@ -263,3 +263,43 @@ def test_any_action_in_the_box_keeps_the_targets_reachable(channel: str) -> None
             if terminated or truncated:
                 break
     env.close()
+
+
+def test_channel_shuffle_keeps_the_values_and_loses_where_and_when() -> None:
+    from quadenv.channel_shuffle import ChannelShuffle
+
+    shuffle = ChannelShuffle(np.random.default_rng(0), memory=400)
+    # Leg 0 in contact (100 N) for the first half of every 100 ticks, the others never.
+    force = np.zeros((2000, 4))
+    force[(np.arange(2000) % 100) < 50, 0] = 100.0
+    out = np.concatenate([shuffle(block) for block in np.split(force, 400)])
+    assert set(np.unique(out)) <= {0.0, 100.0}  # only values the channel had
+    late = slice(400, None)  # once the memory is full: 1/8 of the pool reads 100 N
+    assert out[late].mean() == pytest.approx(force[late].mean(), abs=1.0)
+    # Every leg reads contact as often, and the timing no longer follows leg 0's.
+    per_leg = (out[late] > 0).mean(axis=0)
+    assert per_leg == pytest.approx(np.full(4, 0.125), abs=0.02)
+    assert abs(np.corrcoef(out[late, 0], force[late, 0])[0, 1]) < 0.05
+    with pytest.raises(ValueError, match="ticks, 4"):
+        shuffle(np.zeros(4))
+
+
+def test_shuffled_channel_env_runs_and_refuses_an_arm_without_a_channel() -> None:
+    with pytest.raises(ValueError, match="shuffle_channel needs a contact channel"):
+        QuadImpactEventEnv(channel="blind", shuffle_channel=True)
+    env = QuadImpactEventEnv(channel="estimated", shuffle_channel=True, course_length=1.5)
+    plain = QuadImpactEventEnv(channel="estimated", course_length=1.5)
+    runs = []
+    for e in (env, plain, env):
+        obs, _ = e.reset(seed=5)
+        trace = [obs]
+        for _ in range(20):
+            obs, *_ = e.step(np.zeros(28, np.float32))
+            trace.append(obs)
+        runs.append(np.array(trace))
+        assert np.isfinite(trace).all()
+    assert np.array_equal(runs[0], runs[2])  # seeded: the shuffle repeats
+    features = env.layout["contact_peak_force"]
+    assert not np.array_equal(runs[0][:, features], runs[1][:, features])
+    env.close()
+    plain.close()

@@ -1,4 +1,5 @@
-"""The impact-channel study end to end on tiny budgets: local processes and a Ray cluster."""
+"""The arms study end to end on tiny budgets (local processes and a Ray cluster), its
+resumption, and its statistics on known answers."""
 
 from __future__ import annotations
 
@@ -12,59 +13,160 @@ import sys
 import tempfile
 from pathlib import Path
 
+import numpy as np
 import pytest
+from scipy import stats
 
-from agents.evaluate import evaluate_nominal
-from agents.rollout import summarise
-from agents.study import run_study, study_configs
+from agents.study import ARMS, run_study, study_configs
+from agents.study_stats import arm_interval, compare, hierarchical_means
 
 TINY = {"hyperparams": {"n_steps": 128, "batch_size": 64, "n_epochs": 2},
         "env_kwargs": {"course_length": 1.5}}
+TERRAINS = ("steps", "mixed")
 
 
 def tiny_configs(seeds: int = 1):
-    return study_configs(seeds=seeds, timesteps=256, eval_episodes=1, **TINY)
+    return study_configs(seeds=seeds, timesteps=256, eval_freq=128, eval_episodes=1,
+                         checkpoint_freq=128, **TINY)
 
 
-def check_outputs(out: Path, payload: dict, n_runs: int) -> None:
+@pytest.fixture
+def blind_baseline(tmp_path) -> Path:
+    """A blind-baseline results file naming a constant per terrain."""
+    path = tmp_path / "blind.json"
+    path.write_text(json.dumps({"test": {t: {"best blind constant": {"candidate": c}}
+                                         for t, c in (("steps", [1.0, 0.0, 1.0]),
+                                                      ("mixed", [0.5, 0.0, 1.0]))}}))
+    return path
+
+
+def tiny_study(tmp_path, blind_baseline, **kwargs):
+    return run_study(tiny_configs(), tmp_path / "runs", tmp_path / "out", test_episodes=2,
+                     terrains=TERRAINS, blind_baseline=blind_baseline, **kwargs)
+
+
+def check_outputs(out: Path, runs_dir: Path, payload: dict) -> None:
     runs = payload["runs"]
-    assert len(runs) == n_runs
-    assert sorted(r["config"]["impact_obs"] for r in runs) == ["estimated", "none", "true"]
-    table = payload["table"]
-    assert set(table) == {"none", "estimated", "true", "estimated, impact zeroed at test",
-                          "nominal gait"}
-    # Each arm's row is the mean over its runs of their own final evaluations.
+    assert sorted(r["config"]["channel"] for r in runs) == sorted(ARMS)
+    for terrain in TERRAINS:
+        table = payload["table"][terrain]
+        assert {"nominal gait", "best blind constant", *ARMS,
+                "estimated, shuffled channel", "estimated, true channel swapped in"} == set(table)
+        for row in table.values():
+            for metric in ("success", "falls"):
+                assert 0 <= row[metric]["low"] <= row[metric]["mean"] <= row[metric]["high"] <= 1
+        assert set(payload["tests"][terrain]) >= {"estimated - blind", "estimated - true"}
+    # Every run is scored on the final policy on the same test courses.
     for run in runs:
-        mode = run["config"]["impact_obs"]
-        final = run["final"]["policy"]
-        assert final["episodes"] == payload["final_episodes"]
-        assert table[mode]["success_rate"]["mean"] == pytest.approx(final["success_rate"])
-        assert table[mode]["distance_m"]["mean"] == pytest.approx(final["distance_m"])
-        # The learning curve is the run's own held-out evaluations, in step order.
         steps = [point["timesteps"] for point in run["curve"]]
         assert steps == sorted(steps) and steps[-1] == run["train"]["timesteps"]
-    # The nominal row is the zero action on the same final courses, as evaluated elsewhere.
-    first = runs[0]["config"]
-    nominal = summarise(evaluate_nominal(
-        f"quadenv:{first['env_id']}", payload["final_episodes"],
-        difficulty=first["difficulty"], **first["env_kwargs"]))
-    assert table["nominal gait"]["distance_m"]["mean"] == pytest.approx(nominal["distance_m"])
-    saved = json.loads((out / "results.json").read_text())
-    assert saved["table"] == table
+    # Every arm, variant and baseline on the same mixed courses.
+    scored = [*runs_dir.glob("*/test/*__mixed.json"), *runs_dir.glob("baselines/*__mixed.json")]
+    assert len(scored) == 4 + 2 + 2
+    assert {json.dumps([r["seed"] for r in json.loads(p.read_text())["rows"]])
+            for p in scored} == {json.dumps([1_010_000, 1_010_001])}
+    # ... of the runs' length (1.5 m; the default course is 6 m).
+    assert max(r["distance"] for p in scored for r in json.loads(p.read_text())["rows"]) < 2.0
+    assert set(payload["targets"]) == {"estimated beats blind on mixed",
+                                       "estimated falls on steps",
+                                       "shuffling loses half the gain"}
     markdown = (out / "results.md").read_text()
-    assert f"| nominal gait | {nominal['success_rate']:.2f} +- 0.00 |" in markdown
+    assert "Primary test, declared before the runs" in markdown
+    assert "| estimated - blind (one-sided) |" in markdown
     assert (out / "learning_curves.png").stat().st_size > 5000
 
 
 @pytest.mark.slow
-def test_study_runs_as_local_processes(tmp_path) -> None:
-    payload = run_study(tiny_configs(), tmp_path / "runs", tmp_path / "out", final_episodes=1,
-                        workers=2)
-    check_outputs(tmp_path / "out", payload, 3)
-    # A finished run is not trained again: its summary stays as it was.
-    before = (tmp_path / "runs" / "none-s0" / "summary.json").stat().st_mtime_ns
-    run_study(tiny_configs()[:1], tmp_path / "runs", tmp_path / "again", final_episodes=1)
-    assert (tmp_path / "runs" / "none-s0" / "summary.json").stat().st_mtime_ns == before
+def test_study_runs_resumes_and_reports_as_local_processes(tmp_path, blind_baseline) -> None:
+    payload = tiny_study(tmp_path, blind_baseline, workers=2)
+    check_outputs(tmp_path / "out", tmp_path / "runs", payload)
+    runs = tmp_path / "runs"
+    # A finished run is neither trained nor scored again.
+    finished = runs / "blind-s0" / "summary.json"
+    scored = runs / "blind-s0" / "test" / "policy__mixed.json"
+    before = finished.stat().st_mtime_ns, scored.stat().st_mtime_ns
+    # A run killed after a checkpoint continues from it: drop its end, keep the checkpoint.
+    killed = runs / "estimated-s0"
+    for name in ("summary.json", "model.zip", "vecnormalize.pkl"):
+        (killed / name).unlink()
+    shutil.rmtree(killed / "test")
+    for ckpt in (killed / "checkpoints").glob("*256_steps*"):
+        ckpt.unlink()
+    again = tiny_study(tmp_path, blind_baseline, workers=2)
+    assert (finished.stat().st_mtime_ns, scored.stat().st_mtime_ns) == before
+    resumed = next(r for r in again["runs"] if r["name"] == "estimated-s0")
+    assert resumed["train"]["timesteps"] == 256
+    assert [p["timesteps"] for p in resumed["curve"]] == [128, 256]
+    # --report collects the finished runs and trains nothing.
+    from agents.study import main
+
+    shutil.rmtree(runs / "true-s0" / "test")
+    main(["--seeds", "1", "--timesteps", "256", "--eval-freq", "128", "--eval-episodes", "1",
+          "--checkpoint-freq", "128", "--test-episodes", "2", "--terrains", *TERRAINS,
+          "--runs", str(runs), "--out", str(tmp_path / "report"),
+          "--blind-baseline", str(blind_baseline), "--report"])
+    report = json.loads((tmp_path / "report" / "results.json").read_text())
+    assert sorted(r["name"] for r in report["runs"]) == ["blind-s0", "currents-s0",
+                                                         "estimated-s0"]
+    assert not (runs / "true-s0" / "test").exists()
+
+
+# ---------------------------------------------------------------- statistics, known answers
+
+
+def test_interval_of_identical_seeds_and_courses_is_a_point() -> None:
+    rng = np.random.default_rng(0)
+    interval = arm_interval([np.ones(10), np.ones(7)], rng)
+    assert (interval.mean, interval.low, interval.high) == (1.0, 1.0, 1.0)
+
+
+def test_hierarchical_bootstrap_sees_the_spread_between_seeds() -> None:
+    """Two arms with the same pooled courses: the one whose seeds disagree is less sure."""
+    rng = np.random.default_rng(1)
+    agree = [np.r_[np.ones(50), np.zeros(50)]] * 4
+    disagree = [np.ones(100), np.zeros(100), np.ones(100), np.zeros(100)]
+    spread_agree = hierarchical_means(agree, rng).std()
+    spread_disagree = hierarchical_means(disagree, rng).std()
+    assert spread_disagree > 4 * spread_agree
+    # The mean over seeds is unbiased: replicates centre on it.
+    assert hierarchical_means(disagree, rng).mean() == pytest.approx(0.5, abs=0.02)
+
+
+def test_comparison_matches_scipy_welch_and_orders_the_bootstrap_p() -> None:
+    rng = np.random.default_rng(2)
+    a = [rng.random(40) < p for p in (0.7, 0.75, 0.8, 0.72, 0.78)]
+    b = [rng.random(40) < p for p in (0.4, 0.5, 0.45, 0.42, 0.48)]
+    result = compare(a, b, rng, alternative="greater")
+    means_a, means_b = [x.mean() for x in a], [x.mean() for x in b]
+    expected = stats.ttest_ind(means_a, means_b, equal_var=False, alternative="greater")
+    assert result.welch_p == pytest.approx(expected.pvalue)
+    assert result.difference == pytest.approx(np.mean(means_a) - np.mean(means_b))
+    assert result.interval.low < result.difference < result.interval.high
+    assert result.bootstrap_p < 0.01 and result.welch_p < 0.01
+    reverse = compare(b, a, rng, alternative="greater")
+    assert reverse.bootstrap_p > 0.99 and reverse.welch_p > 0.99
+
+
+def test_comparison_without_seed_spread_has_no_welch_test() -> None:
+    rng = np.random.default_rng(3)
+    one_seed = compare([np.ones(5)], [np.zeros(5)], rng)
+    assert one_seed.welch_p is None and one_seed.difference == 1.0
+    assert one_seed.bootstrap_p == 0.0
+
+
+def test_statistics_refuse_empty_or_non_finite_outcomes() -> None:
+    rng = np.random.default_rng(4)
+    with pytest.raises(ValueError, match="at least one seed"):
+        arm_interval([], rng)
+    with pytest.raises(ValueError, match="at least one course"):
+        arm_interval([np.array([])], rng)
+    with pytest.raises(ValueError, match="finite"):
+        compare([np.array([np.nan])], [np.ones(2)], rng)
+    with pytest.raises(ValueError, match="alternative"):
+        compare([np.ones(2)], [np.ones(2)], rng, alternative="less")
+
+
+# ---------------------------------------------------------------- Ray
 
 
 def _free_port() -> int:
@@ -105,11 +207,11 @@ def ray_cluster(tmp_path, monkeypatch):
 
 
 @pytest.mark.slow
-def test_study_runs_as_ray_tasks_on_an_existing_cluster(ray_cluster, tmp_path) -> None:
+def test_study_runs_as_ray_tasks_on_an_existing_cluster(ray_cluster, tmp_path,
+                                                         blind_baseline) -> None:
     import ray
 
-    payload = run_study(tiny_configs(), tmp_path / "runs", tmp_path / "out", final_episodes=1,
-                        ray_address=ray_cluster)
-    check_outputs(tmp_path / "out", payload, 3)
+    payload = tiny_study(tmp_path, blind_baseline, ray_address=ray_cluster)
+    check_outputs(tmp_path / "out", tmp_path / "runs", payload)
     assert ray.is_initialized()
     assert ray.cluster_resources().get("CPU") == 2.0

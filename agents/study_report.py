@@ -1,0 +1,260 @@
+"""The study's report: its table with intervals and tests, the targets, the learning curves.
+
+``write_report`` takes ``agents.study``'s run results and baseline results (plain dicts) and
+writes ``results.json``, ``results.md`` and ``learning_curves.png``. Every interval is the
+hierarchical bootstrap of ``agents.study_stats`` (seeds, then courses; a baseline is one
+"seed"), every p-value a Welch test on the seed means unless named otherwise. The report is
+deterministic: its bootstrap draws from a fixed seed.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from agents.study_stats import arm_interval, compare
+from estimator.fileio import atomic_path
+
+METRICS = (("success", "success"), ("falls", "fall"), ("distance", "distance"))
+REPORT_SEED = 0
+# Issue 14's targets.
+MIN_GAIN, MAX_GAP_TO_TRUE, MAX_STEP_FALLS, MIN_SHUFFLE_LOSS = 0.15, 0.10, 0.15, 0.5
+
+
+def outcomes(results: list[dict], arm: str, variant: str, terrain: str,
+             key: str) -> list[np.ndarray]:
+    """Per seed of ``arm``, the per-course values of ``key`` (e.g. "success")."""
+    return [np.array([row[key] for row in r["test"][variant][terrain]]) for r in results
+            if r["config"]["channel"] == arm and terrain in r["test"].get(variant, {})]
+
+
+def rows_of(results: list[dict], baselines: list[dict], terrains: list[str]
+            ) -> dict[str, dict[str, list[list[np.ndarray]]]]:
+    """terrain -> row name -> metric key -> per-seed arrays, for every row of the table."""
+    table: dict[str, dict] = {}
+    arms = sorted({r["config"]["channel"] for r in results},
+                  key=("blind", "currents", "estimated", "true").index)
+    for terrain in terrains:
+        rows: dict[str, dict] = {}
+        for b in baselines:
+            if b["terrain"] == terrain:
+                rows[b["name"]] = {key: [np.array([row[key] for row in b["rows"]])]
+                                   for _, key in METRICS}
+        for arm in arms:
+            variants = sorted({v for r in results if r["config"]["channel"] == arm
+                               for v in r["test"]}, key=lambda v: (v != "policy", v))
+            for variant in variants:
+                per_seed = {key: outcomes(results, arm, variant, terrain, key)
+                            for _, key in METRICS}
+                if per_seed["success"]:
+                    name = arm if variant == "policy" else f"{arm}, {variant}"
+                    rows[name] = per_seed
+        table[terrain] = rows
+    return table
+
+
+def summary_table(rows: dict, rng: np.random.Generator) -> dict:
+    """terrain -> row -> metric -> interval dict (+ seeds)."""
+    return {terrain: {name: {**{metric: arm_interval(data[key], rng).as_dict()
+                                for metric, key in METRICS},
+                             "seeds": len(data["success"])}
+                      for name, data in by_row.items()}
+            for terrain, by_row in rows.items()}
+
+
+# (a, b, alternative): the comparisons reported on every terrain where both rows exist.
+COMPARISONS = (
+    ("estimated", "blind", "greater"), ("true", "blind", "greater"),
+    ("currents", "blind", "greater"), ("estimated", "true", "two-sided"),
+    ("estimated", "best blind constant", "greater"), ("true", "best blind constant", "greater"),
+    ("blind", "best blind constant", "greater"),
+    ("estimated", "estimated, shuffled channel", "greater"),
+    ("estimated", "estimated, true channel swapped in", "two-sided"),
+)
+
+
+def comparisons(rows: dict, rng: np.random.Generator) -> dict:
+    """terrain -> "a - b" -> metric -> ``Comparison.as_dict()``."""
+    out: dict[str, dict] = {}
+    for terrain, by_row in rows.items():
+        for a, b, alternative in COMPARISONS:
+            if a not in by_row or b not in by_row:
+                continue
+            out.setdefault(terrain, {})[f"{a} - {b}"] = {
+                metric: compare(by_row[a][key], by_row[b][key], rng, alternative).as_dict()
+                for metric, key in METRICS[:2]}
+    return out
+
+
+def targets(table: dict, tests: dict) -> dict:
+    """Issue 14's targets, each with its measured figures and whether it is met (None when
+    the rows it needs are missing)."""
+    mixed, steps = table.get("mixed", {}), table.get("steps", {})
+    primary = tests.get("mixed", {}).get("estimated - blind", {}).get("success")
+    out: dict[str, dict] = {}
+    if primary is not None and "true" in mixed:
+        gap = mixed["estimated"]["success"]["mean"] - mixed["true"]["success"]["mean"]
+        p = primary["welch_p"]
+        out["estimated beats blind on mixed"] = {
+            "gain": primary["difference"], "welch_p": p, "gap_to_true": gap,
+            "met": bool(primary["difference"] >= MIN_GAIN and p is not None and p < 0.05
+                        and abs(gap) <= MAX_GAP_TO_TRUE),
+            "rule": f"gain >= {MIN_GAIN}, one-sided p < 0.05, within {MAX_GAP_TO_TRUE} of true"}
+    if "estimated" in steps:
+        falls = steps["estimated"]["falls"]["mean"]
+        out["estimated falls on steps"] = {"falls": falls, "met": bool(falls <= MAX_STEP_FALLS),
+                                           "rule": f"<= {MAX_STEP_FALLS}"}
+    if primary is not None and "estimated, shuffled channel" in mixed:
+        gain = primary["difference"]
+        lost = mixed["estimated"]["success"]["mean"] - \
+            mixed["estimated, shuffled channel"]["success"]["mean"]
+        out["shuffling loses half the gain"] = {
+            "gain": gain, "lost": lost, "met": bool(gain > 0 and lost >= MIN_SHUFFLE_LOSS * gain),
+            "rule": f"(estimated - shuffled) >= {MIN_SHUFFLE_LOSS} x (estimated - blind) > 0"}
+    return out
+
+
+def timings(results: list[dict]) -> dict:
+    """Seconds per run: training (its summary's wall time, a resumed run's last part only)
+    and test scoring (the cached evaluations' own times)."""
+    per_run = {}
+    for r in results:
+        per_run[r["name"]] = {"train_seconds": r["train"]["wall_seconds"],
+                              "test_seconds": r.get("test_seconds")}
+    return {"runs": per_run,
+            "train_seconds": float(sum(v["train_seconds"] for v in per_run.values())),
+            "test_seconds": float(sum(v["test_seconds"] or 0 for v in per_run.values()))}
+
+
+def _cell(m: dict, fmt: str = "{:.2f}") -> str:
+    return f"{fmt.format(m['mean'])} [{fmt.format(m['low'])}, {fmt.format(m['high'])}]"
+
+
+def _p(value: float | None) -> str:
+    return "-" if value is None else f"{value:.3g}"
+
+
+def markdown(payload: dict) -> str:
+    planned, done = payload["planned_runs"], len(payload["runs"])
+    lines = ["# Does the estimate help? The arms study", "",
+             f"`{payload['command']}`", "",
+             f"PPO on QuadImpactEvents-v0 (mixed course, adaptive curriculum), "
+             f"{payload['timesteps']} env steps per run; {done} of {planned} runs finished. "
+             f"Each run's final policy on the same {payload['test_episodes']} test courses per "
+             "terrain. Intervals: 95 % hierarchical bootstrap (seeds, then courses).", "",
+             f"Primary test, declared before the runs: {payload['primary']['statement']}.", ""]
+    for terrain, by_row in payload["table"].items():
+        lines += [f"## {terrain}", "", "| policy | seeds | success | falls | distance (m) |",
+                  "|---|---|---|---|---|"]
+        for name, row in by_row.items():
+            lines.append(f"| {name} | {row['seeds']} | {_cell(row['success'])} | "
+                         f"{_cell(row['falls'])} | {_cell(row['distance'])} |")
+        tests = payload["tests"].get(terrain, {})
+        if tests:
+            lines += ["", "| comparison | success diff [95 %] | p Welch | p bootstrap (a > b) "
+                      "| falls diff [95 %] | p Welch |", "|---|---|---|---|---|---|"]
+            for name, by_metric in tests.items():
+                s, f = by_metric["success"], by_metric["falls"]
+                side = " (one-sided)" if s["alternative"] == "greater" else ""
+                lines.append(f"| {name}{side} | {_cell(s['interval'], '{:+.2f}')} | "
+                             f"{_p(s['welch_p'])} | {_p(s['bootstrap_p_greater'])} | "
+                             f"{_cell(f['interval'], '{:+.2f}')} | {_p(f['welch_p'])} |")
+        lines.append("")
+    lines += ["## Targets", ""]
+    for name, target in payload["targets"].items():
+        figures = ", ".join(f"{k} {_p(v)}" for k, v in target.items()
+                            if k not in ("met", "rule"))
+        lines.append(f"- {name} ({target['rule']}): {figures} -> "
+                     f"{'met' if target['met'] else 'missed'}")
+    t = payload["timings"]
+    lines += ["", f"Wall time: training {t['train_seconds'] / 3600:.2f} h and test scoring "
+              f"{t['test_seconds'] / 3600:.2f} h of process time over the finished runs "
+              "(two at a time on 2 cores); this invocation "
+              f"{payload['wall_seconds'] / 60:.1f} min.", ""]
+    return "\n".join(lines)
+
+
+def plot_curves(results: list[dict], baselines: list[dict], path: Path) -> None:
+    """Validation success and distance against env steps, mean +- std over seeds per arm,
+    with the baselines' mixed-course test figures as lines."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+    colors = {"blind": "tab:gray", "currents": "tab:purple", "estimated": "tab:blue",
+              "true": "tab:orange"}
+    for arm, color in colors.items():
+        curves = [r["curve"] for r in results if r["config"]["channel"] == arm]
+        if not curves:
+            continue
+        n = min(len(c) for c in curves)
+        steps = np.array([curves[0][i]["timesteps"] for i in range(n)])
+        for ax, metric in zip(axes, ("success_rate", "distance_m"), strict=True):
+            values = np.array([[c[i][metric] for i in range(n)] for c in curves])
+            mean, std = values.mean(0), values.std(0)
+            ax.plot(steps, mean, color=color, label=f"{arm} ({len(curves)} seeds)")
+            ax.fill_between(steps, mean - std, mean + std, color=color, alpha=0.15)
+    for b, style in zip([b for b in baselines if b["terrain"] == "mixed"], ("--", ":"),
+                        strict=False):
+        for ax, key in zip(axes, ("success", "distance"), strict=True):
+            ax.axhline(np.mean([row[key] for row in b["rows"]]), color="black", ls=style,
+                       lw=1, label=f"{b['name']} (test)")
+    for ax, label in zip(axes, ("success rate", "distance (m)"), strict=True):
+        ax.set_xlabel("env steps")
+        ax.set_ylabel(f"{label}, validation courses")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7)
+    fig.suptitle("PPO on QuadImpactEvents-v0 (mixed): the four arms", fontsize=10)
+    fig.tight_layout()
+    with atomic_path(path, suffix=".png") as tmp:
+        fig.savefig(tmp, dpi=100)
+    plt.close(fig)
+
+
+def write_report(results: list[dict], baselines: list[dict], out: Path, planned: list,
+                 test_episodes: int, wall_seconds: float, argv: list[str] | None = None
+                 ) -> dict:
+    """The report of ``results`` (``agents.study.run_task``'s) and ``baselines``
+    (``baseline_task``'s) in ``out``; returns what ``results.json`` holds."""
+    from agents.study import PRIMARY_HYPOTHESIS, TERRAINS
+
+    for r in results:
+        r["test_seconds"] = _test_seconds(Path(r["run_dir"])) if "run_dir" in r else None
+    terrains = [t for t in TERRAINS
+                if any(t in v for r in results for v in r["test"].values())
+                or any(b["terrain"] == t for b in baselines)]
+    rng = np.random.default_rng(REPORT_SEED)
+    rows = rows_of(results, baselines, terrains)
+    table = summary_table(rows, rng)
+    tests = comparisons(rows, rng)
+    payload = {
+        "command": " ".join(argv) if argv else "python -m agents.study",
+        "primary": PRIMARY_HYPOTHESIS, "planned_runs": len(planned),
+        "timesteps": planned[0].timesteps if planned else None,
+        "test_episodes": test_episodes, "table": table, "tests": tests,
+        "targets": targets(table, tests), "timings": timings(results),
+        "wall_seconds": wall_seconds,
+        "runs": [{k: r[k] for k in ("name", "config", "train", "curve", "test_seconds")}
+                 for r in results],
+        "baselines": [{k: b[k] for k in ("name", "terrain", "candidate", "episodes")}
+                      for b in baselines],
+    }
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    with atomic_path(out / "results.json") as tmp:
+        tmp.write_text(json.dumps(payload, indent=1))
+    text = markdown(payload)
+    with atomic_path(out / "results.md") as tmp:
+        tmp.write_text(text)
+    if results:
+        plot_curves(results, baselines, out / "learning_curves.png")
+    print(text)
+    return payload
+
+
+def _test_seconds(run: Path) -> float:
+    return float(sum(json.loads(p.read_text())["seconds"] for p in (run / "test").glob("*.json")))
