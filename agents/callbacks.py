@@ -18,6 +18,7 @@ from stable_baselines3.common.vec_env import VecNormalize
 from agents.config import TrainConfig
 from agents.eval_worker import EvalWorker
 from agents.factory import MODEL_FILE, VECNORM_FILE, save_policy
+from agents.policy import DeterministicPolicy
 from agents.rollout import VALIDATION_SEED_BASE, run_episode, summarise
 from estimator.fileio import atomic_path
 
@@ -114,10 +115,8 @@ class HeldOutEvalCallback(BaseCallback):
             self._pending.append((timesteps, folder, future))
             return
 
-        def policy(obs: np.ndarray) -> np.ndarray:
-            if isinstance(vecnormalize, VecNormalize):
-                obs = vecnormalize.normalize_obs(obs)
-            return self.model.predict(obs, deterministic=True)[0]
+        policy = DeterministicPolicy(self.model, vecnormalize.normalize_obs
+                                     if isinstance(vecnormalize, VecNormalize) else None)
 
         env = self.env or gym.make(f"quadenv:{self.config.env_id}",
                                    **self.config.env_make_kwargs(evaluation=True))

@@ -16,7 +16,7 @@ from estimator.fileio import atomic_path
 from quadenv.observation import CHANNELS, IMPACT_OBS
 
 CONFIG_FILE = "config.json"
-ALGOS = ("ppo", "sac")
+ALGOS = ("ppo", "sac", "recurrent_ppo", "tqc")
 
 TRACKED_PACKAGES = ("quadimpact", "stable-baselines3", "torch", "gymnasium", "pybullet",
                     "numpy", "numba", "filterpy")
@@ -34,6 +34,21 @@ SAC_DEFAULTS: dict[str, Any] = {
     "train_freq": 1, "gradient_steps": 1, "gamma": 0.99, "tau": 0.005,
     "policy_kwargs": {"net_arch": [128, 128]},
 }
+# sb3-contrib's. RecurrentPPO: PPO's settings with an LSTM (memory of the contact history
+# beyond the observation's 3 steps); the LSTM replaces the first hidden layer.
+RECURRENT_PPO_DEFAULTS: dict[str, Any] = {
+    **{k: v for k, v in PPO_DEFAULTS.items() if k != "policy_kwargs"},
+    "policy_kwargs": {"net_arch": {"pi": [128], "vf": [128]}, "lstm_hidden_size": 128,
+                      "log_std_init": -1.0},
+}
+# TQC: SAC's settings with distributional critics (25 quantiles, 2 dropped per net).
+TQC_DEFAULTS: dict[str, Any] = {
+    **{k: v for k, v in SAC_DEFAULTS.items() if k != "policy_kwargs"},
+    "top_quantiles_to_drop_per_net": 2,
+    "policy_kwargs": {"net_arch": [128, 128], "n_quantiles": 25},
+}
+ALGO_DEFAULTS = {"ppo": PPO_DEFAULTS, "sac": SAC_DEFAULTS,
+                 "recurrent_ppo": RECURRENT_PPO_DEFAULTS, "tqc": TQC_DEFAULTS}
 
 
 @dataclass(frozen=True)
@@ -41,7 +56,8 @@ class TrainConfig:
     """Everything a run depends on.
 
     Attributes:
-        algo: "ppo" or "sac".
+        algo: "ppo" (the default), "sac", or sb3-contrib's "recurrent_ppo" (an LSTM
+            policy) or "tqc".
         env_id: a registered ID, QuadImpact-v0's family (``quadenv.ENV_IDS``) or the event
             env's (``quadenv.EVENT_ENV_IDS``, e.g. "QuadImpactEvents-v0").
         impact_obs: QuadImpact-v0's impact channel: "estimated", "true" or "none" (an
@@ -66,11 +82,11 @@ class TrainConfig:
         eval_workers: 1 runs the evaluations in their own process while training goes
             on (``agents.eval_worker``); 0 runs them inline in the training process.
         checkpoint_freq: env steps between checkpoints.
-        hyperparams: algorithm keyword arguments (defaults: ``PPO_DEFAULTS``/``SAC_DEFAULTS``).
+        hyperparams: algorithm keyword arguments (defaults: ``ALGO_DEFAULTS[algo]``).
         env_kwargs: extra keyword arguments for the env.
     """
 
-    algo: Literal["ppo", "sac"] = "ppo"
+    algo: Literal["ppo", "sac", "recurrent_ppo", "tqc"] = "ppo"
     env_id: str = "QuadImpact-v0"
     impact_obs: str = "estimated"
     channel: str = "estimated"
@@ -126,8 +142,7 @@ class TrainConfig:
 
     def algo_kwargs(self) -> dict[str, Any]:
         """The algorithm's keyword arguments: defaults updated by ``hyperparams``."""
-        base = PPO_DEFAULTS if self.algo == "ppo" else SAC_DEFAULTS
-        return {**json.loads(json.dumps(base)), **self.hyperparams}
+        return {**json.loads(json.dumps(ALGO_DEFAULTS[self.algo])), **self.hyperparams}
 
     @property
     def is_event_env(self) -> bool:

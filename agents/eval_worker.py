@@ -31,7 +31,7 @@ def evaluate_folder(env_id: str, env_kwargs: dict, algo: str, folder: str, episo
     from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
     from agents.factory import ALGORITHMS, MODEL_FILE, VECNORM_FILE
-    from agents.policy import spaces_only
+    from agents.policy import DeterministicPolicy, spaces_only
 
     torch.set_num_threads(1)
     key = json.dumps([env_id, env_kwargs], sort_keys=True)
@@ -43,9 +43,7 @@ def evaluate_folder(env_id: str, env_kwargs: dict, algo: str, folder: str, episo
     stats = VecNormalize.load(str(folder / VECNORM_FILE), DummyVecEnv([spaces_only(env)]))
     stats.training, stats.norm_reward = False, False
 
-    def policy(obs):
-        return model.predict(stats.normalize_obs(obs), deterministic=True)[0]
-
+    policy = DeterministicPolicy(model, stats.normalize_obs)
     return summarise(run_episode(env, policy, VALIDATION_SEED_BASE + i) for i in range(episodes))
 
 

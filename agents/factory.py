@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from sb3_contrib import TQC, RecurrentPPO
 from stable_baselines3 import PPO, SAC
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.env_util import make_vec_env
@@ -13,7 +14,9 @@ from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv,
 from agents.config import TrainConfig
 from quadenv.observation import ObservationLayout
 
-ALGORITHMS: dict[str, type[BaseAlgorithm]] = {"ppo": PPO, "sac": SAC}
+ALGORITHMS: dict[str, type[BaseAlgorithm]] = {"ppo": PPO, "sac": SAC,
+                                               "recurrent_ppo": RecurrentPPO, "tqc": TQC}
+POLICIES = {"recurrent_ppo": "MlpLstmPolicy"}  # the others: "MlpPolicy"
 MODEL_FILE = "model.zip"
 VECNORM_FILE = "vecnormalize.pkl"
 

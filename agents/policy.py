@@ -79,14 +79,48 @@ class SavedPolicy:
         masked = [layout[name] for name in ("impact_force", "impact_flag", "impact_force_std")
                   if name in layout] if self.mask_impact else []
 
-        def policy(obs: np.ndarray) -> np.ndarray:
+        def observe(obs: np.ndarray) -> np.ndarray:
             if masked:
                 obs = obs.copy()
                 for part in masked:
                     obs[part] = 0.0
-            return self.model.predict(stats.normalize_obs(obs), deterministic=True)[0]
+            return stats.normalize_obs(obs)
 
-        return policy
+        return DeterministicPolicy(self.model, observe)
+
+
+class DeterministicPolicy:
+    """A model's deterministic action for one env's observation, ``obs -> action``.
+
+    A recurrent model (sb3-contrib's RecurrentPPO) keeps its LSTM state from step to step;
+    ``agents.rollout.run_episode`` calls ``reset`` at each episode's start.
+
+    Args:
+        model: a trained SB3 / sb3-contrib model.
+        observe: applied to each observation first (e.g. VecNormalize's ``normalize_obs``).
+    """
+
+    def __init__(self, model, observe: Callable[[np.ndarray], np.ndarray] | None = None
+                 ) -> None:
+        self.model = model
+        self.observe = observe
+        self.recurrent = hasattr(model.policy, "lstm_actor")
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the recurrent state: the next observation starts an episode."""
+        self._state = None
+        self._episode_start = np.ones((1,), dtype=bool)
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        if self.observe is not None:
+            obs = self.observe(obs)
+        if not self.recurrent:
+            return self.model.predict(obs, deterministic=True)[0]
+        action, self._state = self.model.predict(
+            obs, state=self._state, episode_start=self._episode_start, deterministic=True)
+        self._episode_start = np.zeros((1,), dtype=bool)
+        return action
 
 
 def spaces_only(env: gym.Env) -> Callable[[], gym.Env]:

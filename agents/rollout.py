@@ -58,8 +58,11 @@ def zero_policy(action_space: gym.spaces.Box) -> Policy:
 
 
 def run_episode(env: gym.Env, policy: Policy, seed: int) -> EpisodeStats:
-    """One episode from ``reset(seed=seed)`` until it terminates or is truncated."""
+    """One episode from ``reset(seed=seed)`` until it terminates or is truncated (a policy
+    with a ``reset`` method, e.g. a recurrent one, is reset first)."""
     obs, info = env.reset(seed=seed)
+    if hasattr(policy, "reset"):
+        policy.reset()
     start_x, dt = info["x_position"], env.unwrapped.dt
     steps, total, impacts, estimated, true = 0, 0.0, [], [], []
     while True:

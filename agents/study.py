@@ -3,6 +3,7 @@
     python -m agents.study [--seeds 5] [--timesteps 1000000] [--test-episodes 100]
                            [--arms blind currents estimated true] [--runs runs/study]
                            [--out results/study] [--workers 2] [--ray ADDRESS] [--report]
+                           [--algo ppo|sac|recurrent_ppo|tqc]
 
 Trains PPO on ``QuadImpactEvents-v0`` (the mixed course, the adaptive curriculum) in each
 arm (``channel``: blind, currents, estimated, true) with ``--seeds`` seeds and the same
@@ -37,7 +38,7 @@ from collections.abc import Callable, Iterable
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
-from agents.config import TrainConfig
+from agents.config import ALGOS, TrainConfig
 from agents.rollout import TEST_SEED_BASE
 from estimator.fileio import atomic_path
 from quadenv import EVENT_ENV_IDS
@@ -82,7 +83,9 @@ def study_configs(seeds: int, timesteps: int, arms: Iterable[str] = ARMS,
 
 
 def run_name(config: TrainConfig) -> str:
-    return f"{config.channel}-s{config.seed}"
+    """``ARM-sSEED``, with the algorithm in front when it is not PPO (a pilot)."""
+    prefix = "" if config.algo == "ppo" else f"{config.algo}-"
+    return f"{prefix}{config.channel}-s{config.seed}"
 
 
 def train_or_resume(config: TrainConfig, run: Path) -> dict:
@@ -281,6 +284,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--seeds", type=int, default=d["seeds"])
     parser.add_argument("--timesteps", type=int, default=d["timesteps"], help="per run")
     parser.add_argument("--arms", nargs="+", choices=ARMS, default=list(ARMS))
+    parser.add_argument("--algo", choices=ALGOS, default="ppo",
+                        help="the study's algorithm (others than PPO: pilots)")
     parser.add_argument("--test-episodes", type=int, default=d["test_episodes"],
                         help="test courses per terrain, the same for every run")
     parser.add_argument("--terrains", nargs="+", choices=TERRAINS, default=list(TERRAINS))
@@ -305,7 +310,7 @@ def main(argv: list[str] | None = None) -> None:
     if args.test_episodes < 2:
         parser.error("--test-episodes must be >= 2 (an interval needs two courses)")
     configs = study_configs(args.seeds, args.timesteps, args.arms, args.eval_freq,
-                            args.eval_episodes, args.checkpoint_freq)
+                            args.eval_episodes, args.checkpoint_freq, algo=args.algo)
     run_study(configs, args.runs, args.out, args.test_episodes, args.workers, args.ray,
               tuple(args.terrains), blind_baseline=args.blind_baseline,
               report_only=args.report,

@@ -140,7 +140,7 @@ def markdown(payload: dict) -> str:
     planned, done = payload["planned_runs"], len(payload["runs"])
     lines = ["# Does the estimate help? The arms study", "",
              f"`{payload['command']}`", "",
-             f"PPO on QuadImpactEvents-v0 (mixed course, adaptive curriculum), "
+             f"{payload['algo']} on QuadImpactEvents-v0 (mixed course, adaptive curriculum), "
              f"{payload['timesteps']} env steps per run; {done} of {planned} runs finished. "
              f"Each run's final policy on the same {payload['test_episodes']} test courses per "
              "terrain. Intervals: 95 % hierarchical bootstrap (seeds, then courses).", "",
@@ -208,7 +208,8 @@ def plot_curves(results: list[dict], baselines: list[dict], path: Path) -> None:
         ax.set_ylabel(f"{label}, validation courses")
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=7)
-    fig.suptitle("PPO on QuadImpactEvents-v0 (mixed): the four arms", fontsize=10)
+    algos = sorted({r["config"]["algo"] for r in results})
+    fig.suptitle(f"{', '.join(algos)} on QuadImpactEvents-v0 (mixed): the arms", fontsize=10)
     fig.tight_layout()
     with atomic_path(path, suffix=".png") as tmp:
         fig.savefig(tmp, dpi=100)
@@ -235,6 +236,7 @@ def write_report(results: list[dict], baselines: list[dict], out: Path, planned:
         "command": " ".join(argv) if argv else "python -m agents.study",
         "primary": PRIMARY_HYPOTHESIS, "planned_runs": len(planned),
         "timesteps": planned[0].timesteps if planned else None,
+        "algo": planned[0].algo if planned else None,
         "test_episodes": test_episodes, "table": table, "tests": tests,
         "targets": targets(table, tests), "timings": timings(results),
         "wall_seconds": wall_seconds,

@@ -28,6 +28,7 @@ from agents.callbacks import CurriculumCallback, HeldOutEvalCallback, Throughput
 from agents.config import TrainConfig, load_run_config, save_run_config
 from agents.factory import (
     ALGORITHMS,
+    POLICIES,
     check_layout,
     make_training_env,
     normalize,
@@ -85,8 +86,9 @@ def train(config: TrainConfig, run_dir: Path, resume: bool = False, progress_bar
         model = algo.load(model_path, env=vecnormalize, device="cpu")
     else:
         vecnormalize = normalize(venv, config)
-        model = algo("MlpPolicy", vecnormalize, seed=config.seed, device="cpu", verbose=verbose,
-                     tensorboard_log=str(run_dir / "tb"), **config.algo_kwargs())
+        model = algo(POLICIES.get(config.algo, "MlpPolicy"), vecnormalize, seed=config.seed,
+                     device="cpu", verbose=verbose, tensorboard_log=str(run_dir / "tb"),
+                     **config.algo_kwargs())
     throughput = ThroughputCallback()
     evaluation = HeldOutEvalCallback(config, run_dir, resumed_at=done if resume else None)
     progress = [ProgressBarCallback(config.timesteps, model.num_timesteps)] if progress_bar else []

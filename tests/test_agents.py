@@ -16,16 +16,17 @@ import torch
 
 from agents.config import TrainConfig, load_run_config
 from agents.evaluate import evaluate_policy
-from agents.factory import ALGORITHMS, LayoutMismatchError
+from agents.factory import ALGORITHMS, POLICIES, LayoutMismatchError
 from agents.policy import SavedPolicy
 from agents.progress import ProgressBarCallback
-from agents.rollout import VALIDATION_SEED_BASE, summarise
+from agents.rollout import VALIDATION_SEED_BASE, run_episode, summarise
 from agents.training import latest_checkpoint, train
 
 REPO = Path(__file__).resolve().parents[1]
 # Short courses (the finish 1.5 m out) keep episodes, and so evaluations, short.
 TINY = {"ppo": {"n_steps": 128, "batch_size": 64, "n_epochs": 2},
         "sac": {"learning_starts": 100, "batch_size": 64, "buffer_size": 5000}}
+TINY["recurrent_ppo"], TINY["tqc"] = TINY["ppo"], TINY["sac"]
 
 
 def tiny_config(algo: str = "ppo", **overrides) -> TrainConfig:
@@ -36,7 +37,7 @@ def tiny_config(algo: str = "ppo", **overrides) -> TrainConfig:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("algo", ["ppo", "sac"])
+@pytest.mark.parametrize("algo", ["ppo", "sac", "recurrent_ppo", "tqc"])
 def test_smoke_training_saves_reloads_and_evaluates_deterministically(algo, tmp_path) -> None:
     config = tiny_config(algo)
     summary = train(config, tmp_path / "run")
@@ -66,7 +67,8 @@ def test_smoke_training_saves_reloads_and_evaluates_deterministically(algo, tmp_
     assert rerun["success_rate"] == best["success_rate"]
     # Training moved the policy away from its initialisation.
     trained = SavedPolicy(run, "final").model.policy.state_dict()
-    initial = ALGORITHMS[algo]("MlpPolicy", gym.make(config.env_id), seed=config.seed,
+    initial = ALGORITHMS[algo](POLICIES.get(algo, "MlpPolicy"), gym.make(config.env_id),
+                               seed=config.seed,
                                device="cpu", **config.algo_kwargs()).policy.state_dict()
     assert any(not torch.equal(trained[k], initial[k]) for k in trained if "log_std" not in k)
 
@@ -119,6 +121,31 @@ def test_a_policy_refuses_an_env_with_another_observation_layout(tmp_path) -> No
     assert matching.observation_space.shape == (47,)
     saved.bind(matching)(matching.reset(seed=0)[0])
     matching.close()
+
+
+@pytest.mark.slow
+def test_event_env_run_trains_in_its_arm_and_binds_to_the_arm_it_asks_for(tmp_path) -> None:
+    config = tiny_config(env_id="QuadImpactEvents-v0", channel="estimated", curriculum=True,
+                         n_envs=1, timesteps=256, eval_freq=256)
+    run = tmp_path / "events"
+    train(config, run)
+    saved = SavedPolicy(run, "final")
+    assert saved.record["observation_layout"]["impact_obs"] == "estimated"
+    assert saved.record["observation_layout"]["size"] == 139
+    env = saved.make_env("QuadImpactEventsSteps-v0")
+    assert (env.unwrapped.channel, env.unwrapped.curriculum) == ("estimated", False)
+    assert env.unwrapped.difficulty == 1.0
+    assert run_episode(env, saved.bind(env), 0).distance > 0
+    env.close()
+    # Another arm with the same blocks only on request (the true-channel ablation).
+    true_env = saved.make_env(channel="true")
+    with pytest.raises(LayoutMismatchError, match="the 'estimated' arm"):
+        saved.bind(true_env)
+    action = saved.bind(true_env, other_arm=True)(true_env.reset(seed=0)[0])
+    assert action.shape == (28,)
+    with pytest.raises(LayoutMismatchError):  # 55 observations: no blocks in common
+        saved.bind(saved.make_env(channel="blind"), other_arm=True)
+    true_env.close()
 
 
 def test_progress_bar_stops_at_its_total() -> None:
