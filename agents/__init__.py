@@ -9,6 +9,13 @@ training.py   ``train``: what the training command and the study call
 rollout.py    episode statistics of a policy on seeded courses
 policy.py     a saved policy as ``obs -> action`` for one env
 evaluate.py   ``quadimpact-evaluate``: policy vs nominal gait (or the nominal gait alone)
-study.py      ``quadimpact-study``: does the impact estimate help? (local or Ray)
+eval_worker.py  held-out evaluations in their own process while training goes on
+study.py      ``python -m agents.study``: does the estimate help? the arms on the event env,
+              resumable run by run, local or Ray
+study_stats.py   hierarchical bootstrap and Welch tests over seeds and courses
+study_report.py  the study's table, tests, targets and learning curves
+study_figures.py the frame strip of a policy reacting to an obstacle it hit
+blind_baseline.py  ``quadimpact-blind-baseline``: the best constant blind action per terrain
+scripted.py   ``quadimpact-scripted``: a scripted controller on the event env, per channel
 pretrained/   the shipped policy (``quadimpact-evaluate --pretrained``)
 """

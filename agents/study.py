@@ -274,8 +274,29 @@ def run_study(configs: list[TrainConfig], runs_dir: Path, out: Path, test_episod
         outputs = (run_ray(baseline_tasks + tasks, ray_address) if ray_address
                    else run_local(baseline_tasks + tasks, workers))
         baselines, results = outputs[:len(baseline_tasks)], outputs[len(baseline_tasks):]
+    strip = estimated_strip(results, Path(out) / "frames.png",
+                            "obstacles" if "obstacles" in terrains else terrains[-1])
     return write_report(results, baselines, out, planned=configs, test_episodes=test_episodes,
-                        wall_seconds=time.perf_counter() - start, argv=argv)
+                        wall_seconds=time.perf_counter() - start, argv=argv, strip=strip)
+
+
+def estimated_strip(results: list[dict], path: Path, terrain: str) -> dict | None:
+    """The frame strip (``agents.study_figures.collision_strip``) of the estimated run
+    with the best mean test success over terrains; None without one, or without a
+    collision on its first courses."""
+    from agents.study_figures import collision_strip
+
+    estimated = [r for r in results if r["config"]["channel"] == "estimated"]
+    if not estimated:
+        return None
+
+    def success(r: dict) -> float:
+        rows = [row for by_terrain in r["test"]["policy"].values() for row in by_terrain]
+        return sum(row["success"] for row in rows) / len(rows)
+
+    best = max(estimated, key=success)
+    shown = collision_strip(Path(best["run_dir"]), path, terrain, courses=10)
+    return None if shown is None else {"run": best["name"], **shown}
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -168,6 +168,11 @@ def markdown(payload: dict) -> str:
                             if k not in ("met", "rule"))
         lines.append(f"- {name} ({target['rule']}): {figures} -> "
                      f"{'met' if target['met'] else 'missed'}")
+    strip = payload["frame_strip"]
+    if strip:
+        lines += ["", f"`frames.png`: {strip['run']}'s final policy on {strip['terrain']} test "
+                  f"course {strip['seed']}, leg {strip['leg']} hitting an obstacle at step "
+                  f"{strip['hit_step']}."]
     t = payload["timings"]
     lines += ["", f"Wall time: training {t['train_seconds'] / 3600:.2f} h and test scoring "
               f"{t['test_seconds'] / 3600:.2f} h of process time over the finished runs "
@@ -217,10 +222,11 @@ def plot_curves(results: list[dict], baselines: list[dict], path: Path) -> None:
 
 
 def write_report(results: list[dict], baselines: list[dict], out: Path, planned: list,
-                 test_episodes: int, wall_seconds: float, argv: list[str] | None = None
-                 ) -> dict:
+                 test_episodes: int, wall_seconds: float, argv: list[str] | None = None,
+                 strip: dict | None = None) -> dict:
     """The report of ``results`` (``agents.study.run_task``'s) and ``baselines``
-    (``baseline_task``'s) in ``out``; returns what ``results.json`` holds."""
+    (``baseline_task``'s) in ``out``; returns what ``results.json`` holds. ``strip``:
+    what ``frames.png`` shows (``agents.study.estimated_strip``)."""
     from agents.study import PRIMARY_HYPOTHESIS, TERRAINS
 
     for r in results:
@@ -239,7 +245,7 @@ def write_report(results: list[dict], baselines: list[dict], out: Path, planned:
         "algo": planned[0].algo if planned else None,
         "test_episodes": test_episodes, "table": table, "tests": tests,
         "targets": targets(table, tests), "timings": timings(results),
-        "wall_seconds": wall_seconds,
+        "wall_seconds": wall_seconds, "frame_strip": strip,
         "runs": [{k: r[k] for k in ("name", "config", "train", "curve", "test_seconds")}
                  for r in results],
         "baselines": [{k: b[k] for k in ("name", "terrain", "candidate", "episodes")}
