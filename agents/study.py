@@ -46,6 +46,8 @@ from quadenv import EVENT_ENV_IDS
 # Workers start fresh: forking a parent that has loaded torch or numba can deadlock.
 SPAWN = multiprocessing.get_context("spawn")
 ARMS = ("blind", "currents", "estimated", "true")
+# The order runs start in, within each seed: the primary comparison's arms first.
+RUN_ORDER = ("estimated", "blind", "true", "currents")
 TRAIN_ENV = "QuadImpactEvents-v0"
 TERRAIN_ENVS = {terrain: env_id for env_id, terrain in EVENT_ENV_IDS.items()}
 TERRAINS = ("flat", "steps", "obstacles", "mixed")
@@ -68,8 +70,8 @@ STUDY_DEFAULTS = {"seeds": 5, "timesteps": 1_000_000, "eval_freq": 50_000,
 def study_configs(seeds: int, timesteps: int, arms: Iterable[str] = ARMS,
                   eval_freq: int | None = None, eval_episodes: int = 10,
                   checkpoint_freq: int | None = None, **overrides) -> list[TrainConfig]:
-    """One config per (arm, seed) with equal budgets, seed by seed; one env per run (runs
-    run side by side instead)."""
+    """One config per (arm, seed) with equal budgets, seed by seed (arms in ``RUN_ORDER``);
+    one env per run (runs run side by side instead)."""
     arms = tuple(arms)
     unknown = set(arms) - set(ARMS)
     if unknown:
@@ -79,7 +81,7 @@ def study_configs(seeds: int, timesteps: int, arms: Iterable[str] = ARMS,
                 "eval_episodes": eval_episodes,
                 "checkpoint_freq": checkpoint_freq or max(timesteps // 20, 1), **overrides}
     return [TrainConfig(channel=arm, seed=seed, **settings)
-            for seed in range(seeds) for arm in arms]
+            for seed in range(seeds) for arm in sorted(arms, key=RUN_ORDER.index)]
 
 
 def run_name(config: TrainConfig) -> str:
