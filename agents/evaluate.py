@@ -1,16 +1,19 @@
 """Evaluate a trained policy, or the nominal gait alone, on held-out seeded courses.
 
     quadimpact-evaluate RUN [--episodes 100] [--envs QuadImpact-v0 ...] [--out DIR]
+                        [--blind-baseline results/blind_baseline/results.json]
     quadimpact-evaluate --pretrained [--episodes 20]
     quadimpact-evaluate --nominal [--episodes 30] [--difficulty 1.0] [--out results/nominal]
 
-Per env (default: every registered terrain, at the run's difficulty), the policy and the
-zero-action nominal gait run on the same courses, seeds ``TEST_SEED_BASE + i`` (never used
-in training or model selection): success rate (course end reached), falls, distance, time to
-cross, mean and peak true impact force, and the in-env estimator's contact agreement and F1
-against PyBullet where it runs. Writes ``results.json``, ``results.md`` and (for a policy)
-``frames.png``, a frame strip of one episode on the first env, to ``--out`` (default
-``RUN/evaluation``, ``results/pretrained`` or ``results/nominal``).
+Per env (default: every terrain of the run's env family, at the run's difficulty), the
+policy and the zero-action nominal gait (and, for an event-env policy with
+``--blind-baseline``, the best blind constant of each terrain) run on the same courses, seeds
+``TEST_SEED_BASE + i`` (never used in training or model selection): success rate (course
+end reached), falls, distance, time to cross, mean and peak true impact force, and the
+in-env estimator's contact agreement and F1 against PyBullet where it runs. Writes
+``results.json``, ``results.md`` and (for a policy) ``frames.png``, a frame strip of one
+episode on the first env, to ``--out`` (default ``RUN/evaluation``, ``results/pretrained``
+or ``results/nominal``).
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 
+from agents.config import load_run_config
 from agents.policy import SavedPolicy, pretrained_dir
 from agents.rollout import (
     TEST_SEED_BASE,
@@ -34,7 +38,7 @@ from agents.rollout import (
     zero_policy,
 )
 from estimator.fileio import atomic_path
-from quadenv import ENV_IDS
+from quadenv import ENV_IDS, EVENT_ENV_IDS
 
 # Workers start fresh: forking a parent that has loaded torch or numba can deadlock.
 SPAWN = multiprocessing.get_context("spawn")
@@ -64,8 +68,11 @@ def evaluate_nominal(env_id: str, episodes: int, first_seed: int = TEST_SEED_BAS
 
 def evaluate_policy(run_dir: Path, env_id: str, episodes: int, which: str = "best",
                     mask_impact: bool = False, nominal: bool = True,
-                    first_seed: int = TEST_SEED_BASE) -> dict[str, list[EpisodeStats]]:
-    """Episodes of the saved policy (and of the nominal gait) on ``env_id``'s held-out courses."""
+                    first_seed: int = TEST_SEED_BASE, blind_constant: list[float] | None = None
+                    ) -> dict[str, list[EpisodeStats]]:
+    """Episodes of the saved policy (and of the nominal gait) on ``env_id``'s held-out
+    courses; with ``blind_constant`` (clearance, step length, touchdown offset in [-1, 1],
+    an event env only) also that constant action on the same courses in the blind arm."""
     saved = SavedPolicy(run_dir, which, mask_impact=mask_impact)
     env = saved.make_env(env_id)
     policy = saved.bind(env)
@@ -73,6 +80,14 @@ def evaluate_policy(run_dir: Path, env_id: str, episodes: int, which: str = "bes
     if nominal:  # on the policy's own env: same kwargs, same courses
         out["nominal"] = run_episodes(env, zero_policy(env.action_space), episodes, first_seed)
     env.close()
+    if blind_constant is not None:
+        from agents.blind_baseline import constant_action
+
+        blind = saved.make_env(env_id, channel="blind")
+        action = constant_action(tuple(blind_constant)).astype(np.float32)
+        out["best blind constant"] = run_episodes(blind, lambda obs: action, episodes,
+                                                  first_seed)
+        blind.close()
     return out
 
 
@@ -135,17 +150,29 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--nominal", action="store_true",
                         help="the zero-action nominal gait alone (no policy)")
     parser.add_argument("--episodes", type=int, default=100)
-    parser.add_argument("--envs", nargs="+", default=list(ENV_IDS), choices=list(ENV_IDS))
+    parser.add_argument("--envs", nargs="+", default=None,
+                        choices=[*ENV_IDS, *EVENT_ENV_IDS],
+                        help="default: every terrain of the policy's env family "
+                             "(QuadImpact-v0's for --nominal)")
     parser.add_argument("--which", choices=("best", "final"), default="best")
     parser.add_argument("--difficulty", type=float, default=1.0,
                         help="terrain difficulty of --nominal (a policy uses its run's)")
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--blind-baseline", type=Path, default=None, metavar="RESULTS_JSON",
+                        help="quadimpact-blind-baseline's results.json: an event-env policy "
+                             "also runs against the best blind constant of each terrain")
     parser.add_argument("--out", type=Path, default=None)
     args = parser.parse_args(argv)
     if sum([args.pretrained, args.nominal, args.run is not None]) != 1:
         parser.error("give one of: a RUN folder, --pretrained or --nominal")
     if args.episodes < 1 or args.workers < 1 or not 0 <= args.difficulty <= 1:
         parser.error("need --episodes >= 1, --workers >= 1 and --difficulty in [0, 1]")
+    if args.envs is None:
+        family = ENV_IDS
+        if args.run is not None or args.pretrained:
+            saved, _ = load_run_config(pretrained_dir() if args.pretrained else args.run)
+            family = EVENT_ENV_IDS if saved.is_event_env else ENV_IDS
+        args.envs = list(family)
     n = len(args.envs)
     if args.nominal:
         out = args.out or Path("results/nominal")
@@ -160,9 +187,19 @@ def main(argv: list[str] | None = None) -> None:
         # The shipped policy is named, not located: an install path says nothing to a reader.
         name = "pretrained" if args.pretrained else str(run_dir)
         SavedPolicy(run_dir, args.which)  # fail fast on a bad folder, before spawning workers
+        constants = [None] * n
+        if args.blind_baseline is not None:
+            from agents.study import best_blind_constants
+
+            if any(env_id not in EVENT_ENV_IDS for env_id in args.envs):
+                parser.error("--blind-baseline needs event-env IDs (QuadImpactEvents-v0's)")
+            by_terrain = best_blind_constants(args.blind_baseline,
+                                              tuple(EVENT_ENV_IDS[e] for e in args.envs))
+            constants = [by_terrain[EVENT_ENV_IDS[e]] for e in args.envs]
         with ProcessPoolExecutor(args.workers, mp_context=SPAWN) as pool:
             runs = list(pool.map(evaluate_policy, [run_dir] * n, args.envs,
-                                 [args.episodes] * n, [args.which] * n))
+                                 [args.episodes] * n, [args.which] * n, [False] * n,
+                                 [True] * n, [TEST_SEED_BASE] * n, constants))
     results = {env_id: {arm: summarise(eps) for arm, eps in run.items()}
                for env_id, run in zip(args.envs, runs, strict=True)}
     out.mkdir(parents=True, exist_ok=True)

@@ -146,6 +146,22 @@ def test_event_env_run_trains_in_its_arm_and_binds_to_the_arm_it_asks_for(tmp_pa
     with pytest.raises(LayoutMismatchError):  # 55 observations: no blocks in common
         saved.bind(saved.make_env(channel="blind"), other_arm=True)
     true_env.close()
+    # quadimpact-evaluate: the event env's terrains, and the best blind constant beside it.
+    from agents import evaluate
+    from agents.blind_baseline import run_course
+
+    baseline = tmp_path / "blind.json"
+    baseline.write_text(json.dumps({"test": {"steps": {"best blind constant": {
+        "candidate": [1.0, 0.0, 1.0]}}}}))
+    evaluate.main([str(run), "--episodes", "1", "--envs", "QuadImpactEventsSteps-v0",
+                   "--workers", "1", "--out", str(tmp_path / "eval"), "--blind-baseline",
+                   str(baseline)])
+    rows = json.loads((tmp_path / "eval" / "results.json").read_text())["per_episode"]
+    constant = rows["QuadImpactEventsSteps-v0"]["best blind constant"][0]
+    direct = run_course("steps", (1.0, 0.0, 1.0), constant["seed"], course_length=1.5)
+    assert constant["distance"] == pytest.approx(direct["distance"])
+    with pytest.raises(SystemExit):  # a v0 env has no blind constant
+        evaluate.main([str(run), "--envs", "QuadImpact-v0", "--blind-baseline", str(baseline)])
 
 
 def test_progress_bar_stops_at_its_total() -> None:
