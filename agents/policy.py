@@ -78,6 +78,10 @@ class SavedPolicy:
         stats.training, stats.norm_reward = False, False
         masked = [layout[name] for name in ("impact_force", "impact_flag", "impact_force_std")
                   if name in layout] if self.mask_impact else []
+        if self.mask_impact and not masked:
+            raise ValueError(f"mask_impact needs QuadImpact-v0's impact blocks; the "
+                             f"{layout.impact_obs!r} arm has none (on the event env, ablate "
+                             "the channel with the env's shuffle_channel=True instead)")
 
         def observe(obs: np.ndarray) -> np.ndarray:
             if masked:

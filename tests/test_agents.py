@@ -136,6 +136,8 @@ def test_event_env_run_trains_in_its_arm_and_binds_to_the_arm_it_asks_for(tmp_pa
     assert (env.unwrapped.channel, env.unwrapped.curriculum) == ("estimated", False)
     assert env.unwrapped.difficulty == 1.0
     assert run_episode(env, saved.bind(env), 0).distance > 0
+    with pytest.raises(ValueError, match="shuffle_channel"):  # no v0 impact blocks to mask
+        SavedPolicy(run, "final", mask_impact=True).bind(env)
     env.close()
     # Another arm with the same blocks only on request (the true-channel ablation).
     true_env = saved.make_env(channel="true")
