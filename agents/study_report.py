@@ -246,15 +246,16 @@ def write_report(results: list[dict], baselines: list[dict], out: Path, planned:
         "test_episodes": test_episodes, "table": table, "tests": tests,
         "targets": targets(table, tests), "timings": timings(results),
         "wall_seconds": wall_seconds, "frame_strip": strip,
-        "runs": [{k: r[k] for k in ("name", "config", "train", "curve", "test_seconds")}
-                 for r in results],
-        "baselines": [{k: b[k] for k in ("name", "terrain", "candidate", "episodes")}
+        # Every course's outcome, so the statistics can be recomputed from this file alone.
+        "runs": [{k: r[k] for k in ("name", "config", "train", "curve", "test_seconds",
+                                    "test")} for r in results],
+        "baselines": [{k: b[k] for k in ("name", "terrain", "candidate", "episodes", "rows")}
                       for b in baselines],
     }
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     with atomic_path(out / "results.json") as tmp:
-        tmp.write_text(json.dumps(payload, indent=1))
+        tmp.write_text(json.dumps(payload))
     text = markdown(payload)
     with atomic_path(out / "results.md") as tmp:
         tmp.write_text(text)

@@ -67,6 +67,16 @@ def check_outputs(out: Path, runs_dir: Path, payload: dict) -> None:
             for p in scored} == {json.dumps([1_010_000, 1_010_001])}
     # ... of the runs' length (1.5 m; the default course is 6 m).
     assert max(r["distance"] for p in scored for r in json.loads(p.read_text())["rows"]) < 2.0
+    # results.json alone reproduces the table: every course's outcome is in it.
+    saved = json.loads((out / "results.json").read_text())
+    for run in saved["runs"]:
+        rows = run["test"]["policy"]["mixed"]
+        if run["config"]["channel"] in ("blind", "estimated"):  # one seed: the arm's mean
+            assert saved["table"]["mixed"][run["config"]["channel"]]["success"]["mean"] == \
+                pytest.approx(np.mean([r["success"] for r in rows]))
+    for baseline in saved["baselines"]:
+        assert saved["table"][baseline["terrain"]][baseline["name"]]["falls"]["mean"] == \
+            pytest.approx(np.mean([r["fall"] for r in baseline["rows"]]))
     assert set(payload["targets"]) == {"estimated beats blind on mixed",
                                        "estimated falls on steps",
                                        "shuffling loses half the gain"}
