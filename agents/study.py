@@ -91,12 +91,16 @@ def run_name(config: TrainConfig) -> str:
 
 
 def train_or_resume(config: TrainConfig, run: Path) -> dict:
-    """The run's summary: trained now, continued from its newest checkpoint, or as it was
-    when it finished."""
+    """The run's summary: trained now, continued from its newest checkpoint (a killed run,
+    or a finished one given more ``timesteps``), or as it was when it finished."""
     from agents.training import latest_checkpoint, train
 
-    if (run / "summary.json").is_file():
-        return json.loads((run / "summary.json").read_text())
+    summary_path = run / "summary.json"
+    if summary_path.is_file():
+        summary = json.loads(summary_path.read_text())
+        if summary["timesteps"] >= config.timesteps:
+            return summary
+        summary_path.unlink()  # extended: no longer finished
     if latest_checkpoint(run) is not None:
         return train(config, run, resume=True)
     if run.exists():  # killed before its first checkpoint: nothing worth keeping
@@ -120,17 +124,31 @@ def outcome_rows(episodes) -> list[dict]:
              "distance": e.distance, "fall_reason": e.fall} for e in episodes]
 
 
+def score_path(run: Path, variant: str, terrain: str) -> Path:
+    return run / "test" / f"{variant.replace(' ', '_')}__{terrain}.json"
+
+
+def cached_score(path: Path, episodes: int, timesteps: int) -> dict | None:
+    """A score file's content if it scored this many courses of the policy at this many
+    training steps, else None."""
+    if not path.is_file():
+        return None
+    cached = json.loads(path.read_text())
+    fresh = (cached["episodes"], cached["timesteps"]) == (episodes, timesteps)
+    return cached if fresh else None
+
+
 def score_run(run: Path, variant: str, terrain: str, episodes: int) -> list[dict]:
     """The run's final policy on ``terrain``'s test courses (one variant), cached in
-    ``RUN/test/VARIANT__TERRAIN.json``."""
+    ``RUN/test/VARIANT__TERRAIN.json`` (scored again if the run trained on since)."""
     from agents.evaluate import run_episodes
     from agents.policy import SavedPolicy
 
-    path = run / "test" / f"{variant.replace(' ', '_')}__{terrain}.json"
-    if path.is_file():
-        cached = json.loads(path.read_text())
-        if cached["episodes"] == episodes:
-            return cached["rows"]
+    path = score_path(run, variant, terrain)
+    timesteps = json.loads((run / "summary.json").read_text())["timesteps"]
+    cached = cached_score(path, episodes, timesteps)
+    if cached is not None:
+        return cached["rows"]
     start = time.perf_counter()
     saved = SavedPolicy(run, "final")
     overrides = ABLATIONS.get(variant, {})
@@ -140,7 +158,8 @@ def score_run(run: Path, variant: str, terrain: str, episodes: int) -> list[dict
     env.close()
     path.parent.mkdir(parents=True, exist_ok=True)
     with atomic_path(path) as tmp:
-        tmp.write_text(json.dumps({"episodes": episodes, "first_seed": TEST_SEED_BASE,
+        tmp.write_text(json.dumps({"episodes": episodes, "timesteps": timesteps,
+                                   "first_seed": TEST_SEED_BASE,
                                    "seconds": time.perf_counter() - start, "rows": rows}))
     return rows
 
@@ -233,11 +252,12 @@ def finished_runs(configs: list[TrainConfig], runs_dir: Path, test_episodes: int
     results = []
     for config in configs:
         run = Path(runs_dir) / run_name(config)
-        pairs = test_variants(config.channel, terrains, ablation_terrains)
-        paths = [run / "test" / f"{v.replace(' ', '_')}__{t}.json" for v, t in pairs]
-        if not (run / "summary.json").is_file() or not all(p.is_file() for p in paths):
+        if not (run / "summary.json").is_file():
             continue
-        if any(json.loads(p.read_text())["episodes"] != test_episodes for p in paths):
+        timesteps = json.loads((run / "summary.json").read_text())["timesteps"]
+        if timesteps < config.timesteps or any(
+                cached_score(score_path(run, v, t), test_episodes, timesteps) is None
+                for v, t in test_variants(config.channel, terrains, ablation_terrains)):
             continue
         results.append(run_task(dataclasses.asdict(config), str(run), test_episodes,
                                 terrains, ablation_terrains))

@@ -119,6 +119,14 @@ def test_study_runs_resumes_and_reports_as_local_processes(tmp_path, blind_basel
     assert sorted(r["name"] for r in report["runs"]) == ["blind-s0", "currents-s0",
                                                          "estimated-s0"]
     assert not (runs / "true-s0" / "test").exists()
+    # More steps for a finished run: it trains on from its last checkpoint and is rescored.
+    longer = study_configs(seeds=1, timesteps=384, arms=["blind"], eval_freq=128,
+                           eval_episodes=1, checkpoint_freq=128, **TINY)
+    extended = run_study(longer, runs, tmp_path / "longer", test_episodes=2, terrains=TERRAINS,
+                         blind_baseline=blind_baseline, workers=1)["runs"][0]
+    assert extended["train"]["timesteps"] == 384
+    assert [p["timesteps"] for p in extended["curve"]] == [128, 256, 384]
+    assert json.loads(scored.read_text())["timesteps"] == 384
 
 
 # ---------------------------------------------------------------- statistics, known answers
