@@ -6,8 +6,8 @@
     quadimpact-evaluate --nominal [--episodes 30] [--difficulty 1.0] [--out results/nominal]
 
 Per env (default: every terrain of the run's env family, at the run's difficulty), the
-policy and the zero-action nominal gait (and, for an event-env policy with
-``--blind-baseline``, the best blind constant of each terrain) run on the same courses, seeds
+policy and the zero-action nominal gait (and, with ``--blind-baseline``, the best blind
+constant of each terrain) run on the same courses, seeds
 ``TEST_SEED_BASE + i`` (never used in training or model selection): success rate (course
 end reached), falls, distance, time to cross, mean and peak true impact force, and the
 in-env estimator's contact agreement and F1 against PyBullet where it runs. Writes
@@ -71,8 +71,8 @@ def evaluate_policy(run_dir: Path, env_id: str, episodes: int, which: str = "bes
                     first_seed: int = TEST_SEED_BASE, blind_constant: list[float] | None = None
                     ) -> dict[str, list[EpisodeStats]]:
     """Episodes of the saved policy (and of the nominal gait) on ``env_id``'s held-out
-    courses; with ``blind_constant`` (clearance, step length, touchdown offset in [-1, 1],
-    an event env only) also that constant action on the same courses in the blind arm."""
+    courses; with ``blind_constant`` (clearance, step length, touchdown offset in [-1, 1])
+    also that constant action on every leg, on the same courses, without a channel."""
     saved = SavedPolicy(run_dir, which, mask_impact=mask_impact)
     env = saved.make_env(env_id)
     policy = saved.bind(env)
@@ -81,10 +81,12 @@ def evaluate_policy(run_dir: Path, env_id: str, episodes: int, which: str = "bes
         out["nominal"] = run_episodes(env, zero_policy(env.action_space), episodes, first_seed)
     env.close()
     if blind_constant is not None:
-        from agents.blind_baseline import constant_action
-
-        blind = saved.make_env(env_id, channel="blind")
-        action = constant_action(tuple(blind_constant)).astype(np.float32)
+        # The clock trot with one constant swing action on every leg: v0 without its impact
+        # channel, or the event env's blind arm (whose reflex entries do nothing).
+        arm = {"channel": "blind"} if env_id in EVENT_ENV_IDS else {"impact_obs": "none"}
+        blind = saved.make_env(env_id, **arm)
+        action = np.zeros(blind.action_space.shape, np.float32)
+        action[:12] = np.tile(np.asarray(blind_constant, np.float32), 4)
         out["best blind constant"] = run_episodes(blind, lambda obs: action, episodes,
                                                   first_seed)
         blind.close()
@@ -159,8 +161,8 @@ def main(argv: list[str] | None = None) -> None:
                         help="terrain difficulty of --nominal (a policy uses its run's)")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--blind-baseline", type=Path, default=None, metavar="RESULTS_JSON",
-                        help="quadimpact-blind-baseline's results.json: an event-env policy "
-                             "also runs against the best blind constant of each terrain")
+                        help="quadimpact-blind-baseline's results.json: the policy also runs "
+                             "against the best blind constant of each terrain")
     parser.add_argument("--out", type=Path, default=None)
     args = parser.parse_args(argv)
     if sum([args.pretrained, args.nominal, args.run is not None]) != 1:
@@ -191,11 +193,10 @@ def main(argv: list[str] | None = None) -> None:
         if args.blind_baseline is not None:
             from agents.study import best_blind_constants
 
-            if any(env_id not in EVENT_ENV_IDS for env_id in args.envs):
-                parser.error("--blind-baseline needs event-env IDs (QuadImpactEvents-v0's)")
+            terrains = {**ENV_IDS, **EVENT_ENV_IDS}
             by_terrain = best_blind_constants(args.blind_baseline,
-                                              tuple(EVENT_ENV_IDS[e] for e in args.envs))
-            constants = [by_terrain[EVENT_ENV_IDS[e]] for e in args.envs]
+                                              tuple(terrains[e] for e in args.envs))
+            constants = [by_terrain[terrains[e]] for e in args.envs]
         with ProcessPoolExecutor(args.workers, mp_context=SPAWN) as pool:
             runs = list(pool.map(evaluate_policy, [run_dir] * n, args.envs,
                                  [args.episodes] * n, [args.which] * n, [False] * n,

@@ -162,8 +162,9 @@ def test_event_env_run_trains_in_its_arm_and_binds_to_the_arm_it_asks_for(tmp_pa
     constant = rows["QuadImpactEventsSteps-v0"]["best blind constant"][0]
     direct = run_course("steps", (1.0, 0.0, 1.0), constant["seed"], course_length=1.5)
     assert constant["distance"] == pytest.approx(direct["distance"])
-    with pytest.raises(SystemExit):  # a v0 env has no blind constant
-        evaluate.main([str(run), "--envs", "QuadImpact-v0", "--blind-baseline", str(baseline)])
+    with pytest.raises(ValueError, match="no best constant for"):  # not in the file
+        evaluate.main([str(run), "--envs", "QuadImpactEvents-v0", "--blind-baseline",
+                       str(baseline)])
 
 
 def test_progress_bar_stops_at_its_total() -> None:
@@ -252,11 +253,18 @@ def test_shipped_policy_beats_the_nominal_gait() -> None:
 def test_evaluate_cli_writes_json_markdown_and_frames(tmp_path) -> None:
     from agents import evaluate
 
+    baseline = tmp_path / "blind.json"
+    baseline.write_text(json.dumps({"test": {"flat": {"best blind constant": {
+        "candidate": [1.0, 1.0, 0.0]}}}}))
     evaluate.main(["--pretrained", "--episodes", "1", "--envs", "QuadImpactFlat-v0",
-                   "--workers", "1", "--out", str(tmp_path)])
+                   "--workers", "1", "--out", str(tmp_path), "--blind-baseline", str(baseline)])
     results = json.loads((tmp_path / "results.json").read_text())
     summary = results["summary"]["QuadImpactFlat-v0"]
-    assert set(summary) == {"policy", "nominal"}
+    assert set(summary) == {"policy", "nominal", "best blind constant"}
+    # Long fast steps cross flat ground sooner than the nominal trot.
+    assert summary["best blind constant"]["success_rate"] == 1.0
+    assert summary["best blind constant"]["time_to_cross_s"] < summary["nominal"][
+        "time_to_cross_s"]
     assert summary["nominal"]["success_rate"] == 1.0  # the nominal trot crosses flat ground
     assert "| QuadImpactFlat-v0 | policy |" in (tmp_path / "results.md").read_text()
     assert (tmp_path / "frames.png").stat().st_size > 10_000
