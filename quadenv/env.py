@@ -66,6 +66,23 @@ def checked_action(action: np.ndarray, shape: tuple[int, ...], meaning: str) -> 
     return np.clip(action, -1.0, 1.0)
 
 
+def base_action_vector(base_action, shape: tuple[int, ...]) -> np.ndarray | None:
+    """``base_action`` as an action of ``shape``: None, a full action, or three numbers
+    (clearance, step length, touchdown offset) for every leg's swing, the rest 0. Checked:
+    finite and in [-1, 1]."""
+    if base_action is None:
+        return None
+    base = np.asarray(base_action, dtype=float)
+    if base.shape == (3,):
+        base = np.concatenate([np.tile(base, 4), np.zeros(shape[0] - 12)])
+    if base.shape != shape:
+        raise ValueError(f"base_action must be None, 3 swing numbers (clearance, step length, "
+                         f"touchdown offset) or a whole action {shape}, got shape {base.shape}")
+    if not np.all(np.isfinite(base)) or np.abs(base).max() > 1.0:
+        raise ValueError(f"base_action must be finite and in [-1, 1], got {base_action}")
+    return base
+
+
 def finite_or_diverged(obs: np.ndarray, reward: float, fall: str | None,
                        terms: dict[str, float]):
     """Never hand NaN to a learner: a non-finite observation or reward ends the episode as
@@ -199,6 +216,10 @@ class QuadImpactEnv(gym.Env, EzPickle):
     | course_length | 6.0 | x of the finish line, m |
     | control_hz | 1000.0 | control rate = physics rate (one PyBullet step per tick), Hz |
     | estimator_calibration | None | a ``quadimpact-calibrate`` file (replaces the preset) |
+    | base_action | None | the zero action's meaning: 3 swing numbers per leg, or an action |
+
+    With ``base_action`` the gait runs clip(action + base_action, -1, 1): a policy learns a
+    residual on a fixed gait (e.g. the best blind constant, ``quadimpact-blind-baseline``).
 
     Physical constants are grouped in frozen dataclasses (``TrotParams``, ``TerrainParams``,
     ``RewardWeights``, ``FallLimits``), passed as ``trot``, ``terrain_params``,
@@ -257,6 +278,7 @@ class QuadImpactEnv(gym.Env, EzPickle):
         fall_limits: FallLimits | None = None,
         control_hz: float = CONTROL_RATE_HZ,
         estimator_calibration: str | None = None,
+        base_action: tuple[float, ...] | None = None,
     ) -> None:
         EzPickle.__init__(
             self, terrain=terrain, difficulty=difficulty, impact_obs=impact_obs,
@@ -266,7 +288,7 @@ class QuadImpactEnv(gym.Env, EzPickle):
             render_height=render_height, course_length=course_length, trot=trot,
             terrain_params=terrain_params, reward_weights=reward_weights,
             fall_limits=fall_limits, control_hz=control_hz,
-            estimator_calibration=estimator_calibration)
+            estimator_calibration=estimator_calibration, base_action=base_action)
         if terrain not in TERRAIN_KINDS:
             raise ValueError(f"terrain must be one of {TERRAIN_KINDS}, got {terrain!r}")
         if not 0.0 <= difficulty <= 1.0:
@@ -307,6 +329,7 @@ class QuadImpactEnv(gym.Env, EzPickle):
         self.sensors = sensors
         self.layout: ObservationLayout = observation_layout(impact_obs)
         self.action_space = spaces.Box(-1.0, 1.0, (4 * N_SWING_PARAMS,), np.float32)
+        self._base_action = base_action_vector(base_action, self.action_space.shape)
         low, high = self.layout.bounds()
         self.observation_space = spaces.Box(low, high, dtype=np.float32)
         self._obs_low, self._obs_high = low, high
@@ -342,6 +365,12 @@ class QuadImpactEnv(gym.Env, EzPickle):
         spec = state.pop("spec", None)
         EzPickle.__setstate__(self, state)
         self.spec = spec
+
+    def applied_action(self, action: np.ndarray) -> np.ndarray:
+        """The action the gait runs: ``action`` + ``base_action``, clipped to the box."""
+        if self._base_action is None:
+            return action
+        return np.clip(action + self._base_action, -1.0, 1.0)
 
     def set_difficulty(self, difficulty: float) -> None:
         """Terrain difficulty in [0, 1] from the next ``reset`` on (for curricula)."""
@@ -426,8 +455,9 @@ class QuadImpactEnv(gym.Env, EzPickle):
     def step(self, action: np.ndarray):
         if self._robot is None:
             raise RuntimeError("call reset() before step()")
-        action = checked_action(action, self.action_space.shape,
-                                "(4 legs x [clearance, step length, touchdown offset])")
+        action = self.applied_action(checked_action(
+            action, self.action_space.shape,
+            "(4 legs x [clearance, step length, touchdown offset])"))
         robot = self._robot
         block = self.gait.advance(action_to_swing_params(action.reshape(4, N_SWING_PARAMS),
                                                          self.trot), self.ticks_per_step)

@@ -20,6 +20,7 @@ from quadenv.env import (
     DEFAULT_SENSORS,
     QuadImpactEnv,
     _course_option,
+    base_action_vector,
     checked_action,
     finite_or_diverged,
 )
@@ -130,7 +131,8 @@ class QuadImpactEventEnv(QuadImpactEnv):
     least, if it covered under 30 %; ``info["difficulty"]`` is the episode's) and
     ``shuffle_channel`` (False; True: an ablation for evaluating a trained policy, the
     channel's force values drawn at random from its last second, any leg, any tick,
-    before events and features read them: ``quadenv.channel_shuffle``).
+    before events and features read them: ``quadenv.channel_shuffle``). ``base_action``
+    as QuadImpact-v0's (3 swing numbers for every leg, or a whole (28,) action).
     """
 
     def __init__(
@@ -155,6 +157,7 @@ class QuadImpactEventEnv(QuadImpactEnv):
         terrain_params: TerrainParams | None = None,
         reward_weights: EventRewardWeights | None = None,
         fall_limits: FallLimits | None = None,
+        base_action: tuple[float, ...] | None = None,
     ) -> None:
         if channel not in CHANNELS:
             raise ValueError(f"channel must be one of {CHANNELS}, got {channel!r}")
@@ -176,7 +179,7 @@ class QuadImpactEventEnv(QuadImpactEnv):
             sensors=sensors, render_mode=render_mode, render_width=render_width,
             render_height=render_height, course_length=course_length, trot=trot,
             terrain_params=terrain_params, reward_weights=reward_weights,
-            fall_limits=fall_limits)
+            fall_limits=fall_limits, base_action=base_action)
         if self.ticks_per_step % EVENT_TICKS:
             raise ValueError(f"policy_hz must give a multiple of {EVENT_TICKS} control ticks "
                              f"per step (e.g. 40 Hz: 25), got {self.ticks_per_step}")
@@ -191,6 +194,7 @@ class QuadImpactEventEnv(QuadImpactEnv):
         self._shuffle: ChannelShuffle | None = None
         self.layout = event_observation_layout(channel, history, N_ACTIONS)
         self.action_space = spaces.Box(-1.0, 1.0, (N_ACTIONS,), np.float32)
+        self._base_action = base_action_vector(base_action, self.action_space.shape)
         low, high = self.layout.bounds()
         self.observation_space = spaces.Box(low, high, dtype=np.float32)
         self._obs_low, self._obs_high = low, high
@@ -227,8 +231,8 @@ class QuadImpactEventEnv(QuadImpactEnv):
     def step(self, action: np.ndarray):
         if self._robot is None:
             raise RuntimeError("call reset() before step()")
-        action = checked_action(action, self.action_space.shape,
-                                "12 swing parameters + 16 reflex parameters")
+        action = self.applied_action(checked_action(
+            action, self.action_space.shape, "12 swing parameters + 16 reflex parameters"))
         robot, gait = self._robot, self.gait
         swing = action_to_swing_params(action[:12].reshape(4, N_SWING_PARAMS), self.trot)
         reflex = action_to_reflex_params(action[12:].reshape(4, N_REFLEX_PARAMS), self.reflex)

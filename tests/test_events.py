@@ -303,3 +303,31 @@ def test_shuffled_channel_env_runs_and_refuses_an_arm_without_a_channel() -> Non
     assert not np.array_equal(runs[0][:, features], runs[1][:, features])
     env.close()
     plain.close()
+
+
+@pytest.mark.parametrize("env_id", ["QuadImpact-v0", "QuadImpactEvents-v0"])
+def test_base_action_is_what_the_zero_action_means(env_id: str) -> None:
+    """A residual policy's env: zero + base_action walks exactly as the base action does."""
+    base = (0.5, 0.0, 1.0)
+    shifted = gym.make(f"quadenv:{env_id}", base_action=base, course_length=1.5)
+    plain = gym.make(f"quadenv:{env_id}", course_length=1.5)
+    constant = np.zeros(plain.action_space.shape, np.float32)
+    constant[:12] = np.tile(base, 4)
+    traces = []
+    for env, action in ((shifted, np.zeros_like(constant)), (plain, constant)):
+        obs, _ = env.reset(seed=3)
+        trace = [obs]
+        for _ in range(15):
+            trace.append(env.step(action)[0])
+        traces.append(np.array(trace))
+    assert np.array_equal(*traces)
+    # The sum is clipped to the box: +1 on top of +1 is +1.
+    obs, _ = shifted.reset(seed=3)
+    assert np.array_equal(shifted.unwrapped.applied_action(np.ones(constant.shape)),
+                          np.ones(constant.shape))
+    with pytest.raises(ValueError, match="base_action"):
+        gym.make(f"quadenv:{env_id}", base_action=(0.5, 2.0, 0.0))
+    with pytest.raises(ValueError, match="base_action"):
+        gym.make(f"quadenv:{env_id}", base_action=(0.5, 0.0))
+    shifted.close()
+    plain.close()
