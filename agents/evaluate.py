@@ -77,14 +77,16 @@ def evaluate_policy(run_dir: Path, env_id: str, episodes: int, which: str = "bes
     env = saved.make_env(env_id)
     policy = saved.bind(env)
     out = {"policy": run_episodes(env, policy, episodes, first_seed)}
-    if nominal:  # on the policy's own env: same kwargs, same courses
-        out["nominal"] = run_episodes(env, zero_policy(env.action_space), episodes, first_seed)
     env.close()
+    if nominal:  # the policy's env (same courses), its zero action the nominal trot
+        env = saved.make_env(env_id, base_action=None)
+        out["nominal"] = run_episodes(env, zero_policy(env.action_space), episodes, first_seed)
+        env.close()
     if blind_constant is not None:
         # The clock trot with one constant swing action on every leg: v0 without its impact
         # channel, or the event env's blind arm (whose reflex entries do nothing).
         arm = {"channel": "blind"} if env_id in EVENT_ENV_IDS else {"impact_obs": "none"}
-        blind = saved.make_env(env_id, **arm)
+        blind = saved.make_env(env_id, base_action=None, **arm)
         action = np.zeros(blind.action_space.shape, np.float32)
         action[:12] = np.tile(np.asarray(blind_constant, np.float32), 4)
         out["best blind constant"] = run_episodes(blind, lambda obs: action, episodes,

@@ -3,17 +3,19 @@
     python -m agents.study [--seeds 5] [--timesteps 1000000] [--test-episodes 100]
                            [--arms blind currents estimated true] [--runs runs/study]
                            [--out results/study] [--workers 2] [--ray ADDRESS] [--report]
-                           [--algo ppo|sac|recurrent_ppo|tqc]
+                           [--algo ppo|sac|recurrent_ppo|tqc] [--base-action nominal]
 
 Trains PPO on ``QuadImpactEvents-v0`` (the mixed course, the adaptive curriculum) in each
 arm (``channel``: blind, currents, estimated, true) with ``--seeds`` seeds and the same
-budget, then scores every run's final policy on the same ``--test-episodes`` test courses
-per terrain (seeds ``TEST_SEED_BASE + i``), beside the zero action (the nominal gait) and
-the best blind constant per terrain (``results/blind_baseline``). The estimated arm is also
-scored with its channel shuffled across legs and time (``shuffle_channel``) and with
-PyBullet's true channel swapped in. ``agents.study_report`` turns that into the table
-(intervals, Welch tests, bootstrap), the learning curves and the primary test
-(``PRIMARY_HYPOTHESIS``, declared before the runs).
+budget, each policy a residual on the best blind constant of the mixed course (the env's
+``base_action``; ``--base-action nominal``: on the nominal trot), then scores every run's
+final policy on the same ``--test-episodes`` test courses per terrain (seeds
+``TEST_SEED_BASE + i``), beside the zero action (the nominal gait) and the best blind
+constant per terrain (``results/blind_baseline``). The estimated arm is also scored with
+its channel shuffled across legs and time (``shuffle_channel``) and with PyBullet's true
+channel swapped in. ``agents.study_report`` turns that into the table (intervals, Welch
+tests, bootstrap), the learning curves and the primary test (``PRIMARY_HYPOTHESIS``,
+declared before the runs).
 
 Resumable run by run: a run with its ``summary.json`` is not trained again, a killed run
 continues from its newest checkpoint (its envs then draw new courses), and each finished
@@ -69,13 +71,18 @@ STUDY_DEFAULTS = {"seeds": 5, "timesteps": 1_000_000, "eval_freq": 50_000,
 
 def study_configs(seeds: int, timesteps: int, arms: Iterable[str] = ARMS,
                   eval_freq: int | None = None, eval_episodes: int = 10,
-                  checkpoint_freq: int | None = None, **overrides) -> list[TrainConfig]:
+                  checkpoint_freq: int | None = None, base_action: list[float] | None = None,
+                  **overrides) -> list[TrainConfig]:
     """One config per (arm, seed) with equal budgets, seed by seed (arms in ``RUN_ORDER``);
-    one env per run (runs run side by side instead)."""
+    one env per run (runs run side by side instead). ``base_action``: the swing constant
+    every arm's policy learns a residual on (the env's ``base_action``), or None."""
     arms = tuple(arms)
     unknown = set(arms) - set(ARMS)
     if unknown:
         raise ValueError(f"unknown arms {sorted(unknown)}; choose from {ARMS}")
+    if base_action is not None:
+        overrides["env_kwargs"] = {**overrides.get("env_kwargs", {}),
+                                   "base_action": [float(v) for v in base_action]}
     settings = {"env_id": TRAIN_ENV, "curriculum": True, "timesteps": timesteps, "n_envs": 1,
                 "eval_freq": eval_freq or max(timesteps // 20, 1),
                 "eval_episodes": eval_episodes,
@@ -93,8 +100,14 @@ def run_name(config: TrainConfig) -> str:
 def train_or_resume(config: TrainConfig, run: Path) -> dict:
     """The run's summary: trained now, continued from its newest checkpoint (a killed run,
     or a finished one given more ``timesteps``), or as it was when it finished."""
+    from agents.config import load_run_config
     from agents.training import latest_checkpoint, train
 
+    if (run / "config.json").is_file():
+        saved, _ = load_run_config(run)
+        if dataclasses.replace(saved, timesteps=config.timesteps) != config:
+            raise ValueError(f"{run} holds a run of another design ({saved}); this study's "
+                             f"is {config}. Give the study another --runs folder")
     summary_path = run / "summary.json"
     if summary_path.is_file():
         summary = json.loads(summary_path.read_text())
@@ -339,6 +352,11 @@ def main(argv: list[str] | None = None) -> None:
                         help="env steps between checkpoints (what a killed run loses)")
     parser.add_argument("--blind-baseline", type=Path, default=BLIND_BASELINE,
                         help="quadimpact-blind-baseline's results.json")
+    parser.add_argument("--base-action", choices=("best-blind", "nominal"),
+                        default="best-blind",
+                        help="what every arm's zero action means: the best blind constant "
+                             "on mixed (its policies learn a residual on it) or the nominal "
+                             "trot")
     parser.add_argument("--out", type=Path, default=Path("results/study"))
     parser.add_argument("--runs", type=Path, default=Path("runs/study"))
     parser.add_argument("--workers", type=int, default=2, help="local processes at a time")
@@ -352,8 +370,11 @@ def main(argv: list[str] | None = None) -> None:
         parser.error("counts and frequencies must be >= 1")
     if args.test_episodes < 2:
         parser.error("--test-episodes must be >= 2 (an interval needs two courses)")
+    base = (best_blind_constants(args.blind_baseline, ("mixed",))["mixed"]
+            if args.base_action == "best-blind" else None)
     configs = study_configs(args.seeds, args.timesteps, args.arms, args.eval_freq,
-                            args.eval_episodes, args.checkpoint_freq, algo=args.algo)
+                            args.eval_episodes, args.checkpoint_freq, base_action=base,
+                            algo=args.algo)
     run_study(configs, args.runs, args.out, args.test_episodes, args.workers, args.ray,
               tuple(args.terrains), blind_baseline=args.blind_baseline,
               report_only=args.report,

@@ -21,8 +21,9 @@ LEGS = ("FL", "FR", "HL", "HR")
 
 def find_collision(env, policy, seeds: range, before: int, after: int) -> dict | None:
     """The first collision on courses ``seeds``: its frames (``before`` steps before it to
-    ``after`` after), and per step the colliding leg's true peak force (N) and the policy's
-    clearance and lift actions; None if no course has one."""
+    ``after`` after), and per step the colliding leg's true peak force (N) and the
+    clearance and lift actions the gait ran (a residual policy's with its base action);
+    None if no course has one."""
     for seed in seeds:
         obs, _ = env.reset(seed=seed)
         if hasattr(policy, "reset"):
@@ -34,7 +35,8 @@ def find_collision(env, policy, seeds: range, before: int, after: int) -> dict |
             action = policy(obs)
             obs, _, terminated, truncated, info = env.step(action)
             step += 1
-            record = (step, np.asarray(action, float), info["true_leg_normal_force"].copy())
+            applied = env.unwrapped.applied_action(np.clip(np.asarray(action, float), -1, 1))
+            record = (step, applied, info["true_leg_normal_force"].copy())
             if hit is None:
                 frames.append((step, env.render()))
                 history.append(record)

@@ -9,6 +9,7 @@ deterministic: its bootstrap draws from a fixed seed.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -145,6 +146,11 @@ def markdown(payload: dict) -> str:
              f"Each run's final policy on the same {payload['test_episodes']} test courses per "
              "terrain. Intervals: 95 % hierarchical bootstrap (seeds, then courses).", "",
              f"Primary test, declared before the runs: {payload['primary']['statement']}.", ""]
+    base = (payload["design"] or {}).get("env_kwargs", {}).get("base_action")
+    if base is not None:
+        lines[-1:-1] = [f"Every policy is a residual on the swing constant {base} (clearance, "
+                        "step length, touchdown offset on every leg; the env's base_action), "
+                        "the best blind constant of the mixed course.", ""]
     for terrain, by_row in payload["table"].items():
         lines += [f"## {terrain}", "", "| policy | seeds | success | falls | distance (m) |",
                   "|---|---|---|---|---|"]
@@ -241,6 +247,8 @@ def write_report(results: list[dict], baselines: list[dict], out: Path, planned:
     payload = {
         "command": " ".join(argv) if argv else "python -m agents.study",
         "primary": PRIMARY_HYPOTHESIS, "planned_runs": len(planned),
+        # The first run's config: the design every run shares but its arm and seed.
+        "design": dataclasses.asdict(planned[0]) if planned else None,
         "timesteps": planned[0].timesteps if planned else None,
         "algo": planned[0].algo if planned else None,
         "test_episodes": test_episodes, "table": table, "tests": tests,

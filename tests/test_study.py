@@ -108,17 +108,21 @@ def test_study_runs_resumes_and_reports_as_local_processes(tmp_path, blind_basel
     assert resumed["train"]["timesteps"] == 256
     assert [p["timesteps"] for p in resumed["curve"]] == [128, 256]
     # --report collects the finished runs and trains nothing.
-    from agents.study import main
-
     shutil.rmtree(runs / "true-s0" / "test")
-    main(["--seeds", "1", "--timesteps", "256", "--eval-freq", "128", "--eval-episodes", "1",
-          "--checkpoint-freq", "128", "--test-episodes", "2", "--terrains", *TERRAINS,
-          "--runs", str(runs), "--out", str(tmp_path / "report"),
-          "--blind-baseline", str(blind_baseline), "--report"])
-    report = json.loads((tmp_path / "report" / "results.json").read_text())
+    report = run_study(tiny_configs(), runs, tmp_path / "report", test_episodes=2,
+                       terrains=TERRAINS, blind_baseline=blind_baseline, report_only=True)
     assert sorted(r["name"] for r in report["runs"]) == ["blind-s0", "currents-s0",
                                                          "estimated-s0"]
     assert not (runs / "true-s0" / "test").exists()
+    # The command line's --report: an empty study reports no runs.
+    from agents.study import main
+
+    main(["--seeds", "1", "--test-episodes", "2", "--terrains", *TERRAINS, "--runs",
+          str(tmp_path / "empty"), "--out", str(tmp_path / "empty-report"),
+          "--blind-baseline", str(blind_baseline), "--report"])
+    empty = json.loads((tmp_path / "empty-report" / "results.json").read_text())
+    assert empty["runs"] == [] and empty["planned_runs"] == 4
+    assert empty["design"]["env_kwargs"]["base_action"] == [0.5, 0.0, 1.0]  # mixed's best
     # More steps for a finished run: it trains on from its last checkpoint and is rescored.
     longer = study_configs(seeds=1, timesteps=384, arms=["blind"], eval_freq=128,
                            eval_episodes=1, checkpoint_freq=128, **TINY)
@@ -127,6 +131,12 @@ def test_study_runs_resumes_and_reports_as_local_processes(tmp_path, blind_basel
     assert extended["train"]["timesteps"] == 384
     assert [p["timesteps"] for p in extended["curve"]] == [128, 256, 384]
     assert json.loads(scored.read_text())["timesteps"] == 384
+    # A run folder of another design is refused, not mixed in (here: residual policies).
+    with pytest.raises(ValueError, match="another design"):
+        run_study(study_configs(seeds=1, timesteps=384, arms=["blind"], eval_freq=128,
+                                eval_episodes=1, checkpoint_freq=128, base_action=[0.5, 0, 1],
+                                **TINY), runs, tmp_path / "other", test_episodes=2,
+                  terrains=TERRAINS, blind_baseline=blind_baseline, workers=1)
 
 
 # ---------------------------------------------------------------- statistics, known answers
