@@ -84,6 +84,7 @@ def train(config: TrainConfig, run_dir: Path, resume: bool = False, progress_bar
         model_path, stats_path, _ = checkpoint
         vecnormalize = VecNormalize.load(str(stats_path), venv)
         model = algo.load(model_path, env=vecnormalize, device="cpu")
+        model.tensorboard_log = str(run_dir / "tb")  # not the saved path: runs can move
     else:
         vecnormalize = normalize(venv, config)
         model = algo(POLICIES.get(config.algo, "MlpPolicy"), vecnormalize, seed=config.seed,

@@ -93,12 +93,17 @@ def test_training_is_reproducible_given_a_seed_with_evaluations_in_or_out_of_pro
 
 @pytest.mark.slow
 def test_resume_continues_from_the_newest_checkpoint(tmp_path) -> None:
-    run = tmp_path / "run"
     config = tiny_config()
-    train(config, run)
-    assert latest_checkpoint(run)[2] == 512
+    train(config, tmp_path / "first")
+    assert latest_checkpoint(tmp_path / "first")[2] == 512
+    # A moved run resumes in its new folder, TensorBoard logs included.
+    run = tmp_path / "run"
+    (tmp_path / "first").rename(run)
     longer = dataclasses.replace(config, timesteps=768)
     summary = train(longer, run, resume=True)
+    # (SB3 continues the run's TensorBoard folder: a second event file in it.)
+    assert len(list((run / "tb").rglob("events.out.tfevents.*"))) == 2
+    assert not (tmp_path / "first").exists()
     assert summary["timesteps"] == 768
     curve = json.loads((run / "evaluations.json").read_text())
     assert [point["timesteps"] for point in curve] == [256, 512, 768]
