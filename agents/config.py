@@ -16,6 +16,10 @@ from estimator.fileio import atomic_path
 from quadenv.observation import CHANNELS, IMPACT_OBS
 
 CONFIG_FILE = "config.json"
+# quadimpact-blind-baseline's best constant action on the mixed course (clearance, step
+# length, touchdown offset on every leg; results/blind_baseline, chosen on validation
+# courses): what the main job's zero action means (the env's ``base_action``).
+MIXED_BEST_BLIND = (0.5, 0.0, 1.0)
 ALGOS = ("ppo", "sac", "recurrent_ppo", "tqc")
 
 TRACKED_PACKAGES = ("quadimpact", "stable-baselines3", "torch", "gymnasium", "pybullet",

@@ -2,9 +2,9 @@
 
 ``quadimpact-train`` and ``python train_rl.py`` both run ``main``.
 
-    python train_rl.py                       # PPO, mixed course, estimated impact channel
-    python train_rl.py --algo sac --impact-obs none --timesteps 200000 --out runs/sac-none
-    python train_rl.py --env QuadImpactEvents-v0 --channel true --curriculum
+    python train_rl.py                       # PPO, the event env's mixed course, estimated arm
+    python train_rl.py --channel true --base-action nominal
+    python train_rl.py --env QuadImpact-v0 --algo sac --impact-obs none --out runs/sac-none
     python train_rl.py --resume runs/ppo-estimated-s0 [--timesteps 600000]
 
 Only parses arguments; the work is in ``agents.training.train``. Writes the run folder
@@ -19,9 +19,11 @@ import dataclasses
 import sys
 from pathlib import Path
 
+MAIN_JOB_ENV = "QuadImpactEvents-v0"
+
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
-    from agents.config import ALGOS, CHANNELS, IMPACT_OBS, TrainConfig
+    from agents.config import ALGOS, CHANNELS, IMPACT_OBS, MIXED_BEST_BLIND, TrainConfig
     from quadenv import ENV_IDS, EVENT_ENV_IDS
 
     defaults = TrainConfig()
@@ -29,7 +31,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         description=__doc__.split("\n")[0],
         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     parser.add_argument("--algo", choices=ALGOS, default=defaults.algo, help="SB3 algorithm")
-    parser.add_argument("--env", default=defaults.env_id,
+    parser.add_argument("--env", default=MAIN_JOB_ENV,
                         choices=[*ENV_IDS, *EVENT_ENV_IDS],
                         help="registered ID: QuadImpact-v0's family (clock trot, impact "
                              "channel) or QuadImpactEvents-v0's (contact events, arms)")
@@ -41,13 +43,18 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                              "features read (blind and currents: none)")
     parser.add_argument("--difficulty", type=float, default=defaults.difficulty,
                         help="terrain difficulty in [0, 1] (with --curriculum, the target)")
-    parser.add_argument("--curriculum", action="store_true",
+    parser.add_argument("--curriculum", action=argparse.BooleanOptionalAction, default=None,
                         help=f"v0: ramp the difficulty up from {defaults.curriculum_start} to "
                              "--difficulty over the first "
                              f"{defaults.curriculum_fraction * 100:.0f}%% of the steps; event "
                              "env: its adaptive curriculum from "
                              f"{defaults.curriculum_start} (instead of --difficulty "
-                             "throughout)")
+                             "throughout). None: on for an event env, off for v0")
+    parser.add_argument("--base-action", choices=("best-blind", "nominal"), default=None,
+                        help="what the zero action means: the best blind constant of the "
+                             f"mixed course {MIXED_BEST_BLIND} (the policy learns a residual "
+                             "on it) or the nominal trot. None: best-blind for an event "
+                             "env, nominal for v0")
     parser.add_argument("--timesteps", type=int, default=None,
                         help=f"total env steps, all envs together; None: {defaults.timesteps}, "
                              "or the resumed run's own")
@@ -74,8 +81,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 
 def main(argv: list[str] | None = None) -> None:
     args = parse_args(argv)
-    from agents.config import TrainConfig, load_run_config
+    from agents.config import MIXED_BEST_BLIND, TrainConfig, load_run_config
     from agents.training import train
+    from quadenv import EVENT_ENV_IDS
 
     if args.resume is not None:
         config, _ = load_run_config(args.resume)
@@ -83,11 +91,15 @@ def main(argv: list[str] | None = None) -> None:
             config = dataclasses.replace(config, timesteps=args.timesteps)
         run_dir = args.resume
     else:
+        event_env = args.env in EVENT_ENV_IDS
+        curriculum = event_env if args.curriculum is None else args.curriculum
+        base = args.base_action or ("best-blind" if event_env else "nominal")
+        env_kwargs = {"base_action": list(MIXED_BEST_BLIND)} if base == "best-blind" else {}
         try:
             config = TrainConfig(
                 algo=args.algo, env_id=args.env, impact_obs=args.impact_obs,
                 channel=args.channel,
-                difficulty=args.difficulty, curriculum=args.curriculum,
+                difficulty=args.difficulty, curriculum=curriculum, env_kwargs=env_kwargs,
                 n_envs=args.n_envs, vec_env=args.vec_env, seed=args.seed,
                 eval_freq=args.eval_freq,
                 eval_episodes=args.eval_episodes, eval_workers=args.eval_workers,
@@ -95,7 +107,8 @@ def main(argv: list[str] | None = None) -> None:
                 else TrainConfig().timesteps)
         except ValueError as err:
             sys.exit(f"quadimpact-train: error: {err}")
-        run_dir = args.out or Path("runs") / f"{args.algo}-{config.arm}-s{args.seed}"
+        family = "events-" if event_env else ""
+        run_dir = args.out or Path("runs") / f"{args.algo}-{family}{config.arm}-s{args.seed}"
     print(f"training {config.algo.upper()} on {config.env_id} ({config.arm} arm) for "
           f"{config.timesteps} steps -> {run_dir}")
     summary = train(config, run_dir, resume=args.resume is not None,

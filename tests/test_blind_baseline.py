@@ -50,3 +50,15 @@ def test_a_tiny_search_runs_the_real_env_and_tests_its_pick():
         assert row["distance"]["low"] <= row["distance"]["mean"] <= row["distance"]["high"]
     action = "(" + ", ".join(f"{v:+.1f}" for v in top[0]["candidate"]) + ")"
     assert f"| flat | best blind constant | {action} |" in markdown(results, "x")
+
+
+def test_the_main_jobs_base_action_is_the_searched_best_on_mixed():
+    """agents.config.MIXED_BEST_BLIND is a copy of the search's pick: they cannot drift."""
+    import json
+    from pathlib import Path
+
+    from agents.config import MIXED_BEST_BLIND
+
+    results = Path(__file__).resolve().parents[1] / "results/blind_baseline/results.json"
+    picked = json.loads(results.read_text())["test"]["mixed"]["best blind constant"]
+    assert tuple(picked["candidate"]) == MIXED_BEST_BLIND
