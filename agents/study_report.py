@@ -141,16 +141,17 @@ def markdown(payload: dict) -> str:
     planned, done = payload["planned_runs"], len(payload["runs"])
     lines = ["# Does the estimate help? The arms study", "",
              f"`{payload['command']}`", "",
-             f"{payload['algo']} on QuadImpactEvents-v0 (mixed course, adaptive curriculum), "
+             f"{(payload['algo'] or '').upper()} on QuadImpactEvents-v0 (mixed course, "
+             "adaptive curriculum), "
              f"{payload['timesteps']} env steps per run; {done} of {planned} runs finished. "
              f"Each run's final policy on the same {payload['test_episodes']} test courses per "
              "terrain. Intervals: 95 % hierarchical bootstrap (seeds, then courses).", "",
              f"Primary test, declared before the runs: {payload['primary']['statement']}.", ""]
     base = (payload["design"] or {}).get("env_kwargs", {}).get("base_action")
     if base is not None:
-        lines[-1:-1] = [f"Every policy is a residual on the swing constant {base} (clearance, "
+        lines[-1:-1] = ["", f"Every policy is a residual on the swing constant {base} (clearance, "
                         "step length, touchdown offset on every leg; the env's base_action), "
-                        "the best blind constant of the mixed course.", ""]
+                        "the best blind constant of the mixed course."]
     for terrain, by_row in payload["table"].items():
         lines += [f"## {terrain}", "", "| policy | seeds | success | falls | distance (m) |",
                   "|---|---|---|---|---|"]
