@@ -42,11 +42,14 @@ SPAWN = multiprocessing.get_context("spawn")
 _ENVS: dict[str, object] = {}  # in a worker: one blind env per terrain
 
 
-def constant_action(candidate: tuple[float, float, float]) -> np.ndarray:
-    """The event env's action (28,) for swing parameters ``candidate`` on every leg."""
+def constant_action(candidate: tuple[float, float, float],
+                    shape: tuple[int, ...] | None = None) -> np.ndarray:
+    """Swing parameters ``candidate`` (clearance, step length, touchdown offset, each in
+    [-1, 1]) on every leg and zero elsewhere (no reflex), as an action of ``shape``: the
+    event env's (28,) by default; both env families start with the legs' swing triples."""
     from quadenv.event_env import N_ACTIONS
 
-    action = np.zeros(N_ACTIONS)
+    action = np.zeros(shape or (N_ACTIONS,))
     action[:12] = np.tile(np.asarray(candidate, dtype=float), 4)
     return action
 

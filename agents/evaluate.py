@@ -27,6 +27,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 
+from agents.blind_baseline import constant_action
 from agents.config import load_run_config
 from agents.policy import SavedPolicy, pretrained_dir
 from agents.rollout import (
@@ -87,8 +88,7 @@ def evaluate_policy(run_dir: Path, env_id: str, episodes: int, which: str = "bes
         # channel, or the event env's blind arm (whose reflex entries do nothing).
         arm = {"channel": "blind"} if env_id in EVENT_ENV_IDS else {"impact_obs": "none"}
         blind = saved.make_env(env_id, base_action=None, **arm)
-        action = np.zeros(blind.action_space.shape, np.float32)
-        action[:12] = np.tile(np.asarray(blind_constant, np.float32), 4)
+        action = constant_action(tuple(blind_constant), blind.action_space.shape)
         out["best blind constant"] = run_episodes(blind, lambda obs: action, episodes,
                                                   first_seed)
         blind.close()

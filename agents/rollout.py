@@ -7,7 +7,7 @@ study.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import asdict, dataclass
 
 import gymnasium as gym
@@ -57,24 +57,39 @@ def zero_policy(action_space: gym.spaces.Box) -> Policy:
     return lambda obs: zero
 
 
-def run_episode(env: gym.Env, policy: Policy, seed: int) -> EpisodeStats:
-    """One episode from ``reset(seed=seed)`` until it terminates or is truncated (a policy
-    with a ``reset`` method, e.g. a recurrent one, is reset first)."""
+def episode_steps(env: gym.Env, policy: Policy, seed: int
+                  ) -> Iterator[tuple[np.ndarray | None, float, dict]]:
+    """One episode of ``policy`` from ``env.reset(seed=seed)`` (a policy with a ``reset``
+    method, e.g. a recurrent one, is reset first) until it terminates or is truncated.
+
+    Yields ``(action, reward, info)``: first ``(None, 0.0, reset_info)``, then one per
+    env step.
+    """
     obs, info = env.reset(seed=seed)
     if hasattr(policy, "reset"):
         policy.reset()
+    yield None, 0.0, info
+    while True:
+        action = policy(obs)
+        obs, reward, terminated, truncated, info = env.step(action)
+        yield action, float(reward), info
+        if terminated or truncated:
+            return
+
+
+def run_episode(env: gym.Env, policy: Policy, seed: int) -> EpisodeStats:
+    """One episode (``episode_steps``), summarised."""
+    episode = episode_steps(env, policy, seed)
+    _, _, info = next(episode)
     start_x, dt = info["x_position"], env.unwrapped.dt
     steps, total, impacts, estimated, true = 0, 0.0, [], [], []
-    while True:
-        obs, reward, terminated, truncated, info = env.step(policy(obs))
+    for _, reward, info in episode:
         steps += 1
-        total += float(reward)
+        total += reward
         impacts.append(float(np.max(info["true_normal_force"])))
         if "estimated_contact_ticks" in info:
             estimated.append(info["estimated_contact_ticks"])
             true.append(info["true_contact_ticks"])
-        if terminated or truncated:
-            break
     touching = [f for f in impacts if f >= 1.0]
     agreement = f1 = None
     if estimated:

@@ -137,8 +137,13 @@ def outcome_rows(episodes) -> list[dict]:
              "distance": e.distance, "fall_reason": e.fall} for e in episodes]
 
 
+def cache_file(folder: Path | str, name: str, terrain: str) -> Path:
+    """Where a score of ``name`` (a test variant or a baseline) on ``terrain`` is cached."""
+    return Path(folder) / f"{name.replace(' ', '_')}__{terrain}.json"
+
+
 def score_path(run: Path, variant: str, terrain: str) -> Path:
-    return run / "test" / f"{variant.replace(' ', '_')}__{terrain}.json"
+    return cache_file(run / "test", variant, terrain)
 
 
 def cached_score(path: Path, episodes: int, timesteps: int) -> dict | None:
@@ -204,7 +209,7 @@ def baseline_task(name: str, candidate: list[float], terrain: str, episodes: int
     """A constant blind action on ``terrain``'s test courses (cached in ``cache``)."""
     from agents.blind_baseline import run_course
 
-    path = Path(cache) / f"{name.replace(' ', '_')}__{terrain}.json"
+    path = cache_file(cache, name, terrain)
     if path.is_file():
         cached = json.loads(path.read_text())
         if (cached["episodes"], cached["candidate"], cached["course_length"]) == (
@@ -302,7 +307,7 @@ def run_study(configs: list[TrainConfig], runs_dir: Path, out: Path, test_episod
     if report_only:
         results = finished_runs(configs, runs_dir, test_episodes, terrains, ablation_terrains)
         baselines = [fn(*args) for fn, args in baseline_tasks
-                     if (Path(cache) / f"{args[0].replace(' ', '_')}__{args[2]}.json").is_file()]
+                     if cache_file(cache, args[0], args[2]).is_file()]
     else:
         tasks = [(run_task, (dataclasses.asdict(c), str(runs_dir / run_name(c)), test_episodes,
                              terrains, ablation_terrains)) for c in configs]

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.rollout import TEST_SEED_BASE
+from agents.rollout import TEST_SEED_BASE, episode_steps
 from estimator.fileio import atomic_path
 
 LEGS = ("FL", "FR", "HL", "HR")
@@ -25,16 +25,12 @@ def find_collision(env, policy, seeds: range, before: int, after: int) -> dict |
     clearance and lift actions the gait ran (a residual policy's with its base action);
     None if no course has one."""
     for seed in seeds:
-        obs, _ = env.reset(seed=seed)
-        if hasattr(policy, "reset"):
-            policy.reset()
+        episode = episode_steps(env, policy, seed)
+        next(episode)
         frames = deque([(0, env.render())], maxlen=before + 1)
         history = deque(maxlen=before + 1)
-        step, hit, kept = 0, None, []
-        while True:
-            action = policy(obs)
-            obs, _, terminated, truncated, info = env.step(action)
-            step += 1
+        hit, kept = None, []
+        for step, (action, _, info) in enumerate(episode, start=1):
             applied = env.unwrapped.applied_action(np.clip(np.asarray(action, float), -1, 1))
             record = (step, applied, info["true_leg_normal_force"].copy())
             if hit is None:
@@ -46,7 +42,7 @@ def find_collision(env, policy, seeds: range, before: int, after: int) -> dict |
             elif len(kept) < before + 1 + after:
                 kept.append((step, env.render()))
                 trace.append(record)
-            if terminated or truncated or (hit is not None and len(kept) >= before + 1 + after):
+            if hit is not None and len(kept) >= before + 1 + after:
                 break
         if hit is not None:
             return {"seed": seed, "leg": hit, "frames": kept, "trace": trace,

@@ -14,6 +14,12 @@ def test_constant_action_sets_the_swing_of_every_leg_and_no_reflex():
     assert not action[12:].any()
 
 
+def test_constant_action_takes_another_envs_action_shape():
+    action = constant_action((0.5, 0.0, 1.0), (12,))
+    assert action.shape == (12,)
+    np.testing.assert_array_equal(action.reshape(4, 3), np.tile([0.5, 0.0, 1.0], (4, 1)))
+
+
 def test_rank_orders_by_success_then_distance():
     rows = [{"candidate": [0, 0, 0], "success": 1.0, "fall": 0.0, "distance": 5.0},
             {"candidate": [0, 0, 0], "success": 0.0, "fall": 1.0, "distance": 1.0},
