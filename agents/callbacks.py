@@ -12,7 +12,7 @@ from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
-from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback
 from stable_baselines3.common.vec_env import VecNormalize
 
 from agents.config import TrainConfig
@@ -180,3 +180,18 @@ class ThroughputCallback(BaseCallback):
     @property
     def steps_per_second(self) -> float | None:
         return self.collected / self.collect_seconds if self.collect_seconds > 0 else None
+
+
+class KeepNewestBufferCheckpoint(CheckpointCallback):
+    """SB3's checkpoints (model, VecNormalize and, for an off-policy algorithm, its replay
+    buffer, which a resumed run needs to go on learning as it was), keeping only the newest
+    replay buffer: each holds the whole buffer (~100 MB at 200 000 transitions)."""
+
+    def _on_step(self) -> bool:
+        result = super()._on_step()
+        if self.save_replay_buffer and self.n_calls % self.save_freq == 0:
+            buffers = sorted(Path(self.save_path).glob(f"{self.name_prefix}_replay_buffer_*"),
+                             key=lambda path: int(path.stem.split("_")[-2]))
+            for old in buffers[:-1]:
+                old.unlink()
+        return result

@@ -5,7 +5,8 @@ Run folder layout::
     RUN/config.json            the full TrainConfig, observation layout, package versions
     RUN/model.zip, RUN/vecnormalize.pkl           the final policy and its obs statistics
     RUN/best/                  the best policy on the held-out courses (+ eval.json)
-    RUN/checkpoints/           periodic checkpoints (model + VecNormalize), for --resume
+    RUN/checkpoints/           periodic checkpoints (model + VecNormalize, and the newest
+                               replay buffer of an off-policy run), for --resume
     RUN/evaluations.json       the learning curve on the held-out courses
     RUN/tb/                    TensorBoard logs
     RUN/summary.json           wall time, throughput, final evaluation
@@ -20,11 +21,17 @@ import time
 from pathlib import Path
 
 import torch
-from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
+from stable_baselines3.common.callbacks import CallbackList
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.utils import set_random_seed
 from stable_baselines3.common.vec_env import VecNormalize
 
-from agents.callbacks import CurriculumCallback, HeldOutEvalCallback, ThroughputCallback
+from agents.callbacks import (
+    CurriculumCallback,
+    HeldOutEvalCallback,
+    KeepNewestBufferCheckpoint,
+    ThroughputCallback,
+)
 from agents.config import TrainConfig, load_run_config, save_run_config
 from agents.factory import (
     ALGORITHMS,
@@ -38,6 +45,12 @@ from agents.progress import ProgressBarCallback
 from estimator.fileio import atomic_path
 
 CHECKPOINT_PREFIX = "ckpt"
+
+
+def replay_buffer_file(model_checkpoint: Path) -> Path:
+    """The replay buffer saved with an off-policy checkpoint (SB3's file name)."""
+    steps = re.search(r"_(\d+)_steps\.zip$", model_checkpoint.name).group(1)
+    return model_checkpoint.with_name(f"{CHECKPOINT_PREFIX}_replay_buffer_{steps}_steps.pkl")
 
 
 def latest_checkpoint(run_dir: Path) -> tuple[Path, Path, int] | None:
@@ -85,6 +98,14 @@ def train(config: TrainConfig, run_dir: Path, resume: bool = False, progress_bar
         vecnormalize = VecNormalize.load(str(stats_path), venv)
         model = algo.load(model_path, env=vecnormalize, device="cpu")
         model.tensorboard_log = str(run_dir / "tb")  # not the saved path: runs can move
+        if isinstance(model, OffPolicyAlgorithm):
+            buffer = replay_buffer_file(model_path)
+            if not buffer.is_file():
+                raise FileNotFoundError(
+                    f"{buffer} is missing: an off-policy run resumes with the replay buffer "
+                    "saved beside its newest checkpoint (without it, it would go on learning "
+                    "from an empty buffer). Start the run again in a new folder")
+            model.load_replay_buffer(buffer)
     else:
         vecnormalize = normalize(venv, config)
         model = algo(POLICIES.get(config.algo, "MlpPolicy"), vecnormalize, seed=config.seed,
@@ -95,9 +116,10 @@ def train(config: TrainConfig, run_dir: Path, resume: bool = False, progress_bar
     progress = [ProgressBarCallback(config.timesteps, model.num_timesteps)] if progress_bar else []
     callbacks = CallbackList([
         *progress, curriculum, throughput, evaluation,
-        CheckpointCallback(max(config.checkpoint_freq // config.n_envs, 1),
-                           str(run_dir / "checkpoints"), name_prefix=CHECKPOINT_PREFIX,
-                           save_vecnormalize=True),
+        KeepNewestBufferCheckpoint(max(config.checkpoint_freq // config.n_envs, 1),
+                                   str(run_dir / "checkpoints"), name_prefix=CHECKPOINT_PREFIX,
+                                   save_vecnormalize=True,
+                                   save_replay_buffer=isinstance(model, OffPolicyAlgorithm)),
     ])
     start = time.perf_counter()
     remaining = config.timesteps - model.num_timesteps

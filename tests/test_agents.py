@@ -92,6 +92,32 @@ def test_training_is_reproducible_given_a_seed_with_evaluations_in_or_out_of_pro
 
 
 @pytest.mark.slow
+def test_an_off_policy_run_resumes_with_its_replay_buffer(tmp_path) -> None:
+    from stable_baselines3.common.save_util import load_from_pkl
+
+    from agents.training import replay_buffer_file
+
+    run = tmp_path / "run"
+    config = tiny_config("tqc", timesteps=512, eval_freq=512)
+    train(config, run)
+    model, _, steps = latest_checkpoint(run)
+    # Only the newest checkpoint keeps its buffer: every transition so far, per env, but
+    # the current step's (SB3 checkpoints in the step's callback, before storing it).
+    assert [p.name for p in (run / "checkpoints").glob("*replay_buffer*")] == [
+        replay_buffer_file(model).name]
+    assert steps == 512
+    assert load_from_pkl(replay_buffer_file(model)).size() == steps // config.n_envs - 1
+    train(dataclasses.replace(config, timesteps=768), run, resume=True)
+    model, _, steps = latest_checkpoint(run)
+    # The resumed run went on filling the saved buffer, not an empty one.
+    assert steps == 768
+    assert load_from_pkl(replay_buffer_file(model)).size() == steps // config.n_envs - 2
+    replay_buffer_file(model).unlink()
+    with pytest.raises(FileNotFoundError, match="replay buffer"):
+        train(dataclasses.replace(config, timesteps=1024), run, resume=True)
+
+
+@pytest.mark.slow
 def test_resume_continues_from_the_newest_checkpoint(tmp_path) -> None:
     config = tiny_config()
     train(config, tmp_path / "first")
