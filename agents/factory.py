@@ -19,6 +19,15 @@ ALGORITHMS: dict[str, type[BaseAlgorithm]] = {"ppo": PPO, "sac": SAC,
 POLICIES = {"recurrent_ppo": "MlpLstmPolicy"}  # the others: "MlpPolicy"
 MODEL_FILE = "model.zip"
 VECNORM_FILE = "vecnormalize.pkl"
+# Checkpoints: SB3 CheckpointCallback file names with this prefix, in RUN/checkpoints.
+CHECKPOINT_DIR, CHECKPOINT_PREFIX = "checkpoints", "ckpt"
+
+
+def checkpoint_files(run_dir: Path, timesteps: int) -> tuple[Path, Path]:
+    """(model, VecNormalize statistics) of ``run_dir``'s checkpoint at ``timesteps``."""
+    folder = Path(run_dir) / CHECKPOINT_DIR
+    return (folder / f"{CHECKPOINT_PREFIX}_{timesteps}_steps.zip",
+            folder / f"{CHECKPOINT_PREFIX}_vecnormalize_{timesteps}_steps.pkl")
 
 
 class LayoutMismatchError(ValueError):

@@ -15,7 +15,13 @@ import numpy as np
 from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
 from agents.config import load_run_config
-from agents.factory import ALGORITHMS, MODEL_FILE, VECNORM_FILE, check_layout
+from agents.factory import (
+    ALGORITHMS,
+    MODEL_FILE,
+    VECNORM_FILE,
+    check_layout,
+    checkpoint_files,
+)
 
 
 def pretrained_dir() -> Path:
@@ -23,16 +29,20 @@ def pretrained_dir() -> Path:
     return Path(str(resources.files("agents") / "pretrained"))
 
 
-def policy_folder(run_dir: Path, which: str = "best") -> Path:
-    """``run_dir/best`` (the best on held-out courses) if it exists and ``which`` is
-    "best", else the run's final policy in ``run_dir``."""
+def policy_files(run_dir: Path, which: str | int = "best") -> tuple[Path, Path]:
+    """(model, VecNormalize statistics) of a run's policy: ``which`` is "best" (the best
+    on held-out courses, ``run_dir/best``; the final one if the run kept none), "final"
+    or a checkpoint's timesteps (an int)."""
     run_dir = Path(run_dir)
-    best = run_dir / "best"
-    if which == "best" and (best / MODEL_FILE).is_file():
-        return best
+    if isinstance(which, int) and not isinstance(which, bool):
+        return checkpoint_files(run_dir, which)
     if which not in ("best", "final"):
-        raise ValueError(f"which must be 'best' or 'final', got {which!r}")
-    return run_dir
+        raise ValueError(f"which must be 'best', 'final' or a checkpoint's timesteps (int), "
+                         f"got {which!r}")
+    folder = run_dir / "best"
+    if which == "final" or not (folder / MODEL_FILE).is_file():
+        folder = run_dir
+    return folder / MODEL_FILE, folder / VECNORM_FILE
 
 
 class SavedPolicy:
@@ -40,7 +50,7 @@ class SavedPolicy:
 
     Args:
         run_dir: the run folder (``config.json`` + saved models).
-        which: "best" or "final".
+        which: "best", "final" or a checkpoint's timesteps (``policy_files``).
         mask_impact: replace the impact channel with zeros ("no contact") before the
             policy sees it: an ablation of what the policy does with the channel.
     """
@@ -48,13 +58,12 @@ class SavedPolicy:
     def __init__(self, run_dir: Path, which: str = "best", mask_impact: bool = False) -> None:
         self.run_dir = Path(run_dir)
         self.config, self.record = load_run_config(self.run_dir)
-        folder = policy_folder(self.run_dir, which)
-        for name in (MODEL_FILE, VECNORM_FILE):
-            if not (folder / name).is_file():
-                raise FileNotFoundError(f"{folder / name} is missing: the run has no saved "
-                                        "policy yet")
-        self.model = ALGORITHMS[self.config.algo].load(folder / MODEL_FILE, device="cpu")
-        self._stats_path = folder / VECNORM_FILE
+        model, self._stats_path = policy_files(self.run_dir, which)
+        for path in (model, self._stats_path):
+            if not path.is_file():
+                raise FileNotFoundError(f"{path} is missing: the run has no such saved "
+                                        "policy (yet)")
+        self.model = ALGORITHMS[self.config.algo].load(model, device="cpu")
         self.mask_impact = mask_impact
 
     def make_env(self, env_id: str | None = None, **overrides) -> gym.Env:

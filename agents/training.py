@@ -35,16 +35,17 @@ from agents.callbacks import (
 from agents.config import TrainConfig, load_run_config, save_run_config
 from agents.factory import (
     ALGORITHMS,
+    CHECKPOINT_DIR,
+    CHECKPOINT_PREFIX,
     POLICIES,
     check_layout,
+    checkpoint_files,
     make_training_env,
     normalize,
     save_policy,
 )
 from agents.progress import ProgressBarCallback
 from estimator.fileio import atomic_path
-
-CHECKPOINT_PREFIX = "ckpt"
 
 
 def replay_buffer_file(model_checkpoint: Path) -> Path:
@@ -56,9 +57,9 @@ def replay_buffer_file(model_checkpoint: Path) -> Path:
 def latest_checkpoint(run_dir: Path) -> tuple[Path, Path, int] | None:
     """(model, vecnormalize, timesteps) of the newest checkpoint in ``run_dir``, or None."""
     found = []
-    for model in (Path(run_dir) / "checkpoints").glob(f"{CHECKPOINT_PREFIX}_*_steps.zip"):
+    for model in (Path(run_dir) / CHECKPOINT_DIR).glob(f"{CHECKPOINT_PREFIX}_*_steps.zip"):
         steps = int(re.search(r"_(\d+)_steps\.zip$", model.name).group(1))
-        stats = model.with_name(f"{CHECKPOINT_PREFIX}_vecnormalize_{steps}_steps.pkl")
+        model, stats = checkpoint_files(run_dir, steps)
         if stats.is_file():
             found.append((model, stats, steps))
     return max(found, key=lambda item: item[2], default=None)
@@ -85,7 +86,7 @@ def train(config: TrainConfig, run_dir: Path, resume: bool = False, progress_bar
     algo = ALGORITHMS[config.algo]
     checkpoint = latest_checkpoint(run_dir) if resume else None
     if resume and checkpoint is None:
-        raise FileNotFoundError(f"no checkpoint in {run_dir / 'checkpoints'} to resume from")
+        raise FileNotFoundError(f"no checkpoint in {run_dir / CHECKPOINT_DIR} to resume from")
     done = checkpoint[2] if checkpoint else 0
     # A resumed run draws new courses: its envs are seeded past the steps already taken.
     venv = make_training_env(config, difficulty=config.difficulty_at(done), seed_offset=done)
@@ -117,7 +118,7 @@ def train(config: TrainConfig, run_dir: Path, resume: bool = False, progress_bar
     callbacks = CallbackList([
         *progress, curriculum, throughput, evaluation,
         KeepNewestBufferCheckpoint(max(config.checkpoint_freq // config.n_envs, 1),
-                                   str(run_dir / "checkpoints"), name_prefix=CHECKPOINT_PREFIX,
+                                   str(run_dir / CHECKPOINT_DIR), name_prefix=CHECKPOINT_PREFIX,
                                    save_vecnormalize=True,
                                    save_replay_buffer=isinstance(model, OffPolicyAlgorithm)),
     ])
