@@ -1,7 +1,8 @@
 """Issue 14's algorithm pilots: does RecurrentPPO or TQC replace PPO?
 
     python -m agents.pilots [--runs runs/pilots] [--ppo runs/study/estimated-s0]
-                            [--timesteps 300000] [--episodes 100] [--out results/pilots]
+                            [--timesteps 300000] [--episodes 100] [--algos ...]
+                            [--out results/pilots]
 
 The pilot runs are the study's estimated arm, seed 0, with another algorithm (sb3-contrib's;
 their settings are ``agents.config.ALGO_DEFAULTS``)::
@@ -41,10 +42,12 @@ PILOT_ALGOS = ("recurrent_ppo", "tqc")
 SPAWN = multiprocessing.get_context("spawn")
 
 
-def pilot_runs(runs_dir: Path, ppo_run: Path) -> dict[str, Path]:
-    """The run folder of each algorithm: PPO's study run and the pilots that exist."""
+def pilot_runs(runs_dir: Path, ppo_run: Path, algos: tuple[str, ...] = PILOT_ALGOS
+               ) -> dict[str, Path]:
+    """The run folder of each algorithm: PPO's study run and those of ``algos`` that
+    exist."""
     runs = {"ppo": Path(ppo_run)}
-    for algo in PILOT_ALGOS:
+    for algo in algos:
         run = Path(runs_dir) / f"{algo}-estimated-s0"
         if run.is_dir():
             runs[algo] = run
@@ -190,12 +193,14 @@ def main(argv: list[str] | None = None) -> None:
                         help="PPO's run (the study's estimated arm, seed 0)")
     parser.add_argument("--timesteps", type=int, default=300_000, help="the budget compared")
     parser.add_argument("--episodes", type=int, default=100, help="validation courses")
+    parser.add_argument("--algos", nargs="+", choices=PILOT_ALGOS, default=list(PILOT_ALGOS),
+                        help="the pilots judged against PPO (those with a run)")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--out", type=Path, default=Path("results/pilots"))
     args = parser.parse_args(argv)
     if min(args.timesteps, args.episodes, args.workers) < 1:
         parser.error("--timesteps, --episodes and --workers must be positive")
-    runs = pilot_runs(args.runs, args.ppo)
+    runs = pilot_runs(args.runs, args.ppo, tuple(args.algos))
     if len(runs) == 1:
         parser.error(f"no pilot run in {args.runs}: train them first (the commands are "
                      "in python -m agents.pilots --help)")

@@ -43,6 +43,7 @@ def test_pilots_score_each_algorithm_at_the_same_budget_on_validation_courses(tm
           tmp_path / "runs" / "recurrent_ppo-estimated-s0")
     runs = pilot_runs(tmp_path / "runs", tmp_path / "ppo-run")
     assert set(runs) == {"ppo", "recurrent_ppo"}
+    assert set(pilot_runs(tmp_path / "runs", tmp_path / "ppo-run", algos=("tqc",))) == {"ppo"}
     assert policy_at(runs["ppo"], 128) == 128  # a checkpoint
     assert policy_at(runs["ppo"], 256) in (256, "final")
     with pytest.raises(FileNotFoundError, match="no policy at 300 env steps"):
