@@ -48,10 +48,10 @@ from agents.progress import ProgressBarCallback
 from estimator.fileio import atomic_path
 
 
-def replay_buffer_file(model_checkpoint: Path) -> Path:
-    """The replay buffer saved with an off-policy checkpoint (SB3's file name)."""
-    steps = re.search(r"_(\d+)_steps\.zip$", model_checkpoint.name).group(1)
-    return model_checkpoint.with_name(f"{CHECKPOINT_PREFIX}_replay_buffer_{steps}_steps.pkl")
+def replay_buffer_file(run_dir: Path, timesteps: int) -> Path:
+    """The replay buffer an off-policy run saved with its checkpoint at ``timesteps``."""
+    return (Path(run_dir) / CHECKPOINT_DIR
+            / f"{CHECKPOINT_PREFIX}_replay_buffer_{timesteps}_steps.pkl")
 
 
 def latest_checkpoint(run_dir: Path) -> tuple[Path, Path, int] | None:
@@ -88,6 +88,12 @@ def train(config: TrainConfig, run_dir: Path, resume: bool = False, progress_bar
     if resume and checkpoint is None:
         raise FileNotFoundError(f"no checkpoint in {run_dir / CHECKPOINT_DIR} to resume from")
     done = checkpoint[2] if checkpoint else 0
+    off_policy = issubclass(algo, OffPolicyAlgorithm)
+    if checkpoint is not None and off_policy and not replay_buffer_file(run_dir, done).is_file():
+        raise FileNotFoundError(
+            f"{replay_buffer_file(run_dir, done)} is missing: an off-policy run resumes with "
+            "the replay buffer saved beside its newest checkpoint (without it, it would go on "
+            "learning from an empty buffer). Start the run again in a new folder")
     # A resumed run draws new courses: its envs are seeded past the steps already taken.
     venv = make_training_env(config, difficulty=config.difficulty_at(done), seed_offset=done)
     layout = venv.get_attr("layout", [0])[0]
@@ -99,14 +105,8 @@ def train(config: TrainConfig, run_dir: Path, resume: bool = False, progress_bar
         vecnormalize = VecNormalize.load(str(stats_path), venv)
         model = algo.load(model_path, env=vecnormalize, device="cpu")
         model.tensorboard_log = str(run_dir / "tb")  # not the saved path: runs can move
-        if isinstance(model, OffPolicyAlgorithm):
-            buffer = replay_buffer_file(model_path)
-            if not buffer.is_file():
-                raise FileNotFoundError(
-                    f"{buffer} is missing: an off-policy run resumes with the replay buffer "
-                    "saved beside its newest checkpoint (without it, it would go on learning "
-                    "from an empty buffer). Start the run again in a new folder")
-            model.load_replay_buffer(buffer)
+        if off_policy:
+            model.load_replay_buffer(replay_buffer_file(run_dir, done))
     else:
         vecnormalize = normalize(venv, config)
         model = algo(POLICIES.get(config.algo, "MlpPolicy"), vecnormalize, seed=config.seed,
@@ -120,7 +120,7 @@ def train(config: TrainConfig, run_dir: Path, resume: bool = False, progress_bar
         KeepNewestBufferCheckpoint(max(config.checkpoint_freq // config.n_envs, 1),
                                    str(run_dir / CHECKPOINT_DIR), name_prefix=CHECKPOINT_PREFIX,
                                    save_vecnormalize=True,
-                                   save_replay_buffer=isinstance(model, OffPolicyAlgorithm)),
+                                   save_replay_buffer=off_policy),
     ])
     start = time.perf_counter()
     remaining = config.timesteps - model.num_timesteps

@@ -100,21 +100,23 @@ def test_an_off_policy_run_resumes_with_its_replay_buffer(tmp_path) -> None:
     run = tmp_path / "run"
     config = tiny_config("tqc", timesteps=512, eval_freq=512)
     train(config, run)
-    model, _, steps = latest_checkpoint(run)
+    steps = latest_checkpoint(run)[2]
     # Only the newest checkpoint keeps its buffer: every transition so far, per env, but
     # the current step's (SB3 checkpoints in the step's callback, before storing it).
     assert [p.name for p in (run / "checkpoints").glob("*replay_buffer*")] == [
-        replay_buffer_file(model).name]
+        replay_buffer_file(run, steps).name]
     assert steps == 512
-    assert load_from_pkl(replay_buffer_file(model)).size() == steps // config.n_envs - 1
+    assert load_from_pkl(replay_buffer_file(run, steps)).size() == steps // config.n_envs - 1
     train(dataclasses.replace(config, timesteps=768), run, resume=True)
-    model, _, steps = latest_checkpoint(run)
+    steps = latest_checkpoint(run)[2]
     # The resumed run went on filling the saved buffer, not an empty one.
     assert steps == 768
-    assert load_from_pkl(replay_buffer_file(model)).size() == steps // config.n_envs - 2
-    replay_buffer_file(model).unlink()
+    assert load_from_pkl(replay_buffer_file(run, steps)).size() == steps // config.n_envs - 2
+    replay_buffer_file(run, steps).unlink()
+    saved = (run / "config.json").read_text()
     with pytest.raises(FileNotFoundError, match="replay buffer"):
         train(dataclasses.replace(config, timesteps=1024), run, resume=True)
+    assert (run / "config.json").read_text() == saved  # refused before touching the run
 
 
 @pytest.mark.slow
