@@ -190,8 +190,8 @@ class KeepNewestBufferCheckpoint(CheckpointCallback):
     def _on_step(self) -> bool:
         result = super()._on_step()
         if self.save_replay_buffer and self.n_calls % self.save_freq == 0:
-            buffers = sorted(Path(self.save_path).glob(f"{self.name_prefix}_replay_buffer_*"),
-                             key=lambda path: int(path.stem.split("_")[-2]))
-            for old in buffers[:-1]:
-                old.unlink()
+            newest = Path(self._checkpoint_path("replay_buffer_", extension="pkl"))
+            for buffer in Path(self.save_path).glob(f"{self.name_prefix}_replay_buffer_*"):
+                if buffer != newest:
+                    buffer.unlink()
         return result

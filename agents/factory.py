@@ -30,6 +30,12 @@ def checkpoint_files(run_dir: Path, timesteps: int) -> tuple[Path, Path]:
             folder / f"{CHECKPOINT_PREFIX}_vecnormalize_{timesteps}_steps.pkl")
 
 
+def replay_buffer_file(run_dir: Path, timesteps: int) -> Path:
+    """The replay buffer an off-policy run saved with its checkpoint at ``timesteps``."""
+    return (Path(run_dir) / CHECKPOINT_DIR
+            / f"{CHECKPOINT_PREFIX}_replay_buffer_{timesteps}_steps.pkl")
+
+
 class LayoutMismatchError(ValueError):
     """A policy was loaded into an env whose observation layout differs from its own."""
 

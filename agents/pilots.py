@@ -75,14 +75,14 @@ def score(run: str, timesteps: int, episodes: int) -> list[dict]:
 
     from agents.evaluate import run_episodes
     from agents.policy import SavedPolicy
+    from agents.study import outcome_rows
 
     torch.set_num_threads(1)
     saved = SavedPolicy(Path(run), policy_at(Path(run), timesteps))
     env = saved.make_env()
     stats = run_episodes(env, saved.bind(env), episodes, VALIDATION_SEED_BASE)
     env.close()
-    return [{"seed": s.seed, "success": float(s.success), "fall": float(s.fall is not None),
-             "distance": s.distance} for s in stats]
+    return outcome_rows(stats)
 
 
 def choose(successes: dict[str, np.ndarray]) -> tuple[str, dict[str, tuple]]:

@@ -55,7 +55,8 @@ class SavedPolicy:
             policy sees it: an ablation of what the policy does with the channel.
     """
 
-    def __init__(self, run_dir: Path, which: str = "best", mask_impact: bool = False) -> None:
+    def __init__(self, run_dir: Path, which: str | int = "best", mask_impact: bool = False
+                 ) -> None:
         self.run_dir = Path(run_dir)
         self.config, self.record = load_run_config(self.run_dir)
         model, self._stats_path = policy_files(self.run_dir, which)

@@ -42,16 +42,11 @@ from agents.factory import (
     checkpoint_files,
     make_training_env,
     normalize,
+    replay_buffer_file,
     save_policy,
 )
 from agents.progress import ProgressBarCallback
 from estimator.fileio import atomic_path
-
-
-def replay_buffer_file(run_dir: Path, timesteps: int) -> Path:
-    """The replay buffer an off-policy run saved with its checkpoint at ``timesteps``."""
-    return (Path(run_dir) / CHECKPOINT_DIR
-            / f"{CHECKPOINT_PREFIX}_replay_buffer_{timesteps}_steps.pkl")
 
 
 def latest_checkpoint(run_dir: Path) -> tuple[Path, Path, int] | None:
@@ -59,7 +54,7 @@ def latest_checkpoint(run_dir: Path) -> tuple[Path, Path, int] | None:
     found = []
     for model in (Path(run_dir) / CHECKPOINT_DIR).glob(f"{CHECKPOINT_PREFIX}_*_steps.zip"):
         steps = int(re.search(r"_(\d+)_steps\.zip$", model.name).group(1))
-        model, stats = checkpoint_files(run_dir, steps)
+        stats = checkpoint_files(run_dir, steps)[1]
         if stats.is_file():
             found.append((model, stats, steps))
     return max(found, key=lambda item: item[2], default=None)
@@ -89,11 +84,12 @@ def train(config: TrainConfig, run_dir: Path, resume: bool = False, progress_bar
         raise FileNotFoundError(f"no checkpoint in {run_dir / CHECKPOINT_DIR} to resume from")
     done = checkpoint[2] if checkpoint else 0
     off_policy = issubclass(algo, OffPolicyAlgorithm)
-    if checkpoint is not None and off_policy and not replay_buffer_file(run_dir, done).is_file():
+    buffer = replay_buffer_file(run_dir, done) if checkpoint and off_policy else None
+    if buffer is not None and not buffer.is_file():
         raise FileNotFoundError(
-            f"{replay_buffer_file(run_dir, done)} is missing: an off-policy run resumes with "
-            "the replay buffer saved beside its newest checkpoint (without it, it would go on "
-            "learning from an empty buffer). Start the run again in a new folder")
+            f"{buffer} is missing: an off-policy run resumes with the replay buffer saved "
+            "beside its newest checkpoint (without it, it would go on learning from an empty "
+            "buffer). Start the run again in a new folder")
     # A resumed run draws new courses: its envs are seeded past the steps already taken.
     venv = make_training_env(config, difficulty=config.difficulty_at(done), seed_offset=done)
     layout = venv.get_attr("layout", [0])[0]
@@ -105,8 +101,8 @@ def train(config: TrainConfig, run_dir: Path, resume: bool = False, progress_bar
         vecnormalize = VecNormalize.load(str(stats_path), venv)
         model = algo.load(model_path, env=vecnormalize, device="cpu")
         model.tensorboard_log = str(run_dir / "tb")  # not the saved path: runs can move
-        if off_policy:
-            model.load_replay_buffer(replay_buffer_file(run_dir, done))
+        if buffer is not None:
+            model.load_replay_buffer(buffer)
     else:
         vecnormalize = normalize(venv, config)
         model = algo(POLICIES.get(config.algo, "MlpPolicy"), vecnormalize, seed=config.seed,

@@ -95,7 +95,7 @@ def test_training_is_reproducible_given_a_seed_with_evaluations_in_or_out_of_pro
 def test_an_off_policy_run_resumes_with_its_replay_buffer(tmp_path) -> None:
     from stable_baselines3.common.save_util import load_from_pkl
 
-    from agents.training import replay_buffer_file
+    from agents.factory import replay_buffer_file
 
     run = tmp_path / "run"
     config = tiny_config("tqc", timesteps=512, eval_freq=512)
