@@ -118,15 +118,48 @@ def targets(table: dict, tests: dict) -> dict:
 
 
 def timings(results: list[dict]) -> dict:
-    """Seconds per run: training (its summary's wall time, a resumed run's last part only)
-    and test scoring (the cached evaluations' own times)."""
+    """Seconds per run: training (every process that trained it, ``training_segments``) and
+    test scoring (the cached evaluations' own times); and the median training rate of a
+    run's processes, which pauses do not move."""
     per_run = {}
     for r in results:
-        per_run[r["name"]] = {"train_seconds": r["train"]["wall_seconds"],
+        segments = r.get("train_segments") or []
+        per_run[r["name"]] = {"train_seconds": float(sum(s["seconds"] for s in segments)),
+                              "segments": len(segments),
                               "test_seconds": r.get("test_seconds")}
+    rates = [s["steps_per_s"] for r in results for s in r.get("train_segments") or []
+             if s["steps_per_s"] is not None]
     return {"runs": per_run,
             "train_seconds": float(sum(v["train_seconds"] for v in per_run.values())),
-            "test_seconds": float(sum(v["test_seconds"] or 0 for v in per_run.values()))}
+            "test_seconds": float(sum(v["test_seconds"] or 0 for v in per_run.values())),
+            "train_steps_per_s": float(np.median(rates)) if rates else None}
+
+
+def training_segments(run: Path) -> list[dict]:
+    """One record per process that trained ``run`` (a resumed run has several), from its
+    TensorBoard events, oldest first: ``first_step`` and ``last_step``, its first and last
+    logged rollouts; ``seconds`` between them, pauses included; ``steps_per_s``, the median
+    rate from one logged rollout to the next (None with one rollout), which a pause moves
+    little. A killed process's last rollouts before its kill may be missing (the events
+    file was not flushed)."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    segments = []
+    for events in Path(run).glob("tb/*/events.out.tfevents.*"):
+        accumulator = EventAccumulator(str(events), size_guidance={"scalars": 0})
+        accumulator.Reload()
+        if "time/fps" not in accumulator.Tags()["scalars"]:
+            continue  # killed before its first rollout was logged
+        logged = accumulator.Scalars("time/fps")
+        steps = np.array([e.step for e in logged], dtype=float)
+        times = np.array([e.wall_time for e in logged])
+        rates = np.diff(steps) / np.maximum(np.diff(times), 1e-9)
+        segments.append({"first_step": int(steps[0]), "last_step": int(steps[-1]),
+                         "seconds": float(times[-1] - times[0]),
+                         "steps_per_s": float(np.median(rates)) if rates.size else None,
+                         "started": float(times[0])})
+    segments.sort(key=lambda s: s.pop("started"))
+    return segments
 
 
 def _cell(m: dict, fmt: str = "{:.2f}") -> str:
@@ -181,10 +214,18 @@ def markdown(payload: dict) -> str:
                   f"course {strip['seed']}, leg {strip['leg']} hitting an obstacle at step "
                   f"{strip['hit_step']}."]
     t = payload["timings"]
-    lines += ["", f"Wall time: training {t['train_seconds'] / 3600:.2f} h and test scoring "
-              f"{t['test_seconds'] / 3600:.2f} h of process time over the finished runs "
-              "(two at a time on 2 cores); this invocation "
-              f"{payload['wall_seconds'] / 60:.1f} min.", ""]
+    segments = sum(v["segments"] for v in t["runs"].values())
+    lines += ["", f"Time: training {t['train_seconds'] / 3600:.2f} h ({segments} training "
+              f"processes over {done} runs, each from its first to its last logged rollout, "
+              f"pauses included) and test scoring {t['test_seconds'] / 3600:.2f} h, summed "
+              "over runs (runs trained side by side overlap); this invocation "
+              f"{payload['wall_seconds'] / 60:.1f} min."]
+    if t.get("train_steps_per_s"):
+        hours = payload["timesteps"] / t["train_steps_per_s"] / 3600
+        lines.append(f"A run trains at {t['train_steps_per_s']:.0f} env steps/s (the median "
+                     f"rollout, pauses excluded): {hours:.1f} h for its {payload['timesteps']} "
+                     "steps.")
+    lines.append("")
     return "\n".join(lines)
 
 
@@ -237,7 +278,9 @@ def write_report(results: list[dict], baselines: list[dict], out: Path, planned:
     from agents.study import PRIMARY_HYPOTHESIS, TERRAINS
 
     for r in results:
-        r["test_seconds"] = _test_seconds(Path(r["run_dir"])) if "run_dir" in r else None
+        run = Path(r["run_dir"]) if "run_dir" in r else None
+        r["test_seconds"] = _test_seconds(run) if run else None
+        r["train_segments"] = training_segments(run) if run else []
     terrains = [t for t in TERRAINS
                 if any(t in v for r in results for v in r["test"].values())
                 or any(b["terrain"] == t for b in baselines)]
@@ -257,7 +300,7 @@ def write_report(results: list[dict], baselines: list[dict], out: Path, planned:
         "wall_seconds": wall_seconds, "frame_strip": strip,
         # Every course's outcome, so the statistics can be recomputed from this file alone.
         "runs": [{k: r[k] for k in ("name", "config", "train", "curve", "test_seconds",
-                                    "test")} for r in results],
+                                    "train_segments", "test")} for r in results],
         "baselines": [{k: b[k] for k in ("name", "terrain", "candidate", "episodes", "rows")}
                       for b in baselines],
     }

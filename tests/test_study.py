@@ -107,6 +107,11 @@ def test_study_runs_resumes_and_reports_as_local_processes(tmp_path, blind_basel
     resumed = next(r for r in again["runs"] if r["name"] == "estimated-s0")
     assert resumed["train"]["timesteps"] == 256
     assert [p["timesteps"] for p in resumed["curve"]] == [128, 256]
+    # Its training time counts both processes: the killed one's rollouts, then the resumed.
+    assert [(s["first_step"], s["last_step"]) for s in resumed["train_segments"]] == [
+        (128, 256), (256, 256)]
+    assert again["timings"]["runs"]["estimated-s0"]["segments"] == 2
+    assert again["timings"]["train_steps_per_s"] > 0
     # --report collects the finished runs and trains nothing.
     shutil.rmtree(runs / "true-s0" / "test")
     report = run_study(tiny_configs(), runs, tmp_path / "report", test_episodes=2,
@@ -137,6 +142,30 @@ def test_study_runs_resumes_and_reports_as_local_processes(tmp_path, blind_basel
                                 eval_episodes=1, checkpoint_freq=128, base_action=[0.5, 0, 1],
                                 **TINY), runs, tmp_path / "other", test_episodes=2,
                   terrains=TERRAINS, blind_baseline=blind_baseline, workers=1)
+
+
+def test_training_time_sums_every_process_that_trained_the_run(tmp_path) -> None:
+    from torch.utils.tensorboard import SummaryWriter
+
+    from agents.study_report import training_segments
+
+    def process(steps_and_times: list[tuple[int, float]], tags=("time/fps",)) -> None:
+        writer = SummaryWriter(str(tmp_path / "tb" / "run_1"))  # a new file per process
+        for step, wall_time in steps_and_times:
+            for tag in tags:
+                writer.add_scalar(tag, 100.0, step, walltime=wall_time)
+        writer.close()
+
+    # 2048 steps per rollout: 20 s each, one paused for 500 s.
+    process([(2048, 1000.0), (4096, 1020.0), (6144, 1040.0), (8192, 1560.0)])
+    process([(0, 1600.0)], tags=("curriculum/difficulty",))  # killed before a rollout
+    process([(6144, 2000.0), (8192, 2016.0)])  # resumed from its checkpoint
+    process([(8192, 3000.0)])  # resumed again, then killed after one rollout
+    assert training_segments(tmp_path) == [
+        {"first_step": 2048, "last_step": 8192, "seconds": 560.0, "steps_per_s": 102.4},
+        {"first_step": 6144, "last_step": 8192, "seconds": 16.0, "steps_per_s": 128.0},
+        {"first_step": 8192, "last_step": 8192, "seconds": 0.0, "steps_per_s": None}]
+    assert training_segments(tmp_path / "never-trained") == []
 
 
 # ---------------------------------------------------------------- statistics, known answers
