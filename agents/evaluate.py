@@ -19,7 +19,6 @@ or ``results/nominal``).
 from __future__ import annotations
 
 import argparse
-import json
 import multiprocessing
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -38,7 +37,7 @@ from agents.rollout import (
     summarise,
     zero_policy,
 )
-from estimator.fileio import atomic_path
+from estimator.fileio import atomic_path, write_results
 from quadenv import ENV_IDS, EVENT_ENV_IDS
 
 # Workers start fresh: forking a parent that has loaded torch or numba can deadlock.
@@ -212,12 +211,9 @@ def main(argv: list[str] | None = None) -> None:
                                for env_id, run in zip(args.envs, runs, strict=True)}}
     if args.nominal:
         payload["difficulty"] = args.difficulty
-    with atomic_path(out / "results.json") as tmp:
-        tmp.write_text(json.dumps(payload, indent=2))
     table = markdown(results)
-    with atomic_path(out / "results.md") as tmp:
-        tmp.write_text(f"{args.episodes} held-out courses per env (seeds {TEST_SEED_BASE}+)"
-                       f"\n\n{table}\n")
+    write_results(out, payload, f"{args.episodes} held-out courses per env (seeds "
+                  f"{TEST_SEED_BASE}+)\n\n{table}\n", indent=2)
     written = [out / "results.json", out / "results.md"]
     if not args.nominal:
         frame_strip(run_dir, args.envs[0], out / "frames.png", which=args.which)

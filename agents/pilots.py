@@ -36,7 +36,7 @@ import numpy as np
 
 from agents.rollout import VALIDATION_SEED_BASE
 from agents.scripted import bootstrap_interval
-from estimator.fileio import atomic_path
+from estimator.fileio import atomic_path, write_results
 
 PILOT_ALGOS = ("recurrent_ppo", "tqc")
 SPAWN = multiprocessing.get_context("spawn")
@@ -177,10 +177,7 @@ def run_pilots(runs: dict[str, Path], timesteps: int, episodes: int, out: Path,
     out.mkdir(parents=True, exist_ok=True)
     plot_curves({algo: learning_curve(run, timesteps) for algo, run in runs.items()},
                 out / "curves.png")
-    with atomic_path(out / "results.json") as tmp:
-        tmp.write_text(json.dumps(report, indent=2))
-    with atomic_path(out / "results.md") as tmp:
-        tmp.write_text(markdown(report))
+    write_results(out, report, markdown(report), indent=2)
     return report
 
 

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from agents.study_stats import arm_interval, compare
-from estimator.fileio import atomic_path
+from estimator.fileio import atomic_path, write_results
 
 METRICS = (("success", "success"), ("falls", "fall"), ("distance", "distance"))
 REPORT_SEED = 0
@@ -306,11 +306,8 @@ def write_report(results: list[dict], baselines: list[dict], out: Path, planned:
     }
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    with atomic_path(out / "results.json") as tmp:
-        tmp.write_text(json.dumps(payload))
     text = markdown(payload)
-    with atomic_path(out / "results.md") as tmp:
-        tmp.write_text(text)
+    write_results(out, payload, text)
     if results:
         plot_curves(results, baselines, out / "learning_curves.png")
     print(text)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import tempfile
 from collections.abc import Callable, Iterator
@@ -32,3 +33,12 @@ def save_npz(path: Path, compressed: bool = False, **arrays: np.ndarray) -> None
     writer: Callable[..., None] = np.savez_compressed if compressed else np.savez
     with atomic_path(path, suffix=".npz") as tmp:
         writer(tmp, **arrays)
+
+
+def write_results(out: Path, payload: dict, text: str, indent: int | None = None) -> None:
+    """A report's ``out/results.json`` (``payload``) and ``out/results.md`` (``text``),
+    each written atomically."""
+    with atomic_path(Path(out) / "results.json") as tmp:
+        tmp.write_text(json.dumps(payload, indent=indent))
+    with atomic_path(Path(out) / "results.md") as tmp:
+        tmp.write_text(text)

@@ -84,7 +84,7 @@ from pathlib import Path
 import numpy as np
 
 from estimator.body import leg_body_features
-from estimator.fileio import atomic_path
+from estimator.fileio import write_results
 from estimator.impact import foot_force, lever_arm_force, torque_excess
 from estimator.pipeline import calibration_path, raw_residual_threshold
 from estimator.ukf import FilterParams
@@ -722,10 +722,7 @@ def write_outputs(payload: dict, out: Path) -> None:
     md.append(f"## Default estimator per leg (foot truth): F1 / free swing ticks flagged\n\n"
               f"{per_leg_table(cells)}\n")
     text = "\n".join(md)
-    with atomic_path(out / "results.json") as tmp:
-        tmp.write_text(json.dumps(_rounded(payload), indent=1))
-    with atomic_path(out / "results.md") as tmp:
-        tmp.write_text(text)
+    write_results(out, _rounded(payload), text, indent=1)
     print(text)
     print(f"wrote {out / 'results.json'}, {out / 'results.md'} ({wall:.0f} s)")
 

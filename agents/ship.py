@@ -1,0 +1,207 @@
+"""Issue 14's shipped policy: the study's estimated arm's best-validation seed.
+
+    python -m agents.ship [--runs runs/study] [--seeds 5] [--episodes 100] [--workers 2]
+                          [--dest agents/pretrained] [--out results/shipped]
+
+Each finished seed of the study's estimated arm (``RUNS/estimated-sSEED``) runs its final
+policy, the one the study scores, on ``--episodes`` validation courses of the mixed course
+(seeds ``VALIDATION_SEED_BASE + i``; never a test course). The seed with the best success
+(then distance) is copied into ``--dest``, the package's shipped policy, and its test
+scores, the study's own (``RUNS/RUN/test/``), are set beside the nominal gait's and the
+best blind constant's on the same test courses (``RUNS/baselines/``), with paired
+bootstrap intervals of the differences. Writes ``OUT/results.json`` and ``OUT/results.md``.
+Refuses while a seed is unfinished or unscored: finish the study first.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import sys
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+from agents.factory import MODEL_FILE, VECNORM_FILE
+from agents.scripted import bootstrap_interval
+from estimator.fileio import write_results
+
+SHIPPED_ARM = "estimated"
+BASELINES = ("nominal gait", "best blind constant")
+# What a shipped policy folder holds: SavedPolicy's files and where they came from.
+CONFIG_FILE, PROVENANCE_FILE = "config.json", "provenance.json"
+
+
+def seed_runs(runs_dir: Path, seeds: int, terrains: tuple[str, ...]) -> list[Path]:
+    """The estimated arm's run folders, seeds 0..seeds-1, each trained and test-scored on
+    ``terrains``, beside the baselines."""
+    from agents.study import cache_file, score_path
+
+    runs, missing = [], []
+    for seed in range(seeds):
+        run = Path(runs_dir) / f"{SHIPPED_ARM}-s{seed}"
+        scored = (run / "summary.json").is_file() and all(
+            score_path(run, "policy", t).is_file() for t in terrains)
+        (runs if scored else missing).append(run)
+    if missing:
+        raise FileNotFoundError(
+            f"{', '.join(r.name for r in missing)} in {runs_dir} not finished and scored: "
+            "finish the study (python -m agents.study) or pass fewer --seeds")
+    absent = [f"{name} on {t}" for name in BASELINES for t in terrains
+              if not cache_file(Path(runs_dir) / "baselines", name, t).is_file()]
+    if absent:
+        raise FileNotFoundError(f"{runs_dir} has no baseline score for {', '.join(absent)}: "
+                                "finish the study first")
+    return runs
+
+
+def validate(runs: list[Path], episodes: int, workers: int) -> dict[str, list[dict]]:
+    """Run name -> its final policy's outcome rows on the validation courses."""
+    from agents.pilots import SPAWN, score
+
+    steps = [json.loads((run / "summary.json").read_text())["timesteps"] for run in runs]
+    with ProcessPoolExecutor(max(1, min(workers, len(runs))), mp_context=SPAWN) as pool:
+        rows = list(pool.map(score, [str(r) for r in runs], steps, [episodes] * len(runs)))
+    return {run.name: r for run, r in zip(runs, rows, strict=True)}
+
+
+def best_seed(validation: dict[str, list[dict]]) -> str:
+    """The run with the highest validation success, then distance (then the lower seed)."""
+    def key(name: str) -> tuple[float, float]:
+        rows = validation[name]
+        return (np.mean([r["success"] for r in rows]), np.mean([r["distance"] for r in rows]))
+
+    return max(validation, key=key)  # max keeps the first of equals: the lower seed
+
+
+def test_table(run: Path, runs_dir: Path, terrains: tuple[str, ...]) -> dict[str, dict]:
+    """Per terrain: the shipped run's and the baselines' test outcomes (mean with 95 %
+    interval) and the paired success and fall differences against each baseline."""
+    from agents.study import cache_file, score_path
+
+    table = {}
+    for terrain in terrains:
+        rows = {"policy": json.loads(score_path(run, "policy", terrain).read_text())["rows"]}
+        for name in BASELINES:
+            rows[name] = json.loads(cache_file(Path(runs_dir) / "baselines", name,
+                                               terrain).read_text())["rows"]
+        seeds = {name: [r["seed"] for r in r_] for name, r_ in rows.items()}
+        if len({json.dumps(s) for s in seeds.values()}) != 1:
+            raise ValueError(f"{terrain}: the policy and the baselines ran different test "
+                             "courses; rescore the study with one --test-episodes")
+        values = {name: {key: np.array([r[key] for r in r_], dtype=float)
+                         for key in ("success", "fall", "distance")}
+                  for name, r_ in rows.items()}
+        entry = {"courses": len(rows["policy"]),
+                 "rows": {name: {key: bootstrap_interval(v[key]) for key in v}
+                          for name, v in values.items()},
+                 "policy minus": {name: {key: bootstrap_interval(values["policy"][key],
+                                                                 paired_with=values[name][key])
+                                         for key in ("success", "fall")}
+                                  for name in BASELINES}}
+        table[terrain] = entry
+    return table
+
+
+def install(run: Path, dest: Path, provenance: dict) -> None:
+    """Copy ``run``'s final policy into ``dest`` whole or not at all: it is assembled
+    beside ``dest`` and swapped in, so a failure leaves the old policy."""
+    dest = Path(dest)
+    staging, old = dest.with_name(dest.name + ".new"), dest.with_name(dest.name + ".old")
+    for leftover in (staging, old):
+        if leftover.exists():
+            shutil.rmtree(leftover)
+    staging.mkdir(parents=True)
+    for name in (MODEL_FILE, VECNORM_FILE, CONFIG_FILE):
+        shutil.copy2(run / name, staging / name)
+    (staging / PROVENANCE_FILE).write_text(json.dumps(provenance, indent=2))
+    if dest.exists():
+        dest.rename(old)
+    staging.rename(dest)
+    if old.exists():
+        shutil.rmtree(old)
+
+
+def _cell(interval: tuple[float, float, float], fmt: str = "{:.2f}") -> str:
+    mean, low, high = interval
+    return f"{fmt.format(mean)} [{fmt.format(low)}, {fmt.format(high)}]"
+
+
+def markdown(payload: dict) -> str:
+    lines = ["# The shipped policy: the estimated arm's best-validation seed", "",
+             f"`{payload['command']}`", "",
+             f"Each seed's final policy on {payload['validation_episodes']} validation courses "
+             "of the mixed course:", "", "| run | success | falls | distance (m) |",
+             "|---|---|---|---|"]
+    for name, v in payload["validation"].items():
+        mark = " (shipped)" if name == payload["shipped"] else ""
+        lines.append(f"| {name}{mark} | {v['success']:.2f} | {v['falls']:.2f} | "
+                     f"{v['distance']:.2f} |")
+    lines += ["", f"{payload['shipped']} on the study's test courses (mean [95 % bootstrap "
+              "interval over courses]; differences paired course by course):", "",
+              "| terrain | policy | success | falls | distance (m) "
+              "| shipped minus this row: success | shipped minus this row: falls |",
+              "|---|---|---|---|---|---|---|"]
+    for terrain, entry in payload["test"].items():
+        for name, row in entry["rows"].items():
+            diff = entry["policy minus"].get(name)
+            lines.append(f"| {terrain} | {name} | {_cell(row['success'])} | "
+                         f"{_cell(row['fall'])} | {_cell(row['distance'])} | "
+                         f"{_cell(diff['success'], '{:+.2f}') if diff else ''} | "
+                         f"{_cell(diff['fall'], '{:+.2f}') if diff else ''} |")
+    return "\n".join(lines) + "\n"
+
+
+def ship(runs_dir: Path, seeds: int, episodes: int, dest: Path, out: Path, workers: int = 2,
+         terrains: tuple[str, ...] | None = None, argv: list[str] | None = None) -> dict:
+    """Choose, install and report the shipped policy; returns what ``results.json`` holds.
+    ``terrains``: those the study scored (default: all four)."""
+    from agents.study import TERRAINS
+
+    terrains = tuple(terrains or TERRAINS)
+    runs = seed_runs(runs_dir, seeds, terrains)
+    rows = validate(runs, episodes, workers)
+    chosen = best_seed(rows)
+    run = Path(runs_dir) / chosen
+    validation = {name: {"success": float(np.mean([r["success"] for r in r_])),
+                         "falls": float(np.mean([r["fall"] for r in r_])),
+                         "distance": float(np.mean([r["distance"] for r in r_]))}
+                  for name, r_ in rows.items()}
+    payload = {"command": " ".join(argv) if argv else "python -m agents.ship",
+               "shipped": chosen, "validation_episodes": episodes, "validation": validation,
+               "timesteps": json.loads((run / "summary.json").read_text())["timesteps"],
+               "test": test_table(run, runs_dir, terrains), "validation_rows": rows}
+    install(run, dest, {k: payload[k] for k in ("shipped", "timesteps", "validation_episodes",
+                                               "validation")})
+    text = markdown(payload)
+    write_results(out, payload, text)
+    print(text)
+    return payload
+
+
+def main(argv: list[str] | None = None) -> None:
+    from agents.policy import pretrained_dir
+    from agents.study import TERRAINS
+
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--runs", type=Path, default=Path("runs/study"))
+    parser.add_argument("--seeds", type=int, default=5, help="the estimated arm's seeds")
+    parser.add_argument("--episodes", type=int, default=100, help="validation courses")
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--dest", type=Path, default=None,
+                        help="where the policy goes (default: the package's agents/pretrained)")
+    parser.add_argument("--out", type=Path, default=Path("results/shipped"))
+    parser.add_argument("--terrains", nargs="+", default=None, choices=TERRAINS,
+                        help="the terrains the study scored (default: all four)")
+    argv = sys.argv[1:] if argv is None else argv
+    args = parser.parse_args(argv)
+    if args.seeds < 1 or args.episodes < 1:
+        parser.error("--seeds and --episodes must be at least 1")
+    ship(args.runs, args.seeds, args.episodes, args.dest or pretrained_dir(), args.out,
+         args.workers, args.terrains, argv=["python -m agents.ship", *argv])
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,91 @@
+"""The shipped policy: the study's estimated arm's best-validation seed, installed whole."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from agents.policy import SavedPolicy
+from agents.ship import best_seed, install, ship
+from agents.study import run_study, study_configs
+
+TERRAINS = ("mixed",)
+
+
+def rows(successes, distances):
+    return [{"seed": i, "success": s, "fall": 1.0 - s, "distance": d}
+            for i, (s, d) in enumerate(zip(successes, distances, strict=True))]
+
+
+def test_best_seed_is_the_best_success_then_distance_then_the_lower_seed() -> None:
+    assert best_seed({"estimated-s0": rows([1, 0], [5, 1]),
+                      "estimated-s1": rows([1, 1], [2, 2])}) == "estimated-s1"
+    assert best_seed({"estimated-s0": rows([1, 0], [5, 1]),
+                      "estimated-s1": rows([0, 1], [1, 4])}) == "estimated-s0"
+    assert best_seed({"estimated-s0": rows([1], [3]),
+                      "estimated-s1": rows([1], [3])}) == "estimated-s0"
+
+
+def test_a_failed_install_leaves_the_old_policy(tmp_path) -> None:
+    dest = tmp_path / "pretrained"
+    dest.mkdir()
+    (dest / "model.zip").write_bytes(b"old")
+    incomplete = tmp_path / "run"
+    incomplete.mkdir()
+    (incomplete / "model.zip").write_bytes(b"new")  # no vecnormalize.pkl, no config.json
+    with pytest.raises(FileNotFoundError):
+        install(incomplete, dest, {})
+    assert [p.name for p in dest.iterdir()] == ["model.zip"]
+    assert (dest / "model.zip").read_bytes() == b"old"
+
+
+@pytest.mark.slow
+def test_ship_installs_the_best_validation_seed_with_its_test_scores(tmp_path) -> None:
+    baseline = tmp_path / "blind.json"
+    baseline.write_text(json.dumps({"test": {"mixed": {"best blind constant":
+                                                       {"candidate": [0.5, 0.0, 1.0]}}}}))
+    configs = study_configs(seeds=2, timesteps=128, arms=["estimated"], eval_freq=128,
+                            eval_episodes=1, checkpoint_freq=128,
+                            hyperparams={"n_steps": 64, "batch_size": 32, "n_epochs": 1},
+                            env_kwargs={"course_length": 1.5})
+    runs = tmp_path / "runs"
+    run_study(configs, runs, tmp_path / "study", test_episodes=2, terrains=TERRAINS,
+              ablation_terrains=(), blind_baseline=baseline, workers=2)
+    # An unfinished seed is refused before anything is installed.
+    dest = tmp_path / "pretrained"
+    with pytest.raises(FileNotFoundError, match="estimated-s2"):
+        ship(runs, seeds=3, episodes=2, dest=dest, out=tmp_path / "out", terrains=TERRAINS)
+    assert not dest.exists()
+
+    payload = ship(runs, seeds=2, episodes=3, dest=dest, out=tmp_path / "out", workers=2,
+                   terrains=TERRAINS)
+    assert payload["shipped"] == best_seed(payload["validation_rows"])
+    assert all(len(r) == 3 for r in payload["validation_rows"].values())
+    # Validation courses, not test courses.
+    assert all(r["seed"] < 1_010_000 for r_ in payload["validation_rows"].values() for r in r_)
+    shipped = runs / payload["shipped"]
+    for name in ("model.zip", "vecnormalize.pkl", "config.json"):
+        assert (dest / name).read_bytes() == (shipped / name).read_bytes()
+    assert json.loads((dest / "provenance.json").read_text())["shipped"] == payload["shipped"]
+    # The test scores are the study's own, beside the baselines on the same courses.
+    study_rows = json.loads((shipped / "test" / "policy__mixed.json").read_text())["rows"]
+    test = payload["test"]["mixed"]
+    assert test["courses"] == 2
+    assert test["rows"]["policy"]["success"][0] == pytest.approx(
+        np.mean([r["success"] for r in study_rows]))
+    assert set(test["policy minus"]) == {"nominal gait", "best blind constant"}
+    assert (tmp_path / "out" / "results.md").read_text().count("(shipped)") == 1
+    # The installed folder is a policy: it loads and acts in the env it names.
+    policy = SavedPolicy(dest)
+    env = policy.make_env()
+    obs, _ = env.reset(seed=0)
+    action = policy.bind(env)(obs)
+    assert env.action_space.contains(action)
+    env.close()
+    # Shipping again replaces it whole, with no staging folder left behind.
+    ship(runs, seeds=1, episodes=1, dest=dest, out=tmp_path / "out", workers=1,
+         terrains=TERRAINS)
+    assert sorted(p.name for p in tmp_path.iterdir() if p.name.startswith("pretrained")) == [
+        "pretrained"]
