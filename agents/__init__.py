@@ -16,6 +16,8 @@ study_stats.py   hierarchical bootstrap and Welch tests over seeds and courses
 study_report.py  the study's table, tests, targets and learning curves
 study_figures.py the frame strip of a policy reacting to an obstacle it hit
 pilots.py     ``python -m agents.pilots``: RecurrentPPO and TQC against PPO, one seed each
+ship.py       ``python -m agents.ship``: the study's best-validation estimated seed becomes
+              the shipped policy, with its test scores against both baselines
 blind_baseline.py  ``quadimpact-blind-baseline``: the best constant blind action per terrain
 scripted.py   ``quadimpact-scripted``: a scripted controller on the event env, per channel
 pretrained/   the shipped policy (``quadimpact-evaluate --pretrained``)
