@@ -85,6 +85,16 @@ def score(run: str, timesteps: int, episodes: int) -> list[dict]:
     return outcome_rows(stats)
 
 
+def training_rate(run: Path, timesteps: int) -> float | None:
+    """The run's training env steps/s up to ``timesteps``: the median over its training
+    processes of ``agents.study_report.training_segments``' rollout rate (None unlogged)."""
+    from agents.study_report import training_segments
+
+    rates = [s["steps_per_s"] for s in training_segments(run)
+             if s["steps_per_s"] is not None and s["first_step"] <= timesteps]
+    return float(np.median(rates)) if rates else None
+
+
 def choose(successes: dict[str, np.ndarray]) -> tuple[str, dict[str, tuple]]:
     """The rule: (the algorithm to keep, each pilot's paired success difference against
     PPO as (mean, low, high)). ``successes``: per algorithm, 0/1 per validation course,
@@ -143,9 +153,10 @@ def markdown(report: dict) -> str:
                      f"{entry['fall'][0]:.2f} | {entry['distance'][0]:.2f} | {diff_text} | "
                      f"{'n/a' if rate is None else f'{rate:.0f}'} |")
     lines += ["", f"**Kept: {report['kept']}.** {report['rule']}", "",
-              "Training steps/s: the run's overall rate from its summary (PPO's over its "
-              "whole study run), measured while other jobs shared the 2 cores: a rough "
-              "figure.", "", "![validation curves](curves.png)", ""]
+              "Training steps/s: the median rate from one logged rollout to the next of the "
+              "run's training processes up to the budget (its TensorBoard events), while "
+              "another run shared the 2 cores: a rough figure (`benchmarks/bench_algos.py` "
+              "measures them one after the other).", "", "![validation curves](curves.png)", ""]
     return "\n".join(lines)
 
 
@@ -161,14 +172,12 @@ def run_pilots(runs: dict[str, Path], timesteps: int, episodes: int, out: Path,
     kept, differences = choose(successes)
     algorithms = {}
     for algo, rs in rows.items():
-        summary = runs[algo] / "summary.json"
-        rate = (json.loads(summary.read_text()).get("overall_steps_per_s")
-                if summary.is_file() else None)
         algorithms[algo] = {
             "run": runs[algo].name,
             **{m: bootstrap_interval(np.array([r[m] for r in rs]))
                for m in ("success", "fall", "distance")},
-            "success_minus_ppo": differences.get(algo), "training_steps_per_s": rate,
+            "success_minus_ppo": differences.get(algo),
+            "training_steps_per_s": training_rate(runs[algo], timesteps),
             "rows": rs}
     report = {"timesteps": timesteps, "episodes": episodes, "first_seed": VALIDATION_SEED_BASE,
               "kept": kept, "rule": "A pilot replaces PPO only if its validation success "

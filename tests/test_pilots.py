@@ -54,6 +54,7 @@ def test_pilots_score_each_algorithm_at_the_same_budget_on_validation_courses(tm
         first = VALIDATION_SEED_BASE
         assert [r["seed"] for r in entry["rows"]] == [first, first + 1]
         assert entry["rows"] == score(str(runs[algo]), 128, 2)  # reproducible
+        assert entry["training_steps_per_s"] > 0  # two rollouts logged: one rate
     # The policy at the budget is the checkpoint there, not the final one.
     at_budget, final = (SavedPolicy(runs["ppo"], which).model.policy.state_dict()
                         for which in (128, "final"))
