@@ -40,6 +40,8 @@ from collections.abc import Callable, Iterable
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
+import numpy as np
+
 from agents.config import ALGOS, TrainConfig
 from agents.rollout import TEST_SEED_BASE
 from estimator.fileio import atomic_path
@@ -320,6 +322,64 @@ def run_study(configs: list[TrainConfig], runs_dir: Path, out: Path, test_episod
                         wall_seconds=time.perf_counter() - start, argv=argv, strip=strip)
 
 
+def study_status(configs: list[TrainConfig], runs_dir: Path, test_episodes: int,
+                 terrains: tuple[str, ...] = TERRAINS,
+                 ablation_terrains: tuple[str, ...] = ABLATION_TERRAINS) -> list[dict]:
+    """Where each planned run stands, read from its folder (nothing is trained or scored):
+    ``state`` ("scored", "trained", "training" or "not started"), ``steps`` (finished, or
+    the newest checkpoint's: where a resumed run goes on from), the last validation point
+    and the run's median training rate (``agents.study_report.training_segments``)."""
+    from agents.study_report import training_segments
+    from agents.training import latest_checkpoint
+
+    rows = []
+    for config in configs:
+        run = Path(runs_dir) / run_name(config)
+        summary = run / "summary.json"
+        finished = summary.is_file() and \
+            json.loads(summary.read_text())["timesteps"] >= config.timesteps
+        checkpoint = latest_checkpoint(run) if run.is_dir() else None
+        if finished:
+            steps = json.loads(summary.read_text())["timesteps"]
+            scored = all(cached_score(score_path(run, v, t), test_episodes, steps) is not None
+                         for v, t in test_variants(config.channel, terrains,
+                                                   ablation_terrains))
+            state = "scored" if scored else "trained"
+        else:
+            steps = checkpoint[2] if checkpoint else 0
+            state = "training" if checkpoint else "not started"
+        curve_file = run / "evaluations.json"
+        curve = json.loads(curve_file.read_text()) if curve_file.is_file() else []
+        rates = [s["steps_per_s"] for s in training_segments(run) if s["steps_per_s"]]
+        rows.append({"run": run_name(config), "state": state, "steps": steps,
+                     "planned": config.timesteps,
+                     "validation": ({k: curve[-1][k] for k in ("timesteps", "success_rate")}
+                                    if curve else None),
+                     "steps_per_s": float(np.median(rates)) if rates else None})
+    return rows
+
+
+def status_markdown(rows: list[dict], workers: int) -> str:
+    """``study_status`` as a table, with the time left at the runs' median rate."""
+    lines = ["| run | state | env steps | last validation success | env steps/s |",
+             "|---|---|---|---|---|"]
+    for r in rows:
+        v, rate = r["validation"], r["steps_per_s"]
+        last = "-" if v is None else f"{v['success_rate']:.2f} at {v['timesteps']:,}"
+        lines.append(f"| {r['run']} | {r['state']} | {r['steps']:,} of {r['planned']:,} | "
+                     f"{last} | {'-' if rate is None else f'{rate:.0f}'} |")
+    rates = [r["steps_per_s"] for r in rows if r["steps_per_s"]]
+    left = sum(max(r["planned"] - r["steps"], 0) for r in rows)
+    done = sum(r["state"] == "scored" for r in rows)
+    lines += ["", f"{done} of {len(rows)} runs scored; {left:,} env steps to train"]
+    if rates and left:
+        rate = float(np.median(rates))
+        lines[-1] += (f": ~{left / (rate * workers) / 3600:.1f} h of training at {rate:.0f} "
+                      f"env steps/s per run (the runs' median), {workers} at a time (test "
+                      "scoring not included)")
+    return "\n".join(lines) + "\n"
+
+
 def estimated_strip(results: list[dict], path: Path, terrain: str) -> dict | None:
     """The frame strip (``agents.study_figures.collision_strip``) of the estimated run
     with the best mean test success over terrains; None without one, or without a
@@ -369,6 +429,8 @@ def main(argv: list[str] | None = None) -> None:
                         help="run as Ray tasks on the cluster at ADDRESS ('auto' to find it)")
     parser.add_argument("--report", action="store_true",
                         help="write the results of the finished runs; train nothing")
+    parser.add_argument("--status", action="store_true",
+                        help="print where each run stands and the time left; train nothing")
     args = parser.parse_args(argv)
     if min(args.seeds, args.timesteps, args.test_episodes, args.workers, args.eval_freq,
            args.eval_episodes, args.checkpoint_freq) < 1:
@@ -380,6 +442,10 @@ def main(argv: list[str] | None = None) -> None:
     configs = study_configs(args.seeds, args.timesteps, args.arms, args.eval_freq,
                             args.eval_episodes, args.checkpoint_freq, base_action=base,
                             algo=args.algo)
+    if args.status:
+        print(status_markdown(study_status(configs, args.runs, args.test_episodes,
+                                           tuple(args.terrains)), args.workers), end="")
+        return
     run_study(configs, args.runs, args.out, args.test_episodes, args.workers, args.ray,
               tuple(args.terrains), blind_baseline=args.blind_baseline,
               report_only=args.report,

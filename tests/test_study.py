@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from agents.study import ARMS, run_study, study_configs
+from agents.study import ARMS, run_study, status_markdown, study_configs, study_status
 from agents.study_stats import arm_interval, compare, hierarchical_means
 
 TINY = {"hyperparams": {"n_steps": 128, "batch_size": 64, "n_epochs": 2},
@@ -87,7 +87,8 @@ def check_outputs(out: Path, runs_dir: Path, payload: dict) -> None:
 
 
 @pytest.mark.slow
-def test_study_runs_resumes_and_reports_as_local_processes(tmp_path, blind_baseline) -> None:
+def test_study_runs_resumes_and_reports_as_local_processes(tmp_path, blind_baseline,
+                                                           capsys) -> None:
     payload = tiny_study(tmp_path, blind_baseline, workers=2)
     check_outputs(tmp_path / "out", tmp_path / "runs", payload)
     runs = tmp_path / "runs"
@@ -102,6 +103,11 @@ def test_study_runs_resumes_and_reports_as_local_processes(tmp_path, blind_basel
     shutil.rmtree(killed / "test")
     for ckpt in (killed / "checkpoints").glob("*256_steps*"):
         ckpt.unlink()
+    status = {r["run"]: r for r in study_status(tiny_configs(), runs, 2, TERRAINS)}
+    assert (status["estimated-s0"]["state"], status["estimated-s0"]["steps"]) == ("training", 128)
+    assert status["blind-s0"]["state"] == "scored" and status["blind-s0"]["steps_per_s"] > 0
+    assert "3 of 4 runs scored; 128 env steps to train: ~" in status_markdown(
+        list(status.values()), workers=2)
     again = tiny_study(tmp_path, blind_baseline, workers=2)
     assert (finished.stat().st_mtime_ns, scored.stat().st_mtime_ns) == before
     resumed = next(r for r in again["runs"] if r["name"] == "estimated-s0")
@@ -114,6 +120,8 @@ def test_study_runs_resumes_and_reports_as_local_processes(tmp_path, blind_basel
     assert again["timings"]["train_steps_per_s"] > 0
     # --report collects the finished runs and trains nothing.
     shutil.rmtree(runs / "true-s0" / "test")
+    assert {r["run"]: r["state"] for r in study_status(tiny_configs(), runs, 2, TERRAINS)}[
+        "true-s0"] == "trained"
     report = run_study(tiny_configs(), runs, tmp_path / "report", test_episodes=2,
                        terrains=TERRAINS, blind_baseline=blind_baseline, report_only=True)
     assert sorted(r["name"] for r in report["runs"]) == ["blind-s0", "currents-s0",
@@ -127,6 +135,10 @@ def test_study_runs_resumes_and_reports_as_local_processes(tmp_path, blind_basel
           "--blind-baseline", str(blind_baseline), "--report"])
     empty = json.loads((tmp_path / "empty-report" / "results.json").read_text())
     assert empty["runs"] == [] and empty["planned_runs"] == 4
+    capsys.readouterr()
+    main(["--seeds", "1", "--runs", str(tmp_path / "empty"), "--blind-baseline",
+          str(blind_baseline), "--status"])
+    assert "| blind-s0 | not started | 0 of 1,000,000 |" in capsys.readouterr().out
     assert empty["design"]["env_kwargs"]["base_action"] == [0.5, 0.0, 1.0]  # mixed's best
     # More steps for a finished run: it trains on from its last checkpoint and is rescored.
     longer = study_configs(seeds=1, timesteps=384, arms=["blind"], eval_freq=128,
