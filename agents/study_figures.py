@@ -1,14 +1,16 @@
-"""The study's frame strip: a trained policy reacting to an obstacle it hit.
+"""The study's frame strip: a trained policy reacting to a bar it hit.
 
-``collision_strip`` runs a run's final policy on test courses until a swing leg collides
-(the event gait's ``collisions`` count), then draws the frames around that step beside the
+``collision_strip`` runs a run's final policy on test courses and lists every time a swing
+leg really hits a bar (``bar_hits``: in PyBullet, the leg's foot or shank touches a bar's
+side; the gait's detected collisions cannot tell, since the policy's channel raises them,
+falsely or not) and whether the gait detected it. It draws the first hit the gait
+detected (else the first hit): the course replayed, its frames around the hit beside the
 leg's true contact force and the policy's commands for it (clearance, and the collision
 reflex's lift), step by step.
 """
 
 from __future__ import annotations
 
-from collections import deque
 from pathlib import Path
 
 import numpy as np
@@ -17,48 +19,116 @@ from agents.rollout import TEST_SEED_BASE, episode_steps
 from estimator.fileio import atomic_path
 
 LEGS = ("FL", "FR", "HL", "HR")
+# A point on a bar this far (m) below its top or above its base is on its side.
+SIDE_MARGIN = 0.005
+# How close (m) a leg link must be to a bar's side to count as touching it.
+TOUCH_DISTANCE = 0.002
+# A hit is detected if the gait counts a collision on its leg from this many env steps
+# before the step that ends touching the bar (the touch can begin within that step) to
+# this many after it.
+DETECTION_WINDOW = (1, 2)
+
+
+def bar_hits(env) -> np.ndarray:
+    """(4,) bool: which legs' foot or shank touch the side of a bar (an "obstacle" box of
+    the course) now, in PyBullet; the top of a bar, where a foot may stand, does not
+    count."""
+    u = env.unwrapped
+    robot, client = u.robot, u.scene.client
+    bars = [b for b in u.course.boxes if b.kind == "obstacle"]
+    hits = np.zeros(4, dtype=bool)
+    if not bars:
+        return hits
+    course_bodies = [client.getBodyUniqueId(i) for i in range(client.getNumBodies())]
+    course_bodies = [b for b in course_bodies if b not in (robot.body_id, u.scene.ground_id)]
+    for leg in range(4):
+        for link in (robot.foot_ids[leg], robot.shank_ids[leg]):
+            for body in course_bodies:
+                for point in client.getClosestPoints(robot.body_id, body, TOUCH_DISTANCE,
+                                                     linkIndexA=link):
+                    x, _, z = point[6]  # the point on the course body, world frame
+                    if any(b.x0 - SIDE_MARGIN <= x <= b.x1 + SIDE_MARGIN
+                           and b.base + SIDE_MARGIN < z < b.top - SIDE_MARGIN for b in bars):
+                        hits[leg] = True
+    return hits
+
+
+def hit_events(env, policy, seeds: range) -> list[dict]:
+    """Every bar hit by a swing leg on courses ``seeds`` (a leg starts touching a bar's
+    side at a step's end while in swing): ``{"seed", "leg", "step", "detected_step"}``,
+    the last the step in ``DETECTION_WINDOW`` in which the gait counted a collision on the
+    leg, or None."""
+    events = []
+    early, late = DETECTION_WINDOW
+    for seed in seeds:
+        touching = np.zeros(4, dtype=bool)
+        collisions: list[np.ndarray] = []  # per step, the gait's counts (the env's info)
+        open_events: list[dict] = []
+        episode = episode_steps(env, policy, seed)
+        next(episode)
+        for step, (_, _, info) in enumerate(episode, start=1):
+            collisions.append(info["collisions"].copy())
+            now = bar_hits(env) & info["swing"]
+            for leg in np.flatnonzero(now & ~touching):
+                open_events.append({"seed": seed, "leg": int(leg), "step": step,
+                                    "detected_step": None})
+            touching = now
+            for event in open_events:
+                if event["detected_step"] is None:
+                    counted = [s for s in range(max(event["step"] - early, 1),
+                                                min(event["step"] + late, step) + 1)
+                               if collisions[s - 1][event["leg"]] > 0]
+                    event["detected_step"] = counted[0] if counted else None
+        events += open_events
+    return events
+
+
+def capture(env, policy, seed: int, leg: int, hit_step: int, before: int, after: int
+            ) -> dict:
+    """Replay course ``seed`` (the env and policy are deterministic) and keep the frames
+    of steps ``hit_step - before`` to ``hit_step + after`` (fewer at an episode's ends) and
+    per step ``(step, applied action, true peak leg forces (4,) N, the gait's collision
+    counts (4,))``."""
+    frames, trace = [], []
+    episode = episode_steps(env, policy, seed)
+    next(episode)
+    if hit_step - before <= 0:
+        frames.append((0, env.render()))
+    for step, (action, _, info) in enumerate(episode, start=1):
+        if step > hit_step + after:
+            break
+        if step >= hit_step - before:
+            applied = env.unwrapped.applied_action(np.clip(np.asarray(action, float), -1, 1))
+            frames.append((step, env.render()))
+            trace.append((step, applied, info["true_leg_normal_force"].copy(),
+                          info["collisions"].copy()))
+    return {"seed": seed, "leg": leg, "hit_step": hit_step, "frames": frames,
+            "trace": trace}
 
 
 def find_collision(env, policy, seeds: range, before: int, after: int) -> dict | None:
-    """The first collision on courses ``seeds``: its frames (``before`` steps before it to
-    ``after`` after), and per step the colliding leg's true peak force (N) and the
-    clearance and lift actions the gait ran (a residual policy's with its base action);
-    None if no course has one."""
-    for seed in seeds:
-        episode = episode_steps(env, policy, seed)
-        next(episode)
-        frames = deque([(0, env.render())], maxlen=before + 1)
-        history = deque(maxlen=before + 1)
-        hit, kept = None, []
-        for step, (action, _, info) in enumerate(episode, start=1):
-            applied = env.unwrapped.applied_action(np.clip(np.asarray(action, float), -1, 1))
-            record = (step, applied, info["true_leg_normal_force"].copy())
-            if hit is None:
-                frames.append((step, env.render()))
-                history.append(record)
-                if info["collisions"].any():
-                    hit, hit_step = int(np.argmax(info["collisions"])), step
-                    kept, trace = list(frames), list(history)
-            elif len(kept) < before + 1 + after:
-                kept.append((step, env.render()))
-                trace.append(record)
-            if hit is not None and len(kept) >= before + 1 + after:
-                break
-        if hit is not None:
-            return {"seed": seed, "leg": hit, "frames": kept, "trace": trace,
-                    "hit_step": hit_step}
-    return None
+    """The bar hit to draw on courses ``seeds``: the first the gait detected, else the
+    first (``hit_events``), captured (``capture``) with ``detected_step`` and ``events``,
+    every hit found; None if no swing leg hit a bar."""
+    events = hit_events(env, policy, seeds)
+    if not events:
+        return None
+    shown = next((e for e in events if e["detected_step"] is not None), events[0])
+    found = capture(env, policy, shown["seed"], shown["leg"], shown["step"], before, after)
+    return {**found, "detected_step": shown["detected_step"], "events": events}
 
 
 def collision_strip(run_dir: Path, path: Path, terrain: str = "obstacles",
-                    first_seed: int = TEST_SEED_BASE, courses: int = 20, before: int = 2,
-                    after: int = 5) -> dict | None:
-    """Write the strip of ``run_dir``'s final policy to ``path`` (PNG); returns what it
-    shows (course seed, leg, step), or None when no collision happened on ``courses``."""
+                    first_seed: int = TEST_SEED_BASE, courses: int = 10, before: int = 2,
+                    after: int = 5, which: str | int = "final") -> dict | None:
+    """Write the strip of ``run_dir``'s final policy (``which``: another of
+    ``agents.policy.policy_files``) to ``path`` (PNG); returns what it shows (course seed,
+    leg, step, the step the gait detected it) and how many of the hits on ``courses`` the
+    gait detected, or None when no swing leg hit a bar there."""
     from agents.policy import SavedPolicy
     from agents.study import TERRAIN_ENVS
 
-    saved = SavedPolicy(run_dir, "final")
+    saved = SavedPolicy(run_dir, which)
     env = saved.make_env(TERRAIN_ENVS[terrain], render_mode="rgb_array")
     found = find_collision(env, saved.bind(env), range(first_seed, first_seed + courses),
                            before, after)
@@ -66,10 +136,17 @@ def collision_strip(run_dir: Path, path: Path, terrain: str = "obstacles",
     env.close()
     if found is None:
         return None
+    detected = found["detected_step"]
+    seen = ("the gait did not detect it" if detected is None else
+            f"the gait detected a collision at step {detected}")
     draw_strip(found, dt, f"{Path(run_dir).name}: {terrain} course seed {found['seed']}, "
-               f"leg {LEGS[found['leg']]} hits an obstacle in swing", path)
+               f"leg {LEGS[found['leg']]} hits a bar in swing at step {found['hit_step']}; "
+               f"{seen}", path)
+    events = found["events"]
     return {"seed": found["seed"], "leg": LEGS[found["leg"]], "hit_step": found["hit_step"],
-            "terrain": terrain}
+            "detected_step": detected, "terrain": terrain, "courses": courses,
+            "hits": len(events),
+            "hits_detected": sum(e["detected_step"] is not None for e in events)}
 
 
 def draw_strip(found: dict, dt: float, title: str, path: Path) -> None:
@@ -89,16 +166,19 @@ def draw_strip(found: dict, dt: float, title: str, path: Path) -> None:
         ax.set_title(f"t = {step * dt:.3f} s{mark}", fontsize=8,
                      color="tab:red" if mark else "black")
         ax.axis("off")
-    steps = np.array([s for s, _, _ in trace]) * dt
+    steps = np.array([s for s, _, _, _ in trace]) * dt
     ax = fig.add_subplot(grid[1, :])
-    ax.plot(steps, [f[leg] for _, _, f in trace], "k.-", label=f"{LEGS[leg]} true contact "
+    ax.plot(steps, [f[leg] for _, _, f, _ in trace], "k.-", label=f"{LEGS[leg]} true contact "
             "force, step peak (N)")
     ax.set_ylabel("N")
-    ax.axvline(found["hit_step"] * dt, color="tab:red", ls="--", lw=1)
+    ax.axvline(found["hit_step"] * dt, color="tab:red", ls="--", lw=1, label="bar hit")
+    if found["detected_step"] is not None:
+        ax.axvline(found["detected_step"] * dt, color="tab:orange", ls=":", lw=1.5,
+                   label="gait's collision (the policy's channel)")
     twin = ax.twinx()
-    twin.plot(steps, [a[3 * leg] for _, a, _ in trace], "tab:blue", marker="o",
+    twin.plot(steps, [a[3 * leg] for _, a, _, _ in trace], "tab:blue", marker="o",
               label=f"{LEGS[leg]} clearance action")
-    twin.plot(steps, [a[12 + 4 * leg] for _, a, _ in trace], "tab:green", marker="s",
+    twin.plot(steps, [a[12 + 4 * leg] for _, a, _, _ in trace], "tab:green", marker="s",
               label=f"{LEGS[leg]} collision-lift action")
     twin.set_ylim(-1.05, 1.05)
     twin.set_ylabel("action in [-1, 1]")

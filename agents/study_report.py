@@ -210,9 +210,14 @@ def markdown(payload: dict) -> str:
                      f"{'met' if target['met'] else 'missed'}")
     strip = payload["frame_strip"]
     if strip:
+        seen = ("not detected by the gait" if strip["detected_step"] is None else
+                f"detected by the gait at step {strip['detected_step']}")
         lines += ["", f"`frames.png`: {strip['run']}'s final policy on {strip['terrain']} test "
-                  f"course {strip['seed']}, leg {strip['leg']} hitting an obstacle at step "
-                  f"{strip['hit_step']}."]
+                  f"course {strip['seed']}, leg {strip['leg']} hitting a bar at step "
+                  f"{strip['hit_step']}, {seen}. On its first {strip['courses']} "
+                  f"{strip['terrain']} test courses its swing legs hit bars {strip['hits']} "
+                  f"times (PyBullet); the gait, on the estimated channel, detected "
+                  f"{strip['hits_detected']} of them within a step before to two after."]
     t = payload["timings"]
     segments = sum(v["segments"] for v in t["runs"].values())
     lines += ["", f"Time: training {t['train_seconds'] / 3600:.2f} h ({segments} training "

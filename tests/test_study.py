@@ -286,22 +286,33 @@ def test_study_runs_as_ray_tasks_on_an_existing_cluster(ray_cluster, tmp_path,
     assert ray.cluster_resources().get("CPU") == 2.0
 
 
-def test_frame_strip_finds_a_collision_and_draws_the_reaction(tmp_path) -> None:
+def test_frame_strip_finds_a_bar_hit_and_draws_the_reaction(tmp_path) -> None:
     import gymnasium as gym
 
-    from agents.rollout import TEST_SEED_BASE, zero_policy
-    from agents.study_figures import draw_strip, find_collision
+    from agents.rollout import TEST_SEED_BASE, episode_steps, zero_policy
+    from agents.study_figures import bar_hits, draw_strip, find_collision
 
     env = gym.make("quadenv:QuadImpactEventsObstacles-v0", channel="true",
                    render_mode="rgb_array", render_width=96, render_height=72)
     found = find_collision(env, zero_policy(env.action_space),
                            range(TEST_SEED_BASE, TEST_SEED_BASE + 3), before=2, after=3)
-    env.close()
-    assert found is not None, "the nominal gait hits no obstacle on 3 obstacle courses"
+    assert found is not None, "the nominal gait hits no bar on 3 obstacle courses"
     steps = [s for s, _ in found["frames"]]
     assert steps == list(range(steps[0], steps[0] + len(steps))) and len(steps) == 6
     assert steps[2] == found["hit_step"]
-    hit = next(force for s, _, force in found["trace"] if s == found["hit_step"])
-    assert hit[found["leg"]] > 1.0  # the colliding leg does touch something at the hit
+    hit = next(force for s, _, force, _ in found["trace"] if s == found["hit_step"])
+    assert hit[found["leg"]] > 1.0  # the leg does touch something at the hit
+    # With the true channel the gait detects real hits; the strip shows a detected one.
+    assert found["detected_step"] is not None
+    assert found["detected_step"] - found["hit_step"] in (-1, 0, 1, 2)
+    assert all(e["seed"] in range(TEST_SEED_BASE, TEST_SEED_BASE + 3)
+               for e in found["events"])
     draw_strip(found, 0.025, "test", tmp_path / "strip.png")
     assert (tmp_path / "strip.png").stat().st_size > 5000
+    # Nothing to hit on flat ground, even where a leg presses the ground hard.
+    env.close()
+    flat = gym.make("quadenv:QuadImpactEventsFlat-v0", channel="true")
+    episode = episode_steps(flat, zero_policy(flat.action_space), TEST_SEED_BASE)
+    for _ in zip(range(40), episode, strict=False):
+        assert not bar_hits(flat).any()
+    flat.close()
