@@ -110,6 +110,8 @@ def install(run: Path, dest: Path, provenance: dict) -> None:
     beside ``dest`` and swapped in, so a failure leaves the old policy."""
     dest = Path(dest)
     staging, old = dest.with_name(dest.name + ".new"), dest.with_name(dest.name + ".old")
+    if old.exists() and not dest.exists():  # a swap was cut between its two renames
+        old.rename(dest)
     for leftover in (staging, old):
         if leftover.exists():
             shutil.rmtree(leftover)

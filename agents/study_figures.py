@@ -55,9 +55,9 @@ def bar_hits(env) -> np.ndarray:
 
 def hit_events(env, policy, seeds: range) -> list[dict]:
     """Every bar hit by a swing leg on courses ``seeds`` (a leg starts touching a bar's
-    side at a step's end while in swing): ``{"seed", "leg", "step", "detected_step"}``,
-    the last the step in ``DETECTION_WINDOW`` in which the gait counted a collision on the
-    leg, or None."""
+    side at a step's end while in swing): ``{"seed", "leg", "step", "detected_step"}``;
+    ``detected_step`` is the first step within ``DETECTION_WINDOW`` of ``step`` in which the
+    gait counted a collision on that leg, or None."""
     events = []
     early, late = DETECTION_WINDOW
     for seed in seeds:

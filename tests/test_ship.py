@@ -39,6 +39,12 @@ def test_a_failed_install_leaves_the_old_policy(tmp_path) -> None:
         install(incomplete, dest, {})
     assert [p.name for p in dest.iterdir()] == ["model.zip"]
     assert (dest / "model.zip").read_bytes() == b"old"
+    # A swap cut between its renames (the old policy moved aside, the new one not in yet)
+    # is undone before the next install, not thrown away.
+    dest.rename(tmp_path / "pretrained.old")
+    with pytest.raises(FileNotFoundError):
+        install(incomplete, dest, {})
+    assert (dest / "model.zip").read_bytes() == b"old"
 
 
 @pytest.mark.slow
