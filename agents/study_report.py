@@ -117,6 +117,35 @@ def targets(table: dict, tests: dict) -> dict:
     return out
 
 
+# The learning curves' last CURVE_WINDOW of the run against the CURVE_WINDOW before it.
+CURVE_WINDOW = 0.2
+
+
+def curve_rise(results: list[dict], timesteps: int, window: float = CURVE_WINDOW
+               ) -> dict[str, dict]:
+    """Per arm: has its validation curve flattened? Its success over the run's last
+    ``window`` share of ``timesteps`` against the same share before, each seed's points
+    as its outcomes (``agents.study_stats.compare``, one-sided: later higher). "still
+    rising" when the interval of the rise lies above zero, else "flat". Arms without a
+    validation point in both windows are left out."""
+    rng = np.random.default_rng(REPORT_SEED)
+    late_from, early_from = timesteps * (1 - window), timesteps * (1 - 2 * window)
+    out = {}
+    for arm in ("blind", "currents", "estimated", "true"):
+        curves = [r["curve"] for r in results if r["config"]["channel"] == arm]
+        late = [[p["success_rate"] for p in c if p["timesteps"] > late_from] for c in curves]
+        early = [[p["success_rate"] for p in c if early_from < p["timesteps"] <= late_from]
+                 for c in curves]
+        if not curves or not all(late) or not all(early):
+            continue
+        rise = compare(late, early, rng, alternative="greater").as_dict()
+        out[arm] = {"rise": rise["difference"], "interval": rise["interval"],
+                    "bootstrap_p_greater": rise["bootstrap_p_greater"], "seeds": len(curves),
+                    "points": [len(late[0]), len(early[0])],
+                    "verdict": "still rising" if rise["interval"]["low"] > 0 else "flat"}
+    return out
+
+
 def timings(results: list[dict]) -> dict:
     """Seconds per run: training (every process that trained it, ``training_segments``) and
     test scoring (the cached evaluations' own times); and the median training rate of a
@@ -201,6 +230,17 @@ def markdown(payload: dict) -> str:
                 lines.append(f"| {name}{side} | {_cell(s['interval'], '{:+.2f}')} | "
                              f"{_p(s['welch_p'])} | {_p(s['bootstrap_p_greater'])} | "
                              f"{_cell(f['interval'], '{:+.2f}')} | {_p(f['welch_p'])} |")
+        lines.append("")
+    if payload.get("curves"):
+        lines += ["## Have the learning curves flattened?", "",
+                  f"Validation success over each run's last {CURVE_WINDOW:.0%} of its steps "
+                  f"against the {CURVE_WINDOW:.0%} before "
+                  f"({(payload['design'] or {}).get('eval_episodes')} courses per point; bootstrap "
+                  "over seeds, then points): an arm still rising would want more steps.", "",
+                  "| arm | seeds | rise [95 %] | p (rise > 0) | verdict |", "|---|---|---|---|---|"]
+        for arm, c in payload["curves"].items():
+            lines.append(f"| {arm} | {c['seeds']} | {_cell(c['interval'], '{:+.2f}')} | "
+                         f"{_p(c['bootstrap_p_greater'])} | {c['verdict']} |")
         lines.append("")
     lines += ["## Targets", ""]
     for name, target in payload["targets"].items():
@@ -302,6 +342,7 @@ def write_report(results: list[dict], baselines: list[dict], out: Path, planned:
         "algo": planned[0].algo if planned else None,
         "test_episodes": test_episodes, "table": table, "tests": tests,
         "targets": targets(table, tests), "timings": timings(results),
+        "curves": curve_rise(results, planned[0].timesteps) if planned else {},
         "wall_seconds": wall_seconds, "frame_strip": strip,
         # Every course's outcome, so the statistics can be recomputed from this file alone.
         "runs": [{k: r[k] for k in ("name", "config", "train", "curve", "test_seconds",

@@ -148,6 +148,9 @@ def test_study_runs_resumes_and_reports_as_local_processes(tmp_path, blind_basel
     assert extended["train"]["timesteps"] == 384
     assert [p["timesteps"] for p in extended["curve"]] == [128, 256, 384]
     assert json.loads(scored.read_text())["timesteps"] == 384
+    # Its curve has points in both of the last two fifths (256, 384): the flatness check.
+    assert "| blind | 1 |" in (tmp_path / "longer" / "results.md").read_text().split(
+        "Have the learning curves flattened?")[1]
     # A run folder of another design is refused, not mixed in (here: residual policies).
     with pytest.raises(ValueError, match="another design"):
         run_study(study_configs(seeds=1, timesteps=384, arms=["blind"], eval_freq=128,
@@ -316,3 +319,26 @@ def test_frame_strip_finds_a_bar_hit_and_draws_the_reaction(tmp_path) -> None:
     for _ in zip(range(40), episode, strict=False):
         assert not bar_hits(flat).any()
     flat.close()
+
+
+def test_curve_rise_tells_a_rising_arm_from_a_flat_one() -> None:
+    from agents.study_report import curve_rise
+
+    steps = range(100, 1001, 100)
+
+    def run(arm: str, seed: int, success) -> dict:
+        return {"config": {"channel": arm},
+                "curve": [{"timesteps": t, "success_rate": success(t, seed)} for t in steps]}
+
+    rng = np.random.default_rng(0)
+    noise = rng.uniform(-0.05, 0.05, size=(5, 1001))
+    results = ([run("estimated", s, lambda t, s: t / 1000 + noise[s, t]) for s in range(5)]
+               + [run("blind", s, lambda t, s: 0.5 + noise[s, t]) for s in range(5)])
+    rise = curve_rise(results, timesteps=1000)
+    # Last 200 steps (900, 1000) against the 200 before (700, 800).
+    assert rise["estimated"]["points"] == [2, 2]
+    assert rise["estimated"]["rise"] == pytest.approx(0.2, abs=0.05)
+    assert rise["estimated"]["verdict"] == "still rising"
+    assert rise["blind"]["verdict"] == "flat" and abs(rise["blind"]["rise"]) < 0.05
+    assert "true" not in rise  # no runs
+    assert curve_rise(results, timesteps=10_000) == {}  # no points in either window
