@@ -95,3 +95,13 @@ def test_ship_installs_the_best_validation_seed_with_its_test_scores(tmp_path) -
          terrains=TERRAINS)
     assert sorted(p.name for p in tmp_path.iterdir() if p.name.startswith("pretrained")) == [
         "pretrained"]
+
+
+def test_ship_cli_refuses_bad_counts_and_an_unfinished_study(tmp_path) -> None:
+    from agents.ship import main
+
+    with pytest.raises(SystemExit):
+        main(["--seeds", "0"])
+    with pytest.raises(FileNotFoundError, match="estimated-s0, estimated-s1 in .* not finished"):
+        main(["--runs", str(tmp_path), "--seeds", "2", "--dest", str(tmp_path / "dest")])
+    assert not (tmp_path / "dest").exists()
