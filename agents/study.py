@@ -327,7 +327,8 @@ def study_status(configs: list[TrainConfig], runs_dir: Path, test_episodes: int,
                  ablation_terrains: tuple[str, ...] = ABLATION_TERRAINS) -> list[dict]:
     """Where each planned run stands, read from its folder (nothing is trained or scored):
     ``state`` ("scored", "trained", "training" or "not started"), ``steps`` (finished, or
-    the newest checkpoint's: where a resumed run goes on from), the last validation point
+    the newest checkpoint's, 0 before the first: where a resumed run goes on from), the last
+    validation point
     and the run's median training rate (``agents.study_report.training_segments``)."""
     from agents.study_report import training_segments
     from agents.training import latest_checkpoint
@@ -345,9 +346,10 @@ def study_status(configs: list[TrainConfig], runs_dir: Path, test_episodes: int,
                          for v, t in test_variants(config.channel, terrains,
                                                    ablation_terrains))
             state = "scored" if scored else "trained"
-        else:
+        else:  # a started run without a checkpoint yet would start again from 0
             steps = checkpoint[2] if checkpoint else 0
-            state = "training" if checkpoint else "not started"
+            state = "training" if checkpoint or (run / "config.json").is_file() \
+                else "not started"
         curve_file = run / "evaluations.json"
         curve = json.loads(curve_file.read_text()) if curve_file.is_file() else []
         rates = [s["steps_per_s"] for s in training_segments(run) if s["steps_per_s"]]
