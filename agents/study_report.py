@@ -126,8 +126,8 @@ def curve_rise(results: list[dict], timesteps: int, window: float = CURVE_WINDOW
     """Per arm: has its validation curve flattened? Its success over the run's last
     ``window`` share of ``timesteps`` against the same share before, each seed's points
     as its outcomes (``agents.study_stats.compare``, one-sided: later higher). "still
-    rising" when the interval of the rise lies above zero, else "flat". Arms without a
-    validation point in both windows are left out."""
+    rising" when the interval of the rise lies above zero, "falling" when below, else
+    "flat". Arms without a validation point in both windows are left out."""
     rng = np.random.default_rng(REPORT_SEED)
     late_from, early_from = timesteps * (1 - window), timesteps * (1 - 2 * window)
     out = {}
@@ -142,7 +142,8 @@ def curve_rise(results: list[dict], timesteps: int, window: float = CURVE_WINDOW
         out[arm] = {"rise": rise["difference"], "interval": rise["interval"],
                     "bootstrap_p_greater": rise["bootstrap_p_greater"], "seeds": len(curves),
                     "points": [len(late[0]), len(early[0])],
-                    "verdict": "still rising" if rise["interval"]["low"] > 0 else "flat"}
+                    "verdict": ("still rising" if rise["interval"]["low"] > 0 else
+                                "falling" if rise["interval"]["high"] < 0 else "flat")}
     return out
 
 
@@ -236,7 +237,8 @@ def markdown(payload: dict) -> str:
                   f"Validation success over each run's last {CURVE_WINDOW:.0%} of its steps "
                   f"against the {CURVE_WINDOW:.0%} before "
                   f"({(payload['design'] or {}).get('eval_episodes')} courses per point; bootstrap "
-                  "over seeds, then points): an arm still rising would want more steps.", "",
+                  "over seeds, then points): an arm still rising would want more steps; a falling "
+                  "one lost what it had learnt.", "",
                   "| arm | seeds | rise [95 %] | p (rise > 0) | verdict |", "|---|---|---|---|---|"]
         for arm, c in payload["curves"].items():
             lines.append(f"| {arm} | {c['seeds']} | {_cell(c['interval'], '{:+.2f}')} | "

@@ -333,12 +333,15 @@ def test_curve_rise_tells_a_rising_arm_from_a_flat_one() -> None:
     rng = np.random.default_rng(0)
     noise = rng.uniform(-0.05, 0.05, size=(5, 1001))
     results = ([run("estimated", s, lambda t, s: t / 1000 + noise[s, t]) for s in range(5)]
-               + [run("blind", s, lambda t, s: 0.5 + noise[s, t]) for s in range(5)])
+               + [run("blind", s, lambda t, s: 0.5 + noise[s, t]) for s in range(5)]
+               + [run("currents", s, lambda t, s: 1.0 - t / 1000 + noise[s, t])
+                  for s in range(5)])
     rise = curve_rise(results, timesteps=1000)
     # Last 200 steps (900, 1000) against the 200 before (700, 800).
     assert rise["estimated"]["points"] == [2, 2]
     assert rise["estimated"]["rise"] == pytest.approx(0.2, abs=0.05)
     assert rise["estimated"]["verdict"] == "still rising"
     assert rise["blind"]["verdict"] == "flat" and abs(rise["blind"]["rise"]) < 0.05
+    assert rise["currents"]["verdict"] == "falling"
     assert "true" not in rise  # no runs
     assert curve_rise(results, timesteps=10_000) == {}  # no points in either window
