@@ -328,8 +328,8 @@ def study_status(configs: list[TrainConfig], runs_dir: Path, test_episodes: int,
     """Where each planned run stands, read from its folder (nothing is trained or scored):
     ``state`` ("scored", "trained", "training" or "not started"), ``steps`` (finished, or
     the newest checkpoint's, 0 before the first: where a resumed run goes on from), the last
-    validation point
-    and the run's median training rate (``agents.study_report.training_segments``)."""
+    validation point and the run's median training rate
+    (``agents.study_report.training_segments``)."""
     from agents.study_report import training_segments
     from agents.training import latest_checkpoint
 
