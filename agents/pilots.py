@@ -88,11 +88,9 @@ def score(run: str, timesteps: int, episodes: int) -> list[dict]:
 def training_rate(run: Path, timesteps: int) -> float | None:
     """The run's training env steps/s up to ``timesteps``: the median over its training
     processes of ``agents.study_report.training_segments``' rollout rate (None unlogged)."""
-    from agents.study_report import training_segments
+    from agents.study_report import median_rate, training_segments
 
-    rates = [s["steps_per_s"] for s in training_segments(run)
-             if s["steps_per_s"] is not None and s["first_step"] <= timesteps]
-    return float(np.median(rates)) if rates else None
+    return median_rate(training_segments(run), up_to_step=timesteps)
 
 
 def choose(successes: dict[str, np.ndarray]) -> tuple[str, dict[str, tuple]]:

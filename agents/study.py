@@ -330,34 +330,33 @@ def study_status(configs: list[TrainConfig], runs_dir: Path, test_episodes: int,
     the newest checkpoint's, 0 before the first: where a resumed run goes on from), the last
     validation point and the run's median training rate
     (``agents.study_report.training_segments``)."""
-    from agents.study_report import training_segments
+    from agents.study_report import median_rate, training_segments
     from agents.training import latest_checkpoint
 
     rows = []
     for config in configs:
         run = Path(runs_dir) / run_name(config)
         summary = run / "summary.json"
-        finished = summary.is_file() and \
-            json.loads(summary.read_text())["timesteps"] >= config.timesteps
-        checkpoint = latest_checkpoint(run) if run.is_dir() else None
-        if finished:
-            steps = json.loads(summary.read_text())["timesteps"]
+        finished_steps = (json.loads(summary.read_text())["timesteps"]
+                          if summary.is_file() else 0)
+        if finished_steps >= config.timesteps:
+            steps = finished_steps
             scored = all(cached_score(score_path(run, v, t), test_episodes, steps) is not None
                          for v, t in test_variants(config.channel, terrains,
                                                    ablation_terrains))
             state = "scored" if scored else "trained"
         else:  # a started run without a checkpoint yet would start again from 0
+            checkpoint = latest_checkpoint(run) if run.is_dir() else None
             steps = checkpoint[2] if checkpoint else 0
             state = "training" if checkpoint or (run / "config.json").is_file() \
                 else "not started"
         curve_file = run / "evaluations.json"
         curve = json.loads(curve_file.read_text()) if curve_file.is_file() else []
-        rates = [s["steps_per_s"] for s in training_segments(run) if s["steps_per_s"]]
         rows.append({"run": run_name(config), "state": state, "steps": steps,
                      "planned": config.timesteps,
                      "validation": ({k: curve[-1][k] for k in ("timesteps", "success_rate")}
                                     if curve else None),
-                     "steps_per_s": float(np.median(rates)) if rates else None})
+                     "steps_per_s": median_rate(training_segments(run))})
     return rows
 
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+from collections.abc import Iterable
 from pathlib import Path
 
 import numpy as np
@@ -157,12 +158,11 @@ def timings(results: list[dict]) -> dict:
         per_run[r["name"]] = {"train_seconds": float(sum(s["seconds"] for s in segments)),
                               "segments": len(segments),
                               "test_seconds": r.get("test_seconds")}
-    rates = [s["steps_per_s"] for r in results for s in r.get("train_segments") or []
-             if s["steps_per_s"] is not None]
     return {"runs": per_run,
             "train_seconds": float(sum(v["train_seconds"] for v in per_run.values())),
             "test_seconds": float(sum(v["test_seconds"] or 0 for v in per_run.values())),
-            "train_steps_per_s": float(np.median(rates)) if rates else None}
+            "train_steps_per_s": median_rate(s for r in results
+                                             for s in r.get("train_segments") or [])}
 
 
 def training_segments(run: Path) -> list[dict]:
@@ -190,6 +190,14 @@ def training_segments(run: Path) -> list[dict]:
                          "started": float(times[0])})
     segments.sort(key=lambda s: s.pop("started"))
     return segments
+
+
+def median_rate(segments: Iterable[dict], up_to_step: int | None = None) -> float | None:
+    """The median env steps/s of ``training_segments`` records (those that began at or
+    before ``up_to_step``, if given); None when none has a rate."""
+    rates = [s["steps_per_s"] for s in segments if s["steps_per_s"] is not None
+             and (up_to_step is None or s["first_step"] <= up_to_step)]
+    return float(np.median(rates)) if rates else None
 
 
 def _cell(m: dict, fmt: str = "{:.2f}") -> str:
