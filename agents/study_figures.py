@@ -29,21 +29,29 @@ TOUCH_DISTANCE = 0.002
 DETECTION_WINDOW = (1, 2)
 
 
-def bar_hits(env) -> np.ndarray:
-    """(4,) bool: which legs' foot or shank touch the side of a bar (an "obstacle" box of
-    the course) now, in PyBullet; the top of a bar, where a foot may stand, does not
-    count."""
+def course_obstacles(env) -> tuple[list, list[int]]:
+    """The course's bars (its "obstacle" boxes) and its PyBullet bodies other than the robot
+    and the ground, for ``bar_hits``; both are fixed from a reset to the episode's end."""
+    u = env.unwrapped
+    client = u.scene.client
+    bars = [b for b in u.course.boxes if b.kind == "obstacle"]
+    bodies = [client.getBodyUniqueId(i) for i in range(client.getNumBodies())]
+    return bars, [b for b in bodies if b not in (u.robot.body_id, u.scene.ground_id)]
+
+
+def bar_hits(env, obstacles: tuple[list, list[int]] | None = None) -> np.ndarray:
+    """(4,) bool: which legs' foot or shank touch the side of a bar now, in PyBullet; the
+    top of a bar, where a foot may stand, does not count. ``obstacles``: the episode's
+    ``course_obstacles``, read here when not given."""
     u = env.unwrapped
     robot, client = u.robot, u.scene.client
-    bars = [b for b in u.course.boxes if b.kind == "obstacle"]
+    bars, bodies = course_obstacles(env) if obstacles is None else obstacles
     hits = np.zeros(4, dtype=bool)
     if not bars:
         return hits
-    course_bodies = [client.getBodyUniqueId(i) for i in range(client.getNumBodies())]
-    course_bodies = [b for b in course_bodies if b not in (robot.body_id, u.scene.ground_id)]
     for leg in range(4):
         for link in (robot.foot_ids[leg], robot.shank_ids[leg]):
-            for body in course_bodies:
+            for body in bodies:
                 for point in client.getClosestPoints(robot.body_id, body, TOUCH_DISTANCE,
                                                      linkIndexA=link):
                     x, _, z = point[6]  # the point on the course body, world frame
@@ -54,33 +62,41 @@ def bar_hits(env) -> np.ndarray:
 
 
 def hit_events(env, policy, seeds: range) -> list[dict]:
-    """Every bar hit by a swing leg on courses ``seeds`` (a leg starts touching a bar's
-    side at a step's end while in swing): ``{"seed", "leg", "step", "detected_step"}``;
-    ``detected_step`` is the first step within ``DETECTION_WINDOW`` of ``step`` in which the
-    gait counted a collision on that leg, or None."""
+    """Every bar hit by a swing leg on courses ``seeds`` (``detect_hits`` of the episode's
+    ``bar_hits`` in swing and the gait's collision counts): ``{"seed", "leg", "step",
+    "detected_step"}``."""
     events = []
-    early, late = DETECTION_WINDOW
     for seed in seeds:
-        touching = np.zeros(4, dtype=bool)
-        collisions: list[np.ndarray] = []  # per step, the gait's counts (the env's info)
-        open_events: list[dict] = []
         episode = episode_steps(env, policy, seed)
         next(episode)
-        for step, (_, _, info) in enumerate(episode, start=1):
-            collisions.append(info["collisions"].copy())
-            now = bar_hits(env) & info["swing"]
-            for leg in np.flatnonzero(now & ~touching):
-                open_events.append({"seed": seed, "leg": int(leg), "step": step,
-                                    "detected_step": None})
-            touching = now
-            for event in open_events:
-                if event["detected_step"] is None:
-                    counted = [s for s in range(max(event["step"] - early, 1),
-                                                min(event["step"] + late, step) + 1)
-                               if collisions[s - 1][event["leg"]] > 0]
-                    event["detected_step"] = counted[0] if counted else None
-        events += open_events
+        obstacles = course_obstacles(env)
+        touching, counted = [], []
+        for _, _, info in episode:
+            touching.append(bar_hits(env, obstacles) & info["swing"])
+            counted.append(info["collisions"] > 0)
+        events += [{"seed": seed, **hit} for hit in detect_hits(np.array(touching, bool),
+                                                                 np.array(counted, bool))]
     return events
+
+
+def detect_hits(touching: np.ndarray, counted: np.ndarray) -> list[dict]:
+    """The hits of one episode, in step order. ``touching``, ``counted``: (steps, 4) bool,
+    per env step (row 0 is step 1) and leg, a swing leg touching a bar's side at the step's
+    end, and the gait counting a collision in it. A hit starts where a leg's touching does:
+    ``{"leg", "step", "detected_step"}``, the first step within ``DETECTION_WINDOW`` of
+    ``step`` in which the gait counted one on that leg, or None."""
+    early, late = DETECTION_WINDOW
+    touching, counted = np.asarray(touching, bool).reshape(-1, 4), \
+        np.asarray(counted, bool).reshape(-1, 4)
+    before = np.vstack([np.zeros((1, 4), dtype=bool), touching[:-1]])
+    hits = []
+    for row, leg in np.argwhere(touching & ~before):  # row-major: in step order
+        first = max(row - early, 0)
+        detected = np.flatnonzero(counted[first:row + late + 1, leg])
+        hits.append({"leg": int(leg), "step": int(row) + 1,
+                     "detected_step": int(first + detected[0]) + 1 if detected.size
+                     else None})
+    return hits
 
 
 def capture(env, policy, seed: int, leg: int, hit_step: int, before: int, after: int

@@ -162,7 +162,7 @@ def test_study_runs_resumes_and_reports_as_local_processes(tmp_path, blind_basel
 def test_training_time_sums_every_process_that_trained_the_run(tmp_path) -> None:
     from torch.utils.tensorboard import SummaryWriter
 
-    from agents.study_report import training_segments
+    from agents.study_report import median_rate, training_segments
 
     def process(steps_and_times: list[tuple[int, float]], tags=("time/fps",)) -> None:
         writer = SummaryWriter(str(tmp_path / "tb" / "run_1"))  # a new file per process
@@ -181,6 +181,10 @@ def test_training_time_sums_every_process_that_trained_the_run(tmp_path) -> None
         {"first_step": 6144, "last_step": 8192, "seconds": 16.0, "steps_per_s": 128.0},
         {"first_step": 8192, "last_step": 8192, "seconds": 0.0, "steps_per_s": None}]
     assert training_segments(tmp_path / "never-trained") == []
+    segments = training_segments(tmp_path)
+    assert median_rate(segments) == pytest.approx(115.2)  # the two with a rate
+    assert median_rate(segments, up_to_step=4096) == pytest.approx(102.4)
+    assert median_rate(segments[2:]) is None
 
 
 # ---------------------------------------------------------------- statistics, known answers
@@ -319,6 +323,30 @@ def test_frame_strip_finds_a_bar_hit_and_draws_the_reaction(tmp_path) -> None:
     for _ in zip(range(40), episode, strict=False):
         assert not bar_hits(flat).any()
     flat.close()
+
+
+def test_a_hit_is_detected_only_within_its_window() -> None:
+    from agents.study_figures import DETECTION_WINDOW, detect_hits
+
+    assert DETECTION_WINDOW == (1, 2)  # the windows below are written for it
+    touching = np.zeros((12, 4), dtype=bool)
+    counted = np.zeros((12, 4), dtype=bool)
+    touching[2:5, 0] = True   # leg 0 touches from step 3 to 5: one hit, at step 3
+    counted[1, 0] = True      # step 2, one before: detected there
+    touching[6, 1] = True     # leg 1 at step 7
+    counted[9, 1] = True      # step 10: three after, too late
+    counted[6, 2] = True      # a count on another leg does not detect it
+    touching[8:10, 3] = True  # leg 3 at step 9, again at step 12
+    touching[11, 3] = True
+    counted[10, 3] = True     # step 11: two after the first, one before the second
+    assert detect_hits(touching, counted) == [
+        {"leg": 0, "step": 3, "detected_step": 2},
+        {"leg": 1, "step": 7, "detected_step": None},
+        {"leg": 3, "step": 9, "detected_step": 11},
+        {"leg": 3, "step": 12, "detected_step": 11}]
+    assert detect_hits(np.zeros((0, 4), bool), np.zeros((0, 4), bool)) == []
+    touching[0, 2] = counted[0, 2] = True  # touching from step 1, not cut at the start
+    assert detect_hits(touching, counted)[0] == {"leg": 2, "step": 1, "detected_step": 1}
 
 
 def test_curve_rise_tells_a_rising_arm_from_a_flat_one() -> None:
