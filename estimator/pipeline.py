@@ -14,7 +14,7 @@ with ``measurement="torque"``), forces N, torques N*m.
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from importlib import resources
 from pathlib import Path
 from typing import Literal
@@ -79,6 +79,14 @@ class ImpactResult:
     measurement_used: np.ndarray
     active: np.ndarray
     threshold: np.ndarray
+
+    @classmethod
+    def concatenate(cls, results: list[ImpactResult]) -> ImpactResult:
+        """One result over the ticks of consecutive ``run`` results (leading axis = tick)."""
+        if len(results) == 1:
+            return results[0]
+        return cls(**{f.name: np.concatenate([getattr(r, f.name) for r in results])
+                      for f in fields(cls)})
 
 
 def calibration_path(model_name: str) -> Path:

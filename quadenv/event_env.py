@@ -200,6 +200,10 @@ class QuadImpactEventEnv(QuadImpactEnv):
         self._obs_low, self._obs_high = low, high
         self._features = FeatureHistory(history)
         self._progress: float | None = None  # the last episode's share of the course
+        # The last step's sub-block records and estimates, joined for ``last_block`` when
+        # it is read (training never reads it); None after reset (the settle block).
+        self._step_blocks: tuple[list[TrackRecord], list[ImpactResult]] | None = None
+        self._joined_block: tuple[TrackRecord, ImpactResult] | None = None
 
     @property
     def events_on(self) -> bool:
@@ -224,6 +228,7 @@ class QuadImpactEventEnv(QuadImpactEnv):
             np.ones((1, 4)), self.reflex.collision_fraction, self.gait.touchdown_height,
             np.zeros(4)))
         self._step_arrays = self._arrays_of([(None, self._record, self._estimate, None)])
+        self._step_blocks = self._joined_block = None
         self._event_counts = self.gait.take_counts()
         self._progress = 0.0
         return self._first_observation(EVENT_REWARD_TERM_NAMES)
@@ -262,9 +267,14 @@ class QuadImpactEventEnv(QuadImpactEnv):
             foot_force = robot.contacts(foot_force=True).foot_force  # (4, 2) body x, z
             horizontal = np.maximum(horizontal, np.abs(foot_force[:, 0]))
             parts.append((sub, record, estimate, force))
+        records = [part[1] for part in parts]
         if estimate is None:
-            estimate = self._estimate_step([part[1] for part in parts])
+            estimate = self._estimate_step(records)
             parts = [(sub, rec, None, f) for sub, rec, _, f in parts]
+            self._step_blocks = (records, [estimate])
+        else:
+            self._step_blocks = (records, [part[2] for part in parts])
+        self._joined_block = None
         self._record, self._estimate = record, estimate
         arrays = self._step_arrays = self._arrays_of(parts, estimate)
         self._event_counts = gait.take_counts()
@@ -302,6 +312,26 @@ class QuadImpactEventEnv(QuadImpactEnv):
         if self.render_mode == "human":
             self.render()
         return obs, reward, bool(fall is not None or success), False, info
+
+    @property
+    def last_block(self) -> tuple[TrackRecord | None, ImpactResult | None]:
+        """QuadImpact-v0's ``last_block``: ``(record, estimate)`` over the last step's
+        ``ticks_per_step`` ticks (its sub-blocks of ``EVENT_TICKS`` joined), or the settle
+        block after ``reset``; ``(None, None)`` before it. Do not modify the arrays."""
+        if self._step_blocks is None:
+            return self._record, self._estimate
+        if self._joined_block is None:
+            records, estimates = self._step_blocks
+            self._joined_block = (TrackRecord.concatenate(records),
+                                  ImpactResult.concatenate(estimates))
+        return self._joined_block
+
+    @property
+    def last_swing(self) -> np.ndarray:
+        """The gait's commanded swing per tick and leg over the last step's ticks (after
+        ``reset``, the settle block's: none), (ticks, 4) bool; its events can cut a swing
+        short, so it is read after the step, not predicted from the clock."""
+        return self._step_arrays["swing"].copy()
 
     def _channel_force(self, record: TrackRecord, estimate: ImpactResult
                        ) -> np.ndarray | None:

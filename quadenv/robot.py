@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from dataclasses import fields as dataclass_fields
 from importlib import resources
 from pathlib import Path
 from typing import NamedTuple
@@ -190,6 +191,14 @@ class TrackRecord:
         record = object.__new__(cls)
         record.__dict__.update(fields)
         return record
+
+    @classmethod
+    def concatenate(cls, records: list[TrackRecord]) -> TrackRecord:
+        """One record over the ticks of consecutive ``records`` (in tick order)."""
+        if len(records) == 1:
+            return records[0]
+        return cls._from_fields(**{f.name: np.concatenate([getattr(r, f.name) for r in records])
+                                   for f in dataclass_fields(cls)})
 
     def estimator_inputs(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(q, dq, measured_current), NaN where ``sample_valid`` is False: the estimator's

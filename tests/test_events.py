@@ -195,6 +195,40 @@ def test_event_env_is_deterministic() -> None:
     np.testing.assert_array_equal(rollout(), rollout())
 
 
+@pytest.mark.parametrize("channel", ["blind", "estimated"])
+def test_last_block_is_the_whole_step(channel: str) -> None:
+    """The event env runs a step as sub-blocks; ``last_block`` and ``last_swing`` cover all
+    of its ticks, as QuadImpact-v0's do, and agree with the step's info and observation."""
+    from quadenv.env import CONTACT_THRESHOLD
+
+    env = gym.make("quadenv:QuadImpactEvents-v0", channel=channel)
+    base = env.unwrapped
+    env.reset(seed=5)
+    settle, _ = base.last_block
+    assert settle.q.shape[0] > base.ticks_per_step  # the settle block, not a step
+    assert base.last_swing.shape == (settle.q.shape[0], 4) and not base.last_swing.any()
+    rng = np.random.default_rng(2)
+    swung = np.zeros(4, bool)
+    for _ in range(20):
+        obs, _, terminated, _, info = env.step(rng.uniform(-1, 1, 28).astype(np.float32))
+        record, estimate = base.last_block
+        n = base.ticks_per_step
+        assert record.q.shape == (n, 4, 2) and estimate.detected.shape == (n, 4)
+        assert base.last_block[0] is record  # joined once per step
+        np.testing.assert_array_equal(record.leg_normal >= CONTACT_THRESHOLD,
+                                      info["true_leg_contact_ticks"])
+        np.testing.assert_array_equal(estimate.detected, info["estimated_contact_ticks"])
+        np.testing.assert_array_equal(estimate.force[-1], info["estimated_force"])
+        np.testing.assert_array_equal(base.last_swing[-1], info["swing"])
+        q = obs[base.layout["q"]]
+        np.testing.assert_allclose(q, record.q[-1].ravel(), atol=1e-6)
+        swung |= base.last_swing.any(axis=0)
+        if terminated:
+            break
+    assert swung.all()  # every leg swung in these steps
+    env.close()
+
+
 def _walk(course: Course, channel: str, steps: int = 200):
     env = gym.make("quadenv:QuadImpactEvents-v0", channel=channel)
     env.reset(seed=3, options={"course": course})
