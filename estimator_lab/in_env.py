@@ -4,21 +4,26 @@ can take, on every terrain (issue 11, item 4).
     quadimpact-evaluate-in-env [--steps 200] [--episodes 3] [--terrains ...] [--out results/in_env]
                                [--encoder-bits 12]
 
-Grid: each registered terrain x action group
+Grid: each terrain (an env ID, QuadImpact-v0's family by default; the event env's family,
+``QuadImpactEvents*-v0``, on its ``estimated`` arm, may be given too) x action group
 
 * ``zero``: the nominal trot;
 * ``random``: uniform in the action box, a fresh draw every env step (40 Hz), from
   ``numpy.random.default_rng([RANDOM_ACTION_SALT, seed])`` for the episode's course seed;
 * ``const(c,s,t)``: the 27 constant actions with clearance c, step length s and touchdown
-  offset t each at -1 / 0 / +1, the same for all four legs (``const(0,0,0)`` is ``zero``);
-* ``policy``: the shipped policy (``agents/pretrained``), deterministic.
+  offset t each at -1 / 0 / +1, the same for all four legs (``const(0,0,0)`` is ``zero``;
+  on the event env its reflex entries stay 0);
+* ``policy``: the shipped policy (``agents/pretrained``), deterministic, on the terrain's env
+  of the policy's own family (an event-env policy runs on ``QuadImpactEvents*-v0``).
 
 Episodes: course seeds ``agents.rollout.TEST_SEED_BASE + i`` (the held-out test courses of
-``quadimpact-evaluate``), i < ``--episodes``, difficulty 1, ``impact_obs="estimated"`` (the
-shipped policy's env), the env's default sensors (``quadenv.sensors.SensorParams``); with
+``quadimpact-evaluate``), i < ``--episodes``, difficulty 1, the ``estimated`` arm (the
+shipped policy's), the env's default sensors (``quadenv.sensors.SensorParams``); with
 ``--encoder-bits N`` the motor encoders have N bits instead (the robustness row). Each
 episode runs ``--steps`` env steps (25 ticks of 1 ms each) or until it terminates (fall or
-finish), whichever is first; the 0.2 s settle block of ``reset`` is not scored. Every
+finish), whichever is first; the 0.2 s settle block of ``reset`` is not scored. Swing is the
+gait's command: on QuadImpact-v0 its clock, on the event env what it ran (``last_swing``),
+since its contact events end swings early. Every
 episode of a cell uses the same courses, so cells differ only by action.
 
 Ground truth per (tick, leg), both ways: ``foot`` = PyBullet's normal force on the foot link
@@ -316,20 +321,37 @@ def raw_detector(q: np.ndarray, predicted: np.ndarray, measured: np.ndarray,
 _WORKER: dict = {}  # per-process cache: envs by terrain ID, the policy, the ID model
 
 
-def _env(env_id: str, encoder_bits: int | None = None):
+def _env(env_id: str, encoder_bits: int | None = None,
+         base_action: tuple[float, ...] | None = None):
+    """The cell's env: the env's default estimator and sensors (``encoder_bits``: other
+    encoders), the ``estimated`` arm; ``base_action``: what its zero action means (the
+    shipped policy's, for its group)."""
     import dataclasses
 
     import gymnasium as gym
 
+    from quadenv import EVENT_ENV_IDS
     from quadenv.sensors import SensorParams
 
-    key = (env_id, encoder_bits)
+    key = (env_id, encoder_bits, base_action)
     if key not in _WORKER:
         sensors = SensorParams() if encoder_bits is None else dataclasses.replace(
             SensorParams(), encoder_bits=encoder_bits)
-        _WORKER[key] = gym.make(f"quadenv:{env_id}", impact_obs="estimated", difficulty=1.0,
-                                sensors=sensors)
+        arm = {"channel": "estimated"} if env_id in EVENT_ENV_IDS else {
+            "impact_obs": "estimated"}
+        _WORKER[key] = gym.make(f"quadenv:{env_id}", difficulty=1.0, sensors=sensors,
+                                base_action=base_action, **arm)
     return _WORKER[key]
+
+
+def policy_env_id(env_id: str, event_policy: bool) -> str:
+    """The env ID of ``env_id``'s terrain in the shipped policy's family (``event_policy``:
+    an event-env policy)."""
+    from quadenv import ENV_IDS, EVENT_ENV_IDS
+
+    terrain = {**ENV_IDS, **EVENT_ENV_IDS}[env_id]
+    family = EVENT_ENV_IDS if event_policy else ENV_IDS
+    return next(i for i, t in family.items() if t == terrain)
 
 
 def _fixed_estimator(model: str):
@@ -350,11 +372,24 @@ def _hung_estimator():
     return _WORKER["hung"]
 
 
-def _policy(env) -> Callable[[np.ndarray], np.ndarray]:
+def _saved_policy():
     from agents.policy import SavedPolicy, pretrained_dir
 
     if "policy" not in _WORKER:
         _WORKER["policy"] = SavedPolicy(pretrained_dir())
+    return _WORKER["policy"]
+
+
+def policy_base_action() -> tuple[float, ...] | None:
+    """The base action the shipped policy acts around (its run's ``env_kwargs``), or None:
+    its actions mean nothing in an env without it. Its other settings (sensors, estimator)
+    are not copied: the cells judge the env's default estimator under its actions."""
+    base = _saved_policy().config.env_kwargs.get("base_action")
+    return None if base is None else tuple(float(v) for v in base)
+
+
+def _policy(env) -> Callable[[np.ndarray], np.ndarray]:
+    _saved_policy()
     key = ("bound", id(env))
     if key not in _WORKER:
         _WORKER[key] = _WORKER["policy"].bind(env)
@@ -376,15 +411,19 @@ def _model_based():
 
 
 def _actor(group: str, env, seed: int) -> Callable[[np.ndarray], np.ndarray]:
+    """The group's actions on ``env``: its 12 swing entries (4 legs x 3); the event env's
+    16 reflex entries after them stay 0 but under ``random`` and ``policy``."""
+    size = env.action_space.shape[0]
     if group == "zero":
-        return lambda obs: np.zeros(12)
+        return lambda obs: np.zeros(size)
     if group == "random":
         rng = np.random.default_rng([RANDOM_ACTION_SALT, seed])
-        return lambda obs: rng.uniform(-1.0, 1.0, 12)
+        return lambda obs: rng.uniform(-1.0, 1.0, size)
     if group == "policy":
         return _policy(env)
     if group.startswith("const(") and group.endswith(")"):
-        value = np.tile(np.array([float(v) for v in group[6:-1].split(",")]), 4)
+        value = np.zeros(size)
+        value[:12] = np.tile(np.array([float(v) for v in group[6:-1].split(",")]), 4)
         return lambda obs: value
     raise ValueError(f"unknown action group {group!r}")
 
@@ -409,12 +448,15 @@ def run_episode(env, group: str, seed: int, steps: int) -> dict[str, np.ndarray]
     base = env.unwrapped
     settle, _ = base.last_block
     actor = _actor(group, env, seed)
+    commanded_after = hasattr(base, "last_swing")  # the event env's gait reacts in a step
     parts: dict[str, list[np.ndarray]] = {k: [] for k in (
         "q", "dq", "current", "foot", "leg", "swing", "flag", "force", "tp", "tm", "gyro",
         "accel")}
     for _ in range(steps):
-        swing = _swing_ticks(base.gait, base.ticks_per_step)
+        swing = None if commanded_after else _swing_ticks(base.gait, base.ticks_per_step)
         obs, _, terminated, truncated, _ = env.step(actor(obs))
+        if commanded_after:
+            swing = base.last_swing
         record, estimate = base.last_block
         q, dq, current = record.estimator_inputs()  # what the env's estimator saw
         for key, value in (("q", q), ("dq", dq),
@@ -450,7 +492,7 @@ def _rerun(estimator, ep: dict, n: int) -> tuple[np.ndarray, np.ndarray]:
 def run_cell(env_id: str, group: str, episodes: int, steps: int, first_seed: int,
              encoder_bits: int | None = None) -> dict:
     """Every detector and truth on ``episodes`` episodes of ``group`` on ``env_id``."""
-    env = _env(env_id, encoder_bits)
+    env = _env(env_id, encoder_bits, policy_base_action() if group == "policy" else None)
     model_based = _model_based()
     hung = _hung_estimator()
     fixed = _fixed_estimator(env.unwrapped.estimator_model)
@@ -610,14 +652,17 @@ def groups_for(kinds: list[str]) -> list[str]:
 
 def main(argv: list[str] | None = None) -> None:
     from agents.rollout import TEST_SEED_BASE
-    from quadenv import ENV_IDS
+    from quadenv import ENV_IDS, EVENT_ENV_IDS
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--steps", type=int, default=DEFAULT_STEPS,
                         help="env steps per episode (25 ticks each; fewer if it ends)")
     parser.add_argument("--episodes", type=int, default=DEFAULT_EPISODES,
                         help="episodes per cell, course seeds TEST_SEED_BASE + i")
-    parser.add_argument("--terrains", nargs="+", default=list(ENV_IDS), choices=list(ENV_IDS))
+    parser.add_argument("--terrains", nargs="+", default=list(ENV_IDS),
+                        choices=list(ENV_IDS) + list(EVENT_ENV_IDS),
+                        help="env IDs (the policy group runs on their terrains' envs of the "
+                             "shipped policy's family)")
     parser.add_argument("--groups", nargs="+", default=list(GROUP_KINDS), choices=GROUP_KINDS,
                         help="action groups (constants = the 27 constant actions)")
     parser.add_argument("--workers", type=int, default=2,
@@ -628,22 +673,26 @@ def main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
     if args.steps < 1 or args.episodes < 1 or args.workers < 1:
         parser.error("need --steps, --episodes and --workers >= 1")
+    event_policy = False
     if "policy" in args.groups:  # fail fast on a missing policy, before spawning workers
         from agents.policy import SavedPolicy, pretrained_dir
 
-        SavedPolicy(pretrained_dir())
+        event_policy = SavedPolicy(pretrained_dir()).config.is_event_env
     start = time.perf_counter()
     # Group-major, terrains interleaved, so both workers stay busy to the end.
-    jobs = [(env_id, group, args.episodes, args.steps, TEST_SEED_BASE, args.encoder_bits)
-            for group in groups_for(args.groups) for env_id in args.terrains]
+    jobs = [(policy_env_id(env_id, event_policy) if group == "policy" else env_id, group,
+             args.episodes, args.steps, TEST_SEED_BASE, args.encoder_bits)
+            for group in groups_for(args.groups) for env_id in dict.fromkeys(args.terrains)]
     if args.workers == 1:
         cells = [_run_cell_args(job) for job in jobs]
     else:
         with ProcessPoolExecutor(args.workers, mp_context=SPAWN) as pool:
             cells = list(pool.map(_run_cell_args, jobs))
     wall = time.perf_counter() - start
-    order = {env_id: i for i, env_id in enumerate(args.terrains)}
-    cells.sort(key=lambda c: order[c["env_id"]])  # stable: group order kept per terrain
+    terrain_of = {**ENV_IDS, **EVENT_ENV_IDS}
+    order = {terrain_of[env_id]: i for i, env_id in reversed(list(enumerate(args.terrains)))}
+    # By terrain, then QuadImpact-v0's family first; stable: group order kept per env.
+    cells.sort(key=lambda c: (order[terrain_of[c["env_id"]]], c["env_id"] in EVENT_ENV_IDS))
     detectors = [d for d in DETECTORS if d in cells[0]["metrics"]]
     mb = model_based_params()
     payload = {

@@ -122,3 +122,34 @@ def test_rerun_reproduces_the_envs_own_estimate():
                                 ep["q"].shape[0])
     np.testing.assert_array_equal(flag, ep["flag"])
     np.testing.assert_array_equal(force, ep["force"])
+
+
+def test_event_env_cells_score_the_whole_step_and_the_gait_it_ran():
+    # The event env runs a step as sub-blocks and its contact events end swings early: the
+    # episode must hold every tick of every step, its swing the one the gait ran.
+    from estimator.pipeline import ImpactEstimator
+
+    env = in_env._env("QuadImpactEventsFlat-v0")
+    steps = 40
+    ep = in_env.run_episode(env, "random", FLOOR_SEED + 1, steps)
+    n = ep["q"].shape[0]
+    assert n == steps * env.unwrapped.ticks_per_step
+    assert ep["swing"].shape == (n, 4) and 0.2 < ep["swing"].mean() < 0.6
+    flag, force = in_env._rerun(ImpactEstimator.from_pretrained(batch_shape=(4,)), ep, n)
+    np.testing.assert_array_equal(flag, ep["flag"])
+    np.testing.assert_array_equal(force, ep["force"])
+    cell = in_env.run_cell("QuadImpactEventsFlat-v0", "const(1,0,0)", episodes=1, steps=80,
+                           first_seed=FLOOR_SEED)
+    pooled = cell["metrics"]["estimator"]["foot"]["pooled"]
+    assert cell["ticks"] == 80 * 25 and pooled["free_swing_ticks"] > 300
+    assert pooled["f1"] >= 0.9, pooled
+
+
+def test_policy_group_runs_on_the_shipped_policys_family():
+    from quadenv import ENV_IDS, EVENT_ENV_IDS
+
+    for env_id in list(ENV_IDS) + list(EVENT_ENV_IDS):
+        assert in_env.policy_env_id(env_id, event_policy=True) in EVENT_ENV_IDS
+        assert in_env.policy_env_id(env_id, event_policy=False) in ENV_IDS
+    assert in_env.policy_env_id("QuadImpactSteps-v0", True) == "QuadImpactEventsSteps-v0"
+    assert in_env.policy_env_id("QuadImpactEvents-v0", False) == "QuadImpact-v0"
