@@ -155,6 +155,17 @@ class TrainConfig:
 
         return self.env_id in quadenv.EVENT_ENV_IDS
 
+    def terrain_env_id(self, terrain: str) -> str:
+        """The env ID of ``terrain`` (one of ``quadenv.ENV_IDS``' values: "mixed", "flat",
+        "steps", "obstacles") in this run's env family."""
+        import quadenv
+
+        family = quadenv.EVENT_ENV_IDS if self.is_event_env else quadenv.ENV_IDS
+        ids = {t: env_id for env_id, t in family.items()}
+        if terrain not in ids:
+            raise ValueError(f"unknown terrain {terrain!r}; one of {sorted(ids)}")
+        return ids[terrain]
+
     @property
     def arm(self) -> str:
         """What the policy observes: ``channel`` on an event env, else ``impact_obs``."""

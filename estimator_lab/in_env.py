@@ -344,16 +344,6 @@ def _env(env_id: str, encoder_bits: int | None = None,
     return _WORKER[key]
 
 
-def policy_env_id(env_id: str, event_policy: bool) -> str:
-    """The env ID of ``env_id``'s terrain in the shipped policy's family (``event_policy``:
-    an event-env policy)."""
-    from quadenv import ENV_IDS, EVENT_ENV_IDS
-
-    terrain = {**ENV_IDS, **EVENT_ENV_IDS}[env_id]
-    family = EVENT_ENV_IDS if event_policy else ENV_IDS
-    return next(i for i, t in family.items() if t == terrain)
-
-
 def _fixed_estimator(model: str):
     """The env's model and filter with the calibration's fixed threshold (same quantile)."""
     if "fixed" not in _WORKER:
@@ -673,15 +663,17 @@ def main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
     if args.steps < 1 or args.episodes < 1 or args.workers < 1:
         parser.error("need --steps, --episodes and --workers >= 1")
-    event_policy = False
+    terrain_of = {**ENV_IDS, **EVENT_ENV_IDS}
+    policy_config = None
     if "policy" in args.groups:  # fail fast on a missing policy, before spawning workers
         from agents.policy import SavedPolicy, pretrained_dir
 
-        event_policy = SavedPolicy(pretrained_dir()).config.is_event_env
+        policy_config = SavedPolicy(pretrained_dir()).config
     start = time.perf_counter()
-    # Group-major, terrains interleaved, so both workers stay busy to the end.
-    jobs = [(policy_env_id(env_id, event_policy) if group == "policy" else env_id, group,
-             args.episodes, args.steps, TEST_SEED_BASE, args.encoder_bits)
+    # Group-major, terrains interleaved, so both workers stay busy to the end; the policy
+    # runs on each terrain's env of its own family.
+    jobs = [(policy_config.terrain_env_id(terrain_of[env_id]) if group == "policy" else env_id,
+             group, args.episodes, args.steps, TEST_SEED_BASE, args.encoder_bits)
             for group in groups_for(args.groups) for env_id in dict.fromkeys(args.terrains)]
     if args.workers == 1:
         cells = [_run_cell_args(job) for job in jobs]
@@ -689,7 +681,6 @@ def main(argv: list[str] | None = None) -> None:
         with ProcessPoolExecutor(args.workers, mp_context=SPAWN) as pool:
             cells = list(pool.map(_run_cell_args, jobs))
     wall = time.perf_counter() - start
-    terrain_of = {**ENV_IDS, **EVENT_ENV_IDS}
     order = {terrain_of[env_id]: i for i, env_id in reversed(list(enumerate(args.terrains)))}
     # By terrain, then QuadImpact-v0's family first; stable: group order kept per env.
     cells.sort(key=lambda c: (order[terrain_of[c["env_id"]]], c["env_id"] in EVENT_ENV_IDS))

@@ -143,13 +143,3 @@ def test_event_env_cells_score_the_whole_step_and_the_gait_it_ran():
     pooled = cell["metrics"]["estimator"]["foot"]["pooled"]
     assert cell["ticks"] == 80 * 25 and pooled["free_swing_ticks"] > 300
     assert pooled["f1"] >= 0.9, pooled
-
-
-def test_policy_group_runs_on_the_shipped_policys_family():
-    from quadenv import ENV_IDS, EVENT_ENV_IDS
-
-    for env_id in list(ENV_IDS) + list(EVENT_ENV_IDS):
-        assert in_env.policy_env_id(env_id, event_policy=True) in EVENT_ENV_IDS
-        assert in_env.policy_env_id(env_id, event_policy=False) in ENV_IDS
-    assert in_env.policy_env_id("QuadImpactSteps-v0", True) == "QuadImpactEventsSteps-v0"
-    assert in_env.policy_env_id("QuadImpactEvents-v0", False) == "QuadImpact-v0"
