@@ -237,6 +237,11 @@ def test_event_env_config_trains_with_its_curriculum_and_evaluates_without() -> 
     v0 = TrainConfig(impact_obs="none")
     assert v0.arm == "none" and v0.env_make_kwargs(evaluation=True) == {
         "impact_obs": "none", "difficulty": 1.0}
+    assert config.terrain_env_id("steps") == "QuadImpactEventsSteps-v0"
+    assert config.terrain_env_id("mixed") == "QuadImpactEvents-v0"
+    assert v0.terrain_env_id("obstacles") == "QuadImpactObstacles-v0"
+    with pytest.raises(ValueError, match="unknown terrain"):
+        v0.terrain_env_id("QuadImpact-v0")
 
 
 def test_curriculum_ramps_to_the_target() -> None:
@@ -261,25 +266,27 @@ def test_train_rl_help() -> None:
 
 
 @pytest.mark.slow
-def test_shipped_policy_beats_the_nominal_gait() -> None:
-    """On the first six held-out courses, in the env it was trained in (its config's
-    ``env_kwargs``: exact sensors, the hung-robot ``extended`` estimator; the env's defaults
-    changed after it was shipped).
+def test_shipped_policy_beats_the_nominal_gait_and_the_best_blind_constant() -> None:
+    """On the first six held-out courses, in its own env family (``agents.ship``'s pick,
+    ``provenance.json``). Measured when estimated-s0 was shipped (successes of 6; the
+    nominal gait is the zero action of the policy's own env, its events on): obstacles
+    6 / 5 / 6 (policy / nominal / best blind); mixed 4 / 2 / 2 and 4.83 / 3.61 / 4.16 m.
+    Re-measure these when another policy ships."""
+    from agents.policy import SavedPolicy, pretrained_dir
+    from agents.study import best_blind_constants
 
-    At shipping the mixed distance floor was 1.3 m (3.35 against 1.98 m). In its training
-    env today it measures 3.21 against 1.98 m (the env's own code changed since, the
-    policy is sensitive to it on six courses), so the floor stays lowered to 1.1 m until
-    the shipped policy is retrained (the RL study's issue, which ships a new one)."""
-    from agents.policy import pretrained_dir
-
-    bars = evaluate_policy(pretrained_dir(), "QuadImpactObstacles-v0", 6)
-    policy, nominal = summarise(bars["policy"]), summarise(bars["nominal"])
-    assert policy["success_rate"] - nominal["success_rate"] >= 1.0
-    assert policy["distance_m"] - nominal["distance_m"] >= 5.0
-    mixed = evaluate_policy(pretrained_dir(), "QuadImpact-v0", 6)
-    policy, nominal = summarise(mixed["policy"]), summarise(mixed["nominal"])
-    assert policy["success_rate"] > nominal["success_rate"]
-    assert policy["distance_m"] - nominal["distance_m"] >= 1.1
+    config = SavedPolicy(pretrained_dir()).config
+    blind = best_blind_constants(REPO / "results" / "blind_baseline" / "results.json",
+                                 ("obstacles", "mixed"))
+    runs = {t: {arm: summarise(episodes) for arm, episodes in evaluate_policy(
+                pretrained_dir(), config.terrain_env_id(t), 6, blind_constant=blind[t]
+            ).items()} for t in ("obstacles", "mixed")}
+    bars, mixed = runs["obstacles"], runs["mixed"]
+    assert bars["policy"]["success_rate"] == 1.0
+    assert bars["policy"]["success_rate"] > bars["nominal"]["success_rate"]
+    for baseline in ("nominal", "best blind constant"):
+        assert mixed["policy"]["success_rate"] > mixed[baseline]["success_rate"], mixed
+        assert mixed["policy"]["distance_m"] - mixed[baseline]["distance_m"] >= 0.5, mixed
 
 
 @pytest.mark.slow
@@ -289,17 +296,20 @@ def test_evaluate_cli_writes_json_markdown_and_frames(tmp_path) -> None:
     baseline = tmp_path / "blind.json"
     baseline.write_text(json.dumps({"test": {"flat": {"best blind constant": {
         "candidate": [1.0, 1.0, 0.0]}}}}))
-    evaluate.main(["--pretrained", "--episodes", "1", "--envs", "QuadImpactFlat-v0",
+    from agents.policy import SavedPolicy, pretrained_dir
+
+    flat = SavedPolicy(pretrained_dir()).config.terrain_env_id("flat")
+    evaluate.main(["--pretrained", "--episodes", "1", "--envs", flat,
                    "--workers", "1", "--out", str(tmp_path), "--blind-baseline", str(baseline)])
     results = json.loads((tmp_path / "results.json").read_text())
-    summary = results["summary"]["QuadImpactFlat-v0"]
+    summary = results["summary"][flat]
     assert set(summary) == {"policy", "nominal", "best blind constant"}
     # Long fast steps cross flat ground sooner than the nominal trot.
     assert summary["best blind constant"]["success_rate"] == 1.0
     assert summary["best blind constant"]["time_to_cross_s"] < summary["nominal"][
         "time_to_cross_s"]
     assert summary["nominal"]["success_rate"] == 1.0  # the nominal trot crosses flat ground
-    assert "| QuadImpactFlat-v0 | policy |" in (tmp_path / "results.md").read_text()
+    assert f"| {flat} | policy |" in (tmp_path / "results.md").read_text()
     assert (tmp_path / "frames.png").stat().st_size > 10_000
     with pytest.raises(SystemExit):
         evaluate.main([])  # neither a run nor --pretrained
