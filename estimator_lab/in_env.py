@@ -401,8 +401,8 @@ def _model_based():
 
 
 def _actor(group: str, env, seed: int) -> Callable[[np.ndarray], np.ndarray]:
-    """The group's actions on ``env``: its 12 swing entries (4 legs x 3); the event env's
-    16 reflex entries after them stay 0 but under ``random`` and ``policy``."""
+    """The group's actions on ``env``: the 12 swing entries (4 legs x 3) and, on the event
+    env, its 16 reflex entries, which only ``random`` and ``policy`` move from 0."""
     size = env.action_space.shape[0]
     if group == "zero":
         return lambda obs: np.zeros(size)

@@ -292,12 +292,11 @@ def test_shipped_policy_beats_the_nominal_gait_and_the_best_blind_constant() -> 
 @pytest.mark.slow
 def test_evaluate_cli_writes_json_markdown_and_frames(tmp_path) -> None:
     from agents import evaluate
+    from agents.policy import SavedPolicy, pretrained_dir
 
     baseline = tmp_path / "blind.json"
     baseline.write_text(json.dumps({"test": {"flat": {"best blind constant": {
         "candidate": [1.0, 1.0, 0.0]}}}}))
-    from agents.policy import SavedPolicy, pretrained_dir
-
     flat = SavedPolicy(pretrained_dir()).config.terrain_env_id("flat")
     evaluate.main(["--pretrained", "--episodes", "1", "--envs", flat,
                    "--workers", "1", "--out", str(tmp_path), "--blind-baseline", str(baseline)])
