@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+from collections import Counter
 from collections.abc import Iterable
 from pathlib import Path
 
@@ -32,29 +33,57 @@ def outcomes(results: list[dict], arm: str, variant: str, terrain: str,
             if r["config"]["channel"] == arm and terrain in r["test"].get(variant, {})]
 
 
+def arm_rows(results: list[dict]) -> list[tuple[str, str, str]]:
+    """The table's rows of the runs, in its order: (row name, arm, test variant)."""
+    arms = sorted({r["config"]["channel"] for r in results},
+                  key=("blind", "currents", "estimated", "true").index)
+    out = []
+    for arm in arms:
+        variants = sorted({v for r in results if r["config"]["channel"] == arm
+                           for v in r["test"]}, key=lambda v: (v != "policy", v))
+        out += [(arm if v == "policy" else f"{arm}, {v}", arm, v) for v in variants]
+    return out
+
+
 def rows_of(results: list[dict], baselines: list[dict], terrains: list[str]
             ) -> dict[str, dict[str, list[list[np.ndarray]]]]:
     """terrain -> row name -> metric key -> per-seed arrays, for every row of the table."""
     table: dict[str, dict] = {}
-    arms = sorted({r["config"]["channel"] for r in results},
-                  key=("blind", "currents", "estimated", "true").index)
     for terrain in terrains:
         rows: dict[str, dict] = {}
         for b in baselines:
             if b["terrain"] == terrain:
                 rows[b["name"]] = {key: [np.array([row[key] for row in b["rows"]])]
                                    for _, key in METRICS}
-        for arm in arms:
-            variants = sorted({v for r in results if r["config"]["channel"] == arm
-                               for v in r["test"]}, key=lambda v: (v != "policy", v))
-            for variant in variants:
-                per_seed = {key: outcomes(results, arm, variant, terrain, key)
-                            for _, key in METRICS}
-                if per_seed["success"]:
-                    name = arm if variant == "policy" else f"{arm}, {variant}"
-                    rows[name] = per_seed
+        for name, arm, variant in arm_rows(results):
+            per_seed = {key: outcomes(results, arm, variant, terrain, key)
+                        for _, key in METRICS}
+            if per_seed["success"]:
+                rows[name] = per_seed
         table[terrain] = rows
     return table
+
+
+FALL_TERRAINS = ("steps", "mixed")
+
+
+def fall_reasons(results: list[dict], terrains: tuple[str, ...] = FALL_TERRAINS
+                 ) -> dict[str, dict[str, dict]]:
+    """terrain -> row name -> why its test courses ended in a fall, pooled over seeds:
+    ``{"courses": n, "falls": share, REASON: share, ...}`` (shares of all n courses; the
+    reasons of ``quadenv.task.fall_reason``)."""
+    out: dict[str, dict] = {}
+    for terrain in terrains:
+        for name, arm, variant in arm_rows(results):
+            rows = [row for r in results if r["config"]["channel"] == arm
+                    for row in r["test"].get(variant, {}).get(terrain, [])]
+            if not rows:
+                continue
+            counts = Counter(row["fall_reason"] for row in rows if row["fall"])
+            out.setdefault(terrain, {})[name] = {
+                "courses": len(rows), "falls": sum(counts.values()) / len(rows),
+                **{reason: n / len(rows) for reason, n in sorted(counts.items())}}
+    return out
 
 
 def summary_table(rows: dict, rng: np.random.Generator) -> dict:
@@ -252,6 +281,20 @@ def markdown(payload: dict) -> str:
             lines.append(f"| {arm} | {c['seeds']} | {_cell(c['interval'], '{:+.2f}')} | "
                          f"{_p(c['bootstrap_p_greater'])} | {c['verdict']} |")
         lines.append("")
+    if payload.get("fall_reasons"):
+        reasons = sorted({k for by_row in payload["fall_reasons"].values()
+                          for row in by_row.values() for k in row} - {"courses", "falls"})
+        lines += ["## Why they fall", "",
+                  "Share of the test courses (pooled over seeds) ending in each kind of fall "
+                  "(`quadenv.task.fall_reason`: tilt = roll or pitch past its limit, body_low "
+                  "= the body below its minimum height).", "",
+                  "| terrain | policy | courses | falls | " + " | ".join(reasons) + " |",
+                  "|---|---|---|---|" + "---|" * len(reasons)]
+        for terrain, by_row in payload["fall_reasons"].items():
+            for name, row in by_row.items():
+                lines.append(f"| {terrain} | {name} | {row['courses']} | {row['falls']:.2f} | "
+                             + " | ".join(f"{row.get(k, 0.0):.2f}" for k in reasons) + " |")
+        lines.append("")
     lines += ["## Targets", ""]
     for name, target in payload["targets"].items():
         figures = ", ".join(f"{k} {_p(v)}" for k, v in target.items()
@@ -353,6 +396,7 @@ def write_report(results: list[dict], baselines: list[dict], out: Path, planned:
         "test_episodes": test_episodes, "table": table, "tests": tests,
         "targets": targets(table, tests), "timings": timings(results),
         "curves": curve_rise(results, planned[0].timesteps) if planned else {},
+        "fall_reasons": fall_reasons(results),
         "wall_seconds": wall_seconds, "frame_strip": strip,
         # Every course's outcome, so the statistics can be recomputed from this file alone.
         "runs": [{k: r[k] for k in ("name", "config", "train", "curve", "test_seconds",

@@ -373,3 +373,27 @@ def test_curve_rise_tells_a_rising_arm_from_a_flat_one() -> None:
     assert rise["currents"]["verdict"] == "falling"
     assert "true" not in rise  # no runs
     assert curve_rise(results, timesteps=10_000) == {}  # no points in either window
+
+
+def test_fall_reasons_pool_seeds_and_name_rows_as_the_table_does() -> None:
+    from agents.study_report import fall_reasons
+
+    def row(fall: str | None) -> dict:
+        return {"success": float(fall is None), "fall": float(fall is not None),
+                "distance": 1.0, "fall_reason": fall}
+
+    results = [
+        {"config": {"channel": "estimated"},
+         "test": {"policy": {"steps": [row("tilt"), row(None), row("tilt"), row(None)]},
+                  "shuffled_channel": {"steps": [row("body_low")] * 4}}},
+        {"config": {"channel": "estimated"},
+         "test": {"policy": {"steps": [row("body_low"), row(None), row(None), row(None)]},
+                  "shuffled_channel": {"steps": [row("tilt")] * 4}}},
+        {"config": {"channel": "blind"}, "test": {"policy": {"mixed": [row(None)] * 2}}},
+    ]
+    reasons = fall_reasons(results)
+    assert reasons["steps"] == {
+        "estimated": {"courses": 8, "falls": 3 / 8, "body_low": 1 / 8, "tilt": 2 / 8},
+        "estimated, shuffled_channel": {"courses": 8, "falls": 1.0, "body_low": 0.5,
+                                        "tilt": 0.5}}
+    assert reasons["mixed"] == {"blind": {"courses": 2, "falls": 0.0}}
