@@ -12,7 +12,9 @@ budget, each policy a residual on the best blind constant of the mixed course (t
 final policy on the same ``--test-episodes`` test courses per terrain (seeds
 ``TEST_SEED_BASE + i``), beside the zero action (the nominal gait) and the best blind
 constant per terrain (``results/blind_baseline``). The estimated arm is also scored with
-its channel shuffled across legs and time (``shuffle_channel``) and with PyBullet's true
+its channel shuffled across legs and time (``shuffle_channel``: for the gait's events and
+the policy's features, the issue's ablation; and for the features alone, which leaves the
+gait its channel and so asks whether the policy itself uses it) and with PyBullet's true
 channel swapped in. ``agents.study_report`` turns that into the table (intervals, Welch
 tests, bootstrap), the learning curves and the primary test (``PRIMARY_HYPOTHESIS``,
 declared before the runs).
@@ -57,6 +59,7 @@ TERRAIN_ENVS = {terrain: env_id for env_id, terrain in EVENT_ENV_IDS.items()}
 TERRAINS = ("flat", "steps", "obstacles", "mixed")
 # Test-time ablations of the estimated arm: env keyword arguments replacing its own.
 ABLATIONS: dict[str, dict] = {"shuffled channel": {"shuffle_channel": True},
+                              "shuffled features": {"shuffle_channel": "features"},
                               "true channel swapped in": {"channel": "true"}}
 ABLATION_TERRAINS = ("steps", "mixed")
 BLIND_BASELINE = Path("results/blind_baseline/results.json")

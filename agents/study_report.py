@@ -102,6 +102,7 @@ COMPARISONS = (
     ("estimated", "best blind constant", "greater"), ("true", "best blind constant", "greater"),
     ("blind", "best blind constant", "greater"),
     ("estimated", "estimated, shuffled channel", "greater"),
+    ("estimated", "estimated, shuffled features", "greater"),
     ("estimated", "estimated, true channel swapped in", "two-sided"),
 )
 

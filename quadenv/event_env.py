@@ -131,7 +131,9 @@ class QuadImpactEventEnv(QuadImpactEnv):
     least, if it covered under 30 %; ``info["difficulty"]`` is the episode's) and
     ``shuffle_channel`` (False; True: an ablation for evaluating a trained policy, the
     channel's force values drawn at random from its last second, any leg, any tick,
-    before events and features read them: ``quadenv.channel_shuffle``). ``base_action``
+    before events and features read them: ``quadenv.channel_shuffle``; "features": the
+    same, but only the contact features the policy observes read the shuffled channel,
+    the gait's events the real one). ``base_action``
     as QuadImpact-v0's (3 swing numbers for every leg, or a whole (28,) action).
     """
 
@@ -143,7 +145,7 @@ class QuadImpactEventEnv(QuadImpactEnv):
         history: int = DEFAULT_HISTORY,
         reflex: ReflexParams | None = None,
         curriculum: bool = False,
-        shuffle_channel: bool = False,
+        shuffle_channel: bool | Literal["features"] = False,
         estimator_preset: Literal["calibrated", "paper"] = "calibrated",
         estimator_model: str = "body",
         policy_hz: float = 40.0,
@@ -187,10 +189,15 @@ class QuadImpactEventEnv(QuadImpactEnv):
         self.history = history
         self.reflex = reflex or ReflexParams()
         self.curriculum = bool(curriculum)
+        if shuffle_channel not in (False, True, "features"):
+            raise ValueError("shuffle_channel must be False, True (events and features read "
+                             "the shuffled channel) or 'features' (only the features do), "
+                             f"got {shuffle_channel!r}")
         if shuffle_channel and not self.events_on:
             raise ValueError(f"shuffle_channel needs a contact channel (channel 'estimated' or "
                              f"'true'); the {channel!r} arm has none")
-        self.shuffle_channel = bool(shuffle_channel)
+        self.shuffle_channel = shuffle_channel if shuffle_channel == "features" else \
+            bool(shuffle_channel)
         self._shuffle: ChannelShuffle | None = None
         self.layout = event_observation_layout(channel, history, N_ACTIONS)
         self.action_space = spaces.Box(-1.0, 1.0, (N_ACTIONS,), np.float32)
@@ -260,13 +267,16 @@ class QuadImpactEventEnv(QuadImpactEnv):
                                             self._body_features(record))
                         if self.channel == "estimated" else None)
             force = self._channel_force(record, estimate)
+            observed = self._shuffle(force) if self._shuffle is not None else force
+            if self.shuffle_channel is True:
+                force = observed  # the gait's events read the shuffled channel too
             if (force is not None
                     and gait.observe(sub, force, record.q[-1], float(record.attitude[-1, 1]))
                     and done < n):
                 plan, planned_at = gait.plan(swing, reflex, n - done), done
             foot_force = robot.contacts(foot_force=True).foot_force  # (4, 2) body x, z
             horizontal = np.maximum(horizontal, np.abs(foot_force[:, 0]))
-            parts.append((sub, record, estimate, force))
+            parts.append((sub, record, estimate, observed))
         records = [part[1] for part in parts]
         if estimate is None:
             estimate = self._estimate_step(records)
@@ -335,14 +345,13 @@ class QuadImpactEventEnv(QuadImpactEnv):
 
     def _channel_force(self, record: TrackRecord, estimate: ImpactResult
                        ) -> np.ndarray | None:
-        """The arm's contact channel per tick and leg (T, 4) N, None without one."""
+        """The arm's contact channel per tick and leg (T, 4) N (before any shuffle), None
+        without one."""
         if self.channel == "estimated":
-            force = estimate.force_magnitude
-        elif self.channel == "true":
-            force = record.leg_normal
-        else:
-            return None
-        return self._shuffle(force) if self._shuffle is not None else force
+            return estimate.force_magnitude
+        if self.channel == "true":
+            return record.leg_normal
+        return None
 
     def _estimate_step(self, records: list[TrackRecord]) -> ImpactResult:
         """The estimator over a step's sub-block records at once, (ticks, 4, ...)."""

@@ -339,6 +339,37 @@ def test_shuffled_channel_env_runs_and_refuses_an_arm_without_a_channel() -> Non
     plain.close()
 
 
+def test_features_only_shuffle_leaves_the_gait_its_channel() -> None:
+    """``shuffle_channel="features"``: the policy's contact features read the shuffled
+    channel, the gait's events the real one; under the same actions the robot moves as
+    without the shuffle, while the full shuffle moves it otherwise."""
+    with pytest.raises(ValueError, match="shuffle_channel must be"):
+        QuadImpactEventEnv(channel="estimated", shuffle_channel="events")
+    course = Course("test", 1.0, (Box(0.8, 0.9, 0.0, 0.08, "obstacle"),), 1.5, 1.2)
+    traces = {}
+    for mode in (False, "features", True):
+        env = QuadImpactEventEnv(channel="true", shuffle_channel=mode)
+        obs, _ = env.reset(seed=4, options={"course": course})
+        obs_trace, moved, events = [obs], [], 0
+        for _ in range(60):
+            obs, _, terminated, _, info = env.step(np.zeros(28, np.float32))
+            obs_trace.append(obs)
+            moved.append(env.unwrapped.robot.base_state()[0].copy())
+            events += sum(int(info[k].sum()) for k in ("early_touchdowns", "late_touchdowns",
+                                                        "collisions", "lost_contacts"))
+            if terminated:
+                break
+        traces[mode] = (np.array(obs_trace), np.array(moved), events)
+        features = env.layout["contact_peak_force"]
+        env.close()
+    plain, feats, full = traces[False], traces["features"], traces[True]
+    assert plain[2] > 0  # the gait reacted to contact events on this course
+    np.testing.assert_array_equal(feats[1], plain[1])  # the same motion, event for event
+    assert feats[2] == plain[2]
+    assert not np.array_equal(feats[0][:, features], plain[0][:, features])
+    assert full[1].shape != plain[1].shape or not np.array_equal(full[1], plain[1])
+
+
 @pytest.mark.parametrize("env_id", ["QuadImpact-v0", "QuadImpactEvents-v0"])
 def test_base_action_is_what_the_zero_action_means(env_id: str) -> None:
     """A residual policy's env: zero + base_action walks exactly as the base action does."""

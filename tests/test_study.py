@@ -51,7 +51,8 @@ def check_outputs(out: Path, runs_dir: Path, payload: dict) -> None:
     for terrain in TERRAINS:
         table = payload["table"][terrain]
         assert {"nominal gait", "best blind constant", *ARMS,
-                "estimated, shuffled channel", "estimated, true channel swapped in"} == set(table)
+                "estimated, shuffled channel", "estimated, shuffled features",
+                "estimated, true channel swapped in"} == set(table)
         for row in table.values():
             for metric in ("success", "falls"):
                 assert 0 <= row[metric]["low"] <= row[metric]["mean"] <= row[metric]["high"] <= 1
@@ -62,7 +63,7 @@ def check_outputs(out: Path, runs_dir: Path, payload: dict) -> None:
         assert steps == sorted(steps) and steps[-1] == run["train"]["timesteps"]
     # Every arm, variant and baseline on the same mixed courses.
     scored = [*runs_dir.glob("*/test/*__mixed.json"), *runs_dir.glob("baselines/*__mixed.json")]
-    assert len(scored) == 4 + 2 + 2
+    assert len(scored) == 4 + 3 + 2
     assert {json.dumps([r["seed"] for r in json.loads(p.read_text())["rows"]])
             for p in scored} == {json.dumps([1_010_000, 1_010_001])}
     # ... of the runs' length (1.5 m; the default course is 6 m).
