@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import zlib
 from collections import Counter
 from collections.abc import Iterable
 from pathlib import Path
@@ -86,9 +87,17 @@ def fall_reasons(results: list[dict], terrains: tuple[str, ...] = FALL_TERRAINS
     return out
 
 
-def summary_table(rows: dict, rng: np.random.Generator) -> dict:
+def report_rng(*labels: str) -> np.random.Generator:
+    """The bootstrap's random source for one figure, seeded by ``REPORT_SEED`` and the
+    figure's labels (e.g. terrain, row, metric), so that adding a row or a comparison to
+    the report leaves every other interval as it was."""
+    return np.random.default_rng([REPORT_SEED, *(zlib.crc32(label.encode()) for label in labels)])
+
+
+def summary_table(rows: dict) -> dict:
     """terrain -> row -> metric -> interval dict (+ seeds)."""
-    return {terrain: {name: {**{metric: arm_interval(data[key], rng).as_dict()
+    return {terrain: {name: {**{metric: arm_interval(data[key], report_rng(
+                                    terrain, name, metric)).as_dict()
                                 for metric, key in METRICS},
                              "seeds": len(data["success"])}
                       for name, data in by_row.items()}
@@ -107,7 +116,7 @@ COMPARISONS = (
 )
 
 
-def comparisons(rows: dict, rng: np.random.Generator) -> dict:
+def comparisons(rows: dict) -> dict:
     """terrain -> "a - b" -> metric -> ``Comparison.as_dict()``."""
     out: dict[str, dict] = {}
     for terrain, by_row in rows.items():
@@ -115,7 +124,8 @@ def comparisons(rows: dict, rng: np.random.Generator) -> dict:
             if a not in by_row or b not in by_row:
                 continue
             out.setdefault(terrain, {})[f"{a} - {b}"] = {
-                metric: compare(by_row[a][key], by_row[b][key], rng, alternative).as_dict()
+                metric: compare(by_row[a][key], by_row[b][key],
+                                report_rng(terrain, a, b, metric), alternative).as_dict()
                 for metric, key in METRICS[:2]}
     return out
 
@@ -159,7 +169,6 @@ def curve_rise(results: list[dict], timesteps: int, window: float = CURVE_WINDOW
     as its outcomes (``agents.study_stats.compare``, one-sided: later higher). "still
     rising" when the interval of the rise lies above zero, "falling" when below, else
     "flat". Arms without a validation point in both windows are left out."""
-    rng = np.random.default_rng(REPORT_SEED)
     late_from, early_from = timesteps * (1 - window), timesteps * (1 - 2 * window)
     out = {}
     for arm in ("blind", "currents", "estimated", "true"):
@@ -169,7 +178,7 @@ def curve_rise(results: list[dict], timesteps: int, window: float = CURVE_WINDOW
                  for c in curves]
         if not curves or not all(late) or not all(early):
             continue
-        rise = compare(late, early, rng, alternative="greater").as_dict()
+        rise = compare(late, early, report_rng("curve", arm), alternative="greater").as_dict()
         out[arm] = {"rise": rise["difference"], "interval": rise["interval"],
                     "bootstrap_p_greater": rise["bootstrap_p_greater"], "seeds": len(curves),
                     "points": [len(late[0]), len(early[0])],
@@ -383,10 +392,9 @@ def write_report(results: list[dict], baselines: list[dict], out: Path, planned:
     terrains = [t for t in TERRAINS
                 if any(t in v for r in results for v in r["test"].values())
                 or any(b["terrain"] == t for b in baselines)]
-    rng = np.random.default_rng(REPORT_SEED)
     rows = rows_of(results, baselines, terrains)
-    table = summary_table(rows, rng)
-    tests = comparisons(rows, rng)
+    table = summary_table(rows)
+    tests = comparisons(rows)
     payload = {
         "command": " ".join(argv) if argv else "python -m agents.study",
         "primary": PRIMARY_HYPOTHESIS, "planned_runs": len(planned),

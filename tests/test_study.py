@@ -398,3 +398,23 @@ def test_fall_reasons_pool_seeds_and_name_rows_as_the_table_does() -> None:
         "estimated, shuffled_channel": {"courses": 8, "falls": 1.0, "body_low": 0.5,
                                         "tilt": 0.5}}
     assert reasons["mixed"] == {"blind": {"courses": 2, "falls": 0.0}}
+
+
+def test_adding_a_row_leaves_every_other_interval_as_it_was() -> None:
+    from agents.study_report import comparisons, summary_table
+
+    rng = np.random.default_rng(3)
+
+    def row(p: float) -> dict:
+        return {key: [(rng.random(20) < p).astype(float) for _ in range(3)]
+                for key in ("success", "fall", "distance")}
+
+    rows = {"mixed": {"blind": row(0.3), "estimated": row(0.5)}}
+    table, tests = summary_table(rows), comparisons(rows)
+    more = {"steps": {"blind": row(0.4), "estimated": row(0.6), "true": row(0.6)},
+            "mixed": {"true": row(0.55), **rows["mixed"]}}
+    table2, tests2 = summary_table(more), comparisons(more)
+    assert table2["mixed"]["estimated"] == table["mixed"]["estimated"]
+    assert tests2["mixed"]["estimated - blind"] == tests["mixed"]["estimated - blind"]
+    assert "estimated - true" in tests2["mixed"]
+    assert summary_table(rows) == table  # and the same inputs give the same figures
