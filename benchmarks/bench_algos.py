@@ -27,6 +27,7 @@ ALGOS = ("ppo", "recurrent_ppo", "tqc")
 def measure(algo: str, steps: int, seed: int = 0) -> dict:
     """Env steps per second of ``algo`` over ``steps`` timed steps, after a warm-up."""
     import torch
+    from stable_baselines3.common.logger import Logger
 
     from agents.config import MIXED_BEST_BLIND, TrainConfig
     from agents.factory import ALGORITHMS, POLICIES, make_training_env, normalize
@@ -38,6 +39,7 @@ def measure(algo: str, steps: int, seed: int = 0) -> dict:
     venv = normalize(make_training_env(config), config)
     model = ALGORITHMS[algo](POLICIES.get(algo, "MlpPolicy"), venv, seed=seed, device="cpu",
                              **config.algo_kwargs())
+    model.set_logger(Logger(None, []))  # SB3's default makes an empty temp folder per model
     model.learn(steps)
     start = time.perf_counter()
     model.learn(steps, reset_num_timesteps=False)

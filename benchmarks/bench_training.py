@@ -44,6 +44,7 @@ def measure(env_id: str, n_envs: int, n_steps: int, batch_size: int, rollouts: i
     import torch
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.logger import Logger
 
     from agents.config import TrainConfig
     from agents.factory import make_training_env, normalize
@@ -68,6 +69,7 @@ def measure(env_id: str, n_envs: int, n_steps: int, batch_size: int, rollouts: i
 
     venv = normalize(make_training_env(config), config)
     model = PPO("MlpPolicy", venv, seed=seed, device="cpu", **config.algo_kwargs())
+    model.set_logger(Logger(None, []))  # SB3's default makes an empty temp folder per model
     per_rollout = n_steps * n_envs
     model.learn(per_rollout)  # warm-up: compiled kernels, first resets
     timer = Timer()
