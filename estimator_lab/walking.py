@@ -35,7 +35,7 @@ import numpy as np
 from estimator.body import leg_body_features
 from estimator.dataset import ACCEL_WINDOW, NoLoadDataset, save_dataset, window_acceleration
 from quadenv.env import QuadImpactEnv, step_rates
-from quadenv.robot import CONTROL_RATE_HZ, LEG_NAMES
+from quadenv.robot import CONTROL_RATE_HZ, LEG_NAMES, TrackRecord
 from quadenv.terrain import TERRAIN_KINDS
 
 ACTION_MODES = ("random", "held", "corners", "zero")
@@ -111,18 +111,16 @@ def _episode(env: QuadImpactEnv, seed: int, actions: _Actions, config: WalkingCo
         blocks.append(env.last_block[0])
         if terminated or truncated:
             break
-    cat = {name: np.concatenate([getattr(b, name) for b in blocks])
-           for name in ("q", "dq", "measured_current", "current", "commanded_torque",
-                        "leg_normal", "sample_valid", "imu_gyro", "imu_accel")}
+    track = TrackRecord.concatenate(blocks)
     dt = 1.0 / config.control_hz
-    ddq = window_acceleration(cat["dq"], config.accel_window, dt)
-    body = leg_body_features(cat["imu_gyro"], cat["imu_accel"], hips, dt)
-    valid = cat["sample_valid"].all(axis=-1)
+    ddq = window_acceleration(track.dq, config.accel_window, dt)
+    body = leg_body_features(track.imu_gyro, track.imu_accel, hips, dt)
+    valid = track.sample_valid.all(axis=-1)
     for lag in range(1, config.accel_window + 1):  # ddq needs this tick's and the window's
         valid[lag:] &= valid[:-lag]
-    usable = free_of_contact(cat["leg_normal"] > 0.0, config.margin_ticks) & valid
+    usable = free_of_contact(track.leg_normal > 0.0, config.margin_ticks) & valid
     usable[0] = False
-    return cat, ddq, body, usable
+    return track, ddq, body, usable
 
 
 def collect_walking(config: WalkingConfig, progress: bool = False) -> NoLoadDataset:
@@ -138,9 +136,9 @@ def collect_walking(config: WalkingConfig, progress: bool = False) -> NoLoadData
             mode = str(rng.choice(ACTION_MODES, p=config.mode_weights))
             actions = _Actions(mode, np.random.default_rng(rng.integers(2**63)),
                                envs[terrain].action_space.shape[0])
-            cat, ddq, body, usable = _episode(envs[terrain], int(rng.integers(2**31)),
-                                              actions, config)
-            parts.append((cat, ddq, body, usable, episode, mode))
+            track, ddq, body, usable = _episode(envs[terrain], int(rng.integers(2**31)),
+                                                actions, config)
+            parts.append((track, ddq, body, usable, episode, mode))
             hips = envs[terrain].unwrapped.robot.hip_offsets
             if progress:
                 print(f"  episode {episode + 1}/{config.episodes} ({terrain}, {mode}): "
@@ -150,12 +148,12 @@ def collect_walking(config: WalkingConfig, progress: bool = False) -> NoLoadData
             env.close()
     torque_per_amp = envs[config.terrains[0]].physics.motor.torque_per_amp
     arrays = {
-        "q": np.concatenate([p[0]["q"] for p in parts]),
-        "dq": np.concatenate([p[0]["dq"] for p in parts]),
+        "q": np.concatenate([p[0].q for p in parts]),
+        "dq": np.concatenate([p[0].dq for p in parts]),
         "ddq": np.concatenate([p[1] for p in parts]),
-        "commanded_torque": np.concatenate([p[0]["commanded_torque"] for p in parts]),
-        "current": np.concatenate([p[0]["current"] for p in parts]),
-        "measured_current": np.concatenate([p[0]["measured_current"] for p in parts]),
+        "commanded_torque": np.concatenate([p[0].commanded_torque for p in parts]),
+        "current": np.concatenate([p[0].current for p in parts]),
+        "measured_current": np.concatenate([p[0].measured_current for p in parts]),
     }
     arrays["measured_torque"] = arrays["measured_current"] * torque_per_amp
     segment = np.concatenate([np.full((len(p[1]), len(LEG_NAMES)), p[4]) for p in parts])

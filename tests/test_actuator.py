@@ -16,7 +16,7 @@ from quadenv.motor import (
     measure_current,
     motor_current,
 )
-from quadenv.robot import Quadruped, Scene
+from quadenv.robot import Quadruped, Scene, TrackRecord
 from quadenv.swing import PDGains, pd_torque
 
 
@@ -95,7 +95,8 @@ def _run_on_ground(q_des, dq_des, block: int, noise: DriverNoise):
         records = [robot.track(q_des[k:k + block], dq_des[k:k + block])
                    for k in range(0, len(q_des), block)]
         final = robot.base_pose()[0], robot.contacts(foot_force=True)
-    stacked = {name: np.concatenate([getattr(r, name) for r in records])
+    joined = TrackRecord.concatenate(records)
+    stacked = {name: getattr(joined, name)
                for name in ("q", "dq", "commanded_torque", "current", "measured_current",
                             "applied_torque", "foot_normal", "base_contact", "contact_points")}
     return stacked, final

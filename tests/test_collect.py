@@ -1,4 +1,5 @@
-"""No-load collection in real PyBullet: no contacts, workspace coverage, metadata, file I/O."""
+"""No-load collection in real PyBullet: no contacts, workspace coverage, metadata, file I/O;
+the walking collector's whole episodes and contact mask."""
 
 from __future__ import annotations
 
@@ -8,6 +9,8 @@ import pytest
 from estimator.dataset import load_dataset, save_dataset
 from estimator.kinematics import forward_kinematics
 from estimator_lab.collect import CollectionConfig, Workspace, collect, swings_only
+from estimator_lab.walking import WalkingConfig, collect_walking
+from quadenv.env import SETTLE_TIME, step_rates
 
 
 @pytest.fixture(scope="module")
@@ -73,3 +76,19 @@ def test_loading_a_wrong_file_names_the_problem(tmp_path) -> None:
         load_dataset(path)
     with pytest.raises(FileNotFoundError, match="quadimpact-collect"):
         load_dataset(tmp_path / "absent.npz")
+
+
+def test_walking_collection_keeps_every_tick_and_masks_contact() -> None:
+    """Each episode is whole in time (the settle block and every tick of every step, not
+    the steps' last sub-blocks), and a usable tick has no contact on its leg nearby."""
+    config = WalkingConfig(episodes=2, max_steps=12, terrains=("flat",),
+                           mode_weights=(1.0, 0.0, 0.0, 0.0))  # nominal gait: no falls
+    data = collect_walking(config)
+    ticks_per_step = round(config.control_hz / step_rates(config.control_hz)["policy_hz"])
+    whole = round(SETTLE_TIME * config.control_hz) + config.max_steps * ticks_per_step
+    for episode in range(config.episodes):
+        assert (data.segment[:, 0] == episode).sum() == whole
+    # Trotting, each leg is in stance about half the time: free ticks exist, but not all are.
+    assert 0.05 < data.usable.mean() < 0.6
+    assert np.isfinite(data.arrays["ddq"][data.usable]).all()
+    assert np.isfinite(data.body[data.usable]).all()

@@ -527,10 +527,10 @@ def test_run_over_a_block_equals_stepping(backend, mode) -> None:
     reference = [stepped.step(*tick) for tick in zip(q[1:], dq[1:], current[1:], strict=True)]
     blocks = [blocked.run(q[a:b], dq[a:b], current[a:b]) for a, b in ((1, 26), (26, 400))]
     assert blocks[0].force.shape == (25, 2, 4, 2)
+    joined = ImpactResult.concatenate(blocks)
     for name in FLOAT_FIELDS + BOOL_FIELDS:
-        got = np.concatenate([getattr(block, name) for block in blocks])
-        np.testing.assert_allclose(got, stack(reference, name), rtol=1e-12, atol=1e-12,
-                                   err_msg=name)
+        np.testing.assert_allclose(getattr(joined, name), stack(reference, name),
+                                   rtol=1e-12, atol=1e-12, err_msg=name)
     assert stack(reference, "detected").any()
 
 

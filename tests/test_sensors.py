@@ -16,7 +16,7 @@ import quadenv  # noqa: F401  (registers the envs)
 from estimator.pipeline import ImpactEstimator
 from quadenv.env import QuadImpactEnv
 from quadenv.motor import DriverNoise
-from quadenv.robot import Quadruped, Scene
+from quadenv.robot import Quadruped, Scene, TrackRecord
 from quadenv.sensors import (
     FAULT_DROPPED,
     FAULT_SATURATED,
@@ -286,8 +286,8 @@ def test_same_seed_same_readings_in_any_blocks() -> None:
             robot = _hung(params, seed=11, scene=scene)
             records = [robot.track(q_des[k:k + block], np.zeros_like(q_des[k:k + block]))
                        for k in range(0, 400, block)]
-        runs.append({f.name: np.concatenate([getattr(r, f.name) for r in records])
-                     for f in dataclasses.fields(records[0])})
+        joined = TrackRecord.concatenate(records)
+        runs.append({f.name: getattr(joined, f.name) for f in dataclasses.fields(joined)})
     for name in runs[0]:
         np.testing.assert_array_equal(runs[0][name], runs[1][name], err_msg=name)
         np.testing.assert_array_equal(runs[0][name], runs[2][name], err_msg=name)
