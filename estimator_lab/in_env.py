@@ -379,10 +379,9 @@ def policy_base_action() -> tuple[float, ...] | None:
 
 
 def _policy(env) -> Callable[[np.ndarray], np.ndarray]:
-    _saved_policy()
     key = ("bound", id(env))
     if key not in _WORKER:
-        _WORKER[key] = _WORKER["policy"].bind(env)
+        _WORKER[key] = _saved_policy().bind(env)
     return _WORKER[key]
 
 
@@ -422,36 +421,22 @@ def constant_name(action: tuple[int, int, int]) -> str:
     return "const({},{},{})".format(*action)
 
 
-def _swing_ticks(gait, n_ticks: int) -> np.ndarray:
-    """The commanded swing (n_ticks, 4) of the block ``gait.advance`` is about to produce."""
-    from quadenv.trot import LEG_PHASE_OFFSET
-
-    p = gait.params
-    times = gait.time + np.arange(1, n_ticks + 1) * gait.dt
-    phi = np.mod(times[:, None] / p.period + LEG_PHASE_OFFSET, 1.0)
-    return phi < p.swing_fraction
-
-
 def run_episode(env, group: str, seed: int, steps: int) -> dict[str, np.ndarray]:
     """One scored episode: per-tick arrays of the step ticks (the settle block left out)."""
     obs, _ = env.reset(seed=seed)
     base = env.unwrapped
     settle, _ = base.last_block
     actor = _actor(group, env, seed)
-    commanded_after = hasattr(base, "last_swing")  # the event env's gait reacts in a step
     parts: dict[str, list[np.ndarray]] = {k: [] for k in (
         "q", "dq", "current", "foot", "leg", "swing", "flag", "force", "tp", "tm", "gyro",
         "accel")}
     for _ in range(steps):
-        swing = None if commanded_after else _swing_ticks(base.gait, base.ticks_per_step)
         obs, _, terminated, truncated, _ = env.step(actor(obs))
-        if commanded_after:
-            swing = base.last_swing
         record, estimate = base.last_block
         q, dq, current = record.estimator_inputs()  # what the env's estimator saw
         for key, value in (("q", q), ("dq", dq),
                            ("current", current), ("foot", record.foot_normal),
-                           ("leg", record.leg_normal), ("swing", swing),
+                           ("leg", record.leg_normal), ("swing", base.last_swing),
                            ("flag", estimate.detected), ("force", estimate.force_magnitude),
                            ("tp", estimate.predicted_torque), ("tm", estimate.measured_torque),
                            ("gyro", record.imu_gyro), ("accel", record.imu_accel)):

@@ -397,6 +397,12 @@ class QuadImpactEnv(gym.Env, EzPickle):
         """
         return self._record, self._estimate
 
+    @property
+    def last_swing(self) -> np.ndarray | None:
+        """The gait's commanded swing per tick and leg over the ticks of ``last_block``,
+        (ticks, 4) bool (after ``reset``, the settle block's: none); None before ``reset``."""
+        return None if self._record is None else self._block_swing.copy()
+
     # ------------------------------------------------------------------ reset / step
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
@@ -449,6 +455,7 @@ class QuadImpactEnv(gym.Env, EzPickle):
         self._estimate = self._estimator.run(q[1:], dq[1:], current[1:],
                                              None if body is None else body[1:])
         self._swing = np.zeros(4, dtype=bool)  # no swing commanded yet (the robot stood)
+        self._block_swing = np.zeros((n_settle, 4), dtype=bool)
         self._action = np.zeros(self.action_space.shape, dtype=float)
         self._x = robot.base_state()[0][0]
 
@@ -465,6 +472,7 @@ class QuadImpactEnv(gym.Env, EzPickle):
         self._record = record
         self._estimate = self._estimator.run(*record.estimator_inputs(),
                                              self._body_features(record))
+        self._block_swing = block.swing
         self._swing = block.swing[-1]
         position, rpy, _, _ = robot.base_state()  # the truth: task, reward and fall rules
         outcome = StepOutcome(

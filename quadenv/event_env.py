@@ -337,11 +337,10 @@ class QuadImpactEventEnv(QuadImpactEnv):
         return self._joined_block
 
     @property
-    def last_swing(self) -> np.ndarray:
-        """The gait's commanded swing per tick and leg over the last step's ticks (after
-        ``reset``, the settle block's: none), (ticks, 4) bool; its events can cut a swing
-        short, so it is read after the step, not predicted from the clock."""
-        return self._step_arrays["swing"].copy()
+    def last_swing(self) -> np.ndarray | None:
+        """As ``QuadImpactEnv.last_swing``; here the gait's events can cut a swing short, so
+        the swing is the one commanded, not the clock's."""
+        return None if self._record is None else self._step_arrays["swing"].copy()
 
     def _channel_force(self, record: TrackRecord, estimate: ImpactResult
                        ) -> np.ndarray | None:

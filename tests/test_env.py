@@ -133,6 +133,29 @@ def test_zero_action_walks_on_flat_ground_and_the_estimator_sees_the_contacts() 
     env.close()
 
 
+def test_last_swing_is_the_trot_clocks_swing_per_tick() -> None:
+    """``last_swing`` covers ``last_block``'s ticks: none in the settle block, then per step
+    the clock's swing (phase + leg offset < swing fraction), ending in the info's swing."""
+    from quadenv.trot import LEG_PHASE_OFFSET
+
+    env = gym.make("QuadImpactFlat-v0")
+    base = env.unwrapped
+    assert base.last_swing is None  # before reset
+    env.reset(seed=4)
+    assert base.last_swing.shape == (base.last_block[0].q.shape[0], 4)
+    assert not base.last_swing.any()
+    rng = np.random.default_rng(0)
+    for _ in range(12):
+        gait = base.gait
+        times = gait.time + np.arange(1, base.ticks_per_step + 1) * gait.dt
+        clock = np.mod(times[:, None] / gait.params.period + LEG_PHASE_OFFSET, 1.0)
+        _, _, terminated, _, info = env.step(rng.uniform(-1, 1, 12))
+        np.testing.assert_array_equal(base.last_swing, clock < gait.params.swing_fraction)
+        np.testing.assert_array_equal(base.last_swing[-1], info["swing"])
+        assert not terminated
+    env.close()
+
+
 def test_true_impact_channel_is_pybullets_contact() -> None:
     env = gym.make("QuadImpactFlat-v0", impact_obs="true")
     obs, _, infos = rollout(env, seed=1, n_steps=40)
