@@ -22,8 +22,8 @@ shipped policy's), the env's default sensors (``quadenv.sensors.SensorParams``);
 ``--encoder-bits N`` the motor encoders have N bits instead (the robustness row). Each
 episode runs ``--steps`` env steps (25 ticks of 1 ms each) or until it terminates (fall or
 finish), whichever is first; the 0.2 s settle block of ``reset`` is not scored. Swing is the
-gait's command: on QuadImpact-v0 its clock, on the event env what it ran (``last_swing``),
-since its contact events end swings early. Every
+gait's command (the env's ``last_swing``): on QuadImpact-v0 its clock's, on the event env
+what it ran, since its contact events end swings early. Every
 episode of a cell uses the same courses, so cells differ only by action.
 
 Ground truth per (tick, leg), both ways: ``foot`` = PyBullet's normal force on the foot link
