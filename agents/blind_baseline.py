@@ -76,7 +76,7 @@ def run_course(terrain: str, candidate: tuple[float, float, float], seed: int,
             break
     return {"terrain": terrain, "candidate": list(candidate), "seed": seed,
             "success": float(info["is_success"]), "fall": float(bool(info["fall"])),
-            "distance": float(info["x_position"] - start)}
+            "fall_reason": info["fall"] or None, "distance": float(info["x_position"] - start)}
 
 
 def rank(rows: list[dict]) -> list[dict]:

@@ -136,8 +136,11 @@ def test_variants(channel: str, terrains: tuple[str, ...],
     return pairs
 
 
+ROW_KEYS = {"seed", "success", "fall", "distance", "fall_reason"}  # a test course's row
+
+
 def outcome_rows(episodes) -> list[dict]:
-    """Episodes (``EpisodeStats``) as the study's per-course rows."""
+    """Episodes (``EpisodeStats``) as the study's per-course rows (``ROW_KEYS``)."""
     return [{"seed": e.seed, "success": float(e.success), "fall": float(e.fall is not None),
              "distance": e.distance, "fall_reason": e.fall} for e in episodes]
 
@@ -211,21 +214,22 @@ def run_task(config_dict: dict, run_dir: str, test_episodes: int, terrains: tupl
 
 def baseline_task(name: str, candidate: list[float], terrain: str, episodes: int,
                   cache: str, course_length: float) -> dict:
-    """A constant blind action on ``terrain``'s test courses (cached in ``cache``)."""
+    """A constant blind action on ``terrain``'s test courses (cached in ``cache``; a cache
+    of other courses, or with rows missing any of ``ROW_KEYS``, is scored again)."""
     from agents.blind_baseline import run_course
 
     path = cache_file(cache, name, terrain)
     if path.is_file():
         cached = json.loads(path.read_text())
-        if (cached["episodes"], cached["candidate"], cached["course_length"]) == (
-                episodes, candidate, course_length):
-            return cached
+        same = (cached["episodes"], cached["candidate"], cached["course_length"]) == (
+            episodes, candidate, course_length)
+        if same and all(ROW_KEYS <= set(row) for row in cached["rows"]):
+            return cached  # (files from before fall_reason are scored again)
     rows = [run_course(terrain, tuple(candidate), TEST_SEED_BASE + i, course_length)
             for i in range(episodes)]
     result = {"name": name, "terrain": terrain, "candidate": candidate, "episodes": episodes,
               "course_length": course_length,
-              "rows": [{"seed": r["seed"], "success": r["success"], "fall": r["fall"],
-                        "distance": r["distance"]} for r in rows]}
+              "rows": [{key: r[key] for key in ROW_KEYS} for r in rows]}
     path.parent.mkdir(parents=True, exist_ok=True)
     with atomic_path(path) as tmp:
         tmp.write_text(json.dumps(result))

@@ -68,16 +68,20 @@ def rows_of(results: list[dict], baselines: list[dict], terrains: list[str]
 FALL_TERRAINS = ("steps", "mixed")
 
 
-def fall_reasons(results: list[dict], terrains: tuple[str, ...] = FALL_TERRAINS
-                 ) -> dict[str, dict[str, dict]]:
+def fall_reasons(results: list[dict], baselines: list[dict] = (),
+                 terrains: tuple[str, ...] = FALL_TERRAINS) -> dict[str, dict[str, dict]]:
     """terrain -> row name -> why its test courses ended in a fall, pooled over seeds:
     ``{"courses": n, "falls": share, REASON: share, ...}`` (shares of all n courses; the
-    reasons of ``quadenv.task.fall_reason``)."""
+    reasons of ``quadenv.task.fall_reason``). Baselines first, as in the table; one whose
+    rows predate ``fall_reason`` is left out."""
     out: dict[str, dict] = {}
     for terrain in terrains:
-        for name, arm, variant in arm_rows(results):
-            rows = [row for r in results if r["config"]["channel"] == arm
-                    for row in r["test"].get(variant, {}).get(terrain, [])]
+        named = [(b["name"], b["rows"]) for b in baselines if b["terrain"] == terrain
+                 and all("fall_reason" in row for row in b["rows"])]
+        named += [(name, [row for r in results if r["config"]["channel"] == arm
+                          for row in r["test"].get(variant, {}).get(terrain, [])])
+                  for name, arm, variant in arm_rows(results)]
+        for name, rows in named:
             if not rows:
                 continue
             counts = Counter(row["fall_reason"] for row in rows if row["fall"])
@@ -405,7 +409,7 @@ def write_report(results: list[dict], baselines: list[dict], out: Path, planned:
         "test_episodes": test_episodes, "table": table, "tests": tests,
         "targets": targets(table, tests), "timings": timings(results),
         "curves": curve_rise(results, planned[0].timesteps) if planned else {},
-        "fall_reasons": fall_reasons(results),
+        "fall_reasons": fall_reasons(results, baselines),
         "wall_seconds": wall_seconds, "frame_strip": strip,
         # Every course's outcome, so the statistics can be recomputed from this file alone.
         "runs": [{k: r[k] for k in ("name", "config", "train", "curve", "test_seconds",

@@ -377,6 +377,7 @@ def test_curve_rise_tells_a_rising_arm_from_a_flat_one() -> None:
 
 
 def test_fall_reasons_pool_seeds_and_name_rows_as_the_table_does() -> None:
+    """Runs pooled over seeds, baselines included unless their rows predate the reason."""
     from agents.study_report import fall_reasons
 
     def row(fall: str | None) -> dict:
@@ -392,11 +393,16 @@ def test_fall_reasons_pool_seeds_and_name_rows_as_the_table_does() -> None:
                   "shuffled_channel": {"steps": [row("tilt")] * 4}}},
         {"config": {"channel": "blind"}, "test": {"policy": {"mixed": [row(None)] * 2}}},
     ]
-    reasons = fall_reasons(results)
+    baselines = [{"name": "nominal gait", "terrain": "steps", "rows": [row("tilt"), row(None)]},
+                 {"name": "old cache", "terrain": "steps",  # rows from before fall_reason
+                  "rows": [{"success": 0.0, "fall": 1.0, "distance": 1.0}]}]
+    reasons = fall_reasons(results, baselines)
     assert reasons["steps"] == {
+        "nominal gait": {"courses": 2, "falls": 0.5, "tilt": 0.5},
         "estimated": {"courses": 8, "falls": 3 / 8, "body_low": 1 / 8, "tilt": 2 / 8},
         "estimated, shuffled_channel": {"courses": 8, "falls": 1.0, "body_low": 0.5,
                                         "tilt": 0.5}}
+    assert list(reasons["steps"])[0] == "nominal gait"  # baselines first, as in the table
     assert reasons["mixed"] == {"blind": {"courses": 2, "falls": 0.0}}
 
 
@@ -418,3 +424,21 @@ def test_adding_a_row_leaves_every_other_interval_as_it_was() -> None:
     assert tests2["mixed"]["estimated - blind"] == tests["mixed"]["estimated - blind"]
     assert "estimated - true" in tests2["mixed"]
     assert summary_table(rows) == table  # and the same inputs give the same figures
+
+
+def test_a_baseline_cache_from_before_fall_reason_is_scored_again(tmp_path) -> None:
+    """A cached baseline is reused only if every row has the study's row keys."""
+    from agents.study import ROW_KEYS, baseline_task, cache_file
+
+    stale = {"name": "nominal gait", "terrain": "flat", "candidate": [0.0, 0.0, 0.0],
+             "episodes": 1, "course_length": 1.5,
+             "rows": [{"seed": 0, "success": 0.0, "fall": 0.0, "distance": -9.0}]}
+    path = cache_file(tmp_path, "nominal gait", "flat")
+    path.write_text(json.dumps(stale))
+    fresh = baseline_task("nominal gait", [0.0, 0.0, 0.0], "flat", 1, str(tmp_path), 1.5)
+    (row,) = fresh["rows"]
+    assert set(row) == ROW_KEYS and row["distance"] > 0.5  # walked, not the stale -9
+    assert json.loads(path.read_text()) == fresh
+    path.write_text(json.dumps({**fresh, "marker": 1}))  # complete now: reused as it is
+    assert baseline_task("nominal gait", [0.0, 0.0, 0.0], "flat", 1, str(tmp_path),
+                         1.5)["marker"] == 1
