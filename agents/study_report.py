@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.study_stats import arm_interval, compare
+from agents.study_stats import BOOTSTRAP_RESAMPLES, arm_interval, compare
 from estimator.fileio import atomic_path, write_results
 
 METRICS = (("success", "success"), ("falls", "fall"), ("distance", "distance"))
@@ -251,6 +251,11 @@ def _p(value: float | None) -> str:
     return "-" if value is None else f"{value:.3g}"
 
 
+def _p_boot(value: float | None) -> str:
+    """A bootstrap p: none of the resamples at or below zero says p < 1/resamples, not 0."""
+    return f"< {1 / BOOTSTRAP_RESAMPLES:g}" if value == 0 else _p(value)
+
+
 def markdown(payload: dict) -> str:
     planned, done = payload["planned_runs"], len(payload["runs"])
     lines = ["# Does the estimate help? The arms study", "",
@@ -280,7 +285,7 @@ def markdown(payload: dict) -> str:
                 s, f = by_metric["success"], by_metric["falls"]
                 side = " (one-sided)" if s["alternative"] == "greater" else ""
                 lines.append(f"| {name}{side} | {_cell(s['interval'], '{:+.2f}')} | "
-                             f"{_p(s['welch_p'])} | {_p(s['bootstrap_p_greater'])} | "
+                             f"{_p(s['welch_p'])} | {_p_boot(s['bootstrap_p_greater'])} | "
                              f"{_cell(f['interval'], '{:+.2f}')} | {_p(f['welch_p'])} |")
         lines.append("")
     if payload.get("curves"):
@@ -293,7 +298,7 @@ def markdown(payload: dict) -> str:
                   "| arm | seeds | rise [95 %] | p (rise > 0) | verdict |", "|---|---|---|---|---|"]
         for arm, c in payload["curves"].items():
             lines.append(f"| {arm} | {c['seeds']} | {_cell(c['interval'], '{:+.2f}')} | "
-                         f"{_p(c['bootstrap_p_greater'])} | {c['verdict']} |")
+                         f"{_p_boot(c['bootstrap_p_greater'])} | {c['verdict']} |")
         lines.append("")
     if payload.get("fall_reasons"):
         reasons = sorted({k for by_row in payload["fall_reasons"].values()

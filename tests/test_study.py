@@ -442,3 +442,11 @@ def test_a_baseline_cache_from_before_fall_reason_is_scored_again(tmp_path) -> N
     path.write_text(json.dumps({**fresh, "marker": 1}))  # complete now: reused as it is
     assert baseline_task("nominal gait", [0.0, 0.0, 0.0], "flat", 1, str(tmp_path),
                          1.5)["marker"] == 1
+
+
+def test_a_bootstrap_p_of_no_resample_reads_as_below_one_in_the_resamples() -> None:
+    from agents.study_report import _p_boot
+    from agents.study_stats import BOOTSTRAP_RESAMPLES
+
+    assert _p_boot(0.0) == f"< {1 / BOOTSTRAP_RESAMPLES:g}" == "< 0.0001"
+    assert _p_boot(0.0345) == "0.0345" and _p_boot(None) == "-"
