@@ -12,7 +12,7 @@ evaluate.py   ``quadimpact-evaluate``: policy vs nominal gait (or the nominal ga
 eval_worker.py  held-out evaluations in their own process while training goes on
 study.py      ``python -m agents.study``: does the estimate help? the arms on the event env,
               resumable run by run, local or Ray
-study_stats.py   hierarchical bootstrap and Welch tests over seeds and courses
+study_stats.py   crossed bootstrap over seeds and courses, Welch and paired t-tests
 study_report.py  the study's table, tests, targets and learning curves
 study_figures.py the frame strip of a policy reacting to an obstacle it hit
 pilots.py     ``python -m agents.pilots``: RecurrentPPO and TQC against PPO, one seed each

@@ -2,8 +2,9 @@
 
 ``write_report`` takes ``agents.study``'s run results and baseline results (plain dicts) and
 writes ``results.json``, ``results.md`` and ``learning_curves.png``. Every interval is the
-hierarchical bootstrap of ``agents.study_stats`` (seeds, then courses; a baseline is one
-"seed"), every p-value a Welch test on the seed means unless named otherwise. The report is
+bootstrap of ``agents.study_stats`` (seeds and courses crossed: every run walks the same
+courses; a baseline is one "seed"), every t-test on the seed means (Welch's, paired for an
+ablation of the same runs). The report is
 deterministic: its bootstrap draws from a fixed seed.
 """
 
@@ -47,20 +48,35 @@ def arm_rows(results: list[dict]) -> list[tuple[str, str, str]]:
 
 
 def rows_of(results: list[dict], baselines: list[dict], terrains: list[str]
-            ) -> dict[str, dict[str, list[list[np.ndarray]]]]:
-    """terrain -> row name -> metric key -> per-seed arrays, for every row of the table."""
+            ) -> dict[str, dict[str, list]]:
+    """terrain -> row name -> metric key -> per-seed arrays, for every row of the table,
+    and "runs" -> the run names of its seeds (a baseline: its name). ValueError if the
+    rows of a terrain did not walk the same courses in the same order (the bootstrap
+    resamples them crossed)."""
     table: dict[str, dict] = {}
     for terrain in terrains:
         rows: dict[str, dict] = {}
+        courses: dict[str, list] = {}
         for b in baselines:
             if b["terrain"] == terrain:
                 rows[b["name"]] = {key: [np.array([row[key] for row in b["rows"]])]
-                                   for _, key in METRICS}
+                                   for _, key in METRICS} | {"runs": [b["name"]]}
+                courses[b["name"]] = [row["seed"] for row in b["rows"]]
         for name, arm, variant in arm_rows(results):
-            per_seed = {key: outcomes(results, arm, variant, terrain, key)
-                        for _, key in METRICS}
-            if per_seed["success"]:
-                rows[name] = per_seed
+            scored = [r for r in results if r["config"]["channel"] == arm
+                      and terrain in r["test"].get(variant, {})]
+            if not scored:
+                continue
+            rows[name] = {key: outcomes(scored, arm, variant, terrain, key)
+                          for _, key in METRICS} | {"runs": [r["name"] for r in scored]}
+            courses.update({f"{r['name']} ({variant})": [row["seed"] for row in
+                                                       r["test"][variant][terrain]]
+                            for r in scored})
+        if len({tuple(c) for c in courses.values()}) > 1:
+            first = next(iter(courses))
+            odd = [n for n, c in courses.items() if c != courses[first]]
+            raise ValueError(f"{terrain}: {odd} did not walk the courses {first} walked; "
+                             "score every row on the same test courses (seeds, order)")
         table[terrain] = rows
     return table
 
@@ -108,7 +124,8 @@ def summary_table(rows: dict) -> dict:
             for terrain, by_row in rows.items()}
 
 
-# (a, b, alternative): the comparisons reported on every terrain where both rows exist.
+# (a, b, alternative for success): the comparisons reported on every terrain where both
+# rows exist. Rows of the same runs (an arm and its ablations) are compared paired.
 COMPARISONS = (
     ("estimated", "blind", "greater"), ("true", "blind", "greater"),
     ("currents", "blind", "greater"), ("estimated", "true", "two-sided"),
@@ -118,36 +135,46 @@ COMPARISONS = (
     ("estimated", "estimated, shuffled features", "greater"),
     ("estimated", "estimated, true channel swapped in", "two-sided"),
 )
+# Better is more success but fewer falls: a one-sided test of falls looks the other way.
+FALLS_ALTERNATIVE = {"greater": "less", "less": "greater", "two-sided": "two-sided"}
 
 
 def comparisons(rows: dict) -> dict:
-    """terrain -> "a - b" -> metric -> ``Comparison.as_dict()``."""
+    """terrain -> "a - b" -> metric -> ``Comparison.as_dict()`` (success with the
+    comparison's alternative, falls with ``FALLS_ALTERNATIVE`` of it)."""
     out: dict[str, dict] = {}
     for terrain, by_row in rows.items():
         for a, b, alternative in COMPARISONS:
             if a not in by_row or b not in by_row:
                 continue
+            paired = by_row[a]["runs"] == by_row[b]["runs"]
             out.setdefault(terrain, {})[f"{a} - {b}"] = {
                 metric: compare(by_row[a][key], by_row[b][key],
-                                report_rng(terrain, a, b, metric), alternative).as_dict()
+                                report_rng(terrain, a, b, metric),
+                                alternative if metric == "success"
+                                else FALLS_ALTERNATIVE[alternative], paired=paired).as_dict()
                 for metric, key in METRICS[:2]}
     return out
 
 
-def targets(table: dict, tests: dict) -> dict:
-    """Issue 14's targets, each with its measured figures and whether it is met (None when
-    the rows it needs are missing)."""
+def targets(table: dict, tests: dict, hypothesis: dict) -> dict:
+    """Issue 14's targets, each with its measured figures and whether it is met (left out
+    when the rows it needs are missing). ``hypothesis``: the primary test as declared
+    (``agents.study.PRIMARY_HYPOTHESIS``: its rows a and b, terrain, metric and alpha)."""
     mixed, steps = table.get("mixed", {}), table.get("steps", {})
-    primary = tests.get("mixed", {}).get("estimated - blind", {}).get("success")
+    primary = tests.get(hypothesis["terrain"], {}).get(
+        f"{hypothesis['a']} - {hypothesis['b']}", {}).get(hypothesis["metric"])
+    alpha = hypothesis["alpha"]
     out: dict[str, dict] = {}
     if primary is not None and "true" in mixed:
         gap = mixed["estimated"]["success"]["mean"] - mixed["true"]["success"]["mean"]
-        p = primary["welch_p"]
+        p = primary["t_p"]
         out["estimated beats blind on mixed"] = {
             "gain": primary["difference"], "welch_p": p, "gap_to_true": gap,
-            "met": bool(primary["difference"] >= MIN_GAIN and p is not None and p < 0.05
-                        and abs(gap) <= MAX_GAP_TO_TRUE),
-            "rule": f"gain >= {MIN_GAIN}, one-sided p < 0.05, within {MAX_GAP_TO_TRUE} of true"}
+            "met": bool(primary["difference"] >= MIN_GAIN and p is not None
+                        and p < alpha and abs(gap) <= MAX_GAP_TO_TRUE),
+            "rule": f"gain >= {MIN_GAIN}, one-sided Welch p < {alpha}, within "
+                    f"{MAX_GAP_TO_TRUE} of true"}
     if "estimated" in steps:
         falls = steps["estimated"]["falls"]["mean"]
         out["estimated falls on steps"] = {"falls": falls, "met": bool(falls <= MAX_STEP_FALLS),
@@ -166,26 +193,37 @@ def targets(table: dict, tests: dict) -> dict:
 CURVE_WINDOW = 0.2
 
 
+def curve_points(curve: list[dict], eval_freq: int) -> dict[int, float]:
+    """A run's validation success by the step its evaluation belongs to: the multiple of
+    ``eval_freq`` nearest to where it landed (an evaluation lands a step or a rollout's
+    part after its boundary, the final one a few hundred steps after the last); of two at
+    one step the later, the final policy's, is kept."""
+    return {int(round(p["timesteps"] / eval_freq)) * eval_freq: p["success_rate"]
+            for p in sorted(curve, key=lambda p: p["timesteps"])}
+
+
 def curve_rise(results: list[dict], timesteps: int, window: float = CURVE_WINDOW
                ) -> dict[str, dict]:
     """Per arm: has its validation curve flattened? Its success over the run's last
-    ``window`` share of ``timesteps`` against the same share before, each seed's points
-    as its outcomes (``agents.study_stats.compare``, one-sided: later higher). "still
-    rising" when the interval of the rise lies above zero, "falling" when below, else
-    "flat". Arms without a validation point in both windows are left out."""
+    ``window`` share of ``timesteps`` against the same share before (``curve_points``),
+    each seed's points as its outcomes (``agents.study_stats.compare``: nested, paired by
+    run, one-sided: later higher). "still rising" when the interval of the rise lies above
+    zero, "falling" when below, else "flat". Arms without a validation point in both
+    windows are left out."""
     late_from, early_from = timesteps * (1 - window), timesteps * (1 - 2 * window)
     out = {}
     for arm in ("blind", "currents", "estimated", "true"):
-        curves = [r["curve"] for r in results if r["config"]["channel"] == arm]
-        late = [[p["success_rate"] for p in c if p["timesteps"] > late_from] for c in curves]
-        early = [[p["success_rate"] for p in c if early_from < p["timesteps"] <= late_from]
-                 for c in curves]
+        curves = [curve_points(r["curve"], r["config"]["eval_freq"]) for r in results
+                  if r["config"]["channel"] == arm]
+        late = [[v for t, v in c.items() if late_from < t <= timesteps] for c in curves]
+        early = [[v for t, v in c.items() if early_from < t <= late_from] for c in curves]
         if not curves or not all(late) or not all(early):
             continue
-        rise = compare(late, early, report_rng("curve", arm), alternative="greater").as_dict()
+        rise = compare(late, early, report_rng("curve", arm), alternative="greater",
+                       design="nested", paired=True).as_dict()
         out[arm] = {"rise": rise["difference"], "interval": rise["interval"],
-                    "bootstrap_p_greater": rise["bootstrap_p_greater"], "seeds": len(curves),
-                    "points": [len(late[0]), len(early[0])],
+                    "bootstrap_p": rise["bootstrap_p"], "seeds": len(curves),
+                    "points": [[len(x) for x in late], [len(x) for x in early]],
                     "verdict": ("still rising" if rise["interval"]["low"] > 0 else
                                 "falling" if rise["interval"]["high"] < 0 else "flat")}
     return out
@@ -264,7 +302,13 @@ def markdown(payload: dict) -> str:
              "adaptive curriculum), "
              f"{payload['timesteps']} env steps per run; {done} of {planned} runs finished. "
              f"Each run's final policy on the same {payload['test_episodes']} test courses per "
-             "terrain. Intervals: 95 % hierarchical bootstrap (seeds, then courses).", "",
+             "terrain. Intervals: 95 % bootstrap over seeds and courses, crossed (every run walked "
+             "the same courses: a replicate draws the seeds, and one set of courses that all "
+             "its seeds walk, so course luck cancels in a difference; `agents.study_stats`). "
+             "Comparisons: one-sided rows test a > b in success and a < b in falls (fewer is "
+             "better), and the bootstrap p takes the same side (two-sided rows: both); the "
+             "t-test is on the seed means, Welch's for independent runs, paired for an "
+             "ablation of the same runs; a p needs two seeds a side (-).", "",
              f"Primary test, declared before the runs: {payload['primary']['statement']}.", ""]
     base = (payload["design"] or {}).get("env_kwargs", {}).get("base_action")
     if base is not None:
@@ -279,26 +323,29 @@ def markdown(payload: dict) -> str:
                          f"{_cell(row['falls'])} | {_cell(row['distance'])} |")
         tests = payload["tests"].get(terrain, {})
         if tests:
-            lines += ["", "| comparison | success diff [95 %] | p Welch | p bootstrap (a > b) "
-                      "| falls diff [95 %] | p Welch |", "|---|---|---|---|---|---|"]
+            lines += ["", "| comparison | t-test | success diff [95 %] | p t | p bootstrap "
+                      "| falls diff [95 %] | p t |", "|---|---|---|---|---|---|---|"]
             for name, by_metric in tests.items():
                 s, f = by_metric["success"], by_metric["falls"]
-                side = " (one-sided)" if s["alternative"] == "greater" else ""
-                lines.append(f"| {name}{side} | {_cell(s['interval'], '{:+.2f}')} | "
-                             f"{_p(s['welch_p'])} | {_p_boot(s['bootstrap_p_greater'])} | "
-                             f"{_cell(f['interval'], '{:+.2f}')} | {_p(f['welch_p'])} |")
+                side = " (one-sided)" if s["alternative"] != "two-sided" else ""
+                lines.append(f"| {name}{side} | {s['t_test']} | "
+                             f"{_cell(s['interval'], '{:+.2f}')} | {_p(s['t_p'])} | "
+                             f"{_p_boot(s['bootstrap_p'])} | "
+                             f"{_cell(f['interval'], '{:+.2f}')} | {_p(f['t_p'])} |")
+
         lines.append("")
     if payload.get("curves"):
         lines += ["## Have the learning curves flattened?", "",
                   f"Validation success over each run's last {CURVE_WINDOW:.0%} of its steps "
                   f"against the {CURVE_WINDOW:.0%} before "
-                  f"({(payload['design'] or {}).get('eval_episodes')} courses per point; bootstrap "
-                  "over seeds, then points): an arm still rising would want more steps; a falling "
-                  "one lost what it had learnt.", "",
+                  f"({(payload['design'] or {}).get('eval_episodes')} courses per point, each at "
+                  "its evaluation's boundary; bootstrap over runs, one draw for both windows, "
+                  "then each drawn run's points): an arm still rising would want more steps; "
+                  "a falling one lost what it had learnt.", "",
                   "| arm | seeds | rise [95 %] | p (rise > 0) | verdict |", "|---|---|---|---|---|"]
         for arm, c in payload["curves"].items():
             lines.append(f"| {arm} | {c['seeds']} | {_cell(c['interval'], '{:+.2f}')} | "
-                         f"{_p_boot(c['bootstrap_p_greater'])} | {c['verdict']} |")
+                         f"{_p_boot(c['bootstrap_p'])} | {c['verdict']} |")
         lines.append("")
     if payload.get("fall_reasons"):
         reasons = sorted({k for by_row in payload["fall_reasons"].values()
@@ -412,7 +459,7 @@ def write_report(results: list[dict], baselines: list[dict], out: Path, planned:
         "timesteps": planned[0].timesteps if planned else None,
         "algo": planned[0].algo if planned else None,
         "test_episodes": test_episodes, "table": table, "tests": tests,
-        "targets": targets(table, tests), "timings": timings(results),
+        "targets": targets(table, tests, PRIMARY_HYPOTHESIS), "timings": timings(results),
         "curves": curve_rise(results, planned[0].timesteps) if planned else {},
         "fall_reasons": fall_reasons(results, baselines),
         "wall_seconds": wall_seconds, "frame_strip": strip,

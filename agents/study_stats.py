@@ -1,10 +1,17 @@
 """The study's statistics: intervals and tests over seeds and courses.
 
 A study arm is ``seeds`` runs, each scored on the same test courses, so an outcome is a
-list (one entry per seed) of arrays (one value per course, e.g. 1.0 for a success). Two
-sources of spread: the seed (training luck) and the course (terrain luck). The bootstrap
-resamples both, seeds first and then courses within each drawn seed; the Welch test sees
-only the seed means, which is what a study with few seeds can honestly claim.
+list (one entry per seed) of arrays (one value per course, e.g. 1.0 for a success, in the
+courses' order). Two sources of spread: the seed (training luck) and the course (terrain
+luck), and they are crossed: every seed of every arm walks the same courses. The
+bootstrap is therefore the pigeonhole bootstrap of a crossed design (Owen 2007, slightly
+conservative): each replicate draws the seeds with replacement and, apart from them, one
+multiset of courses that every drawn seed walks, of both arms in a comparison, so that a
+course's difficulty cancels in a difference. Values that are not crossed (a run's
+learning-curve points) are resampled nested: each drawn seed's own values drawn again, for
+each draw independently. Two rows from the same runs (an ablation of an arm) are paired:
+one seed draw serves both. The t-test sees only the seed means (Welch's, or the paired t
+for rows of the same runs), which is what a study with few seeds can honestly claim.
 """
 
 from __future__ import annotations
@@ -17,6 +24,8 @@ from scipy import stats
 
 BOOTSTRAP_RESAMPLES = 10_000
 CONFIDENCE = 0.95
+DESIGNS = ("crossed", "nested")
+ALTERNATIVES = ("greater", "less", "two-sided")
 
 
 def _checked(outcomes: Sequence[Sequence[float]], name: str) -> list[np.ndarray]:
@@ -29,20 +38,63 @@ def _checked(outcomes: Sequence[Sequence[float]], name: str) -> list[np.ndarray]
     return arrays
 
 
-def hierarchical_means(outcomes: Sequence[Sequence[float]], rng: np.random.Generator,
-                       resamples: int = BOOTSTRAP_RESAMPLES) -> np.ndarray:
-    """Bootstrap replicates (resamples,) of the arm's mean (the mean over seeds of each
-    seed's mean over courses): seeds drawn with replacement, then each drawn seed's
-    courses drawn with replacement."""
-    arrays = _checked(outcomes, "hierarchical_means")
-    n_seeds = len(arrays)
-    picks = rng.integers(0, n_seeds, size=(resamples, n_seeds))
-    # Each seed's course resamples once, (resamples, n_seeds) means of seed k's courses.
-    course_means = np.stack([a[rng.integers(0, a.size, size=(resamples, a.size))].mean(axis=1)
-                             for a in arrays], axis=1)
-    # Resample r uses seed picks[r, j] with that seed's r-th course resample.
-    drawn = np.take_along_axis(course_means, picks, axis=1)
-    return drawn.mean(axis=1)
+def seed_picks(n_seeds: int, rng: np.random.Generator,
+               resamples: int = BOOTSTRAP_RESAMPLES) -> np.ndarray:
+    """(resamples, n_seeds) seed indices drawn with replacement."""
+    return rng.integers(0, n_seeds, size=(resamples, n_seeds))
+
+
+def course_counts(n_courses: int, rng: np.random.Generator,
+                  resamples: int = BOOTSTRAP_RESAMPLES) -> np.ndarray:
+    """(resamples, n_courses) ints: how often each course is drawn in a resample of the
+    courses with replacement (each row sums to n_courses)."""
+    return rng.multinomial(n_courses, np.full(n_courses, 1.0 / n_courses), size=resamples)
+
+
+def crossed_means(outcomes: Sequence[Sequence[float]], counts: np.ndarray,
+                  picks: np.ndarray) -> np.ndarray:
+    """Replicates (resamples,) of the arm's mean (over seeds of the course means) with the
+    courses of ``course_counts`` and the seeds of ``seed_picks``; every seed needs the
+    same courses in the same order."""
+    arrays = _checked(outcomes, "crossed_means")
+    if len({a.size for a in arrays}) != 1 or arrays[0].size != counts.shape[1]:
+        raise ValueError("crossed_means: every seed needs the same courses "
+                         f"({counts.shape[1]}); got {[a.size for a in arrays]}")
+    if picks.shape != (counts.shape[0], len(arrays)) or picks.max() >= len(arrays):
+        raise ValueError(f"crossed_means: picks {picks.shape} do not fit "
+                         f"{counts.shape[0]} resamples of {len(arrays)} seeds")
+    seed_means = counts @ np.stack(arrays).T / counts.shape[1]  # (resamples, seeds)
+    return np.take_along_axis(seed_means, picks, axis=1).mean(axis=1)
+
+
+def nested_means(outcomes: Sequence[Sequence[float]], rng: np.random.Generator,
+                 picks: np.ndarray) -> np.ndarray:
+    """Replicates (resamples,) of the arm's mean with the seeds of ``picks`` (from
+    ``seed_picks``), each drawn seed's values drawn again with replacement, independently
+    for every draw (a seed drawn twice gets two resamples)."""
+    arrays = _checked(outcomes, "nested_means")
+    if picks.ndim != 2 or picks.shape[1] != len(arrays) or picks.max() >= len(arrays):
+        raise ValueError(f"nested_means: picks {picks.shape} do not fit {len(arrays)} seeds")
+    total = np.zeros(picks.shape[0])
+    for slot in range(len(arrays)):
+        for k, values in enumerate(arrays):
+            rows = np.flatnonzero(picks[:, slot] == k)
+            if rows.size:
+                drawn = rng.integers(0, values.size, size=(rows.size, values.size))
+                total[rows] += values[drawn].mean(axis=1)
+    return total / len(arrays)
+
+
+def arm_means(outcomes: Sequence[Sequence[float]], rng: np.random.Generator,
+              resamples: int = BOOTSTRAP_RESAMPLES, design: str = "crossed") -> np.ndarray:
+    """Bootstrap replicates (resamples,) of one arm's mean, crossed or nested."""
+    if design not in DESIGNS:
+        raise ValueError(f"design must be one of {DESIGNS}, got {design!r}")
+    arrays = _checked(outcomes, "arm_means")
+    picks = seed_picks(len(arrays), rng, resamples)
+    if design == "nested":
+        return nested_means(arrays, rng, picks)
+    return crossed_means(arrays, course_counts(arrays[0].size, rng, resamples), picks)
 
 
 @dataclass(frozen=True)
@@ -57,14 +109,18 @@ class Interval:
         return {"mean": self.mean, "low": self.low, "high": self.high}
 
 
-def arm_interval(outcomes: Sequence[Sequence[float]], rng: np.random.Generator,
-                 resamples: int = BOOTSTRAP_RESAMPLES) -> Interval:
-    """The arm's mean with its percentile interval from ``hierarchical_means``."""
-    arrays = _checked(outcomes, "arm_interval")
-    replicates = hierarchical_means(arrays, rng, resamples)
+def _percentiles(replicates: np.ndarray) -> tuple[float, float]:
     tail = (1 - CONFIDENCE) / 2 * 100
     low, high = np.percentile(replicates, [tail, 100 - tail])
-    return Interval(float(np.mean([a.mean() for a in arrays])), float(low), float(high))
+    return float(low), float(high)
+
+
+def arm_interval(outcomes: Sequence[Sequence[float]], rng: np.random.Generator,
+                 resamples: int = BOOTSTRAP_RESAMPLES, design: str = "crossed") -> Interval:
+    """The arm's mean with its percentile interval from ``arm_means``."""
+    arrays = _checked(outcomes, "arm_interval")
+    low, high = _percentiles(arm_means(arrays, rng, resamples, design))
+    return Interval(float(np.mean([a.mean() for a in arrays])), low, high)
 
 
 @dataclass(frozen=True)
@@ -73,49 +129,86 @@ class Comparison:
 
     Attributes:
         difference: mean(a) - mean(b), each the mean over seeds of the course means.
-        interval: the hierarchical bootstrap's interval of the difference.
-        bootstrap_p: one-sided, the share of bootstrap differences <= 0 (for a > b).
-        welch_t, welch_p: Welch's t-test on the seed means (``alternative``), None with
-            fewer than 2 seeds in an arm or no spread in either.
-        alternative: "greater" (a > b) or "two-sided".
+        interval: the bootstrap's interval of the difference.
+        bootstrap_p: the share of bootstrap differences on the wrong side of zero for
+            ``alternative`` ("greater": <= 0, "less": >= 0; two-sided: twice the smaller
+            share, at most 1); None with fewer than 2 seeds in an arm, where the seeds'
+            spread is unseen and the courses' alone would be taken for the arms'.
+        t_test: "Welch" (independent runs) or "paired" (rows of the same runs).
+        t_statistic, t_p: that t-test on the seed means (``alternative``), None with
+            fewer than 2 seeds in an arm or no spread.
+        alternative: "greater" (a > b), "less" (a < b) or "two-sided".
         seeds: (seeds of a, seeds of b).
     """
 
     difference: float
     interval: Interval
-    bootstrap_p: float
-    welch_t: float | None
-    welch_p: float | None
+    bootstrap_p: float | None
+    t_test: str
+    t_statistic: float | None
+    t_p: float | None
     alternative: str
     seeds: tuple[int, int]
 
     def as_dict(self) -> dict:
         return {"difference": self.difference, "interval": self.interval.as_dict(),
-                "bootstrap_p_greater": self.bootstrap_p, "welch_t": self.welch_t,
-                "welch_p": self.welch_p, "alternative": self.alternative,
-                "seeds": list(self.seeds)}
+                "bootstrap_p": self.bootstrap_p, "t_test": self.t_test,
+                "t_statistic": self.t_statistic, "t_p": self.t_p,
+                "alternative": self.alternative, "seeds": list(self.seeds)}
+
+
+def _bootstrap_p(diffs: np.ndarray, alternative: str) -> float:
+    below, above = float(np.mean(diffs <= 0)), float(np.mean(diffs >= 0))
+    if alternative == "greater":
+        return below
+    if alternative == "less":
+        return above
+    return min(1.0, 2 * min(below, above))
 
 
 def compare(a: Sequence[Sequence[float]], b: Sequence[Sequence[float]],
             rng: np.random.Generator, alternative: str = "two-sided",
-            resamples: int = BOOTSTRAP_RESAMPLES) -> Comparison:
+            resamples: int = BOOTSTRAP_RESAMPLES, design: str = "crossed",
+            paired: bool = False) -> Comparison:
     """Arm ``a`` against arm ``b``: the difference of means, its bootstrap interval and
-    one-sided bootstrap p, and Welch's test on the seed means."""
-    if alternative not in ("greater", "two-sided"):
-        raise ValueError(f"alternative must be 'greater' or 'two-sided', got {alternative!r}")
+    p, and a t-test on the seed means. ``design`` "crossed": a and b walked the same
+    courses in the same order (one course draw serves both); "nested": their values are
+    not shared (each seed's resampled on its own). ``paired``: a and b are rows of the same
+    runs, seed k of one being seed k of the other (one seed draw serves both, paired t)."""
+    if alternative not in ALTERNATIVES:
+        raise ValueError(f"alternative must be one of {ALTERNATIVES}, got {alternative!r}")
+    if design not in DESIGNS:
+        raise ValueError(f"design must be one of {DESIGNS}, got {design!r}")
     a_arrays, b_arrays = _checked(a, "compare (a)"), _checked(b, "compare (b)")
-    diffs = (hierarchical_means(a_arrays, rng, resamples)
-             - hierarchical_means(b_arrays, rng, resamples))
+    if paired and len(a_arrays) != len(b_arrays):
+        raise ValueError(f"compare: paired rows need the same runs; got {len(a_arrays)} "
+                         f"and {len(b_arrays)} seeds")
+    a_picks = seed_picks(len(a_arrays), rng, resamples)
+    b_picks = a_picks if paired else seed_picks(len(b_arrays), rng, resamples)
+    if design == "crossed":
+        sizes = {x.size for x in a_arrays + b_arrays}
+        if len(sizes) != 1:
+            raise ValueError(f"compare: a crossed design needs the same courses for every "
+                             f"seed of both arms; got course counts {sorted(sizes)}")
+        counts = course_counts(sizes.pop(), rng, resamples)
+        diffs = crossed_means(a_arrays, counts, a_picks) - crossed_means(b_arrays, counts,
+                                                                         b_picks)
+    else:
+        diffs = nested_means(a_arrays, rng, a_picks) - nested_means(b_arrays, rng, b_picks)
     a_means = np.array([x.mean() for x in a_arrays])
     b_means = np.array([x.mean() for x in b_arrays])
     difference = float(a_means.mean() - b_means.mean())
-    tail = (1 - CONFIDENCE) / 2 * 100
-    low, high = np.percentile(diffs, [tail, 100 - tail])
-    welch_t = welch_p = None
-    spread = a_means.std() > 0 or b_means.std() > 0
-    if min(a_means.size, b_means.size) >= 2 and spread:
-        test = stats.ttest_ind(a_means, b_means, equal_var=False, alternative=alternative)
-        welch_t, welch_p = float(test.statistic), float(test.pvalue)
-    return Comparison(difference, Interval(difference, float(low), float(high)),
-                      float(np.mean(diffs <= 0)), welch_t, welch_p, alternative,
+    low, high = _percentiles(diffs)
+    enough = min(a_means.size, b_means.size) >= 2
+    t_statistic = t_p = None
+    # (Rounding leaves a spread of 1e-17 where the seeds agree: a t of 1e16 says nothing.)
+    spread = ((a_means - b_means).std() > 1e-12 if paired
+              else a_means.std() > 1e-12 or b_means.std() > 1e-12)
+    if enough and spread:
+        test = (stats.ttest_rel(a_means, b_means, alternative=alternative) if paired else
+                stats.ttest_ind(a_means, b_means, equal_var=False, alternative=alternative))
+        t_statistic, t_p = float(test.statistic), float(test.pvalue)
+    return Comparison(difference, Interval(difference, low, high),
+                      _bootstrap_p(diffs, alternative) if enough else None,
+                      "paired" if paired else "Welch", t_statistic, t_p, alternative,
                       (a_means.size, b_means.size))

@@ -18,7 +18,7 @@ import pytest
 from scipy import stats
 
 from agents.study import ARMS, run_study, status_markdown, study_configs, study_status
-from agents.study_stats import arm_interval, compare, hierarchical_means
+from agents.study_stats import DESIGNS, arm_interval, arm_means, compare
 
 TINY = {"hyperparams": {"n_steps": 128, "batch_size": 64, "n_epochs": 2},
         "env_kwargs": {"course_length": 1.5}}
@@ -193,42 +193,87 @@ def test_training_time_sums_every_process_that_trained_the_run(tmp_path) -> None
 
 def test_interval_of_identical_seeds_and_courses_is_a_point() -> None:
     rng = np.random.default_rng(0)
-    interval = arm_interval([np.ones(10), np.ones(7)], rng)
-    assert (interval.mean, interval.low, interval.high) == (1.0, 1.0, 1.0)
+    for design, arms in (("crossed", [np.ones(10), np.ones(10)]),
+                         ("nested", [np.ones(10), np.ones(7)])):
+        interval = arm_interval(arms, rng, design=design)
+        assert (interval.mean, interval.low, interval.high) == (1.0, 1.0, 1.0)
 
 
-def test_hierarchical_bootstrap_sees_the_spread_between_seeds() -> None:
+@pytest.mark.parametrize("design", DESIGNS)
+def test_bootstrap_sees_the_spread_between_seeds(design) -> None:
     """Two arms with the same pooled courses: the one whose seeds disagree is less sure."""
     rng = np.random.default_rng(1)
     agree = [np.r_[np.ones(50), np.zeros(50)]] * 4
     disagree = [np.ones(100), np.zeros(100), np.ones(100), np.zeros(100)]
-    spread_agree = hierarchical_means(agree, rng).std()
-    spread_disagree = hierarchical_means(disagree, rng).std()
+    spread_agree = arm_means(agree, rng, design=design).std()
+    spread_disagree = arm_means(disagree, rng, design=design).std()
     assert spread_disagree > 4 * spread_agree
     # The mean over seeds is unbiased: replicates centre on it.
-    assert hierarchical_means(disagree, rng).mean() == pytest.approx(0.5, abs=0.02)
+    assert arm_means(disagree, rng, design=design).mean() == pytest.approx(0.5, abs=0.02)
 
 
-def test_comparison_matches_scipy_welch_and_orders_the_bootstrap_p() -> None:
+def test_nested_bootstrap_resamples_a_seed_drawn_twice_afresh() -> None:
+    """One seed: the nested replicate's spread is the courses' (p(1-p)/n), whatever the
+    draw; with 5 copies of it, drawn with repeats, it is that over 5 (the copies' course
+    draws independent), not inflated by reusing one resample for every copy."""
+    rng = np.random.default_rng(5)
+    courses = (np.arange(100) < 40).astype(float)  # p = 0.4, 100 courses
+    expected = np.sqrt(0.4 * 0.6 / 100)
+    one = arm_means([courses], rng, resamples=40_000, design="nested").std()
+    five = arm_means([courses] * 5, rng, resamples=40_000, design="nested").std()
+    assert one == pytest.approx(expected, rel=0.03)
+    assert five == pytest.approx(expected / np.sqrt(5), rel=0.05)
+
+
+def test_crossed_bootstrap_cancels_shared_course_luck() -> None:
+    """Two arms on the same courses, b = a on every course but 10 where a succeeds and b
+    fails: the crossed interval of a - b is tight around +0.1, the nested one is not."""
+    rng = np.random.default_rng(6)
+    a = [(rng.random(100) < 0.5).astype(float) for _ in range(3)]
+    for x in a:
+        x[:3] = 1.0
+    b = [x.copy() for x in a]
+    for x in b:
+        x[:3] = 0.0  # b fails the first 3 courses, which a passes: a - b = 0.03 exactly
+    crossed = compare(a, b, rng, design="crossed", paired=True)
+    nested = compare(a, b, rng, design="nested", paired=True)
+    width = crossed.interval.high - crossed.interval.low
+    assert crossed.difference == pytest.approx(0.03)
+    assert crossed.interval.low >= 0.0 and width < 0.09  # only the 3 courses' draws vary
+    assert nested.interval.high - nested.interval.low > 2 * width
+    with pytest.raises(ValueError, match="same courses"):
+        compare([np.ones(5)], [np.ones(4)], rng)
+
+
+def test_comparison_matches_scipy_t_tests_and_orders_the_bootstrap_p() -> None:
     rng = np.random.default_rng(2)
     a = [rng.random(40) < p for p in (0.7, 0.75, 0.8, 0.72, 0.78)]
     b = [rng.random(40) < p for p in (0.4, 0.5, 0.45, 0.42, 0.48)]
     result = compare(a, b, rng, alternative="greater")
     means_a, means_b = [x.mean() for x in a], [x.mean() for x in b]
     expected = stats.ttest_ind(means_a, means_b, equal_var=False, alternative="greater")
-    assert result.welch_p == pytest.approx(expected.pvalue)
+    assert result.t_test == "Welch" and result.t_p == pytest.approx(expected.pvalue)
     assert result.difference == pytest.approx(np.mean(means_a) - np.mean(means_b))
     assert result.interval.low < result.difference < result.interval.high
-    assert result.bootstrap_p < 0.01 and result.welch_p < 0.01
+    assert result.bootstrap_p < 0.01 and result.t_p < 0.01
     reverse = compare(b, a, rng, alternative="greater")
-    assert reverse.bootstrap_p > 0.99 and reverse.welch_p > 0.99
+    assert reverse.bootstrap_p > 0.99 and reverse.t_p > 0.99
+    # "less" is the other side: b below a is what it tests.
+    less = compare(b, a, rng, alternative="less")
+    assert less.bootstrap_p < 0.01 and less.t_p < 0.01
+    both = compare(a, b, rng, alternative="two-sided")
+    assert both.t_p == pytest.approx(2 * expected.pvalue) and both.bootstrap_p < 0.02
+    paired = compare(a, b, rng, alternative="greater", paired=True)
+    assert paired.t_test == "paired" and paired.t_p == pytest.approx(
+        stats.ttest_rel(means_a, means_b, alternative="greater").pvalue)
 
 
-def test_comparison_without_seed_spread_has_no_welch_test() -> None:
+def test_comparison_with_one_seed_has_no_p() -> None:
+    """One seed a side: the seeds' spread is unseen, so neither test says anything."""
     rng = np.random.default_rng(3)
     one_seed = compare([np.ones(5)], [np.zeros(5)], rng)
-    assert one_seed.welch_p is None and one_seed.difference == 1.0
-    assert one_seed.bootstrap_p == 0.0
+    assert one_seed.t_p is None and one_seed.bootstrap_p is None
+    assert one_seed.difference == 1.0
 
 
 def test_statistics_refuse_empty_or_non_finite_outcomes() -> None:
@@ -240,7 +285,9 @@ def test_statistics_refuse_empty_or_non_finite_outcomes() -> None:
     with pytest.raises(ValueError, match="finite"):
         compare([np.array([np.nan])], [np.ones(2)], rng)
     with pytest.raises(ValueError, match="alternative"):
-        compare([np.ones(2)], [np.ones(2)], rng, alternative="less")
+        compare([np.ones(2)], [np.ones(2)], rng, alternative="above")
+    with pytest.raises(ValueError, match="paired"):
+        compare([np.ones(2)] * 2, [np.ones(2)] * 3, rng, paired=True)
 
 
 # ---------------------------------------------------------------- Ray
@@ -356,8 +403,11 @@ def test_curve_rise_tells_a_rising_arm_from_a_flat_one() -> None:
     steps = range(100, 1001, 100)
 
     def run(arm: str, seed: int, success) -> dict:
-        return {"config": {"channel": arm},
-                "curve": [{"timesteps": t, "success_rate": success(t, seed)} for t in steps]}
+        # Evaluations land a step after their boundary, the final one a few steps after
+        # the last: each counts at its boundary, the final one in place of the last.
+        curve = [{"timesteps": t + 1, "success_rate": success(t, seed)} for t in steps]
+        curve.append({"timesteps": 1003, "success_rate": success(1000, seed)})
+        return {"config": {"channel": arm, "eval_freq": 100}, "curve": curve}
 
     rng = np.random.default_rng(0)
     noise = rng.uniform(-0.05, 0.05, size=(5, 1001))
@@ -367,7 +417,7 @@ def test_curve_rise_tells_a_rising_arm_from_a_flat_one() -> None:
                   for s in range(5)])
     rise = curve_rise(results, timesteps=1000)
     # Last 200 steps (900, 1000) against the 200 before (700, 800).
-    assert rise["estimated"]["points"] == [2, 2]
+    assert rise["estimated"]["points"] == [[2] * 5, [2] * 5]
     assert rise["estimated"]["rise"] == pytest.approx(0.2, abs=0.05)
     assert rise["estimated"]["verdict"] == "still rising"
     assert rise["blind"]["verdict"] == "flat" and abs(rise["blind"]["rise"]) < 0.05
@@ -411,14 +461,16 @@ def test_adding_a_row_leaves_every_other_interval_as_it_was() -> None:
 
     rng = np.random.default_rng(3)
 
-    def row(p: float) -> dict:
+    def row(p: float, arm: str) -> dict:
         return {key: [(rng.random(20) < p).astype(float) for _ in range(3)]
-                for key in ("success", "fall", "distance")}
+                for key in ("success", "fall", "distance")} | {
+                    "runs": [f"{arm}-s{k}" for k in range(3)]}
 
-    rows = {"mixed": {"blind": row(0.3), "estimated": row(0.5)}}
+    rows = {"mixed": {"blind": row(0.3, "blind"), "estimated": row(0.5, "estimated")}}
     table, tests = summary_table(rows), comparisons(rows)
-    more = {"steps": {"blind": row(0.4), "estimated": row(0.6), "true": row(0.6)},
-            "mixed": {"true": row(0.55), **rows["mixed"]}}
+    more = {"steps": {"blind": row(0.4, "blind"), "estimated": row(0.6, "estimated"),
+                      "true": row(0.6, "true")},
+            "mixed": {"true": row(0.55, "true"), **rows["mixed"]}}
     table2, tests2 = summary_table(more), comparisons(more)
     assert table2["mixed"]["estimated"] == table["mixed"]["estimated"]
     assert tests2["mixed"]["estimated - blind"] == tests["mixed"]["estimated - blind"]
@@ -450,3 +502,43 @@ def test_a_bootstrap_p_of_no_resample_reads_as_below_one_in_the_resamples() -> N
 
     assert _p_boot(0.0) == f"< {1 / BOOTSTRAP_RESAMPLES:g}" == "< 0.0001"
     assert _p_boot(0.0345) == "0.0345" and _p_boot(None) == "-"
+
+
+def test_comparisons_pair_an_ablation_with_its_runs_and_count_fewer_falls_as_better() -> None:
+    from agents.study_report import comparisons
+
+    rng = np.random.default_rng(7)
+
+    def row(success: float, falls: float, arm: str) -> dict:
+        return {"success": [(rng.random(100) < success + 0.02 * k).astype(float)
+                            for k in range(4)],
+                "fall": [(rng.random(100) < falls - 0.02 * k).astype(float) for k in range(4)],
+                "distance": [np.ones(100)] * 4, "runs": [f"{arm}-s{k}" for k in range(4)]}
+
+    rows = {"mixed": {"blind": row(0.3, 0.7, "blind"),
+                      "estimated": row(0.6, 0.3, "estimated"),
+                      "estimated, shuffled channel": row(0.1, 0.9, "estimated")}}
+    tests = comparisons(rows)["mixed"]
+    against_blind = tests["estimated - blind"]
+    assert against_blind["success"]["t_test"] == "Welch"
+    assert against_blind["success"]["alternative"] == "greater"
+    assert against_blind["falls"]["alternative"] == "less"  # fewer falls is the claim
+    assert against_blind["falls"]["difference"] < 0 and against_blind["falls"]["t_p"] < 0.01
+    assert against_blind["falls"]["bootstrap_p"] < 0.01
+    ablation = tests["estimated - estimated, shuffled channel"]
+    assert ablation["success"]["t_test"] == ablation["falls"]["t_test"] == "paired"
+
+
+def test_rows_on_other_courses_are_refused() -> None:
+    from agents.study_report import rows_of
+
+    def result(name: str, first_course: int) -> dict:
+        rows = [{"seed": first_course + i, "success": 1.0, "fall": 0.0, "distance": 1.0}
+                for i in range(3)]
+        return {"name": name, "config": {"channel": name.split("-")[0]},
+                "test": {"policy": {"mixed": rows}}}
+
+    same = rows_of([result("blind-s0", 10), result("estimated-s0", 10)], [], ["mixed"])
+    assert same["mixed"]["estimated"]["runs"] == ["estimated-s0"]
+    with pytest.raises(ValueError, match="did not walk the courses"):
+        rows_of([result("blind-s0", 10), result("estimated-s0", 11)], [], ["mixed"])
