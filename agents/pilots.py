@@ -68,9 +68,9 @@ def policy_at(run: Path, timesteps: int) -> str | int:
                             "--timesteps")
 
 
-def score(run: str, timesteps: int, episodes: int) -> list[dict]:
-    """``run``'s policy at ``timesteps`` on ``episodes`` validation courses (plain data, so
-    it can run in a process pool)."""
+def score(run: str, timesteps: int | str, episodes: int) -> list[dict]:
+    """``run``'s policy at ``timesteps`` env steps (or "final": its final policy) on
+    ``episodes`` validation courses (plain data, so it can run in a process pool)."""
     import torch
 
     from agents.evaluate import run_episodes
@@ -78,7 +78,8 @@ def score(run: str, timesteps: int, episodes: int) -> list[dict]:
     from agents.study import outcome_rows
 
     torch.set_num_threads(1)
-    saved = SavedPolicy(Path(run), policy_at(Path(run), timesteps))
+    which = "final" if timesteps == "final" else policy_at(Path(run), timesteps)
+    saved = SavedPolicy(Path(run), which)
     env = saved.make_env()
     stats = run_episodes(env, saved.bind(env), episodes, VALIDATION_SEED_BASE)
     env.close()

@@ -39,15 +39,24 @@ def seed_runs(runs_dir: Path, seeds: int, terrains: tuple[str, ...]) -> list[Pat
     ``terrains``, beside the baselines."""
     from agents.study import cache_file, score_path
 
+    def scored(run: Path) -> bool:
+        """Trained to its planned budget and every test score of its final policy."""
+        if not (run / "summary.json").is_file():
+            return False
+        done = json.loads((run / "summary.json").read_text())["timesteps"]
+        planned = json.loads((run / CONFIG_FILE).read_text())["config"]["timesteps"]
+        paths = [score_path(run, "policy", t) for t in terrains]
+        return done >= planned and all(
+            p.is_file() and json.loads(p.read_text())["timesteps"] == done for p in paths)
+
     runs, missing = [], []
     for seed in range(seeds):
         run = Path(runs_dir) / f"{SHIPPED_ARM}-s{seed}"
-        scored = (run / "summary.json").is_file() and all(
-            score_path(run, "policy", t).is_file() for t in terrains)
-        (runs if scored else missing).append(run)
+        (runs if scored(run) else missing).append(run)
     if missing:
         raise FileNotFoundError(
-            f"{', '.join(r.name for r in missing)} in {runs_dir} not finished and scored: "
+            f"{', '.join(r.name for r in missing)} in {runs_dir} not trained to its budget "
+            "and scored on its final policy: "
             "finish the study (python -m agents.study) or pass fewer --seeds")
     absent = [f"{name} on {t}" for name in BASELINES for t in terrains
               if not cache_file(Path(runs_dir) / "baselines", name, t).is_file()]
@@ -61,9 +70,11 @@ def validate(runs: list[Path], episodes: int, workers: int) -> dict[str, list[di
     """Run name -> its final policy's outcome rows on the validation courses."""
     from agents.pilots import SPAWN, score
 
-    steps = [json.loads((run / "summary.json").read_text())["timesteps"] for run in runs]
+    # The final policy, the one the study scored and ship installs (a checkpoint at the
+    # same step count was saved before its rollout's update).
     with ProcessPoolExecutor(max(1, min(workers, len(runs))), mp_context=SPAWN) as pool:
-        rows = list(pool.map(score, [str(r) for r in runs], steps, [episodes] * len(runs)))
+        rows = list(pool.map(score, [str(r) for r in runs], ["final"] * len(runs),
+                             [episodes] * len(runs)))
     return {run.name: r for run, r in zip(runs, rows, strict=True)}
 
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from agents.policy import SavedPolicy
-from agents.ship import best_seed, install, ship
+from agents.ship import best_seed, install, seed_runs, ship
 from agents.study import run_study, study_configs
 
 TERRAINS = ("mixed",)
@@ -95,6 +95,13 @@ def test_ship_installs_the_best_validation_seed_with_its_test_scores(tmp_path) -
          terrains=TERRAINS)
     assert sorted(p.name for p in tmp_path.iterdir() if p.name.startswith("pretrained")) == [
         "pretrained"]
+    # A test score of an earlier policy than the run's final one (the run trained on since)
+    # does not count as scored.
+    score = runs / "estimated-s1" / "test" / "policy__mixed.json"
+    stale = json.loads(score.read_text())
+    score.write_text(json.dumps({**stale, "timesteps": stale["timesteps"] - 64}))
+    with pytest.raises(FileNotFoundError, match="estimated-s1"):
+        seed_runs(runs, 2, TERRAINS)
 
 
 def test_ship_cli_refuses_bad_counts_and_an_unfinished_study(tmp_path) -> None:
@@ -102,6 +109,6 @@ def test_ship_cli_refuses_bad_counts_and_an_unfinished_study(tmp_path) -> None:
 
     with pytest.raises(SystemExit):
         main(["--seeds", "0"])
-    with pytest.raises(FileNotFoundError, match="estimated-s0, estimated-s1 in .* not finished"):
+    with pytest.raises(FileNotFoundError, match="estimated-s0, estimated-s1 in .* not trained"):
         main(["--runs", str(tmp_path), "--seeds", "2", "--dest", str(tmp_path / "dest")])
     assert not (tmp_path / "dest").exists()
