@@ -137,6 +137,9 @@ def test_variants(channel: str, terrains: tuple[str, ...],
 
 
 ROW_KEYS = {"seed", "success", "fall", "distance", "fall_reason"}  # a test course's row
+# The runs' env_kwargs a study accepts: the baselines walk the same course length, and act
+# the constant themselves (base_action is the runs' residual base, not a course's shape).
+BASELINE_ENV_KWARGS = {"course_length", "base_action"}
 
 
 def outcome_rows(episodes) -> list[dict]:
@@ -154,14 +157,20 @@ def score_path(run: Path, variant: str, terrain: str) -> Path:
     return cache_file(run / "test", variant, terrain)
 
 
+def test_courses(rows: list[dict], episodes: int) -> bool:
+    """Whether ``rows`` are the study's ``episodes`` test courses, in order (seeds
+    ``TEST_SEED_BASE + i``)."""
+    return [row.get("seed") for row in rows] == [TEST_SEED_BASE + i for i in range(episodes)]
+
+
 def cached_score(path: Path, episodes: int, timesteps: int) -> dict | None:
-    """A score file's content if it scored this many courses of the policy at this many
-    training steps, else None."""
+    """A score file's content if it scored the study's ``episodes`` test courses with the
+    policy at this many training steps, else None."""
     if not path.is_file():
         return None
     cached = json.loads(path.read_text())
     fresh = (cached["episodes"], cached["timesteps"]) == (episodes, timesteps)
-    return cached if fresh else None
+    return cached if fresh and test_courses(cached["rows"], episodes) else None
 
 
 def score_run(run: Path, variant: str, terrain: str, episodes: int) -> list[dict]:
@@ -215,7 +224,8 @@ def run_task(config_dict: dict, run_dir: str, test_episodes: int, terrains: tupl
 def baseline_task(name: str, candidate: list[float], terrain: str, episodes: int,
                   cache: str, course_length: float) -> dict:
     """A constant blind action on ``terrain``'s test courses (cached in ``cache``; a cache
-    of other courses, or with rows missing any of ``ROW_KEYS``, is scored again)."""
+    of other courses or candidate, or with rows missing any of ``ROW_KEYS``, is scored
+    again)."""
     from agents.blind_baseline import run_course
 
     path = cache_file(cache, name, terrain)
@@ -223,7 +233,8 @@ def baseline_task(name: str, candidate: list[float], terrain: str, episodes: int
         cached = json.loads(path.read_text())
         same = (cached["episodes"], cached["candidate"], cached["course_length"]) == (
             episodes, candidate, course_length)
-        if same and all(ROW_KEYS <= set(row) for row in cached["rows"]):
+        if (same and test_courses(cached["rows"], episodes)
+                and all(ROW_KEYS <= set(row) for row in cached["rows"])):
             return cached  # (files from before fall_reason are scored again)
     rows = [run_course(terrain, tuple(candidate), TEST_SEED_BASE + i, course_length)
             for i in range(episodes)]
@@ -305,7 +316,13 @@ def run_study(configs: list[TrainConfig], runs_dir: Path, out: Path, test_episod
     start = time.perf_counter()
     if len({json.dumps(c.env_kwargs, sort_keys=True) for c in configs}) != 1:
         raise ValueError("every run of a study needs the same env_kwargs (the same courses)")
-    # The baselines walk the runs' courses: the same seeds and the same length.
+    # The baselines walk the runs' courses: the same seeds and the same length. Nothing
+    # else in env_kwargs may shape a course, or the baselines would walk others.
+    shaping = set(configs[0].env_kwargs) - BASELINE_ENV_KWARGS
+    if shaping:
+        raise ValueError(f"env_kwargs {sorted(shaping)} are not passed to the baselines, so "
+                         "they would walk other courses than the runs; the study supports "
+                         f"{sorted(BASELINE_ENV_KWARGS)}")
     course_length = float(configs[0].env_kwargs.get("course_length", 6.0))
     constants = best_blind_constants(blind_baseline, terrains)
     cache = str(runs_dir / "baselines")

@@ -193,12 +193,12 @@ def targets(table: dict, tests: dict, hypothesis: dict) -> dict:
 CURVE_WINDOW = 0.2
 
 
-def curve_points(curve: list[dict], eval_freq: int) -> dict[int, float]:
-    """A run's validation success by the step its evaluation belongs to: the multiple of
+def curve_points(curve: list[dict], eval_freq: int) -> dict[int, dict]:
+    """A run's validation evaluations by the step each belongs to: the multiple of
     ``eval_freq`` nearest to where it landed (an evaluation lands a step or a rollout's
     part after its boundary, the final one a few hundred steps after the last); of two at
     one step the later, the final policy's, is kept."""
-    return {int(round(p["timesteps"] / eval_freq)) * eval_freq: p["success_rate"]
+    return {int(round(p["timesteps"] / eval_freq)) * eval_freq: p
             for p in sorted(curve, key=lambda p: p["timesteps"])}
 
 
@@ -215,8 +215,10 @@ def curve_rise(results: list[dict], timesteps: int, window: float = CURVE_WINDOW
     for arm in ("blind", "currents", "estimated", "true"):
         curves = [curve_points(r["curve"], r["config"]["eval_freq"]) for r in results
                   if r["config"]["channel"] == arm]
-        late = [[v for t, v in c.items() if late_from < t <= timesteps] for c in curves]
-        early = [[v for t, v in c.items() if early_from < t <= late_from] for c in curves]
+        late = [[p["success_rate"] for t, p in c.items() if late_from < t <= timesteps]
+                for c in curves]
+        early = [[p["success_rate"] for t, p in c.items() if early_from < t <= late_from]
+                 for c in curves]
         if not curves or not all(late) or not all(early):
             continue
         rise = compare(late, early, report_rng("curve", arm), alternative="greater",
@@ -371,7 +373,9 @@ def markdown(payload: dict) -> str:
     if strip:
         seen = ("not detected by the gait" if strip["detected_step"] is None else
                 f"detected by the gait at step {strip['detected_step']}")
-        lines += ["", f"`frames.png`: {strip['run']}'s final policy on {strip['terrain']} test "
+        lines += ["", f"`frames.png`: {strip['run']}'s final policy (the estimated run of best "
+                  "mean test success, an illustration: it selects nothing) on "
+                  f"{strip['terrain']} test "
                   f"course {strip['seed']}, leg {strip['leg']} hitting a bar at step "
                   f"{strip['hit_step']}, {seen}. On its first {strip['courses']} "
                   f"{strip['terrain']} test courses its swing legs hit bars {strip['hits']} "
@@ -405,13 +409,13 @@ def plot_curves(results: list[dict], baselines: list[dict], path: Path) -> None:
     colors = {"blind": "tab:gray", "currents": "tab:purple", "estimated": "tab:blue",
               "true": "tab:orange"}
     for arm, color in colors.items():
-        curves = [r["curve"] for r in results if r["config"]["channel"] == arm]
+        curves = [curve_points(r["curve"], r["config"]["eval_freq"]) for r in results
+                  if r["config"]["channel"] == arm]
         if not curves:
             continue
-        n = min(len(c) for c in curves)
-        steps = np.array([curves[0][i]["timesteps"] for i in range(n)])
+        steps = sorted(set.intersection(*(set(c) for c in curves)))  # every seed's points
         for ax, metric in zip(axes, ("success_rate", "distance_m"), strict=True):
-            values = np.array([[c[i][metric] for i in range(n)] for c in curves])
+            values = np.array([[c[t][metric] for t in steps] for c in curves])
             mean, std = values.mean(0), values.std(0)
             ax.plot(steps, mean, color=color, label=f"{arm} ({len(curves)} seeds)")
             ax.fill_between(steps, mean - std, mean + std, color=color, alpha=0.15)

@@ -542,3 +542,31 @@ def test_rows_on_other_courses_are_refused() -> None:
     assert same["mixed"]["estimated"]["runs"] == ["estimated-s0"]
     with pytest.raises(ValueError, match="did not walk the courses"):
         rows_of([result("blind-s0", 10), result("estimated-s0", 11)], [], ["mixed"])
+
+
+def test_a_study_whose_env_kwargs_would_change_the_courses_is_refused(tmp_path) -> None:
+    configs = study_configs(seeds=1, timesteps=256, eval_freq=128, eval_episodes=1,
+                            hyperparams=TINY["hyperparams"],
+                            env_kwargs={"course_length": 1.5, "difficulty": 0.5})
+    with pytest.raises(ValueError, match=r"\['difficulty'\] are not passed to the baselines"):
+        run_study(configs, tmp_path / "runs", tmp_path / "out", test_episodes=1,
+                  terrains=("mixed",), ablation_terrains=())
+    assert not (tmp_path / "runs").exists()
+
+
+def test_a_cached_score_of_other_courses_is_not_fresh(tmp_path) -> None:
+    from agents.rollout import TEST_SEED_BASE
+    from agents.study import cached_score
+
+    path = tmp_path / "policy__mixed.json"
+
+    def write(first: int) -> None:
+        path.write_text(json.dumps({"episodes": 2, "timesteps": 256, "rows": [
+            {"seed": first + i, "success": 1.0, "fall": 0.0, "distance": 1.0,
+             "fall_reason": None} for i in range(2)]}))
+
+    write(TEST_SEED_BASE)
+    assert cached_score(path, 2, 256) is not None
+    assert cached_score(path, 2, 512) is None  # the run trained on since
+    write(TEST_SEED_BASE + 1)  # other courses
+    assert cached_score(path, 2, 256) is None
