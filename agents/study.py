@@ -136,7 +136,7 @@ def test_variants(channel: str, terrains: tuple[str, ...],
     return pairs
 
 
-ROW_KEYS = {"seed", "success", "fall", "distance", "fall_reason"}  # a test course's row
+ROW_KEYS = ("seed", "success", "fall", "distance", "fall_reason")  # a test course's row
 # The runs' env_kwargs a study accepts: the baselines walk the same course length, and act
 # the constant themselves (base_action is the runs' residual base, not a course's shape).
 BASELINE_ENV_KWARGS = {"course_length", "base_action"}
@@ -157,7 +157,7 @@ def score_path(run: Path, variant: str, terrain: str) -> Path:
     return cache_file(run / "test", variant, terrain)
 
 
-def test_courses(rows: list[dict], episodes: int) -> bool:
+def on_test_courses(rows: list[dict], episodes: int) -> bool:
     """Whether ``rows`` are the study's ``episodes`` test courses, in order (seeds
     ``TEST_SEED_BASE + i``)."""
     return [row.get("seed") for row in rows] == [TEST_SEED_BASE + i for i in range(episodes)]
@@ -170,7 +170,7 @@ def cached_score(path: Path, episodes: int, timesteps: int) -> dict | None:
         return None
     cached = json.loads(path.read_text())
     fresh = (cached["episodes"], cached["timesteps"]) == (episodes, timesteps)
-    return cached if fresh and test_courses(cached["rows"], episodes) else None
+    return cached if fresh and on_test_courses(cached["rows"], episodes) else None
 
 
 def score_run(run: Path, variant: str, terrain: str, episodes: int) -> list[dict]:
@@ -233,8 +233,8 @@ def baseline_task(name: str, candidate: list[float], terrain: str, episodes: int
         cached = json.loads(path.read_text())
         same = (cached["episodes"], cached["candidate"], cached["course_length"]) == (
             episodes, candidate, course_length)
-        if (same and test_courses(cached["rows"], episodes)
-                and all(ROW_KEYS <= set(row) for row in cached["rows"])):
+        if (same and on_test_courses(cached["rows"], episodes)
+                and all(set(ROW_KEYS) <= set(row) for row in cached["rows"])):
             return cached  # (files from before fall_reason are scored again)
     rows = [run_course(terrain, tuple(candidate), TEST_SEED_BASE + i, course_length)
             for i in range(episodes)]

@@ -489,7 +489,7 @@ def test_a_baseline_cache_from_before_fall_reason_is_scored_again(tmp_path) -> N
     path.write_text(json.dumps(stale))
     fresh = baseline_task("nominal gait", [0.0, 0.0, 0.0], "flat", 1, str(tmp_path), 1.5)
     (row,) = fresh["rows"]
-    assert set(row) == ROW_KEYS and row["distance"] > 0.5  # walked, not the stale -9
+    assert set(row) == set(ROW_KEYS) and row["distance"] > 0.5  # walked, not the stale -9
     assert json.loads(path.read_text()) == fresh
     path.write_text(json.dumps({**fresh, "marker": 1}))  # complete now: reused as it is
     assert baseline_task("nominal gait", [0.0, 0.0, 0.0], "flat", 1, str(tmp_path),
