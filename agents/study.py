@@ -163,13 +163,18 @@ def on_test_courses(rows: list[dict], episodes: int) -> bool:
     return [row.get("seed") for row in rows] == [TEST_SEED_BASE + i for i in range(episodes)]
 
 
-def cached_score(path: Path, episodes: int, timesteps: int) -> dict | None:
+def cached_score(path: Path, episodes: int, timesteps: int, variant: str = "policy"
+                 ) -> dict | None:
     """A score file's content if it scored the study's ``episodes`` test courses with the
-    policy at this many training steps, else None."""
+    policy at this many training steps, under ``variant``'s env overrides as
+    ``ABLATIONS`` now has them, else None. (Files from before the overrides were recorded
+    were written under today's entries: none has changed since the study began.)"""
     if not path.is_file():
         return None
     cached = json.loads(path.read_text())
-    fresh = (cached["episodes"], cached["timesteps"]) == (episodes, timesteps)
+    expected = ABLATIONS.get(variant, {})
+    fresh = ((cached["episodes"], cached["timesteps"]) == (episodes, timesteps)
+             and cached.get("overrides", expected) == expected)
     return cached if fresh and on_test_courses(cached["rows"], episodes) else None
 
 
@@ -181,7 +186,7 @@ def score_run(run: Path, variant: str, terrain: str, episodes: int) -> list[dict
 
     path = score_path(run, variant, terrain)
     timesteps = json.loads((run / "summary.json").read_text())["timesteps"]
-    cached = cached_score(path, episodes, timesteps)
+    cached = cached_score(path, episodes, timesteps, variant)
     if cached is not None:
         return cached["rows"]
     start = time.perf_counter()
@@ -194,7 +199,7 @@ def score_run(run: Path, variant: str, terrain: str, episodes: int) -> list[dict
     path.parent.mkdir(parents=True, exist_ok=True)
     with atomic_path(path) as tmp:
         tmp.write_text(json.dumps({"episodes": episodes, "timesteps": timesteps,
-                                   "first_seed": TEST_SEED_BASE,
+                                   "first_seed": TEST_SEED_BASE, "overrides": overrides,
                                    "seconds": time.perf_counter() - start, "rows": rows}))
     return rows
 
@@ -294,7 +299,7 @@ def finished_runs(configs: list[TrainConfig], runs_dir: Path, test_episodes: int
             continue
         timesteps = json.loads((run / "summary.json").read_text())["timesteps"]
         if timesteps < config.timesteps or any(
-                cached_score(score_path(run, v, t), test_episodes, timesteps) is None
+                cached_score(score_path(run, v, t), test_episodes, timesteps, v) is None
                 for v, t in test_variants(config.channel, terrains, ablation_terrains)):
             continue
         results.append(run_task(dataclasses.asdict(config), str(run), test_episodes,
@@ -308,8 +313,10 @@ def run_study(configs: list[TrainConfig], runs_dir: Path, out: Path, test_episod
               ablation_terrains: tuple[str, ...] = ABLATION_TERRAINS,
               blind_baseline: Path = BLIND_BASELINE, report_only: bool = False,
               argv: list[str] | None = None) -> dict:
-    """Train and score every run (``report_only``: only collect the finished ones), score
-    the baselines, and write the report (``agents.study_report.write_report``)."""
+    """Train and score every run, score the baselines, and write the report
+    (``agents.study_report.write_report``). ``report_only``: train and score no run,
+    collect the finished ones and the baselines ever scored (a stale baseline cache is
+    scored again; one never scored is left out, and named on stderr)."""
     from agents.study_report import write_report
 
     runs_dir = Path(runs_dir)
@@ -332,8 +339,13 @@ def run_study(configs: list[TrainConfig], runs_dir: Path, out: Path, test_episod
                                               ("best blind constant", constants[t]))]
     if report_only:
         results = finished_runs(configs, runs_dir, test_episodes, terrains, ablation_terrains)
-        baselines = [fn(*args) for fn, args in baseline_tasks
-                     if cache_file(cache, args[0], args[2]).is_file()]
+        cached = [cache_file(cache, args[0], args[2]).is_file() for _, args in baseline_tasks]
+        baselines = [fn(*args) for (fn, args), ok in zip(baseline_tasks, cached, strict=True)
+                     if ok]
+        unscored = [f"{args[0]} on {args[2]}" for (_, args), ok
+                    in zip(baseline_tasks, cached, strict=True) if not ok]
+        if unscored:  # the report leaves them out; the study's next run scores them
+            print(f"not in the report, never scored: {', '.join(unscored)}", file=sys.stderr)
     else:
         tasks = [(run_task, (dataclasses.asdict(c), str(runs_dir / run_name(c)), test_episodes,
                              terrains, ablation_terrains)) for c in configs]
@@ -365,7 +377,7 @@ def study_status(configs: list[TrainConfig], runs_dir: Path, test_episodes: int,
                           if summary.is_file() else 0)
         if finished_steps >= config.timesteps:
             steps = finished_steps
-            scored = all(cached_score(score_path(run, v, t), test_episodes, steps) is not None
+            scored = all(cached_score(score_path(run, v, t), test_episodes, steps, v) is not None
                          for v, t in test_variants(config.channel, terrains,
                                                    ablation_terrains))
             state = "scored" if scored else "trained"

@@ -296,13 +296,28 @@ def _p_boot(value: float | None) -> str:
     return f"< {1 / BOOTSTRAP_RESAMPLES:g}" if value == 0 else _p(value)
 
 
+def _trained(payload: dict) -> str:
+    """" (trained: A-B)" with the runs' actual steps when any run went past its budget by
+    a rollout or more (or fell short), else ""."""
+    from agents.config import PPO_DEFAULTS
+
+    steps, plan, design = payload.get("trained_steps") or [], payload["timesteps"], \
+        payload["design"] or {}
+    rollout = (design.get("hyperparams") or {}).get("n_steps", PPO_DEFAULTS["n_steps"]) * \
+        design.get("n_envs", 1)
+    if not steps or all(plan <= s < plan + rollout for s in steps):
+        return ""
+    return f" (trained: {steps[0]:,}-{steps[-1]:,})"
+
+
 def markdown(payload: dict) -> str:
     planned, done = payload["planned_runs"], len(payload["runs"])
     lines = ["# Does the estimate help? The arms study", "",
              f"`{payload['command']}`", "",
              f"{(payload['algo'] or '').upper()} on QuadImpactEvents-v0 (mixed course, "
              "adaptive curriculum), "
-             f"{payload['timesteps']} env steps per run; {done} of {planned} runs finished. "
+             f"{payload['timesteps']} env steps per run{_trained(payload)}; {done} of "
+             f"{planned} runs finished. "
              f"Each run's final policy on the same {payload['test_episodes']} test courses per "
              "terrain. Intervals: 95 % bootstrap over seeds and courses, crossed (every run walked "
              "the same courses: a replicate draws the seeds, and one set of courses that all "
@@ -461,6 +476,9 @@ def write_report(results: list[dict], baselines: list[dict], out: Path, planned:
         # The first run's config: the design every run shares but its arm and seed.
         "design": dataclasses.asdict(planned[0]) if planned else None,
         "timesteps": planned[0].timesteps if planned else None,
+        # What the runs trained (a run ends at the rollout past its budget, or later when
+        # it was extended): the report says so when they differ from the plan.
+        "trained_steps": sorted(r["train"]["timesteps"] for r in results),
         "algo": planned[0].algo if planned else None,
         "test_episodes": test_episodes, "table": table, "tests": tests,
         "targets": targets(table, tests, PRIMARY_HYPOTHESIS), "timings": timings(results),

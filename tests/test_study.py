@@ -570,3 +570,20 @@ def test_a_cached_score_of_other_courses_is_not_fresh(tmp_path) -> None:
     assert cached_score(path, 2, 512) is None  # the run trained on since
     write(TEST_SEED_BASE + 1)  # other courses
     assert cached_score(path, 2, 256) is None
+    # An ablation's score counts only under the overrides ABLATIONS has for it now.
+    write(TEST_SEED_BASE)
+    cached = json.loads(path.read_text())
+    for overrides, fresh in (({"shuffle_channel": True}, True), ({"channel": "true"}, False)):
+        path.write_text(json.dumps({**cached, "overrides": overrides}))
+        assert (cached_score(path, 2, 256, "shuffled channel") is not None) == fresh
+    assert cached_score(path, 2, 256, "policy") is None  # "policy" has no overrides
+
+
+def test_the_report_names_runs_trained_past_their_budget() -> None:
+    from agents.study_report import _trained
+
+    design = {"hyperparams": {"n_steps": 128}, "n_envs": 1}
+    on_plan = {"timesteps": 1000, "design": design, "trained_steps": [1000, 1100]}
+    assert _trained(on_plan) == ""  # within the rollout that crossed the budget
+    extended = {**on_plan, "trained_steps": [1100, 2000]}
+    assert _trained(extended) == " (trained: 1,100-2,000)"
