@@ -587,3 +587,25 @@ def test_the_report_names_runs_trained_past_their_budget() -> None:
     assert _trained(on_plan) == ""  # within the rollout that crossed the budget
     extended = {**on_plan, "trained_steps": [1100, 2000]}
     assert _trained(extended) == " (trained: 1,100-2,000)"
+
+
+@pytest.mark.slow
+def test_the_tests_reject_a_true_null_at_about_their_level() -> None:
+    """300 simulated studies with no difference between the arms: 5 seeds a side (seed
+    spread about 0.1 in success), the same 100 courses of varied difficulty for every run.
+    The one-sided bootstrap p and Welch's p fall below 0.05 in about 5 % of them (a
+    bootstrap of courses alone, blind to the seeds' spread, rejects far more often)."""
+    rng = np.random.default_rng(0)
+    rejected = np.zeros(2)
+    studies = 300
+    def arm(difficulty: np.ndarray) -> list[np.ndarray]:
+        return [(rng.random(100) < 1 / (1 + np.exp(-(difficulty + rng.normal(0, 0.5)))))
+                .astype(float) for _ in range(5)]
+
+    for _ in range(studies):
+        difficulty = rng.normal(0.0, 1.0, 100)  # a course's logit, shared by every run
+        result = compare(arm(difficulty), arm(difficulty), rng, alternative="greater",
+                         resamples=3000)
+        rejected += [result.bootstrap_p < 0.05, result.t_p < 0.05]
+    rate = rejected / studies
+    assert np.all((0.015 < rate) & (rate < 0.095)), rate
