@@ -349,7 +349,6 @@ def markdown(payload: dict) -> str:
                              f"{_cell(s['interval'], '{:+.2f}')} | {_p(s['t_p'])} | "
                              f"{_p_boot(s['bootstrap_p'])} | "
                              f"{_cell(f['interval'], '{:+.2f}')} | {_p(f['t_p'])} |")
-
         lines.append("")
     if payload.get("curves"):
         lines += ["## Have the learning curves flattened?", "",
