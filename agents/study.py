@@ -46,6 +46,7 @@ import numpy as np
 
 from agents.config import ALGOS, TrainConfig
 from agents.rollout import TEST_SEED_BASE
+from agents.study_archive import ARCHIVE, archive_run, has_policy, restore, run_steps
 from estimator.fileio import atomic_path
 from quadenv import EVENT_ENV_IDS
 
@@ -205,8 +206,9 @@ def score_run(run: Path, variant: str, terrain: str, episodes: int) -> list[dict
 
 
 def run_task(config_dict: dict, run_dir: str, test_episodes: int, terrains: tuple[str, ...],
-             ablation_terrains: tuple[str, ...]) -> dict:
-    """Train one run (or resume it, or take it as finished) and score its final policy.
+             ablation_terrains: tuple[str, ...], archive: str | None = None) -> dict:
+    """Train one run (or resume it, or take it as finished) and score its final policy;
+    with ``archive``, keep what the study needs of it there (``agents.study_archive``).
 
     Takes and returns plain data, so it can run in a process pool or as a Ray task.
     """
@@ -220,6 +222,8 @@ def run_task(config_dict: dict, run_dir: str, test_episodes: int, terrains: tupl
     test: dict[str, dict[str, list]] = {}
     for variant, terrain in test_variants(config.channel, terrains, ablation_terrains):
         test.setdefault(variant, {})[terrain] = score_run(run, variant, terrain, test_episodes)
+    if archive is not None:
+        archive_run(run, Path(archive))
     curve = json.loads((run / "evaluations.json").read_text())
     return {"name": run_name(config), "run_dir": run_dir, "config": config_dict,
             "train": summary, "curve": curve, "test": test,
@@ -312,15 +316,21 @@ def run_study(configs: list[TrainConfig], runs_dir: Path, out: Path, test_episod
               terrains: tuple[str, ...] = TERRAINS,
               ablation_terrains: tuple[str, ...] = ABLATION_TERRAINS,
               blind_baseline: Path = BLIND_BASELINE, report_only: bool = False,
-              argv: list[str] | None = None) -> dict:
+              argv: list[str] | None = None, archive: Path | None = ARCHIVE) -> dict:
     """Train and score every run, score the baselines, and write the report
     (``agents.study_report.write_report``). ``report_only``: train and score no run,
     collect the finished ones and the baselines ever scored (a stale baseline cache is
-    scored again; one never scored is left out, and named on stderr)."""
+    scored again; one never scored is left out, and named on stderr). ``archive``: first
+    restore the runs ``runs_dir`` lacks from it, and keep each run there once scored
+    (``agents.study_archive``); None: neither."""
     from agents.study_report import write_report
 
     runs_dir = Path(runs_dir)
     start = time.perf_counter()
+    if archive is not None:
+        restored = restore(runs_dir, archive)
+        if restored:
+            print(f"restored from {archive}: {', '.join(restored)}", file=sys.stderr)
     if len({json.dumps(c.env_kwargs, sort_keys=True) for c in configs}) != 1:
         raise ValueError("every run of a study needs the same env_kwargs (the same courses)")
     # The baselines walk the runs' courses: the same seeds and the same length. Nothing
@@ -348,7 +358,8 @@ def run_study(configs: list[TrainConfig], runs_dir: Path, out: Path, test_episod
             print(f"not in the report, never scored: {', '.join(unscored)}", file=sys.stderr)
     else:
         tasks = [(run_task, (dataclasses.asdict(c), str(runs_dir / run_name(c)), test_episodes,
-                             terrains, ablation_terrains)) for c in configs]
+                             terrains, ablation_terrains,
+                             None if archive is None else str(archive))) for c in configs]
         outputs = (run_ray(baseline_tasks + tasks, ray_address) if ray_address
                    else run_local(baseline_tasks + tasks, workers))
         baselines, results = outputs[:len(baseline_tasks)], outputs[len(baseline_tasks):]
@@ -366,7 +377,7 @@ def study_status(configs: list[TrainConfig], runs_dir: Path, test_episodes: int,
     the newest checkpoint's, 0 before the first: where a resumed run goes on from), the last
     validation point and the run's median training rate
     (``agents.study_report.training_segments``)."""
-    from agents.study_report import median_rate, training_segments
+    from agents.study_report import median_rate, run_segments
     from agents.training import latest_checkpoint
 
     rows = []
@@ -392,7 +403,7 @@ def study_status(configs: list[TrainConfig], runs_dir: Path, test_episodes: int,
                      "planned": config.timesteps,
                      "validation": ({k: curve[-1][k] for k in ("timesteps", "success_rate")}
                                     if curve else None),
-                     "steps_per_s": median_rate(training_segments(run))})
+                     "steps_per_s": median_rate(run_segments(run))})
     return rows
 
 
@@ -419,11 +430,13 @@ def status_markdown(rows: list[dict], workers: int) -> str:
 
 def estimated_strip(results: list[dict], path: Path, terrain: str) -> dict | None:
     """The frame strip (``agents.study_figures.collision_strip``) of the estimated run
-    with the best mean test success over terrains; None without one, or without a
-    collision on its first courses."""
+    with the best mean test success over terrains among those with a policy; None without
+    one, or without a collision on its first courses."""
     from agents.study_figures import collision_strip
 
-    estimated = [r for r in results if r["config"]["channel"] == "estimated"]
+    # (A run recovered from a report has no policy to run.)
+    estimated = [r for r in results if r["config"]["channel"] == "estimated"
+                 and has_policy(Path(r["run_dir"]))]
     if not estimated:
         return None
 
@@ -468,6 +481,12 @@ def main(argv: list[str] | None = None) -> None:
                         help="write the results of the finished runs; train nothing")
     parser.add_argument("--status", action="store_true",
                         help="print where each run stands and the time left; train nothing")
+    parser.add_argument("--archive-dir", type=Path, default=ARCHIVE,
+                        help="where the runs are kept in git (agents.study_archive): "
+                             "restored from when --runs lacks them, written once scored")
+    parser.add_argument("--archive-now", action="store_true",
+                        help="archive every run's progress now (an unfinished run's newest "
+                             "checkpoint: commit it to resume elsewhere); train nothing")
     args = parser.parse_args(argv)
     if min(args.seeds, args.timesteps, args.test_episodes, args.workers, args.eval_freq,
            args.eval_episodes, args.checkpoint_freq) < 1:
@@ -479,13 +498,22 @@ def main(argv: list[str] | None = None) -> None:
     configs = study_configs(args.seeds, args.timesteps, args.arms, args.eval_freq,
                             args.eval_episodes, args.checkpoint_freq, base_action=base,
                             algo=args.algo)
+    restored = restore(args.runs, args.archive_dir)
+    if restored:
+        print(f"restored from {args.archive_dir}: {', '.join(restored)}", file=sys.stderr)
+    if args.archive_now:
+        for config in configs:
+            entry = archive_run(args.runs / run_name(config), args.archive_dir)
+            if entry is not None:
+                print(f"{entry}: {run_steps(entry):,} steps")
+        return
     if args.status:
         print(status_markdown(study_status(configs, args.runs, args.test_episodes,
                                            tuple(args.terrains)), args.workers), end="")
         return
     run_study(configs, args.runs, args.out, args.test_episodes, args.workers, args.ray,
               tuple(args.terrains), blind_baseline=args.blind_baseline,
-              report_only=args.report,
+              report_only=args.report, archive=args.archive_dir,
               argv=["python", "-m", "agents.study",
                     *(argv if argv is not None else sys.argv[1:])])
 

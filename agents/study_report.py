@@ -275,6 +275,14 @@ def training_segments(run: Path) -> list[dict]:
     return segments
 
 
+def run_segments(run: Path) -> list[dict]:
+    """``training_segments`` of every process that trained ``run``: those of folders no
+    longer here (``agents.study_archive.read_timings``), then its own TensorBoard logs'."""
+    from agents.study_archive import read_timings
+
+    return read_timings(run)["train_segments"] + training_segments(run)
+
+
 def median_rate(segments: Iterable[dict], up_to_step: int | None = None) -> float | None:
     """The median env steps/s of ``training_segments`` records (those that began at or
     before ``up_to_step``, if given); None when none has a rate."""
@@ -462,7 +470,7 @@ def write_report(results: list[dict], baselines: list[dict], out: Path, planned:
     for r in results:
         run = Path(r["run_dir"]) if "run_dir" in r else None
         r["test_seconds"] = _test_seconds(run) if run else None
-        r["train_segments"] = training_segments(run) if run else []
+        r["train_segments"] = run_segments(run) if run else []
     terrains = [t for t in TERRAINS
                 if any(t in v for r in results for v in r["test"].values())
                 or any(b["terrain"] == t for b in baselines)]
@@ -501,4 +509,9 @@ def write_report(results: list[dict], baselines: list[dict], out: Path, planned:
 
 
 def _test_seconds(run: Path) -> float:
-    return float(sum(json.loads(p.read_text())["seconds"] for p in (run / "test").glob("*.json")))
+    """Seconds spent scoring ``run``: its score files' own, and those of scorings done in
+    folders no longer here (``agents.study_archive.read_timings``)."""
+    from agents.study_archive import read_timings
+
+    own = sum(json.loads(p.read_text()).get("seconds", 0.0) for p in (run / "test").glob("*.json"))
+    return float(own + read_timings(run)["test_seconds"])
