@@ -3,6 +3,7 @@
     python -m agents.study [--seeds 5] [--timesteps 1000000] [--test-episodes 100]
                            [--arms blind currents estimated true] [--runs runs/study]
                            [--out results/study] [--workers 2] [--ray ADDRESS] [--report]
+                           [--status] [--archive-now] [--archive-dir OUT/runs]
                            [--algo ppo|sac|recurrent_ppo|tqc] [--base-action nominal]
 
 Trains PPO on ``QuadImpactEvents-v0`` (the mixed course, the adaptive curriculum) in each
@@ -23,7 +24,10 @@ Resumable run by run: a run with its ``summary.json`` is not trained again, a ki
 continues from its newest checkpoint (its envs then draw new courses), and each finished
 test evaluation is kept in ``RUN/test/``. Runs go seed by seed (every arm's seed 0 first),
 so a study stopped early is balanced across arms; ``--report`` writes the results of the
-finished runs without training any.
+finished runs without training any. The run folders are not kept in git; the archive
+(``OUT/runs``, ``agents.study_archive``) is: each run is archived once scored,
+``--archive-now`` archives every run's progress (commit it), and a runs folder without a
+run is first restored from the archive, so a fresh clone resumes the study where it was.
 
 Runs are independent tasks: local processes (``--workers`` at a time, one env each), or
 Ray tasks on an existing cluster with ``--ray ADDRESS`` (``pip install quadimpact[ray]``).
@@ -46,7 +50,14 @@ import numpy as np
 
 from agents.config import ALGOS, TrainConfig
 from agents.rollout import TEST_SEED_BASE
-from agents.study_archive import ARCHIVE, archive_run, has_policy, restore, run_steps
+from agents.study_archive import (
+    ARCHIVE_NAME,
+    archive_baselines,
+    archive_run,
+    has_policy,
+    restore,
+    run_steps,
+)
 from estimator.fileio import atomic_path
 from quadenv import EVENT_ENV_IDS
 
@@ -316,7 +327,7 @@ def run_study(configs: list[TrainConfig], runs_dir: Path, out: Path, test_episod
               terrains: tuple[str, ...] = TERRAINS,
               ablation_terrains: tuple[str, ...] = ABLATION_TERRAINS,
               blind_baseline: Path = BLIND_BASELINE, report_only: bool = False,
-              argv: list[str] | None = None, archive: Path | None = ARCHIVE) -> dict:
+              argv: list[str] | None = None, archive: Path | None = None) -> dict:
     """Train and score every run, score the baselines, and write the report
     (``agents.study_report.write_report``). ``report_only``: train and score no run,
     collect the finished ones and the baselines ever scored (a stale baseline cache is
@@ -363,6 +374,8 @@ def run_study(configs: list[TrainConfig], runs_dir: Path, out: Path, test_episod
         outputs = (run_ray(baseline_tasks + tasks, ray_address) if ray_address
                    else run_local(baseline_tasks + tasks, workers))
         baselines, results = outputs[:len(baseline_tasks)], outputs[len(baseline_tasks):]
+        if archive is not None:
+            archive_baselines(runs_dir, archive)
     strip = estimated_strip(results, Path(out) / "frames.png",
                             "obstacles" if "obstacles" in terrains else terrains[-1])
     return write_report(results, baselines, out, planned=configs, test_episodes=test_episodes,
@@ -473,7 +486,9 @@ def main(argv: list[str] | None = None) -> None:
                              "on mixed (its policies learn a residual on it) or the nominal "
                              "trot")
     parser.add_argument("--out", type=Path, default=Path("results/study"))
-    parser.add_argument("--runs", type=Path, default=Path("runs/study"))
+    parser.add_argument("--runs", type=Path, default=Path("runs/study"),
+                        help="the run folders (not kept in git: the archive is, see "
+                             "--archive-dir)")
     parser.add_argument("--workers", type=int, default=2, help="local processes at a time")
     parser.add_argument("--ray", default=None, metavar="ADDRESS",
                         help="run as Ray tasks on the cluster at ADDRESS ('auto' to find it)")
@@ -481,9 +496,10 @@ def main(argv: list[str] | None = None) -> None:
                         help="write the results of the finished runs; train nothing")
     parser.add_argument("--status", action="store_true",
                         help="print where each run stands and the time left; train nothing")
-    parser.add_argument("--archive-dir", type=Path, default=ARCHIVE,
-                        help="where the runs are kept in git (agents.study_archive): "
-                             "restored from when --runs lacks them, written once scored")
+    parser.add_argument("--archive-dir", type=Path, default=None,
+                        help="where the runs are kept in git (agents.study_archive; "
+                             "default OUT/runs): restored from when --runs lacks them, "
+                             "written once scored")
     parser.add_argument("--archive-now", action="store_true",
                         help="archive every run's progress now (an unfinished run's newest "
                              "checkpoint: commit it to resume elsewhere); train nothing")
@@ -498,12 +514,13 @@ def main(argv: list[str] | None = None) -> None:
     configs = study_configs(args.seeds, args.timesteps, args.arms, args.eval_freq,
                             args.eval_episodes, args.checkpoint_freq, base_action=base,
                             algo=args.algo)
-    restored = restore(args.runs, args.archive_dir)
+    archive = args.archive_dir or args.out / ARCHIVE_NAME
+    restored = restore(args.runs, archive)
     if restored:
-        print(f"restored from {args.archive_dir}: {', '.join(restored)}", file=sys.stderr)
+        print(f"restored from {archive}: {', '.join(restored)}", file=sys.stderr)
     if args.archive_now:
         for config in configs:
-            entry = archive_run(args.runs / run_name(config), args.archive_dir)
+            entry = archive_run(args.runs / run_name(config), archive)
             if entry is not None:
                 print(f"{entry}: {run_steps(entry):,} steps")
         return
@@ -513,7 +530,7 @@ def main(argv: list[str] | None = None) -> None:
         return
     run_study(configs, args.runs, args.out, args.test_episodes, args.workers, args.ray,
               tuple(args.terrains), blind_baseline=args.blind_baseline,
-              report_only=args.report, archive=args.archive_dir,
+              report_only=args.report, archive=archive,
               argv=["python", "-m", "agents.study",
                     *(argv if argv is not None else sys.argv[1:])])
 

@@ -1,8 +1,8 @@
 """The study's runs kept in git, so a study survives losing its run folders.
 
 A run folder (``agents.training``) holds far more than a study needs again: TensorBoard
-logs, every checkpoint, the best policy. The archive (``results/study/runs/NAME/``) keeps a
-folder of the same layout with only::
+logs, every checkpoint, the best policy. The archive (``OUT/runs/NAME/`` of the study's ``--out``,
+``results/study/runs`` by default) keeps a folder of the same layout with only::
 
     config.json, evaluations.json          the run's design and its learning curve
     summary.json, model.zip, vecnormalize.pkl      once finished: its final policy
@@ -23,13 +23,14 @@ from __future__ import annotations
 
 import json
 import shutil
+import sys
 from pathlib import Path
 
 from agents.config import CONFIG_FILE, TrainConfig, save_run_config
 from estimator.fileio import atomic_path
 
 # (SB3 and torch are imported where needed: the study's driver imports this module.)
-ARCHIVE = Path("results/study/runs")
+ARCHIVE_NAME = "runs"  # the archive: this folder of the study's --out
 TIMINGS_FILE = "timings.json"
 RECORDS = (CONFIG_FILE, "evaluations.json")
 BASELINES = "baselines"  # the baselines' score caches, beside the runs (agents.study)
@@ -62,7 +63,7 @@ def _copy(source: Path, dest: Path) -> None:
         shutil.copyfile(source, tmp)
 
 
-def archive_run(run: Path, archive: Path = ARCHIVE) -> Path | None:
+def archive_run(run: Path, archive: Path) -> Path | None:
     """Copy what the study needs of ``run`` into ``archive/NAME`` (replacing an older
     entry; an entry further on than ``run`` is left alone). Returns the entry, or None
     when ``run`` holds nothing worth keeping (no checkpoint yet)."""
@@ -101,7 +102,13 @@ def archive_run(run: Path, archive: Path = ARCHIVE) -> Path | None:
     return entry
 
 
-def restore(runs_dir: Path, archive: Path = ARCHIVE) -> list[str]:
+def archive_baselines(runs_dir: Path, archive: Path) -> None:
+    """Copy the baselines' score caches of ``runs_dir`` into ``archive/baselines``."""
+    for path in sorted((Path(runs_dir) / BASELINES).glob("*.json")):
+        _copy(path, Path(archive) / BASELINES / path.name)
+
+
+def restore(runs_dir: Path, archive: Path) -> list[str]:
     """Copy every archived run that ``runs_dir`` lacks into it; returns their names.
     (A run folder already there is left as it is, even when the archive is further on:
     the message says so.)"""
@@ -116,7 +123,7 @@ def restore(runs_dir: Path, archive: Path = ARCHIVE) -> list[str]:
             if run_steps(entry) > run_steps(run):
                 print(f"{run} is behind its archived copy ({run_steps(run):,} against "
                       f"{run_steps(entry):,} steps); move it away to resume from the "
-                      "archive", flush=True)
+                      "archive", file=sys.stderr)
             continue
         staging = run.with_name(f".{run.name}.restoring")
         shutil.rmtree(staging, ignore_errors=True)
@@ -126,7 +133,7 @@ def restore(runs_dir: Path, archive: Path = ARCHIVE) -> list[str]:
     return restored
 
 
-def recover(report: Path, layouts: dict[str, dict], archive: Path = ARCHIVE) -> list[str]:
+def recover(report: Path, layouts: dict[str, dict], archive: Path) -> list[str]:
     """Archive entries for the runs in a study report (``results.json``) that the archive
     lacks: their config, summary, learning curve, test scores and timings, without a
     policy; and the baselines' scores (``archive/baselines``, as ``baseline_task`` caches
@@ -176,5 +183,5 @@ def has_policy(run: Path) -> bool:
     return (Path(run) / MODEL_FILE).is_file() and (Path(run) / VECNORM_FILE).is_file()
 
 
-__all__ = ["ARCHIVE", "archive_run", "has_policy", "read_timings",
+__all__ = ["ARCHIVE_NAME", "archive_baselines", "archive_run", "has_policy", "read_timings",
            "recover", "restore", "run_steps"]

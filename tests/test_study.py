@@ -90,9 +90,34 @@ def check_outputs(out: Path, runs_dir: Path, payload: dict) -> None:
 @pytest.mark.slow
 def test_study_runs_resumes_and_reports_as_local_processes(tmp_path, blind_baseline,
                                                            capsys) -> None:
-    payload = tiny_study(tmp_path, blind_baseline, workers=2)
+    archive = tmp_path / "archive"
+    payload = tiny_study(tmp_path, blind_baseline, workers=2, archive=archive)
     check_outputs(tmp_path / "out", tmp_path / "runs", payload)
     runs = tmp_path / "runs"
+    # Every scored run, with its final policy, and the baselines are in the archive: a
+    # study whose run folders are gone reports the same from it, training nothing.
+    assert sorted(p.name for p in archive.iterdir()) == sorted(
+        ["baselines", *(r["name"] for r in payload["runs"])])
+    assert all((archive / r["name"] / "model.zip").is_file() for r in payload["runs"])
+    restored = run_study(tiny_configs(), tmp_path / "fresh", tmp_path / "restored",
+                         test_episodes=2, terrains=TERRAINS, blind_baseline=blind_baseline,
+                         report_only=True, archive=archive)
+    assert (restored["table"], restored["tests"]) == (payload["table"], payload["tests"])
+    assert restored["timings"]["runs"] == payload["timings"]["runs"]
+    assert restored["frame_strip"] == payload["frame_strip"]
+    # From the report alone: the same table, without policies (so no frame strip).
+    from agents.study_archive import recover
+
+    layouts = {json.loads((runs / r["name"] / "config.json").read_text())["config"]["channel"]:
+               json.loads((runs / r["name"] / "config.json").read_text())["observation_layout"]
+               for r in payload["runs"]}
+    recover(tmp_path / "out" / "results.json", layouts, tmp_path / "recovered-archive")
+    recovered = run_study(tiny_configs(), tmp_path / "recovered-runs", tmp_path / "recovered",
+                          test_episodes=2, terrains=TERRAINS, blind_baseline=blind_baseline,
+                          report_only=True, archive=tmp_path / "recovered-archive")
+    assert (recovered["table"], recovered["tests"]) == (payload["table"], payload["tests"])
+    assert recovered["timings"]["runs"] == payload["timings"]["runs"]
+    assert recovered["frame_strip"] is None
     # A finished run is neither trained nor scored again.
     finished = runs / "blind-s0" / "summary.json"
     scored = runs / "blind-s0" / "test" / "policy__mixed.json"
@@ -137,8 +162,8 @@ def test_study_runs_resumes_and_reports_as_local_processes(tmp_path, blind_basel
     empty = json.loads((tmp_path / "empty-report" / "results.json").read_text())
     assert empty["runs"] == [] and empty["planned_runs"] == 4
     capsys.readouterr()
-    main(["--seeds", "1", "--runs", str(tmp_path / "empty"), "--blind-baseline",
-          str(blind_baseline), "--status"])
+    main(["--seeds", "1", "--runs", str(tmp_path / "empty"), "--out",
+          str(tmp_path / "empty-report"), "--blind-baseline", str(blind_baseline), "--status"])
     assert "| blind-s0 | not started | 0 of 1,000,000 |" in capsys.readouterr().out
     assert empty["design"]["env_kwargs"]["base_action"] == [0.5, 0.0, 1.0]  # mixed's best
     # More steps for a finished run: it trains on from its last checkpoint and is rescored.
