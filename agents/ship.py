@@ -1,16 +1,22 @@
 """Issue 14's shipped policy: the study's estimated arm's best-validation seed.
 
-    python -m agents.ship [--runs runs/study] [--seeds 5] [--episodes 100] [--workers 2]
-                          [--dest agents/pretrained] [--out results/shipped]
+    python -m agents.ship [--runs results/study/runs] [--seeds 5] [--episodes 100]
+                          [--test-episodes 100] [--workers 2] [--dest agents/pretrained]
+                          [--out results/shipped]
 
-Each finished seed of the study's estimated arm (``RUNS/estimated-sSEED``) runs its final
+``--runs``: the study's run folders, by default its archive in git
+(``agents.study_archive``), which keeps every scored run's final policy and test scores
+and the baselines' scores. Each finished seed of the study's estimated arm
+(``RUNS/estimated-sSEED``) with its final policy at hand runs it, the one the study scores,
 policy, the one the study scores, on ``--episodes`` validation courses of the mixed course
 (seeds ``VALIDATION_SEED_BASE + i``; never a test course). The seed with the best success
 (then distance) is copied into ``--dest``, the package's shipped policy, and its test
 scores, the study's own (``RUNS/RUN/test/``), are set beside the nominal gait's and the
 best blind constant's on the same test courses (``RUNS/baselines/``), with paired
 bootstrap intervals of the differences. Writes ``OUT/results.json`` and ``OUT/results.md``.
-Refuses while a seed is unfinished or unscored: finish the study first.
+Refuses while a seed is unfinished or unscored: finish the study first. A seed scored but
+without its policy (recovered from a report, ``agents.study_archive.recover``) is no
+candidate, and the report names it.
 """
 
 from __future__ import annotations
@@ -34,10 +40,11 @@ BASELINES = ("nominal gait", "best blind constant")
 CONFIG_FILE, PROVENANCE_FILE = "config.json", "provenance.json"
 
 
-def seed_runs(runs_dir: Path, seeds: int, terrains: tuple[str, ...]) -> list[Path]:
-    """The estimated arm's run folders, seeds 0..seeds-1, each trained and test-scored on
-    ``terrains``, beside the baselines."""
-    from agents.study import cache_file, score_path
+def seed_runs(runs_dir: Path, seeds: int, terrains: tuple[str, ...],
+              test_episodes: int) -> list[Path]:
+    """The estimated arm's run folders, seeds 0..seeds-1, each trained and scored on
+    ``test_episodes`` test courses of ``terrains``, beside the baselines."""
+    from agents.study import cache_file, cached_score, score_path
 
     def scored(run: Path) -> bool:
         """Trained to its planned budget and every test score of its final policy."""
@@ -45,9 +52,9 @@ def seed_runs(runs_dir: Path, seeds: int, terrains: tuple[str, ...]) -> list[Pat
             return False
         done = json.loads((run / "summary.json").read_text())["timesteps"]
         planned = json.loads((run / CONFIG_FILE).read_text())["config"]["timesteps"]
-        paths = [score_path(run, "policy", t) for t in terrains]
         return done >= planned and all(
-            p.is_file() and json.loads(p.read_text())["timesteps"] == done for p in paths)
+            cached_score(score_path(run, "policy", t), test_episodes, done) is not None
+            for t in terrains)
 
     runs, missing = [], []
     for seed in range(seeds):
@@ -57,7 +64,8 @@ def seed_runs(runs_dir: Path, seeds: int, terrains: tuple[str, ...]) -> list[Pat
         raise FileNotFoundError(
             f"{', '.join(r.name for r in missing)} in {runs_dir} not trained to its budget "
             "and scored on its final policy: "
-            "finish the study (python -m agents.study) or pass fewer --seeds")
+            f"on {test_episodes} test courses: finish the study (python -m agents.study) "
+            "or pass fewer --seeds")
     absent = [f"{name} on {t}" for name in BASELINES for t in terrains
               if not cache_file(Path(runs_dir) / "baselines", name, t).is_file()]
     if absent:
@@ -152,6 +160,10 @@ def markdown(payload: dict) -> str:
         mark = " (shipped)" if name == payload["shipped"] else ""
         lines.append(f"| {name}{mark} | {v['success']:.2f} | {v['falls']:.2f} | "
                      f"{v['distance']:.2f} |")
+    if payload.get("without_policy"):
+        lines += ["", f"Not candidates: {', '.join(payload['without_policy'])}, scored in the "
+                  "study but without their policies (lost with their run folders; their "
+                  "scores were recovered from the study's report)."]
     lines += ["", f"{payload['shipped']} on the study's test courses (mean [95 % bootstrap "
               "interval over courses]; differences paired course by course):", "",
               "| terrain | policy | success | falls | distance (m) "
@@ -168,13 +180,22 @@ def markdown(payload: dict) -> str:
 
 
 def ship(runs_dir: Path, seeds: int, episodes: int, dest: Path, out: Path, workers: int = 2,
-         terrains: tuple[str, ...] | None = None, argv: list[str] | None = None) -> dict:
+         terrains: tuple[str, ...] | None = None, argv: list[str] | None = None,
+         test_episodes: int | None = None) -> dict:
     """Choose, install and report the shipped policy; returns what ``results.json`` holds.
-    ``terrains``: those the study scored (default: all four)."""
-    from agents.study import TERRAINS
+    ``terrains``: those the study scored (default: all four); ``test_episodes``: its test
+    courses per terrain (default: the study's)."""
+    from agents.study import STUDY_DEFAULTS, TERRAINS
+    from agents.study_archive import has_policy
 
     terrains = tuple(terrains or TERRAINS)
-    runs = seed_runs(runs_dir, seeds, terrains)
+    runs = seed_runs(runs_dir, seeds, terrains,
+                     test_episodes or STUDY_DEFAULTS["test_episodes"])
+    without_policy = [run.name for run in runs if not has_policy(run)]
+    runs = [run for run in runs if has_policy(run)]
+    if not runs:
+        raise FileNotFoundError(f"no seed in {runs_dir} has its final policy "
+                                f"({', '.join(without_policy)} have none): nothing to ship")
     rows = validate(runs, episodes, workers)
     chosen = best_seed(rows)
     run = Path(runs_dir) / chosen
@@ -185,6 +206,7 @@ def ship(runs_dir: Path, seeds: int, episodes: int, dest: Path, out: Path, worke
     payload = {"command": " ".join(argv) if argv else "python -m agents.ship",
                "shipped": chosen, "validation_episodes": episodes, "validation": validation,
                "timesteps": json.loads((run / "summary.json").read_text())["timesteps"],
+               "without_policy": without_policy,
                "test": test_table(run, runs_dir, terrains), "validation_rows": rows}
     install(run, dest, {k: payload[k] for k in ("shipped", "timesteps", "validation_episodes",
                                                "validation")})
@@ -199,7 +221,10 @@ def main(argv: list[str] | None = None) -> None:
     from agents.study import TERRAINS
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--runs", type=Path, default=Path("runs/study"))
+    parser.add_argument("--runs", type=Path, default=Path("results/study/runs"),
+                        help="the study's run folders (default: its archive in git)")
+    parser.add_argument("--test-episodes", type=int, default=None,
+                        help="the study's test courses per terrain (default: its default)")
     parser.add_argument("--seeds", type=int, default=5, help="the estimated arm's seeds")
     parser.add_argument("--episodes", type=int, default=100, help="validation courses")
     parser.add_argument("--workers", type=int, default=2)
@@ -210,10 +235,11 @@ def main(argv: list[str] | None = None) -> None:
                         help="the terrains the study scored (default: all four)")
     argv = sys.argv[1:] if argv is None else argv
     args = parser.parse_args(argv)
-    if args.seeds < 1 or args.episodes < 1:
-        parser.error("--seeds and --episodes must be at least 1")
+    if min(args.seeds, args.episodes, args.test_episodes or 1) < 1:
+        parser.error("--seeds, --episodes and --test-episodes must be at least 1")
     ship(args.runs, args.seeds, args.episodes, args.dest or pretrained_dir(), args.out,
-         args.workers, args.terrains, argv=["python -m agents.ship", *argv])
+         args.workers, args.terrains, argv=["python -m agents.ship", *argv],
+         test_episodes=args.test_episodes)
 
 
 if __name__ == "__main__":

@@ -62,11 +62,16 @@ def test_ship_installs_the_best_validation_seed_with_its_test_scores(tmp_path) -
     # An unfinished seed is refused before anything is installed.
     dest = tmp_path / "pretrained"
     with pytest.raises(FileNotFoundError, match="estimated-s2"):
-        ship(runs, seeds=3, episodes=2, dest=dest, out=tmp_path / "out", terrains=TERRAINS)
+        ship(runs, seeds=3, episodes=2, dest=dest, out=tmp_path / "out", terrains=TERRAINS,
+             test_episodes=2)
+    # Scored on other courses than these: not the study's scores.
+    with pytest.raises(FileNotFoundError, match="estimated-s0, estimated-s1 .* on 3 test"):
+        ship(runs, seeds=2, episodes=2, dest=dest, out=tmp_path / "out", terrains=TERRAINS,
+             test_episodes=3)
     assert not dest.exists()
 
     payload = ship(runs, seeds=2, episodes=3, dest=dest, out=tmp_path / "out", workers=2,
-                   terrains=TERRAINS)
+                   terrains=TERRAINS, test_episodes=2)
     assert payload["shipped"] == best_seed(payload["validation_rows"])
     assert all(len(r) == 3 for r in payload["validation_rows"].values())
     # Validation courses, not test courses.
@@ -92,7 +97,19 @@ def test_ship_installs_the_best_validation_seed_with_its_test_scores(tmp_path) -
     env.close()
     # Shipping again replaces it whole, with no staging folder left behind.
     ship(runs, seeds=1, episodes=1, dest=dest, out=tmp_path / "out", workers=1,
-         terrains=TERRAINS)
+         terrains=TERRAINS, test_episodes=2)
+    # A seed scored without its policy (recovered from a report) is named, not a candidate.
+    for name in ("model.zip", "vecnormalize.pkl"):
+        (runs / "estimated-s1" / name).unlink()
+    partial = ship(runs, seeds=2, episodes=1, dest=tmp_path / "partial", out=tmp_path / "p",
+                   workers=1, terrains=TERRAINS, test_episodes=2)
+    assert (partial["shipped"], partial["without_policy"]) == ("estimated-s0", ["estimated-s1"])
+    assert list(partial["validation"]) == ["estimated-s0"]
+    assert "Not candidates: estimated-s1" in (tmp_path / "p" / "results.md").read_text()
+    (runs / "estimated-s0" / "model.zip").unlink()
+    with pytest.raises(FileNotFoundError, match="no seed .* has its final policy"):
+        ship(runs, seeds=2, episodes=1, dest=tmp_path / "none", out=tmp_path / "n",
+             terrains=TERRAINS, test_episodes=2)
     assert sorted(p.name for p in tmp_path.iterdir() if p.name.startswith("pretrained")) == [
         "pretrained"]
     # A test score of an earlier policy than the run's final one (the run trained on since)
@@ -101,7 +118,7 @@ def test_ship_installs_the_best_validation_seed_with_its_test_scores(tmp_path) -
     stale = json.loads(score.read_text())
     score.write_text(json.dumps({**stale, "timesteps": stale["timesteps"] - 64}))
     with pytest.raises(FileNotFoundError, match="estimated-s1"):
-        seed_runs(runs, 2, TERRAINS)
+        seed_runs(runs, 2, TERRAINS, 2)
 
 
 def test_ship_cli_refuses_bad_counts_and_an_unfinished_study(tmp_path) -> None:
