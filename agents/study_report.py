@@ -28,10 +28,11 @@ REPORT_SEED = 0
 MIN_GAIN, MAX_GAP_TO_TRUE, MAX_STEP_FALLS, MIN_SHUFFLE_LOSS = 0.15, 0.10, 0.15, 0.5
 
 
-def outcomes(results: list[dict], arm: str, variant: str, terrain: str,
-             key: str) -> list[np.ndarray]:
-    """Per seed of ``arm``, the per-course values of ``key`` (e.g. "success")."""
-    return [np.array([row[key] for row in r["test"][variant][terrain]]) for r in results
+def scored_rows(results: list[dict], arm: str, variant: str, terrain: str
+                ) -> list[tuple[str, list[dict]]]:
+    """(run name, its test rows) of each run of ``arm`` scored under ``variant`` on
+    ``terrain``, in ``results``' order: the one place a table row gathers its runs."""
+    return [(r["name"], r["test"][variant][terrain]) for r in results
             if r["config"]["channel"] == arm and terrain in r["test"].get(variant, {})]
 
 
@@ -63,15 +64,13 @@ def rows_of(results: list[dict], baselines: list[dict], terrains: list[str]
                                    for _, key in METRICS} | {"runs": [b["name"]]}
                 courses[b["name"]] = [row["seed"] for row in b["rows"]]
         for name, arm, variant in arm_rows(results):
-            scored = [r for r in results if r["config"]["channel"] == arm
-                      and terrain in r["test"].get(variant, {})]
+            scored = scored_rows(results, arm, variant, terrain)
             if not scored:
                 continue
-            rows[name] = {key: outcomes(scored, arm, variant, terrain, key)
-                          for _, key in METRICS} | {"runs": [r["name"] for r in scored]}
-            courses.update({f"{r['name']} ({variant})": [row["seed"] for row in
-                                                       r["test"][variant][terrain]]
-                            for r in scored})
+            rows[name] = {key: [np.array([row[key] for row in rows_]) for _, rows_ in scored]
+                          for _, key in METRICS} | {"runs": [run for run, _ in scored]}
+            courses.update({f"{run} ({variant})": [row["seed"] for row in rows_]
+                            for run, rows_ in scored})
         if len({tuple(c) for c in courses.values()}) > 1:
             first = next(iter(courses))
             odd = [n for n, c in courses.items() if c != courses[first]]
@@ -94,8 +93,8 @@ def fall_reasons(results: list[dict], baselines: list[dict] = (),
     for terrain in terrains:
         named = [(b["name"], b["rows"]) for b in baselines if b["terrain"] == terrain
                  and all("fall_reason" in row for row in b["rows"])]
-        named += [(name, [row for r in results if r["config"]["channel"] == arm
-                          for row in r["test"].get(variant, {}).get(terrain, [])])
+        named += [(name, [row for _, rows in scored_rows(results, arm, variant, terrain)
+                          for row in rows])
                   for name, arm, variant in arm_rows(results)]
         for name, rows in named:
             if not rows:

@@ -460,13 +460,14 @@ def test_fall_reasons_pool_seeds_and_name_rows_as_the_table_does() -> None:
                 "distance": 1.0, "fall_reason": fall}
 
     results = [
-        {"config": {"channel": "estimated"},
+        {"name": "estimated-s0", "config": {"channel": "estimated"},
          "test": {"policy": {"steps": [row("tilt"), row(None), row("tilt"), row(None)]},
                   "shuffled_channel": {"steps": [row("body_low")] * 4}}},
-        {"config": {"channel": "estimated"},
+        {"name": "estimated-s1", "config": {"channel": "estimated"},
          "test": {"policy": {"steps": [row("body_low"), row(None), row(None), row(None)]},
                   "shuffled_channel": {"steps": [row("tilt")] * 4}}},
-        {"config": {"channel": "blind"}, "test": {"policy": {"mixed": [row(None)] * 2}}},
+        {"name": "blind-s0", "config": {"channel": "blind"},
+         "test": {"policy": {"mixed": [row(None)] * 2}}},
     ]
     baselines = [{"name": "nominal gait", "terrain": "steps", "rows": [row("tilt"), row(None)]},
                  {"name": "old cache", "terrain": "steps",  # rows from before fall_reason
