@@ -129,6 +129,12 @@ def test_study_runs_resumes_and_reports_as_local_processes(tmp_path, blind_basel
     shutil.rmtree(killed / "test")
     for ckpt in (killed / "checkpoints").glob("*256_steps*"):
         ckpt.unlink()
+    # ... even from the archive, on another machine: its folder gone, restored from there.
+    from agents.study_archive import archive_run, restore
+
+    archive_run(killed, tmp_path / "unfinished-archive")
+    shutil.rmtree(killed)
+    assert restore(runs, tmp_path / "unfinished-archive") == ["estimated-s0"]
     status = {r["run"]: r for r in study_status(tiny_configs(), runs, 2, TERRAINS)}
     assert (status["estimated-s0"]["state"], status["estimated-s0"]["steps"]) == ("training", 128)
     assert status["blind-s0"]["state"] == "scored" and status["blind-s0"]["steps_per_s"] > 0
