@@ -8,7 +8,7 @@
 (``agents.study_archive``), which keeps every scored run's final policy and test scores
 and the baselines' scores. Each finished seed of the study's estimated arm
 (``RUNS/estimated-sSEED``) with its final policy at hand runs it, the one the study scores,
-policy, the one the study scores, on ``--episodes`` validation courses of the mixed course
+on ``--episodes`` validation courses of the mixed course
 (seeds ``VALIDATION_SEED_BASE + i``; never a test course). The seed with the best success
 (then distance) is copied into ``--dest``, the package's shipped policy, and its test
 scores, the study's own (``RUNS/RUN/test/``), are set beside the nominal gait's and the

@@ -1,8 +1,8 @@
 """The study's runs kept in git, so a study survives losing its run folders.
 
 A run folder (``agents.training``) holds far more than a study needs again: TensorBoard
-logs, every checkpoint, the best policy. The archive (``OUT/runs/NAME/`` of the study's ``--out``,
-``results/study/runs`` by default) keeps a folder of the same layout with only::
+logs, every checkpoint, the best policy. The archive (``OUT/runs/NAME/`` of the study's
+``--out``, ``results/study/runs`` by default) keeps a folder of the same layout with only::
 
     config.json, evaluations.json          the run's design and its learning curve
     summary.json, model.zip, vecnormalize.pkl      once finished: its final policy
@@ -80,18 +80,23 @@ def archive_run(run: Path, archive: Path) -> Path | None:
     finished = (run / "summary.json").is_file()
     files = [run / name for name in RECORDS if (run / name).is_file()]
     files += sorted((run / "test").glob("*.json"))
-    if finished:
-        files += [run / "summary.json", run / MODEL_FILE, run / VECNORM_FILE]
+    if finished:  # (a run recovered from a report has no policy to keep)
+        files += [run / "summary.json", *([run / MODEL_FILE, run / VECNORM_FILE]
+                                          if has_policy(run) else [])]
     else:
         files += list(checkpoint_files(run, steps))
     staging = entry.with_name(f".{entry.name}.new")
     shutil.rmtree(staging, ignore_errors=True)
-    for source in files:
-        _copy(source, staging / source.relative_to(run))
-    own = read_timings(run)  # a restored run's earlier processes and scorings
-    timings = {"train_segments": own["train_segments"] + training_segments(run),
-               "test_seconds": own["test_seconds"]}
-    (staging / TIMINGS_FILE).write_text(json.dumps(timings, indent=1))
+    try:
+        for source in files:
+            _copy(source, staging / source.relative_to(run))
+        own = read_timings(run)  # a restored run's earlier processes and scorings
+        timings = {"train_segments": own["train_segments"] + training_segments(run),
+                   "test_seconds": own["test_seconds"]}
+        (staging / TIMINGS_FILE).write_text(json.dumps(timings, indent=1))
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise
     # Swap the whole entry at once, so an interrupted archive leaves the old one whole.
     old = entry.with_name(f".{entry.name}.old")
     shutil.rmtree(old, ignore_errors=True)

@@ -78,6 +78,18 @@ def test_a_run_without_a_checkpoint_is_not_archived(tmp_path) -> None:
     assert not (tmp_path / "archive").exists()
 
 
+def test_a_failed_archive_leaves_the_old_entry_and_no_staging(tmp_path) -> None:
+    run = unfinished_run(tmp_path / "runs")
+    archive_run(run, tmp_path / "archive")
+    before = files(tmp_path / "archive" / run.name)
+    finish(run)
+    (run / "test" / "steps.json").mkdir()  # a folder where a score file is expected
+    with pytest.raises(OSError):
+        archive_run(run, tmp_path / "archive")
+    assert files(tmp_path / "archive" / run.name) == before
+    assert [p.name for p in (tmp_path / "archive").iterdir()] == [run.name]
+
+
 def test_an_archived_run_further_on_is_not_replaced_by_a_run_behind_it(tmp_path) -> None:
     ahead = unfinished_run(tmp_path / "ahead")
     finish(ahead)
@@ -157,5 +169,10 @@ def test_recovered_runs_carry_the_reports_records_and_no_policy(tmp_path) -> Non
     baseline = json.loads((archive / "baselines" / "nominal_gait__mixed.json").read_text())
     assert baseline["course_length"] == 1.5 and baseline["rows"] == rows
     assert recover(path, {"estimated": LAYOUT}, archive) == []  # nothing twice
+    # Restored and archived again (the study archives every run it scores): the same.
+    restore(tmp_path / "runs", archive)
+    again = archive_run(tmp_path / "runs" / run_name(CONFIG), tmp_path / "again")
+    assert files(again) == files(entry)
+    assert read_timings(again) == read_timings(entry)
     with pytest.raises(KeyError):  # an arm without its layout
         recover(path, {}, tmp_path / "other")
