@@ -15,6 +15,7 @@ study.py      ``python -m agents.study``: does the estimate help? the arms on th
 study_stats.py   crossed bootstrap over seeds and courses, Welch and paired t-tests
 study_report.py  the study's table, tests, targets and learning curves
 study_figures.py the frame strip of a policy reacting to an obstacle it hit
+study_archive.py the study's runs kept in git (results/study/runs): archive, restore, recover
 pilots.py     ``python -m agents.pilots``: RecurrentPPO and TQC against PPO, one seed each
 ship.py       ``python -m agents.ship``: the study's best-validation estimated seed becomes
               the shipped policy, with its test scores against both baselines
