@@ -7,6 +7,7 @@ import json
 import shutil
 import time
 from collections import deque
+from collections.abc import Callable
 from concurrent.futures import Future
 from pathlib import Path
 
@@ -185,13 +186,23 @@ class ThroughputCallback(BaseCallback):
 class KeepNewestBufferCheckpoint(CheckpointCallback):
     """SB3's checkpoints (model, VecNormalize and, for an off-policy algorithm, its replay
     buffer, which a resumed run needs to go on learning as it was), keeping only the newest
-    replay buffer: each holds the whole buffer (~100 MB at 200 000 transitions)."""
+    replay buffer: each holds the whole buffer (~100 MB at 200 000 transitions).
+    ``after_save``: called after each checkpoint is saved (the study archives it)."""
+
+    def __init__(self, *args, after_save: Callable[[], object] | None = None,
+                 **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.after_save = after_save
 
     def _on_step(self) -> bool:
         result = super()._on_step()
-        if self.save_replay_buffer and self.n_calls % self.save_freq == 0:
-            newest = Path(self._checkpoint_path("replay_buffer_", extension="pkl"))
-            for buffer in Path(self.save_path).glob(f"{self.name_prefix}_replay_buffer_*"):
-                if buffer != newest:
-                    buffer.unlink()
+        if self.n_calls % self.save_freq == 0:
+            if self.save_replay_buffer:
+                newest = Path(self._checkpoint_path("replay_buffer_", extension="pkl"))
+                for buffer in Path(self.save_path).glob(
+                        f"{self.name_prefix}_replay_buffer_*"):
+                    if buffer != newest:
+                        buffer.unlink()
+            if self.after_save is not None:
+                self.after_save()
         return result

@@ -114,9 +114,11 @@ def run_name(config: TrainConfig) -> str:
     return f"{prefix}{config.channel}-s{config.seed}"
 
 
-def train_or_resume(config: TrainConfig, run: Path) -> dict:
+def train_or_resume(config: TrainConfig, run: Path, archive: Path | None = None) -> dict:
     """The run's summary: trained now, continued from its newest checkpoint (a killed run,
-    or a finished one given more ``timesteps``), or as it was when it finished."""
+    or a finished one given more ``timesteps``), or as it was when it finished. With
+    ``archive``, each checkpoint is archived as it is saved (``agents.study_archive``), so
+    a session cut short leaves its newest checkpoint in the archive's folder."""
     from agents.config import load_run_config
     from agents.training import latest_checkpoint, train
 
@@ -131,11 +133,12 @@ def train_or_resume(config: TrainConfig, run: Path) -> dict:
         if summary["timesteps"] >= config.timesteps:
             return summary
         summary_path.unlink()  # extended: no longer finished
+    keep = None if archive is None else (lambda: archive_run(run, archive))
     if latest_checkpoint(run) is not None:
-        return train(config, run, resume=True)
+        return train(config, run, resume=True, on_checkpoint=keep)
     if run.exists():  # killed before its first checkpoint: nothing worth keeping
         shutil.rmtree(run)
-    return train(config, run)
+    return train(config, run, on_checkpoint=keep)
 
 
 def test_variants(channel: str, terrains: tuple[str, ...],
@@ -228,7 +231,7 @@ def run_task(config_dict: dict, run_dir: str, test_episodes: int, terrains: tupl
     torch.set_num_threads(1)
     config = TrainConfig(**config_dict)
     run = Path(run_dir)
-    summary = train_or_resume(config, run)
+    summary = train_or_resume(config, run, None if archive is None else Path(archive))
     start = time.perf_counter()
     test: dict[str, dict[str, list]] = {}
     for variant, terrain in test_variants(config.channel, terrains, ablation_terrains):

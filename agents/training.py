@@ -18,6 +18,7 @@ import dataclasses
 import json
 import re
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import torch
@@ -61,8 +62,10 @@ def latest_checkpoint(run_dir: Path) -> tuple[Path, Path, int] | None:
 
 
 def train(config: TrainConfig, run_dir: Path, resume: bool = False, progress_bar: bool = False,
-          argv: list[str] | None = None, verbose: int = 0) -> dict:
-    """Train (or, with ``resume``, continue from the newest checkpoint in ``run_dir``).
+          argv: list[str] | None = None, verbose: int = 0,
+          on_checkpoint: Callable[[], object] | None = None) -> dict:
+    """Train (or, with ``resume``, continue from the newest checkpoint in ``run_dir``);
+    ``on_checkpoint`` is called after each checkpoint is saved.
 
     Returns the run summary (also written to ``run_dir/summary.json``).
     """
@@ -116,7 +119,7 @@ def train(config: TrainConfig, run_dir: Path, resume: bool = False, progress_bar
         KeepNewestBufferCheckpoint(max(config.checkpoint_freq // config.n_envs, 1),
                                    str(run_dir / CHECKPOINT_DIR), name_prefix=CHECKPOINT_PREFIX,
                                    save_vecnormalize=True,
-                                   save_replay_buffer=off_policy),
+                                   save_replay_buffer=off_policy, after_save=on_checkpoint),
     ])
     start = time.perf_counter()
     remaining = config.timesteps - model.num_timesteps

@@ -176,3 +176,27 @@ def test_recovered_runs_carry_the_reports_records_and_no_policy(tmp_path) -> Non
     assert read_timings(again) == read_timings(entry)
     with pytest.raises(KeyError):  # an arm without its layout
         recover(path, {}, tmp_path / "other")
+
+
+def test_the_study_archives_each_checkpoint_as_training_saves_it(tmp_path,
+                                                                 monkeypatch) -> None:
+    """A session cut short mid-run leaves the run's newest checkpoint in the archive."""
+    import agents.study as study
+
+    config = study_configs(seeds=1, timesteps=256, arms=["blind"], eval_freq=256,
+                           eval_episodes=1, checkpoint_freq=128,
+                           hyperparams={"n_steps": 128, "batch_size": 64, "n_epochs": 1},
+                           env_kwargs={"course_length": 1.5})[0]
+    run, archive = tmp_path / "runs" / run_name(config), tmp_path / "archive"
+    seen = []
+
+    def archive_and_look(folder: Path, into: Path) -> Path:
+        entry = archive_run(folder, into)
+        seen.append((run_steps(entry), (entry / "summary.json").exists()))
+        return entry
+
+    monkeypatch.setattr(study, "archive_run", archive_and_look)
+    study.train_or_resume(config, run, archive)
+    assert seen == [(128, False), (256, False)]  # each checkpoint, before the run finished
+    assert files(archive / run.name) >= {f"checkpoints/{p.name}"
+                                         for p in checkpoint_files(run, 256)}
