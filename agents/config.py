@@ -16,6 +16,8 @@ from estimator.fileio import atomic_path
 from quadenv.observation import CHANNELS, IMPACT_OBS
 
 CONFIG_FILE = "config.json"
+# A saved policy: the model and its observation statistics, side by side.
+MODEL_FILE, VECNORM_FILE = "model.zip", "vecnormalize.pkl"
 # quadimpact-blind-baseline's best constant action on the mixed course (clearance, step
 # length, touchdown offset on every leg; results/blind_baseline, chosen on validation
 # courses): what the main job's zero action means (the env's ``base_action``).

@@ -11,14 +11,12 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv, VecNormalize
 
-from agents.config import TrainConfig
+from agents.config import MODEL_FILE, VECNORM_FILE, TrainConfig
 from quadenv.observation import ObservationLayout
 
 ALGORITHMS: dict[str, type[BaseAlgorithm]] = {"ppo": PPO, "sac": SAC,
                                                "recurrent_ppo": RecurrentPPO, "tqc": TQC}
 POLICIES = {"recurrent_ppo": "MlpLstmPolicy"}  # the others: "MlpPolicy"
-MODEL_FILE = "model.zip"
-VECNORM_FILE = "vecnormalize.pkl"
 # Checkpoints: SB3 CheckpointCallback file names with this prefix, in RUN/checkpoints.
 CHECKPOINT_DIR, CHECKPOINT_PREFIX = "checkpoints", "ckpt"
 

@@ -30,14 +30,14 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.factory import MODEL_FILE, VECNORM_FILE
+from agents.config import CONFIG_FILE, MODEL_FILE, VECNORM_FILE
 from agents.scripted import bootstrap_interval
 from estimator.fileio import write_results
 
 SHIPPED_ARM = "estimated"
 BASELINES = ("nominal gait", "best blind constant")
 # What a shipped policy folder holds: SavedPolicy's files and where they came from.
-CONFIG_FILE, PROVENANCE_FILE = "config.json", "provenance.json"
+PROVENANCE_FILE = "provenance.json"
 
 
 def seed_runs(runs_dir: Path, seeds: int, terrains: tuple[str, ...],

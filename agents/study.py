@@ -55,7 +55,7 @@ from agents.study_archive import (
     archive_baselines,
     archive_run,
     has_policy,
-    restore,
+    restore_missing,
     run_steps,
 )
 from estimator.fileio import atomic_path
@@ -342,9 +342,7 @@ def run_study(configs: list[TrainConfig], runs_dir: Path, out: Path, test_episod
     runs_dir = Path(runs_dir)
     start = time.perf_counter()
     if archive is not None:
-        restored = restore(runs_dir, archive)
-        if restored:
-            print(f"restored from {archive}: {', '.join(restored)}", file=sys.stderr)
+        restore_missing(runs_dir, archive)
     if len({json.dumps(c.env_kwargs, sort_keys=True) for c in configs}) != 1:
         raise ValueError("every run of a study needs the same env_kwargs (the same courses)")
     # The baselines walk the runs' courses: the same seeds and the same length. Nothing
@@ -518,9 +516,8 @@ def main(argv: list[str] | None = None) -> None:
                             args.eval_episodes, args.checkpoint_freq, base_action=base,
                             algo=args.algo)
     archive = args.archive_dir or args.out / ARCHIVE_NAME
-    restored = restore(args.runs, archive)
-    if restored:
-        print(f"restored from {archive}: {', '.join(restored)}", file=sys.stderr)
+    if args.archive_now or args.status:  # (run_study restores for the rest)
+        restore_missing(args.runs, archive)
     if args.archive_now:
         for config in configs:
             entry = archive_run(args.runs / run_name(config), archive)

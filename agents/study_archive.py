@@ -26,7 +26,7 @@ import shutil
 import sys
 from pathlib import Path
 
-from agents.config import CONFIG_FILE, TrainConfig, save_run_config
+from agents.config import CONFIG_FILE, MODEL_FILE, VECNORM_FILE, TrainConfig, save_run_config
 from estimator.fileio import atomic_path
 
 # (SB3 and torch are imported where needed: the study's driver imports this module.)
@@ -34,17 +34,16 @@ ARCHIVE_NAME = "runs"  # the archive: this folder of the study's --out
 TIMINGS_FILE = "timings.json"
 RECORDS = (CONFIG_FILE, "evaluations.json")
 BASELINES = "baselines"  # the baselines' score caches, beside the runs (agents.study)
-MODEL_FILE, VECNORM_FILE = "model.zip", "vecnormalize.pkl"  # as agents.factory saves them
 
 
 def run_steps(run: Path) -> int:
     """Env steps a run folder holds: its summary's when finished, else its newest
     checkpoint's (0 without either)."""
-    from agents.training import latest_checkpoint
-
     summary = Path(run) / "summary.json"
     if summary.is_file():
         return int(json.loads(summary.read_text())["timesteps"])
+    from agents.training import latest_checkpoint  # (SB3 and torch: only when needed)
+
     checkpoint = latest_checkpoint(run) if Path(run).is_dir() else None
     return checkpoint[2] if checkpoint else 0
 
@@ -68,7 +67,7 @@ def archive_run(run: Path, archive: Path) -> Path | None:
     entry; an entry further on than ``run`` is left alone). Returns the entry, or None
     when ``run`` holds nothing worth keeping (no checkpoint yet)."""
     from agents.factory import checkpoint_files
-    from agents.study_report import training_segments
+    from agents.study_report import run_segments
 
     run = Path(run)
     steps = run_steps(run)
@@ -90,9 +89,8 @@ def archive_run(run: Path, archive: Path) -> Path | None:
     try:
         for source in files:
             _copy(source, staging / source.relative_to(run))
-        own = read_timings(run)  # a restored run's earlier processes and scorings
-        timings = {"train_segments": own["train_segments"] + training_segments(run),
-                   "test_seconds": own["test_seconds"]}
+        timings = {"train_segments": run_segments(run),  # a restored run's earlier ones too
+                   "test_seconds": read_timings(run)["test_seconds"]}
         (staging / TIMINGS_FILE).write_text(json.dumps(timings, indent=1))
     except BaseException:
         shutil.rmtree(staging, ignore_errors=True)
@@ -111,6 +109,13 @@ def archive_baselines(runs_dir: Path, archive: Path) -> None:
     """Copy the baselines' score caches of ``runs_dir`` into ``archive/baselines``."""
     for path in sorted((Path(runs_dir) / BASELINES).glob("*.json")):
         _copy(path, Path(archive) / BASELINES / path.name)
+
+
+def restore_missing(runs_dir: Path, archive: Path) -> None:
+    """``restore``, naming what it restored on stderr."""
+    restored = restore(runs_dir, archive)
+    if restored:
+        print(f"restored from {archive}: {', '.join(restored)}", file=sys.stderr)
 
 
 def restore(runs_dir: Path, archive: Path) -> list[str]:
@@ -189,4 +194,4 @@ def has_policy(run: Path) -> bool:
 
 
 __all__ = ["ARCHIVE_NAME", "archive_baselines", "archive_run", "has_policy", "read_timings",
-           "recover", "restore", "run_steps"]
+           "recover", "restore", "restore_missing", "run_steps"]

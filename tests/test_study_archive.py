@@ -8,7 +8,6 @@ from pathlib import Path
 
 import pytest
 
-from agents import factory
 from agents.config import save_run_config
 from agents.factory import checkpoint_files
 from agents.study import run_name, study_configs
@@ -68,8 +67,6 @@ def test_the_archive_keeps_the_newest_checkpoint_then_the_final_policy(tmp_path)
     assert (entry / MODEL_FILE).read_bytes() == b"final"
     assert run_steps(entry) == 384
     assert not list(tmp_path.glob("archive/.*"))  # no staging folder left behind
-    # The archive's file names are the ones training writes.
-    assert (MODEL_FILE, VECNORM_FILE) == (factory.MODEL_FILE, factory.VECNORM_FILE)
 
 
 def test_a_run_without_a_checkpoint_is_not_archived(tmp_path) -> None:
