@@ -21,5 +21,7 @@ ship.py       ``python -m agents.ship``: the study's best-validation estimated s
               the shipped policy, with its test scores against both baselines
 blind_baseline.py  ``quadimpact-blind-baseline``: the best constant blind action per terrain
 scripted.py   ``quadimpact-scripted``: a scripted controller on the event env, per channel
+leveling_pilot.py  ``python -m agents.leveling_pilot``: the IMU leveling reflex against
+              the falls on steps, off and on over the same test courses
 pretrained/   the shipped policy (``quadimpact-evaluate --pretrained``)
 """

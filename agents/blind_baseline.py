@@ -55,17 +55,18 @@ def constant_action(candidate: tuple[float, float, float],
 
 
 def run_course(terrain: str, candidate: tuple[float, float, float], seed: int,
-               course_length: float = 6.0) -> dict:
-    """One blind episode with the constant action; its outcome as a plain dict."""
+               course_length: float = 6.0, leveling: bool = False) -> dict:
+    """One blind episode with the constant action (``leveling``: the env's IMU leveling
+    reflex on, ``quadenv.leveling``); its outcome as a plain dict."""
     import gymnasium as gym
 
     from quadenv import EVENT_ENV_IDS
 
-    key = f"{terrain}/{course_length}"
+    key = f"{terrain}/{course_length}/{leveling}"
     if key not in _ENVS:
         env_id = {t: i for i, t in EVENT_ENV_IDS.items()}[terrain]
         _ENVS[key] = gym.make(f"quadenv:{env_id}", channel="blind",
-                              course_length=course_length)
+                              course_length=course_length, leveling=leveling)
     env = _ENVS[key]
     action = constant_action(candidate)
     _, info = env.reset(seed=seed)

@@ -25,11 +25,13 @@ from quadenv.env import (
     finite_or_diverged,
 )
 from quadenv.events import (
+    MAX_REACH,
     N_REFLEX_PARAMS,
     EventTrot,
     ReflexParams,
     action_to_reflex_params,
 )
+from quadenv.leveling import LevelingParams, leg_offsets, level_block
 from quadenv.observation import (
     CHANNELS,
     CONTACT_FEATURE_NAMES,
@@ -57,6 +59,25 @@ N_ACTIONS = 4 * (N_SWING_PARAMS + N_REFLEX_PARAMS)
 # PROMOTE of the course the difficulty rises by LEVEL_STEP, after one that covered less
 # than DEMOTE it falls (legged_gym's terrain levels, one env's own).
 PROMOTE, DEMOTE, LEVEL_STEP, MIN_DIFFICULTY = 0.8, 0.3, 0.1, 0.1
+
+
+def leveling_params(leveling: LevelingParams | dict | bool) -> LevelingParams | None:
+    """The env's ``leveling`` argument as gains: False/None off, True the defaults, a dict
+    of ``LevelingParams`` fields (a JSON config's form) or a ``LevelingParams``."""
+    if leveling is None or leveling is False:
+        return None
+    if leveling is True:
+        return LevelingParams()
+    if isinstance(leveling, LevelingParams):
+        return leveling
+    if isinstance(leveling, dict):
+        try:
+            return LevelingParams(**leveling)
+        except TypeError as error:
+            raise ValueError(f"leveling dict: {error}; its fields are pitch_gain, roll_gain, "
+                             "rate_time and limit") from None
+    raise TypeError(f"leveling must be a bool, a dict or a LevelingParams, got "
+                    f"{type(leveling).__name__}")
 
 
 def next_difficulty(difficulty: float, progress: float) -> float:
@@ -135,6 +156,9 @@ class QuadImpactEventEnv(QuadImpactEnv):
     same, but only the contact features the policy observes read the shuffled channel,
     the gait's events the real one). ``base_action``
     as QuadImpact-v0's (3 swing numbers for every leg, or a whole (28,) action).
+    ``leveling`` (False; True, a dict of ``LevelingParams`` fields or a ``LevelingParams``):
+    the IMU-driven leg-length reflex of ``quadenv.leveling`` on top of the gait, in any arm.
+    Off by default: the study of issue 14 was preregistered and run without it.
     """
 
     def __init__(
@@ -160,6 +184,7 @@ class QuadImpactEventEnv(QuadImpactEnv):
         reward_weights: EventRewardWeights | None = None,
         fall_limits: FallLimits | None = None,
         base_action: tuple[float, ...] | None = None,
+        leveling: LevelingParams | dict | bool = False,
     ) -> None:
         if channel not in CHANNELS:
             raise ValueError(f"channel must be one of {CHANNELS}, got {channel!r}")
@@ -181,7 +206,7 @@ class QuadImpactEventEnv(QuadImpactEnv):
             sensors=sensors, render_mode=render_mode, render_width=render_width,
             render_height=render_height, course_length=course_length, trot=trot,
             terrain_params=terrain_params, reward_weights=reward_weights,
-            fall_limits=fall_limits, base_action=base_action)
+            fall_limits=fall_limits, base_action=base_action, leveling=leveling)
         if self.ticks_per_step % EVENT_TICKS:
             raise ValueError(f"policy_hz must give a multiple of {EVENT_TICKS} control ticks "
                              f"per step (e.g. 40 Hz: 25), got {self.ticks_per_step}")
@@ -189,6 +214,8 @@ class QuadImpactEventEnv(QuadImpactEnv):
         self.history = history
         self.reflex = reflex or ReflexParams()
         self.curriculum = bool(curriculum)
+        self.leveling = leveling_params(leveling)
+        self._hips: np.ndarray | None = None  # (4, 3) m, the episode's robot's
         if shuffle_channel not in (False, True, "features"):
             raise ValueError("shuffle_channel must be False, True (events and features read "
                              "the shuffled channel) or 'features' (only the features do), "
@@ -227,6 +254,7 @@ class QuadImpactEventEnv(QuadImpactEnv):
             self.difficulty = next_difficulty(self.difficulty, self._progress)
         super(QuadImpactEnv, self).reset(seed=seed)
         self._start_episode(_course_option(options))
+        self._hips = self._robot.hip_offsets if self.leveling is not None else None
         if self.shuffle_channel:
             self._shuffle = ChannelShuffle(self.np_random)
         self._action = np.zeros(N_ACTIONS)
@@ -248,7 +276,7 @@ class QuadImpactEventEnv(QuadImpactEnv):
         robot, gait = self._robot, self.gait
         swing = action_to_swing_params(action[:12].reshape(4, N_SWING_PARAMS), self.trot)
         reflex = action_to_reflex_params(action[12:].reshape(4, N_REFLEX_PARAMS), self.reflex)
-        parts, horizontal = [], np.zeros(4)
+        parts, horizontal, offsets = [], np.zeros(4), None
         n = self.ticks_per_step
         # Sub-blocks of EVENT_TICKS in every arm (the same contact reads for the stumble
         # term; without a channel nothing else differs from one block); the rest of the
@@ -258,6 +286,12 @@ class QuadImpactEventEnv(QuadImpactEnv):
         while done < n:
             begin = done - planned_at
             sub = plan.ticks(begin, begin + size)
+            if self.leveling is not None:
+                # From the IMU's last reading (the previous sub-block's last tick).
+                last = parts[-1][1] if parts else self._record
+                offsets = leg_offsets(last.attitude[-1], last.imu_gyro[-1], self._hips,
+                                      self.leveling)
+                sub = level_block(sub, offsets, gait.geometry, MAX_REACH)
             record = robot.track(sub.q_des, sub.dq_des)
             gait.commit(plan, begin + size, begin)
             done += size
@@ -271,7 +305,8 @@ class QuadImpactEventEnv(QuadImpactEnv):
             if self.shuffle_channel is True:
                 force = observed  # the gait's events read the shuffled channel too
             if (force is not None
-                    and gait.observe(sub, force, record.q[-1], float(record.attitude[-1, 1]))
+                    and gait.observe(sub, force, record.q[-1], float(record.attitude[-1, 1]),
+                                     offsets)
                     and done < n):
                 plan, planned_at = gait.plan(swing, reflex, n - done), done
             foot_force = robot.contacts(foot_force=True).foot_force  # (4, 2) body x, z

@@ -377,12 +377,14 @@ class EventTrot:
     # --------------------------------------------------------------- events
 
     def observe(self, block: EventBlock, force: np.ndarray, q_reading: np.ndarray,
-                pitch: float = 0.0) -> bool:
+                pitch: float = 0.0, foot_offset: np.ndarray | None = None) -> bool:
         """Apply a committed sub-block's contact events; True if any changed the plan.
 
         ``force``: the channel's force magnitude per tick and leg (ticks, 4) N;
         ``q_reading``: the joint readings at its last tick (4, 2) rad (the foot's position by
-        kinematics); ``pitch``: the body pitch reading there, rad (for the touchdown height).
+        kinematics); ``pitch``: the body pitch reading there, rad (for the touchdown height);
+        ``foot_offset``: (4,) m the targets were moved by along z after planning
+        (``quadenv.leveling``), taken off the measured foot where the plan uses it.
         No-op without events. Per leg:
 
         * in swing, once airborne (a tick without contact since liftoff): the first contact
@@ -402,10 +404,14 @@ class EventTrot:
         geometry = self.geometry
 
         def measured(leg: int) -> tuple[np.ndarray, float]:
-            """The leg's foot by kinematics (hip frame) and its height in the level frame
-            (world vertical under ``pitch``, nose down positive)."""
+            """The leg's foot by kinematics (hip frame, in the plan's frame: less the
+            leg's ``foot_offset``) and the real foot's height in the level frame (world
+            vertical under ``pitch``, nose down positive)."""
             foot = forward_kinematics(q_reading[leg], geometry)
-            return foot, float(-foot[0] * np.sin(pitch) + foot[1] * np.cos(pitch))
+            level_z = float(-foot[0] * np.sin(pitch) + foot[1] * np.cos(pitch))
+            if foot_offset is not None:
+                foot = foot - np.array([0.0, foot_offset[leg]])
+            return foot, level_z
 
         changed = False
         for leg in range(4):

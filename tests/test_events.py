@@ -396,3 +396,26 @@ def test_base_action_is_what_the_zero_action_means(env_id: str) -> None:
         gym.make(f"quadenv:{env_id}", base_action=(0.5, 0.0))
     shifted.close()
     plain.close()
+
+
+def test_foot_offset_keeps_the_plan_frame_for_anchors_and_the_real_foot_for_heights() -> None:
+    """A leveled leg (targets moved by ``foot_offset`` after planning) reads its measured
+    foot back in the plan's frame for the stance anchor, but reports the real foot's height
+    as the touchdown height feature."""
+    from estimator.kinematics import inverse_kinematics
+
+    offset = np.array([-0.03, 0.0, 0.0, 0.0])  # lower: the anchor's min() would see it
+    plain, leveled = (EventTrot(TROT, REFLEX, GEOMETRY, DT) for _ in range(2))
+    hit = force_on(FL, lambda b: b.swing_fraction[:, FL] >= 0.72)
+    for _ in range(70):
+        blocks = [gait.plan(NOMINAL, DEFAULT_REFLEX, 5) for gait in (plain, leveled)]
+        for gait, block in zip((plain, leveled), blocks, strict=True):
+            gait.commit(block, 5)
+        plain.observe(blocks[0], hit(plain, blocks[0]), blocks[0].q_des[-1])
+        moved = blocks[1].foot[-1] + np.stack([np.zeros(4), offset], -1)
+        leveled.observe(blocks[1], hit(leveled, blocks[1]), inverse_kinematics(moved, GEOMETRY),
+                        foot_offset=offset)
+    assert plain.counts.early_touchdown[FL] == leveled.counts.early_touchdown[FL] == 1
+    np.testing.assert_allclose(leveled.anchor, plain.anchor, atol=1e-9)
+    assert leveled.touchdown_height[FL] == pytest.approx(plain.touchdown_height[FL] - 0.03,
+                                                         abs=1e-9)

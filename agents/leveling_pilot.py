@@ -1,0 +1,187 @@
+"""Pilot: does the IMU leveling reflex (``quadenv.leveling``) stop the falls on steps?
+
+    python -m agents.leveling_pilot [--episodes 100] [--terrains steps mixed]
+                                    [--workers 2] [--out results/leveling]
+
+Issue 14's target of at most 15 % falls on steps is missed by every arm of the study and by
+the best blind gait (about a third of the courses end in a fall, nearly all ``tilt``). This
+pilot runs, on the study's test courses (seeds ``TEST_SEED_BASE + i``), with the env's
+leveling off and on, course by course:
+
+* the nominal gait (the blind arm's zero action);
+* the best blind constant of each terrain (``results/blind_baseline``);
+* the shipped policy (``agents/pretrained``), trained without leveling: whether a learned
+  policy keeps its gains with the reflex underneath, without retraining.
+
+The leveling gains are ``LevelingParams``' defaults, chosen on validation courses (seeds
+``VALIDATION_SEED_BASE + i``) with the best blind constant on steps. Success, falls and
+distance with 95 % bootstrap intervals over courses, and the paired on - off difference
+per course. Writes ``results.json`` and ``results.md`` to ``--out``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from collections import Counter
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+from agents.blind_baseline import SPAWN
+from agents.rollout import TEST_SEED_BASE
+from estimator.fileio import atomic_path
+
+CONTROLLERS = ("nominal gait", "best blind constant", "shipped policy")
+_POLICIES: dict[tuple, tuple] = {}  # in a worker: (env, policy) per (terrain, leveling)
+
+
+def run_policy_course(terrain: str, leveling: bool, seed: int, policy_dir: str,
+                      course_length: float = 6.0) -> dict:
+    """One episode of the saved policy in ``policy_dir`` with leveling on or off."""
+    from agents.policy import SavedPolicy
+    from agents.rollout import run_episode
+    from agents.study import TERRAIN_ENVS
+
+    key = (terrain, leveling, policy_dir, course_length)
+    if key not in _POLICIES:
+        saved = SavedPolicy(Path(policy_dir), "final")
+        env = saved.make_env(TERRAIN_ENVS[terrain], leveling=leveling,
+                             course_length=course_length)
+        _POLICIES[key] = (env, saved.bind(env))
+    env, policy = _POLICIES[key]
+    stats = run_episode(env, policy, seed)
+    return {"seed": seed, "success": float(stats.success), "fall": float(stats.fall is not None),
+            "fall_reason": stats.fall, "distance": stats.distance}
+
+
+def run_task(terrain: str, controller: str, candidate: list[float] | None, leveling: bool,
+             seed: int, policy_dir: str, course_length: float = 6.0) -> dict:
+    """One course of one controller (``CONTROLLERS``), as a plain row."""
+    from agents.blind_baseline import run_course
+
+    if controller == "shipped policy":
+        row = run_policy_course(terrain, leveling, seed, policy_dir, course_length)
+    else:
+        row = run_course(terrain, tuple(candidate), seed, course_length, leveling)
+        row = {k: row[k] for k in ("seed", "success", "fall", "fall_reason", "distance")}
+    return {"terrain": terrain, "controller": controller, "leveling": leveling, **row}
+
+
+def summarise(rows: list[dict], paired_off: list[dict] | None = None) -> dict:
+    from agents.scripted import bootstrap_interval
+
+    out = {"episodes": len(rows),
+           "fall_reasons": dict(Counter(r["fall_reason"] for r in rows if r["fall_reason"]))}
+    for metric, key in (("success", "success"), ("falls", "fall"), ("distance", "distance")):
+        values = np.array([r[key] for r in rows])
+        mean, low, high = bootstrap_interval(values)
+        out[metric] = {"mean": mean, "low": low, "high": high}
+        if paired_off is not None:
+            off = np.array([r[key] for r in paired_off])
+            mean, low, high = bootstrap_interval(values, paired_with=off)
+            out[f"{metric}_change"] = {"mean": mean, "low": low, "high": high}
+    return out
+
+
+def run_pilot(terrains: tuple[str, ...], episodes: int, workers: int, blind_baseline: Path,
+              policy_dir: Path, course_length: float = 6.0) -> dict:
+    """Every controller with leveling off and on over the same test courses (see the module
+    docstring), as a plain dict: the table per terrain/controller and every row."""
+    from agents.study import best_blind_constants
+
+    constants = best_blind_constants(blind_baseline, terrains)
+    candidates = {"nominal gait": lambda t: [0.0, 0.0, 0.0],
+                  "best blind constant": lambda t: constants[t],
+                  "shipped policy": lambda t: None}
+    tasks = [(t, c, candidates[c](t), on, TEST_SEED_BASE + i, str(policy_dir), course_length)
+             for t in terrains for c in CONTROLLERS for on in (False, True)
+             for i in range(episodes)]
+    start = time.perf_counter()
+    with ProcessPoolExecutor(workers, mp_context=SPAWN) as pool:
+        rows = list(pool.map(run_task, *zip(*tasks, strict=True), chunksize=5))
+    table = {}
+    for t in terrains:
+        for c in CONTROLLERS:
+            off, on = ([r for r in rows if (r["terrain"], r["controller"], r["leveling"])
+                        == (t, c, setting)] for setting in (False, True))
+            table[f"{t}/{c}"] = {"terrain": t, "controller": c, "candidate": candidates[c](t),
+                                 "off": summarise(off), "on": summarise(on, paired_off=off)}
+    provenance = json.loads((policy_dir / "provenance.json").read_text()) \
+        if (policy_dir / "provenance.json").is_file() else {}
+    return {"episodes": episodes, "workers": workers, "terrains": list(terrains),
+            "wall_seconds": time.perf_counter() - start, "table": table,
+            "policy_provenance": provenance, "rows": rows}
+
+
+def markdown(results: dict, command: str) -> str:
+    from quadenv.leveling import LevelingParams
+
+    def cell(m: dict, signed: bool = False) -> str:
+        f = "{:+.2f}" if signed else "{:.2f}"
+        return f"{f.format(m['mean'])} [{f.format(m['low'])}, {f.format(m['high'])}]"
+
+    lines = ["# Pilot: the IMU leveling reflex on the study's test courses", "",
+             f"`{command}`: {results['episodes']} test courses per terrain (seeds "
+             f"{TEST_SEED_BASE}+), each controller with leveling off and on over the same "
+             f"courses; gains {LevelingParams()}. Wall time {results['wall_seconds']:.0f} s "
+             f"on {results['workers']} workers. Intervals: 95 % bootstrap over courses; "
+             "changes paired by course.", "",
+             "| terrain | controller | leveling | success | falls | fall reasons |",
+             "|---|---|---|---|---|---|"]
+    for row in results["table"].values():
+        for setting in ("off", "on"):
+            s = row[setting]
+            reasons = ", ".join(f"{k} {v}" for k, v in sorted(s["fall_reasons"].items())) or "-"
+            lines.append(f"| {row['terrain']} | {row['controller']} | {setting} | "
+                         f"{cell(s['success'])} | {cell(s['falls'])} | {reasons} |")
+    lines += ["", "Change with leveling (on - off, paired by course):", "",
+              "| terrain | controller | success | falls | distance (m) |", "|---|---|---|---|---|"]
+    for row in results["table"].values():
+        s = row["on"]
+        lines.append(f"| {row['terrain']} | {row['controller']} | "
+                     f"{cell(s['success_change'], True)} | {cell(s['falls_change'], True)} | "
+                     f"{cell(s['distance_change'], True)} |")
+    provenance = results.get("policy_provenance") or {}
+    if provenance:
+        lines += ["", "The shipped policy: " + ", ".join(
+            f"{k} {v}" for k, v in provenance.items() if isinstance(v, (str, int, float)))]
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> None:
+    from agents.policy import pretrained_dir
+
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--episodes", type=int, default=100, help="test courses per terrain")
+    parser.add_argument("--terrains", nargs="+", default=["steps", "mixed"],
+                        choices=("flat", "steps", "obstacles", "mixed"))
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--blind-baseline", type=Path,
+                        default=Path("results/blind_baseline/results.json"))
+    parser.add_argument("--policy", type=Path, default=None,
+                        help="a run folder (default: the shipped policy)")
+    parser.add_argument("--out", type=Path, default=Path("results/leveling"))
+    parser.add_argument("--course-length", type=float, default=6.0, help=argparse.SUPPRESS)
+    args = parser.parse_args(argv)
+    if args.episodes < 2 or args.workers < 1:
+        parser.error("need --episodes >= 2 (an interval needs two) and --workers >= 1")
+    policy_dir = args.policy or pretrained_dir()
+    command = (f"python -m agents.leveling_pilot --episodes {args.episodes} --terrains "
+               + " ".join(args.terrains))
+    results = run_pilot(tuple(args.terrains), args.episodes, args.workers, args.blind_baseline,
+                        policy_dir, args.course_length)
+    results["command"] = command
+    args.out.mkdir(parents=True, exist_ok=True)
+    with atomic_path(args.out / "results.json", suffix=".json") as tmp:
+        tmp.write_text(json.dumps(results, indent=1))
+    text = markdown(results, command)
+    with atomic_path(args.out / "results.md", suffix=".md") as tmp:
+        tmp.write_text(text)
+    print(text)
+
+
+if __name__ == "__main__":
+    main()

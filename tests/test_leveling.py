@@ -1,0 +1,196 @@
+"""Body leveling (quadenv.leveling): the offsets' geometry, the targets it moves, the env's
+switch, and its effect on a real slab course in PyBullet."""
+
+from __future__ import annotations
+
+import json
+import pickle
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from estimator.kinematics import LegGeometry, forward_kinematics
+from quadenv.event_env import QuadImpactEventEnv, leveling_params
+from quadenv.events import MAX_REACH, EventTrot, ReflexParams
+from quadenv.leveling import LevelingParams, leg_offsets, level_block
+from quadenv.terrain import Box, Course
+from quadenv.trot import TrotParams
+
+GEOMETRY = LegGeometry()
+# FL, FR, HL, HR hips at (+-0.3, +-0.1) m in the body frame.
+HIPS = np.array([[0.3, 0.1, 0.0], [0.3, -0.1, 0.0], [-0.3, 0.1, 0.0], [-0.3, -0.1, 0.0]])
+FL, FR, HL, HR = range(4)
+UNDAMPED = LevelingParams(pitch_gain=1.0, roll_gain=1.0, rate_time=0.0, limit=0.15)
+
+
+def test_offsets_level_a_rigid_body_at_unit_gain() -> None:
+    """At gain 1 the offsets are the length changes that level the hips: a hip at body
+    (x, y) under small (roll, pitch) sits -x pitch + y roll above the level plane."""
+    roll, pitch = 0.05, -0.08
+    dz = leg_offsets(np.array([roll, pitch]), np.zeros(3), HIPS, UNDAMPED)
+    hip_height = -HIPS[:, 0] * np.sin(pitch) + HIPS[:, 1] * np.sin(roll)
+    np.testing.assert_allclose(dz, hip_height, rtol=5e-3)  # small-angle form
+
+
+def test_offsets_signs() -> None:
+    nose_down = leg_offsets(np.array([0.0, 0.2]), np.zeros(3), HIPS, UNDAMPED)
+    assert nose_down[FL] < 0 and nose_down[FR] < 0  # front feet reach lower
+    assert nose_down[HL] > 0 and nose_down[HR] > 0
+    left_up = leg_offsets(np.array([0.2, 0.0]), np.zeros(3), HIPS, UNDAMPED)
+    assert left_up[FL] > 0 and left_up[HL] > 0  # left feet draw in
+    assert left_up[FR] < 0 and left_up[HR] < 0
+
+
+def test_rates_add_damping_and_offsets_are_clipped() -> None:
+    params = LevelingParams(pitch_gain=1.0, roll_gain=2.0, rate_time=0.05, limit=0.06)
+    level = np.zeros(2)
+    pitching = leg_offsets(level, np.array([0.0, 1.0, 0.0]), HIPS, params)
+    # A nose-down pitch rate of 1 rad/s reads as 0.05 rad of pitch.
+    np.testing.assert_allclose(pitching, -HIPS[:, 0] * 0.05)
+    rolling = leg_offsets(level, np.array([1.0, 0.0, 0.0]), HIPS, params)
+    np.testing.assert_allclose(rolling, 2.0 * HIPS[:, 1] * 0.05)
+    assert np.all(np.abs(pitching) < 0.06)  # within the limit: not clipped
+    big = leg_offsets(np.array([0.0, 0.6]), np.zeros(3), HIPS, params)
+    np.testing.assert_allclose(np.abs(big), 0.06)
+
+
+def test_bad_readings_and_gains_are_refused() -> None:
+    with pytest.raises(ValueError, match="non-finite IMU"):
+        leg_offsets(np.array([np.nan, 0.0]), np.zeros(3), HIPS, LevelingParams())
+    with pytest.raises(ValueError, match="LevelingParams"):
+        LevelingParams(roll_gain=-1.0)
+    with pytest.raises(ValueError, match="LevelingParams"):
+        LevelingParams(limit=0.3)
+
+
+def _planned_block(ticks: int = 60):
+    gait = EventTrot(TrotParams(), ReflexParams(), GEOMETRY, 1e-3, events=False)
+    nominal = np.tile(TrotParams().nominal, (4, 1))
+    return gait.plan(nominal, np.tile(ReflexParams().nominal, (4, 1)), ticks)
+
+
+def test_level_block_moves_the_feet_and_keeps_the_joint_rates() -> None:
+    block = _planned_block()
+    offsets = np.array([-0.03, 0.02, 0.05, -0.06])
+    moved = level_block(block, offsets, GEOMETRY, MAX_REACH)
+    np.testing.assert_allclose(forward_kinematics(moved.q_des, GEOMETRY),
+                               block.foot + np.stack([np.zeros(4), offsets], -1), atol=1e-9)
+    np.testing.assert_array_equal(moved.dq_des, block.dq_des)
+    np.testing.assert_array_equal(moved.swing, block.swing)
+    unmoved = level_block(block, np.zeros(4), GEOMETRY, MAX_REACH)
+    np.testing.assert_allclose(unmoved.q_des, block.q_des, atol=1e-9)
+
+
+def test_level_block_keeps_a_stretched_leg_within_reach() -> None:
+    block = _planned_block()
+    stretched = level_block(block, np.full(4, -0.15), GEOMETRY, MAX_REACH)
+    radius = np.hypot(stretched.foot[..., 0], stretched.foot[..., 1])
+    assert radius.max() <= MAX_REACH * (GEOMETRY.link1 + GEOMETRY.link2) + 1e-12
+    assert np.all(np.isfinite(stretched.q_des)) and np.all(np.isfinite(stretched.dq_des))
+
+
+def test_env_switch_forms() -> None:
+    assert leveling_params(False) is None and leveling_params(None) is None
+    assert leveling_params(True) == LevelingParams()
+    assert leveling_params({"roll_gain": 3.0}) == LevelingParams(roll_gain=3.0)
+    with pytest.raises(ValueError, match="pitch_gain, roll_gain"):
+        leveling_params({"gain": 1.0})
+    with pytest.raises(TypeError, match="leveling must be"):
+        leveling_params("on")
+
+
+def _rollout(steps: int, seed: int = 3, **kwargs) -> np.ndarray:
+    env = gym.make("quadenv:QuadImpactEvents-v0", terrain="steps", **kwargs)
+    obs, _ = env.reset(seed=seed)
+    rng = np.random.default_rng(1)
+    out = [obs]
+    for _ in range(steps):
+        obs, _, terminated, truncated, _ = env.step(rng.uniform(-1, 1, 28).astype(np.float32))
+        out.append(obs)
+        if terminated or truncated:
+            break
+    env.close()
+    return np.array(out)
+
+
+def test_leveling_off_is_the_gait_as_before_and_on_changes_it() -> None:
+    default = _rollout(20, channel="estimated")
+    np.testing.assert_array_equal(_rollout(20, channel="estimated", leveling=False), default)
+    leveled = _rollout(20, channel="estimated", leveling=True)
+    assert leveled.shape == default.shape and not np.array_equal(leveled, default)
+
+
+@pytest.mark.parametrize("channel", ["blind", "estimated"])
+def test_any_action_with_leveling_stays_reachable_and_finite(channel: str) -> None:
+    env = gym.make("quadenv:QuadImpactEvents-v0", terrain="mixed", channel=channel,
+                   leveling=True)
+    rng = np.random.default_rng(7)
+    for episode in range(2):
+        obs, _ = env.reset(seed=200 + episode)
+        for step in range(150):
+            action = rng.choice([-1.0, 1.0], 28) if step % 2 else rng.uniform(-1, 1, 28)
+            obs, reward, terminated, truncated, _ = env.step(action.astype(np.float32))
+            assert env.observation_space.contains(obs) and np.isfinite(reward)
+            if terminated or truncated:
+                break
+    env.close()
+
+
+def test_leveled_env_pickles_with_its_gains() -> None:
+    env = QuadImpactEventEnv(channel="blind", leveling={"roll_gain": 3.0})
+    copy = pickle.loads(pickle.dumps(env))
+    assert copy.leveling == LevelingParams(roll_gain=3.0)
+    env.close()
+    copy.close()
+
+
+def _peak_tilt(leveling: bool) -> tuple[float, float]:
+    """Peak |roll| and |pitch| (true attitude, rad) of the blind trot walking up and down a
+    7 cm slab, with the constant action of the best blind gait on steps."""
+    course = Course(kind="steps", difficulty=1.0, finish_x=4.0, width=1.2,
+                    boxes=(Box(1.2, 2.4, 0.0, 0.07, "step"),))
+    env = QuadImpactEventEnv(terrain="steps", channel="blind", course_length=4.0,
+                             leveling=leveling)
+    env.reset(seed=0, options={"course": course})
+    action = np.zeros(28, dtype=np.float32)
+    action[:12] = np.tile([1.0, 0.0, 1.0], 4)
+    peaks = np.zeros(2)
+    for _ in range(400):
+        _, _, terminated, truncated, _ = env.step(action)
+        _, rpy, _, _ = env._robot.base_state()
+        peaks = np.maximum(peaks, np.abs(rpy[:2]))
+        if terminated or truncated:
+            break
+    env.close()
+    return float(peaks[0]), float(peaks[1])
+
+
+def test_leveling_cuts_the_tilt_over_a_slab() -> None:
+    """Measured when written: peak pitch 0.34 -> 0.20 rad, roll 0.26 -> 0.11 rad."""
+    roll_off, pitch_off = _peak_tilt(False)
+    roll_on, pitch_on = _peak_tilt(True)
+    assert pitch_on < 0.7 * pitch_off, (pitch_on, pitch_off)
+    assert roll_on < 0.7 * roll_off, (roll_on, roll_off)
+
+
+def test_a_tiny_pilot_runs_every_controller_both_ways_on_the_same_courses(tmp_path) -> None:
+    from agents.leveling_pilot import CONTROLLERS, main
+
+    main(["--episodes", "2", "--terrains", "steps", "--workers", "1", "--course-length",
+          "1.5", "--out", str(tmp_path)])
+    results = json.loads((tmp_path / "results.json").read_text())
+    assert set(results["table"]) == {f"steps/{c}" for c in CONTROLLERS}
+    rows = results["rows"]
+    assert len(rows) == len(CONTROLLERS) * 2 * 2
+    for controller in CONTROLLERS:
+        off, on = ([r for r in rows if r["controller"] == controller and r["leveling"] == s]
+                   for s in (False, True))
+        assert [r["seed"] for r in off] == [r["seed"] for r in on] == [1010000, 1010001]
+        # The switch reached the env: the same course walked otherwise.
+        assert [r["distance"] for r in off] != [r["distance"] for r in on]
+        change = results["table"][f"steps/{controller}"]["on"]["distance_change"]
+        assert change["mean"] == pytest.approx(
+            np.mean([b["distance"] - a["distance"] for a, b in zip(off, on, strict=True)]))
+    text = (tmp_path / "results.md").read_text()
+    assert "| steps | shipped policy | on |" in text
