@@ -55,6 +55,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                              f"mixed course {MIXED_BEST_BLIND} (the policy learns a residual "
                              "on it) or the nominal trot. None: best-blind for an event "
                              "env, nominal for v0")
+    parser.add_argument("--leveling", action="store_true",
+                        help="event env: the IMU leveling reflex under the gait "
+                             "(quadenv.leveling; off in the study and by default; a resumed "
+                             "run keeps its own)")
     parser.add_argument("--timesteps", type=int, default=None,
                         help=f"total env steps, all envs together; None: {defaults.timesteps}, "
                              "or the resumed run's own")
@@ -79,10 +83,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     return parser.parse_args(argv)
 
 
-def main(argv: list[str] | None = None) -> None:
-    args = parse_args(argv)
+def config_from_args(args: argparse.Namespace):
+    """(TrainConfig, run folder) from the parsed options; exits with a message on a bad
+    combination."""
     from agents.config import MIXED_BEST_BLIND, TrainConfig, load_run_config
-    from agents.training import train
     from quadenv import EVENT_ENV_IDS
 
     if args.resume is not None:
@@ -95,6 +99,11 @@ def main(argv: list[str] | None = None) -> None:
         curriculum = event_env if args.curriculum is None else args.curriculum
         base = args.base_action or ("best-blind" if event_env else "nominal")
         env_kwargs = {"base_action": list(MIXED_BEST_BLIND)} if base == "best-blind" else {}
+        if args.leveling:
+            if not event_env:
+                sys.exit(f"quadimpact-train: error: --leveling needs an event env "
+                         f"(QuadImpactEvents-v0's family), not {args.env}")
+            env_kwargs["leveling"] = True
         try:
             config = TrainConfig(
                 algo=args.algo, env_id=args.env, impact_obs=args.impact_obs,
@@ -109,6 +118,14 @@ def main(argv: list[str] | None = None) -> None:
             sys.exit(f"quadimpact-train: error: {err}")
         family = "events-" if event_env else ""
         run_dir = args.out or Path("runs") / f"{args.algo}-{family}{config.arm}-s{args.seed}"
+    return config, run_dir
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = parse_args(argv)
+    from agents.training import train
+
+    config, run_dir = config_from_args(args)
     print(f"training {config.algo.upper()} on {config.env_id} ({config.arm} arm) for "
           f"{config.timesteps} steps -> {run_dir}")
     summary = train(config, run_dir, resume=args.resume is not None,

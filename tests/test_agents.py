@@ -265,6 +265,18 @@ def test_train_rl_help() -> None:
     assert bad.returncode != 0 and "difficulty" in bad.stderr
 
 
+def test_train_cli_leveling_goes_into_the_env_kwargs_of_an_event_env_only(tmp_path) -> None:
+    from agents.train_cli import config_from_args, parse_args
+
+    config, _ = config_from_args(parse_args(["--leveling", "--out", str(tmp_path)]))
+    assert config.env_kwargs["leveling"] is True
+    assert config.env_make_kwargs(evaluation=True)["leveling"] is True
+    plain, _ = config_from_args(parse_args(["--out", str(tmp_path)]))
+    assert "leveling" not in plain.env_kwargs
+    with pytest.raises(SystemExit, match="--leveling needs an event env"):
+        config_from_args(parse_args(["--env", "QuadImpact-v0", "--leveling"]))
+
+
 @pytest.mark.slow
 def test_shipped_policy_beats_the_nominal_gait_and_the_best_blind_constant() -> None:
     """On the first six held-out courses, in its own env family (``agents.ship``'s pick,
