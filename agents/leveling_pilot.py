@@ -1,6 +1,7 @@
 """Pilot: does the IMU leveling reflex (``quadenv.leveling``) stop the falls on steps?
 
     python -m agents.leveling_pilot [--episodes 100] [--terrains steps mixed]
+                                    [--controllers nominal blind policy] [--policy RUN]
                                     [--workers 2] [--out results/leveling]
 
 Issue 14's target of at most 15 % falls on steps is missed by every arm of the study and by
@@ -10,8 +11,9 @@ leveling off and on, course by course:
 
 * the nominal gait (the blind arm's zero action);
 * the best blind constant of each terrain (``results/blind_baseline``);
-* the shipped policy (``agents/pretrained``), trained without leveling: whether a learned
-  policy keeps its gains with the reflex underneath, without retraining.
+* the shipped policy (``agents/pretrained``, or the final policy of the run ``--policy``),
+  trained without leveling: whether a learned policy keeps its gains with the reflex
+  underneath, without retraining.
 
 The leveling gains are ``LevelingParams``' defaults, chosen on validation courses (seeds
 ``VALIDATION_SEED_BASE + i``) with the best blind constant on steps. Success, falls and
@@ -34,7 +36,7 @@ from agents.blind_baseline import SPAWN
 from agents.rollout import TEST_SEED_BASE
 from estimator.fileio import atomic_path
 
-CONTROLLERS = ("nominal gait", "best blind constant", "shipped policy")
+CONTROLLERS = {"nominal": "nominal gait", "blind": "best blind constant", "policy": None}
 _POLICIES: dict[tuple, tuple] = {}  # in a worker: (env, policy) per (terrain, leveling)
 
 
@@ -59,10 +61,11 @@ def run_policy_course(terrain: str, leveling: bool, seed: int, policy_dir: str,
 
 def run_task(terrain: str, controller: str, candidate: list[float] | None, leveling: bool,
              seed: int, policy_dir: str, course_length: float = 6.0) -> dict:
-    """One course of one controller (``CONTROLLERS``), as a plain row."""
+    """One course of one controller, as a plain row: the saved policy in ``policy_dir``
+    where ``candidate`` is None, else that constant blind action."""
     from agents.blind_baseline import run_course
 
-    if controller == "shipped policy":
+    if candidate is None:
         row = run_policy_course(terrain, leveling, seed, policy_dir, course_length)
     else:
         row = run_course(terrain, tuple(candidate), seed, course_length, leveling)
@@ -86,32 +89,45 @@ def summarise(rows: list[dict], paired_off: list[dict] | None = None) -> dict:
     return out
 
 
+def policy_label(policy_dir: Path) -> str:
+    from agents.policy import pretrained_dir
+
+    shipped = Path(policy_dir).resolve() == pretrained_dir().resolve()
+    return "shipped policy" if shipped else f"policy {Path(policy_dir).name}"
+
+
 def run_pilot(terrains: tuple[str, ...], episodes: int, workers: int, blind_baseline: Path,
-              policy_dir: Path, course_length: float = 6.0) -> dict:
-    """Every controller with leveling off and on over the same test courses (see the module
-    docstring), as a plain dict: the table per terrain/controller and every row."""
+              policy_dir: Path, course_length: float = 6.0,
+              controllers: tuple[str, ...] = tuple(CONTROLLERS)) -> dict:
+    """The ``controllers`` (keys of ``CONTROLLERS``) with leveling off and on over the same
+    test courses (see the module docstring), as a plain dict: the table per
+    terrain/controller and every row."""
     from agents.study import best_blind_constants
 
-    constants = best_blind_constants(blind_baseline, terrains)
-    candidates = {"nominal gait": lambda t: [0.0, 0.0, 0.0],
-                  "best blind constant": lambda t: constants[t],
-                  "shipped policy": lambda t: None}
-    tasks = [(t, c, candidates[c](t), on, TEST_SEED_BASE + i, str(policy_dir), course_length)
-             for t in terrains for c in CONTROLLERS for on in (False, True)
+    constants = best_blind_constants(blind_baseline, terrains) if "blind" in controllers \
+        else {}
+    candidates = {"nominal": lambda t: [0.0, 0.0, 0.0], "blind": lambda t: constants[t],
+                  "policy": lambda t: None}
+    labels = {**CONTROLLERS, "policy": policy_label(policy_dir)}
+    tasks = [(t, labels[c], candidates[c](t), on, TEST_SEED_BASE + i, str(policy_dir),
+              course_length)
+             for t in terrains for c in controllers for on in (False, True)
              for i in range(episodes)]
     start = time.perf_counter()
     with ProcessPoolExecutor(workers, mp_context=SPAWN) as pool:
         rows = list(pool.map(run_task, *zip(*tasks, strict=True), chunksize=5))
     table = {}
     for t in terrains:
-        for c in CONTROLLERS:
+        for key in controllers:
+            c = labels[key]
             off, on = ([r for r in rows if (r["terrain"], r["controller"], r["leveling"])
                         == (t, c, setting)] for setting in (False, True))
-            table[f"{t}/{c}"] = {"terrain": t, "controller": c, "candidate": candidates[c](t),
+            table[f"{t}/{c}"] = {"terrain": t, "controller": c, "candidate": candidates[key](t),
                                  "off": summarise(off), "on": summarise(on, paired_off=off)}
     provenance = json.loads((policy_dir / "provenance.json").read_text()) \
         if (policy_dir / "provenance.json").is_file() else {}
     return {"episodes": episodes, "workers": workers, "terrains": list(terrains),
+            "controllers": [labels[c] for c in controllers],
             "wall_seconds": time.perf_counter() - start, "table": table,
             "policy_provenance": provenance, "rows": rows}
 
@@ -158,6 +174,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--episodes", type=int, default=100, help="test courses per terrain")
     parser.add_argument("--terrains", nargs="+", default=["steps", "mixed"],
                         choices=("flat", "steps", "obstacles", "mixed"))
+    parser.add_argument("--controllers", nargs="+", default=list(CONTROLLERS),
+                        choices=list(CONTROLLERS),
+                        help="nominal gait, best blind constant, the policy")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--blind-baseline", type=Path,
                         default=Path("results/blind_baseline/results.json"))
@@ -169,10 +188,13 @@ def main(argv: list[str] | None = None) -> None:
     if args.episodes < 2 or args.workers < 1:
         parser.error("need --episodes >= 2 (an interval needs two) and --workers >= 1")
     policy_dir = args.policy or pretrained_dir()
-    command = (f"python -m agents.leveling_pilot --episodes {args.episodes} --terrains "
-               + " ".join(args.terrains))
+    command = " ".join(["python -m agents.leveling_pilot", f"--episodes {args.episodes}",
+                        "--terrains", *args.terrains]
+                       + (["--controllers", *args.controllers]
+                          if args.controllers != list(CONTROLLERS) else [])
+                       + ([f"--policy {args.policy}"] if args.policy else []))
     results = run_pilot(tuple(args.terrains), args.episodes, args.workers, args.blind_baseline,
-                        policy_dir, args.course_length)
+                        policy_dir, args.course_length, tuple(args.controllers))
     results["command"] = command
     args.out.mkdir(parents=True, exist_ok=True)
     with atomic_path(args.out / "results.json", suffix=".json") as tmp:

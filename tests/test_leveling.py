@@ -180,10 +180,11 @@ def test_a_tiny_pilot_runs_every_controller_both_ways_on_the_same_courses(tmp_pa
     main(["--episodes", "2", "--terrains", "steps", "--workers", "1", "--course-length",
           "1.5", "--out", str(tmp_path)])
     results = json.loads((tmp_path / "results.json").read_text())
-    assert set(results["table"]) == {f"steps/{c}" for c in CONTROLLERS}
+    names = ("nominal gait", "best blind constant", "shipped policy")
+    assert set(results["table"]) == {f"steps/{c}" for c in names}
     rows = results["rows"]
     assert len(rows) == len(CONTROLLERS) * 2 * 2
-    for controller in CONTROLLERS:
+    for controller in names:
         off, on = ([r for r in rows if r["controller"] == controller and r["leveling"] == s]
                    for s in (False, True))
         assert [r["seed"] for r in off] == [r["seed"] for r in on] == [1010000, 1010001]
