@@ -10,13 +10,13 @@ on two levels, the body tilts by up to ~0.5 rad, and the trot tips over its supp
 
 clipped to +-``limit``, where (x_i, y_i) is leg i's hip in the body frame. At gain 1 this is
 the length change that would level a rigid body tilted by (roll, pitch); ``tau`` adds the
-damping without which the loop oscillates (an early variant with ``tau`` 0 raised the best
-blind gait's falls on 40 validation step courses from 0.35 to 0.72). Signs (the IMU's
-convention): pitch > 0 is nose down, so the front feet reach lower; roll > 0 is the left
-side up, so the left feet draw in. The defaults were picked on validation courses (seeds
-1 000 000+) with the best blind gait on steps: it fell on 0.14 of 100 of them with
-leveling, 0.33 without (0.15 against 0.32 on the 60 not used to pick them);
-``agents.leveling_pilot`` measures them on the test courses.
+damping without which the loop oscillates (an early, stance-only variant with ``tau`` 0
+raised the best blind gait's falls on 40 validation step courses from 0.35 to 0.72).
+Signs (the IMU's convention): pitch > 0 is nose down, so the front feet reach lower;
+roll > 0 is the left side up, so the left feet draw in. The defaults were picked on
+validation courses (seeds 1 000 000+) with the best blind gait on steps: it fell on 0.14
+of 100 of them with leveling, 0.33 without (0.15 against 0.32 on the 60 not used to pick
+them); ``agents.leveling_pilot`` measures them on the test courses.
 
 It reads only the IMU (attitude filter and gyro), so every arm of ``QuadImpactEvents-v0``
 can use it, the blind arm included. The offsets apply to swing and stance alike, so a
