@@ -192,7 +192,9 @@ def main(argv: list[str] | None = None) -> None:
                         "--terrains", *args.terrains]
                        + (["--controllers", *args.controllers]
                           if args.controllers != list(CONTROLLERS) else [])
-                       + ([f"--policy {args.policy}"] if args.policy else []))
+                       + ([f"--policy {args.policy}"] if args.policy else [])
+                       + ([f"--out {args.out}"] if args.out != Path("results/leveling")
+                          else []))
     results = run_pilot(tuple(args.terrains), args.episodes, args.workers, args.blind_baseline,
                         policy_dir, args.course_length, tuple(args.controllers))
     results["command"] = command
