@@ -5,7 +5,7 @@
                                     [--workers 2] [--out results/leveling]
 
 Issue 14's target of at most 15 % falls on steps is missed by every arm of the study and by
-the best blind gait (about a third of the courses end in a fall, nearly all ``tilt``). This
+the best blind gait (about a third of the courses end in a fall, mostly ``tilt``). This
 pilot runs, on the study's test courses (seeds ``TEST_SEED_BASE + i``), with the env's
 leveling off and on, course by course:
 
@@ -37,16 +37,19 @@ from agents.rollout import TEST_SEED_BASE
 from estimator.fileio import atomic_path
 
 CONTROLLERS = {"nominal": "nominal gait", "blind": "best blind constant", "policy": None}
-_POLICIES: dict[tuple, tuple] = {}  # in a worker: (env, policy) per (terrain, leveling)
+_POLICIES: dict[tuple, tuple] = {}  # in a worker: (env, policy) per (terrain, leveling, ...)
 
 
 def run_policy_course(terrain: str, leveling: bool, seed: int, policy_dir: str,
                       course_length: float = 6.0) -> dict:
     """One episode of the saved policy in ``policy_dir`` with leveling on or off."""
+    import torch
+
     from agents.policy import SavedPolicy
     from agents.rollout import run_episode
     from agents.study import TERRAIN_ENVS
 
+    torch.set_num_threads(1)  # one core per worker, as the study scores
     key = (terrain, leveling, policy_dir, course_length)
     if key not in _POLICIES:
         saved = SavedPolicy(Path(policy_dir), "final")
