@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import argparse
 import itertools
-import json
 import multiprocessing
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -31,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from agents.rollout import TEST_SEED_BASE, VALIDATION_SEED_BASE
-from estimator.fileio import atomic_path
+from estimator.fileio import write_results
 
 TERRAINS = ("flat", "steps", "obstacles", "mixed")
 DEFAULT_LEVELS = {"clearance": (-1.0, -0.5, 0.0, 0.5, 1.0), "step_length": (0.0, 0.5),
@@ -192,12 +191,8 @@ def main(argv: list[str] | None = None) -> None:
     results = search(tuple(args.terrains), levels, args.episodes, args.test_episodes,
                      args.workers, args.course_length)
     results["command"] = command
-    args.out.mkdir(parents=True, exist_ok=True)
-    with atomic_path(args.out / "results.json", suffix=".json") as tmp:
-        tmp.write_text(json.dumps(results, indent=1))
     text = markdown(results, command)
-    with atomic_path(args.out / "results.md", suffix=".md") as tmp:
-        tmp.write_text(text)
+    write_results(args.out, results, text, indent=1)
     print(text)
 
 

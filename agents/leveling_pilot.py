@@ -34,7 +34,7 @@ import numpy as np
 
 from agents.blind_baseline import SPAWN
 from agents.rollout import TEST_SEED_BASE
-from estimator.fileio import atomic_path
+from estimator.fileio import write_results
 
 CONTROLLERS = {"nominal": "nominal gait", "blind": "best blind constant", "policy": None}
 _POLICIES: dict[tuple, tuple] = {}  # in a worker: (env, policy) per (terrain, leveling, ...)
@@ -201,12 +201,8 @@ def main(argv: list[str] | None = None) -> None:
     results = run_pilot(tuple(args.terrains), args.episodes, args.workers, args.blind_baseline,
                         policy_dir, args.course_length, tuple(args.controllers))
     results["command"] = command
-    args.out.mkdir(parents=True, exist_ok=True)
-    with atomic_path(args.out / "results.json", suffix=".json") as tmp:
-        tmp.write_text(json.dumps(results, indent=1))
     text = markdown(results, command)
-    with atomic_path(args.out / "results.md", suffix=".md") as tmp:
-        tmp.write_text(text)
+    write_results(args.out, results, text, indent=1)
     print(text)
 
 
