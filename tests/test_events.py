@@ -282,11 +282,13 @@ def test_event_reward_terms_known_answers() -> None:
     assert terms["success"] == w.success
 
 
-@pytest.mark.parametrize("channel", ["estimated", "true"])
-def test_any_action_in_the_box_keeps_the_targets_reachable(channel: str) -> None:
-    """Random actions (corners included) on mixed ground: no target out of reach, no NaN,
-    observations in the space."""
-    env = gym.make("quadenv:QuadImpactEvents-v0", channel=channel)
+@pytest.mark.parametrize(("channel", "leveling"),
+                         [("estimated", False), ("true", False), ("blind", True),
+                          ("estimated", True)])
+def test_any_action_in_the_box_keeps_the_targets_reachable(channel: str, leveling: bool) -> None:
+    """Random actions (corners included) on mixed ground, with and without the leveling
+    reflex: no target out of reach, no NaN, observations in the space."""
+    env = gym.make("quadenv:QuadImpactEvents-v0", channel=channel, leveling=leveling)
     rng = np.random.default_rng(5)
     for episode in range(2):
         obs, _ = env.reset(seed=100 + episode)

@@ -121,22 +121,6 @@ def test_leveling_off_is_the_gait_as_before_and_on_changes_it() -> None:
     assert leveled.shape == default.shape and not np.array_equal(leveled, default)
 
 
-@pytest.mark.parametrize("channel", ["blind", "estimated"])
-def test_any_action_with_leveling_stays_reachable_and_finite(channel: str) -> None:
-    env = gym.make("quadenv:QuadImpactEvents-v0", terrain="mixed", channel=channel,
-                   leveling=True)
-    rng = np.random.default_rng(7)
-    for episode in range(2):
-        obs, _ = env.reset(seed=200 + episode)
-        for step in range(150):
-            action = rng.choice([-1.0, 1.0], 28) if step % 2 else rng.uniform(-1, 1, 28)
-            obs, reward, terminated, truncated, _ = env.step(action.astype(np.float32))
-            assert env.observation_space.contains(obs) and np.isfinite(reward)
-            if terminated or truncated:
-                break
-    env.close()
-
-
 def test_leveled_env_pickles_with_its_gains() -> None:
     env = QuadImpactEventEnv(channel="blind", leveling={"roll_gain": 3.0})
     copy = pickle.loads(pickle.dumps(env))
