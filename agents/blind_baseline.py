@@ -3,7 +3,7 @@
     quadimpact-blind-baseline [--clearance -1 -0.5 0 0.5 1] [--step-length 0 0.5]
                               [--touchdown -1 -0.5 0 0.5 1] [--episodes 6]
                               [--test-episodes 100] [--terrains flat steps obstacles mixed]
-                              [--workers 2] [--out results/blind_baseline]
+                              [--workers 2] [--leveling] [--out results/blind_baseline]
 
 The baseline a learned policy must beat (issue 14). The blind arm of ``QuadImpactEvents-v0``
 (channel "blind": no events, the clock's trot) walks with one constant action: the three
@@ -109,11 +109,12 @@ def summarise_test(rows: list[dict]) -> dict:
 
 
 def search(terrains: tuple[str, ...], levels: dict, episodes: int, test_episodes: int,
-           workers: int, course_length: float = 6.0) -> dict:
-    """The search and the test runs (see the module docstring) as a plain dict."""
+           workers: int, course_length: float = 6.0, leveling: bool = False) -> dict:
+    """The search and the test runs (see the module docstring) as a plain dict;
+    ``leveling``: every course walked with the env's IMU leveling reflex on."""
     candidates = grid(levels)
     start = time.perf_counter()
-    tasks = [(t, c, VALIDATION_SEED_BASE + i, course_length) for t in terrains
+    tasks = [(t, c, VALIDATION_SEED_BASE + i, course_length, leveling) for t in terrains
              for c in candidates for i in range(episodes)]
     with ProcessPoolExecutor(workers, mp_context=SPAWN) as pool:
         rows = list(pool.map(run_course, *zip(*tasks, strict=True), chunksize=4))
@@ -126,12 +127,12 @@ def search(terrains: tuple[str, ...], levels: dict, episodes: int, test_episodes
                  for name, c in test_policies[t].items() for i in range(test_episodes)]
         test_rows = list(pool.map(run_course, [x[0] for x in tests], [x[2] for x in tests],
                                   [x[3] for x in tests], [course_length] * len(tests),
-                                  chunksize=4))
+                                  [leveling] * len(tests), chunksize=4))
     test = {t: {name: {"candidate": list(c), **summarise_test(
         [r for r, x in zip(test_rows, tests, strict=True) if x[0] == t and x[1] == name])}
         for name, c in test_policies[t].items()} for t in terrains}
     return {"levels": {k: list(v) for k, v in levels.items()}, "episodes": episodes,
-            "test_episodes": test_episodes, "workers": workers,
+            "test_episodes": test_episodes, "workers": workers, "leveling": leveling,
             "validation_seconds": validation_seconds,
             "wall_seconds": time.perf_counter() - start,
             "validation_top": {t: ranked[t][:5] for t in terrains}, "test": test,
@@ -144,7 +145,9 @@ def markdown(results: dict, command: str) -> str:
              f"constant actions x {results['episodes']} validation courses per terrain "
              f"(seeds {VALIDATION_SEED_BASE}+), the best then on {results['test_episodes']} "
              f"test courses (seeds {TEST_SEED_BASE}+); action = (clearance, step length, "
-             "touchdown offset) on every leg, in [-1, 1]. Wall time "
+             "touchdown offset) on every leg, in [-1, 1]"
+             + ("; every course with the IMU leveling reflex on (`quadenv.leveling`)"
+                if results.get("leveling") else "") + ". Wall time "
              f"{results['wall_seconds']:.0f} s on {results['workers']} workers.", "",
              "| terrain | policy | action | success [95 %] | falls [95 %] | distance (m) |",
              "|---|---|---|---|---|---|"]
@@ -175,6 +178,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--test-episodes", type=int, default=100)
     parser.add_argument("--terrains", nargs="+", default=list(TERRAINS), choices=TERRAINS)
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--leveling", action="store_true",
+                        help="walk every course with the env's IMU leveling reflex on")
     parser.add_argument("--course-length", type=float, default=6.0, help=argparse.SUPPRESS)
     parser.add_argument("--out", type=Path, default=Path("results/blind_baseline"))
     args = parser.parse_args(argv)
@@ -187,9 +192,9 @@ def main(argv: list[str] | None = None) -> None:
     command = "quadimpact-blind-baseline " + " ".join(
         [f"--{n.replace('_', '-')} " + " ".join(f"{v:g}" for v in levels[n]) for n in levels]
         + [f"--episodes {args.episodes}", f"--test-episodes {args.test_episodes}",
-           "--terrains", *args.terrains])
+           "--terrains", *args.terrains] + (["--leveling"] if args.leveling else []))
     results = search(tuple(args.terrains), levels, args.episodes, args.test_episodes,
-                     args.workers, args.course_length)
+                     args.workers, args.course_length, args.leveling)
     results["command"] = command
     text = markdown(results, command)
     write_results(args.out, results, text, indent=1)

@@ -68,3 +68,24 @@ def test_the_main_jobs_base_action_is_the_searched_best_on_mixed():
     results = Path(__file__).resolve().parents[1] / "results/blind_baseline/results.json"
     picked = json.loads(results.read_text())["test"]["mixed"]["best blind constant"]
     assert tuple(picked["candidate"]) == MIXED_BEST_BLIND
+
+
+def test_the_search_walks_with_the_leveling_reflex_when_asked(tmp_path):
+    """``--leveling`` reaches every course's env, and the reports say it was on."""
+    import json
+
+    from agents.blind_baseline import main
+
+    argv = ["--clearance", "1", "--step-length", "0", "--touchdown", "1", "--episodes", "1",
+            "--test-episodes", "2", "--terrains", "steps", "--workers", "1",
+            "--course-length", "2"]
+    main([*argv, "--out", str(tmp_path / "off")])
+    main([*argv, "--leveling", "--out", str(tmp_path / "on")])
+    off, on = (json.loads((tmp_path / s / "results.json").read_text()) for s in ("off", "on"))
+    assert off["leveling"] is False and on["leveling"] is True
+    assert on["command"].endswith("--leveling") and "--leveling" not in off["command"]
+    # The same validation course, walked otherwise.
+    assert off["validation_runs"][0]["seed"] == on["validation_runs"][0]["seed"]
+    assert off["validation_runs"][0]["distance"] != on["validation_runs"][0]["distance"]
+    assert "leveling reflex on" in (tmp_path / "on" / "results.md").read_text()
+    assert "leveling reflex" not in (tmp_path / "off" / "results.md").read_text()
