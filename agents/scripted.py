@@ -3,7 +3,8 @@ env (``QuadImpactEvents-v0``), run with the blind, estimated and true channels o
 courses.
 
     quadimpact-scripted [--episodes 100] [--terrains flat steps obstacles mixed]
-                        [--channels blind estimated true] [--workers 2] [--out results/scripted]
+                        [--channels blind estimated true] [--workers 2] [--leveling]
+                        [--out results/scripted]
 
 The controller (``ScriptedController``) is the nominal trot plus the event gait's default
 reflexes, and two rules on the contact features:
@@ -32,7 +33,6 @@ the differences between channels (the same courses). Writes ``results.json`` and
 from __future__ import annotations
 
 import argparse
-import json
 import multiprocessing
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -40,7 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
-from estimator.fileio import atomic_path
+from estimator.fileio import write_results
 
 # Disjoint from training's validation (1_000_000) and test (1_010_000) courses. The rules'
 # constants were tried on TUNING_SEED_BASE + 0..7; the table runs SCRIPTED_SEED_BASE + i.
@@ -126,16 +126,18 @@ class ScriptedController:
 _ENVS: dict = {}
 
 
-def run_course(terrain: str, channel: str, seed: int, terrain_following: bool = False) -> dict:
-    """One episode of the scripted controller; its outcome as a plain dict."""
+def run_course(terrain: str, channel: str, seed: int, terrain_following: bool = False,
+               leveling: bool = False) -> dict:
+    """One episode of the scripted controller (``leveling``: the env's IMU leveling reflex
+    on, ``quadenv.leveling``); its outcome as a plain dict."""
     import gymnasium as gym
 
     from quadenv import EVENT_ENV_IDS
 
     env_id = {t: i for i, t in EVENT_ENV_IDS.items()}[terrain]
-    key = (env_id, channel)
+    key = (env_id, channel, leveling)
     if key not in _ENVS:
-        _ENVS[key] = gym.make(f"quadenv:{env_id}", channel=channel)
+        _ENVS[key] = gym.make(f"quadenv:{env_id}", channel=channel, leveling=leveling)
     env = _ENVS[key]
     obs, info = env.reset(seed=seed)
     controller = ScriptedController(env.unwrapped.layout, channel, env.unwrapped.dt,
@@ -268,11 +270,14 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--terrain-following", action="store_true",
                         help="also follow the detected touchdown heights (off: measured to "
                              "cost success, README)")
+    parser.add_argument("--leveling", action="store_true",
+                        help="walk with the env's IMU leveling reflex on (quadenv.leveling)")
     parser.add_argument("--out", type=Path, default=Path("results/scripted"))
     args = parser.parse_args(argv)
     if args.episodes < 2:
         parser.error("--episodes must be >= 2 (an interval needs two courses)")
-    tasks = [(t, c, SCRIPTED_SEED_BASE + i, args.terrain_following) for t in args.terrains
+    tasks = [(t, c, SCRIPTED_SEED_BASE + i, args.terrain_following, args.leveling)
+             for t in args.terrains
              for c in args.channels for i in range(args.episodes)]
     start = time.perf_counter()
     print(f"{len(tasks)} episodes on {args.workers} workers")
@@ -287,16 +292,14 @@ def main(argv: list[str] | None = None) -> None:
     summary = summarise(rows, channels)
     command = "quadimpact-scripted " + " ".join(
         [f"--episodes {args.episodes}", "--terrains", *args.terrains, "--channels",
-         *args.channels] + (["--terrain-following"] if args.terrain_following else []))
+         *args.channels] + (["--terrain-following"] if args.terrain_following else [])
+        + (["--leveling"] if args.leveling else []))
     results = {"command": command, "episodes": args.episodes, "workers": args.workers,
                "wall_seconds": time.perf_counter() - start, "summary": summary,
-               "targets": targets(summary), "runs": rows}
-    args.out.mkdir(parents=True, exist_ok=True)
-    with atomic_path(args.out / "results.json", suffix=".json") as tmp:
-        tmp.write_text(json.dumps(results, indent=1))
-    with atomic_path(args.out / "results.md", suffix=".md") as tmp:
-        tmp.write_text(markdown(results))
-    print(markdown(results))
+               "leveling": args.leveling, "targets": targets(summary), "runs": rows}
+    text = markdown(results)
+    write_results(args.out, results, text, indent=1)
+    print(text)
 
 
 if __name__ == "__main__":

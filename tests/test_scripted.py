@@ -88,3 +88,18 @@ def test_bootstrap_interval_and_paired_differences() -> None:
     met = {t["target"]: t["met"] for t in targets(summary)}
     assert met["success >= blind + 0.20, intervals apart"]
     assert met["success within 0.10 of true"]  # estimated above true: within
+
+
+def test_leveling_reaches_the_scripted_controllers_env(tmp_path) -> None:
+    import json
+
+    from agents.scripted import main
+
+    argv = ["--episodes", "2", "--terrains", "steps", "--channels", "blind", "--workers", "1"]
+    main([*argv, "--out", str(tmp_path / "off")])
+    main([*argv, "--leveling", "--out", str(tmp_path / "on")])
+    off, on = (json.loads((tmp_path / s / "results.json").read_text()) for s in ("off", "on"))
+    assert off["leveling"] is False and on["leveling"] is True
+    assert on["command"].endswith("--leveling")
+    assert [r["seed"] for r in off["runs"]] == [r["seed"] for r in on["runs"]]
+    assert [r["distance"] for r in off["runs"]] != [r["distance"] for r in on["runs"]]
