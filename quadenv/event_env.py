@@ -216,6 +216,7 @@ class QuadImpactEventEnv(QuadImpactEnv):
         self.curriculum = bool(curriculum)
         self.leveling = leveling_params(leveling)
         self._hips: np.ndarray | None = None  # (4, 3) m, the episode's robot's
+        self._leveling_offset = np.zeros(4)  # (4,) m, the reflex's last output
         if shuffle_channel not in (False, True, "features"):
             raise ValueError("shuffle_channel must be False, True (events and features read "
                              "the shuffled channel) or 'features' (only the features do), "
@@ -258,6 +259,7 @@ class QuadImpactEventEnv(QuadImpactEnv):
         if self.shuffle_channel:
             self._shuffle = ChannelShuffle(self.np_random)
         self._action = np.zeros(N_ACTIONS)
+        self._leveling_offset = np.zeros(4)
         self._features.reset(step_features(
             np.zeros((1, 4)), self.gait.reflex_params[:, 3], np.zeros((1, 4), bool),
             np.ones((1, 4)), self.reflex.collision_fraction, self.gait.touchdown_height,
@@ -321,6 +323,7 @@ class QuadImpactEventEnv(QuadImpactEnv):
             self._step_blocks = (records, [part[2] for part in parts])
         self._joined_block = None
         self._record, self._estimate = record, estimate
+        self._leveling_offset = np.zeros(4) if offsets is None else offsets
         arrays = self._step_arrays = self._arrays_of(parts, estimate)
         self._event_counts = gait.take_counts()
         if self.events_on:
@@ -443,7 +446,9 @@ class QuadImpactEventEnv(QuadImpactEnv):
 
     def _info(self, record) -> dict[str, Any]:
         """QuadImpact-v0's diagnostics over the step's ticks, plus the difficulty, the events
-        per leg (counts in the step) and the true contact on any link of each leg."""
+        per leg (counts in the step), the true contact on any link of each leg and the
+        leveling reflex's last foot-target offsets, (4,) m along the hip frame's z (before
+        the reach limit; zeros when it is off and after reset)."""
         n, arrays = self.ticks_per_step, self._step_arrays
         counts = self._event_counts
         foot = arrays["foot_normal"][-n:]
@@ -462,4 +467,5 @@ class QuadImpactEventEnv(QuadImpactEnv):
             "late_touchdowns": counts.late_touchdown,
             "collisions": counts.collision,
             "lost_contacts": counts.lost_contact,
+            "leveling_offset": self._leveling_offset.copy(),
         }

@@ -129,33 +129,39 @@ def test_leveled_env_pickles_with_its_gains() -> None:
     copy.close()
 
 
-def _peak_tilt(leveling: bool) -> tuple[float, float]:
+def _peak_tilt(leveling: bool) -> tuple[float, float, float]:
     """Peak |roll| and |pitch| (true attitude, rad) of the blind trot walking up and down a
-    7 cm slab, with the constant action of the best blind gait on steps."""
+    7 cm slab, with the constant action of the best blind gait on steps, and the peak
+    |info["leveling_offset"]| (m)."""
     course = Course(kind="steps", difficulty=1.0, finish_x=4.0, width=1.2,
                     boxes=(Box(1.2, 2.4, 0.0, 0.07, "step"),))
     env = QuadImpactEventEnv(terrain="steps", channel="blind", course_length=4.0,
                              leveling=leveling)
-    env.reset(seed=0, options={"course": course})
+    _, info = env.reset(seed=0, options={"course": course})
+    assert info["leveling_offset"].shape == (4,) and not info["leveling_offset"].any()
     action = np.zeros(28, dtype=np.float32)
     action[:12] = np.tile([1.0, 0.0, 1.0], 4)
-    peaks = np.zeros(2)
+    peaks, peak_offset = np.zeros(2), 0.0
     for _ in range(400):
-        _, _, terminated, truncated, _ = env.step(action)
+        _, _, terminated, truncated, info = env.step(action)
         _, rpy, _, _ = env._robot.base_state()
         peaks = np.maximum(peaks, np.abs(rpy[:2]))
+        peak_offset = max(peak_offset, float(np.abs(info["leveling_offset"]).max()))
         if terminated or truncated:
             break
     env.close()
-    return float(peaks[0]), float(peaks[1])
+    return float(peaks[0]), float(peaks[1]), peak_offset
 
 
 def test_leveling_cuts_the_tilt_over_a_slab() -> None:
     """Measured when written: peak pitch 0.34 -> 0.20 rad, roll 0.26 -> 0.11 rad."""
-    roll_off, pitch_off = _peak_tilt(False)
-    roll_on, pitch_on = _peak_tilt(True)
+    roll_off, pitch_off, offset_off = _peak_tilt(False)
+    roll_on, pitch_on, offset_on = _peak_tilt(True)
     assert pitch_on < 0.7 * pitch_off, (pitch_on, pitch_off)
     assert roll_on < 0.7 * roll_off, (roll_on, roll_off)
+    # info reports the reflex: nothing when off; on the slab, up to its limit.
+    assert offset_off == 0.0
+    assert 0.01 < offset_on <= LevelingParams().limit, offset_on
 
 
 def test_a_tiny_pilot_runs_every_controller_both_ways_on_the_same_courses(tmp_path) -> None:
