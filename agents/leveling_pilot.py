@@ -1,8 +1,9 @@
 """Pilot: does the IMU leveling reflex (``quadenv.leveling``) stop the falls on steps?
 
     python -m agents.leveling_pilot [--episodes 100] [--terrains steps mixed]
-                                    [--controllers nominal blind policy] [--policy RUN]
-                                    [--workers 2] [--out results/leveling]
+                                    [--controllers nominal blind policy]
+                                    [--policy RUN [RUN ...]] [--workers 2]
+                                    [--out results/leveling]
 
 Issue 14's target of at most 15 % falls on steps is missed by every arm of the study and by
 the best blind gait (about a third of the courses end in a fall, mostly ``tilt``). This
@@ -11,9 +12,14 @@ leveling off and on, course by course:
 
 * the nominal gait (the blind arm's zero action);
 * the best blind constant of each terrain (``results/blind_baseline``);
-* the shipped policy (``agents/pretrained``, or the final policy of the run ``--policy``),
+* the shipped policy (``agents/pretrained``, or the final policy of each run ``--policy``),
   trained without leveling: whether a learned policy keeps its gains with the reflex
   underneath, without retraining.
+
+With several policies, their arms (the channel each was trained on) are also compared
+seed by seed (``agents.study_stats``, as the study does): each arm's mean with and without
+the reflex, every arm against the blind one with it on, and each arm's on - off change.
+A post-hoc look at the study's policies, not its preregistered test.
 
 The leveling gains are ``LevelingParams``' defaults, chosen on validation courses (seeds
 ``VALIDATION_SEED_BASE + i``) with the best blind constant on steps. Success, falls and
@@ -27,6 +33,7 @@ import argparse
 import json
 import time
 from collections import Counter
+from collections.abc import Iterable
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
@@ -100,39 +107,87 @@ def policy_label(policy_dir: Path) -> str:
 
 
 def run_pilot(terrains: tuple[str, ...], episodes: int, workers: int, blind_baseline: Path,
-              policy_dir: Path, course_length: float = 6.0,
+              policy_dirs: tuple[Path, ...], course_length: float = 6.0,
               controllers: tuple[str, ...] = tuple(CONTROLLERS)) -> dict:
-    """The ``controllers`` (keys of ``CONTROLLERS``) with leveling off and on over the same
-    test courses (see the module docstring), as a plain dict: the table per
-    terrain/controller and every row."""
+    """The ``controllers`` (keys of ``CONTROLLERS``; "policy": each of ``policy_dirs``)
+    with leveling off and on over the same test courses (see the module docstring), as a
+    plain dict: the table per terrain/controller, the arms' comparison and every row."""
+    from agents.config import load_run_config
     from agents.study import best_blind_constants
 
     constants = best_blind_constants(blind_baseline, terrains) if "blind" in controllers \
         else {}
-    candidates = {"nominal": lambda t: [0.0, 0.0, 0.0], "blind": lambda t: constants[t],
-                  "policy": lambda t: None}
-    labels = {**CONTROLLERS, "policy": policy_label(policy_dir)}
-    tasks = [(t, labels[c], candidates[c](t), on, TEST_SEED_BASE + i, str(policy_dir),
-              course_length)
-             for t in terrains for c in controllers for on in (False, True)
-             for i in range(episodes)]
+    # (label, constant action per terrain or None for a policy, policy folder)
+    entries = [(CONTROLLERS[c], (lambda t: [0.0, 0.0, 0.0]) if c == "nominal"
+                else (lambda t: constants[t]), "") for c in controllers if c != "policy"]
+    if "policy" in controllers:
+        entries += [(policy_label(d), lambda t: None, str(d)) for d in policy_dirs]
+    labels = [e[0] for e in entries]
+    if len(set(labels)) != len(labels):
+        raise ValueError(f"two controllers share a label: {labels}; pass each policy once")
+    tasks = [(t, label, candidate(t), on, TEST_SEED_BASE + i, policy_dir, course_length)
+             for t in terrains for label, candidate, policy_dir in entries
+             for on in (False, True) for i in range(episodes)]
     start = time.perf_counter()
     with ProcessPoolExecutor(workers, mp_context=SPAWN) as pool:
         rows = list(pool.map(run_task, *zip(*tasks, strict=True), chunksize=5))
     table = {}
     for t in terrains:
-        for key in controllers:
-            c = labels[key]
+        for label, candidate, _ in entries:
             off, on = ([r for r in rows if (r["terrain"], r["controller"], r["leveling"])
-                        == (t, c, setting)] for setting in (False, True))
-            table[f"{t}/{c}"] = {"terrain": t, "controller": c, "candidate": candidates[key](t),
-                                 "off": summarise(off), "on": summarise(on, paired_off=off)}
-    provenance = json.loads((policy_dir / "provenance.json").read_text()) \
-        if (policy_dir / "provenance.json").is_file() else {}
+                        == (t, label, setting)] for setting in (False, True))
+            table[f"{t}/{label}"] = {"terrain": t, "controller": label,
+                                     "candidate": candidate(t), "off": summarise(off),
+                                     "on": summarise(on, paired_off=off)}
+    policies = {policy_label(d): load_run_config(Path(d))[0].arm for d in policy_dirs} \
+        if "policy" in controllers else {}
+    provenance = {}
+    if len(policy_dirs) == 1 and (policy_dirs[0] / "provenance.json").is_file():
+        provenance = json.loads((policy_dirs[0] / "provenance.json").read_text())
     return {"episodes": episodes, "workers": workers, "terrains": list(terrains),
-            "controllers": [labels[c] for c in controllers],
-            "wall_seconds": time.perf_counter() - start, "table": table,
+            "controllers": labels, "wall_seconds": time.perf_counter() - start,
+            "table": table, "policy_arms": policies,
+            "arms": compare_arms(rows, policies, terrains),
             "policy_provenance": provenance, "rows": rows}
+
+
+def compare_arms(rows: list[dict], policy_arms: dict[str, str], terrains: Iterable[str]
+                 ) -> dict:
+    """Per terrain, over the policies (controller label -> arm), on success and falls:
+    each arm's mean over its seeds with leveling off and on (95 % bootstrap over seeds and
+    the shared courses), every other arm against "blind" with leveling on (Welch on the
+    seed means, two-sided: post hoc), and each arm's on - off change (paired by seed).
+    Empty without policies."""
+    from agents.study_report import report_rng
+    from agents.study_stats import arm_interval, compare
+
+    if not policy_arms:
+        return {}
+    by_arm: dict[str, list[str]] = {}
+    for label, arm in sorted(policy_arms.items()):
+        by_arm.setdefault(arm, []).append(label)
+    out: dict = {}
+    for terrain in terrains:
+        for metric, key in (("success", "success"), ("falls", "fall")):
+            def outcomes(labels: list[str], on: bool, terrain=terrain, key=key
+                         ) -> list[np.ndarray]:
+                """One array of course outcomes per policy, in course order."""
+                return [np.array([r[key] for r in rows if (r["terrain"], r["controller"],
+                                 r["leveling"]) == (terrain, label, on)]) for label in labels]
+
+            entry = out.setdefault(terrain, {}).setdefault(metric, {})
+            for arm, labels in by_arm.items():
+                rng = report_rng("leveling", terrain, metric, arm)
+                entry[arm] = {"policies": labels,
+                              "off": arm_interval(outcomes(labels, False), rng).as_dict(),
+                              "on": arm_interval(outcomes(labels, True), rng).as_dict(),
+                              "on - off": compare(outcomes(labels, True),
+                                                  outcomes(labels, False), rng,
+                                                  paired=True).as_dict()}
+                if arm != "blind" and "blind" in by_arm:
+                    entry[arm]["minus blind, on"] = compare(
+                        outcomes(labels, True), outcomes(by_arm["blind"], True), rng).as_dict()
+    return out
 
 
 def markdown(results: dict, command: str) -> str:
@@ -163,11 +218,41 @@ def markdown(results: dict, command: str) -> str:
         lines.append(f"| {row['terrain']} | {row['controller']} | "
                      f"{cell(s['success_change'], True)} | {cell(s['falls_change'], True)} | "
                      f"{cell(s['distance_change'], True)} |")
+    lines += arms_markdown(results.get("arms") or {})
     provenance = results.get("policy_provenance") or {}
     if provenance:
         lines += ["", "The shipped policy: " + ", ".join(
             f"{k} {v}" for k, v in provenance.items() if isinstance(v, (str, int, float)))]
     return "\n".join(lines) + "\n"
+
+
+def arms_markdown(arms: dict) -> list[str]:
+    """The ``compare_arms`` section of results.md, or nothing without policies."""
+    if not arms:
+        return []
+
+    def cell(m: dict, signed: bool = False) -> str:
+        f = "{:+.2f}" if signed else "{:.2f}"
+        return f"{f.format(m['mean'])} [{f.format(m['low'])}, {f.format(m['high'])}]"
+
+    def versus(c: dict | None) -> str:
+        if c is None:
+            return "-"
+        p = "-" if c["t_p"] is None else f"{c['t_p']:.3f}"
+        return f"{cell(c['interval'], True)}, p {p}"
+
+    lines = ["", "Arms of the policies above (post hoc: the study's policies, trained without "
+             "the reflex). Means over seeds [95 % bootstrap over seeds, then courses]; on - off "
+             "paired by seed (paired t); against blind with leveling on (Welch, two-sided):",
+             "", "| terrain | metric | arm | seeds | off | on | on - off | minus blind, on |",
+             "|---|---|---|---|---|---|---|---|"]
+    for terrain, metrics in arms.items():
+        for metric, by_arm in metrics.items():
+            for arm, e in by_arm.items():
+                lines.append(f"| {terrain} | {metric} | {arm} | {len(e['policies'])} | "
+                             f"{cell(e['off'])} | {cell(e['on'])} | {versus(e['on - off'])} | "
+                             f"{versus(e.get('minus blind, on'))} |")
+    return lines
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -183,23 +268,31 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--blind-baseline", type=Path,
                         default=Path("results/blind_baseline/results.json"))
-    parser.add_argument("--policy", type=Path, default=None,
-                        help="a run folder (default: the shipped policy)")
+    parser.add_argument("--policy", type=Path, nargs="+", default=None,
+                        help="run folders, each scored on its final policy (default: the "
+                             "shipped policy)")
     parser.add_argument("--out", type=Path, default=Path("results/leveling"))
     parser.add_argument("--course-length", type=float, default=6.0, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.episodes < 2 or args.workers < 1:
         parser.error("need --episodes >= 2 (an interval needs two) and --workers >= 1")
-    policy_dir = args.policy or pretrained_dir()
+    policy_dirs = tuple(args.policy or (pretrained_dir(),))
+    if "policy" in args.controllers:
+        from agents.policy import policy_files
+
+        for run in policy_dirs:
+            if not all(f.is_file() for f in policy_files(run, "final")):
+                parser.error(f"{run} has no final policy (model and VecNormalize statistics); "
+                             "pass a finished run folder")
     command = " ".join(["python -m agents.leveling_pilot", f"--episodes {args.episodes}",
                         "--terrains", *args.terrains]
                        + (["--controllers", *args.controllers]
                           if args.controllers != list(CONTROLLERS) else [])
-                       + ([f"--policy {args.policy}"] if args.policy else [])
+                       + (["--policy", *map(str, args.policy)] if args.policy else [])
                        + ([f"--out {args.out}"] if args.out != Path("results/leveling")
                           else []))
     results = run_pilot(tuple(args.terrains), args.episodes, args.workers, args.blind_baseline,
-                        policy_dir, args.course_length, tuple(args.controllers))
+                        policy_dirs, args.course_length, tuple(args.controllers))
     results["command"] = command
     text = markdown(results, command)
     write_results(args.out, results, text, indent=1)

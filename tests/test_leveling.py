@@ -165,15 +165,20 @@ def test_leveling_cuts_the_tilt_over_a_slab() -> None:
 
 
 def test_a_tiny_pilot_runs_every_controller_both_ways_on_the_same_courses(tmp_path) -> None:
-    from agents.leveling_pilot import CONTROLLERS, main
+    import shutil
 
+    from agents.leveling_pilot import CONTROLLERS, main
+    from agents.policy import pretrained_dir
+
+    copy = tmp_path / "estimated-copy"
+    shutil.copytree(pretrained_dir(), copy)
     main(["--episodes", "2", "--terrains", "steps", "--workers", "1", "--course-length",
-          "1.5", "--out", str(tmp_path)])
-    results = json.loads((tmp_path / "results.json").read_text())
-    names = ("nominal gait", "best blind constant", "shipped policy")
+          "1.5", "--policy", str(pretrained_dir()), str(copy), "--out", str(tmp_path / "out")])
+    results = json.loads((tmp_path / "out" / "results.json").read_text())
+    names = ("nominal gait", "best blind constant", "shipped policy", "policy estimated-copy")
     assert set(results["table"]) == {f"steps/{c}" for c in names}
     rows = results["rows"]
-    assert len(rows) == len(CONTROLLERS) * 2 * 2
+    assert len(rows) == (len(CONTROLLERS) + 1) * 2 * 2
     for controller in names:
         off, on = ([r for r in rows if r["controller"] == controller and r["leveling"] == s]
                    for s in (False, True))
@@ -183,5 +188,55 @@ def test_a_tiny_pilot_runs_every_controller_both_ways_on_the_same_courses(tmp_pa
         change = results["table"][f"steps/{controller}"]["on"]["distance_change"]
         assert change["mean"] == pytest.approx(
             np.mean([b["distance"] - a["distance"] for a, b in zip(off, on, strict=True)]))
-    text = (tmp_path / "results.md").read_text()
+    # The two copies are one arm with two "seeds"; with no blind policy, no comparison.
+    arm = results["arms"]["steps"]["success"]["estimated"]
+    assert sorted(arm["policies"]) == ["policy estimated-copy", "shipped policy"]
+    assert "minus blind, on" not in arm
+    text = (tmp_path / "out" / "results.md").read_text()
     assert "| steps | shipped policy | on |" in text
+    assert "| steps | success | estimated | 2 |" in text
+
+
+def test_the_pilot_refuses_a_run_without_a_final_policy(tmp_path) -> None:
+    from agents.leveling_pilot import main
+
+    with pytest.raises(SystemExit):
+        main(["--policy", str(tmp_path), "--out", str(tmp_path / "out")])
+    assert not (tmp_path / "out").exists()
+
+
+def test_arms_are_compared_seed_by_seed() -> None:
+    from agents.leveling_pilot import compare_arms
+
+    rng = np.random.default_rng(0)
+    # Two blind and three estimated "policies" on the same 50 courses; estimated succeeds
+    # more, and the reflex adds to both.
+    rate = {("blind", False): 0.3, ("blind", True): 0.6, ("estimated", False): 0.5,
+            ("estimated", True): 0.8}
+    arms = {"b0": "blind", "b1": "blind", "e0": "estimated", "e1": "estimated",
+            "e2": "estimated"}
+    rows = [{"terrain": "mixed", "controller": label, "leveling": on, "seed": i,
+             "success": float(u < rate[arm, on]), "fall": float(u >= rate[arm, on])}
+            for label, arm in arms.items() for on in (False, True)
+            for i, u in enumerate(rng.random(50))]
+    out = compare_arms(rows, arms, ["mixed"])["mixed"]
+    for metric, key in (("success", "success"), ("falls", "fall")):
+        for arm in ("blind", "estimated"):
+            e = out[metric][arm]
+            assert e["policies"] == sorted(k for k, v in arms.items() if v == arm)
+            for setting, on in (("off", False), ("on", True)):
+                values = [r[key] for r in rows if arms[r["controller"]] == arm
+                          and r["leveling"] == on]
+                assert e[setting]["mean"] == pytest.approx(np.mean(values))
+                assert e[setting]["low"] <= e[setting]["mean"] <= e[setting]["high"]
+            assert e["on - off"]["t_test"] == "paired"
+            assert e["on - off"]["difference"] == pytest.approx(
+                e["on"]["mean"] - e["off"]["mean"])
+        versus = out[metric]["estimated"]["minus blind, on"]
+        assert versus["t_test"] == "Welch" and versus["seeds"] == [3, 2]
+        assert versus["difference"] == pytest.approx(
+            out[metric]["estimated"]["on"]["mean"] - out[metric]["blind"]["on"]["mean"])
+        assert "minus blind, on" not in out[metric]["blind"]
+    assert out["success"]["estimated"]["minus blind, on"]["difference"] > 0.1
+    assert out["success"]["blind"]["on - off"]["interval"]["low"] > 0
+    assert compare_arms(rows, {}, ["mixed"]) == {}
