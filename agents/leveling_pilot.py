@@ -190,12 +190,14 @@ def compare_arms(rows: list[dict], policy_arms: dict[str, str], terrains: Iterab
     return out
 
 
+def _cell(m: dict, signed: bool = False) -> str:
+    """A mean with its interval: "0.12 [0.05, 0.20]"."""
+    f = "{:+.2f}" if signed else "{:.2f}"
+    return f"{f.format(m['mean'])} [{f.format(m['low'])}, {f.format(m['high'])}]"
+
+
 def markdown(results: dict, command: str) -> str:
     from quadenv.leveling import LevelingParams
-
-    def cell(m: dict, signed: bool = False) -> str:
-        f = "{:+.2f}" if signed else "{:.2f}"
-        return f"{f.format(m['mean'])} [{f.format(m['low'])}, {f.format(m['high'])}]"
 
     lines = ["# Pilot: the IMU leveling reflex on the study's test courses", "",
              f"`{command}`: {results['episodes']} test courses per terrain (seeds "
@@ -210,14 +212,14 @@ def markdown(results: dict, command: str) -> str:
             s = row[setting]
             reasons = ", ".join(f"{k} {v}" for k, v in sorted(s["fall_reasons"].items())) or "-"
             lines.append(f"| {row['terrain']} | {row['controller']} | {setting} | "
-                         f"{cell(s['success'])} | {cell(s['falls'])} | {reasons} |")
+                         f"{_cell(s['success'])} | {_cell(s['falls'])} | {reasons} |")
     lines += ["", "Change with leveling (on - off, paired by course):", "",
               "| terrain | controller | success | falls | distance (m) |", "|---|---|---|---|---|"]
     for row in results["table"].values():
         s = row["on"]
         lines.append(f"| {row['terrain']} | {row['controller']} | "
-                     f"{cell(s['success_change'], True)} | {cell(s['falls_change'], True)} | "
-                     f"{cell(s['distance_change'], True)} |")
+                     f"{_cell(s['success_change'], True)} | {_cell(s['falls_change'], True)} | "
+                     f"{_cell(s['distance_change'], True)} |")
     lines += arms_markdown(results.get("arms") or {})
     provenance = results.get("policy_provenance") or {}
     if provenance:
@@ -231,15 +233,11 @@ def arms_markdown(arms: dict) -> list[str]:
     if not arms:
         return []
 
-    def cell(m: dict, signed: bool = False) -> str:
-        f = "{:+.2f}" if signed else "{:.2f}"
-        return f"{f.format(m['mean'])} [{f.format(m['low'])}, {f.format(m['high'])}]"
-
     def versus(c: dict | None) -> str:
         if c is None:
             return "-"
         p = "-" if c["t_p"] is None else f"{c['t_p']:.3f}"
-        return f"{cell(c['interval'], True)}, p {p}"
+        return f"{_cell(c['interval'], True)}, p {p}"
 
     lines = ["", "Arms of the policies above (post hoc: the study's policies, trained without "
              "the reflex). Means over seeds [95 % bootstrap over seeds, then courses]; on - off "
@@ -250,7 +248,7 @@ def arms_markdown(arms: dict) -> list[str]:
         for metric, by_arm in metrics.items():
             for arm, e in by_arm.items():
                 lines.append(f"| {terrain} | {metric} | {arm} | {len(e['policies'])} | "
-                             f"{cell(e['off'])} | {cell(e['on'])} | {versus(e['on - off'])} | "
+                             f"{_cell(e['off'])} | {_cell(e['on'])} | {versus(e['on - off'])} | "
                              f"{versus(e.get('minus blind, on'))} |")
     return lines
 
