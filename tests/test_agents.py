@@ -280,10 +280,11 @@ def test_train_cli_leveling_goes_into_the_env_kwargs_of_an_event_env_only(tmp_pa
 @pytest.mark.slow
 def test_shipped_policy_beats_the_nominal_gait_and_the_best_blind_constant() -> None:
     """On the first six held-out courses, in its own env family (``agents.ship``'s pick,
-    ``provenance.json``). Measured when estimated-s0 was shipped (successes of 6; the
+    ``provenance.json``). Measured when estimated-s2 was shipped (successes of 6; the
     nominal gait is the zero action of the policy's own env, its events on): obstacles
-    6 / 5 / 6 (policy / nominal / best blind); mixed 4 / 2 / 2 and 4.83 / 3.61 / 4.16 m.
-    Re-measure these when another policy ships."""
+    6 / 5 / 6 (policy / nominal / best blind); mixed 4 / 2 / 2 and 5.01 / 3.61 / 4.16 m
+    (estimated-s0, shipped before it: the same successes, 4.83 m). Re-measure these when
+    another policy ships."""
     from agents.policy import SavedPolicy, pretrained_dir
     from agents.study import best_blind_constants
 
