@@ -30,6 +30,7 @@ per course. Writes ``results.json`` and ``results.md`` to ``--out``.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import time
 from collections import Counter
@@ -99,6 +100,40 @@ def summarise(rows: list[dict], paired_off: list[dict] | None = None) -> dict:
     return out
 
 
+def same_policies(policy_dirs: Iterable[Path]) -> list[tuple[str, str]]:
+    """Pairs of folders in ``policy_dirs`` whose final models are byte for byte the same
+    file (a run and its shipped copy, or one folder passed twice): scored twice, one
+    policy would count as two seeds of its arm."""
+    from agents.policy import policy_files
+
+    first: dict[str, str] = {}
+    pairs = []
+    for d in policy_dirs:
+        model, _ = policy_files(Path(d), "final")
+        digest = hashlib.sha256(model.read_bytes()).hexdigest()
+        if digest in first:
+            pairs.append((first[digest], str(d)))
+        first.setdefault(digest, str(d))
+    return pairs
+
+
+def group_rows(rows: Iterable[dict]) -> dict[tuple[str, str, bool], list[dict]]:
+    """Rows by (terrain, controller, leveling), each list in the order given (course
+    order, as ``run_pilot`` makes them)."""
+    groups: dict[tuple[str, str, bool], list[dict]] = {}
+    for r in rows:
+        groups.setdefault((r["terrain"], r["controller"], r["leveling"]), []).append(r)
+    return groups
+
+
+def course_outcomes(groups: dict[tuple[str, str, bool], list[dict]], terrain: str,
+                    labels: Iterable[str], leveling: bool, key: str) -> list[np.ndarray]:
+    """One array of course outcomes (``key`` of each row) per controller label, in course
+    order: the per-seed input of ``agents.study_stats``."""
+    return [np.array([r[key] for r in groups.get((terrain, label, leveling), [])])
+            for label in labels]
+
+
 def policy_label(policy_dir: Path) -> str:
     from agents.policy import pretrained_dir
 
@@ -125,17 +160,21 @@ def run_pilot(terrains: tuple[str, ...], episodes: int, workers: int, blind_base
     labels = [e[0] for e in entries]
     if len(set(labels)) != len(labels):
         raise ValueError(f"two controllers share a label: {labels}; pass each policy once")
+    duplicates = same_policies(policy_dirs) if "policy" in controllers else []
+    if duplicates:
+        raise ValueError(f"these folders hold the same final model: {duplicates}; pass each "
+                         "policy once")
     tasks = [(t, label, candidate(t), on, TEST_SEED_BASE + i, policy_dir, course_length)
              for t in terrains for label, candidate, policy_dir in entries
              for on in (False, True) for i in range(episodes)]
     start = time.perf_counter()
     with ProcessPoolExecutor(workers, mp_context=SPAWN) as pool:
         rows = list(pool.map(run_task, *zip(*tasks, strict=True), chunksize=5))
+    groups = group_rows(rows)
     table = {}
     for t in terrains:
         for label, candidate, _ in entries:
-            off, on = ([r for r in rows if (r["terrain"], r["controller"], r["leveling"])
-                        == (t, label, setting)] for setting in (False, True))
+            off, on = groups[t, label, False], groups[t, label, True]
             table[f"{t}/{label}"] = {"terrain": t, "controller": label,
                                      "candidate": candidate(t), "off": summarise(off),
                                      "on": summarise(on, paired_off=off)}
@@ -166,27 +205,22 @@ def compare_arms(rows: list[dict], policy_arms: dict[str, str], terrains: Iterab
     by_arm: dict[str, list[str]] = {}
     for label, arm in sorted(policy_arms.items()):
         by_arm.setdefault(arm, []).append(label)
+    groups = group_rows(rows)
     out: dict = {}
     for terrain in terrains:
         for metric, key in (("success", "success"), ("falls", "fall")):
-            def outcomes(labels: list[str], on: bool, terrain=terrain, key=key
-                         ) -> list[np.ndarray]:
-                """One array of course outcomes per policy, in course order."""
-                return [np.array([r[key] for r in rows if (r["terrain"], r["controller"],
-                                 r["leveling"]) == (terrain, label, on)]) for label in labels]
-
             entry = out.setdefault(terrain, {}).setdefault(metric, {})
             for arm, labels in by_arm.items():
                 rng = report_rng("leveling", terrain, metric, arm)
+                off, on = (course_outcomes(groups, terrain, labels, setting, key)
+                           for setting in (False, True))
                 entry[arm] = {"policies": labels,
-                              "off": arm_interval(outcomes(labels, False), rng).as_dict(),
-                              "on": arm_interval(outcomes(labels, True), rng).as_dict(),
-                              "on - off": compare(outcomes(labels, True),
-                                                  outcomes(labels, False), rng,
-                                                  paired=True).as_dict()}
+                              "off": arm_interval(off, rng).as_dict(),
+                              "on": arm_interval(on, rng).as_dict(),
+                              "on - off": compare(on, off, rng, paired=True).as_dict()}
                 if arm != "blind" and "blind" in by_arm:
-                    entry[arm]["minus blind, on"] = compare(
-                        outcomes(labels, True), outcomes(by_arm["blind"], True), rng).as_dict()
+                    blind_on = course_outcomes(groups, terrain, by_arm["blind"], True, key)
+                    entry[arm]["minus blind, on"] = compare(on, blind_on, rng).as_dict()
     return out
 
 
@@ -282,6 +316,9 @@ def main(argv: list[str] | None = None) -> None:
             if not all(f.is_file() for f in policy_files(run, "final")):
                 parser.error(f"{run} has no final policy (model and VecNormalize statistics); "
                              "pass a finished run folder")
+        for first, second in same_policies(policy_dirs):
+            parser.error(f"{first} and {second} hold the same final model (a run and its "
+                         "shipped copy?); pass each policy once")
     command = " ".join(["python -m agents.leveling_pilot", f"--episodes {args.episodes}",
                         "--terrains", *args.terrains]
                        + (["--controllers", *args.controllers]

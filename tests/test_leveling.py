@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import pickle
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -165,17 +166,16 @@ def test_leveling_cuts_the_tilt_over_a_slab() -> None:
 
 
 def test_a_tiny_pilot_runs_every_controller_both_ways_on_the_same_courses(tmp_path) -> None:
-    import shutil
-
     from agents.leveling_pilot import CONTROLLERS, main
     from agents.policy import pretrained_dir
 
-    copy = tmp_path / "estimated-copy"
-    shutil.copytree(pretrained_dir(), copy)
+    # A second seed of the shipped policy's arm, from the study's archive.
+    other_seed = Path(__file__).resolve().parents[1] / "results/study/runs/estimated-s3"
     main(["--episodes", "2", "--terrains", "steps", "--workers", "1", "--course-length",
-          "1.5", "--policy", str(pretrained_dir()), str(copy), "--out", str(tmp_path / "out")])
+          "1.5", "--policy", str(pretrained_dir()), str(other_seed),
+          "--out", str(tmp_path / "out")])
     results = json.loads((tmp_path / "out" / "results.json").read_text())
-    names = ("nominal gait", "best blind constant", "shipped policy", "policy estimated-copy")
+    names = ("nominal gait", "best blind constant", "shipped policy", "policy estimated-s3")
     assert set(results["table"]) == {f"steps/{c}" for c in names}
     rows = results["rows"]
     assert len(rows) == (len(CONTROLLERS) + 1) * 2 * 2
@@ -188,9 +188,9 @@ def test_a_tiny_pilot_runs_every_controller_both_ways_on_the_same_courses(tmp_pa
         change = results["table"][f"steps/{controller}"]["on"]["distance_change"]
         assert change["mean"] == pytest.approx(
             np.mean([b["distance"] - a["distance"] for a, b in zip(off, on, strict=True)]))
-    # The two copies are one arm with two "seeds"; with no blind policy, no comparison.
+    # Two seeds of one arm; with no blind policy, no comparison.
     arm = results["arms"]["steps"]["success"]["estimated"]
-    assert sorted(arm["policies"]) == ["policy estimated-copy", "shipped policy"]
+    assert sorted(arm["policies"]) == ["policy estimated-s3", "shipped policy"]
     assert "minus blind, on" not in arm
     text = (tmp_path / "out" / "results.md").read_text()
     assert "| steps | shipped policy | on |" in text
@@ -203,6 +203,26 @@ def test_the_pilot_refuses_a_run_without_a_final_policy(tmp_path) -> None:
     with pytest.raises(SystemExit):
         main(["--policy", str(tmp_path), "--out", str(tmp_path / "out")])
     assert not (tmp_path / "out").exists()
+
+
+def test_the_pilot_refuses_one_policy_under_two_folders(tmp_path, capsys) -> None:
+    import shutil
+
+    from agents.leveling_pilot import main, run_pilot, same_policies
+    from agents.policy import pretrained_dir
+
+    # A copy would count the shipped policy as two seeds of its arm.
+    copy = tmp_path / "copy"
+    shutil.copytree(pretrained_dir(), copy)
+    with pytest.raises(SystemExit):
+        main(["--policy", str(pretrained_dir()), str(copy), "--out", str(tmp_path / "out")])
+    assert "hold the same final model" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
+    with pytest.raises(ValueError, match="same final model"):
+        run_pilot(("steps",), 2, 1, Path("unused.json"), (pretrained_dir(), copy),
+                  controllers=("policy",))
+    other_seed = Path(__file__).resolve().parents[1] / "results/study/runs/estimated-s3"
+    assert same_policies([pretrained_dir(), other_seed]) == []
 
 
 def test_arms_are_compared_seed_by_seed() -> None:
