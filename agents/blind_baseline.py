@@ -148,7 +148,8 @@ def markdown(results: dict, command: str) -> str:
              "touchdown offset) on every leg, in [-1, 1]"
              + ("; every course with the IMU leveling reflex on (`quadenv.leveling`)"
                 if results.get("leveling") else "") + ". Wall time "
-             f"{results['wall_seconds']:.0f} s on {results['workers']} workers.", "",
+             f"{results['wall_seconds']:.0f} s on {results['workers']} "
+             f"worker{'s' * (results['workers'] != 1)}.", "",
              "| terrain | policy | action | success [95 %] | falls [95 %] | distance (m) |",
              "|---|---|---|---|---|---|"]
 

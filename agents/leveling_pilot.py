@@ -237,7 +237,8 @@ def markdown(results: dict, command: str) -> str:
              f"`{command}`: {results['episodes']} test courses per terrain (seeds "
              f"{TEST_SEED_BASE}+), each controller with leveling off and on over the same "
              f"courses; gains {LevelingParams()}. Wall time {results['wall_seconds']:.0f} s "
-             f"on {results['workers']} workers. Intervals: 95 % bootstrap over courses; "
+             f"on {results['workers']} "
+             f"worker{'s' * (results['workers'] != 1)}. Intervals: 95 % bootstrap over courses; "
              "changes paired by course.", "",
              "| terrain | controller | leveling | success | falls | fall reasons |",
              "|---|---|---|---|---|---|"]

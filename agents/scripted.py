@@ -235,7 +235,9 @@ def markdown(results: dict) -> str:
              f"Command: `{results['command']}`. {results['episodes']} courses per terrain "
              f"(seeds {SCRIPTED_SEED_BASE}..{SCRIPTED_SEED_BASE + results['episodes'] - 1}), "
              f"the same courses for every channel; wall time {results['wall_seconds']:.0f} s "
-             f"on {results['workers']} workers. Mean [95 % bootstrap interval over courses]; "
+             f"on {results['workers']} "
+             f"worker{'s' * (results['workers'] != 1)}. "
+             "Mean [95 % bootstrap interval over courses]; "
              "peak force: the largest true normal force on any link of a leg in the episode.",
              "", "| terrain | channel | success | falls | distance (m) | peak force (N) | "
              "collisions / episode | early / late touchdowns |",
