@@ -4,6 +4,7 @@
                               [--touchdown -1 -0.5 0 0.5 1] [--episodes 6]
                               [--test-episodes 100] [--terrains flat steps obstacles mixed]
                               [--workers 2] [--leveling] [--out results/blind_baseline]
+                              (with --leveling: --out results/blind_baseline_leveling)
 
 The baseline a learned policy must beat (issue 14). The blind arm of ``QuadImpactEvents-v0``
 (channel "blind": no events, the clock's trot) walks with one constant action: the three
@@ -182,7 +183,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--leveling", action="store_true",
                         help="walk every course with the env's IMU leveling reflex on")
     parser.add_argument("--course-length", type=float, default=6.0, help=argparse.SUPPRESS)
-    parser.add_argument("--out", type=Path, default=Path("results/blind_baseline"))
+    parser.add_argument("--out", type=Path, default=None,
+                        help="results/blind_baseline, or results/blind_baseline_leveling with "
+                             "--leveling (never over the study's baseline by default)")
     args = parser.parse_args(argv)
     levels = {name: tuple(getattr(args, name)) for name in DEFAULT_LEVELS}
     if any(not -1.0 <= v <= 1.0 for values in levels.values() for v in values):
@@ -198,7 +201,9 @@ def main(argv: list[str] | None = None) -> None:
                      args.workers, args.course_length, args.leveling)
     results["command"] = command
     text = markdown(results, command)
-    write_results(args.out, results, text, indent=1)
+    out = args.out or Path("results/blind_baseline_leveling" if args.leveling
+                           else "results/blind_baseline")
+    write_results(out, results, text, indent=1)
     print(text)
 
 

@@ -89,3 +89,15 @@ def test_the_search_walks_with_the_leveling_reflex_when_asked(tmp_path):
     assert off["validation_runs"][0]["distance"] != on["validation_runs"][0]["distance"]
     assert "leveling reflex on" in (tmp_path / "on" / "results.md").read_text()
     assert "leveling reflex" not in (tmp_path / "off" / "results.md").read_text()
+
+
+def test_a_leveling_search_never_writes_over_the_study_baseline_by_default(tmp_path,
+                                                                          monkeypatch):
+    from agents.blind_baseline import main
+
+    monkeypatch.chdir(tmp_path)
+    main(["--clearance", "1", "--step-length", "0", "--touchdown", "1", "--episodes", "1",
+          "--test-episodes", "2", "--terrains", "flat", "--workers", "1",
+          "--course-length", "2", "--leveling"])
+    assert (tmp_path / "results/blind_baseline_leveling/results.json").is_file()
+    assert not (tmp_path / "results/blind_baseline").exists()
