@@ -107,7 +107,7 @@ def recalibrate(control_hz: float, episodes: int, out: Path) -> Path:
 def detection(control_hz: float, calibration: Path, episodes: int, steps: int) -> dict:
     """The recalibrated estimator in the env at the rate: zero and random actions, mixed."""
     from estimator_lab.in_env import (
-        CONTACT_FORCE,
+        CONTACT_THRESHOLD,
         confusion,
         f1_agreement,
         free_swing,
@@ -125,7 +125,7 @@ def detection(control_hz: float, calibration: Path, episodes: int, steps: int) -
         counts, flagged, free, delays, misses = np.zeros(4, int), 0, 0, [], 0
         for i in range(episodes):
             ep = run_episode(env, group, TEST_SEED_BASE + i, steps)
-            truth = ep["leg"] >= CONTACT_FORCE
+            truth = ep["leg"] >= CONTACT_THRESHOLD
             counts += confusion(ep["flag"], truth).sum(axis=0)
             mask = free_swing(ep["swing"], truth, margin)
             flagged += int((ep["flag"] & mask).sum())

@@ -5,7 +5,7 @@ State T_f in R^2 (hip, knee torque, N*m) per leg. Transition and measurement (eq
     g(chi) = chi + diff(T_f, T_p) + v_p,      h(chi) = chi + v_m
 
 ``diff`` is read as the ANN's change along the trajectory, u[k] = T_p[k] - T_p[k-1]
-(DESIGN.md reading A). Then the filter error e = T_f - T_p obeys
+(reading A of the paper's diff; docs/estimator.md). Then the filter error e = T_f - T_p obeys
 e[k] = (1 - K) e[k-1] + K (T_m[k] - T_p[k]): an exponentially weighted average of the raw
 residual, which is what lets a contact build up above the noise. Reading B
 (diff = T_p - chi) would make the prediction T_p itself and T_f - T_p = K (T_m - T_p), a

@@ -93,10 +93,10 @@ from estimator.fileio import write_results
 from estimator.impact import foot_force, lever_arm_force, torque_excess
 from estimator.pipeline import calibration_path, raw_residual_threshold
 from estimator.ukf import FilterParams
+from quadenv.task import CONTACT_THRESHOLD
 
 # Workers start fresh: forking a parent that has loaded torch or numba can deadlock.
 SPAWN = multiprocessing.get_context("spawn")
-CONTACT_FORCE = 1.0  # N: true contact at or above this normal force (DESIGN.md)
 FREE_MARGIN = 15  # ticks either side of a truly free swing tick without any true contact
 MIN_EVENT_TICKS = 20  # ticks: shortest contact event for the per-contact Spearman
 DT_MS = 1.0  # one control tick
@@ -243,7 +243,7 @@ class Tally:
     def add(self, flag: np.ndarray, force: np.ndarray, truth_force: np.ndarray,
             swing: np.ndarray) -> None:
         """One episode's (T, 4) flag, estimated |F| (N), true normal force (N), swing."""
-        truth = truth_force >= CONTACT_FORCE
+        truth = truth_force >= CONTACT_THRESHOLD
         self.counts += confusion(flag, truth)
         free = free_swing(swing, truth)
         self.free += free.sum(0)
@@ -678,7 +678,7 @@ def main(argv: list[str] | None = None) -> None:
         "terrains": args.terrains, "groups": args.groups, "workers": args.workers,
         "wall_seconds": wall,
         "definitions": {
-            "contact_force_n": CONTACT_FORCE, "free_margin_ticks": FREE_MARGIN,
+            "contact_force_n": CONTACT_THRESHOLD, "free_margin_ticks": FREE_MARGIN,
             "min_event_ticks": MIN_EVENT_TICKS, "tick_ms": DT_MS,
             "random_action_seed": f"default_rng([{RANDOM_ACTION_SALT}, course seed])",
             "targets": {"f1_min": TARGET_F1, "free_flagged_max": TARGET_FREE_FLAGGED},

@@ -26,6 +26,7 @@ from quadenv.randomization import DomainRandomization, EpisodePhysics, sample_ph
 from quadenv.robot import CONTROL_RATE_HZ, Quadruped, Scene, TrackRecord
 from quadenv.sensors import SensorParams
 from quadenv.task import (
+    CONTACT_THRESHOLD,
     REWARD_TERM_NAMES,
     FallLimits,
     RewardWeights,
@@ -36,7 +37,6 @@ from quadenv.task import (
 from quadenv.terrain import TERRAIN_KINDS, Course, TerrainParams, build_course, generate_course
 from quadenv.trot import N_SWING_PARAMS, TrotGenerator, TrotParams, action_to_swing_params
 
-CONTACT_THRESHOLD = 1.0  # N: a foot is in contact above this normal force (DESIGN.md)
 FOOT_RADIUS = 0.02  # m, the URDF's sphere foot
 SETTLE_TIME = 0.2  # s of standing before the first observation
 DEFAULT_SENSORS = SensorParams()  # the robot's sensors unless told otherwise

@@ -10,6 +10,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+# N: a link is truly in contact at or above this normal force; the one definition every
+# env, metric and report uses (a contact starts at its first tick at or above it).
+CONTACT_THRESHOLD = 1.0
+
 
 @dataclass(frozen=True)
 class RewardWeights:

@@ -199,7 +199,7 @@ def test_event_env_is_deterministic() -> None:
 def test_last_block_is_the_whole_step(channel: str) -> None:
     """The event env runs a step as sub-blocks; ``last_block`` and ``last_swing`` cover all
     of its ticks, as QuadImpact-v0's do, and agree with the step's info and observation."""
-    from quadenv.env import CONTACT_THRESHOLD
+    from quadenv.task import CONTACT_THRESHOLD
 
     env = gym.make("quadenv:QuadImpactEvents-v0", channel=channel)
     base = env.unwrapped
