@@ -80,15 +80,20 @@ class Scenario:
     """One recorded episode. Arrays are (ticks, 4, ...) over legs ``LEG_NAMES``.
 
     Attributes:
-        q, dq (rad, rad/s), ddq (rad/s^2, backward difference), current (A, true),
-        measured_current (A): (T, 4, 2), the readings of the robot's sensors.
+        q: joint angles, (T, 4, 2) rad, as the robot's sensors read them (so are dq, ddq
+            and measured_current).
+        dq: joint velocities, (T, 4, 2) rad/s.
+        ddq: joint accelerations (backward difference), (T, 4, 2) rad/s^2.
+        current: the true motor current, (T, 4, 2) A.
+        measured_current: the driver's current reading, (T, 4, 2) A.
         body: the IMU's per-leg features (``estimator.body``), (T, 4, 4): the hung body at
             rest, up to the IMU's noise and bias.
         normal_force: total normal force on any link of each leg, (T, 4) N.
         foot_force: contact force on the foot in the leg plane (x, z), (T, 4, 2) N.
         swing_ticks: swing length per leg, (4,) ticks; the window is swing + hold.
         obstacle: per leg, (x_center, width, top) of the obstacle in the hip frame, or NaN.
-        kind: a ``PRESETS`` key; seed: the episode seed.
+        kind: a ``PRESETS`` key.
+        seed: the episode seed.
     """
 
     q: np.ndarray
