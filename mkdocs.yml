@@ -77,10 +77,32 @@ plugins:
 
 nav:
   - Home: index.md
+  - Getting started: getting-started.md
+  - Robot and motor: robot.md
+  - Sensors: sensors.md
+  - Estimator:
+      - The estimator: estimator.md
+      - Results against PyBullet: estimator-results.md
+      - Real-robot logs: real-robot.md
+  - Environments:
+      - envs/index.md
+      - QuadImpact-v0: envs/quadimpact.md
+      - QuadImpactEvents-v0: envs/quadimpact-events.md
+  - Training: training.md
+  - Studies:
+      - studies/index.md
+      - The arms study: studies/arms.md
+      - The blind baseline: studies/blind-baseline.md
+      - The scripted controller: studies/scripted.md
+      - Algorithm pilots: studies/pilots.md
+      - The leveling pilot: studies/leveling.md
+      - Shipping a policy: studies/shipping.md
+  - Benchmarks: benchmarks.md
+  - Development: development.md
   - API reference:
       - reference/index.md
-      - reference/estimator.md
-      - reference/quadenv.md
-      - reference/agents.md
-      - reference/estimator_lab.md
-      - reference/studies.md
+      - estimator: reference/estimator.md
+      - quadenv: reference/quadenv.md
+      - agents: reference/agents.md
+      - estimator_lab: reference/estimator_lab.md
+      - studies: reference/studies.md
