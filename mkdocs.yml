@@ -10,6 +10,7 @@ theme:
   font: false  # the system's fonts: the site loads nothing from elsewhere
   features:
     - navigation.sections
+    - navigation.indexes
     - navigation.top
     - navigation.footer
     - content.code.copy
