@@ -87,7 +87,7 @@ class _RebasePreprocessor(Preprocessor):
                 elif not fenced:
                     if line.startswith("#"):
                         line = "#" * HEADING_SHIFT + line
-                    line = LINK.sub(lambda m: m.group(1) + _rebase(prefix, m.group("target")),
+                    line = LINK.sub(lambda m, p=prefix: m.group(1) + _rebase(p, m.group("target")),
                                     line)
             out.append(line)
         return out
