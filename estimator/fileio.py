@@ -1,7 +1,9 @@
-"""Atomic file writes: a crash or an error never leaves a half-written file behind."""
+"""Atomic file writes: a crash or an error never leaves a half-written file behind; a
+report's ``results.json`` written and read in one place."""
 
 from __future__ import annotations
 
+import gzip
 import json
 import os
 import tempfile
@@ -35,10 +37,50 @@ def save_npz(path: Path, compressed: bool = False, **arrays: np.ndarray) -> None
         writer(tmp, **arrays)
 
 
-def write_results(out: Path, payload: dict, text: str, indent: int | None = None) -> None:
-    """A report's ``out/results.json`` (``payload``) and ``out/results.md`` (``text``),
-    each written atomically."""
-    with atomic_path(Path(out) / "results.json") as tmp:
-        tmp.write_text(json.dumps(payload, indent=indent))
-    with atomic_path(Path(out) / "results.md") as tmp:
+RESULTS_JSON, RESULTS_JSON_GZ = "results.json", "results.json.gz"
+# A report's JSON larger than this is written gzip-compressed (per-episode rows compress
+# ~10-20x), so generated reports stay small in the repository.
+COMPRESS_ABOVE_BYTES = 128 * 1024
+
+
+def write_results(out: Path, payload: dict, text: str, indent: int | None = None) -> Path:
+    """A report's JSON (``payload``) and ``out/results.md`` (``text``), each written
+    atomically. The JSON is ``out/results.json``, or ``out/results.json.gz`` when it is
+    larger than ``COMPRESS_ABOVE_BYTES``; the other form is removed, so a folder holds one.
+    Read it back with ``read_results``. Returns the JSON's path."""
+    out = Path(out)
+    data = json.dumps(payload, indent=indent).encode()
+    name, other = ((RESULTS_JSON_GZ, RESULTS_JSON) if len(data) > COMPRESS_ABOVE_BYTES
+                   else (RESULTS_JSON, RESULTS_JSON_GZ))
+    with atomic_path(out / name) as tmp:
+        # mtime=0: the same payload gives the same bytes (no diff in git when nothing changed)
+        tmp.write_bytes(gzip.compress(data, mtime=0) if name == RESULTS_JSON_GZ else data)
+    (out / other).unlink(missing_ok=True)
+    with atomic_path(out / "results.md") as tmp:
         tmp.write_text(text)
+    return out / name
+
+
+def results_json_path(path: Path) -> Path:
+    """The JSON file of a report: ``path`` is the report's folder, or its ``results.json``
+    or ``results.json.gz`` (either name finds either form). FileNotFoundError if neither
+    exists."""
+    path = Path(path)
+    folder = path if path.is_dir() else path.parent
+    if not path.is_dir() and path.name not in (RESULTS_JSON, RESULTS_JSON_GZ):
+        if path.is_file():
+            return path  # another name: the caller's own JSON file
+        raise FileNotFoundError(f"{path} not found")
+    for name in (RESULTS_JSON, RESULTS_JSON_GZ):
+        if (folder / name).is_file():
+            return folder / name
+    raise FileNotFoundError(f"no {RESULTS_JSON} or {RESULTS_JSON_GZ} in {folder}: not a "
+                            "report folder (run the command that writes it first)")
+
+
+def read_results(path: Path) -> dict:
+    """A report's JSON as written by ``write_results`` (plain or gzip-compressed); ``path``
+    as in ``results_json_path``."""
+    path = results_json_path(path)
+    raw = path.read_bytes()
+    return json.loads(gzip.decompress(raw) if path.suffix == ".gz" else raw)
