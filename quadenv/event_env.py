@@ -1,7 +1,9 @@
 """``QuadImpactEventEnv`` (``QuadImpactEvents-v0``): QuadImpact-v0's robot, course and
 sensors with the event-driven trot (``quadenv.events``), contact features with memory
 (``quadenv.contact_features``), four comparison arms selected by one switch, and a reward
-with no blind optimum (``quadenv.task.EventRewardWeights``)."""
+with no blind optimum (``quadenv.task.EventRewardWeights``). The shared plumbing is
+``quadenv.base_env``'s; this module fills in the event gait's sub-blocks, the features and
+the arms."""
 
 from __future__ import annotations
 
@@ -9,21 +11,11 @@ import dataclasses
 from typing import Any, Literal
 
 import numpy as np
-from gymnasium import spaces
-from gymnasium.utils import EzPickle
 
 from estimator.pipeline import ImpactResult
+from quadenv.base_env import DEFAULT_SENSORS, QuadImpactBaseEnv
 from quadenv.channel_shuffle import ChannelShuffle
 from quadenv.contact_features import FeatureHistory, step_features
-from quadenv.env import (
-    CONTACT_THRESHOLD,
-    DEFAULT_SENSORS,
-    QuadImpactEnv,
-    _course_option,
-    base_action_vector,
-    checked_action,
-    finite_or_diverged,
-)
 from quadenv.events import (
     MAX_REACH,
     N_REFLEX_PARAMS,
@@ -37,24 +29,26 @@ from quadenv.observation import (
     CONTACT_FEATURE_NAMES,
     DEFAULT_HISTORY,
     Channel,
+    ObservationLayout,
     event_observation_layout,
 )
 from quadenv.randomization import DomainRandomization
-from quadenv.robot import TrackRecord
+from quadenv.robot import CONTROL_RATE_HZ, TrackRecord
 from quadenv.sensors import SensorParams
 from quadenv.task import (
+    CONTACT_THRESHOLD,
     EVENT_REWARD_TERM_NAMES,
     EventRewardWeights,
     EventStepOutcome,
     FallLimits,
     event_reward_terms,
-    fall_reason,
 )
 from quadenv.terrain import TerrainParams
 from quadenv.trot import N_SWING_PARAMS, TrotParams, action_to_swing_params
 
 EVENT_TICKS = 5  # control ticks per event sub-block: the gait reacts at 200 Hz
 N_ACTIONS = 4 * (N_SWING_PARAMS + N_REFLEX_PARAMS)
+CONTACT_CHANNELS = ("estimated", "true")  # the arms with a contact channel (events, features)
 # The adaptive curriculum (``curriculum=True``): after an episode that crossed at least
 # PROMOTE of the course the difficulty rises by LEVEL_STEP, after one that covered less
 # than DEMOTE it falls (legged_gym's terrain levels, one env's own).
@@ -90,9 +84,19 @@ def next_difficulty(difficulty: float, progress: float) -> float:
     return difficulty
 
 
-class QuadImpactEventEnv(QuadImpactEnv):
-    """The v0 env (see ``QuadImpactEnv``: robot, course, sensors, estimator, fall rules)
-    with contact events, contact features and comparison arms.
+class QuadImpactEventEnv(QuadImpactBaseEnv):
+    """QuadImpact-v0's quadruped, courses, sensors and estimator with an event-driven trot
+    that reacts to contact, contact features with memory, and four comparison arms.
+
+    ## Description
+    The robot, the course, the sensors, the motor model, the estimator and the fall rules
+    are QuadImpact-v0's (``QuadImpactEnv``). The trot beneath the policy is event-driven
+    (``quadenv.events.EventTrot``): every ``EVENT_TICKS`` = 5 control ticks (200 Hz at
+    1 kHz) it reads the arm's contact channel and reacts: an early touchdown ends the swing
+    there, a late one extends it, a collision in swing lifts and retracts the foot
+    (reflexes set by the action). The observation carries contact features of the last
+    ``history`` steps computed from the same channel (``quadenv.contact_features``), and
+    the reward adds terms that leave no blind optimum (``EventRewardWeights``).
 
     ## Arms (``channel``)
     | channel | contact channel (events + features) | raw motor currents observed |
@@ -119,14 +123,16 @@ class QuadImpactEventEnv(QuadImpactEnv):
     | 12 + 4 leg + 3 | trigger: channel force counted as contact | 5 | 25 | 100 | N |
 
     The zero action is the nominal trot with the default reflexes (in the blind and
-    currents arms the reflex entries have no effect).
+    currents arms the reflex entries have no effect). Out-of-range values are clipped to
+    [-1, 1]; NaN or inf raises ``ValueError``.
 
     ## Observation Space
     ``env.unwrapped.layout`` names the blocks (``quadenv.observation.event_observation_
     layout``): orientation (2), angular velocity (3), q (8), dq (8), [currents (8): the
     ``currents`` arm], phase (2), swing flags (4), last action (28), then for
     ``estimated``/``true`` seven contact-feature blocks ``contact_<name>``, each ``history``
-    x 4 legs, newest step first:
+    x 4 legs, newest step first. The sensor blocks are QuadImpact-v0's (same units and
+    bounds); values are clipped to the bounds.
 
     | feature | meaning | unit |
     |---|---|---|
@@ -141,25 +147,80 @@ class QuadImpactEventEnv(QuadImpactEnv):
     Sizes at ``history=3``: blind 55, currents 63, estimated and true 139.
 
     ## Rewards
-    QuadImpact-v0's six terms plus ``clearance``, ``stumble`` and ``success``
-    (``quadenv.task.event_reward_terms``, weights ``EventRewardWeights``).
+    QuadImpact-v0's six terms (``forward``, ``upright``, ``fall``, ``energy``,
+    ``smoothness``, ``impact``; see ``QuadImpactEnv``) plus three
+    (``quadenv.task.event_reward_terms``, weights ``EventRewardWeights``), each reported in
+    ``info["reward_terms"]``:
+
+    - ``clearance`` = -w_c (0.4) * sum_legs max(0, h - h_free), h the leg's commanded swing
+      clearance at the step's end, h_free = 0.05 m;
+    - ``stumble`` = -w_st (0.005) * sum_legs max(0, F_h - F_h,soft), F_h the foot's largest
+      true horizontal contact force read at the sub-blocks' ends, F_h,soft = 30 N;
+    - ``success`` = w_s (20) on the step that crosses the finish line (not if it falls).
+
+    ## Starting State
+    As QuadImpact-v0's: the robot stands at x = 0 on the flat run-up, settles for 0.2 s,
+    the estimator starts with it; the contact features start as "no contact" and no events.
+
+    ## Episode End
+    As QuadImpact-v0's: terminated on a fall (``info["fall"]``) or on crossing the finish
+    line (``info["is_success"]``); truncated by the registration's ``max_episode_steps``
+    (800 steps = 20 s). ``reset(options={"course": course})`` runs a given course.
 
     ## Arguments
-    QuadImpact-v0's (``QuadImpactEnv``) except ``impact_obs``, plus ``channel`` (default
-    ``"estimated"``), ``history`` (steps of contact features, 3), ``reflex``
-    (``ReflexParams``) and ``curriculum`` (False: the difficulty stays; True: after each
-    episode it rises by 0.1 if the robot crossed 80 % of the course, falls by 0.1, to 0.1 at
-    least, if it covered under 30 %; ``info["difficulty"]`` is the episode's) and
-    ``shuffle_channel`` (False; True: an ablation for evaluating a trained policy, the
-    channel's force values drawn at random from its last second, any leg, any tick,
-    before events and features read them: ``quadenv.channel_shuffle``; "features": the
-    same, but only the contact features the policy observes read the shuffled channel,
-    the gait's events the real one). ``base_action``
-    as QuadImpact-v0's (3 swing numbers for every leg, or a whole (28,) action).
-    ``leveling`` (False; True, a dict of ``LevelingParams`` fields or a ``LevelingParams``):
-    the IMU-driven leg-length reflex of ``quadenv.leveling`` on top of the gait, in any arm.
-    Off by default: the study of issue 14 was preregistered and run without it.
+    ``gymnasium.make("quadenv:QuadImpactEvents-v0", **kwargs)`` with QuadImpact-v0's
+    shared arguments (same meaning and checks; see ``QuadImpactEnv``) and this env's own:
+
+    | argument | default | meaning |
+    |---|---|---|
+    | terrain | "mixed" | "flat", "steps", "obstacles" or "mixed" |
+    | difficulty | 1.0 | in [0, 1], scales every height (0 = flat); with ``curriculum`` the start |
+    | channel | "estimated" | the arm: "blind", "currents", "estimated" or "true" (table above) |
+    | history | 3 | steps of contact features in the observation |
+    | reflex | ``ReflexParams()`` | the event gait's reflex constants (``quadenv.events``) |
+    | curriculum | False | True: the adaptive curriculum (below) |
+    | shuffle_channel | False | True or "features": the shuffled-channel ablation (below) |
+    | estimator_preset | "calibrated" | filter preset, "calibrated" or "paper" |
+    | estimator_model | "body" | shipped torque model: "body" (with the IMU), "extended", "paper" |
+    | policy_hz | 40.0 | policy rate; control_hz / policy_hz ticks per step: an integer >= 10, 5 k |
+    | randomization | None | a ``DomainRandomization`` (friction, masses, k_t, noise), or None |
+    | sensors | ``SensorParams()`` | the robot's sensors (QuadImpact-v0's table); None: ideal |
+    | render_mode | None | "rgb_array" (TinyRenderer, headless) or "human" (GUI) |
+    | render_width, render_height | 320, 240 | rgb_array image size, px |
+    | course_length | 6.0 | x of the finish line, m |
+    | trot, terrain_params, fall_limits | None | QuadImpact-v0's frozen dataclasses |
+    | reward_weights | ``EventRewardWeights()`` | the reward's weights (an ``EventRewardWeights``) |
+    | base_action | None | the zero action's meaning: 3 swing numbers per leg, or a (28,) action |
+    | leveling | False | True, a dict of ``LevelingParams`` fields or a ``LevelingParams`` (below) |
+    | control_hz | 1000.0 | control rate = physics rate, Hz (at 500 Hz e.g. policy_hz 50 or 25) |
+    | estimator_calibration | None | a ``quadimpact-calibrate`` file (replaces the preset) |
+
+    ``curriculum``: the difficulty stays (False), or (True) after each episode it rises by
+    0.1 if the robot crossed 80 % of the course and falls by 0.1, to 0.1 at least, if it
+    covered under 30 %; ``info["difficulty"]`` is the episode's.
+    ``shuffle_channel``: an ablation for evaluating a trained policy, the channel's force
+    values drawn at random from its last second, any leg, any tick, before events and
+    features read them (``quadenv.channel_shuffle``); "features": the same, but only the
+    contact features the policy observes read the shuffled channel, the gait's events the
+    real one. It needs a contact channel ("estimated" or "true").
+    ``leveling``: the IMU-driven leg-length reflex of ``quadenv.leveling`` on top of the
+    gait, in any arm. Off by default: the study of issue 14 was preregistered and run
+    without it.
+
+    ## Version History
+    - v0: initial release. Later in v0: ``leveling``; ``shuffle_channel="features"``;
+      ``control_hz`` and ``estimator_calibration`` (QuadImpact-v0's, which the env did not
+      take before); QuadImpact-v0's ``impact_obs`` became ``channel``, this env's name,
+      so both envs and ``TrainConfig`` name the arm alike; the class is a subclass of
+      ``quadenv.base_env.QuadImpactBaseEnv``, with bit-identical episodes.
     """
+
+    channels = CHANNELS
+    action_size = N_ACTIONS
+    action_meaning = "12 swing parameters + 16 reflex parameters"
+    tick_multiple = EVENT_TICKS
+    reward_weights_type = EventRewardWeights
+    reward_term_names = EVENT_REWARD_TERM_NAMES
 
     def __init__(
         self,
@@ -185,56 +246,38 @@ class QuadImpactEventEnv(QuadImpactEnv):
         fall_limits: FallLimits | None = None,
         base_action: tuple[float, ...] | None = None,
         leveling: LevelingParams | dict | bool = False,
+        control_hz: float = CONTROL_RATE_HZ,
+        estimator_calibration: str | None = None,
     ) -> None:
-        if channel not in CHANNELS:
-            raise ValueError(f"channel must be one of {CHANNELS}, got {channel!r}")
-        if reward_weights is not None and not isinstance(reward_weights, EventRewardWeights):
-            raise TypeError("QuadImpactEvents-v0 takes an EventRewardWeights as "
-                            f"reward_weights, got {type(reward_weights).__name__}")
-        super().__init__(
-            terrain=terrain, difficulty=difficulty, impact_obs="none",
-            estimator_preset=estimator_preset, estimator_model=estimator_model,
-            policy_hz=policy_hz, randomization=randomization, sensors=sensors,
-            render_mode=render_mode, render_width=render_width, render_height=render_height,
-            course_length=course_length, trot=trot, terrain_params=terrain_params,
-            reward_weights=reward_weights or EventRewardWeights(), fall_limits=fall_limits)
-        EzPickle.__init__(
-            self, terrain=terrain, difficulty=difficulty, channel=channel, history=history,
-            reflex=reflex, curriculum=curriculum, shuffle_channel=shuffle_channel,
-            estimator_preset=estimator_preset,
-            estimator_model=estimator_model, policy_hz=policy_hz, randomization=randomization,
-            sensors=sensors, render_mode=render_mode, render_width=render_width,
-            render_height=render_height, course_length=course_length, trot=trot,
-            terrain_params=terrain_params, reward_weights=reward_weights,
-            fall_limits=fall_limits, base_action=base_action, leveling=leveling)
-        if self.ticks_per_step % EVENT_TICKS:
-            raise ValueError(f"policy_hz must give a multiple of {EVENT_TICKS} control ticks "
-                             f"per step (e.g. 40 Hz: 25), got {self.ticks_per_step}")
-        self.channel = channel
-        self.history = history
-        self.reflex = reflex or ReflexParams()
-        self.curriculum = bool(curriculum)
-        self.leveling = leveling_params(leveling)
-        self._hips: np.ndarray | None = None  # (4, 3) m, the episode's robot's
-        self._leveling_offset = np.zeros(4)  # (4,) m, the reflex's last output
         if shuffle_channel not in (False, True, "features"):
             raise ValueError("shuffle_channel must be False, True (events and features read "
                              "the shuffled channel) or 'features' (only the features do), "
                              f"got {shuffle_channel!r}")
-        if shuffle_channel and not self.events_on:
+        if shuffle_channel and channel not in CONTACT_CHANNELS:
             raise ValueError(f"shuffle_channel needs a contact channel (channel 'estimated' or "
                              f"'true'); the {channel!r} arm has none")
+        # What the hooks read, before the base builds the layout.
+        self.history = history
+        self.reflex = reflex or ReflexParams()
+        self.curriculum = bool(curriculum)
+        self.leveling = leveling_params(leveling)
         self.shuffle_channel = shuffle_channel if shuffle_channel == "features" else \
             bool(shuffle_channel)
+        super().__init__(
+            terrain=terrain, difficulty=difficulty, channel=channel,
+            estimator_preset=estimator_preset, estimator_model=estimator_model,
+            policy_hz=policy_hz, randomization=randomization, sensors=sensors,
+            render_mode=render_mode, render_width=render_width,
+            render_height=render_height, course_length=course_length, trot=trot,
+            terrain_params=terrain_params, reward_weights=reward_weights,
+            fall_limits=fall_limits, control_hz=control_hz,
+            estimator_calibration=estimator_calibration, base_action=base_action,
+            variant_kwargs={"history": history, "reflex": reflex, "curriculum": curriculum,
+                            "shuffle_channel": shuffle_channel, "leveling": leveling})
+        self._hips: np.ndarray | None = None  # (4, 3) m, the episode's robot's
+        self._leveling_offset = np.zeros(4)  # (4,) m, the reflex's last output
         self._shuffle: ChannelShuffle | None = None
-        self.layout = event_observation_layout(channel, history, N_ACTIONS)
-        self.action_space = spaces.Box(-1.0, 1.0, (N_ACTIONS,), np.float32)
-        self._base_action = base_action_vector(base_action, self.action_space.shape)
-        low, high = self.layout.bounds()
-        self.observation_space = spaces.Box(low, high, dtype=np.float32)
-        self._obs_low, self._obs_high = low, high
         self._features = FeatureHistory(history)
-        self._progress: float | None = None  # the last episode's share of the course
         # The last step's sub-block records and estimates, joined for ``last_block`` when
         # it is read (training never reads it); None after reset (the settle block).
         self._step_blocks: tuple[list[TrackRecord], list[ImpactResult]] | None = None
@@ -242,23 +285,47 @@ class QuadImpactEventEnv(QuadImpactEnv):
 
     @property
     def events_on(self) -> bool:
-        return self.channel in ("estimated", "true")
+        return self.channel in CONTACT_CHANNELS
+
+    @property
+    def progress(self) -> float:
+        """The share of the course covered so far this episode, x / finish x (what the
+        curriculum reads at the next ``reset``)."""
+        return float(self._x / self.course.finish_x)
+
+    @property
+    def last_block(self) -> tuple[TrackRecord | None, ImpactResult | None]:
+        """QuadImpact-v0's ``last_block``: ``(record, estimate)`` over the last step's
+        ``ticks_per_step`` ticks (its sub-blocks of ``EVENT_TICKS`` joined), or the settle
+        block after ``reset``; ``(None, None)`` before it. Do not modify the arrays. (As
+        ``last_swing``, the swing here is the one the gait's events commanded, which can
+        cut a swing short, not the clock's.)"""
+        if self._step_blocks is None:
+            return super().last_block
+        if self._joined_block is None:
+            records, estimates = self._step_blocks
+            self._joined_block = (TrackRecord.concatenate(records),
+                                  ImpactResult.concatenate(estimates))
+        return self._joined_block
+
+    # ------------------------------------------------------------------ hooks
+
+    def _make_layout(self) -> ObservationLayout:
+        return event_observation_layout(self.channel, self.history, N_ACTIONS)
 
     def _new_gait(self, geometry) -> EventTrot:
         return EventTrot(self.trot, self.reflex, geometry, 1.0 / self.control_hz,
                          events=self.events_on)
 
-    # ------------------------------------------------------------------ reset / step
-
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
-        if self.curriculum and self._progress is not None:
-            self.difficulty = next_difficulty(self.difficulty, self._progress)
-        super(QuadImpactEnv, self).reset(seed=seed)
-        self._start_episode(_course_option(options))
+        if self.curriculum and self.course is not None:
+            self.difficulty = next_difficulty(self.difficulty, self.progress)
+        return super().reset(seed=seed, options=options)
+
+    def _on_reset(self) -> None:
         self._hips = self._robot.hip_offsets if self.leveling is not None else None
         if self.shuffle_channel:
             self._shuffle = ChannelShuffle(self.np_random)
-        self._action = np.zeros(N_ACTIONS)
         self._leveling_offset = np.zeros(4)
         self._features.reset(step_features(
             np.zeros((1, 4)), self.gait.reflex_params[:, 3], np.zeros((1, 4), bool),
@@ -267,14 +334,10 @@ class QuadImpactEventEnv(QuadImpactEnv):
         self._step_arrays = self._arrays_of([(None, self._record, self._estimate, None)])
         self._step_blocks = self._joined_block = None
         self._event_counts = self.gait.take_counts()
-        self._progress = 0.0
-        return self._first_observation(EVENT_REWARD_TERM_NAMES)
 
-    def step(self, action: np.ndarray):
-        if self._robot is None:
-            raise RuntimeError("call reset() before step()")
-        action = self.applied_action(checked_action(
-            action, self.action_space.shape, "12 swing parameters + 16 reflex parameters"))
+    def _run_step(self, action: np.ndarray) -> dict[str, Any]:
+        """The step in sub-blocks of ``EVENT_TICKS`` ticks, the gait reading the arm's
+        contact channel after each."""
         robot, gait = self._robot, self.gait
         swing = action_to_swing_params(action[:12].reshape(4, N_SWING_PARAMS), self.trot)
         reflex = action_to_reflex_params(action[12:].reshape(4, N_REFLEX_PARAMS), self.reflex)
@@ -332,53 +395,49 @@ class QuadImpactEventEnv(QuadImpactEnv):
                 arrays["swing_fraction"], self.reflex.collision_fraction,
                 gait.touchdown_height, gait.time - gait.touchdown_time))
         self._swing = arrays["swing"][-1]
-        position, rpy, _, _ = robot.base_state()
-        success_x = position[0] >= self.course.finish_x
-        outcome = EventStepOutcome(
-            progress=float(position[0] - self._x), step_time=self.dt, roll=float(rpy[0]),
-            pitch=float(rpy[1]),
-            body_height=float(position[2] - self.course.height_at(position[0])),
-            base_contact=bool(arrays["base_contact"].any()),
-            joint_work=float(arrays["joint_work"]), action=action,
-            previous_action=self._action, peak_foot_force=arrays["foot_normal"].max(axis=0),
-            clearance=gait.swing_params[:, 0], peak_horizontal_force=horizontal,
-            success=bool(success_x))
-        self._x = float(position[0])
-        self._progress = self._x / self.course.finish_x
-        fall = fall_reason(outcome, self.fall_limits)
-        success = fall is None and success_x
-        if fall is not None and success_x:
+        self._block_swing = arrays["swing"]
+        return {"base_contact": bool(arrays["base_contact"].any()),
+                "joint_work": float(arrays["joint_work"]),
+                "peak_foot_force": arrays["foot_normal"].max(axis=0),
+                "clearance": gait.swing_params[:, 0], "peak_horizontal_force": horizontal}
+
+    def _make_outcome(self, reached: bool, **fields) -> EventStepOutcome:
+        return EventStepOutcome(**fields, success=reached)
+
+    def _get_rew(self, outcome: EventStepOutcome, fell: bool
+                 ) -> tuple[float, dict[str, float]]:
+        if fell and outcome.success:  # a fall on the finish line is no success
             outcome = dataclasses.replace(outcome, success=False)
-        terms = event_reward_terms(outcome, fall is not None, self.reward_weights)
-        reward = float(sum(terms.values()))
-        self._action = action
-        obs = self._observation()
-        obs, reward, fall, terms = finite_or_diverged(obs, reward, fall, terms)
-        info = self._info(record)
-        info.update(reward_terms=terms, is_success=bool(success), fall=fall or "",
-                    joint_work=outcome.joint_work)
-        if self.render_mode == "human":
-            self.render()
-        return obs, reward, bool(fall is not None or success), False, info
+        terms = event_reward_terms(outcome, fell, self.reward_weights)
+        return float(sum(terms.values())), terms
 
-    @property
-    def last_block(self) -> tuple[TrackRecord | None, ImpactResult | None]:
-        """QuadImpact-v0's ``last_block``: ``(record, estimate)`` over the last step's
-        ``ticks_per_step`` ticks (its sub-blocks of ``EVENT_TICKS`` joined), or the settle
-        block after ``reset``; ``(None, None)`` before it. Do not modify the arrays."""
-        if self._step_blocks is None:
-            return self._record, self._estimate
-        if self._joined_block is None:
-            records, estimates = self._step_blocks
-            self._joined_block = (TrackRecord.concatenate(records),
-                                  ImpactResult.concatenate(estimates))
-        return self._joined_block
+    def _tick_arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        return self._step_arrays["foot_normal"], self._step_arrays["detected"]
 
-    @property
-    def last_swing(self) -> np.ndarray | None:
-        """As ``QuadImpactEnv.last_swing``; here the gait's events can cut a swing short, so
-        the swing is the one commanded, not the clock's."""
-        return None if self._record is None else self._step_arrays["swing"].copy()
+    def _observe_extra(self, obs: np.ndarray) -> None:
+        if self.events_on:
+            for i, name in enumerate(CONTACT_FEATURE_NAMES):
+                obs[self.layout[f"contact_{name}"]] = self._features.block(i)
+
+    def _info_extra(self, info: dict[str, Any]) -> None:
+        """The true contact on any link of each leg over the step's ticks, the difficulty,
+        the events per leg (counts in the step) and the leveling reflex's last foot-target
+        offsets, (4,) m along the hip frame's z (before the reach limit; zeros when it is
+        off and after reset)."""
+        n, counts = self.ticks_per_step, self._event_counts
+        leg = self._step_arrays["leg_normal"][-n:]
+        info.update({
+            "true_leg_contact_ticks": leg >= CONTACT_THRESHOLD,
+            "true_leg_normal_force": leg.max(axis=0),
+            "difficulty": float(self.difficulty),
+            "early_touchdowns": counts.early_touchdown,
+            "late_touchdowns": counts.late_touchdown,
+            "collisions": counts.collision,
+            "lost_contacts": counts.lost_contact,
+            "leveling_offset": self._leveling_offset.copy(),
+        })
+
+    # ------------------------------------------------------------------ the step's parts
 
     def _channel_force(self, record: TrackRecord, estimate: ImpactResult
                        ) -> np.ndarray | None:
@@ -422,50 +481,4 @@ class QuadImpactEventEnv(QuadImpactEnv):
             "swing_fraction": (cat(lambda b, r, e, f: b.swing_fraction)
                                if parts[0][0] is not None else np.ones((n, 4))),
             "force": cat(lambda b, r, e, f: f) if parts[0][3] is not None else none,
-        }
-
-    # ------------------------------------------------------------------ observation / info
-
-    def _observation(self) -> np.ndarray:
-        record, layout = self._record, self.layout
-        phase = self.gait.phase()
-        obs = np.empty(layout.size)
-        obs[layout["orientation"]] = record.attitude[-1]
-        obs[layout["angular_velocity"]] = record.imu_gyro[-1]
-        obs[layout["q"]] = record.q[-1].ravel()
-        obs[layout["dq"]] = record.dq[-1].ravel()
-        if "current" in layout:
-            obs[layout["current"]] = record.measured_current[-1].ravel()
-        obs[layout["phase"]] = (np.sin(2 * np.pi * phase), np.cos(2 * np.pi * phase))
-        obs[layout["swing"]] = self._swing
-        obs[layout["last_action"]] = self._action
-        if self.events_on:
-            for i, name in enumerate(CONTACT_FEATURE_NAMES):
-                obs[layout[f"contact_{name}"]] = self._features.block(i)
-        return np.clip(obs, self._obs_low, self._obs_high).astype(np.float32)
-
-    def _info(self, record) -> dict[str, Any]:
-        """QuadImpact-v0's diagnostics over the step's ticks, plus the difficulty, the events
-        per leg (counts in the step), the true contact on any link of each leg and the
-        leveling reflex's last foot-target offsets, (4,) m along the hip frame's z (before
-        the reach limit; zeros when it is off and after reset)."""
-        n, arrays = self.ticks_per_step, self._step_arrays
-        counts = self._event_counts
-        foot = arrays["foot_normal"][-n:]
-        return {
-            "x_position": float(self._x),
-            "swing": self._swing.copy(),
-            "true_normal_force": foot.max(axis=0),
-            "true_contact_ticks": foot >= CONTACT_THRESHOLD,
-            "true_leg_contact_ticks": arrays["leg_normal"][-n:] >= CONTACT_THRESHOLD,
-            "true_leg_normal_force": arrays["leg_normal"][-n:].max(axis=0),
-            "estimated_force": self._estimate.force[-1].copy(),
-            "estimated_detected": self._estimate.detected[-1].copy(),
-            "estimated_contact_ticks": arrays["detected"][-n:].copy(),
-            "difficulty": float(self.difficulty),
-            "early_touchdowns": counts.early_touchdown,
-            "late_touchdowns": counts.late_touchdown,
-            "collisions": counts.collision,
-            "lost_contacts": counts.lost_contact,
-            "leveling_offset": self._leveling_offset.copy(),
         }

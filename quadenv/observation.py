@@ -15,7 +15,8 @@ import numpy as np
 
 from estimator.pipeline import MAX_ABS_ANGLE, MAX_ABS_VELOCITY
 
-# The impact channel of the observation: the estimator's, with its std, PyBullet's, or none.
+# QuadImpact-v0's ``channel``, the impact channel of the observation: the estimator's,
+# with its std, PyBullet's, or none.
 ImpactObs = Literal["estimated", "estimated_with_std", "true", "none"]
 IMPACT_OBS: tuple[str, ...] = ("estimated", "estimated_with_std", "true", "none")
 
@@ -62,11 +63,17 @@ UNCERTAINTY_BLOCK = Block("impact_force_std", 8, 0.0, MAX_FORCE, "N",
 
 @dataclass(frozen=True)
 class ObservationLayout:
-    """Ordered named slices of the observation; ``impact_obs`` says what fills the impact
-    blocks ("estimated", "true" or "none")."""
+    """Ordered named slices of the observation; ``channel`` is the env's observation arm
+    (QuadImpact-v0's impact channel, one of ``IMPACT_OBS``, or QuadImpactEvents-v0's arm,
+    one of ``CHANNELS``)."""
 
-    impact_obs: str
+    channel: str
     blocks: tuple[Block, ...]
+
+    @property
+    def impact_obs(self) -> str:
+        """``channel`` under the name a saved signature gives it."""
+        return self.channel
 
     @property
     def size(self) -> int:
@@ -97,21 +104,23 @@ class ObservationLayout:
         return name in self.slices
 
     def signature(self) -> dict[str, object]:
-        """What a saved policy records to check it is loaded into a matching env."""
-        return {"impact_obs": self.impact_obs, "size": self.size,
+        """What a saved policy records to check it is loaded into a matching env. The arm's
+        key is "impact_obs", the name it had when the shipped and archived policies were
+        saved, so that their signatures still match."""
+        return {"impact_obs": self.channel, "size": self.size,
                 "blocks": [[b.name, b.size] for b in self.blocks]}
 
 
-def observation_layout(impact_obs: ImpactObs) -> ObservationLayout:
-    """The layout for an ``impact_obs`` mode (one of ``IMPACT_OBS``)."""
-    if impact_obs not in IMPACT_OBS:
-        raise ValueError(f"impact_obs must be one of {IMPACT_OBS}, got {impact_obs!r}")
+def observation_layout(channel: ImpactObs) -> ObservationLayout:
+    """QuadImpact-v0's layout for an impact channel (one of ``IMPACT_OBS``)."""
+    if channel not in IMPACT_OBS:
+        raise ValueError(f"channel must be one of {IMPACT_OBS}, got {channel!r}")
     blocks = BASE_BLOCKS
-    if impact_obs != "none":
+    if channel != "none":
         blocks = blocks + IMPACT_BLOCKS
-    if impact_obs == "estimated_with_std":
+    if channel == "estimated_with_std":
         blocks = blocks + (UNCERTAINTY_BLOCK,)
-    return ObservationLayout(impact_obs=impact_obs, blocks=blocks)
+    return ObservationLayout(channel=channel, blocks=blocks)
 
 
 # ----------------------------------------------------------------- QuadImpactEvents-v0
@@ -159,4 +168,4 @@ def event_observation_layout(channel: Channel, history: int = DEFAULT_HISTORY,
         blocks += [Block(f"contact_{b.name}", history * 4, b.low, b.high, b.unit,
                          f"{b.description}; (step, leg), newest first")
                    for b in CONTACT_FEATURES]
-    return ObservationLayout(impact_obs=channel, blocks=tuple(blocks))
+    return ObservationLayout(channel=channel, blocks=tuple(blocks))

@@ -31,9 +31,9 @@ STEPS = 40
 SEED = 7
 
 # (case name, env ID, kwargs). Every registered ID with its defaults, each observation arm
-# on the mixed ID, and a few non-default variants per family. Kwargs name the arm the way
-# the code of the time did (v0: the impact channel's keyword; event env: ``channel``).
-V0_ARM = "impact_obs"
+# on the mixed ID, and a few non-default variants per family. The digests were recorded
+# when QuadImpact-v0 named its arm ``impact_obs`` (now ``channel``, the same values).
+V0_ARM = "channel"
 CASES: list[tuple[str, str, dict]] = (
     [(env_id, env_id, {}) for env_id in quadenv.ENV_IDS]
     + [(env_id, env_id, {}) for env_id in quadenv.EVENT_ENV_IDS]
