@@ -66,10 +66,10 @@ class TrainConfig:
             policy) or "tqc".
         env_id: a registered ID, QuadImpact-v0's family (``quadenv.ENV_IDS``) or the event
             env's (``quadenv.EVENT_ENV_IDS``, e.g. "QuadImpactEvents-v0").
-        impact_obs: QuadImpact-v0's impact channel: "estimated", "true" or "none" (an
-            event env rejects any other than the default).
-        channel: the event env's arm: "blind", "currents", "estimated" or "true" (a v0 env
-            rejects any other than the default).
+        channel: what the policy observes, the env's ``channel``: on QuadImpact-v0's
+            family its impact channel (one of ``IMPACT_OBS``: "estimated",
+            "estimated_with_std", "true", "none"), on the event env's its arm (one of
+            ``CHANNELS``: "blind", "currents", "estimated", "true").
         difficulty: terrain difficulty in [0, 1]; the target with a curriculum, and the
             difficulty of every evaluation.
         curriculum: on v0, ramp the difficulty from ``curriculum_start`` to ``difficulty``
@@ -94,7 +94,6 @@ class TrainConfig:
 
     algo: Literal["ppo", "sac", "recurrent_ppo", "tqc"] = "ppo"
     env_id: str = "QuadImpact-v0"
-    impact_obs: str = "estimated"
     channel: str = "estimated"
     difficulty: float = 1.0
     curriculum: bool = False
@@ -119,17 +118,10 @@ class TrainConfig:
         if self.env_id not in {**quadenv.ENV_IDS, **quadenv.EVENT_ENV_IDS}:
             raise ValueError(f"env_id must be one of {list(quadenv.ENV_IDS)} or "
                              f"{list(quadenv.EVENT_ENV_IDS)}, got {self.env_id!r}")
-        if self.impact_obs not in IMPACT_OBS:
-            raise ValueError(f"impact_obs must be one of {IMPACT_OBS}, got {self.impact_obs!r}")
-        if self.channel not in CHANNELS:
-            raise ValueError(f"channel must be one of {CHANNELS}, got {self.channel!r}")
-        default = TrainConfig.__dataclass_fields__
-        if self.is_event_env and self.impact_obs != default["impact_obs"].default:
-            raise ValueError(f"{self.env_id} takes channel (one of {CHANNELS}), not "
-                             f"impact_obs; got impact_obs={self.impact_obs!r}")
-        if not self.is_event_env and self.channel != default["channel"].default:
-            raise ValueError(f"{self.env_id} takes impact_obs (one of {IMPACT_OBS}), not "
-                             f"channel; got channel={self.channel!r}")
+        channels = CHANNELS if self.is_event_env else IMPACT_OBS
+        if self.channel not in channels:
+            raise ValueError(f"channel must be one of {channels} on {self.env_id}, got "
+                             f"{self.channel!r}")
         if self.is_event_env and "curriculum" in self.env_kwargs:
             raise ValueError("set the event env's curriculum with TrainConfig.curriculum, not "
                              "env_kwargs (evaluations must run without it)")
@@ -170,8 +162,8 @@ class TrainConfig:
 
     @property
     def arm(self) -> str:
-        """What the policy observes: ``channel`` on an event env, else ``impact_obs``."""
-        return self.channel if self.is_event_env else self.impact_obs
+        """What the policy observes: ``channel`` (the name of the study's arms)."""
+        return self.channel
 
     def env_make_kwargs(self, difficulty: float | None = None, evaluation: bool = False
                         ) -> dict[str, Any]:
@@ -185,7 +177,7 @@ class TrainConfig:
         if self.is_event_env:
             return {"channel": self.channel, "difficulty": difficulty,
                     "curriculum": self.curriculum and not evaluation, **self.env_kwargs}
-        return {"impact_obs": self.impact_obs, "difficulty": difficulty, **self.env_kwargs}
+        return {"channel": self.channel, "difficulty": difficulty, **self.env_kwargs}
 
     def difficulty_at(self, timestep: int) -> float:
         """The curriculum's difficulty after ``timestep`` env steps (an event env's
@@ -217,6 +209,20 @@ def save_run_config(run_dir: Path, config: TrainConfig, layout_signature: dict,
         tmp.write_text(json.dumps(payload, indent=2))
 
 
+def config_from_record(saved: dict[str, Any]) -> TrainConfig:
+    """A ``TrainConfig`` from its saved fields (a run config's ``"config"``). Configs saved
+    before v0's ``impact_obs`` became ``channel`` hold both keys: ``impact_obs`` is a v0
+    run's channel (its ``channel`` was the unused default) and unused on an event env."""
+    import quadenv
+
+    saved = dict(saved)
+    legacy = saved.pop("impact_obs", None)
+    event_env = saved.get("env_id", TrainConfig.env_id) in quadenv.EVENT_ENV_IDS
+    if legacy is not None and not event_env:
+        saved["channel"] = legacy
+    return TrainConfig(**saved)
+
+
 def load_run_config(run_dir: Path) -> tuple[TrainConfig, dict]:
     """(config, the whole saved record) of a run folder."""
     path = Path(run_dir) / CONFIG_FILE
@@ -224,6 +230,6 @@ def load_run_config(run_dir: Path) -> tuple[TrainConfig, dict]:
         raise FileNotFoundError(f"{path} not found: not a run folder written by train_rl.py")
     record = json.loads(path.read_text())
     try:
-        return TrainConfig(**record["config"]), record
+        return config_from_record(record["config"]), record
     except (KeyError, TypeError) as err:
         raise ValueError(f"{path}: not a valid run config ({err})") from None

@@ -85,8 +85,8 @@ def evaluate_policy(run_dir: Path, env_id: str, episodes: int, which: str = "bes
     if blind_constant is not None:
         # The clock trot with one constant swing action on every leg: v0 without its impact
         # channel, or the event env's blind arm (whose reflex entries do nothing).
-        arm = {"channel": "blind"} if env_id in EVENT_ENV_IDS else {"impact_obs": "none"}
-        blind = saved.make_env(env_id, base_action=None, **arm)
+        arm = "blind" if env_id in EVENT_ENV_IDS else "none"
+        blind = saved.make_env(env_id, base_action=None, channel=arm)
         action = constant_action(tuple(blind_constant), blind.action_space.shape)
         out["best blind constant"] = run_episodes(blind, lambda obs: action, episodes,
                                                   first_seed)

@@ -65,7 +65,7 @@ def check_layout(saved_signature: dict, layout: ObservationLayout, source: str) 
             f"{[b[0] for b in saved_signature.get('blocks', [])]}), but this env is the "
             f"{current['impact_obs']!r} arm ({current['size']}: "
             f"{[b[0] for b in current['blocks']]}); make the env with the policy's arm "
-            f"(impact_obs, or channel on an event env) "
+            f"(channel) "
             f"{saved_signature.get('impact_obs')!r} to evaluate it")
 
 

@@ -81,7 +81,7 @@ class SavedPolicy:
         layout = env.unwrapped.layout
         saved = self.record["observation_layout"]
         if other_arm:
-            saved = {**saved, "impact_obs": layout.impact_obs}
+            saved = {**saved, "impact_obs": layout.channel}  # the signature's key
         check_layout(saved, layout, f"the policy in {self.run_dir}")
         # VecNormalize.load needs a vec env; a single-env wrapper of the same spaces will do.
         stats = VecNormalize.load(str(self._stats_path), DummyVecEnv([spaces_only(env)]))
@@ -90,7 +90,7 @@ class SavedPolicy:
                   if name in layout] if self.mask_impact else []
         if self.mask_impact and not masked:
             raise ValueError(f"mask_impact needs QuadImpact-v0's impact blocks; the "
-                             f"{layout.impact_obs!r} arm has none (on the event env, ablate "
+                             f"{layout.channel!r} arm has none (on the event env, ablate "
                              "the channel with the env's shuffle_channel=True instead)")
 
         def observe(obs: np.ndarray) -> np.ndarray:

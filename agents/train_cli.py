@@ -4,7 +4,7 @@
 
     python train_rl.py                       # PPO, the event env's mixed course, estimated arm
     python train_rl.py --channel true --base-action nominal
-    python train_rl.py --env QuadImpact-v0 --algo sac --impact-obs none --out runs/sac-none
+    python train_rl.py --env QuadImpact-v0 --algo sac --channel none --out runs/sac-none
     python train_rl.py --resume runs/ppo-estimated-s0 [--timesteps 600000]
 
 Only parses arguments; the work is in ``agents.training.train``. Writes the run folder
@@ -22,6 +22,15 @@ from pathlib import Path
 MAIN_JOB_ENV = "QuadImpactEvents-v0"
 
 
+class _DeprecatedImpactObs(argparse.Action):
+    """``--impact-obs``: the old name of ``--channel`` on QuadImpact-v0 (one release)."""
+
+    def __call__(self, parser, namespace, values, option_string=None) -> None:
+        print(f"quadimpact-train: warning: {option_string} is deprecated; use --channel "
+              f"{values}", file=sys.stderr)
+        setattr(namespace, self.dest, values)
+
+
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     from agents.config import ALGOS, CHANNELS, IMPACT_OBS, MIXED_BEST_BLIND, TrainConfig
     from quadenv import ENV_IDS, EVENT_ENV_IDS
@@ -35,12 +44,15 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                         choices=[*ENV_IDS, *EVENT_ENV_IDS],
                         help="registered ID: QuadImpact-v0's family (clock trot, impact "
                              "channel) or QuadImpactEvents-v0's (contact events, arms)")
-    parser.add_argument("--impact-obs", choices=IMPACT_OBS, default=defaults.impact_obs,
-                        help="QuadImpact-v0's impact channel: from motor currents, "
-                             "PyBullet's contact, or none")
-    parser.add_argument("--channel", choices=CHANNELS, default=defaults.channel,
-                        help="QuadImpactEvents-v0's arm: the contact channel its events and "
-                             "features read (blind and currents: none)")
+    parser.add_argument("--channel", choices=list(dict.fromkeys([*CHANNELS, *IMPACT_OBS])),
+                        default=defaults.channel,
+                        help=f"what the policy observes. QuadImpactEvents-v0's arm {CHANNELS}: "
+                             "the contact channel its events and features read (blind and "
+                             f"currents: none); QuadImpact-v0's impact channel {IMPACT_OBS}: "
+                             "from motor currents, PyBullet's contact, or none")
+    parser.add_argument("--impact-obs", dest="channel", choices=IMPACT_OBS,
+                        action=_DeprecatedImpactObs, default=argparse.SUPPRESS,
+                        help="deprecated alias of --channel (QuadImpact-v0's values)")
     parser.add_argument("--difficulty", type=float, default=defaults.difficulty,
                         help="terrain difficulty in [0, 1] (with --curriculum, the target)")
     parser.add_argument("--curriculum", action=argparse.BooleanOptionalAction, default=None,
@@ -75,7 +87,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--eval-workers", type=int, choices=(0, 1), default=defaults.eval_workers,
                         help="1: evaluate in an own process while training goes on; 0: inline")
     parser.add_argument("--out", type=Path, default=None,
-                        help="run folder; None: runs/<algo>-<impact-obs>-s<seed>")
+                        help="run folder; None: runs/<algo>-[events-]<channel>-s<seed>")
     parser.add_argument("--resume", type=Path, default=None, metavar="RUN",
                         help="continue RUN from its newest checkpoint with its saved options "
                              "(--timesteps may raise the total)")
@@ -106,8 +118,7 @@ def config_from_args(args: argparse.Namespace):
             env_kwargs["leveling"] = True
         try:
             config = TrainConfig(
-                algo=args.algo, env_id=args.env, impact_obs=args.impact_obs,
-                channel=args.channel,
+                algo=args.algo, env_id=args.env, channel=args.channel,
                 difficulty=args.difficulty, curriculum=curriculum, env_kwargs=env_kwargs,
                 n_envs=args.n_envs, vec_env=args.vec_env, seed=args.seed,
                 eval_freq=args.eval_freq,

@@ -3,7 +3,7 @@
     python benchmarks/bench_env.py [--steps 400] [--repeats 3] [--terrain flat mixed]
                                    [--baseline SRC]
 
-(a) one env in this process: ``QuadImpact-v0`` per terrain for impact_obs = "estimated",
+(a) one env in this process: ``QuadImpact-v0`` per terrain for channel = "estimated",
     "true" and "none", and ``QuadImpactEvents-v0`` (the study's env) for the channels
     "estimated" and "blind": env steps per second and the real-time factor (simulated s per
     wall s), with the estimator's share of step time, timed inside the env (its
@@ -46,14 +46,14 @@ V0, EVENTS = "QuadImpact-v0", "QuadImpactEvents-v0"
 
 
 def make_env(env_id: str, terrain: str, channel: str):
-    """The env with a 50 m course; ``channel`` is v0's impact_obs or the event env's arm."""
+    """The env with a 50 m course; ``channel``: v0's impact channel or the event env's arm."""
     if env_id == EVENTS:
         from quadenv.event_env import QuadImpactEventEnv
 
         return QuadImpactEventEnv(terrain=terrain, channel=channel, course_length=50.0)
     from quadenv.env import QuadImpactEnv
 
-    return QuadImpactEnv(terrain=terrain, impact_obs=channel, course_length=50.0)
+    return QuadImpactEnv(terrain=terrain, channel=channel, course_length=50.0)
 
 
 def time_single(env_id: str, channel: str, terrain: str, steps: int, seed: int,

@@ -69,7 +69,7 @@ def nominal(control_hz: float, episodes: int) -> dict[str, dict]:
 
     out = {}
     for terrain in NOMINAL_TERRAINS:
-        env = QuadImpactEnv(terrain=terrain, impact_obs="none", **step_rates(control_hz))
+        env = QuadImpactEnv(terrain=terrain, channel="none", **step_rates(control_hz))
         success, falls, distance = [], [], []
         for i in range(episodes):
             _, info = env.reset(seed=TEST_SEED_BASE + i)

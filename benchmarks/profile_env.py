@@ -67,7 +67,7 @@ def make_env(env_id: str, terrain: str):
     if env_id == "QuadImpact-v0":
         from quadenv.env import QuadImpactEnv
 
-        return QuadImpactEnv(terrain=terrain, impact_obs="estimated", course_length=50.0)
+        return QuadImpactEnv(terrain=terrain, channel="estimated", course_length=50.0)
     from quadenv.event_env import QuadImpactEventEnv
 
     return QuadImpactEventEnv(terrain=terrain, channel="estimated", course_length=50.0)

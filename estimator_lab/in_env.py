@@ -330,17 +330,14 @@ def _env(env_id: str, encoder_bits: int | None = None,
 
     import gymnasium as gym
 
-    from quadenv import EVENT_ENV_IDS
     from quadenv.sensors import SensorParams
 
     key = (env_id, encoder_bits, base_action)
     if key not in _WORKER:
         sensors = SensorParams() if encoder_bits is None else dataclasses.replace(
             SensorParams(), encoder_bits=encoder_bits)
-        arm = {"channel": "estimated"} if env_id in EVENT_ENV_IDS else {
-            "impact_obs": "estimated"}
         _WORKER[key] = gym.make(f"quadenv:{env_id}", difficulty=1.0, sensors=sensors,
-                                base_action=base_action, **arm)
+                                base_action=base_action, channel="estimated")
     return _WORKER[key]
 
 

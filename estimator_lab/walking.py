@@ -128,7 +128,7 @@ def collect_walking(config: WalkingConfig, progress: bool = False) -> NoLoadData
     rng = np.random.default_rng(config.seed)
     parts, start, hips = [], time.perf_counter(), None
     rates = step_rates(config.control_hz)
-    envs = {terrain: QuadImpactEnv(terrain=terrain, impact_obs="none", **rates)
+    envs = {terrain: QuadImpactEnv(terrain=terrain, channel="none", **rates)
             for terrain in config.terrains}
     try:
         for episode in range(config.episodes):

@@ -144,9 +144,9 @@ def test_resume_continues_from_the_newest_checkpoint(tmp_path) -> None:
 @pytest.mark.slow
 def test_a_policy_refuses_an_env_with_another_observation_layout(tmp_path) -> None:
     run = tmp_path / "none"
-    train(tiny_config(impact_obs="none", timesteps=256, eval_freq=256), run)
+    train(tiny_config(channel="none", timesteps=256, eval_freq=256), run)
     saved = SavedPolicy(run)
-    env = gym.make("quadenv:QuadImpact-v0", impact_obs="estimated")
+    env = gym.make("quadenv:QuadImpact-v0", channel="estimated")
     with pytest.raises(LayoutMismatchError, match=r"the 'none' arm \(47 observations"):
         saved.bind(env)
     env.close()
@@ -214,12 +214,12 @@ def test_progress_bar_stops_at_its_total() -> None:
 
 def test_config_rejects_bad_options() -> None:
     for kwargs, message in (({"algo": "dqn"}, "algo"), ({"env_id": "Ant-v5"}, "env_id"),
-                            ({"impact_obs": "sensor"}, "impact_obs"),
+                            ({"channel": "sensor"}, "channel must be one of"),
                             ({"difficulty": 1.5}, "difficulty"), ({"n_envs": 0}, "n_envs"),
                             ({"channel": "sonar"}, "channel must be one of"),
-                            ({"channel": "true"}, "takes impact_obs"),
-                            ({"env_id": "QuadImpactEvents-v0", "impact_obs": "true"},
-                             "takes channel"),
+                            ({"channel": "blind"}, "channel must be one of .* on QuadImpact-v0"),
+                            ({"env_id": "QuadImpactEvents-v0", "channel": "none"},
+                             "channel must be one of .* on QuadImpactEvents-v0"),
                             ({"env_id": "QuadImpactEvents-v0",
                               "env_kwargs": {"curriculum": True}}, "TrainConfig.curriculum")):
         with pytest.raises(ValueError, match=message):
@@ -234,9 +234,9 @@ def test_event_env_config_trains_with_its_curriculum_and_evaluates_without() -> 
                                         "curriculum": True}
     assert config.env_make_kwargs(evaluation=True) == {"channel": "true", "difficulty": 1.0,
                                                        "curriculum": False}
-    v0 = TrainConfig(impact_obs="none")
+    v0 = TrainConfig(channel="none")
     assert v0.arm == "none" and v0.env_make_kwargs(evaluation=True) == {
-        "impact_obs": "none", "difficulty": 1.0}
+        "channel": "none", "difficulty": 1.0}
     assert config.terrain_env_id("steps") == "QuadImpactEventsSteps-v0"
     assert config.terrain_env_id("mixed") == "QuadImpactEvents-v0"
     assert v0.terrain_env_id("obstacles") == "QuadImpactObstacles-v0"

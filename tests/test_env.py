@@ -21,8 +21,8 @@ import quadenv
 from quadenv.env import QuadImpactEnv
 from quadenv.randomization import DomainRandomization
 
-IMPACT_MODES = ({}, {"impact_obs": "true"}, {"impact_obs": "none"},
-                {"impact_obs": "estimated_with_std"})
+IMPACT_MODES = ({}, {"channel": "true"}, {"channel": "none"},
+                {"channel": "estimated_with_std"})
 
 
 def rollout(env: gym.Env, seed: int, n_steps: int, action_seed: int | None = None):
@@ -61,7 +61,7 @@ def test_layouts_and_spaces() -> None:
         layout = env.unwrapped.layout
         assert env.observation_space.shape == (layout.size,)
         sizes[str(kwargs)] = layout.size
-        assert ("impact_force" in layout) == (kwargs.get("impact_obs") != "none")
+        assert ("impact_force" in layout) == (kwargs.get("channel") != "none")
         env.close()
     assert list(sizes.values()) == [59, 59, 47, 67]
     assert gym.spec("QuadImpact-v0").max_episode_steps == quadenv.MAX_EPISODE_STEPS
@@ -157,7 +157,7 @@ def test_last_swing_is_the_trot_clocks_swing_per_tick() -> None:
 
 
 def test_true_impact_channel_is_pybullets_contact() -> None:
-    env = gym.make("QuadImpactFlat-v0", impact_obs="true")
+    env = gym.make("QuadImpactFlat-v0", channel="true")
     obs, _, infos = rollout(env, seed=1, n_steps=40)
     layout = env.unwrapped.layout
     flags = obs[1:, layout["impact_flag"]]
@@ -170,7 +170,7 @@ def test_true_impact_channel_is_pybullets_contact() -> None:
 
 
 def test_observations_stay_finite_and_in_bounds_under_random_actions() -> None:
-    env = gym.make("QuadImpact-v0", impact_obs="estimated_with_std")
+    env = gym.make("QuadImpact-v0", channel="estimated_with_std")
     for seed in range(3):
         obs, _, infos = rollout(env, seed=seed, n_steps=800, action_seed=seed)
         assert np.all(np.isfinite(obs))
@@ -196,7 +196,7 @@ def test_bad_actions_raise_and_out_of_range_actions_are_clipped() -> None:
 def test_bad_arguments_raise() -> None:
     for kwargs, message in (({"terrain": "lava"}, "terrain must be one of"),
                             ({"difficulty": 2.0}, "difficulty"),
-                            ({"impact_obs": "sensor"}, "impact_obs"),
+                            ({"channel": "sensor"}, "channel must be one of"),
                             ({"policy_hz": 33.0}, "policy_hz"),
                             ({"control_hz": 500.0}, "policy_hz"),  # 12.5 ticks at 40 Hz
                             ({"control_hz": 50.0}, "control_hz"),
@@ -271,9 +271,9 @@ def test_domain_randomisation_is_seeded_and_off_by_default() -> None:
 
 
 def test_pickle_rebuilds_an_identical_env() -> None:
-    env = gym.make("QuadImpactSteps-v0", difficulty=0.5, impact_obs="true")
+    env = gym.make("QuadImpactSteps-v0", difficulty=0.5, channel="true")
     clone = pickle.loads(pickle.dumps(env.unwrapped))
-    assert clone.difficulty == 0.5 and clone.impact_obs == "true"
+    assert clone.difficulty == 0.5 and clone.channel == "true"
     a, _, _ = rollout(env.unwrapped, seed=2, n_steps=50, action_seed=0)
     b, _, _ = rollout(clone, seed=2, n_steps=50, action_seed=0)
     np.testing.assert_array_equal(a, b)
@@ -314,3 +314,23 @@ def test_make_close_cycles_leak_no_clients_and_no_memory() -> None:
     growth = _rss_mib() - before
     assert _connected_clients() == clients
     assert growth < 20.0, f"RSS grew {growth:.1f} MiB over 500 cycles"  # measured: 0.2 MiB
+
+
+def test_impact_obs_is_a_deprecated_name_of_channel() -> None:
+    with pytest.warns(DeprecationWarning, match="use channel='none'"):
+        env = QuadImpactEnv(impact_obs="none", course_length=1.5)
+    assert env.channel == "none" and env.layout.size == 47
+    with pytest.warns(DeprecationWarning, match="channel"):
+        assert env.impact_obs == "none"
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the clone is made with channel: no warning
+        clone = pickle.loads(pickle.dumps(env))
+    assert clone.channel == "none"
+    env.close()
+    clone.close()
+    with pytest.raises(ValueError, match="give the impact channel once"):
+        QuadImpactEnv(channel="true", impact_obs="none")
+    # A saved policy's layout signature keeps its key, so the shipped policies still match.
+    from quadenv.observation import observation_layout
+
+    assert observation_layout("true").signature()["impact_obs"] == "true"

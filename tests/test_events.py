@@ -421,3 +421,46 @@ def test_foot_offset_keeps_the_plan_frame_for_anchors_and_the_real_foot_for_heig
     np.testing.assert_allclose(leveled.anchor, plain.anchor, atol=1e-9)
     assert leveled.touchdown_height[FL] == pytest.approx(plain.touchdown_height[FL] - 0.03,
                                                          abs=1e-9)
+
+
+def test_event_env_takes_control_hz_with_whole_event_sub_blocks() -> None:
+    """QuadImpact-v0's control_hz: at 500 Hz a 25 Hz policy step is 20 ticks (4 event
+    sub-blocks of 5); a rate that splits a step into no whole sub-blocks is refused."""
+    env = QuadImpactEventEnv(terrain="flat", control_hz=500.0, policy_hz=25.0,
+                             course_length=1.5)
+    obs, info = env.reset(seed=0)
+    assert env.ticks_per_step == 20 and env.dt == pytest.approx(0.04)
+    assert env.scene.time_step == pytest.approx(2e-3) and env.gait.dt == pytest.approx(2e-3)
+    assert env._estimator.dt == pytest.approx(2e-3)
+    for _ in range(10):
+        obs, _, terminated, _, info = env.step(np.zeros(28))
+        assert env.observation_space.contains(obs) and not terminated
+    record, estimate = env.last_block
+    assert record.q.shape[0] == estimate.force.shape[0] == 20
+    assert info["true_leg_contact_ticks"].shape == (20, 4) and env.last_swing.shape == (20, 4)
+    env.close()
+    with pytest.raises(ValueError, match="multiple of 5 control ticks"):
+        QuadImpactEventEnv(control_hz=500.0, policy_hz=500.0 / 12)  # 12 ticks
+    with pytest.raises(ValueError, match="control_hz"):
+        QuadImpactEventEnv(control_hz=50.0)
+
+
+def test_event_env_takes_an_estimator_calibration_file() -> None:
+    """QuadImpact-v0's estimator_calibration: the shipped calibration file given as a file
+    is the calibrated preset, so the episode is the same."""
+    from estimator.pipeline import calibration_path
+
+    episodes = []
+    for kwargs in ({}, {"estimator_calibration": str(calibration_path("body"))}):
+        env = gym.make("quadenv:QuadImpactEventsSteps-v0", **kwargs)
+        obs, _ = env.reset(seed=4)
+        rng = np.random.default_rng(0)
+        steps = [obs]
+        for _ in range(15):
+            obs, *_ = env.step(rng.uniform(-1, 1, 28))
+            steps.append(obs)
+        episodes.append(np.array(steps))
+        env.close()
+    np.testing.assert_array_equal(episodes[0], episodes[1])
+    with pytest.raises(FileNotFoundError):
+        QuadImpactEventEnv(estimator_calibration="no-such-calibration.json")

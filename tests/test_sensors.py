@@ -322,7 +322,7 @@ FAULT_CASES = {
 def test_faults_at_high_rates_leave_no_nan_and_are_flagged(case) -> None:
     faults = FAULT_CASES[case]
     env = gym.make("QuadImpact-v0", sensors=SensorParams(faults=faults),
-                   impact_obs="estimated_with_std")
+                   channel="estimated_with_std")
     obs, _ = env.reset(seed=4)
     rng = np.random.default_rng(0)
     masks = []

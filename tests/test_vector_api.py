@@ -19,8 +19,8 @@ from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
 import quadenv
 
-IMPACT_MODES = ({}, {"impact_obs": "true"}, {"impact_obs": "none"},
-                {"impact_obs": "estimated_with_std"})
+IMPACT_MODES = ({}, {"channel": "true"}, {"channel": "none"},
+                {"channel": "estimated_with_std"})
 MODE_IDS = ["estimated", "true", "none", "std"]
 # Steps: with these seeds, random actions fall within it in some episodes and time out in others.
 SHORT_EPISODE = 40
