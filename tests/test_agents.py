@@ -325,3 +325,33 @@ def test_evaluate_cli_writes_json_markdown_and_frames(tmp_path) -> None:
     assert (tmp_path / "frames.png").stat().st_size > 10_000
     with pytest.raises(SystemExit):
         evaluate.main([])  # neither a run nor --pretrained
+
+
+def test_run_configs_saved_with_impact_obs_load_into_channel(tmp_path) -> None:
+    """Configs saved before impact_obs became channel hold both keys: a v0 run's impact_obs
+    is its channel, an event run's is dropped; the shipped and archived runs load so, with
+    no warning, and their saved layouts match the envs they make."""
+    import warnings
+
+    for env_id, saved, expected in (("QuadImpact-v0", {"impact_obs": "none"}, "none"),
+                                    ("QuadImpactEvents-v0", {"channel": "true"}, "true")):
+        run = tmp_path / env_id
+        run.mkdir()
+        config = {**dataclasses.asdict(TrainConfig(env_id=env_id)), "impact_obs": "estimated",
+                  **saved}
+        (run / "config.json").write_text(json.dumps({"config": config}))
+        loaded, _ = load_run_config(run)
+        assert loaded.channel == expected and "impact_obs" not in dataclasses.asdict(loaded)
+    runs = [REPO / "agents" / "pretrained",
+            *sorted((REPO / "results" / "study" / "runs").glob("*-s*"))]
+    assert len(runs) > 1
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        for run in runs:
+            config, record = load_run_config(run)
+            assert config.channel == record["config"]["channel"]
+    from quadenv.observation import event_observation_layout
+
+    pretrained, record = load_run_config(runs[0])
+    assert record["observation_layout"] == event_observation_layout(
+        pretrained.channel).signature()
