@@ -91,10 +91,11 @@ class QuadImpactEventEnv(QuadImpactBaseEnv):
     ## Description
     The robot, the course, the sensors, the motor model, the estimator and the fall rules
     are QuadImpact-v0's (``QuadImpactEnv``). The trot beneath the policy is event-driven
-    (``quadenv.events.EventTrot``): every ``EVENT_TICKS`` = 5 control ticks (200 Hz at
-    1 kHz) it reads the arm's contact channel and reacts: an early touchdown ends the swing
-    there, a late one extends it, a collision in swing lifts and retracts the foot
-    (reflexes set by the action). The observation carries contact features of the last
+    (``quadenv.events.EventTrot``): the clock still sets each leg's liftoff, and after
+    every ``EVENT_TICKS`` = 5 control ticks (200 Hz at 1 kHz) the gait reads the arm's
+    contact channel and reacts: an early touchdown ends the swing at the contact, a late
+    one searches down until contact, a collision in swing retracts and lifts the foot
+    (reflexes the action sets). The observation carries contact features of the last
     ``history`` steps computed from the same channel (``quadenv.contact_features``), and
     the reward adds terms that leave no blind optimum (``EventRewardWeights``).
 
@@ -160,7 +161,8 @@ class QuadImpactEventEnv(QuadImpactBaseEnv):
 
     ## Starting State
     As QuadImpact-v0's: the robot stands at x = 0 on the flat run-up, settles for 0.2 s,
-    the estimator starts with it; the contact features start as "no contact" and no events.
+    the estimator starts with it; every step of the contact-feature history starts as one
+    without contact (zero force, time since touchdown 0), and no event has fired.
 
     ## Episode End
     As QuadImpact-v0's: terminated on a fall (``info["fall"]``) or on crossing the finish
