@@ -8,7 +8,7 @@ import json
 import platform
 import sys
 from dataclasses import dataclass, field
-from importlib import metadata
+from importlib import metadata, resources
 from pathlib import Path
 from typing import Any, Literal
 
@@ -18,10 +18,11 @@ from quadenv.observation import CHANNELS, IMPACT_OBS
 CONFIG_FILE = "config.json"
 # A saved policy: the model and its observation statistics, side by side.
 MODEL_FILE, VECNORM_FILE = "model.zip", "vecnormalize.pkl"
-# quadimpact-blind-baseline's best constant action on the mixed course (clearance, step
-# length, touchdown offset on every leg; results/blind_baseline, chosen on validation
-# courses): what the main job's zero action means (the env's ``base_action``).
-MIXED_BEST_BLIND = (0.5, 0.0, 1.0)
+# quadimpact-blind-baseline's best constant action per terrain (clearance, step length,
+# touchdown offset on every leg, chosen on validation courses), package data written by
+# ``quadimpact-blind-baseline --ship``: on mixed, what the main job's zero action means (the
+# env's ``base_action``). Read it with ``best_blind_action``.
+BEST_BLIND_FILE = "best_blind.json"
 ALGOS = ("ppo", "sac", "recurrent_ppo", "tqc")
 
 TRACKED_PACKAGES = ("quadimpact", "stable-baselines3", "torch", "gymnasium", "pybullet",
@@ -227,3 +228,37 @@ def load_run_config(run_dir: Path) -> tuple[TrainConfig, dict]:
         return TrainConfig(**record["config"]), record
     except (KeyError, TypeError) as err:
         raise ValueError(f"{path}: not a valid run config ({err})") from None
+
+
+def best_blind_path() -> Path:
+    """The package's best blind constants (``agents/data/best_blind.json``)."""
+    return Path(str(resources.files("agents") / "data" / BEST_BLIND_FILE))
+
+
+def best_blind_action(terrain: str = "mixed", path: Path | None = None
+                      ) -> tuple[float, float, float]:
+    """The best constant blind action on ``terrain`` (clearance, step length, touchdown
+    offset in [-1, 1], every leg) as ``quadimpact-blind-baseline --ship`` wrote it to
+    ``path`` (default: the package's ``best_blind_path``); the file names the search's
+    results and validation courses it came from."""
+    path = Path(path) if path is not None else best_blind_path()
+    best = json.loads(path.read_text())["best"]
+    if terrain not in best:
+        raise ValueError(f"{path} has no best blind constant for {terrain!r} (only "
+                         f"{sorted(best)}); ship a search over it: quadimpact-blind-baseline "
+                         "--terrains ... --ship")
+    return tuple(float(v) for v in best[terrain])
+
+
+def best_blind_constants(path: Path, terrains: tuple[str, ...]) -> dict[str, list[float]]:
+    """The best constant per terrain in a blind-baseline search's ``results.json``
+    (``quadimpact-blind-baseline``)."""
+    if not Path(path).is_file():
+        raise FileNotFoundError(f"{path} not found: run quadimpact-blind-baseline first (or "
+                                "pass --blind-baseline with its results.json)")
+    test = json.loads(Path(path).read_text())["test"]
+    missing = [t for t in terrains if t not in test]
+    if missing:
+        raise ValueError(f"{path} has no best constant for {missing}; rerun "
+                         "quadimpact-blind-baseline with --terrains " + " ".join(terrains))
+    return {t: test[t]["best blind constant"]["candidate"] for t in terrains}

@@ -9,16 +9,13 @@ where the evaluation runs now.
 from __future__ import annotations
 
 import json
-import multiprocessing
 from concurrent.futures import Future, ProcessPoolExecutor
 from pathlib import Path
 
 import gymnasium as gym
 
-from agents.rollout import VALIDATION_SEED_BASE, run_episode, summarise
+from agents.rollout import SPAWN, VALIDATION_SEED_BASE, run_episode, summarise
 
-# Workers start fresh: forking a parent that has loaded torch or numba can deadlock.
-SPAWN = multiprocessing.get_context("spawn")
 _ENVS: dict[str, gym.Env] = {}  # in a worker: one env per (env_id, kwargs), kept
 
 

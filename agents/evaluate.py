@@ -19,19 +19,19 @@ or ``results/nominal``).
 from __future__ import annotations
 
 import argparse
-import multiprocessing
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
 
-from agents.blind_baseline import constant_action
-from agents.config import load_run_config
+from agents.config import best_blind_constants, load_run_config
 from agents.policy import SavedPolicy, pretrained_dir
 from agents.rollout import (
+    SPAWN,
     TEST_SEED_BASE,
     EpisodeStats,
+    constant_action,
     episode_rows,
     run_episode,
     summarise,
@@ -40,8 +40,6 @@ from agents.rollout import (
 from estimator.fileio import atomic_path, write_results
 from quadenv import ENV_IDS, EVENT_ENV_IDS
 
-# Workers start fresh: forking a parent that has loaded torch or numba can deadlock.
-SPAWN = multiprocessing.get_context("spawn")
 RENDER_EVERY = 10  # steps between candidate frames of the strip
 COLUMNS = (("success_rate", "success", "{:.2f}"), ("fall_rate", "falls", "{:.2f}"),
            ("distance_m", "distance (m)", "{:.2f}"), ("time_to_cross_s", "time to cross (s)",
@@ -192,8 +190,6 @@ def main(argv: list[str] | None = None) -> None:
         SavedPolicy(run_dir, args.which)  # fail fast on a bad folder, before spawning workers
         constants = [None] * n
         if args.blind_baseline is not None:
-            from agents.study import best_blind_constants
-
             terrains = {**ENV_IDS, **EVENT_ENV_IDS}
             by_terrain = best_blind_constants(args.blind_baseline,
                                               tuple(terrains[e] for e in args.envs))

@@ -2,11 +2,14 @@
 
 A policy is any callable ``obs -> action`` (e.g. the zero action, the nominal gait, or a
 trained SB3 model's ``predict``). Used by ``agents.evaluate``, the training callbacks and the
-study.
+studies (``studies``).
+
+The one home of the project's course seed bases and of its worker processes' start method.
 """
 
 from __future__ import annotations
 
+import multiprocessing
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import asdict, dataclass
 
@@ -15,9 +18,20 @@ import numpy as np
 
 Policy = Callable[[np.ndarray], np.ndarray]
 # Course seeds: training draws its courses from its own seed's stream; model selection during
-# training uses VALIDATION_SEED_BASE + i, reported evaluations TEST_SEED_BASE + i.
+# training uses VALIDATION_SEED_BASE + i, reported evaluations TEST_SEED_BASE + i. The
+# scripted controller's rules were tried on TUNING_SEED_BASE + 0..7, and its table runs
+# SCRIPTED_SEED_BASE + i. Each base owns the SEED_BLOCK seeds from it: the blocks are
+# disjoint (tests/test_rollout.py).
 VALIDATION_SEED_BASE = 1_000_000
 TEST_SEED_BASE = 1_010_000
+TUNING_SEED_BASE = 1_020_000
+SCRIPTED_SEED_BASE = 1_030_000
+SEED_BASES = {"validation": VALIDATION_SEED_BASE, "test": TEST_SEED_BASE,
+              "tuning": TUNING_SEED_BASE, "scripted": SCRIPTED_SEED_BASE}
+SEED_BLOCK = 10_000
+# Worker processes start fresh: forking a parent that has loaded torch or numba can
+# deadlock. Every process pool and worker of the project uses this context.
+SPAWN = multiprocessing.get_context("spawn")
 
 
 @dataclass(frozen=True)
@@ -55,6 +69,18 @@ def zero_policy(action_space: gym.spaces.Box) -> Policy:
     """The nominal gait: always the zero action."""
     zero = np.zeros(action_space.shape, dtype=action_space.dtype)
     return lambda obs: zero
+
+
+def constant_action(candidate: tuple[float, float, float],
+                    shape: tuple[int, ...] | None = None) -> np.ndarray:
+    """Swing parameters ``candidate`` (clearance, step length, touchdown offset, each in
+    [-1, 1]) on every leg and zero elsewhere (no reflex), as an action of ``shape``: the
+    event env's (28,) by default; both env families start with the legs' swing triples."""
+    from quadenv.event_env import N_ACTIONS  # (deferred: it loads PyBullet)
+
+    action = np.zeros(shape or (N_ACTIONS,))
+    action[:12] = np.tile(np.asarray(candidate, dtype=float), 4)
+    return action
 
 
 def episode_steps(env: gym.Env, policy: Policy, seed: int

@@ -23,7 +23,7 @@ MAIN_JOB_ENV = "QuadImpactEvents-v0"
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
-    from agents.config import ALGOS, CHANNELS, IMPACT_OBS, MIXED_BEST_BLIND, TrainConfig
+    from agents.config import ALGOS, CHANNELS, IMPACT_OBS, TrainConfig, best_blind_action
     from quadenv import ENV_IDS, EVENT_ENV_IDS
 
     defaults = TrainConfig()
@@ -52,8 +52,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                              "throughout). None: on for an event env, off for v0")
     parser.add_argument("--base-action", choices=("best-blind", "nominal"), default=None,
                         help="what the zero action means: the best blind constant of the "
-                             f"mixed course {MIXED_BEST_BLIND} (the policy learns a residual "
-                             "on it) or the nominal trot. None: best-blind for an event "
+                             f"mixed course {best_blind_action('mixed')} (the policy learns a "
+                             "residual on it) or the nominal trot. None: best-blind for an event "
                              "env, nominal for v0")
     parser.add_argument("--leveling", action="store_true",
                         help="event env: the IMU leveling reflex under the gait "
@@ -86,7 +86,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 def config_from_args(args: argparse.Namespace):
     """(TrainConfig, run folder) from the parsed options; exits with a message on a bad
     combination."""
-    from agents.config import MIXED_BEST_BLIND, TrainConfig, load_run_config
+    from agents.config import TrainConfig, best_blind_action, load_run_config
     from quadenv import EVENT_ENV_IDS
 
     if args.resume is not None:
@@ -98,7 +98,8 @@ def config_from_args(args: argparse.Namespace):
         event_env = args.env in EVENT_ENV_IDS
         curriculum = event_env if args.curriculum is None else args.curriculum
         base = args.base_action or ("best-blind" if event_env else "nominal")
-        env_kwargs = {"base_action": list(MIXED_BEST_BLIND)} if base == "best-blind" else {}
+        env_kwargs = ({"base_action": list(best_blind_action("mixed"))} if base == "best-blind"
+                      else {})
         if args.leveling:
             if not event_env:
                 sys.exit(f"quadimpact-train: error: --leveling needs an event env "

@@ -4,7 +4,8 @@ and TQC, one after the other in this run.
     python benchmarks/bench_algos.py [--steps 4096] [--algos ppo recurrent_ppo tqc]
 
 Each algorithm trains as the study's runs do (``QuadImpactEvents-v0``, estimated arm, one
-env in the training process, the residual on ``MIXED_BEST_BLIND``, the project's settings
+env in the training process, the residual on the best blind constant of mixed
+(``agents.config.best_blind_action``), the project's settings
 ``agents.config.ALGO_DEFAULTS``, torch 1 thread): a warm-up of ``--steps`` env steps (past
 TQC's ``learning_starts``, so its gradient steps are in the timed part), then ``--steps``
 more, timed. No evaluation. Writes ``results/bench_algos.{json,md}``.
@@ -29,13 +30,13 @@ def measure(algo: str, steps: int, seed: int = 0) -> dict:
     import torch
     from stable_baselines3.common.logger import Logger
 
-    from agents.config import MIXED_BEST_BLIND, TrainConfig
+    from agents.config import TrainConfig, best_blind_action
     from agents.factory import ALGORITHMS, POLICIES, make_training_env, normalize
 
     torch.set_num_threads(1)
     config = TrainConfig(algo=algo, env_id="QuadImpactEvents-v0", channel="estimated",
                          n_envs=1, seed=seed, vec_env="dummy",
-                         env_kwargs={"base_action": list(MIXED_BEST_BLIND)})
+                         env_kwargs={"base_action": list(best_blind_action("mixed"))})
     venv = normalize(make_training_env(config), config)
     model = ALGORITHMS[algo](POLICIES.get(algo, "MlpPolicy"), venv, seed=seed, device="cpu",
                              **config.algo_kwargs())

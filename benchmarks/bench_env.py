@@ -129,11 +129,10 @@ def _independent_worker(terrain: str, steps: int, seed: int, barrier, results) -
 def time_independent(n_procs: int, terrain: str, steps: int, seed: int) -> float:
     """Env steps per second in all of ``n_procs`` processes, each stepping its own env at
     the same time (how a study runs its seeds side by side): no pipes, no parent."""
-    import multiprocessing
+    from agents.rollout import SPAWN
 
-    ctx = multiprocessing.get_context("spawn")
-    barrier, results = ctx.Barrier(n_procs), ctx.Queue()
-    procs = [ctx.Process(target=_independent_worker,
+    barrier, results = SPAWN.Barrier(n_procs), SPAWN.Queue()
+    procs = [SPAWN.Process(target=_independent_worker,
                          args=(terrain, steps, seed + i, barrier, results))
              for i in range(n_procs)]
     for proc in procs:

@@ -24,17 +24,16 @@ from __future__ import annotations
 
 import argparse
 import json
-import multiprocessing
 import os
 import platform
 import time
 from pathlib import Path
 
+from agents.rollout import SPAWN
 from estimator.fileio import atomic_path
 
 TARGET_STUDY = 1000.0
 TARGET_SINGLE = 700.0
-SPAWN = multiprocessing.get_context("spawn")
 
 
 def measure(env_id: str, n_envs: int, n_steps: int, batch_size: int, rollouts: int,

@@ -32,11 +32,11 @@ from pathlib import Path
 
 import numpy as np
 
+from agents.rollout import TEST_SEED_BASE
 from estimator.fileio import atomic_path
+from quadenv.terrain import TERRAIN_KINDS
 
 QUANTILE = 0.995
-NOMINAL_TERRAINS = ("flat", "steps", "obstacles", "mixed")
-TEST_SEED_BASE = 1_010_000
 FREE_MARGIN_S = 0.015  # s either side of a truly free swing tick (15 ticks at 1 kHz)
 
 
@@ -68,7 +68,7 @@ def nominal(control_hz: float, episodes: int) -> dict[str, dict]:
     from quadenv.env import QuadImpactEnv, step_rates
 
     out = {}
-    for terrain in NOMINAL_TERRAINS:
+    for terrain in TERRAIN_KINDS:
         env = QuadImpactEnv(terrain=terrain, impact_obs="none", **step_rates(control_hz))
         success, falls, distance = [], [], []
         for i in range(episodes):

@@ -80,7 +80,6 @@ from __future__ import annotations
 import argparse
 import itertools
 import json
-import multiprocessing
 import time
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
@@ -88,6 +87,7 @@ from pathlib import Path
 
 import numpy as np
 
+from agents.rollout import SPAWN, TEST_SEED_BASE
 from estimator.body import leg_body_features
 from estimator.fileio import write_results
 from estimator.impact import foot_force, lever_arm_force, torque_excess
@@ -95,8 +95,6 @@ from estimator.pipeline import calibration_path, raw_residual_threshold
 from estimator.ukf import FilterParams
 from quadenv.task import CONTACT_THRESHOLD
 
-# Workers start fresh: forking a parent that has loaded torch or numba can deadlock.
-SPAWN = multiprocessing.get_context("spawn")
 FREE_MARGIN = 15  # ticks either side of a truly free swing tick without any true contact
 MIN_EVENT_TICKS = 20  # ticks: shortest contact event for the per-contact Spearman
 DT_MS = 1.0  # one control tick
@@ -626,7 +624,6 @@ def groups_for(kinds: list[str]) -> list[str]:
 
 
 def main(argv: list[str] | None = None) -> None:
-    from agents.rollout import TEST_SEED_BASE
     from quadenv import ENV_IDS, EVENT_ENV_IDS
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])

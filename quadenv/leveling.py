@@ -16,7 +16,7 @@ Signs (the IMU's convention): pitch > 0 is nose down, so the front feet reach lo
 roll > 0 is the left side up, so the left feet draw in. The defaults were picked on
 validation courses (seeds 1 000 000+) with the best blind gait on steps: it fell on 0.14
 of 100 of them with leveling, 0.33 without (0.15 against 0.32 on the 60 not used to pick
-them); ``agents.leveling_pilot`` measures them on the test courses.
+them); ``studies.leveling_pilot`` measures them on the test courses.
 
 It reads only the IMU (attitude filter and gyro), so every arm of ``QuadImpactEvents-v0``
 can use it, the blind arm included. The offsets apply to swing and stance alike, so a

@@ -183,7 +183,7 @@ def test_event_env_run_trains_in_its_arm_and_binds_to_the_arm_it_asks_for(tmp_pa
     true_env.close()
     # quadimpact-evaluate: the event env's terrains, and the best blind constant beside it.
     from agents import evaluate
-    from agents.blind_baseline import run_course
+    from studies.blind_baseline import run_course
 
     baseline = tmp_path / "blind.json"
     baseline.write_text(json.dumps({"test": {"steps": {"best blind constant": {
@@ -279,14 +279,14 @@ def test_train_cli_leveling_goes_into_the_env_kwargs_of_an_event_env_only(tmp_pa
 
 @pytest.mark.slow
 def test_shipped_policy_beats_the_nominal_gait_and_the_best_blind_constant() -> None:
-    """On the first six held-out courses, in its own env family (``agents.ship``'s pick,
+    """On the first six held-out courses, in its own env family (``studies.ship``'s pick,
     ``provenance.json``). Measured when estimated-s2 was shipped (successes of 6; the
     nominal gait is the zero action of the policy's own env, its events on): obstacles
     6 / 5 / 6 (policy / nominal / best blind); mixed 4 / 2 / 2 and 5.01 / 3.61 / 4.16 m
     (estimated-s0, shipped before it: the same successes, 4.83 m). Re-measure these when
     another policy ships."""
+    from agents.config import best_blind_constants
     from agents.policy import SavedPolicy, pretrained_dir
-    from agents.study import best_blind_constants
 
     config = SavedPolicy(pretrained_dir()).config
     blind = best_blind_constants(REPO / "results" / "blind_baseline" / "results.json",

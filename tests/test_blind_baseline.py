@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from agents.blind_baseline import REFERENCE, constant_action, grid, markdown, rank, search
+from agents.rollout import constant_action
+from studies.blind_baseline import REFERENCE, grid, markdown, rank, search
 
 
 def test_constant_action_sets_the_swing_of_every_leg_and_no_reflex():
@@ -58,23 +59,41 @@ def test_a_tiny_search_runs_the_real_env_and_tests_its_pick():
     assert f"| flat | best blind constant | {action} |" in markdown(results, "x")
 
 
-def test_the_main_jobs_base_action_is_the_searched_best_on_mixed():
-    """agents.config.MIXED_BEST_BLIND is a copy of the search's pick: they cannot drift."""
+def test_the_main_jobs_base_action_is_the_searched_best_on_mixed(tmp_path):
+    """The package's best_blind.json (agents.config.best_blind_action) is the search's pick,
+    written by ``--ship``: they cannot drift."""
     import json
     from pathlib import Path
 
-    from agents.config import MIXED_BEST_BLIND
+    import pytest
+
+    from agents.config import best_blind_action, best_blind_path
+    from studies.blind_baseline import ship_best
 
     results = Path(__file__).resolve().parents[1] / "results/blind_baseline/results.json"
-    picked = json.loads(results.read_text())["test"]["mixed"]["best blind constant"]
-    assert tuple(picked["candidate"]) == MIXED_BEST_BLIND
+    search = json.loads(results.read_text())
+    picked = search["test"]["mixed"]["best blind constant"]
+    assert tuple(picked["candidate"]) == best_blind_action("mixed")
+    shipped = json.loads(best_blind_path().read_text())
+    assert shipped["source"] == "results/blind_baseline/results.json"
+    assert shipped["chosen_on"]["validation_courses"] == search["episodes"]
+    for terrain, by_policy in search["test"].items():
+        assert list(best_blind_action(terrain)) == by_policy["best blind constant"]["candidate"]
+    # Shipping the search again writes the same picks and provenance.
+    assert ship_best(results, tmp_path / "best_blind.json") == {**shipped,
+                                                                "source": results.as_posix()}
+    assert best_blind_action("mixed", tmp_path / "best_blind.json") == best_blind_action()
+    leveling = tmp_path / "leveling.json"
+    leveling.write_text(json.dumps({**search, "leveling": True}))
+    with pytest.raises(ValueError, match="leveling reflex"):
+        ship_best(leveling, tmp_path / "other.json")
 
 
 def test_the_search_walks_with_the_leveling_reflex_when_asked(tmp_path):
     """``--leveling`` reaches every course's env, and the reports say it was on."""
     import json
 
-    from agents.blind_baseline import main
+    from studies.blind_baseline import main
 
     argv = ["--clearance", "1", "--step-length", "0", "--touchdown", "1", "--episodes", "1",
             "--test-episodes", "2", "--terrains", "steps", "--workers", "1",
@@ -93,7 +112,7 @@ def test_the_search_walks_with_the_leveling_reflex_when_asked(tmp_path):
 
 def test_a_leveling_search_never_writes_over_the_study_baseline_by_default(tmp_path,
                                                                           monkeypatch):
-    from agents.blind_baseline import main
+    from studies.blind_baseline import main
 
     monkeypatch.chdir(tmp_path)
     main(["--clearance", "1", "--step-length", "0", "--touchdown", "1", "--episodes", "1",

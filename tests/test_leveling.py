@@ -166,8 +166,8 @@ def test_leveling_cuts_the_tilt_over_a_slab() -> None:
 
 
 def test_a_tiny_pilot_runs_every_controller_both_ways_on_the_same_courses(tmp_path) -> None:
-    from agents.leveling_pilot import CONTROLLERS, main
     from agents.policy import pretrained_dir
+    from studies.leveling_pilot import CONTROLLERS, main
 
     # A second seed of the shipped policy's arm, from the study's archive.
     other_seed = Path(__file__).resolve().parents[1] / "results/study/runs/estimated-s3"
@@ -198,7 +198,7 @@ def test_a_tiny_pilot_runs_every_controller_both_ways_on_the_same_courses(tmp_pa
 
 
 def test_the_pilot_refuses_a_run_without_a_final_policy(tmp_path) -> None:
-    from agents.leveling_pilot import main
+    from studies.leveling_pilot import main
 
     with pytest.raises(SystemExit):
         main(["--policy", str(tmp_path), "--out", str(tmp_path / "out")])
@@ -208,8 +208,8 @@ def test_the_pilot_refuses_a_run_without_a_final_policy(tmp_path) -> None:
 def test_the_pilot_refuses_one_policy_under_two_folders(tmp_path, capsys) -> None:
     import shutil
 
-    from agents.leveling_pilot import main, run_pilot, same_policies
     from agents.policy import pretrained_dir
+    from studies.leveling_pilot import main, run_pilot, same_policies
 
     # A copy would count the shipped policy as two seeds of its arm.
     copy = tmp_path / "copy"
@@ -226,7 +226,7 @@ def test_the_pilot_refuses_one_policy_under_two_folders(tmp_path, capsys) -> Non
 
 
 def test_arms_are_compared_seed_by_seed() -> None:
-    from agents.leveling_pilot import compare_arms
+    from studies.leveling_pilot import compare_arms
 
     rng = np.random.default_rng(0)
     # Two blind and three estimated "policies" on the same 50 courses; estimated succeeds

@@ -9,10 +9,10 @@ import pytest
 import torch
 
 from agents.config import TrainConfig
-from agents.pilots import choose, pilot_runs, policy_at, run_pilots, score
 from agents.policy import SavedPolicy
 from agents.rollout import VALIDATION_SEED_BASE
 from agents.training import train
+from studies.pilots import choose, pilot_runs, policy_at, run_pilots, score
 
 
 def test_a_pilot_replaces_ppo_only_when_its_paired_interval_is_above_zero() -> None:

@@ -40,3 +40,29 @@ def test_summary_rates_and_means() -> None:
     assert summary["contact_agreement"] is None
     with pytest.raises(ValueError, match="at least one"):
         summarise([])
+
+
+def test_course_seed_bases_own_disjoint_blocks_and_have_one_home() -> None:
+    """Validation, test, tuning and the scripted table draw from disjoint seed blocks, each
+    base and the spawn context defined once (agents.rollout), imported everywhere else."""
+    import ast
+    from pathlib import Path
+
+    from agents.rollout import SEED_BASES, SEED_BLOCK, SPAWN
+
+    blocks = [range(base, base + SEED_BLOCK) for base in sorted(SEED_BASES.values())]
+    for first, second in zip(blocks, blocks[1:], strict=False):
+        assert first.stop <= second.start, (first, second)
+    assert SPAWN.get_start_method() == "spawn"
+    repo = Path(__file__).resolve().parents[1]
+    home = repo / "agents" / "rollout.py"
+    for path in sorted(repo.rglob("*.py")):
+        if path == home or {".venv", "tests", "results"} & set(path.relative_to(repo).parts):
+            continue
+        for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
+            if isinstance(node, ast.Assign):
+                names = [t.id for t in node.targets if isinstance(t, ast.Name)]
+                assert not [n for n in names if n.endswith("SEED_BASE")], (path, names)
+            if isinstance(node, ast.Call) and getattr(node.func, "attr", "") == "get_context":
+                raise AssertionError(f"{path.relative_to(repo)}: a start-method context of its "
+                                     "own; import agents.rollout.SPAWN")

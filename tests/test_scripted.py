@@ -6,17 +6,17 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from agents.scripted import (
+from quadenv.observation import event_observation_layout
+from studies.scripted import (
     HIGH_CLEARANCE,
     HIND_DELAY,
     STEER_LIMIT,
     ScriptedController,
-    bootstrap_interval,
     run_course,
     summarise,
     targets,
 )
-from quadenv.observation import event_observation_layout
+from studies.stats import bootstrap_interval
 
 LAYOUT = event_observation_layout("estimated")
 DT = 0.025
@@ -93,7 +93,7 @@ def test_bootstrap_interval_and_paired_differences() -> None:
 def test_leveling_reaches_the_scripted_controllers_env(tmp_path) -> None:
     import json
 
-    from agents.scripted import main
+    from studies.scripted import main
 
     argv = ["--episodes", "2", "--terrains", "steps", "--channels", "blind", "--workers", "1"]
     main([*argv, "--out", str(tmp_path / "off")])

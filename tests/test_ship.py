@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 
 from agents.policy import SavedPolicy
-from agents.ship import best_seed, install, seed_runs, ship
-from agents.study import run_study, study_configs
+from studies.arms.design import study_configs
+from studies.arms.run import run_study
+from studies.ship import best_seed, install, seed_runs, ship
 
 TERRAINS = ("mixed",)
 
@@ -122,7 +123,7 @@ def test_ship_installs_the_best_validation_seed_with_its_test_scores(tmp_path) -
 
 
 def test_ship_cli_refuses_bad_counts_and_an_unfinished_study(tmp_path) -> None:
-    from agents.ship import main
+    from studies.ship import main
 
     with pytest.raises(SystemExit):
         main(["--seeds", "0"])

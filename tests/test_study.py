@@ -17,8 +17,9 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from agents.study import ARMS, run_study, status_markdown, study_configs, study_status
-from agents.study_stats import DESIGNS, arm_interval, arm_means, compare
+from studies.arms.design import ARMS, study_configs
+from studies.arms.run import run_study, status_markdown, study_status
+from studies.stats import DESIGNS, arm_interval, arm_means, compare
 
 TINY = {"hyperparams": {"n_steps": 128, "batch_size": 64, "n_epochs": 2},
         "env_kwargs": {"course_length": 1.5}}
@@ -106,7 +107,7 @@ def test_study_runs_resumes_and_reports_as_local_processes(tmp_path, blind_basel
     assert restored["timings"]["runs"] == payload["timings"]["runs"]
     assert restored["frame_strip"] == payload["frame_strip"]
     # From the report alone: the same table, without policies (so no frame strip).
-    from agents.study_archive import recover
+    from studies.arms.archive import recover
 
     layouts = {json.loads((runs / r["name"] / "config.json").read_text())["config"]["channel"]:
                json.loads((runs / r["name"] / "config.json").read_text())["observation_layout"]
@@ -130,7 +131,7 @@ def test_study_runs_resumes_and_reports_as_local_processes(tmp_path, blind_basel
     for ckpt in (killed / "checkpoints").glob("*256_steps*"):
         ckpt.unlink()
     # ... even from the archive, on another machine: its folder gone, restored from there.
-    from agents.study_archive import archive_run, restore
+    from studies.arms.archive import archive_run, restore
 
     archive_run(killed, tmp_path / "unfinished-archive")
     shutil.rmtree(killed)
@@ -160,7 +161,7 @@ def test_study_runs_resumes_and_reports_as_local_processes(tmp_path, blind_basel
                                                          "estimated-s0"]
     assert not (runs / "true-s0" / "test").exists()
     # The command line's --report: an empty study reports no runs.
-    from agents.study import main
+    from studies.arms.run import main
 
     main(["--seeds", "1", "--test-episodes", "2", "--terrains", *TERRAINS, "--runs",
           str(tmp_path / "empty"), "--out", str(tmp_path / "empty-report"),
@@ -194,7 +195,7 @@ def test_study_runs_resumes_and_reports_as_local_processes(tmp_path, blind_basel
 def test_training_time_sums_every_process_that_trained_the_run(tmp_path) -> None:
     from torch.utils.tensorboard import SummaryWriter
 
-    from agents.study_report import median_rate, training_segments
+    from studies.common import median_rate, training_segments
 
     def process(steps_and_times: list[tuple[int, float]], tags=("time/fps",)) -> None:
         writer = SummaryWriter(str(tmp_path / "tb" / "run_1"))  # a new file per process
@@ -376,7 +377,7 @@ def test_frame_strip_finds_a_bar_hit_and_draws_the_reaction(tmp_path) -> None:
     import gymnasium as gym
 
     from agents.rollout import TEST_SEED_BASE, episode_steps, zero_policy
-    from agents.study_figures import bar_hits, draw_strip, find_collision
+    from studies.arms.figures import bar_hits, draw_strip, find_collision
 
     env = gym.make("quadenv:QuadImpactEventsObstacles-v0", channel="true",
                    render_mode="rgb_array", render_width=96, render_height=72)
@@ -405,7 +406,7 @@ def test_frame_strip_finds_a_bar_hit_and_draws_the_reaction(tmp_path) -> None:
 
 
 def test_a_hit_is_detected_only_within_its_window() -> None:
-    from agents.study_figures import DETECTION_WINDOW, detect_hits
+    from studies.arms.figures import DETECTION_WINDOW, detect_hits
 
     assert DETECTION_WINDOW == (1, 2)  # the windows below are written for it
     touching = np.zeros((12, 4), dtype=bool)
@@ -429,7 +430,7 @@ def test_a_hit_is_detected_only_within_its_window() -> None:
 
 
 def test_curve_rise_tells_a_rising_arm_from_a_flat_one() -> None:
-    from agents.study_report import curve_rise
+    from studies.arms.report import curve_rise
 
     steps = range(100, 1001, 100)
 
@@ -459,7 +460,7 @@ def test_curve_rise_tells_a_rising_arm_from_a_flat_one() -> None:
 
 def test_fall_reasons_pool_seeds_and_name_rows_as_the_table_does() -> None:
     """Runs pooled over seeds, baselines included unless their rows predate the reason."""
-    from agents.study_report import fall_reasons
+    from studies.arms.report import fall_reasons
 
     def row(fall: str | None) -> dict:
         return {"success": float(fall is None), "fall": float(fall is not None),
@@ -489,7 +490,7 @@ def test_fall_reasons_pool_seeds_and_name_rows_as_the_table_does() -> None:
 
 
 def test_adding_a_row_leaves_every_other_interval_as_it_was() -> None:
-    from agents.study_report import comparisons, summary_table
+    from studies.arms.report import comparisons, summary_table
 
     rng = np.random.default_rng(3)
 
@@ -512,7 +513,9 @@ def test_adding_a_row_leaves_every_other_interval_as_it_was() -> None:
 
 def test_a_baseline_cache_from_before_fall_reason_is_scored_again(tmp_path) -> None:
     """A cached baseline is reused only if every row has the study's row keys."""
-    from agents.study import ROW_KEYS, baseline_task, cache_file
+    from studies.arms.design import cache_file
+    from studies.arms.run import baseline_task
+    from studies.common import ROW_KEYS
 
     stale = {"name": "nominal gait", "terrain": "flat", "candidate": [0.0, 0.0, 0.0],
              "episodes": 1, "course_length": 1.5,
@@ -529,15 +532,15 @@ def test_a_baseline_cache_from_before_fall_reason_is_scored_again(tmp_path) -> N
 
 
 def test_a_bootstrap_p_of_no_resample_reads_as_below_one_in_the_resamples() -> None:
-    from agents.study_report import _p_boot
-    from agents.study_stats import BOOTSTRAP_RESAMPLES
+    from studies.arms.report import _p_boot
+    from studies.stats import BOOTSTRAP_RESAMPLES
 
     assert _p_boot(0.0) == f"< {1 / BOOTSTRAP_RESAMPLES:g}" == "< 0.0001"
     assert _p_boot(0.0345) == "0.0345" and _p_boot(None) == "-"
 
 
 def test_comparisons_pair_an_ablation_with_its_runs_and_count_fewer_falls_as_better() -> None:
-    from agents.study_report import comparisons
+    from studies.arms.report import comparisons
 
     rng = np.random.default_rng(7)
 
@@ -562,7 +565,7 @@ def test_comparisons_pair_an_ablation_with_its_runs_and_count_fewer_falls_as_bet
 
 
 def test_rows_on_other_courses_are_refused() -> None:
-    from agents.study_report import rows_of
+    from studies.arms.report import rows_of
 
     def result(name: str, first_course: int) -> dict:
         rows = [{"seed": first_course + i, "success": 1.0, "fall": 0.0, "distance": 1.0}
@@ -588,7 +591,7 @@ def test_a_study_whose_env_kwargs_would_change_the_courses_is_refused(tmp_path) 
 
 def test_a_cached_score_of_other_courses_is_not_fresh(tmp_path) -> None:
     from agents.rollout import TEST_SEED_BASE
-    from agents.study import cached_score
+    from studies.arms.design import cached_score
 
     path = tmp_path / "policy__mixed.json"
 
@@ -612,7 +615,7 @@ def test_a_cached_score_of_other_courses_is_not_fresh(tmp_path) -> None:
 
 
 def test_the_report_names_runs_trained_past_their_budget() -> None:
-    from agents.study_report import _trained
+    from studies.arms.report import _trained
 
     design = {"hyperparams": {"n_steps": 128}, "n_envs": 1}
     on_plan = {"timesteps": 1000, "design": design, "trained_steps": [1000, 1100]}

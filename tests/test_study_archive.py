@@ -10,17 +10,18 @@ import pytest
 
 from agents.config import save_run_config
 from agents.factory import checkpoint_files
-from agents.study import run_name, study_configs
-from agents.study_archive import (
+from studies.arms.archive import (
     MODEL_FILE,
     VECNORM_FILE,
     archive_run,
     read_timings,
     recover,
     restore,
+    run_segments,
     run_steps,
 )
-from agents.study_report import _test_seconds, run_segments
+from studies.arms.design import run_name, study_configs
+from studies.arms.report import _test_seconds
 
 CONFIG = study_configs(seeds=1, timesteps=256, arms=["estimated"], eval_freq=128,
                        checkpoint_freq=128)[0]
@@ -136,8 +137,8 @@ def test_timings_of_folders_no_longer_here_are_counted_once(tmp_path) -> None:
 
 
 def test_recovered_runs_carry_the_reports_records_and_no_policy(tmp_path) -> None:
-    from agents.study import cached_score, score_path
-    from agents.study_archive import has_policy
+    from studies.arms.archive import has_policy
+    from studies.arms.design import cached_score, score_path
 
     rows = [{"seed": 1_010_000 + i, "success": 1.0, "fall": 0.0, "distance": 1.4,
              "fall_reason": None} for i in range(2)]
@@ -178,7 +179,7 @@ def test_recovered_runs_carry_the_reports_records_and_no_policy(tmp_path) -> Non
 def test_the_study_archives_each_checkpoint_as_training_saves_it(tmp_path,
                                                                  monkeypatch) -> None:
     """A session cut short mid-run leaves the run's newest checkpoint in the archive."""
-    import agents.study as study
+    import studies.arms.run as study
 
     config = study_configs(seeds=1, timesteps=256, arms=["blind"], eval_freq=256,
                            eval_episodes=1, checkpoint_freq=128,

@@ -1,4 +1,9 @@
-"""The study's statistics: intervals and tests over seeds and courses.
+"""Every statistic of the studies: intervals and tests over courses, and over seeds and
+courses.
+
+One set of courses (a controller, a baseline, one policy): ``bootstrap_interval``, the mean
+over courses with its percentile bootstrap interval, paired course by course for a
+difference.
 
 A study arm is ``seeds`` runs, each scored on the same test courses, so an outcome is a
 list (one entry per seed) of arrays (one value per course, e.g. 1.0 for a success, in the
@@ -11,11 +16,13 @@ course's difficulty cancels in a difference. Values that are not crossed (a run'
 learning-curve points) are resampled nested: each drawn seed's own values drawn again, for
 each draw independently. Two rows from the same runs (an ablation of an arm) are paired:
 one seed draw serves both. The t-test sees only the seed means (Welch's, or the paired t
-for rows of the same runs), which is what a study with few seeds can honestly claim.
+for rows of the same runs), which is what a study with few seeds can honestly claim. A
+report draws each figure's bootstrap from ``report_rng`` of the figure's labels.
 """
 
 from __future__ import annotations
 
+import zlib
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -26,6 +33,29 @@ BOOTSTRAP_RESAMPLES = 10_000
 CONFIDENCE = 0.95
 DESIGNS = ("crossed", "nested")
 ALTERNATIVES = ("greater", "less", "two-sided")
+REPORT_SEED = 0
+
+
+def bootstrap_interval(values: np.ndarray, seed: int = 0, paired_with: np.ndarray | None
+                       = None) -> tuple[float, float, float]:
+    """(mean, low, high): the mean over courses with its 95 % percentile bootstrap interval
+    (scipy.stats.bootstrap, 5000 resamples, seeded); with ``paired_with``, of the mean
+    difference values - paired_with over the same courses."""
+    values = np.asarray(values, dtype=float)
+    data = values if paired_with is None else values - np.asarray(paired_with, dtype=float)
+    if np.all(data == data[0]):  # no spread: the interval is the point
+        return float(data[0]), float(data[0]), float(data[0])
+    res = stats.bootstrap((data,), np.mean, n_resamples=5000, method="percentile",
+                          random_state=np.random.default_rng(seed))
+    interval = res.confidence_interval
+    return float(data.mean()), float(interval.low), float(interval.high)
+
+
+def report_rng(*labels: str) -> np.random.Generator:
+    """The bootstrap's random source for one figure, seeded by ``REPORT_SEED`` and the
+    figure's labels (e.g. terrain, row, metric), so that adding a row or a comparison to
+    the report leaves every other interval as it was."""
+    return np.random.default_rng([REPORT_SEED, *(zlib.crc32(label.encode()) for label in labels)])
 
 
 def _checked(outcomes: Sequence[Sequence[float]], name: str) -> list[np.ndarray]:

@@ -28,12 +28,14 @@ from pathlib import Path
 
 from agents.config import CONFIG_FILE, MODEL_FILE, VECNORM_FILE, TrainConfig, save_run_config
 from estimator.fileio import atomic_path
+from studies.arms.design import ABLATIONS, cache_file, score_path
+from studies.common import TEST_SEED_BASE, training_segments
 
 # (SB3 and torch are imported where needed: the study's driver imports this module.)
 ARCHIVE_NAME = "runs"  # the archive: this folder of the study's --out
 TIMINGS_FILE = "timings.json"
 RECORDS = (CONFIG_FILE, "evaluations.json")
-BASELINES = "baselines"  # the baselines' score caches, beside the runs (agents.study)
+BASELINES = "baselines"  # the baselines' score caches, beside the runs (studies.arms.run)
 
 
 def run_steps(run: Path) -> int:
@@ -66,8 +68,7 @@ def archive_run(run: Path, archive: Path) -> Path | None:
     """Copy what the study needs of ``run`` into ``archive/NAME`` (replacing an older
     entry; an entry further on than ``run`` is left alone). Returns the entry, or None
     when ``run`` holds nothing worth keeping (no checkpoint yet)."""
-    from agents.factory import checkpoint_files
-    from agents.study_report import run_segments
+    from agents.factory import checkpoint_files  # (SB3 and torch: only when needed)
 
     run = Path(run)
     steps = run_steps(run)
@@ -149,8 +150,6 @@ def recover(report: Path, layouts: dict[str, dict], archive: Path) -> list[str]:
     policy; and the baselines' scores (``archive/baselines``, as ``baseline_task`` caches
     them). ``layouts``: each arm's observation layout signature, keyed by channel (the
     report does not keep it). Returns the names written."""
-    from agents.study import ABLATIONS, TEST_SEED_BASE, cache_file, score_path
-
     payload = json.loads(Path(report).read_text())
     written = []
     course_length = float(payload["design"]["env_kwargs"].get("course_length", 6.0))
@@ -188,10 +187,16 @@ def recover(report: Path, layouts: dict[str, dict], archive: Path) -> list[str]:
     return written
 
 
+def run_segments(run: Path) -> list[dict]:
+    """``training_segments`` of every process that trained ``run``: those of folders no
+    longer here (``read_timings``), then its own TensorBoard logs'."""
+    return read_timings(run)["train_segments"] + training_segments(run)
+
+
 def has_policy(run: Path) -> bool:
     """Whether a run folder holds its final policy (a recovered run does not)."""
     return (Path(run) / MODEL_FILE).is_file() and (Path(run) / VECNORM_FILE).is_file()
 
 
 __all__ = ["ARCHIVE_NAME", "archive_baselines", "archive_run", "has_policy", "read_timings",
-           "recover", "restore", "restore_missing", "run_steps"]
+           "recover", "restore", "restore_missing", "run_segments", "run_steps"]

@@ -15,8 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.rollout import TEST_SEED_BASE, episode_steps
+from agents.rollout import episode_steps
 from estimator.fileio import atomic_path
+from studies.common import TERRAIN_ENVS, TEST_SEED_BASE
 
 LEGS = ("FL", "FR", "HL", "HR")
 # A point on a bar this far (m) below its top or above its base is on its side.
@@ -141,8 +142,7 @@ def collision_strip(run_dir: Path, path: Path, terrain: str = "obstacles",
     ``agents.policy.policy_files``) to ``path`` (PNG); returns what it shows (course seed,
     leg, step, the step the gait detected it) and how many of the hits on ``courses`` the
     gait detected, or None when no swing leg hit a bar there."""
-    from agents.policy import SavedPolicy
-    from agents.study import TERRAIN_ENVS
+    from agents.policy import SavedPolicy  # (deferred: SB3 and torch)
 
     saved = SavedPolicy(run_dir, which)
     env = saved.make_env(TERRAIN_ENVS[terrain], render_mode="rgb_array")

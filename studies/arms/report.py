@@ -1,8 +1,8 @@
 """The study's report: its table with intervals and tests, the targets, the learning curves.
 
-``write_report`` takes ``agents.study``'s run results and baseline results (plain dicts) and
+``write_report`` takes ``studies.arms.run``'s run results and baseline results (plain dicts) and
 writes ``results.json``, ``results.md`` and ``learning_curves.png``. Every interval is the
-bootstrap of ``agents.study_stats`` (seeds and courses crossed: every run walks the same
+bootstrap of ``studies.stats`` (seeds and courses crossed: every run walks the same
 courses; a baseline is one "seed"), every t-test on the seed means (Welch's, paired for an
 ablation of the same runs). The report is
 deterministic: its bootstrap draws from a fixed seed.
@@ -12,18 +12,19 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import zlib
 from collections import Counter
-from collections.abc import Iterable
 from pathlib import Path
 
 import numpy as np
 
-from agents.study_stats import BOOTSTRAP_RESAMPLES, arm_interval, compare
+from agents.config import PPO_DEFAULTS
 from estimator.fileio import atomic_path, write_results
+from studies.arms.archive import read_timings, run_segments
+from studies.arms.design import PRIMARY_HYPOTHESIS
+from studies.common import TERRAINS, median_rate
+from studies.stats import BOOTSTRAP_RESAMPLES, arm_interval, compare, report_rng
 
 METRICS = (("success", "success"), ("falls", "fall"), ("distance", "distance"))
-REPORT_SEED = 0
 # Issue 14's targets.
 MIN_GAIN, MAX_GAP_TO_TRUE, MAX_STEP_FALLS, MIN_SHUFFLE_LOSS = 0.15, 0.10, 0.15, 0.5
 
@@ -106,13 +107,6 @@ def fall_reasons(results: list[dict], baselines: list[dict] = (),
     return out
 
 
-def report_rng(*labels: str) -> np.random.Generator:
-    """The bootstrap's random source for one figure, seeded by ``REPORT_SEED`` and the
-    figure's labels (e.g. terrain, row, metric), so that adding a row or a comparison to
-    the report leaves every other interval as it was."""
-    return np.random.default_rng([REPORT_SEED, *(zlib.crc32(label.encode()) for label in labels)])
-
-
 def summary_table(rows: dict) -> dict:
     """terrain -> row -> metric -> interval dict (+ seeds)."""
     return {terrain: {name: {**{metric: arm_interval(data[key], report_rng(
@@ -159,7 +153,7 @@ def comparisons(rows: dict) -> dict:
 def targets(table: dict, tests: dict, hypothesis: dict) -> dict:
     """Issue 14's targets, each with its measured figures and whether it is met (left out
     when the rows it needs are missing). ``hypothesis``: the primary test as declared
-    (``agents.study.PRIMARY_HYPOTHESIS``: its rows a and b, terrain, metric and alpha)."""
+    (``studies.arms.design.PRIMARY_HYPOTHESIS``: its rows a and b, terrain, metric and alpha)."""
     mixed, steps = table.get("mixed", {}), table.get("steps", {})
     primary = tests.get(hypothesis["terrain"], {}).get(
         f"{hypothesis['a']} - {hypothesis['b']}", {}).get(hypothesis["metric"])
@@ -205,7 +199,7 @@ def curve_rise(results: list[dict], timesteps: int, window: float = CURVE_WINDOW
                ) -> dict[str, dict]:
     """Per arm: has its validation curve flattened? Its success over the run's last
     ``window`` share of ``timesteps`` against the same share before (``curve_points``),
-    each seed's points as its outcomes (``agents.study_stats.compare``: nested, paired by
+    each seed's points as its outcomes (``studies.stats.compare``: nested, paired by
     run, one-sided: later higher). "still rising" when the interval of the rise lies above
     zero, "falling" when below, else "flat". Arms without a validation point in both
     windows are left out."""
@@ -247,49 +241,6 @@ def timings(results: list[dict]) -> dict:
                                              for s in r.get("train_segments") or [])}
 
 
-def training_segments(run: Path) -> list[dict]:
-    """One record per process that trained ``run`` (a resumed run has several), from its
-    TensorBoard events, oldest first: ``first_step`` and ``last_step``, its first and last
-    logged rollouts; ``seconds`` between them, pauses included; ``steps_per_s``, the median
-    rate from one logged rollout to the next (None with one rollout), which a pause moves
-    little. A killed process's last rollouts before its kill may be missing (the events
-    file was not flushed)."""
-    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
-
-    segments = []
-    for events in Path(run).glob("tb/*/events.out.tfevents.*"):
-        accumulator = EventAccumulator(str(events), size_guidance={"scalars": 0})
-        accumulator.Reload()
-        if "time/fps" not in accumulator.Tags()["scalars"]:
-            continue  # killed before its first rollout was logged
-        logged = accumulator.Scalars("time/fps")
-        steps = np.array([e.step for e in logged], dtype=float)
-        times = np.array([e.wall_time for e in logged])
-        rates = np.diff(steps) / np.maximum(np.diff(times), 1e-9)
-        segments.append({"first_step": int(steps[0]), "last_step": int(steps[-1]),
-                         "seconds": float(times[-1] - times[0]),
-                         "steps_per_s": float(np.median(rates)) if rates.size else None,
-                         "started": float(times[0])})
-    segments.sort(key=lambda s: s.pop("started"))
-    return segments
-
-
-def run_segments(run: Path) -> list[dict]:
-    """``training_segments`` of every process that trained ``run``: those of folders no
-    longer here (``agents.study_archive.read_timings``), then its own TensorBoard logs'."""
-    from agents.study_archive import read_timings
-
-    return read_timings(run)["train_segments"] + training_segments(run)
-
-
-def median_rate(segments: Iterable[dict], up_to_step: int | None = None) -> float | None:
-    """The median env steps/s of ``training_segments`` records (those that began at or
-    before ``up_to_step``, if given); None when none has a rate."""
-    rates = [s["steps_per_s"] for s in segments if s["steps_per_s"] is not None
-             and (up_to_step is None or s["first_step"] <= up_to_step)]
-    return float(np.median(rates)) if rates else None
-
-
 def _cell(m: dict, fmt: str = "{:.2f}") -> str:
     return f"{fmt.format(m['mean'])} [{fmt.format(m['low'])}, {fmt.format(m['high'])}]"
 
@@ -306,8 +257,6 @@ def _p_boot(value: float | None) -> str:
 def _trained(payload: dict) -> str:
     """" (trained: A-B)" with the runs' actual steps when any run went past its budget by
     a rollout or more (or fell short), else ""."""
-    from agents.config import PPO_DEFAULTS
-
     steps, plan, design = payload.get("trained_steps") or [], payload["timesteps"], \
         payload["design"] or {}
     rollout = (design.get("hyperparams") or {}).get("n_steps", PPO_DEFAULTS["n_steps"]) * \
@@ -328,7 +277,7 @@ def markdown(payload: dict) -> str:
              f"Each run's final policy on the same {payload['test_episodes']} test courses per "
              "terrain. Intervals: 95 % bootstrap over seeds and courses, crossed (every run walked "
              "the same courses: a replicate draws the seeds, and one set of courses that all "
-             "its seeds walk, so course luck cancels in a difference; `agents.study_stats`). "
+             "its seeds walk, so course luck cancels in a difference; `studies.stats`). "
              "Comparisons: one-sided rows test a > b in success and a < b in falls (fewer is "
              "better), and the bootstrap p takes the same side (two-sided rows: both); the "
              "t-test is on the seed means, Welch's for independent runs, paired for an "
@@ -461,11 +410,9 @@ def plot_curves(results: list[dict], baselines: list[dict], path: Path) -> None:
 def write_report(results: list[dict], baselines: list[dict], out: Path, planned: list,
                  test_episodes: int, wall_seconds: float, argv: list[str] | None = None,
                  strip: dict | None = None) -> dict:
-    """The report of ``results`` (``agents.study.run_task``'s) and ``baselines``
+    """The report of ``results`` (``studies.arms.run.run_task``'s) and ``baselines``
     (``baseline_task``'s) in ``out``; returns what ``results.json`` holds. ``strip``:
-    what ``frames.png`` shows (``agents.study.estimated_strip``)."""
-    from agents.study import PRIMARY_HYPOTHESIS, TERRAINS
-
+    what ``frames.png`` shows (``studies.arms.run.estimated_strip``)."""
     for r in results:
         run = Path(r["run_dir"]) if "run_dir" in r else None
         r["test_seconds"] = _test_seconds(run) if run else None
@@ -477,7 +424,7 @@ def write_report(results: list[dict], baselines: list[dict], out: Path, planned:
     table = summary_table(rows)
     tests = comparisons(rows)
     payload = {
-        "command": " ".join(argv) if argv else "python -m agents.study",
+        "command": " ".join(argv) if argv else "python -m studies.arms",
         "primary": PRIMARY_HYPOTHESIS, "planned_runs": len(planned),
         # The first run's config: the design every run shares but its arm and seed.
         "design": dataclasses.asdict(planned[0]) if planned else None,
@@ -509,8 +456,6 @@ def write_report(results: list[dict], baselines: list[dict], out: Path, planned:
 
 def _test_seconds(run: Path) -> float:
     """Seconds spent scoring ``run``: its score files' own, and those of scorings done in
-    folders no longer here (``agents.study_archive.read_timings``)."""
-    from agents.study_archive import read_timings
-
+    folders no longer here (``studies.arms.archive.read_timings``)."""
     own = sum(json.loads(p.read_text()).get("seconds", 0.0) for p in (run / "test").glob("*.json"))
     return float(own + read_timings(run)["test_seconds"])

@@ -1,0 +1,111 @@
+"""The arms study's design: its arms, ablations and preregistered hypothesis, its default
+budget, the run configs and names, and where scores are cached. Constants and pure
+helpers, which the study's other modules (``archive``, ``report``, ``figures``, ``run``)
+and ``studies.ship`` read; it imports none of them.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterable
+from pathlib import Path
+
+from agents.config import TrainConfig
+from studies.common import TEST_SEED_BASE, checkout_results
+
+ARMS = ("blind", "currents", "estimated", "true")
+# The order runs start in, within each seed: the primary comparison's arms first.
+RUN_ORDER = ("estimated", "blind", "true", "currents")
+TRAIN_ENV = "QuadImpactEvents-v0"
+# Test-time ablations of the estimated arm: env keyword arguments replacing its own.
+ABLATIONS: dict[str, dict] = {"shuffled channel": {"shuffle_channel": True},
+                              "shuffled features": {"shuffle_channel": "features"},
+                              "true channel swapped in": {"channel": "true"}}
+ABLATION_TERRAINS = ("steps", "mixed")
+# The blind-baseline search whose best constants the study scores (and, by default, whose
+# mixed pick its policies learn a residual on), resolved in the checkout.
+BLIND_BASELINE = checkout_results("blind_baseline", "results.json")
+# Declared before the runs (issue 14): the one test the study stands or falls by.
+PRIMARY_HYPOTHESIS = {
+    "a": "estimated", "b": "blind", "terrain": "mixed", "metric": "success",
+    "alternative": "greater", "alpha": 0.05, "test": "Welch's t-test on the seed means",
+    "statement": "the estimated arm's success rate on the mixed test courses is higher than "
+                 "the blind arm's (one-sided, alpha 0.05, Welch over seeds)",
+}
+STUDY_DEFAULTS = {"seeds": 5, "timesteps": 1_000_000, "eval_freq": 50_000,
+                  "eval_episodes": 10, "checkpoint_freq": 50_000, "test_episodes": 100}
+
+
+
+def study_configs(seeds: int, timesteps: int, arms: Iterable[str] = ARMS,
+                  eval_freq: int | None = None, eval_episodes: int = 10,
+                  checkpoint_freq: int | None = None, base_action: list[float] | None = None,
+                  **overrides) -> list[TrainConfig]:
+    """One config per (arm, seed) with equal budgets, seed by seed (arms in ``RUN_ORDER``);
+    one env per run (runs run side by side instead). ``base_action``: the swing constant
+    every arm's policy learns a residual on (the env's ``base_action``), or None."""
+    arms = tuple(arms)
+    unknown = set(arms) - set(ARMS)
+    if unknown:
+        raise ValueError(f"unknown arms {sorted(unknown)}; choose from {ARMS}")
+    if base_action is not None:
+        overrides["env_kwargs"] = {**overrides.get("env_kwargs", {}),
+                                   "base_action": [float(v) for v in base_action]}
+    settings = {"env_id": TRAIN_ENV, "curriculum": True, "timesteps": timesteps, "n_envs": 1,
+                "eval_freq": eval_freq or max(timesteps // 20, 1),
+                "eval_episodes": eval_episodes,
+                "checkpoint_freq": checkpoint_freq or max(timesteps // 20, 1), **overrides}
+    return [TrainConfig(channel=arm, seed=seed, **settings)
+            for seed in range(seeds) for arm in sorted(arms, key=RUN_ORDER.index)]
+
+
+def run_name(config: TrainConfig) -> str:
+    """``ARM-sSEED``, with the algorithm in front when it is not PPO (a pilot)."""
+    prefix = "" if config.algo == "ppo" else f"{config.algo}-"
+    return f"{prefix}{config.channel}-s{config.seed}"
+
+
+def test_variants(channel: str, terrains: tuple[str, ...],
+                  ablation_terrains: tuple[str, ...]) -> list[tuple[str, str]]:
+    """(variant, terrain) pairs a run of ``channel`` is scored on: "policy" everywhere,
+    the estimated arm's ablations on ``ablation_terrains``."""
+    pairs = [("policy", t) for t in terrains]
+    if channel == "estimated":
+        pairs += [(v, t) for v in ABLATIONS for t in ablation_terrains if t in terrains]
+    return pairs
+
+
+# The runs' env_kwargs a study accepts: the baselines walk the same course length, and act
+# the constant themselves (base_action is the runs' residual base, not a course's shape).
+BASELINE_ENV_KWARGS = {"course_length", "base_action"}
+
+
+
+def cache_file(folder: Path | str, name: str, terrain: str) -> Path:
+    """Where a score of ``name`` (a test variant or a baseline) on ``terrain`` is cached."""
+    return Path(folder) / f"{name.replace(' ', '_')}__{terrain}.json"
+
+
+def score_path(run: Path, variant: str, terrain: str) -> Path:
+    return cache_file(run / "test", variant, terrain)
+
+
+def on_test_courses(rows: list[dict], episodes: int) -> bool:
+    """Whether ``rows`` are the study's ``episodes`` test courses, in order (seeds
+    ``TEST_SEED_BASE + i``)."""
+    return [row.get("seed") for row in rows] == [TEST_SEED_BASE + i for i in range(episodes)]
+
+
+def cached_score(path: Path, episodes: int, timesteps: int, variant: str = "policy"
+                 ) -> dict | None:
+    """A score file's content if it scored the study's ``episodes`` test courses with the
+    policy at this many training steps, under ``variant``'s env overrides as
+    ``ABLATIONS`` now has them, else None. (Files from before the overrides were recorded
+    were written under today's entries: none has changed since the study began.)"""
+    if not path.is_file():
+        return None
+    cached = json.loads(path.read_text())
+    expected = ABLATIONS.get(variant, {})
+    fresh = ((cached["episodes"], cached["timesteps"]) == (episodes, timesteps)
+             and cached.get("overrides", expected) == expected)
+    return cached if fresh and on_test_courses(cached["rows"], episodes) else None

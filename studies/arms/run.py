@@ -1,0 +1,416 @@
+"""Does the sensor-free impact estimate help a policy? The arms study on the event env.
+
+    python -m studies.arms [--seeds 5] [--timesteps 1000000] [--test-episodes 100]
+                           [--arms blind currents estimated true] [--runs runs/study]
+                           [--out results/study] [--workers 2] [--ray ADDRESS] [--report]
+                           [--status] [--archive-now] [--archive-dir OUT/runs]
+                           [--algo ppo|sac|recurrent_ppo|tqc] [--base-action nominal]
+
+Trains PPO on ``QuadImpactEvents-v0`` (the mixed course, the adaptive curriculum) in each
+arm (``channel``: blind, currents, estimated, true) with ``--seeds`` seeds and the same
+budget, each policy a residual on the best blind constant of the mixed course (the env's
+``base_action``; ``--base-action nominal``: on the nominal trot), then scores every run's
+final policy on the same ``--test-episodes`` test courses per terrain (seeds
+``TEST_SEED_BASE + i``), beside the zero action (the nominal gait) and the best blind
+constant per terrain (``results/blind_baseline``). The estimated arm is also scored with
+its channel shuffled across legs and time (``shuffle_channel``: for the gait's events and
+the policy's features, the issue's ablation; and for the features alone, which leaves the
+gait its channel and so asks whether the policy itself uses it) and with PyBullet's true
+channel swapped in. ``studies.arms.report`` turns that into the table (intervals, Welch
+tests, bootstrap), the learning curves and the primary test (``PRIMARY_HYPOTHESIS``,
+declared before the runs).
+
+Resumable run by run: a run with its ``summary.json`` is not trained again, a killed run
+continues from its newest checkpoint (its envs then draw new courses), and each finished
+test evaluation is kept in ``RUN/test/``. Runs go seed by seed (every arm's seed 0 first),
+so a study stopped early is balanced across arms; ``--report`` writes the results of the
+finished runs without training any. The run folders are not kept in git; the archive
+(``OUT/runs``, ``studies.arms.archive``) is: each run is archived once scored,
+``--archive-now`` archives every run's progress (commit it), and a runs folder without a
+run is first restored from the archive, so a fresh clone resumes the study where it was.
+
+Runs are independent tasks: local processes (``--workers`` at a time, one env each), or
+Ray tasks on an existing cluster with ``--ray ADDRESS`` (``pip install quadimpact[ray]``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import shutil
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from agents.config import ALGOS, TrainConfig, best_blind_constants, load_run_config
+from estimator.fileio import atomic_path
+from studies.arms.archive import (
+    ARCHIVE_NAME,
+    archive_baselines,
+    archive_run,
+    has_policy,
+    restore_missing,
+    run_segments,
+    run_steps,
+)
+from studies.arms.design import (
+    ABLATION_TERRAINS,
+    ABLATIONS,
+    ARMS,
+    BASELINE_ENV_KWARGS,
+    BLIND_BASELINE,
+    STUDY_DEFAULTS,
+    cache_file,
+    cached_score,
+    on_test_courses,
+    run_name,
+    score_path,
+    study_configs,
+    test_variants,
+)
+from studies.arms.figures import collision_strip
+from studies.arms.report import write_report
+from studies.common import (
+    ROW_KEYS,
+    TERRAIN_ENVS,
+    TERRAINS,
+    TEST_SEED_BASE,
+    median_rate,
+    outcome_rows,
+    run_local,
+    run_ray,
+)
+
+
+def train_or_resume(config: TrainConfig, run: Path, archive: Path | None = None) -> dict:
+    """The run's summary: trained now, continued from its newest checkpoint (a killed run,
+    or a finished one given more ``timesteps``), or as it was when it finished. With
+    ``archive``, each checkpoint is archived as it is saved (``studies.arms.archive``), so
+    a session cut short leaves its newest checkpoint in the archive's folder."""
+    from agents.training import latest_checkpoint, train  # (deferred: SB3 and torch)
+
+    if (run / "config.json").is_file():
+        saved, _ = load_run_config(run)
+        if dataclasses.replace(saved, timesteps=config.timesteps) != config:
+            raise ValueError(f"{run} holds a run of another design ({saved}); this study's "
+                             f"is {config}. Give the study another --runs folder")
+    summary_path = run / "summary.json"
+    if summary_path.is_file():
+        summary = json.loads(summary_path.read_text())
+        if summary["timesteps"] >= config.timesteps:
+            return summary
+        summary_path.unlink()  # extended: no longer finished
+    keep = None if archive is None else (lambda: archive_run(run, archive))
+    if latest_checkpoint(run) is not None:
+        return train(config, run, resume=True, on_checkpoint=keep)
+    if run.exists():  # killed before its first checkpoint: nothing worth keeping
+        shutil.rmtree(run)
+    return train(config, run, on_checkpoint=keep)
+
+
+def score_run(run: Path, variant: str, terrain: str, episodes: int) -> list[dict]:
+    """The run's final policy on ``terrain``'s test courses (one variant), cached in
+    ``RUN/test/VARIANT__TERRAIN.json`` (scored again if the run trained on since)."""
+    from agents.evaluate import run_episodes  # (deferred: SB3 and torch)
+    from agents.policy import SavedPolicy
+
+    path = score_path(run, variant, terrain)
+    timesteps = json.loads((run / "summary.json").read_text())["timesteps"]
+    cached = cached_score(path, episodes, timesteps, variant)
+    if cached is not None:
+        return cached["rows"]
+    start = time.perf_counter()
+    saved = SavedPolicy(run, "final")
+    overrides = ABLATIONS.get(variant, {})
+    env = saved.make_env(TERRAIN_ENVS[terrain], **overrides)
+    policy = saved.bind(env, other_arm="channel" in overrides)
+    rows = outcome_rows(run_episodes(env, policy, episodes, TEST_SEED_BASE))
+    env.close()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_path(path) as tmp:
+        tmp.write_text(json.dumps({"episodes": episodes, "timesteps": timesteps,
+                                   "first_seed": TEST_SEED_BASE, "overrides": overrides,
+                                   "seconds": time.perf_counter() - start, "rows": rows}))
+    return rows
+
+
+def run_task(config_dict: dict, run_dir: str, test_episodes: int, terrains: tuple[str, ...],
+             ablation_terrains: tuple[str, ...], archive: str | None = None) -> dict:
+    """Train one run (or resume it, or take it as finished) and score its final policy;
+    with ``archive``, keep what the study needs of it there (``studies.arms.archive``).
+
+    Takes and returns plain data, so it can run in a process pool or as a Ray task.
+    """
+    import torch  # (deferred: the driver process needs no torch)
+
+    torch.set_num_threads(1)
+    config = TrainConfig(**config_dict)
+    run = Path(run_dir)
+    summary = train_or_resume(config, run, None if archive is None else Path(archive))
+    start = time.perf_counter()
+    test: dict[str, dict[str, list]] = {}
+    for variant, terrain in test_variants(config.channel, terrains, ablation_terrains):
+        test.setdefault(variant, {})[terrain] = score_run(run, variant, terrain, test_episodes)
+    if archive is not None:
+        archive_run(run, Path(archive))
+    curve = json.loads((run / "evaluations.json").read_text())
+    return {"name": run_name(config), "run_dir": run_dir, "config": config_dict,
+            "train": summary, "curve": curve, "test": test,
+            "test_seconds_now": time.perf_counter() - start}
+
+
+def baseline_task(name: str, candidate: list[float], terrain: str, episodes: int,
+                  cache: str, course_length: float) -> dict:
+    """A constant blind action on ``terrain``'s test courses (cached in ``cache``; a cache
+    of other courses or candidate, or with rows missing any of ``ROW_KEYS``, is scored
+    again)."""
+    from studies.blind_baseline import run_course  # (deferred: the search loads PyBullet)
+
+    path = cache_file(cache, name, terrain)
+    if path.is_file():
+        cached = json.loads(path.read_text())
+        same = (cached["episodes"], cached["candidate"], cached["course_length"]) == (
+            episodes, candidate, course_length)
+        if (same and on_test_courses(cached["rows"], episodes)
+                and all(set(ROW_KEYS) <= set(row) for row in cached["rows"])):
+            return cached  # (files from before fall_reason are scored again)
+    rows = [run_course(terrain, tuple(candidate), TEST_SEED_BASE + i, course_length)
+            for i in range(episodes)]
+    result = {"name": name, "terrain": terrain, "candidate": candidate, "episodes": episodes,
+              "course_length": course_length,
+              "rows": [{key: r[key] for key in ROW_KEYS} for r in rows]}
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_path(path) as tmp:
+        tmp.write_text(json.dumps(result))
+    return result
+
+
+def finished_runs(configs: list[TrainConfig], runs_dir: Path, test_episodes: int,
+                  terrains: tuple[str, ...], ablation_terrains: tuple[str, ...]) -> list[dict]:
+    """``run_task``'s results of the runs already trained and scored (none is trained or
+    scored here)."""
+    results = []
+    for config in configs:
+        run = Path(runs_dir) / run_name(config)
+        if not (run / "summary.json").is_file():
+            continue
+        timesteps = json.loads((run / "summary.json").read_text())["timesteps"]
+        if timesteps < config.timesteps or any(
+                cached_score(score_path(run, v, t), test_episodes, timesteps, v) is None
+                for v, t in test_variants(config.channel, terrains, ablation_terrains)):
+            continue
+        results.append(run_task(dataclasses.asdict(config), str(run), test_episodes,
+                                terrains, ablation_terrains))
+    return results
+
+
+def run_study(configs: list[TrainConfig], runs_dir: Path, out: Path, test_episodes: int,
+              workers: int = 2, ray_address: str | None = None,
+              terrains: tuple[str, ...] = TERRAINS,
+              ablation_terrains: tuple[str, ...] = ABLATION_TERRAINS,
+              blind_baseline: Path = BLIND_BASELINE, report_only: bool = False,
+              argv: list[str] | None = None, archive: Path | None = None) -> dict:
+    """Train and score every run, score the baselines, and write the report
+    (``studies.arms.report.write_report``). ``report_only``: train and score no run,
+    collect the finished ones and the baselines ever scored (a stale baseline cache is
+    scored again; one never scored is left out, and named on stderr). ``archive``: first
+    restore the runs ``runs_dir`` lacks from it, and keep each run there once scored
+    (``studies.arms.archive``); None: neither."""
+    runs_dir = Path(runs_dir)
+    start = time.perf_counter()
+    if archive is not None:
+        restore_missing(runs_dir, archive)
+    if len({json.dumps(c.env_kwargs, sort_keys=True) for c in configs}) != 1:
+        raise ValueError("every run of a study needs the same env_kwargs (the same courses)")
+    # The baselines walk the runs' courses: the same seeds and the same length. Nothing
+    # else in env_kwargs may shape a course, or the baselines would walk others.
+    shaping = set(configs[0].env_kwargs) - BASELINE_ENV_KWARGS
+    if shaping:
+        raise ValueError(f"env_kwargs {sorted(shaping)} are not passed to the baselines, so "
+                         "they would walk other courses than the runs; the study supports "
+                         f"{sorted(BASELINE_ENV_KWARGS)}")
+    course_length = float(configs[0].env_kwargs.get("course_length", 6.0))
+    constants = best_blind_constants(blind_baseline, terrains)
+    cache = str(runs_dir / "baselines")
+    baseline_tasks = [(baseline_task, (name, candidate, t, test_episodes, cache, course_length))
+                      for t in terrains
+                      for name, candidate in (("nominal gait", [0.0, 0.0, 0.0]),
+                                              ("best blind constant", constants[t]))]
+    if report_only:
+        results = finished_runs(configs, runs_dir, test_episodes, terrains, ablation_terrains)
+        cached = [cache_file(cache, args[0], args[2]).is_file() for _, args in baseline_tasks]
+        baselines = [fn(*args) for (fn, args), ok in zip(baseline_tasks, cached, strict=True)
+                     if ok]
+        unscored = [f"{args[0]} on {args[2]}" for (_, args), ok
+                    in zip(baseline_tasks, cached, strict=True) if not ok]
+        if unscored:  # the report leaves them out; the study's next run scores them
+            print(f"not in the report, never scored: {', '.join(unscored)}", file=sys.stderr)
+    else:
+        tasks = [(run_task, (dataclasses.asdict(c), str(runs_dir / run_name(c)), test_episodes,
+                             terrains, ablation_terrains,
+                             None if archive is None else str(archive))) for c in configs]
+        outputs = (run_ray(baseline_tasks + tasks, ray_address) if ray_address
+                   else run_local(baseline_tasks + tasks, workers))
+        baselines, results = outputs[:len(baseline_tasks)], outputs[len(baseline_tasks):]
+        if archive is not None:
+            archive_baselines(runs_dir, archive)
+    strip = estimated_strip(results, Path(out) / "frames.png",
+                            "obstacles" if "obstacles" in terrains else terrains[-1])
+    return write_report(results, baselines, out, planned=configs, test_episodes=test_episodes,
+                        wall_seconds=time.perf_counter() - start, argv=argv, strip=strip)
+
+
+def study_status(configs: list[TrainConfig], runs_dir: Path, test_episodes: int,
+                 terrains: tuple[str, ...] = TERRAINS,
+                 ablation_terrains: tuple[str, ...] = ABLATION_TERRAINS) -> list[dict]:
+    """Where each planned run stands, read from its folder (nothing is trained or scored):
+    ``state`` ("scored", "trained", "training" or "not started"), ``steps`` (finished, or
+    the newest checkpoint's, 0 before the first: where a resumed run goes on from), the last
+    validation point and the run's median training rate
+    (``studies.common.training_segments``)."""
+    from agents.training import latest_checkpoint  # (deferred: SB3 and torch)
+
+    rows = []
+    for config in configs:
+        run = Path(runs_dir) / run_name(config)
+        summary = run / "summary.json"
+        finished_steps = (json.loads(summary.read_text())["timesteps"]
+                          if summary.is_file() else 0)
+        if finished_steps >= config.timesteps:
+            steps = finished_steps
+            scored = all(cached_score(score_path(run, v, t), test_episodes, steps, v) is not None
+                         for v, t in test_variants(config.channel, terrains,
+                                                   ablation_terrains))
+            state = "scored" if scored else "trained"
+        else:  # a started run without a checkpoint yet would start again from 0
+            checkpoint = latest_checkpoint(run) if run.is_dir() else None
+            steps = checkpoint[2] if checkpoint else 0
+            state = "training" if checkpoint or (run / "config.json").is_file() \
+                else "not started"
+        curve_file = run / "evaluations.json"
+        curve = json.loads(curve_file.read_text()) if curve_file.is_file() else []
+        rows.append({"run": run_name(config), "state": state, "steps": steps,
+                     "planned": config.timesteps,
+                     "validation": ({k: curve[-1][k] for k in ("timesteps", "success_rate")}
+                                    if curve else None),
+                     "steps_per_s": median_rate(run_segments(run))})
+    return rows
+
+
+def status_markdown(rows: list[dict], workers: int) -> str:
+    """``study_status`` as a table, with the time left at the runs' median rate."""
+    lines = ["| run | state | env steps | last validation success | env steps/s |",
+             "|---|---|---|---|---|"]
+    for r in rows:
+        v, rate = r["validation"], r["steps_per_s"]
+        last = "-" if v is None else f"{v['success_rate']:.2f} at {v['timesteps']:,}"
+        lines.append(f"| {r['run']} | {r['state']} | {r['steps']:,} of {r['planned']:,} | "
+                     f"{last} | {'-' if rate is None else f'{rate:.0f}'} |")
+    rates = [r["steps_per_s"] for r in rows if r["steps_per_s"]]
+    left = sum(max(r["planned"] - r["steps"], 0) for r in rows)
+    done = sum(r["state"] == "scored" for r in rows)
+    lines += ["", f"{done} of {len(rows)} runs scored; {left:,} env steps to train"]
+    if rates and left:
+        rate = float(np.median(rates))
+        lines[-1] += (f": ~{left / (rate * workers) / 3600:.1f} h of training at {rate:.0f} "
+                      f"env steps/s per run (the runs' median), {workers} at a time (test "
+                      "scoring not included)")
+    return "\n".join(lines) + "\n"
+
+
+def estimated_strip(results: list[dict], path: Path, terrain: str) -> dict | None:
+    """The frame strip (``studies.arms.figures.collision_strip``) of the estimated run
+    with the best mean test success over terrains among those with a policy; None without
+    one, or without a collision on its first courses."""
+    # (A run recovered from a report has no policy to run.)
+    estimated = [r for r in results if r["config"]["channel"] == "estimated"
+                 and has_policy(Path(r["run_dir"]))]
+    if not estimated:
+        return None
+
+    def success(r: dict) -> float:
+        rows = [row for by_terrain in r["test"]["policy"].values() for row in by_terrain]
+        return sum(row["success"] for row in rows) / len(rows)
+
+    best = max(estimated, key=success)
+    shown = collision_strip(Path(best["run_dir"]), path, terrain, courses=10)
+    return None if shown is None else {"run": best["name"], **shown}
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    d = STUDY_DEFAULTS
+    parser.add_argument("--seeds", type=int, default=d["seeds"])
+    parser.add_argument("--timesteps", type=int, default=d["timesteps"], help="per run")
+    parser.add_argument("--arms", nargs="+", choices=ARMS, default=list(ARMS))
+    parser.add_argument("--algo", choices=ALGOS, default="ppo",
+                        help="the study's algorithm (others than PPO: pilots)")
+    parser.add_argument("--test-episodes", type=int, default=d["test_episodes"],
+                        help="test courses per terrain, the same for every run")
+    parser.add_argument("--terrains", nargs="+", choices=TERRAINS, default=list(TERRAINS))
+    parser.add_argument("--eval-freq", type=int, default=d["eval_freq"],
+                        help="env steps between validation evaluations (learning curve)")
+    parser.add_argument("--eval-episodes", type=int, default=d["eval_episodes"])
+    parser.add_argument("--checkpoint-freq", type=int, default=d["checkpoint_freq"],
+                        help="env steps between checkpoints (what a killed run loses)")
+    parser.add_argument("--blind-baseline", type=Path, default=BLIND_BASELINE,
+                        help="quadimpact-blind-baseline's results.json")
+    parser.add_argument("--base-action", choices=("best-blind", "nominal"),
+                        default="best-blind",
+                        help="what every arm's zero action means: the best blind constant "
+                             "on mixed (its policies learn a residual on it) or the nominal "
+                             "trot")
+    parser.add_argument("--out", type=Path, default=Path("results/study"))
+    parser.add_argument("--runs", type=Path, default=Path("runs/study"),
+                        help="the run folders (not kept in git: the archive is, see "
+                             "--archive-dir)")
+    parser.add_argument("--workers", type=int, default=2, help="local processes at a time")
+    parser.add_argument("--ray", default=None, metavar="ADDRESS",
+                        help="run as Ray tasks on the cluster at ADDRESS ('auto' to find it)")
+    parser.add_argument("--report", action="store_true",
+                        help="write the results of the finished runs; train nothing")
+    parser.add_argument("--status", action="store_true",
+                        help="print where each run stands and the time left; train nothing")
+    parser.add_argument("--archive-dir", type=Path, default=None,
+                        help="where the runs are kept in git (studies.arms.archive; "
+                             "default OUT/runs): restored from when --runs lacks them, "
+                             "written once scored")
+    parser.add_argument("--archive-now", action="store_true",
+                        help="archive every run's progress now (an unfinished run's newest "
+                             "checkpoint: commit it to resume elsewhere); train nothing")
+    args = parser.parse_args(argv)
+    if min(args.seeds, args.timesteps, args.test_episodes, args.workers, args.eval_freq,
+           args.eval_episodes, args.checkpoint_freq) < 1:
+        parser.error("counts and frequencies must be >= 1")
+    if args.test_episodes < 2:
+        parser.error("--test-episodes must be >= 2 (an interval needs two courses)")
+    base = (best_blind_constants(args.blind_baseline, ("mixed",))["mixed"]
+            if args.base_action == "best-blind" else None)
+    configs = study_configs(args.seeds, args.timesteps, args.arms, args.eval_freq,
+                            args.eval_episodes, args.checkpoint_freq, base_action=base,
+                            algo=args.algo)
+    archive = args.archive_dir or args.out / ARCHIVE_NAME
+    if args.archive_now or args.status:  # (run_study restores for the rest)
+        restore_missing(args.runs, archive)
+    if args.archive_now:
+        for config in configs:
+            entry = archive_run(args.runs / run_name(config), archive)
+            if entry is not None:
+                print(f"{entry}: {run_steps(entry):,} steps")
+        return
+    if args.status:
+        print(status_markdown(study_status(configs, args.runs, args.test_episodes,
+                                           tuple(args.terrains)), args.workers), end="")
+        return
+    run_study(configs, args.runs, args.out, args.test_episodes, args.workers, args.ray,
+              tuple(args.terrains), blind_baseline=args.blind_baseline,
+              report_only=args.report, archive=archive,
+              argv=["python", "-m", "studies.arms",
+                    *(argv if argv is not None else sys.argv[1:])])
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,284 @@
+"""Does the contact information have value, without RL? A scripted controller on the event
+env (``QuadImpactEvents-v0``), run with the blind, estimated and true channels on the same
+courses.
+
+    quadimpact-scripted [--episodes 100] [--terrains flat steps obstacles mixed]
+                        [--channels blind estimated true] [--workers 2] [--leveling]
+                        [--out results/scripted]
+
+The controller (``ScriptedController``) is the nominal trot plus the event gait's default
+reflexes, and two rules on the contact features:
+
+* **terrain following** (``--terrain-following``; off by default: on 16 trial courses it
+  cost success, README): each leg's next touchdown offset follows its last touchdown height
+  minus the mean over the legs (the body settles at the nominal height over the mean foot
+  plane, the legs reach for the ground where each found it); a touchdown older than
+  ``STALE_AFTER`` counts as 0; the pairs (front, hind) use their mean: the courses are
+  level across the path;
+* **high swings after a collision**: after a front leg hit something in swing the front
+  pair swings at ``HIGH_CLEARANCE`` for ``HIGH_FOR``, and the hind pair over
+  ``HIND_DELAY`` (when the bar reaches it); after a hind-leg collision the hind pair.
+
+In every arm, the blind one too, it holds the heading from the gyro (the integrated yaw
+rate lengthens the steps of the legs on the side the body turned to: a body with no
+abduction joint that walks onto a slab edge at an angle rolls over). With the blind channel
+the env has no events and no features: the controller is the nominal trot plus the
+heading hold. Courses: seeds ``SCRIPTED_SEED_BASE + i``, used nowhere
+else. Per terrain and channel: success, falls, distance and the peak true contact force on
+any link, with 95 % bootstrap intervals over courses, and paired bootstrap intervals of
+the differences between channels (the same courses). Writes ``results.json`` and
+``results.md`` to ``--out``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+
+from estimator.fileio import write_results
+from quadenv.trot import TrotParams
+from studies.common import SCRIPTED_SEED_BASE, SPAWN, TERRAIN_ENVS, TERRAINS
+from studies.stats import bootstrap_interval
+
+# The rules' constants were tried on the courses TUNING_SEED_BASE + 0..7
+# (studies.common); the table runs SCRIPTED_SEED_BASE + i.
+STALE_AFTER = 0.6  # s: an older touchdown says nothing about the ground ahead
+HIGH_CLEARANCE = 0.6  # clearance action after a collision (0.02 + 0.6 * 0.11 = 0.116 m)
+HIGH_FOR = 0.6  # s
+# After a front-pair collision the hind pair swings high from 0.4 s to 1.6 s later: the
+# hips are 0.37 m apart and the trot covers 0.25-0.45 m/s.
+HIND_DELAY = (0.4, 1.6)
+FOLLOW_GAIN = 0.5  # share of a detected height step the touchdown offset follows
+FOLLOW_DEADBAND = 0.02  # m: smaller differences are the body's own pitch and sag
+STEER_GAIN = 2.5  # step-length action per rad of heading error
+STEER_LIMIT = 0.5
+SIDE = np.array([1.0, -1.0, 1.0, -1.0])  # FL, FR, HL, HR: + on the left
+METRICS = ("success", "fall", "distance", "peak_force")
+
+
+class ScriptedController:
+    """obs -> action (28,) for one episode of ``QuadImpactEvents-v0`` (make a new one per
+    episode: it keeps a heading estimate and timers). ``layout``: the env's
+    ``ObservationLayout``; ``dt``: the env step, s."""
+
+    def __init__(self, layout, channel: str, dt: float, trot=None, *,
+                 terrain_following: bool = False, high_swings: bool = True) -> None:
+        self.layout, self.channel, self.dt = layout, channel, dt
+        self.terrain_following, self.high_swings = terrain_following, high_swings
+        trot = trot or TrotParams()
+        self._offset_low, self._offset_high = trot.touchdown_offset_range
+        self.high_from = np.full(4, np.inf)  # per leg: swing high in [high_from, high_until)
+        self.high_until = np.zeros(4)
+        self.time = 0.0
+        self.yaw = 0.0
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        action = np.zeros(28, np.float32)
+        layout = self.layout
+        self.time += self.dt
+        # Heading hold, in every arm (the gyro is no contact information): the legs on the
+        # side the body turned to step longer.
+        self.yaw += float(obs[layout["angular_velocity"]][2]) * self.dt
+        steer = np.clip(STEER_GAIN * self.yaw, -STEER_LIMIT, STEER_LIMIT)
+        action[1:12:3] = steer * SIDE
+        if self.channel not in ("estimated", "true"):
+            return action
+        if self.terrain_following:
+            height = obs[layout["contact_touchdown_height"]][:4]  # the newest step's
+            since = obs[layout["contact_time_since_touchdown"]][:4]
+            height = np.where(since < STALE_AFTER, height, 0.0)
+            # Per pair (the courses are level across the path; a left-right difference would
+            # roll a body that has no abduction joint), relative to the mean foot plane.
+            pair = np.repeat([height[:2].mean(), height[2:].mean()], 2)
+            step = pair - height.mean()
+            step = np.where(np.abs(step) > FOLLOW_DEADBAND, FOLLOW_GAIN * step, 0.0)
+            offset = np.clip(step, self._offset_low, self._offset_high)
+            action[2:12:3] = np.where(offset >= 0, offset / self._offset_high,
+                                      -offset / self._offset_low)
+        if self.high_swings:
+            hit = obs[layout["contact_unexpected_contact"]].reshape(-1, 4).max(axis=0) > 0.5
+            if hit[:2].any():  # the front pair now, the hind pair when it gets there
+                self._raise((0, 1), self.time, self.time + HIGH_FOR)
+                self._raise((2, 3), self.time + HIND_DELAY[0], self.time + HIND_DELAY[1])
+            if hit[2:].any():
+                self._raise((2, 3), self.time, self.time + HIGH_FOR)
+            high = (self.time >= self.high_from) & (self.time < self.high_until)
+            action[0:12:3] = np.where(high, HIGH_CLEARANCE, 0.0)
+        return action
+
+    def _raise(self, legs: tuple[int, ...], start: float, end: float) -> None:
+        for leg in legs:
+            if self.time >= self.high_until[leg]:  # nothing pending: a new window
+                self.high_from[leg] = start
+            else:
+                self.high_from[leg] = min(self.high_from[leg], start)
+            self.high_until[leg] = max(self.high_until[leg], end)
+
+
+_ENVS: dict = {}
+
+
+def run_course(terrain: str, channel: str, seed: int, terrain_following: bool = False,
+               leveling: bool = False) -> dict:
+    """One episode of the scripted controller (``leveling``: the env's IMU leveling reflex
+    on, ``quadenv.leveling``); its outcome as a plain dict."""
+    env_id = TERRAIN_ENVS[terrain]
+    key = (env_id, channel, leveling)
+    if key not in _ENVS:
+        _ENVS[key] = gym.make(f"quadenv:{env_id}", channel=channel, leveling=leveling)
+    env = _ENVS[key]
+    obs, info = env.reset(seed=seed)
+    controller = ScriptedController(env.unwrapped.layout, channel, env.unwrapped.dt,
+                                    terrain_following=terrain_following)
+    start, peak, steps = info["x_position"], 0.0, 0
+    counts = dict.fromkeys(("early_touchdowns", "late_touchdowns", "collisions"), 0)
+    while True:
+        obs, _, terminated, truncated, info = env.step(controller(obs))
+        steps += 1
+        peak = max(peak, float(info["true_leg_normal_force"].max()))
+        for name in counts:
+            counts[name] += int(info[name].sum())
+        if terminated or truncated:
+            break
+    return {"terrain": terrain, "channel": channel, "seed": seed,
+            "success": float(info["is_success"]), "fall": float(bool(info["fall"])),
+            "distance": float(info["x_position"] - start), "peak_force": peak,
+            "steps": steps, **counts}
+
+
+def summarise(rows: list[dict], channels: tuple[str, ...]) -> dict:
+    """Per terrain: each channel's metrics with intervals, and the paired differences."""
+    out = {}
+    for terrain in sorted({r["terrain"] for r in rows}, key=TERRAINS.index):
+        by_channel = {c: sorted((r for r in rows if r["terrain"] == terrain
+                                 and r["channel"] == c), key=lambda r: r["seed"])
+                      for c in channels}
+        entry = {"courses": len(by_channel[channels[0]]), "channels": {}, "differences": {}}
+        for channel, runs in by_channel.items():
+            entry["channels"][channel] = {
+                m: bootstrap_interval(np.array([r[m] for r in runs])) for m in METRICS}
+            for name in ("early_touchdowns", "late_touchdowns", "collisions"):
+                entry["channels"][channel][name] = float(np.mean([r[name] for r in runs]))
+        for a, b in (("estimated", "blind"), ("true", "blind"), ("estimated", "true")):
+            if a in by_channel and b in by_channel:
+                seeds_a = [r["seed"] for r in by_channel[a]]
+                if seeds_a != [r["seed"] for r in by_channel[b]]:
+                    raise RuntimeError(f"{terrain}: {a} and {b} ran different courses")
+                entry["differences"][f"{a} - {b}"] = {
+                    m: bootstrap_interval(np.array([r[m] for r in by_channel[a]]),
+                                          paired_with=np.array([r[m] for r in by_channel[b]]))
+                    for m in ("success", "fall", "distance")}
+        out[terrain] = entry
+    return out
+
+
+def targets(summary: dict) -> list[dict]:
+    """The issue's targets for the estimated channel, each with its measured figure."""
+    rows = []
+    for terrain in ("steps", "mixed"):
+        if terrain not in summary or "estimated - blind" not in summary[terrain]["differences"]:
+            continue
+        ch = summary[terrain]["channels"]
+        gain = summary[terrain]["differences"]["estimated - blind"]["success"]
+        apart = ch["estimated"]["success"][1] > ch["blind"]["success"][2]
+        rows.append({"terrain": terrain, "target": "success >= blind + 0.20, intervals apart",
+                     "measured": f"{gain[0]:+.2f} (paired 95 % [{gain[1]:+.2f}, "
+                                 f"{gain[2]:+.2f}]), intervals "
+                                 f"{'apart' if apart else 'overlap'}",
+                     "met": bool(gain[0] >= 0.20 and apart)})
+        if "true" in ch:
+            gap = ch["true"]["success"][0] - ch["estimated"]["success"][0]
+            rows.append({"terrain": terrain, "target": "success within 0.10 of true",
+                         "measured": f"true - estimated = {gap:+.2f}",
+                         "met": bool(gap <= 0.10)})
+    if "steps" in summary and "estimated" in summary["steps"]["channels"]:
+        falls = summary["steps"]["channels"]["estimated"]["fall"][0]
+        rows.append({"terrain": "steps", "target": "falls <= 0.10",
+                     "measured": f"{falls:.2f}", "met": bool(falls <= 0.10)})
+    return rows
+
+
+def markdown(results: dict) -> str:
+    def cell(v, fmt):
+        return f"{fmt.format(v[0])} [{fmt.format(v[1])}, {fmt.format(v[2])}]"
+
+    lines = ["# Scripted controller: blind vs estimated vs true contact channel", "",
+             f"Command: `{results['command']}`. {results['episodes']} courses per terrain "
+             f"(seeds {SCRIPTED_SEED_BASE}..{SCRIPTED_SEED_BASE + results['episodes'] - 1}), "
+             f"the same courses for every channel; wall time {results['wall_seconds']:.0f} s "
+             f"on {results['workers']} "
+             f"worker{'s' * (results['workers'] != 1)}. "
+             "Mean [95 % bootstrap interval over courses]; "
+             "peak force: the largest true normal force on any link of a leg in the episode.",
+             "", "| terrain | channel | success | falls | distance (m) | peak force (N) | "
+             "collisions / episode | early / late touchdowns |",
+             "|---|---|---|---|---|---|---|---|"]
+    for terrain, entry in results["summary"].items():
+        for channel, m in entry["channels"].items():
+            lines.append(
+                f"| {terrain} | {channel} | {cell(m['success'], '{:.2f}')} | "
+                f"{cell(m['fall'], '{:.2f}')} | {cell(m['distance'], '{:.2f}')} | "
+                f"{cell(m['peak_force'], '{:.0f}')} | {m['collisions']:.1f} | "
+                f"{m['early_touchdowns']:.1f} / {m['late_touchdowns']:.1f} |")
+    lines += ["", "Paired differences over the same courses (mean [95 % bootstrap]):", "",
+              "| terrain | difference | success | falls | distance (m) |", "|---|---|---|---|---|"]
+    for terrain, entry in results["summary"].items():
+        for name, d in entry["differences"].items():
+            lines.append(f"| {terrain} | {name} | {cell(d['success'], '{:+.2f}')} | "
+                         f"{cell(d['fall'], '{:+.2f}')} | {cell(d['distance'], '{:+.2f}')} |")
+    lines += ["", "Targets (estimated channel):", "", "| terrain | target | measured | met |",
+              "|---|---|---|---|"]
+    lines += [f"| {t['terrain']} | {t['target']} | {t['measured']} | "
+              f"{'yes' if t['met'] else '**no**'} |" for t in results["targets"]]
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--episodes", type=int, default=100, help="courses per terrain")
+    parser.add_argument("--terrains", nargs="+", default=list(TERRAINS), choices=TERRAINS)
+    parser.add_argument("--channels", nargs="+", default=["blind", "estimated", "true"],
+                        choices=("blind", "currents", "estimated", "true"))
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--terrain-following", action="store_true",
+                        help="also follow the detected touchdown heights (off: measured to "
+                             "cost success, README)")
+    parser.add_argument("--leveling", action="store_true",
+                        help="walk with the env's IMU leveling reflex on (quadenv.leveling)")
+    parser.add_argument("--out", type=Path, default=Path("results/scripted"))
+    args = parser.parse_args(argv)
+    if args.episodes < 2:
+        parser.error("--episodes must be >= 2 (an interval needs two courses)")
+    tasks = [(t, c, SCRIPTED_SEED_BASE + i, args.terrain_following, args.leveling)
+             for t in args.terrains
+             for c in args.channels for i in range(args.episodes)]
+    start = time.perf_counter()
+    print(f"{len(tasks)} episodes on {args.workers} workers")
+    rows = []
+    with ProcessPoolExecutor(args.workers, mp_context=SPAWN) as pool:
+        for k, row in enumerate(pool.map(run_course, *zip(*tasks, strict=True), chunksize=4)):
+            rows.append(row)
+            if (k + 1) % 100 == 0:
+                print(f"  {k + 1}/{len(tasks)} ({time.perf_counter() - start:.0f} s)",
+                      flush=True)
+    channels = tuple(args.channels)
+    summary = summarise(rows, channels)
+    command = "quadimpact-scripted " + " ".join(
+        [f"--episodes {args.episodes}", "--terrains", *args.terrains, "--channels",
+         *args.channels] + (["--terrain-following"] if args.terrain_following else [])
+        + (["--leveling"] if args.leveling else []))
+    results = {"command": command, "episodes": args.episodes, "workers": args.workers,
+               "wall_seconds": time.perf_counter() - start, "summary": summary,
+               "leveling": args.leveling, "targets": targets(summary), "runs": rows}
+    text = markdown(results)
+    write_results(args.out, results, text, indent=1)
+    print(text)
+
+
+if __name__ == "__main__":
+    main()
