@@ -153,3 +153,23 @@ def test_what_the_studies_share_imports_no_study() -> None:
     """studies/common.py is the studies' shared base: it imports no sibling in studies."""
     siblings = {m for m in module_graph()["studies.common"] if m.split(".")[0] == "studies"}
     assert not siblings, f"studies/common.py imports {sorted(siblings)}"
+
+
+MOVED = {"study": "studies.arms", "ship": "studies.ship", "pilots": "studies.pilots",
+         "leveling_pilot": "studies.leveling_pilot", "scripted": "studies.scripted",
+         "blind_baseline": "studies.blind_baseline"}
+
+
+def test_the_moved_entry_points_say_where_they_went() -> None:
+    """``python -m agents.study`` and the rest (moved to ``studies`` in 0.2.0) exit with
+    status 2 and the new command; importing one raises ImportError. (They import nothing
+    from studies: ``test_packages_import_only_what_the_architecture_allows``.)"""
+    import importlib
+
+    for old, new in MOVED.items():
+        out = subprocess.run([sys.executable, "-m", f"agents.{old}", "--help"],
+                             capture_output=True, text=True, timeout=120, cwd=REPO)
+        assert out.returncode == 2, (old, out.stderr)
+        assert f"agents.{old} moved to {new} in 0.2.0: run `python -m {new} ...`" in out.stderr
+        with pytest.raises(ImportError, match=f"moved to {new}"):
+            importlib.import_module(f"agents.{old}")
