@@ -73,6 +73,7 @@ from studies.arms.design import (
 )
 from studies.arms.figures import collision_strip
 from studies.arms.report import write_report
+from studies.blind_baseline import run_course
 from studies.common import (
     ROW_KEYS,
     TERRAIN_ENVS,
@@ -167,8 +168,6 @@ def baseline_task(name: str, candidate: list[float], terrain: str, episodes: int
     """A constant blind action on ``terrain``'s test courses (cached in ``cache``; a cache
     of other courses or candidate, or with rows missing any of ``ROW_KEYS``, is scored
     again)."""
-    from studies.blind_baseline import run_course  # (deferred: the search loads PyBullet)
-
     path = cache_file(cache, name, terrain)
     if path.is_file():
         cached = json.loads(path.read_text())
