@@ -36,7 +36,6 @@ STUDY_DEFAULTS = {"seeds": 5, "timesteps": 1_000_000, "eval_freq": 50_000,
                   "eval_episodes": 10, "checkpoint_freq": 50_000, "test_episodes": 100}
 
 
-
 def study_configs(seeds: int, timesteps: int, arms: Iterable[str] = ARMS,
                   eval_freq: int | None = None, eval_episodes: int = 10,
                   checkpoint_freq: int | None = None, base_action: list[float] | None = None,
@@ -78,7 +77,6 @@ def test_variants(channel: str, terrains: tuple[str, ...],
 # The runs' env_kwargs a study accepts: the baselines walk the same course length, and act
 # the constant themselves (base_action is the runs' residual base, not a course's shape).
 BASELINE_ENV_KWARGS = {"course_length", "base_action"}
-
 
 
 def cache_file(folder: Path | str, name: str, terrain: str) -> Path:
