@@ -12,7 +12,7 @@ from importlib import metadata, resources
 from pathlib import Path
 from typing import Any, Literal
 
-from estimator.fileio import atomic_path
+from estimator.fileio import atomic_path, read_results
 from quadenv.observation import CHANNELS, IMPACT_OBS
 
 CONFIG_FILE = "config.json"
@@ -257,12 +257,13 @@ def best_blind_action(terrain: str = "mixed", path: Path | None = None
 
 
 def best_blind_constants(path: Path, terrains: tuple[str, ...]) -> dict[str, list[float]]:
-    """The best constant per terrain in a blind-baseline search's ``results.json``
-    (``quadimpact-blind-baseline``)."""
-    if not Path(path).is_file():
+    """The best constant per terrain in a blind-baseline search's report
+    (``quadimpact-blind-baseline``): its folder or its results.json / results.json.gz."""
+    try:
+        test = read_results(path)["test"]
+    except FileNotFoundError:
         raise FileNotFoundError(f"{path} not found: run quadimpact-blind-baseline first (or "
-                                "pass --blind-baseline with its results.json)")
-    test = json.loads(Path(path).read_text())["test"]
+                                "pass --blind-baseline with its report folder)") from None
     missing = [t for t in terrains if t not in test]
     if missing:
         raise ValueError(f"{path} has no best constant for {missing}; rerun "

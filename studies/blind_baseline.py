@@ -41,7 +41,7 @@ import numpy as np
 
 from agents.config import best_blind_constants, best_blind_path
 from agents.rollout import constant_action
-from estimator.fileio import atomic_path, write_results
+from estimator.fileio import atomic_path, read_results, results_json_path, write_results
 from studies.common import SPAWN, TERRAIN_ENVS, TERRAINS, TEST_SEED_BASE, VALIDATION_SEED_BASE
 from studies.stats import bootstrap_interval
 
@@ -168,7 +168,7 @@ def ship_best(results_path: Path, dest: Path | None = None) -> dict:
     with where it came from: the results file, its command, and the validation courses the
     pick was ranked on. Returns what it wrote. A search walked with the leveling reflex is
     refused: the main job's base action walks without it."""
-    results = json.loads(Path(results_path).read_text())
+    results = read_results(results_path)
     if results.get("leveling"):
         raise ValueError(f"{results_path} is a search with the leveling reflex on; ship a "
                          "search without it (the main job's gait has no reflex)")
@@ -176,7 +176,7 @@ def ship_best(results_path: Path, dest: Path | None = None) -> dict:
     best = best_blind_constants(results_path, terrains)
     payload = {
         "best": best,
-        "source": Path(results_path).as_posix(),
+        "source": results_json_path(results_path).parent.as_posix(),  # the report
         "command": results.get("command"),
         "chosen_on": {"validation_courses": results["episodes"],
                       "first_seed": VALIDATION_SEED_BASE,

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import shutil
 import sys
 from concurrent.futures import ProcessPoolExecutor
@@ -31,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from agents.config import CONFIG_FILE, MODEL_FILE, VECNORM_FILE
-from estimator.fileio import write_results
+from estimator.fileio import atomic_path, write_results
 from studies.arms.archive import ARCHIVE_NAME, has_policy
 from studies.arms.design import STUDY_DEFAULTS, cache_file, cached_score, score_path
 from studies.common import SPAWN, TERRAINS, checkout_results
@@ -122,10 +123,41 @@ def test_table(run: Path, runs_dir: Path, terrains: tuple[str, ...]) -> dict[str
     return table
 
 
+POLICY_FILES = (MODEL_FILE, VECNORM_FILE, CONFIG_FILE)
+
+
+def _materialize_links(runs_dir: Path, dest: Path) -> None:
+    """Every policy file of a run in ``runs_dir`` that is a link into ``dest`` (the shipped
+    run's, see ``_link_to_shipped``) becomes a copy of what it points at, so replacing
+    ``dest`` cannot change another run's archived policy."""
+    dest = Path(dest).resolve()
+    for link in sorted(Path(runs_dir).glob("*/*")):
+        if link.name in POLICY_FILES and link.is_symlink() \
+                and link.resolve().parent == dest:
+            with atomic_path(link, suffix=link.suffix) as tmp:
+                shutil.copyfile(link.resolve(), tmp)
+
+
+def _link_to_shipped(run: Path, dest: Path) -> None:
+    """``run``'s policy files become relative links to their copies in ``dest``: the
+    repository keeps the shipped policy once (``dest`` is the package data)."""
+    for name in POLICY_FILES:
+        target = os.path.relpath(Path(dest) / name, Path(run).resolve())
+        tmp = run / f".{name}.link"
+        tmp.unlink(missing_ok=True)
+        tmp.symlink_to(target)
+        os.replace(tmp, run / name)
+
+
 def install(run: Path, dest: Path, provenance: dict) -> None:
     """Copy ``run``'s final policy into ``dest`` whole or not at all: it is assembled
-    beside ``dest`` and swapped in, so a failure leaves the old policy."""
+    beside ``dest`` and swapped in, so a failure leaves the old policy. Then ``run``'s
+    files become links to ``dest``'s (one copy in the repository), after any other run's
+    links into ``dest`` became copies again."""
     dest = Path(dest)
+    run = Path(run)
+    if dest.exists():
+        _materialize_links(run.parent, dest)
     staging, old = dest.with_name(dest.name + ".new"), dest.with_name(dest.name + ".old")
     if old.exists() and not dest.exists():  # a swap was cut between its two renames
         old.rename(dest)
@@ -133,7 +165,7 @@ def install(run: Path, dest: Path, provenance: dict) -> None:
         if leftover.exists():
             shutil.rmtree(leftover)
     staging.mkdir(parents=True)
-    for name in (MODEL_FILE, VECNORM_FILE, CONFIG_FILE):
+    for name in POLICY_FILES:
         shutil.copy2(run / name, staging / name)
     (staging / PROVENANCE_FILE).write_text(json.dumps(provenance, indent=2))
     if dest.exists():
@@ -141,6 +173,7 @@ def install(run: Path, dest: Path, provenance: dict) -> None:
     staging.rename(dest)
     if old.exists():
         shutil.rmtree(old)
+    _link_to_shipped(run, dest)
 
 
 def _cell(interval: tuple[float, float, float], fmt: str = "{:.2f}") -> str:

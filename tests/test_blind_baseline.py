@@ -68,14 +68,15 @@ def test_the_main_jobs_base_action_is_the_searched_best_on_mixed(tmp_path):
     import pytest
 
     from agents.config import best_blind_action, best_blind_path
+    from estimator.fileio import read_results
     from studies.blind_baseline import ship_best
 
-    results = Path(__file__).resolve().parents[1] / "results/blind_baseline/results.json"
-    search = json.loads(results.read_text())
+    results = Path(__file__).resolve().parents[1] / "results/blind_baseline"
+    search = read_results(results)
     picked = search["test"]["mixed"]["best blind constant"]
     assert tuple(picked["candidate"]) == best_blind_action("mixed")
     shipped = json.loads(best_blind_path().read_text())
-    assert shipped["source"] == "results/blind_baseline/results.json"
+    assert shipped["source"] == "results/blind_baseline"
     assert shipped["chosen_on"]["validation_courses"] == search["episodes"]
     for terrain, by_policy in search["test"].items():
         assert list(best_blind_action(terrain)) == by_policy["best blind constant"]["candidate"]

@@ -27,7 +27,7 @@ import sys
 from pathlib import Path
 
 from agents.config import CONFIG_FILE, MODEL_FILE, VECNORM_FILE, TrainConfig, save_run_config
-from estimator.fileio import atomic_path
+from estimator.fileio import atomic_path, read_results
 from studies.arms.design import ABLATIONS, cache_file, score_path
 from studies.common import TEST_SEED_BASE, training_segments
 
@@ -150,7 +150,7 @@ def recover(report: Path, layouts: dict[str, dict], archive: Path) -> list[str]:
     policy; and the baselines' scores (``archive/baselines``, as ``baseline_task`` caches
     them). ``layouts``: each arm's observation layout signature, keyed by channel (the
     report does not keep it). Returns the names written."""
-    payload = json.loads(Path(report).read_text())
+    payload = read_results(report)
     written = []
     course_length = float(payload["design"]["env_kwargs"].get("course_length", 6.0))
     for b in payload["baselines"]:
