@@ -1,7 +1,7 @@
 """Evaluate a trained policy, or the nominal gait alone, on held-out seeded courses.
 
     quadimpact-evaluate RUN [--episodes 100] [--envs QuadImpact-v0 ...] [--out DIR]
-                        [--blind-baseline results/blind_baseline/results.json]
+                        [--blind-baseline results/blind_baseline]
     quadimpact-evaluate --pretrained [--episodes 20]
     quadimpact-evaluate --nominal [--episodes 30] [--difficulty 1.0] [--out results/nominal]
 
@@ -159,8 +159,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--difficulty", type=float, default=1.0,
                         help="terrain difficulty of --nominal (a policy uses its run's)")
     parser.add_argument("--workers", type=int, default=2)
-    parser.add_argument("--blind-baseline", type=Path, default=None, metavar="RESULTS_JSON",
-                        help="quadimpact-blind-baseline's results.json: the policy also runs "
+    parser.add_argument("--blind-baseline", type=Path, default=None, metavar="REPORT",
+                        help="quadimpact-blind-baseline's report (its folder or results.json): the policy also runs "
                              "against the best blind constant of each terrain")
     parser.add_argument("--out", type=Path, default=None)
     args = parser.parse_args(argv)

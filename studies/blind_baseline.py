@@ -6,7 +6,7 @@
                               [--workers 2] [--leveling] [--out results/blind_baseline]
                               (with --leveling: --out results/blind_baseline_leveling)
                               [--ship]
-    quadimpact-blind-baseline --ship-from results/blind_baseline/results.json
+    quadimpact-blind-baseline --ship-from results/blind_baseline
 
 The baseline a learned policy must beat (issue 14). The blind arm of ``QuadImpactEvents-v0``
 (channel "blind": no events, the clock's trot) walks with one constant action: the three
@@ -23,7 +23,7 @@ distance with 95 % bootstrap intervals over courses. Writes ``results.json`` and
 ``--ship`` then writes the best constant per terrain to the package's
 ``agents/data/best_blind.json`` (``agents.config.best_blind_action`` reads it: on mixed,
 what the main job's zero action means), naming the results file and the validation courses
-it was chosen on; ``--ship-from RESULTS_JSON`` does that for an earlier search, searching
+it was chosen on; ``--ship-from REPORT`` does that for an earlier search, searching
 nothing.
 """
 
@@ -208,7 +208,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--ship", action="store_true",
                         help="then write the best constant per terrain to the package's "
                              "agents/data/best_blind.json (the main job's base action)")
-    parser.add_argument("--ship-from", type=Path, default=None, metavar="RESULTS_JSON",
+    parser.add_argument("--ship-from", type=Path, default=None, metavar="REPORT",
                         help="search nothing: write the package's best_blind.json from this "
                              "earlier search's results.json")
     args = parser.parse_args(argv)

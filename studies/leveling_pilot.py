@@ -290,8 +290,8 @@ def main(argv: list[str] | None = None) -> None:
                         help="nominal gait, best blind constant, the policy")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--blind-baseline", type=Path,
-                        default=checkout_results("blind_baseline", "results.json"),
-                        help="quadimpact-blind-baseline's results.json (default: the "
+                        default=checkout_results("blind_baseline"),
+                        help="quadimpact-blind-baseline's report folder (default: the "
                              "checkout's results/blind_baseline)")
     parser.add_argument("--policy", type=Path, nargs="+", default=None,
                         help="run folders, each scored on its final policy (default: the "

@@ -24,7 +24,7 @@ ABLATIONS: dict[str, dict] = {"shuffled channel": {"shuffle_channel": True},
 ABLATION_TERRAINS = ("steps", "mixed")
 # The blind-baseline search whose best constants the study scores (and, by default, whose
 # mixed pick its policies learn a residual on), resolved in the checkout.
-BLIND_BASELINE = checkout_results("blind_baseline", "results.json")
+BLIND_BASELINE = checkout_results("blind_baseline")
 # Declared before the runs (issue 14): the one test the study stands or falls by.
 PRIMARY_HYPOTHESIS = {
     "a": "estimated", "b": "blind", "terrain": "mixed", "metric": "success",

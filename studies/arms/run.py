@@ -356,7 +356,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--checkpoint-freq", type=int, default=d["checkpoint_freq"],
                         help="env steps between checkpoints (what a killed run loses)")
     parser.add_argument("--blind-baseline", type=Path, default=BLIND_BASELINE,
-                        help="quadimpact-blind-baseline's results.json")
+                        help="quadimpact-blind-baseline's report folder (or its results.json)")
     parser.add_argument("--base-action", choices=("best-blind", "nominal"),
                         default="best-blind",
                         help="what every arm's zero action means: the best blind constant "
