@@ -160,8 +160,9 @@ def main(argv: list[str] | None = None) -> None:
                         help="terrain difficulty of --nominal (a policy uses its run's)")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--blind-baseline", type=Path, default=None, metavar="REPORT",
-                        help="quadimpact-blind-baseline's report (its folder or results.json): the policy also runs "
-                             "against the best blind constant of each terrain")
+                        help="quadimpact-blind-baseline's report (its folder or results.json): "
+                             "the policy also runs against the best blind constant of each "
+                             "terrain")
     parser.add_argument("--out", type=Path, default=None)
     args = parser.parse_args(argv)
     if sum([args.pretrained, args.nominal, args.run is not None]) != 1:
