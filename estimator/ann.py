@@ -26,8 +26,8 @@ from estimator.fileio import save_npz
 
 # Named input sets. "extended" adds the encoder's joint acceleration (dq[k] - dq[k-1]) / dt,
 # which the instantaneous p_r cannot tell: under PD tracking the no-load current is mostly
-# inertial, so p_r alone leaves an error of the size of M(q) ddq (see README). "body" adds
-# the IMU's per-leg features (estimator.body): on a walking robot the body's own motion
+# inertial, so p_r alone leaves an error of the size of M(q) ddq (see docs/estimator.md).
+# "body" adds the IMU's per-leg features (estimator.body): on a walking robot the body's own motion
 # loads the swing leg, which no hung-robot model can see.
 INPUT_SETS: dict[str, tuple[str, ...]] = {
     "paper": ("q_hip", "q_knee", "dq_hip", "dq_knee"),

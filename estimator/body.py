@@ -4,7 +4,7 @@ A swing leg hangs from a hip that accelerates and rotates with the body. In the 
 its dynamics are those of a leg on a fixed base under an effective gravity equal to minus
 the hip's specific force, plus the Euler and centrifugal terms of the body's pitch motion
 (both joint axes are the body's y axis). A hung robot sees none of this, which is why a
-model learned on it false-alarms on a walking robot (README, "The moving body").
+model learned on it false-alarms on a walking robot (docs/estimator.md, "The moving body").
 
 From one IMU at the base (gyro omega (3,) rad/s and accelerometer specific force f (3,)
 m/s^2, body frame) and each hip's offset r (body frame, m), rigid-body kinematics give the

@@ -13,8 +13,8 @@ simulator's true current:
 * process noise sigma_p: the model-error std (the paper: "estimated based on the accuracy of
   the ANN model"). Reading the process noise instead as the per-tick random walk of the
   model error, var(r[k] - r[k-1]) - 2 var(noise), comes out negative at 1 kHz: sigma_p would
-  be set by a numerical floor rather than by the data (see README), so the paper's rule is
-  used;
+  be set by a numerical floor rather than by the data (see docs/estimator.md), so the
+  paper's rule is used;
 * threshold: the filter is run over every leg's whole no-load record and T_thr is the largest
   |T_f - T_p| seen (the paper's Table II rule), times a safety margin;
 * state-dependent threshold (``--state-threshold``): T_thr = T_0 + sum_m c_m |x_m - x0_m|

@@ -93,7 +93,7 @@ class NoLoadDataset:
         return float(motor["torque_constant"] * motor["gear_ratio"])
 
 
-ACCEL_WINDOW = 4  # ticks: the best window measured for 14-bit encoders at 1 kHz (README)
+ACCEL_WINDOW = 4  # ticks: the best window measured for 14-bit encoders at 1 kHz (docs/estimator.md)
 
 
 def window_acceleration(dq: np.ndarray, window: int, dt: float) -> np.ndarray:

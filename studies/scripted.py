@@ -10,8 +10,8 @@ The controller (``ScriptedController``) is the nominal trot plus the event gait'
 reflexes, and two rules on the contact features:
 
 * **terrain following** (``--terrain-following``; off by default: on 16 trial courses it
-  cost success, README): each leg's next touchdown offset follows its last touchdown height
-  minus the mean over the legs (the body settles at the nominal height over the mean foot
+  cost success, docs/studies/scripted.md): each leg's next touchdown offset follows its
+  last touchdown height minus the mean over the legs (the body settles at the nominal height over the mean foot
   plane, the legs reach for the ground where each found it); a touchdown older than
   ``STALE_AFTER`` counts as 0; the pairs (front, hind) use their mean: the courses are
   level across the path;
@@ -247,7 +247,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--terrain-following", action="store_true",
                         help="also follow the detected touchdown heights (off: measured to "
-                             "cost success, README)")
+                             "cost success, docs/studies/scripted.md)")
     parser.add_argument("--leveling", action="store_true",
                         help="walk with the env's IMU leveling reflex on (quadenv.leveling)")
     parser.add_argument("--out", type=Path, default=Path("results/scripted"))

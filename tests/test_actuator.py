@@ -1,5 +1,5 @@
 """The actuator is written once (``quadenv.kernels``): the compiled control tick equals the
-numpy entry points and a plain-numpy transcription of the README's formulas; the robot's one
+numpy entry points and a plain-numpy transcription of the formulas of docs/robot.md; the robot's one
 control loop (``Quadruped.track``) gives the same run in blocks of one tick as in one block,
 and reads the same contacts as ``Quadruped.contacts``."""
 
@@ -21,7 +21,7 @@ from quadenv.swing import PDGains, pd_torque
 
 
 def _reference_chain(q_des, dq_des, q, dq, gains, limit, motor):
-    """The README's PD law and motor chain in plain numpy (independent of ``kernels``)."""
+    """The PD law of docs/robot.md and motor chain in plain numpy (independent of ``kernels``)."""
     tau = np.clip(np.asarray(gains.kp) * (q_des - q) + np.asarray(gains.kd) * (dq_des - dq),
                   -limit, limit)
     tpa = motor.torque_constant * motor.gear_ratio

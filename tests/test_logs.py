@@ -86,7 +86,7 @@ def test_cli_runs_the_example_end_to_end(cli_run) -> None:
 
 
 def test_the_leg_that_hits_the_obstacle_is_detected(cli_run) -> None:
-    """What the README states of the shipped log (measured: PyBullet's contact on ticks
+    """What docs/real-robot.md states of the shipped log (measured: PyBullet's contact on ticks
     247-457, flags on 248-458, 99.5 % of the contact ticks flagged, 32.4 N estimated against
     40.4 N true while pressing, no other leg flagged), held with a little room."""
     _, out, _ = cli_run
