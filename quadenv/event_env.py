@@ -131,9 +131,9 @@ class QuadImpactEventEnv(QuadImpactBaseEnv):
     ``env.unwrapped.layout`` names the blocks
     (``quadenv.observation.event_observation_layout``): orientation (2), angular velocity
     (3), q (8), dq (8), [currents (8): the ``currents`` arm], phase (2), swing flags (4),
-    last action (28), then for ``estimated``/``true`` seven contact-feature blocks ``contact_<name>``, each ``history``
-    x 4 legs, newest step first. The sensor blocks are QuadImpact-v0's (same units and
-    bounds); values are clipped to the bounds.
+    last action (28), then for ``estimated``/``true`` seven contact-feature blocks
+    ``contact_<name>``, each ``history`` x 4 legs, newest step first. The sensor blocks are
+    QuadImpact-v0's (same units and bounds); values are clipped to the bounds.
 
     | feature | meaning | unit |
     |---|---|---|

@@ -12,8 +12,8 @@ reflexes, and two rules on the contact features:
 * **terrain following** (``--terrain-following``; off by default: on 16 trial courses it
   cost success, docs/studies/scripted.md): each leg's next touchdown offset follows its
   last touchdown height minus the mean over the legs (the body settles at the nominal
-  height over the mean foot plane, the legs reach for the ground where each found it); a touchdown older than
-  ``STALE_AFTER`` counts as 0; the pairs (front, hind) use their mean: the courses are
+  height over the mean foot plane, the legs reach for the ground where each found it); a
+  touchdown older than ``STALE_AFTER`` counts as 0; the pairs (front, hind) use their mean: the courses are
   level across the path;
 * **high swings after a collision**: after a front leg hit something in swing the front
   pair swings at ``HIGH_CLEARANCE`` for ``HIGH_FOR``, and the hind pair over
