@@ -13,8 +13,8 @@ reflexes, and two rules on the contact features:
   cost success, docs/studies/scripted.md): each leg's next touchdown offset follows its
   last touchdown height minus the mean over the legs (the body settles at the nominal
   height over the mean foot plane, the legs reach for the ground where each found it); a
-  touchdown older than ``STALE_AFTER`` counts as 0; the pairs (front, hind) use their mean: the courses are
-  level across the path;
+  touchdown older than ``STALE_AFTER`` counts as 0; the pairs (front, hind) use their
+  mean: the courses are level across the path;
 * **high swings after a collision**: after a front leg hit something in swing the front
   pair swings at ``HIGH_CLEARANCE`` for ``HIGH_FOR``, and the hind pair over
   ``HIND_DELAY`` (when the bar reaches it); after a hind-leg collision the hind pair.
