@@ -27,6 +27,11 @@ REPO = Path(__file__).resolve().parents[1]
 TINY = {"ppo": {"n_steps": 128, "batch_size": 64, "n_epochs": 2},
         "sac": {"learning_starts": 100, "batch_size": 64, "buffer_size": 5000}}
 TINY["recurrent_ppo"], TINY["tqc"] = TINY["ppo"], TINY["sac"]
+# Everything in the training process: DummyVecEnv and inline evaluations. Each process the
+# defaults start (one per SubprocVecEnv env, one for the evaluations) imports torch and SB3
+# again, which costs more than the tiny run itself; the tests that exercise the subprocess
+# path (PPO's smoke run, the in-or-out-of-process evaluation test) keep the defaults.
+ONE_PROCESS = {"vec_env": "dummy", "eval_workers": 0}
 
 
 def tiny_config(algo: str = "ppo", **overrides) -> TrainConfig:
@@ -39,7 +44,9 @@ def tiny_config(algo: str = "ppo", **overrides) -> TrainConfig:
 @pytest.mark.slow
 @pytest.mark.parametrize("algo", ["ppo", "sac", "recurrent_ppo", "tqc"])
 def test_smoke_training_saves_reloads_and_evaluates_deterministically(algo, tmp_path) -> None:
-    config = tiny_config(algo)
+    # PPO, the main job's algorithm, as the main job trains (SubprocVecEnv, evaluations in
+    # their own process); the others in one process.
+    config = tiny_config(algo) if algo == "ppo" else tiny_config(algo, **ONE_PROCESS)
     summary = train(config, tmp_path / "run")
     run = tmp_path / "run"
     assert summary["timesteps"] == 512
@@ -76,7 +83,7 @@ def test_smoke_training_saves_reloads_and_evaluates_deterministically(algo, tmp_
 @pytest.mark.slow
 def test_training_is_reproducible_given_a_seed_with_evaluations_in_or_out_of_process(
         tmp_path) -> None:
-    config = tiny_config(timesteps=256, eval_freq=128)
+    config = tiny_config(timesteps=256, eval_freq=128, vec_env="dummy")
     train(config, tmp_path / "a")  # evaluations in their own process (the default)
     train(dataclasses.replace(config, eval_workers=0), tmp_path / "b")  # inline
     curves = [json.loads((tmp_path / r / "evaluations.json").read_text()) for r in "ab"]
@@ -98,7 +105,7 @@ def test_an_off_policy_run_resumes_with_its_replay_buffer(tmp_path) -> None:
     from agents.factory import replay_buffer_file
 
     run = tmp_path / "run"
-    config = tiny_config("tqc", timesteps=512, eval_freq=512)
+    config = tiny_config("tqc", timesteps=512, eval_freq=512, **ONE_PROCESS)
     train(config, run)
     steps = latest_checkpoint(run)[2]
     # Only the newest checkpoint keeps its buffer: every transition so far, per env, but
@@ -121,7 +128,7 @@ def test_an_off_policy_run_resumes_with_its_replay_buffer(tmp_path) -> None:
 
 @pytest.mark.slow
 def test_resume_continues_from_the_newest_checkpoint(tmp_path) -> None:
-    config = tiny_config()
+    config = tiny_config(**ONE_PROCESS)
     train(config, tmp_path / "first")
     assert latest_checkpoint(tmp_path / "first")[2] == 512
     # A moved run resumes in its new folder, TensorBoard logs included.
@@ -144,7 +151,7 @@ def test_resume_continues_from_the_newest_checkpoint(tmp_path) -> None:
 @pytest.mark.slow
 def test_a_policy_refuses_an_env_with_another_observation_layout(tmp_path) -> None:
     run = tmp_path / "none"
-    train(tiny_config(impact_obs="none", timesteps=256, eval_freq=256), run)
+    train(tiny_config(impact_obs="none", timesteps=256, eval_freq=256, **ONE_PROCESS), run)
     saved = SavedPolicy(run)
     env = gym.make("quadenv:QuadImpact-v0", impact_obs="estimated")
     with pytest.raises(LayoutMismatchError, match=r"the 'none' arm \(47 observations"):
@@ -159,7 +166,7 @@ def test_a_policy_refuses_an_env_with_another_observation_layout(tmp_path) -> No
 @pytest.mark.slow
 def test_event_env_run_trains_in_its_arm_and_binds_to_the_arm_it_asks_for(tmp_path) -> None:
     config = tiny_config(env_id="QuadImpactEvents-v0", channel="estimated", curriculum=True,
-                         n_envs=1, timesteps=256, eval_freq=256)
+                         n_envs=1, timesteps=256, eval_freq=256, eval_workers=0)
     run = tmp_path / "events"
     train(config, run)
     saved = SavedPolicy(run, "final")

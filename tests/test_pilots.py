@@ -37,7 +37,8 @@ def test_pilots_score_each_algorithm_at_the_same_budget_on_validation_courses(tm
     tiny = {"env_id": "QuadImpactEvents-v0", "channel": "estimated", "timesteps": 256,
             "n_envs": 1, "eval_freq": 128, "eval_episodes": 1, "checkpoint_freq": 128,
             "hyperparams": {"n_steps": 128, "batch_size": 64, "n_epochs": 2},
-            "env_kwargs": {"course_length": 1.5}}
+            "env_kwargs": {"course_length": 1.5},
+            "eval_workers": 0}  # inline: a worker process costs more than these tiny runs
     train(TrainConfig(**tiny), tmp_path / "ppo-run")
     train(TrainConfig(algo="recurrent_ppo", **tiny),
           tmp_path / "runs" / "recurrent_ppo-estimated-s0")

@@ -55,7 +55,7 @@ def test_ship_installs_the_best_validation_seed_with_its_test_scores(tmp_path) -
     configs = study_configs(seeds=2, timesteps=128, arms=["estimated"], eval_freq=128,
                             eval_episodes=1, checkpoint_freq=128,
                             hyperparams={"n_steps": 64, "batch_size": 32, "n_epochs": 1},
-                            env_kwargs={"course_length": 1.5})
+                            env_kwargs={"course_length": 1.5}, eval_workers=0)
     runs = tmp_path / "runs"
     run_study(configs, runs, tmp_path / "study", test_episodes=2, terrains=TERRAINS,
               ablation_terrains=(), blind_baseline=baseline, workers=2)

@@ -20,8 +20,10 @@ from scipy import stats
 from agents.study import ARMS, run_study, status_markdown, study_configs, study_status
 from agents.study_stats import DESIGNS, arm_interval, arm_means, compare
 
+# Evaluations inline (eval_workers=0): a worker process per run would import torch and SB3
+# again, which costs more than the tiny run itself. (tests/test_agents.py covers the worker.)
 TINY = {"hyperparams": {"n_steps": 128, "batch_size": 64, "n_epochs": 2},
-        "env_kwargs": {"course_length": 1.5}}
+        "env_kwargs": {"course_length": 1.5}, "eval_workers": 0}
 TERRAINS = ("steps", "mixed")
 
 

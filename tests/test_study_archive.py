@@ -183,7 +183,7 @@ def test_the_study_archives_each_checkpoint_as_training_saves_it(tmp_path,
     config = study_configs(seeds=1, timesteps=256, arms=["blind"], eval_freq=256,
                            eval_episodes=1, checkpoint_freq=128,
                            hyperparams={"n_steps": 128, "batch_size": 64, "n_epochs": 1},
-                           env_kwargs={"course_length": 1.5})[0]
+                           env_kwargs={"course_length": 1.5}, eval_workers=0)[0]
     run, archive = tmp_path / "runs" / run_name(config), tmp_path / "archive"
     seen = []
 
