@@ -112,6 +112,7 @@ def fresh_heldout(name: str):
     return collect(config, sensors=None, accel_window=1)
 
 
+@pytest.mark.slow  # a measurement: 8 s of fresh swings per model, collected in PyBullet
 @pytest.mark.parametrize("name", ["paper", "extended", "body"])
 def test_shipped_model_meets_its_reported_accuracy(name) -> None:
     model = load_pretrained(name)

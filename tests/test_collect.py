@@ -12,6 +12,9 @@ from estimator_lab.collect import CollectionConfig, Workspace, collect, swings_o
 from estimator_lab.walking import WalkingConfig, collect_walking
 from quadenv.env import SETTLE_TIME, step_rates
 
+# One xdist worker for the module: its fixture (6 s of collection) then runs once.
+pytestmark = pytest.mark.xdist_group("collect")
+
 
 @pytest.fixture(scope="module")
 def short_dataset():

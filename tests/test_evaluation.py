@@ -30,6 +30,10 @@ from estimator_lab.scenarios import PRESETS, run_scenario
 
 SEED0 = 300_000  # disjoint from training (0), held-out (1000), calibration (2000), report
 
+# The accuracy figures are measurements over 13-26 scenario runs each: slow tests (.ci/run's
+# slow stage), in one xdist worker (xdist_group) so the module's fixtures run once there. The
+# known-answer and tiny-run tests stay in the default run.
+
 
 @pytest.fixture(scope="module")
 def scenario_runs():
@@ -49,6 +53,8 @@ def calibrated():
                     load_calibration(calibration_path("extended")))
 
 
+@pytest.mark.slow
+@pytest.mark.xdist_group("evaluation_runs")
 def test_calibrated_estimator_detects_every_contact_quickly(scenario_runs, calibrated) -> None:
     contact, free = scenario_runs
     metrics = detection_metrics(contact, run_detector(calibrated, contact, "swing"),
@@ -60,6 +66,8 @@ def test_calibrated_estimator_detects_every_contact_quickly(scenario_runs, calib
     assert metrics["delay_ms_median"] <= 2.0 and metrics["delay_ms_p95"] <= 5.0, metrics
 
 
+@pytest.mark.slow
+@pytest.mark.xdist_group("evaluation_runs")
 def test_calibrated_force_tracks_the_true_force(scenario_runs, calibrated) -> None:
     contact, _ = scenario_runs
     metrics = force_metrics(contact, run_detector(calibrated, contact, "continuous"))
@@ -67,6 +75,8 @@ def test_calibrated_force_tracks_the_true_force(scenario_runs, calibrated) -> No
     assert metrics["contact_state_f1"] >= 0.95, metrics
 
 
+@pytest.mark.slow
+@pytest.mark.xdist_group("evaluation_runs")
 def test_calibrated_estimator_on_compliant_ground(soft_runs, scenario_runs, calibrated) -> None:
     """Forces ramp up over milliseconds here: the test of delay and force tracking."""
     _, free = scenario_runs
@@ -79,6 +89,8 @@ def test_calibrated_estimator_on_compliant_ground(soft_runs, scenario_runs, cali
     assert force["spearman"] >= 0.95 and force["pearson"] >= 0.95, force
 
 
+@pytest.mark.slow
+@pytest.mark.xdist_group("evaluation_runs")
 def test_paper_preset_false_alarms_on_this_simulator(scenario_runs) -> None:
     """Table I's T_thr = 1 N*cm is far below this simulator's model error: every free swing
     alarms. This pins the reason the calibrated preset exists."""
@@ -91,6 +103,8 @@ def test_paper_preset_false_alarms_on_this_simulator(scenario_runs) -> None:
     assert metrics["false_alarms_per_1000"] > 900.0
 
 
+@pytest.mark.slow
+@pytest.mark.xdist_group("evaluation_runs")
 def test_raw_batch_padding_keeps_windows(scenario_runs) -> None:
     contact, _ = scenario_runs
     windows = np.stack([ep.window_ticks for ep in contact.episodes])
@@ -163,6 +177,7 @@ def test_gap_decomposition_parts_on_a_tiny_run(calibrated) -> None:
             assert r["alone_max"]["noise"] > 0 and r["alone_max"]["lag"] > 0
 
 
+@pytest.mark.slow
 def test_default_estimator_in_the_swing_lifecycle_at_trot_speed() -> None:
     """``from_pretrained(mode="swing")`` (the body model, the fixed rule there: the state-
     dependent one is calibrated on ticks away from liftoff, where a swing-mode reset starts

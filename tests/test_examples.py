@@ -43,7 +43,8 @@ def test_gae_cuts_at_episode_ends_and_masks_autoreset_calls(ppo: ModuleType) -> 
 
 
 def test_ppo_vector_trains_through_episode_ends(ppo: ModuleType) -> None:
-    num_envs, num_steps, updates, seed = 2, 512, 3, 3
+    # 3 x 256 calls per env: at least 3 whole episodes of at most 200 steps in each.
+    num_envs, num_steps, updates, seed = 2, 256, 3, 3
     summary = ppo.main([
         "--num-envs", str(num_envs), "--num-steps", str(num_steps),
         "--total-steps", str(num_envs * num_steps * updates), "--max-episode-steps", "200",
