@@ -29,8 +29,8 @@ TINY = {"ppo": {"n_steps": 128, "batch_size": 64, "n_epochs": 2},
 TINY["recurrent_ppo"], TINY["tqc"] = TINY["ppo"], TINY["sac"]
 # Everything in the training process: DummyVecEnv and inline evaluations. Each process the
 # defaults start (one per SubprocVecEnv env, one for the evaluations) imports torch and SB3
-# again, which costs more than the tiny run itself; the tests that exercise the subprocess
-# path (PPO's smoke run, the in-or-out-of-process evaluation test) keep the defaults.
+# again, which costs more than the tiny run itself. PPO's smoke run keeps both defaults
+# (SubprocVecEnv and the evaluation worker), the in-or-out-of-process test the worker.
 ONE_PROCESS = {"vec_env": "dummy", "eval_workers": 0}
 
 
