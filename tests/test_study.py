@@ -21,8 +21,10 @@ from studies.arms.design import ARMS, study_configs
 from studies.arms.run import run_study, status_markdown, study_status
 from studies.stats import DESIGNS, arm_interval, arm_means, compare
 
+# Evaluations inline (eval_workers=0): a worker process per run would import torch and SB3
+# again, which costs more than the tiny run itself. (tests/test_agents.py covers the worker.)
 TINY = {"hyperparams": {"n_steps": 128, "batch_size": 64, "n_epochs": 2},
-        "env_kwargs": {"course_length": 1.5}}
+        "env_kwargs": {"course_length": 1.5}, "eval_workers": 0}
 TERRAINS = ("steps", "mixed")
 
 
