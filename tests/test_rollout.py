@@ -42,6 +42,10 @@ def test_summary_rates_and_means() -> None:
         summarise([])
 
 
+SOURCE_FOLDERS = ("agents", "quadenv", "estimator", "estimator_lab", "studies", "benchmarks",
+                  "examples", "docs")
+
+
 def test_course_seed_bases_own_disjoint_blocks_and_have_one_home() -> None:
     """Validation, test, tuning and the scripted table draw from disjoint seed blocks, each
     base and the spawn context defined once (agents.rollout), imported everywhere else."""
@@ -56,8 +60,11 @@ def test_course_seed_bases_own_disjoint_blocks_and_have_one_home() -> None:
     assert SPAWN.get_start_method() == "spawn"
     repo = Path(__file__).resolve().parents[1]
     home = repo / "agents" / "rollout.py"
-    for path in sorted(repo.rglob("*.py")):
-        if path == home or {".venv", "tests", "results"} & set(path.relative_to(repo).parts):
+    # The project's own code only (a checkout may hold venvs and build trees beside it).
+    sources = [repo / "train_rl.py", *(path for folder in SOURCE_FOLDERS
+                                       for path in (repo / folder).rglob("*.py"))]
+    for path in sorted(sources):
+        if path == home:
             continue
         for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
             if isinstance(node, ast.Assign):
