@@ -26,7 +26,10 @@ def _lever_arm(t_diff, link):
     return tick.lever_arm(t_diff, link)
 
 
-@guvectorize(["void(f8[:], b1[:])"], "(j)->()", cache=True)
+# No cache=True: numba's gufunc cache is two files, and two processes compiling at
+# once can leave them inconsistent, after which every load segfaults (numba issue
+# 10128; seen here with two test workers). Compiling at import costs ~0.1 s.
+@guvectorize(["void(f8[:], b1[:])"], "(j)->()")
 def _any_impact(intensity, out):
     out[0] = False
     for j in range(intensity.shape[0]):
@@ -34,7 +37,8 @@ def _any_impact(intensity, out):
             out[0] = True
 
 
-@guvectorize(["void(f8[:], f8[:], f8, f8, f8, f8[:])"], "(j),(j),(),(),()->(j)", cache=True)
+# No cache=True (see _any_impact).
+@guvectorize(["void(f8[:], f8[:], f8, f8, f8, f8[:])"], "(j),(j),(),(),()->(j)")
 def _foot_force(q, excess, link1, link2, min_abs_det, out):
     out[0], out[1] = tick.foot_force(q[0], q[1], excess[0], excess[1], link1, link2, min_abs_det)
 

@@ -190,14 +190,18 @@ class KalmanTorqueFilter:
 
 
 # The filter update as numpy ufuncs of ``estimator.tick``'s scalar functions (written once).
-@guvectorize(["void(f8, f8, f8, f8, b1, f8[:], f8[:])"], "(),(),(),(),()->(),()", cache=True)
+# No cache=True: numba's gufunc cache is two files, and two processes compiling at
+# once can leave them inconsistent, after which every load segfaults (numba issue
+# 10128; seen here with two test workers). Compiling at import costs ~0.1 s.
+@guvectorize(["void(f8, f8, f8, f8, b1, f8[:], f8[:])"], "(),(),(),(),()->(),()")
 def _predict(x, variance, u, process_var, on, x_out, variance_out):
     x_out[0], variance_out[0] = x, variance
     if on:
         x_out[0], variance_out[0] = kalman_predict(x, variance, u, process_var)
 
 
-@guvectorize(["void(f8, f8, f8, f8, b1, f8[:], f8[:])"], "(),(),(),(),()->(),()", cache=True)
+# No cache=True (see _predict).
+@guvectorize(["void(f8, f8, f8, f8, b1, f8[:], f8[:])"], "(),(),(),(),()->(),()")
 def _update(x, variance, z, measurement_var, valid, x_out, variance_out):
     x_out[0], variance_out[0] = x, variance
     if valid:
