@@ -9,8 +9,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from mkdocs.structure.files import File
-
 PACKAGES = {
     "estimator": "The method: the torque model, the filter, the impact mapping, logs.",
     "quadenv": "The Gymnasium environments and what they need at run time.",
@@ -47,6 +45,9 @@ def page(root: Path, package: str, summary: str) -> str:
 
 
 def on_files(files, config):
+    # (mkdocs imported here: tests/test_docs.py reads PACKAGES without the docs extra)
+    from mkdocs.structure.files import File
+
     root = Path(config.config_file_path).resolve().parent
     for package, summary in PACKAGES.items():
         files.append(File.generated(config, f"reference/{package}.md",
