@@ -30,7 +30,8 @@ from estimator.fileio import write_results
 
 REPO = Path(__file__).resolve().parents[1]
 TARGET_RATIO = 0.40
-SUMMARY = re.compile(r"=+ (.*(?:passed|failed).*) in [\d.]+s")
+# pytest's last line, "478 passed, 1 skipped in 258.62s (0:04:18)" (with -q: no rules)
+SUMMARY = re.compile(r"(\d+ (?:passed|failed).*?) in [\d.]+s")
 
 
 def checkout(revision: str, into: Path) -> Path:
