@@ -14,6 +14,7 @@ from typing import Any, Literal
 
 from estimator.fileio import atomic_path, read_results
 from quadenv.observation import CHANNELS, IMPACT_OBS
+from quadenv.rates import CONTROL_RATE_HZ, LEGACY_CONTROL_HZ
 
 CONFIG_FILE = "config.json"
 # A saved policy: the model and its observation statistics, side by side.
@@ -110,6 +111,7 @@ class TrainConfig:
     checkpoint_freq: int = 100_000
     hyperparams: dict[str, Any] = field(default_factory=dict)
     env_kwargs: dict[str, Any] = field(default_factory=dict)
+    control_hz: float = CONTROL_RATE_HZ
 
     def __post_init__(self) -> None:
         import quadenv
@@ -175,10 +177,12 @@ class TrainConfig:
             difficulty = self.difficulty
         elif difficulty is None:
             difficulty = self.difficulty_at(0)
+        common = {"channel": self.channel, "difficulty": difficulty,
+                  "control_hz": self.control_hz}
         if self.is_event_env:
-            return {"channel": self.channel, "difficulty": difficulty,
-                    "curriculum": self.curriculum and not evaluation, **self.env_kwargs}
-        return {"channel": self.channel, "difficulty": difficulty, **self.env_kwargs}
+            return {**common, "curriculum": self.curriculum and not evaluation,
+                    **self.env_kwargs}
+        return {**common, **self.env_kwargs}
 
     def difficulty_at(self, timestep: int) -> float:
         """The curriculum's difficulty after ``timestep`` env steps (an event env's
@@ -213,10 +217,14 @@ def save_run_config(run_dir: Path, config: TrainConfig, layout_signature: dict,
 def config_from_record(saved: dict[str, Any]) -> TrainConfig:
     """A ``TrainConfig`` from its saved fields (a run config's ``"config"``). Configs saved
     before v0's ``impact_obs`` became ``channel`` hold both keys: ``impact_obs`` is a v0
-    run's channel (its ``channel`` was the unused default) and unused on an event env."""
+    run's channel (its ``channel`` was the unused default) and unused on an event env.
+    Configs saved before ``control_hz`` was a field ran at 1 kHz (``LEGACY_CONTROL_HZ``),
+    and load so: a policy runs at the rate it was trained at."""
     import quadenv
 
     saved = dict(saved)
+    # Runs saved before the rate was a field were trained at 1 kHz, 40 Hz.
+    saved.setdefault("control_hz", LEGACY_CONTROL_HZ)
     legacy = saved.pop("impact_obs", None)
     event_env = saved.get("env_id", TrainConfig.env_id) in quadenv.EVENT_ENV_IDS
     if legacy is not None and not event_env:

@@ -74,6 +74,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--timesteps", type=int, default=None,
                         help=f"total env steps, all envs together; None: {defaults.timesteps}, "
                              "or the resumed run's own")
+    parser.add_argument("--control-hz", type=float, default=defaults.control_hz,
+                        help="control (= physics) rate, Hz; 1000: the rate before issue 31")
     parser.add_argument("--n-envs", type=int, default=defaults.n_envs,
                         help="envs per run (SubprocVecEnv when > 1, unless --vec-env dummy)")
     parser.add_argument("--vec-env", choices=("subproc", "dummy"), default=defaults.vec_env,
@@ -122,6 +124,7 @@ def config_from_args(args: argparse.Namespace):
                 algo=args.algo, env_id=args.env, channel=args.channel,
                 difficulty=args.difficulty, curriculum=curriculum, env_kwargs=env_kwargs,
                 n_envs=args.n_envs, vec_env=args.vec_env, seed=args.seed,
+                control_hz=args.control_hz,
                 eval_freq=args.eval_freq,
                 eval_episodes=args.eval_episodes, eval_workers=args.eval_workers,
                 timesteps=args.timesteps if args.timesteps is not None

@@ -250,7 +250,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--model", default="extended",
                         help="shipped model name or a model file path")
     parser.add_argument("--out", type=Path, default=None,
-                        help="default: <model>.calibration.json beside the model file")
+                        help="default: <model>.calibration.<rate>hz.json beside the model "
+                             "file (the datasets' control rate)")
     parser.add_argument("--margin", type=float, default=THRESHOLD_MARGIN)
     parser.add_argument("--state-threshold", action="store_true",
                         help="a state-dependent threshold (linear envelope) instead of a fixed "
@@ -261,10 +262,15 @@ def main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
     model_path = Path(args.model) if args.model.endswith(".npz") else pretrained_path(args.model)
     model = load_model(model_path)
-    dataset = concatenate([load_dataset(path) for path in args.dataset])
+    datasets = [load_dataset(path) for path in args.dataset]
+    rates = {float(d.metadata.get("control_rate_hz") or 1000.0) for d in datasets}
+    if len(rates) != 1:
+        parser.error(f"the datasets were collected at different control rates "
+                     f"{sorted(rates)} Hz; calibrate one rate at a time")
+    dataset = concatenate(datasets)
     params, summary = calibrate(model, dataset, args.margin, args.state_threshold,
                                 quantile=args.quantile)
-    out = args.out or model_path.with_name(model_path.stem + ".calibration.json")
+    out = args.out or model_path.with_name(f"{model_path.stem}.calibration.{rates.pop():g}hz.json")
     write_calibration(out, params, summary, model_path, dataset,
                       [file_sha256(path) for path in args.dataset])
     t = summary["table_ii"]

@@ -94,6 +94,13 @@ class NoLoadDataset:
 
 
 ACCEL_WINDOW = 4  # ticks: the best window measured for 14-bit encoders at 1 kHz (docs/estimator.md)
+ACCEL_WINDOW_RATE_HZ = 1000.0  # the rate ``ACCEL_WINDOW`` was measured at
+
+
+def accel_window_at(control_hz: float) -> int:
+    """``ACCEL_WINDOW``'s span in time (4 ms) as ticks at ``control_hz``: 4 at 1 kHz, 2 at
+    500 Hz (at least 1)."""
+    return max(1, round(ACCEL_WINDOW * control_hz / ACCEL_WINDOW_RATE_HZ))
 
 
 def window_acceleration(dq: np.ndarray, window: int, dt: float) -> np.ndarray:

@@ -89,8 +89,49 @@ class ImpactResult:
                       for f in fields(cls)})
 
 
-def calibration_path(model_name: str) -> Path:
-    return Path(str(resources.files("estimator") / "models" / f"{model_name}.calibration.json"))
+class CalibrationRateWarning(UserWarning):
+    """The shipped calibrations hold none at the estimator's rate; the nearest one is used."""
+
+
+def _models_dir() -> Path:
+    return Path(str(resources.files("estimator") / "models"))
+
+
+def shipped_calibration_rates(model_name: str) -> list[float]:
+    """The control rates (Hz) the shipped ``model_name`` has a calibration at, ascending:
+    the files ``<model>.calibration.<rate>hz.json`` (``quadimpact-calibrate`` wrote each
+    from no-load data collected at that rate)."""
+    prefix = f"{model_name}.calibration."
+    rates = []
+    for path in _models_dir().glob(f"{prefix}*hz.json"):
+        try:
+            rates.append(float(path.name[len(prefix):-len("hz.json")]))
+        except ValueError:
+            continue
+    return sorted(rates)
+
+
+def calibration_path(model_name: str, control_hz: float = 1000.0) -> Path:
+    """The shipped calibration of ``model_name`` at ``control_hz`` (Hz): the filter's noise
+    levels and thresholds are per tick, so each rate has its own file. At a rate without
+    one, the nearest shipped rate's file, with a ``CalibrationRateWarning`` (calibrate at
+    your rate with ``quadimpact-calibrate`` on no-load data of that rate, and pass the file:
+    ``load_calibration``, or the envs' ``estimator_calibration``). ``FileNotFoundError``
+    for a model without any shipped calibration."""
+    rates = shipped_calibration_rates(model_name)
+    if not rates:
+        raise FileNotFoundError(f"no shipped calibration of model {model_name!r} in "
+                                f"{_models_dir()}; shipped models: body, extended, paper")
+    nearest = min(rates, key=lambda rate: abs(rate - control_hz))
+    if abs(nearest - control_hz) > 1e-6 * control_hz:
+        import warnings
+
+        warnings.warn(f"model {model_name!r} has shipped calibrations at "
+                      f"{[f'{r:g} Hz' for r in rates]}, none at {control_hz:g} Hz; using "
+                      f"{nearest:g} Hz's (run quadimpact-calibrate on no-load data at "
+                      f"{control_hz:g} Hz for a calibration of your rate)",
+                      CalibrationRateWarning, stacklevel=2)
+    return _models_dir() / f"{model_name}.calibration.{nearest:g}hz.json"
 
 
 THRESHOLD_RULES = ("state", "fixed")
@@ -255,7 +296,8 @@ class ImpactEstimator:
         filter.
 
         ``paper``: Table I of the paper in SI; ``calibrated``: noise levels and threshold
-        estimated from this simulator's no-load data for that model. ``threshold`` (for
+        estimated from this simulator's no-load data for that model, at the estimator's
+        rate 1/``dt`` (``calibration_path``: shipped at 500 Hz and 1 kHz). ``threshold`` (for
         ``calibrated``; ``load_calibration``'s rule): ``auto`` is the state-dependent rule in
         continuous mode and the fixed one in swing mode. The state-dependent rule is a
         per-tick quantile of walking free-swing ticks, which exclude the ticks around
@@ -268,7 +310,8 @@ class ImpactEstimator:
         elif preset == "calibrated":
             if threshold == "auto":
                 threshold = "fixed" if kwargs.get("mode") == "swing" else "state"
-            params = load_calibration(calibration_path(model), rule=threshold)
+            params = load_calibration(calibration_path(model, 1.0 / kwargs.get("dt", 1e-3)),
+                                      rule=threshold)
         else:
             raise ValueError(f"preset must be 'calibrated' or 'paper', got {preset!r}")
         return cls(torque_model, params, **kwargs)

@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from estimator.body import BodyFeatureStream
-from estimator.dataset import ACCEL_WINDOW, NoLoadDataset, save_dataset
+from estimator.dataset import NoLoadDataset, accel_window_at, save_dataset
 from estimator.kinematics import LegGeometry, forward_kinematics, inverse_kinematics
 from quadenv.motor import DriverNoise, MotorParams, current_to_torque
 from quadenv.robot import CONTROL_RATE_HZ, LEG_NAMES, Quadruped, Scene, urdf_path
@@ -212,7 +212,8 @@ def collect(
     progress: bool = False,
     hang_height: float = HANG_HEIGHT,
     sensors: SensorParams | None = ROBOT_SENSORS,
-    accel_window: int = ACCEL_WINDOW,
+    accel_window: int | None = None,
+    control_hz: float = CONTROL_RATE_HZ,
 ) -> NoLoadDataset:
     """Run the hung robot for ``config.seconds`` of simulated time and return the samples.
 
@@ -220,14 +221,19 @@ def collect(
     RuntimeError on the first tick PyBullet reports any contact point. ``sensors``: the
     robot's sensors (default: the env's), whose readings are the samples; None: exact.
     ``ddq`` is differenced over ``accel_window`` ticks (``estimator.dataset``'s
-    ``window_acceleration``; the shipped ``paper`` and ``extended`` models were trained
-    with 1).
+    ``window_acceleration``; None: ``ACCEL_WINDOW``'s 4 ms at the rate; the shipped
+    ``paper`` and ``extended`` models were trained with 1). ``control_hz``: the control
+    (= physics) rate, Hz, the env's default unless told.
     """
+    if not 100.0 <= control_hz <= 2000.0:
+        raise ValueError(f"control_hz must be in [100, 2000] Hz, got {control_hz}")
+    if accel_window is None:
+        accel_window = accel_window_at(control_hz)
     rng = np.random.default_rng(config.seed)
     motor = motor if motor is not None else MotorParams()
     noise = noise if noise is not None else DriverNoise()
-    n_ticks = int(round(config.seconds * CONTROL_RATE_HZ))
-    with Scene() as scene:
+    n_ticks = int(round(config.seconds * control_hz))
+    with Scene(time_step=1.0 / control_hz) as scene:
         scene.add_ground()
         robot = Quadruped(
             scene,
@@ -302,7 +308,7 @@ def collect(
             "workspace": asdict(workspace),
             "geometry": asdict(robot.geometry),
             "hip_offsets": robot.hip_offsets.tolist(),
-            "control_rate_hz": CONTROL_RATE_HZ,
+            "control_rate_hz": control_hz,
             "accel_window": accel_window,
             "hang_height_m": hang_height,
             "urdf_sha256": hashlib.sha256(urdf_path().read_bytes()).hexdigest(),
@@ -329,8 +335,11 @@ def main(argv: list[str] | None = None) -> None:
         "--wide", action="store_true",
         help="swings over the env's whole action range (0.15 s and up, clearance to 0.18 m)",
     )
-    parser.add_argument("--accel-window", type=int, default=ACCEL_WINDOW,
-                        help="ticks ddq is differenced over (the shipped extended model: 1)")
+    parser.add_argument("--accel-window", type=int, default=None,
+                        help="ticks ddq is differenced over (default: 4 ms at the rate; the "
+                             "shipped extended model: 1)")
+    parser.add_argument("--control-hz", type=float, default=CONTROL_RATE_HZ,
+                        help="control (= physics) rate, Hz (default: the env's)")
     parser.add_argument("--noise", choices=["uniform_relative", "gaussian", "none"],
                         default="uniform_relative")
     parser.add_argument("--noise-level", type=float, default=0.10,
@@ -342,7 +351,8 @@ def main(argv: list[str] | None = None) -> None:
     if args.swings_only:
         config = swings_only(config)
     noise = DriverNoise(kind=args.noise, level=args.noise_level)
-    dataset = collect(config, noise=noise, progress=True, accel_window=args.accel_window)
+    dataset = collect(config, noise=noise, progress=True, accel_window=args.accel_window,
+                      control_hz=args.control_hz)
     save_dataset(dataset, args.out)
     print(
         f"wrote {args.out}: {dataset.n_samples} samples ({dataset.n_ticks} ticks x 4 legs), "

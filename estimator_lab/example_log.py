@@ -27,7 +27,7 @@ import numpy as np
 
 from estimator.fileio import atomic_path
 from estimator.kinematics import LegGeometry
-from quadenv.robot import CONTROL_RATE_HZ, LEG_NAMES, Quadruped, Scene
+from quadenv.robot import LEG_NAMES, Quadruped, Scene
 from quadenv.swing import SwingTrajectory, joint_targets
 
 HANG_HEIGHT = 1.0  # m: the feet reach at most 0.5 m below the hips, the ground is not added
@@ -77,6 +77,7 @@ CYCLES: tuple[LegCycle, ...] = (
     LegCycle(start=(-0.10, -0.36), end=(0.08, -0.40), delay=0.20, clearance=0.08),  # HR
 )
 OBSTACLE_LEG = 0  # FL
+LOG_RATE_HZ = 1000.0  # a real driver's kHz loop (the shipped example log's rate, not the env's)
 BOX_TOP = -0.41  # m, hip frame of the obstacle leg: the foot sphere (r 0.02) stops at -0.39
 BOX_X = (0.0, 0.20)  # m, hip frame: the box spans the end of FL's forward swing
 
@@ -85,8 +86,8 @@ def generate(seconds: float = 1.0, seed: int = 0) -> dict[str, np.ndarray]:
     """Simulate the hung robot; returns log columns name -> (ticks,) arrays."""
     if not seconds > 0:
         raise ValueError(f"seconds must be > 0, got {seconds}")
-    n_ticks = int(round(seconds * CONTROL_RATE_HZ))
-    with Scene() as scene:
+    n_ticks = int(round(seconds * LOG_RATE_HZ))
+    with Scene(time_step=1.0 / LOG_RATE_HZ) as scene:
         robot = Quadruped(
             scene,
             np.random.default_rng(seed),

@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from estimator.body import leg_body_features
-from estimator.dataset import ACCEL_WINDOW, NoLoadDataset, save_dataset, window_acceleration
+from estimator.dataset import NoLoadDataset, accel_window_at, save_dataset, window_acceleration
 from quadenv.env import QuadImpactEnv, step_rates
 from quadenv.robot import CONTROL_RATE_HZ, LEG_NAMES, TrackRecord
 from quadenv.terrain import TERRAIN_KINDS
@@ -62,7 +62,7 @@ class WalkingConfig:
     @property
     def accel_window(self) -> int:
         """``ACCEL_WINDOW`` ticks at 1 kHz, as ticks at ``control_hz`` (the same span)."""
-        return max(1, round(ACCEL_WINDOW * self.control_hz / CONTROL_RATE_HZ))
+        return accel_window_at(self.control_hz)
         unknown = set(self.terrains) - set(TERRAIN_KINDS)
         if unknown:
             raise ValueError(f"unknown terrains {sorted(unknown)}; choose from {TERRAIN_KINDS}")

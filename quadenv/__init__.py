@@ -13,7 +13,9 @@ from typing import Any
 
 from gymnasium.envs.registration import register, registry
 
-MAX_EPISODE_STEPS = 800  # 20 s at the default 40 Hz policy rate
+# Each env truncates its own episodes after 20 s simulated (``base_env.EPISODE_SECONDS``),
+# whatever its rate; this is that limit in steps at the default rate (12 ticks at 500 Hz).
+MAX_EPISODE_STEPS = 834
 
 ENV_IDS: dict[str, str] = {
     "QuadImpact-v0": "mixed",
@@ -34,8 +36,7 @@ for _ids, _entry in ((ENV_IDS, "quadenv.env:QuadImpactEnv"),
                      (EVENT_ENV_IDS, "quadenv.event_env:QuadImpactEventEnv")):
     for _env_id, _terrain in _ids.items():
         if _env_id not in registry:
-            register(id=_env_id, entry_point=_entry, max_episode_steps=MAX_EPISODE_STEPS,
-                     kwargs={"terrain": _terrain})
+            register(id=_env_id, entry_point=_entry, kwargs={"terrain": _terrain})
 
 
 def __getattr__(name: str) -> Any:

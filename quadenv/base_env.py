@@ -45,7 +45,8 @@ from estimator.pipeline import ImpactEstimator, ImpactResult, load_calibration
 from quadenv.bullet import pybullet
 from quadenv.observation import ObservationLayout
 from quadenv.randomization import DomainRandomization, EpisodePhysics, sample_physics
-from quadenv.robot import CONTROL_RATE_HZ, Quadruped, Scene, TrackRecord
+from quadenv.rates import CONTROL_RATE_HZ, default_ticks_per_step, episode_steps
+from quadenv.robot import Quadruped, Scene, TrackRecord
 from quadenv.sensors import SensorParams
 from quadenv.task import (
     CONTACT_THRESHOLD,
@@ -68,13 +69,6 @@ def _display_available() -> bool:
     if not sys.platform.startswith("linux"):
         return True
     return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
-
-
-def step_rates(control_hz: float, policy_hz: float = 40.0) -> dict[str, float]:
-    """``QuadImpactEnv``'s ``control_hz`` and the policy rate nearest ``policy_hz`` that
-    splits it into a whole number (>= 10) of ticks: 40 Hz at 1 kHz, 500/12 Hz at 500 Hz."""
-    ticks = max(10, round(control_hz / policy_hz))
-    return {"control_hz": control_hz, "policy_hz": control_hz / ticks}
 
 
 def checked_action(action: np.ndarray, shape: tuple[int, ...], meaning: str) -> np.ndarray:
@@ -154,7 +148,7 @@ class QuadImpactBaseEnv(gym.Env, EzPickle):
         channel: str = "estimated",
         estimator_preset: Literal["calibrated", "paper"] = "calibrated",
         estimator_model: str = "body",
-        policy_hz: float = 40.0,
+        policy_hz: float | None = None,
         randomization: DomainRandomization | None = None,
         sensors: SensorParams | None = DEFAULT_SENSORS,
         render_mode: str | None = None,
@@ -200,13 +194,17 @@ class QuadImpactBaseEnv(gym.Env, EzPickle):
         if not 100.0 <= control_hz <= 2000.0:
             raise ValueError(f"control_hz must be in [100, 2000] Hz (one physics step per "
                              f"control tick), got {control_hz}")
+        if policy_hz is None:
+            policy_hz = control_hz / default_ticks_per_step(control_hz, self.tick_multiple)
         ticks = control_hz / policy_hz if policy_hz > 0 else 0.0
         if not (abs(ticks - round(ticks)) < 1e-9 and 10 <= round(ticks)):
             raise ValueError(f"policy_hz must divide control_hz = {control_hz:g} Hz into an "
-                             f"integer >= 10 ticks (at 1 kHz e.g. 25, 40, 50), got {policy_hz}")
+                             f"integer >= 10 ticks (at 500 Hz e.g. 25 or 50; None: the rate "
+                             f"nearest 40 Hz), got {policy_hz}")
         if round(ticks) % self.tick_multiple:
             raise ValueError(f"policy_hz must give a multiple of {self.tick_multiple} control "
-                             f"ticks per step (e.g. 40 Hz: 25), got {round(ticks)}")
+                             f"ticks per step at {control_hz:g} Hz (None: the rate nearest "
+                             f"40 Hz that does), got {round(ticks)}")
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise ValueError(f"render_mode must be None, 'human' or 'rgb_array', got "
                              f"{render_mode!r}")
@@ -218,7 +216,10 @@ class QuadImpactBaseEnv(gym.Env, EzPickle):
         self.ticks_per_step = int(round(ticks))
         self.control_hz = float(control_hz)
         self.dt = self.ticks_per_step / self.control_hz
-        self.metadata = {**self.metadata, "render_fps": policy_hz}
+        self.policy_hz = self.control_hz / self.ticks_per_step
+        # The env's own time limit, so that it holds at any rate: 800 steps at 40 Hz.
+        self.max_episode_steps = episode_steps(self.dt)
+        self.metadata = {**self.metadata, "render_fps": self.policy_hz}
         self.trot = trot or TrotParams()
         base_terrain = terrain_params or TerrainParams()
         self.terrain_params = TerrainParams(**{**vars(base_terrain), "length": course_length})
@@ -392,6 +393,7 @@ class QuadImpactBaseEnv(gym.Env, EzPickle):
         self._block_swing = np.zeros((n_settle, 4), dtype=bool)
         self._action = np.zeros(self.action_space.shape, dtype=float)
         self._x = robot.base_state()[0][0]
+        self._steps = 0  # policy steps this episode (the time limit)
 
     def step(self, action: np.ndarray):
         if self._robot is None:
@@ -418,7 +420,10 @@ class QuadImpactBaseEnv(gym.Env, EzPickle):
                     joint_work=outcome.joint_work)
         if self.render_mode == "human":
             self.render()
-        return obs, reward, bool(fall is not None or success), False, info
+        self._steps += 1
+        terminated = fall is not None or success
+        truncated = not terminated and self._steps >= self.max_episode_steps
+        return obs, reward, bool(terminated), bool(truncated), info
 
     def _body_features(self, record: TrackRecord) -> np.ndarray | None:
         """The IMU's per-leg features of a block (``estimator.body``), (T, 4, 4), for a

@@ -19,11 +19,10 @@ from quadenv.base_env import (
     base_action_vector,
     checked_action,
     finite_or_diverged,
-    step_rates,
 )
 from quadenv.observation import IMPACT_OBS, ImpactObs, ObservationLayout, observation_layout
 from quadenv.randomization import DomainRandomization
-from quadenv.robot import CONTROL_RATE_HZ
+from quadenv.rates import CONTROL_RATE_HZ, step_rates
 from quadenv.sensors import SensorParams
 from quadenv.task import CONTACT_THRESHOLD, FallLimits, RewardWeights
 from quadenv.terrain import TerrainParams
@@ -135,7 +134,8 @@ class QuadImpactEnv(QuadImpactBaseEnv):
     |pitch| > 0.7 rad, or the base touching anything; ``info["fall"]`` names it, and is ""
     otherwise), or on success: the base crossing the finish line at x = 6 m
     (``info["is_success"]``).
-    Truncated by the registration's ``max_episode_steps`` (800 steps = 20 s).
+    Truncated after 20 s simulated, by the env itself at any rate (``max_episode_steps``:
+    834 steps at the default rate, 800 at 1 kHz and 40 Hz).
     ``reset(options={"course": course})`` runs a given ``quadenv.terrain.Course`` (e.g. one
     box to test a reaction) instead of drawing one.
 
@@ -149,13 +149,13 @@ class QuadImpactEnv(QuadImpactBaseEnv):
     | channel | "estimated" | impact channel: "estimated", "estimated_with_std", "true", "none" |
     | estimator_preset | "calibrated" | filter preset, "calibrated" or "paper" |
     | estimator_model | "body" | shipped torque model: "body" (with the IMU), "extended", "paper" |
-    | policy_hz | 40.0 | policy rate; control_hz / policy_hz ticks per step (an integer >= 10) |
+    | policy_hz | None | policy rate; control_hz / policy_hz ticks per step (an integer >= 10); None: nearest 40 Hz (500/12 Hz at 500 Hz, 40 Hz at 1 kHz) |
     | randomization | None | a ``DomainRandomization`` (friction, masses, k_t, noise), or None |
     | sensors | ``SensorParams()`` | the robot's sensors (table below); None: ideal (exact state) |
     | render_mode | None | "rgb_array" (TinyRenderer, headless) or "human" (GUI) |
     | render_width, render_height | 320, 240 | rgb_array image size, px |
     | course_length | 6.0 | x of the finish line, m |
-    | control_hz | 1000.0 | control rate = physics rate (one PyBullet step per tick), Hz |
+    | control_hz | 500.0 | control rate = physics rate (one PyBullet step per tick), Hz; 1000: the rate before issue 31 |
     | estimator_calibration | None | a ``quadimpact-calibrate`` file (replaces the preset) |
     | base_action | None | the zero action's meaning: 3 swing numbers per leg, or an action |
     | impact_obs | None | deprecated name of ``channel`` (a DeprecationWarning; not with it) |
@@ -199,7 +199,10 @@ class QuadImpactEnv(QuadImpactBaseEnv):
       Later in v0: the impact channel's argument ``impact_obs`` became ``channel``, the name
       the event env uses (``impact_obs=`` still works for one release, with a
       DeprecationWarning); the class is a subclass of ``quadenv.base_env.QuadImpactBaseEnv``,
-      with bit-identical episodes.
+      with bit-identical episodes. Later in v0 (issue 31): physics and control at 500 Hz
+      by default with the estimator's 500 Hz calibration, a 24 ms policy step (12 ticks),
+      and the 20 s time limit kept by the env itself (the registration has none);
+      ``control_hz=1000`` gives the earlier episodes bit for bit.
     """
 
     channels = IMPACT_OBS
@@ -213,7 +216,7 @@ class QuadImpactEnv(QuadImpactBaseEnv):
         channel: ImpactObs = "estimated",
         estimator_preset: Literal["calibrated", "paper"] = "calibrated",
         estimator_model: str = "body",
-        policy_hz: float = 40.0,
+        policy_hz: float | None = None,
         randomization: DomainRandomization | None = None,
         sensors: SensorParams | None = DEFAULT_SENSORS,
         render_mode: str | None = None,

@@ -8,6 +8,7 @@ the arms."""
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import Any, Literal
 
 import numpy as np
@@ -33,7 +34,8 @@ from quadenv.observation import (
     event_observation_layout,
 )
 from quadenv.randomization import DomainRandomization
-from quadenv.robot import CONTROL_RATE_HZ, TrackRecord
+from quadenv.rates import CONTROL_RATE_HZ
+from quadenv.robot import TrackRecord
 from quadenv.sensors import SensorParams
 from quadenv.task import (
     CONTACT_THRESHOLD,
@@ -46,13 +48,20 @@ from quadenv.task import (
 from quadenv.terrain import TerrainParams
 from quadenv.trot import N_SWING_PARAMS, TrotParams, action_to_swing_params
 
-EVENT_TICKS = 5  # control ticks per event sub-block: the gait reacts at 200 Hz
+EVENT_PERIOD_S = 0.005  # the gait reads its contact channel at least this often...
+EVENT_TICKS = 5  # ...in control ticks at 1 kHz (``event_ticks``)
 N_ACTIONS = 4 * (N_SWING_PARAMS + N_REFLEX_PARAMS)
 CONTACT_CHANNELS = ("estimated", "true")  # the arms with a contact channel (events, features)
 # The adaptive curriculum (``curriculum=True``): after an episode that crossed at least
 # PROMOTE of the course the difficulty rises by LEVEL_STEP, after one that covered less
 # than DEMOTE it falls (legged_gym's terrain levels, one env's own).
 PROMOTE, DEMOTE, LEVEL_STEP, MIN_DIFFICULTY = 0.8, 0.3, 0.1, 0.1
+
+
+def event_ticks(control_hz: float) -> int:
+    """Control ticks per event sub-block at ``control_hz``: ``EVENT_PERIOD_S`` rounded up
+    to whole ticks, 5 at 1 kHz (5 ms), 3 at 500 Hz (6 ms)."""
+    return max(1, math.ceil(control_hz * EVENT_PERIOD_S - 1e-9))
 
 
 def leveling_params(leveling: LevelingParams | dict | bool) -> LevelingParams | None:
@@ -92,7 +101,8 @@ class QuadImpactEventEnv(QuadImpactBaseEnv):
     The robot, the course, the sensors, the motor model, the estimator and the fall rules
     are QuadImpact-v0's (``QuadImpactEnv``). The trot beneath the policy is event-driven
     (``quadenv.events.EventTrot``): the clock still sets each leg's liftoff, and after
-    every ``EVENT_TICKS`` = 5 control ticks (200 Hz at 1 kHz) the gait reads the arm's
+    every ``event_ticks(control_hz)`` control ticks (3 at the default 500 Hz: every 6 ms; 5
+    at 1 kHz: every 5 ms) the gait reads the arm's
     contact channel and reacts: an early touchdown ends the swing at the contact, a late
     one searches down until contact, a collision in swing retracts and lifts the foot
     (reflexes the action sets). The observation carries contact features of the last
@@ -166,8 +176,8 @@ class QuadImpactEventEnv(QuadImpactBaseEnv):
 
     ## Episode End
     As QuadImpact-v0's: terminated on a fall (``info["fall"]``) or on crossing the finish
-    line (``info["is_success"]``); truncated by the registration's ``max_episode_steps``
-    (800 steps = 20 s). ``reset(options={"course": course})`` runs a given course.
+    line (``info["is_success"]``); truncated after 20 s simulated (``max_episode_steps``:
+    834 steps at the default rate, 800 at 1 kHz). ``reset(options={"course": course})`` runs a given course.
 
     ## Arguments
     ``gymnasium.make("quadenv:QuadImpactEvents-v0", **kwargs)`` with QuadImpact-v0's
@@ -184,7 +194,7 @@ class QuadImpactEventEnv(QuadImpactBaseEnv):
     | shuffle_channel | False | True or "features": the shuffled-channel ablation (below) |
     | estimator_preset | "calibrated" | filter preset, "calibrated" or "paper" |
     | estimator_model | "body" | shipped torque model: "body" (with the IMU), "extended", "paper" |
-    | policy_hz | 40.0 | policy rate; control_hz / policy_hz ticks per step: an integer >= 10, 5 k |
+    | policy_hz | None | policy rate; None: nearest 40 Hz (500/12 Hz at 500 Hz); ticks per step a multiple of ``event_ticks`` |
     | randomization | None | a ``DomainRandomization`` (friction, masses, k_t, noise), or None |
     | sensors | ``SensorParams()`` | the robot's sensors (QuadImpact-v0's table); None: ideal |
     | render_mode | None | "rgb_array" (TinyRenderer, headless) or "human" (GUI) |
@@ -194,7 +204,7 @@ class QuadImpactEventEnv(QuadImpactBaseEnv):
     | reward_weights | ``EventRewardWeights()`` | the reward's weights (an ``EventRewardWeights``) |
     | base_action | None | the zero action's meaning: 3 swing numbers per leg, or a (28,) action |
     | leveling | False | True, a dict of ``LevelingParams`` fields or a ``LevelingParams`` (below) |
-    | control_hz | 1000.0 | control rate = physics rate, Hz (at 500 Hz e.g. policy_hz 50 or 25) |
+    | control_hz | 500.0 | control rate = physics rate, Hz; 1000: the rate before issue 31 |
     | estimator_calibration | None | a ``quadimpact-calibrate`` file (replaces the preset) |
 
     ``curriculum``: the difficulty stays (False), or (True) after each episode it rises by
@@ -214,13 +224,16 @@ class QuadImpactEventEnv(QuadImpactBaseEnv):
       ``control_hz`` and ``estimator_calibration`` (QuadImpact-v0's, which the env did not
       take before); QuadImpact-v0's ``impact_obs`` became ``channel``, this env's name,
       so both envs and ``TrainConfig`` name the arm alike; the class is a subclass of
-      ``quadenv.base_env.QuadImpactBaseEnv``, with bit-identical episodes.
+      ``quadenv.base_env.QuadImpactBaseEnv``, with bit-identical episodes. Later in v0
+      (issue 31): 500 Hz by default with the 500 Hz calibration, a 24 ms policy step (12
+      ticks) in sub-blocks of 3 ticks, and the 20 s time limit kept by the env itself;
+      ``control_hz=1000`` gives the earlier episodes bit for bit.
     """
 
     channels = CHANNELS
     action_size = N_ACTIONS
     action_meaning = "12 swing parameters + 16 reflex parameters"
-    tick_multiple = EVENT_TICKS
+    tick_multiple = EVENT_TICKS  # at 1 kHz; each env sets its rate's (``event_ticks``)
     reward_weights_type = EventRewardWeights
     reward_term_names = EVENT_REWARD_TERM_NAMES
 
@@ -235,7 +248,7 @@ class QuadImpactEventEnv(QuadImpactBaseEnv):
         shuffle_channel: bool | Literal["features"] = False,
         estimator_preset: Literal["calibrated", "paper"] = "calibrated",
         estimator_model: str = "body",
-        policy_hz: float = 40.0,
+        policy_hz: float | None = None,
         randomization: DomainRandomization | None = None,
         sensors: SensorParams | None = DEFAULT_SENSORS,
         render_mode: str | None = None,
@@ -258,7 +271,9 @@ class QuadImpactEventEnv(QuadImpactBaseEnv):
         if shuffle_channel and channel not in CONTACT_CHANNELS:
             raise ValueError(f"shuffle_channel needs a contact channel (channel 'estimated' or "
                              f"'true'); the {channel!r} arm has none")
-        # What the hooks read, before the base builds the layout.
+        # What the hooks read, before the base builds the layout (and checks the step's
+        # ticks against the sub-block's).
+        self.event_ticks = self.tick_multiple = event_ticks(control_hz)
         self.history = history
         self.reflex = reflex or ReflexParams()
         self.curriculum = bool(curriculum)
@@ -298,7 +313,7 @@ class QuadImpactEventEnv(QuadImpactBaseEnv):
     @property
     def last_block(self) -> tuple[TrackRecord | None, ImpactResult | None]:
         """QuadImpact-v0's ``last_block``: ``(record, estimate)`` over the last step's
-        ``ticks_per_step`` ticks (its sub-blocks of ``EVENT_TICKS`` joined), or the settle
+        ``ticks_per_step`` ticks (its sub-blocks of ``event_ticks`` joined), or the settle
         block after ``reset``; ``(None, None)`` before it. Do not modify the arrays. (As
         ``last_swing``, the swing here is the one the gait's events commanded, which can
         cut a swing short, not the clock's.)"""
@@ -338,17 +353,17 @@ class QuadImpactEventEnv(QuadImpactBaseEnv):
         self._event_counts = self.gait.take_counts()
 
     def _run_step(self, action: np.ndarray) -> dict[str, Any]:
-        """The step in sub-blocks of ``EVENT_TICKS`` ticks, the gait reading the arm's
+        """The step in sub-blocks of ``event_ticks`` ticks, the gait reading the arm's
         contact channel after each."""
         robot, gait = self._robot, self.gait
         swing = action_to_swing_params(action[:12].reshape(4, N_SWING_PARAMS), self.trot)
         reflex = action_to_reflex_params(action[12:].reshape(4, N_REFLEX_PARAMS), self.reflex)
         parts, horizontal, offsets = [], np.zeros(4), None
         n = self.ticks_per_step
-        # Sub-blocks of EVENT_TICKS in every arm (the same contact reads for the stumble
+        # Sub-blocks of event_ticks in every arm (the same contact reads for the stumble
         # term; without a channel nothing else differs from one block); the rest of the
         # step is planned again only when an event changed the gait.
-        size = EVENT_TICKS
+        size = self.event_ticks
         plan, planned_at, done = gait.plan(swing, reflex, n), 0, 0
         while done < n:
             begin = done - planned_at

@@ -20,12 +20,12 @@ from estimator.kinematics import LegGeometry
 from quadenv import kernels
 from quadenv.bullet import connect, pybullet
 from quadenv.motor import DriverNoise, MotorParams, draw_noise
+from quadenv.rates import CONTROL_RATE_HZ
 from quadenv.sensors import SensorModel, SensorParams, estimator_inputs
 from quadenv.swing import PDGains
 
 LEG_NAMES: tuple[str, ...] = ("FL", "FR", "HL", "HR")
 JOINTS_PER_LEG = 2
-CONTROL_RATE_HZ = 1000.0  # one physics step per control tick: the paper's drivers run at ~kHz
 
 
 def urdf_path() -> Path:

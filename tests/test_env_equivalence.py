@@ -31,10 +31,14 @@ STEPS = 40
 SEED = 7
 
 # (case name, env ID, kwargs). Every registered ID with its defaults, each observation arm
-# on the mixed ID, and a few non-default variants per family. The digests were recorded
-# when QuadImpact-v0 named its arm ``impact_obs`` (now ``channel``, the same values).
+# on the mixed ID, and a few non-default variants per family, at the default 500 Hz; and
+# the same at 1 kHz (``ONE_KHZ``, one argument away), whose digests are the ones recorded
+# when 1 kHz was the default (before issue 31): the old rate's episodes are bit-identical.
+# The digests were recorded when QuadImpact-v0 named its arm ``impact_obs`` (now
+# ``channel``, the same values).
 V0_ARM = "channel"
-CASES: list[tuple[str, str, dict]] = (
+ONE_KHZ = {"control_hz": 1000.0, "policy_hz": 40.0}
+_VARIANTS: list[tuple[str, str, dict]] = (
     [(env_id, env_id, {}) for env_id in quadenv.ENV_IDS]
     + [(env_id, env_id, {}) for env_id in quadenv.EVENT_ENV_IDS]
     + [(f"QuadImpact-v0[{arm}]", "QuadImpact-v0", {V0_ARM: arm})
@@ -43,8 +47,6 @@ CASES: list[tuple[str, str, dict]] = (
        for arm in ("blind", "currents", "true")]
     + [("QuadImpact-v0[ideal sensors, base_action]", "QuadImpact-v0",
         {"sensors": None, "base_action": (0.5, 0.0, 1.0)}),
-       ("QuadImpactSteps-v0[500 Hz]", "QuadImpactSteps-v0",
-        {"control_hz": 500.0, "policy_hz": 500.0 / 12}),
        ("QuadImpactEvents-v0[leveling, base_action]", "QuadImpactEvents-v0",
         {"leveling": True, "base_action": (0.5, 0.0, 1.0)}),
        ("QuadImpactEventsSteps-v0[ideal sensors, shuffle]", "QuadImpactEventsSteps-v0",
@@ -52,6 +54,11 @@ CASES: list[tuple[str, str, dict]] = (
        ("QuadImpactEventsObstacles-v0[true, shuffle features, history 2]",
         "QuadImpactEventsObstacles-v0",
         {"channel": "true", "shuffle_channel": "features", "history": 2})]
+)
+CASES: list[tuple[str, str, dict]] = (
+    _VARIANTS
+    + [(f"{name} @1kHz", env_id, {**kwargs, **ONE_KHZ}) for name, env_id, kwargs in _VARIANTS]
+    + [("QuadImpactSteps-v0[50 Hz policy]", "QuadImpactSteps-v0", {"policy_hz": 50.0})]
 )
 
 
