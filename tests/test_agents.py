@@ -238,17 +238,29 @@ def test_event_env_config_trains_with_its_curriculum_and_evaluates_without() -> 
                          curriculum_start=0.4)
     assert config.arm == "true" and config.is_event_env
     assert config.env_make_kwargs() == {"channel": "true", "difficulty": 0.4,
-                                        "curriculum": True}
+                                        "control_hz": 500.0, "curriculum": True}
     assert config.env_make_kwargs(evaluation=True) == {"channel": "true", "difficulty": 1.0,
+                                                       "control_hz": 500.0,
                                                        "curriculum": False}
-    v0 = TrainConfig(channel="none")
+    v0 = TrainConfig(channel="none", control_hz=1000.0)
     assert v0.arm == "none" and v0.env_make_kwargs(evaluation=True) == {
-        "channel": "none", "difficulty": 1.0}
+        "channel": "none", "difficulty": 1.0, "control_hz": 1000.0}
     assert config.terrain_env_id("steps") == "QuadImpactEventsSteps-v0"
     assert config.terrain_env_id("mixed") == "QuadImpactEvents-v0"
     assert v0.terrain_env_id("obstacles") == "QuadImpactObstacles-v0"
     with pytest.raises(ValueError, match="unknown terrain"):
         v0.terrain_env_id("QuadImpact-v0")
+
+
+def test_a_run_saved_before_the_rate_was_a_field_loads_at_1_khz() -> None:
+    """A policy runs at the rate it was trained at: configs without ``control_hz`` (every
+    run before issue 31, the shipped policy's too) were trained at 1 kHz."""
+    from agents.config import config_from_record
+
+    old = config_from_record({"env_id": "QuadImpactEvents-v0", "channel": "estimated"})
+    assert old.control_hz == 1000.0 and old.env_make_kwargs()["control_hz"] == 1000.0
+    assert config_from_record({"control_hz": 500.0}).control_hz == 500.0
+    assert TrainConfig().control_hz == 500.0
 
 
 def test_curriculum_ramps_to_the_target() -> None:

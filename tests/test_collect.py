@@ -18,13 +18,15 @@ pytestmark = pytest.mark.xdist_group("collect")
 
 @pytest.fixture(scope="module")
 def short_dataset():
-    return collect(CollectionConfig(seconds=6.0, seed=11))
+    return collect(CollectionConfig(seconds=6.0, seed=11))  # at the env's 500 Hz
 
 
 def test_hung_collection_reports_no_contacts(short_dataset) -> None:
     # collect() raises on any contact point; the metadata records the check.
     assert short_dataset.metadata["contact_points_seen"] == 0
-    assert short_dataset.n_samples == 6000 * 4
+    assert short_dataset.n_samples == 3000 * 4
+    assert short_dataset.metadata["control_rate_hz"] == 500.0
+    assert short_dataset.metadata["accel_window"] == 2  # 4 ms, as 4 ticks at 1 kHz
 
 
 def test_collector_refuses_data_with_contacts() -> None:

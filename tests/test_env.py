@@ -64,7 +64,12 @@ def test_layouts_and_spaces() -> None:
         assert ("impact_force" in layout) == (kwargs.get("channel") != "none")
         env.close()
     assert list(sizes.values()) == [59, 59, 47, 67]
-    assert gym.spec("QuadImpact-v0").max_episode_steps == quadenv.MAX_EPISODE_STEPS
+    # The env keeps its own 20 s limit (any rate); the registration adds no TimeLimit.
+    assert gym.spec("QuadImpact-v0").max_episode_steps is None
+    env = QuadImpactEnv()
+    assert env.max_episode_steps == quadenv.MAX_EPISODE_STEPS == 834 and env.ticks_per_step == 12
+    assert QuadImpactEnv(control_hz=1000.0).max_episode_steps == 800
+    env.close()
 
 
 def test_make_in_a_fresh_process_with_no_other_import() -> None:
@@ -198,7 +203,7 @@ def test_bad_arguments_raise() -> None:
                             ({"difficulty": 2.0}, "difficulty"),
                             ({"channel": "sensor"}, "channel must be one of"),
                             ({"policy_hz": 33.0}, "policy_hz"),
-                            ({"control_hz": 500.0}, "policy_hz"),  # 12.5 ticks at 40 Hz
+                            ({"control_hz": 500.0, "policy_hz": 40.0}, "policy_hz"),  # 12.5 ticks
                             ({"control_hz": 50.0}, "control_hz"),
                             ({"render_mode": "ascii"}, "render_mode")):
         with pytest.raises(ValueError, match=message):
@@ -334,3 +339,16 @@ def test_impact_obs_is_a_deprecated_name_of_channel() -> None:
     from quadenv.observation import observation_layout
 
     assert observation_layout("true").signature()["impact_obs"] == "true"
+
+
+def test_the_env_truncates_its_own_episode_after_20_simulated_seconds() -> None:
+    """No TimeLimit wrapper: the env itself ends the episode at 20 s simulated, whatever
+    its rate (834 steps of 24 ms at 500 Hz), as truncation (not termination)."""
+    env = QuadImpactEnv(terrain="flat", course_length=50.0, channel="none")
+    env.reset(seed=3)
+    for step in range(1, env.max_episode_steps + 1):
+        _, _, terminated, truncated, info = env.step(np.zeros(12))
+        assert not terminated, info["fall"]
+        assert truncated == (step == env.max_episode_steps)
+    assert step * env.dt == pytest.approx(20.0, abs=env.dt)
+    env.close()

@@ -424,23 +424,30 @@ def test_foot_offset_keeps_the_plan_frame_for_anchors_and_the_real_foot_for_heig
 
 
 def test_event_env_takes_control_hz_with_whole_event_sub_blocks() -> None:
-    """QuadImpact-v0's control_hz: at 500 Hz a 25 Hz policy step is 20 ticks (4 event
-    sub-blocks of 5); a rate that splits a step into no whole sub-blocks is refused."""
-    env = QuadImpactEventEnv(terrain="flat", control_hz=500.0, policy_hz=25.0,
+    """QuadImpact-v0's control_hz: at 500 Hz the event sub-block is 3 ticks (6 ms), a
+    policy step of 500/21 Hz is 21 ticks (7 sub-blocks), and a step of no whole sub-blocks
+    is refused; the default step is 12 ticks (24 ms), at 1 kHz 25 in sub-blocks of 5."""
+    assert QuadImpactEventEnv(terrain="flat").ticks_per_step == 12
+    one_khz = QuadImpactEventEnv(terrain="flat", control_hz=1000.0)
+    assert one_khz.ticks_per_step == 25 and one_khz.event_ticks == 5
+    env = QuadImpactEventEnv(terrain="flat", control_hz=500.0, policy_hz=500.0 / 21,
                              course_length=1.5)
     obs, info = env.reset(seed=0)
-    assert env.ticks_per_step == 20 and env.dt == pytest.approx(0.04)
+    assert env.ticks_per_step == 21 and env.event_ticks == 3
+    assert env.dt == pytest.approx(0.042)
     assert env.scene.time_step == pytest.approx(2e-3) and env.gait.dt == pytest.approx(2e-3)
     assert env._estimator.dt == pytest.approx(2e-3)
     for _ in range(10):
         obs, _, terminated, _, info = env.step(np.zeros(28))
         assert env.observation_space.contains(obs) and not terminated
     record, estimate = env.last_block
-    assert record.q.shape[0] == estimate.force.shape[0] == 20
-    assert info["true_leg_contact_ticks"].shape == (20, 4) and env.last_swing.shape == (20, 4)
+    assert record.q.shape[0] == estimate.force.shape[0] == 21
+    assert info["true_leg_contact_ticks"].shape == (21, 4) and env.last_swing.shape == (21, 4)
     env.close()
+    with pytest.raises(ValueError, match="multiple of 3 control ticks"):
+        QuadImpactEventEnv(control_hz=500.0, policy_hz=25.0)  # 20 ticks
     with pytest.raises(ValueError, match="multiple of 5 control ticks"):
-        QuadImpactEventEnv(control_hz=500.0, policy_hz=500.0 / 12)  # 12 ticks
+        QuadImpactEventEnv(control_hz=1000.0, policy_hz=1000.0 / 12)  # 12 ticks
     with pytest.raises(ValueError, match="control_hz"):
         QuadImpactEventEnv(control_hz=50.0)
 
@@ -451,7 +458,7 @@ def test_event_env_takes_an_estimator_calibration_file() -> None:
     from estimator.pipeline import calibration_path
 
     episodes = []
-    for kwargs in ({}, {"estimator_calibration": str(calibration_path("body"))}):
+    for kwargs in ({}, {"estimator_calibration": str(calibration_path("body", 500.0))}):
         env = gym.make("quadenv:QuadImpactEventsSteps-v0", **kwargs)
         obs, _ = env.reset(seed=4)
         rng = np.random.default_rng(0)

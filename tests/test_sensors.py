@@ -16,6 +16,7 @@ import quadenv  # noqa: F401  (registers the envs)
 from estimator.pipeline import ImpactEstimator
 from quadenv.env import QuadImpactEnv
 from quadenv.motor import DriverNoise
+from quadenv.rates import default_ticks_per_step
 from quadenv.robot import Quadruped, Scene, TrackRecord
 from quadenv.sensors import (
     FAULT_DROPPED,
@@ -29,7 +30,7 @@ from quadenv.sensors import (
 )
 from quadenv.swing import SwingTrajectory, joint_targets
 
-DT = 1e-3
+DT = 1e-3  # the sensor tests' rate; the free-swing alarms run at the env's too
 QUIET = DriverNoise(kind="none", level=0.0, floor_std=0.0)
 STANCE = np.tile([0.2, 1.2], (4, 1))
 
@@ -156,7 +157,7 @@ def test_bad_parameters_raise() -> None:
         SensorFaults(stuck_duration=0.0)
     with pytest.raises(TypeError, match="SensorFaults"):
         SensorParams(faults=0.1)  # type: ignore[arg-type]
-    with Scene() as scene, pytest.raises(TypeError, match="SensorParams"):
+    with Scene(time_step=DT) as scene, pytest.raises(TypeError, match="SensorParams"):
         Quadruped(scene, np.random.default_rng(0), sensors=SensorFaults())  # type: ignore[arg-type]
     with pytest.raises(TypeError, match="SensorParams"):
         QuadImpactEnv(sensors={"encoder_bits": 12})  # type: ignore[arg-type]
@@ -178,7 +179,7 @@ def _hold(robot: Quadruped, ticks: int):
 
 
 def test_imu_at_rest_reads_gravity_up_to_bias_and_noise() -> None:
-    with Scene() as scene:
+    with Scene(time_step=DT) as scene:
         robot = _hung(SensorParams(), scene=scene)
         record = _hold(robot, 2000)
     sensors = robot.sensors
@@ -202,7 +203,7 @@ def test_imu_at_rest_reads_gravity_up_to_bias_and_noise() -> None:
 
 def test_attitude_filter_converges_to_the_true_tilt_of_a_tilted_hung_robot() -> None:
     roll, pitch = 0.2, -0.15
-    with Scene() as scene:
+    with Scene(time_step=DT) as scene:
         robot = _hung(SensorParams(gyro_bias_range=0.0, accel_bias_range=0.0), scene=scene)
         _hold(robot, 1)  # the filter starts level ...
         quat = robot.client.getQuaternionFromEuler([roll, pitch, 0.4])
@@ -226,7 +227,7 @@ def test_attitude_filter_converges_to_the_true_tilt_of_a_tilted_hung_robot() -> 
 def test_a_falling_robot_reads_zero_specific_force() -> None:
     records = {}
     for name, sensors in (("ideal", None), ("sensed", SensorParams())):
-        with Scene() as scene:
+        with Scene(time_step=DT) as scene:
             robot = Quadruped(scene, np.random.default_rng(0), base_position=(0.0, 0.0, 3.0),
                               sensors=sensors)
             robot.reset_joints(STANCE)
@@ -244,7 +245,7 @@ def test_a_falling_robot_reads_zero_specific_force() -> None:
 
 
 def test_ideal_sensors_read_the_simulator_exactly() -> None:
-    with Scene() as scene:
+    with Scene(time_step=DT) as scene:
         robot = _hung(None, scene=scene)
         t = np.arange(200) * DT
         q_des = STANCE + 0.3 * np.sin(2 * np.pi * 3 * t)[:, None, None]
@@ -258,7 +259,7 @@ def test_ideal_sensors_read_the_simulator_exactly() -> None:
 
 
 def test_the_pd_law_runs_on_the_encoder_readings() -> None:
-    with Scene() as scene:
+    with Scene(time_step=DT) as scene:
         robot = _hung(SensorParams(), scene=scene)
         t = np.arange(300) * DT
         q_des = STANCE + 0.3 * np.sin(2 * np.pi * 3 * t)[:, None, None]
@@ -282,7 +283,7 @@ def test_same_seed_same_readings_in_any_blocks() -> None:
     q_des = STANCE + 0.3 * np.sin(2 * np.pi * 2 * t)[:, None, None]
     runs = []
     for block in (400, 1, 400):
-        with Scene() as scene:
+        with Scene(time_step=DT) as scene:
             robot = _hung(params, seed=11, scene=scene)
             records = [robot.track(q_des[k:k + block], np.zeros_like(q_des[k:k + block]))
                        for k in range(0, 400, block)]
@@ -292,7 +293,7 @@ def test_same_seed_same_readings_in_any_blocks() -> None:
         np.testing.assert_array_equal(runs[0][name], runs[1][name], err_msg=name)
         np.testing.assert_array_equal(runs[0][name], runs[2][name], err_msg=name)
     assert (runs[0]["faults"] & FAULT_DROPPED).any() and (runs[0]["faults"] & FAULT_STUCK).any()
-    with Scene() as scene:
+    with Scene(time_step=DT) as scene:
         other = _hold(_hung(params, seed=12, scene=scene), 400)
     assert not np.array_equal(other.imu_accel, runs[0]["imu_accel"][:400])
 
@@ -360,7 +361,7 @@ def test_faults_at_high_rates_leave_no_nan_and_are_flagged(case) -> None:
 
 def test_a_stuck_encoder_holds_its_reading() -> None:
     params = SensorParams(faults=SensorFaults(stuck_rate=30.0, stuck_duration=0.02))
-    with Scene() as scene:
+    with Scene(time_step=DT) as scene:
         robot = _hung(params, scene=scene)
         t = np.arange(1000) * DT
         q_des = STANCE + 0.2 * np.sin(2 * np.pi * 2 * t)[:, None, None]
@@ -375,30 +376,33 @@ def test_a_stuck_encoder_holds_its_reading() -> None:
         assert np.all(record.q[run, leg, joint] == record.q[first - 1, leg, joint])
 
 
-def _free_swings(faults: SensorFaults, model: str = "extended", seconds: float = 3.0):
-    """A hung robot swings every leg in free air (0.3 s swings, 6 cm clearance); the shipped
-    estimator (continuous, calibrated) runs on the helper's NaN-marked inputs in env-sized
-    blocks. Returns its detection flags (ticks, 4) and the samples' validity."""
-    with Scene() as scene:
+def _free_swings(faults: SensorFaults, model: str = "extended", seconds: float = 3.0,
+                 dt: float = DT):
+    """A hung robot swings every leg in free air (0.3 s swings, 6 cm clearance) at the
+    control period ``dt`` s; the shipped estimator (continuous, calibrated at the rate) runs
+    on the helper's NaN-marked inputs in env-sized blocks (24-25 ms). Returns its detection
+    flags (ticks, 4) and the samples' validity."""
+    with Scene(time_step=dt) as scene:
         robot = _hung(SensorParams(faults=faults), seed=21, scene=scene)
         a, b = np.array([0.10, -0.38]), np.array([-0.10, -0.38])
-        ticks_per_swing = 300
+        ticks_per_swing = round(0.3 / dt)
+        block = default_ticks_per_step(1.0 / dt)
         q_start, _, _ = joint_targets(np.tile(a, (4, 1)), np.zeros((4, 2)), np.zeros((4, 2)),
                                       robot.geometry)
         robot.reset_joints(q_start)
-        estimator = ImpactEstimator.from_pretrained(model=model, batch_shape=(4,))
+        estimator = ImpactEstimator.from_pretrained(model=model, batch_shape=(4,), dt=dt)
         first = robot.track(q_start[None], np.zeros((1, 4, 2)))
         estimator.reset(first.q[0], first.dq[0])
         detected, valid = [], []
-        for swing in range(int(seconds * 1000) // ticks_per_swing):
+        for swing in range(round(seconds / 0.3)):
             start, end = (a, b) if swing % 2 == 0 else (b, a)
             traj = SwingTrajectory(np.tile(start, (4, 1)), np.tile(end, (4, 1)), 0.06,
-                                   ticks_per_swing * DT)
-            t = np.arange(ticks_per_swing) * DT
+                                   ticks_per_swing * dt)
+            t = np.arange(ticks_per_swing) * dt
             pos, vel, acc = traj.foot(t[:, None, None])
             q_des, dq_des, _ = joint_targets(pos, vel, acc, robot.geometry)
-            for chunk in range(0, ticks_per_swing, 25):
-                record = robot.track(q_des[chunk:chunk + 25], dq_des[chunk:chunk + 25])
+            for chunk in range(0, ticks_per_swing, block):
+                record = robot.track(q_des[chunk:chunk + block], dq_des[chunk:chunk + block])
                 assert record.contact_points.max() == 0  # free air
                 result = estimator.run(*record.estimator_inputs())
                 assert np.all(np.isfinite(result.force))
@@ -407,22 +411,28 @@ def _free_swings(faults: SensorFaults, model: str = "extended", seconds: float =
     return np.concatenate(detected), np.concatenate(valid)
 
 
+RATES_DT = pytest.mark.parametrize("dt", [1e-3, 2e-3], ids=["1kHz", "500Hz"])
+
+
+@RATES_DT
 @pytest.mark.parametrize("model", ["extended", "paper"])
-def test_free_swings_raise_no_false_alarm_on_the_sensor_readings(model) -> None:
-    detected, valid = _free_swings(SensorFaults(), model)
+def test_free_swings_raise_no_false_alarm_on_the_sensor_readings(model, dt) -> None:
+    detected, valid = _free_swings(SensorFaults(), model, dt=dt)
     assert valid.all()
     assert not detected.any(), f"{detected.sum(axis=0)} ticks flagged in free air"
 
 
-def test_dropouts_raise_no_false_alarm_with_the_paper_model() -> None:
+@RATES_DT
+def test_dropouts_raise_no_false_alarm_with_the_paper_model(dt) -> None:
     """The NaN-marked dropouts themselves cost nothing: the leg holds and fuses nothing."""
-    detected, valid = _free_swings(SensorFaults(dropout_probability=0.02), "paper")
+    detected, valid = _free_swings(SensorFaults(dropout_probability=0.02), "paper", dt=dt)
     assert (~valid).mean() == pytest.approx(0.02, rel=0.25)
     assert not detected.any(), f"{detected.sum(axis=0)} ticks flagged with 2 % dropouts"
 
 
-def test_dropouts_raise_no_false_alarm_with_the_shipped_model() -> None:
-    detected, valid = _free_swings(SensorFaults(dropout_probability=0.02))
+@RATES_DT
+def test_dropouts_raise_no_false_alarm_with_the_shipped_model(dt) -> None:
+    detected, valid = _free_swings(SensorFaults(dropout_probability=0.02), dt=dt)
     assert (~valid).mean() == pytest.approx(0.02, rel=0.25)
     assert not detected.any(), f"{detected.sum(axis=0)} ticks flagged with 2 % dropouts"
 

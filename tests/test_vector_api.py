@@ -70,7 +70,7 @@ def _run_vector_env(envs: gym.vector.VectorEnv, seed: int, max_steps: int = 400)
         obs, rewards, terminated, truncated, infos = envs.step(envs.action_space.sample())
         assert obs.shape == (envs.num_envs, *envs.single_observation_space.shape)
         assert np.all(np.isfinite(obs)) and np.all(np.isfinite(rewards))
-        assert infos["true_contact_ticks"].shape == (envs.num_envs, 25, 4)
+        assert infos["true_contact_ticks"].shape == (envs.num_envs, 12, 4)
         saw_terminated |= bool(terminated.any())
         saw_truncated |= bool(truncated.any())
         ends += terminated | truncated
@@ -153,15 +153,16 @@ def test_sb3_vec_envs_run_through_episode_ends(vec_env_cls) -> None:
 def test_api_surface_other_codebases_touch() -> None:
     env = gym.make("quadenv:QuadImpact-v0")
     assert env.spec.id == "QuadImpact-v0"
-    assert env.spec.max_episode_steps == quadenv.MAX_EPISODE_STEPS == 800
-    assert env.metadata["render_fps"] == 40 == round(1 / env.unwrapped.dt)
+    assert env.spec.max_episode_steps is None  # the env truncates itself after 20 s
+    assert env.unwrapped.max_episode_steps == quadenv.MAX_EPISODE_STEPS == 834
+    assert env.metadata["render_fps"] == pytest.approx(500 / 12) == 1 / env.unwrapped.dt
     sample = env.action_space.sample()
     assert sample.dtype == np.float32 and env.action_space.contains(sample)
 
     # Pickling the wrapped env (how subprocess workers and some runners ship it) keeps the
     # wrappers, the spec and the behaviour.
     clone = pickle.loads(pickle.dumps(env))
-    assert clone.spec == env.spec and clone.spec.max_episode_steps == 800
+    assert clone.spec == env.spec and clone.unwrapped.max_episode_steps == 834
     a, _ = env.reset(seed=5)
     b, _ = clone.reset(seed=5)
     np.testing.assert_array_equal(a, b)
