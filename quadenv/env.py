@@ -134,6 +134,9 @@ class QuadImpactEnv(QuadImpactBaseEnv):
     |pitch| > 0.7 rad, or the base touching anything; ``info["fall"]`` names it, and is ""
     otherwise), or on success: the base crossing the finish line at x = 6 m
     (``info["is_success"]``).
+    ``policy_hz=None`` is 500/12 Hz at 500 Hz (12 ticks, 24 ms) and 40 Hz at 1 kHz;
+    ``control_hz=1000`` gives the episodes of the rate before issue 31 bit for bit.
+
     Truncated after 20 s simulated, by the env itself at any rate (``max_episode_steps``:
     834 steps at the default rate, 800 at 1 kHz and 40 Hz).
     ``reset(options={"course": course})`` runs a given ``quadenv.terrain.Course`` (e.g. one
@@ -149,13 +152,13 @@ class QuadImpactEnv(QuadImpactBaseEnv):
     | channel | "estimated" | impact channel: "estimated", "estimated_with_std", "true", "none" |
     | estimator_preset | "calibrated" | filter preset, "calibrated" or "paper" |
     | estimator_model | "body" | shipped torque model: "body" (with the IMU), "extended", "paper" |
-    | policy_hz | None | policy rate; control_hz / policy_hz ticks per step (an integer >= 10); None: nearest 40 Hz (500/12 Hz at 500 Hz, 40 Hz at 1 kHz) |
+    | policy_hz | None | policy rate (ticks per step: an integer >= 10); None: nearest 40 Hz |
     | randomization | None | a ``DomainRandomization`` (friction, masses, k_t, noise), or None |
     | sensors | ``SensorParams()`` | the robot's sensors (table below); None: ideal (exact state) |
     | render_mode | None | "rgb_array" (TinyRenderer, headless) or "human" (GUI) |
     | render_width, render_height | 320, 240 | rgb_array image size, px |
     | course_length | 6.0 | x of the finish line, m |
-    | control_hz | 500.0 | control rate = physics rate (one PyBullet step per tick), Hz; 1000: the rate before issue 31 |
+    | control_hz | 500.0 | control rate = physics rate (one PyBullet step a tick), Hz |
     | estimator_calibration | None | a ``quadimpact-calibrate`` file (replaces the preset) |
     | base_action | None | the zero action's meaning: 3 swing numbers per leg, or an action |
     | impact_obs | None | deprecated name of ``channel`` (a DeprecationWarning; not with it) |

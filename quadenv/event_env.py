@@ -177,7 +177,8 @@ class QuadImpactEventEnv(QuadImpactBaseEnv):
     ## Episode End
     As QuadImpact-v0's: terminated on a fall (``info["fall"]``) or on crossing the finish
     line (``info["is_success"]``); truncated after 20 s simulated (``max_episode_steps``:
-    834 steps at the default rate, 800 at 1 kHz). ``reset(options={"course": course})`` runs a given course.
+    834 steps at the default rate, 800 at 1 kHz). ``reset(options={"course": course})``
+    runs a given course.
 
     ## Arguments
     ``gymnasium.make("quadenv:QuadImpactEvents-v0", **kwargs)`` with QuadImpact-v0's
