@@ -11,7 +11,7 @@ Hooks (class attributes and methods a variant overrides):
 |---|---|---|
 | ``channels`` | - | the valid values of ``channel``, the observation arm |
 | ``action_size``, ``action_meaning`` | - | the action's length and what its entries are |
-| ``tick_multiple`` | 1 | a step's control ticks must be a multiple of it |
+| ``_tick_multiple(control_hz)`` | 1 | a step's control ticks must be a multiple of it |
 | ``reward_weights_type`` | ``RewardWeights`` | the reward's weights (default and type check) |
 | ``reward_term_names`` | ``REWARD_TERM_NAMES`` | the keys of ``info["reward_terms"]`` |
 | ``_make_layout()`` | - | the observation's named layout (``quadenv.observation``) |
@@ -143,7 +143,6 @@ class QuadImpactBaseEnv(gym.Env, EzPickle):
     channels: ClassVar[tuple[str, ...]]
     action_size: ClassVar[int]
     action_meaning: ClassVar[str]
-    tick_multiple: ClassVar[int] = 1
     reward_weights_type: ClassVar[type[RewardWeights]] = RewardWeights
     reward_term_names: ClassVar[tuple[str, ...]] = REWARD_TERM_NAMES
 
@@ -204,9 +203,10 @@ class QuadImpactBaseEnv(gym.Env, EzPickle):
         if not (abs(ticks - round(ticks)) < 1e-9 and 10 <= round(ticks)):
             raise ValueError(f"policy_hz must divide control_hz = {control_hz:g} Hz into an "
                              f"integer >= 10 ticks (at 1 kHz e.g. 25, 40, 50), got {policy_hz}")
-        if round(ticks) % self.tick_multiple:
-            raise ValueError(f"policy_hz must give a multiple of {self.tick_multiple} control "
-                             f"ticks per step (e.g. 40 Hz: 25), got {round(ticks)}")
+        multiple = self._tick_multiple(control_hz)
+        if round(ticks) % multiple:
+            raise ValueError(f"policy_hz must give a multiple of {multiple} control ticks per "
+                             f"step at control_hz = {control_hz:g} Hz, got {round(ticks)}")
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise ValueError(f"render_mode must be None, 'human' or 'rgb_array', got "
                              f"{render_mode!r}")
@@ -303,6 +303,11 @@ class QuadImpactBaseEnv(gym.Env, EzPickle):
         return None if self._record is None else self._block_swing.copy()
 
     # ------------------------------------------------------------------ hooks
+
+    def _tick_multiple(self, control_hz: float) -> int:
+        """A step's control ticks at ``control_hz`` must be a multiple of this (called once,
+        in ``__init__``, before any other hook)."""
+        return 1
 
     def _make_layout(self) -> ObservationLayout:
         """The observation's named layout (called once, in ``__init__``)."""

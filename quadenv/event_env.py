@@ -8,6 +8,7 @@ the arms."""
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import Any, Literal
 
 import numpy as np
@@ -46,13 +47,20 @@ from quadenv.task import (
 from quadenv.terrain import TerrainParams
 from quadenv.trot import N_SWING_PARAMS, TrotParams, action_to_swing_params
 
-EVENT_TICKS = 5  # control ticks per event sub-block: the gait reacts at 200 Hz
+EVENT_PERIOD = 0.005  # s: the gait reads its contact channel at least this far apart
 N_ACTIONS = 4 * (N_SWING_PARAMS + N_REFLEX_PARAMS)
 CONTACT_CHANNELS = ("estimated", "true")  # the arms with a contact channel (events, features)
 # The adaptive curriculum (``curriculum=True``): after an episode that crossed at least
 # PROMOTE of the course the difficulty rises by LEVEL_STEP, after one that covered less
 # than DEMOTE it falls (legged_gym's terrain levels, one env's own).
 PROMOTE, DEMOTE, LEVEL_STEP, MIN_DIFFICULTY = 0.8, 0.3, 0.1, 0.1
+
+
+def event_ticks(control_hz: float) -> int:
+    """Control ticks per event sub-block at ``control_hz``: the fewest that span
+    ``EVENT_PERIOD`` (5 ms): 5 at 1 kHz (the gait reacts at 200 Hz), 3 at 500 Hz (6 ms).
+    (The 1e-9 keeps a rate whose span is a whole number of ticks from rounding up.)"""
+    return math.ceil(control_hz * EVENT_PERIOD - 1e-9)
 
 
 def leveling_params(leveling: LevelingParams | dict | bool) -> LevelingParams | None:
@@ -92,7 +100,8 @@ class QuadImpactEventEnv(QuadImpactBaseEnv):
     The robot, the course, the sensors, the motor model, the estimator and the fall rules
     are QuadImpact-v0's (``QuadImpactEnv``). The trot beneath the policy is event-driven
     (``quadenv.events.EventTrot``): the clock still sets each leg's liftoff, and after
-    every ``EVENT_TICKS`` = 5 control ticks (200 Hz at 1 kHz) the gait reads the arm's
+    every ``event_ticks`` control ticks (``event_ticks(control_hz)``, the fewest that span
+    5 ms: 5 ticks at 1 kHz, 200 Hz; 3 ticks at 500 Hz, 6 ms) the gait reads the arm's
     contact channel and reacts: an early touchdown ends the swing at the contact, a late
     one searches down until contact, a collision in swing retracts and lifts the foot
     (reflexes the action sets). The observation carries contact features of the last
@@ -184,7 +193,7 @@ class QuadImpactEventEnv(QuadImpactBaseEnv):
     | shuffle_channel | False | True or "features": the shuffled-channel ablation (below) |
     | estimator_preset | "calibrated" | filter preset, "calibrated" or "paper" |
     | estimator_model | "body" | shipped torque model: "body" (with the IMU), "extended", "paper" |
-    | policy_hz | 40.0 | policy rate; control_hz / policy_hz ticks per step: an integer >= 10, 5 k |
+    | policy_hz | 40.0 | policy rate; control_hz / policy_hz ticks per step: >= 10, k event_ticks |
     | randomization | None | a ``DomainRandomization`` (friction, masses, k_t, noise), or None |
     | sensors | ``SensorParams()`` | the robot's sensors (QuadImpact-v0's table); None: ideal |
     | render_mode | None | "rgb_array" (TinyRenderer, headless) or "human" (GUI) |
@@ -194,7 +203,7 @@ class QuadImpactEventEnv(QuadImpactBaseEnv):
     | reward_weights | ``EventRewardWeights()`` | the reward's weights (an ``EventRewardWeights``) |
     | base_action | None | the zero action's meaning: 3 swing numbers per leg, or a (28,) action |
     | leveling | False | True, a dict of ``LevelingParams`` fields or a ``LevelingParams`` (below) |
-    | control_hz | 1000.0 | control rate = physics rate, Hz (at 500 Hz e.g. policy_hz 50 or 25) |
+    | control_hz | 1000.0 | control rate = physics rate, Hz (at 500 Hz e.g. policy_hz 500/12) |
     | estimator_calibration | None | a ``quadimpact-calibrate`` file (replaces the preset) |
 
     ``curriculum``: the difficulty stays (False), or (True) after each episode it rises by
@@ -220,7 +229,6 @@ class QuadImpactEventEnv(QuadImpactBaseEnv):
     channels = CHANNELS
     action_size = N_ACTIONS
     action_meaning = "12 swing parameters + 16 reflex parameters"
-    tick_multiple = EVENT_TICKS
     reward_weights_type = EventRewardWeights
     reward_term_names = EVENT_REWARD_TERM_NAMES
 
@@ -259,6 +267,7 @@ class QuadImpactEventEnv(QuadImpactBaseEnv):
             raise ValueError(f"shuffle_channel needs a contact channel (channel 'estimated' or "
                              f"'true'); the {channel!r} arm has none")
         # What the hooks read, before the base builds the layout.
+        self.event_ticks = event_ticks(control_hz)  # control ticks per event sub-block
         self.history = history
         self.reflex = reflex or ReflexParams()
         self.curriculum = bool(curriculum)
@@ -298,7 +307,7 @@ class QuadImpactEventEnv(QuadImpactBaseEnv):
     @property
     def last_block(self) -> tuple[TrackRecord | None, ImpactResult | None]:
         """QuadImpact-v0's ``last_block``: ``(record, estimate)`` over the last step's
-        ``ticks_per_step`` ticks (its sub-blocks of ``EVENT_TICKS`` joined), or the settle
+        ``ticks_per_step`` ticks (its sub-blocks of ``event_ticks`` joined), or the settle
         block after ``reset``; ``(None, None)`` before it. Do not modify the arrays. (As
         ``last_swing``, the swing here is the one the gait's events commanded, which can
         cut a swing short, not the clock's.)"""
@@ -311,6 +320,10 @@ class QuadImpactEventEnv(QuadImpactBaseEnv):
         return self._joined_block
 
     # ------------------------------------------------------------------ hooks
+
+    def _tick_multiple(self, control_hz: float) -> int:
+        """Whole event sub-blocks per step."""
+        return event_ticks(control_hz)
 
     def _make_layout(self) -> ObservationLayout:
         return event_observation_layout(self.channel, self.history, N_ACTIONS)
@@ -338,17 +351,17 @@ class QuadImpactEventEnv(QuadImpactBaseEnv):
         self._event_counts = self.gait.take_counts()
 
     def _run_step(self, action: np.ndarray) -> dict[str, Any]:
-        """The step in sub-blocks of ``EVENT_TICKS`` ticks, the gait reading the arm's
+        """The step in sub-blocks of ``event_ticks`` ticks, the gait reading the arm's
         contact channel after each."""
         robot, gait = self._robot, self.gait
         swing = action_to_swing_params(action[:12].reshape(4, N_SWING_PARAMS), self.trot)
         reflex = action_to_reflex_params(action[12:].reshape(4, N_REFLEX_PARAMS), self.reflex)
         parts, horizontal, offsets = [], np.zeros(4), None
         n = self.ticks_per_step
-        # Sub-blocks of EVENT_TICKS in every arm (the same contact reads for the stumble
+        # Sub-blocks of event_ticks in every arm (the same contact reads for the stumble
         # term; without a channel nothing else differs from one block); the rest of the
         # step is planned again only when an event changed the gait.
-        size = EVENT_TICKS
+        size = self.event_ticks
         plan, planned_at, done = gait.plan(swing, reflex, n), 0, 0
         while done < n:
             begin = done - planned_at

@@ -22,9 +22,10 @@ what happens between liftoffs:
 A contact is the channel's force magnitude at or above ``trigger``. The policy sets lift,
 retraction, extension and trigger per leg through four extra action dimensions (piecewise
 linear, 0 = the defaults below). Events are evaluated once per sub-block of the control
-loop (``quadenv.event_env.EVENT_TICKS`` control ticks), on every tick of it: the reaction
-comes at the sub-block's end. Without a channel (``events=False``: the blind and currents
-arms) no event fires and the gait is the clock's trot.
+loop (``quadenv.event_env.event_ticks``: 5 control ticks at 1 kHz, 3 at 500 Hz), on every
+tick of it: the reaction comes at the sub-block's end. Without a channel
+(``events=False``: the blind and currents arms) no event fires and the gait is the
+clock's trot.
 """
 
 from __future__ import annotations

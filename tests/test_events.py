@@ -9,7 +9,7 @@ import pytest
 
 from estimator.kinematics import LegGeometry
 from quadenv.contact_features import FeatureHistory, step_features
-from quadenv.event_env import QuadImpactEventEnv, next_difficulty
+from quadenv.event_env import QuadImpactEventEnv, event_ticks, next_difficulty
 from quadenv.events import EventTrot, ReflexParams, action_to_reflex_params
 from quadenv.observation import CHANNELS, CONTACT_FEATURE_NAMES, event_observation_layout
 from quadenv.task import EventRewardWeights, EventStepOutcome, event_reward_terms
@@ -424,23 +424,29 @@ def test_foot_offset_keeps_the_plan_frame_for_anchors_and_the_real_foot_for_heig
 
 
 def test_event_env_takes_control_hz_with_whole_event_sub_blocks() -> None:
-    """QuadImpact-v0's control_hz: at 500 Hz a 25 Hz policy step is 20 ticks (4 event
-    sub-blocks of 5); a rate that splits a step into no whole sub-blocks is refused."""
-    env = QuadImpactEventEnv(terrain="flat", control_hz=500.0, policy_hz=25.0,
+    """QuadImpact-v0's control_hz: the event sub-block is the fewest ticks spanning 5 ms (5 at
+    1 kHz, 3 at 500 Hz); at 500 Hz a 500/12 Hz policy step is 12 ticks (4 event sub-blocks
+    of 3); a rate that splits a step into no whole sub-blocks is refused."""
+    assert [event_ticks(hz) for hz in (1000.0, 500.0, 2000.0, 400.0, 200.0, 100.0)] == \
+        [5, 3, 10, 2, 1, 1]
+    env = QuadImpactEventEnv(terrain="flat", control_hz=500.0, policy_hz=500.0 / 12,
                              course_length=1.5)
     obs, info = env.reset(seed=0)
-    assert env.ticks_per_step == 20 and env.dt == pytest.approx(0.04)
+    assert env.event_ticks == 3 and QuadImpactEventEnv().event_ticks == 5
+    assert env.ticks_per_step == 12 and env.dt == pytest.approx(0.024)
     assert env.scene.time_step == pytest.approx(2e-3) and env.gait.dt == pytest.approx(2e-3)
     assert env._estimator.dt == pytest.approx(2e-3)
     for _ in range(10):
         obs, _, terminated, _, info = env.step(np.zeros(28))
         assert env.observation_space.contains(obs) and not terminated
     record, estimate = env.last_block
-    assert record.q.shape[0] == estimate.force.shape[0] == 20
-    assert info["true_leg_contact_ticks"].shape == (20, 4) and env.last_swing.shape == (20, 4)
+    assert record.q.shape[0] == estimate.force.shape[0] == 12
+    assert info["true_leg_contact_ticks"].shape == (12, 4) and env.last_swing.shape == (12, 4)
     env.close()
+    with pytest.raises(ValueError, match="multiple of 3 control ticks"):
+        QuadImpactEventEnv(control_hz=500.0, policy_hz=25.0)  # 20 ticks
     with pytest.raises(ValueError, match="multiple of 5 control ticks"):
-        QuadImpactEventEnv(control_hz=500.0, policy_hz=500.0 / 12)  # 12 ticks
+        QuadImpactEventEnv(control_hz=1000.0, policy_hz=1000.0 / 12)  # 12 ticks
     with pytest.raises(ValueError, match="control_hz"):
         QuadImpactEventEnv(control_hz=50.0)
 
