@@ -142,6 +142,8 @@ def gyro_history(previous: np.ndarray | None, gyro: np.ndarray,
     ``previous_gyro`` (``alpha_window(dt)`` of them); ``previous`` the history before the
     block (None: the block's first reading repeated)."""
     gyro = np.asarray(gyro, dtype=float)
+    if gyro.shape[0] >= window:  # the block alone fills the window: no join needed
+        return gyro[-window:].copy()
     before = np.repeat(gyro[:1], window, axis=0) if previous is None else previous
     return np.concatenate([before, gyro])[-window:].copy()
 

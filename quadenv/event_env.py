@@ -372,7 +372,8 @@ class QuadImpactEventEnv(QuadImpactBaseEnv):
                 offsets = leg_offsets(last.attitude[-1], last.imu_gyro[-1], self._hips,
                                       self.leveling)
                 sub = level_block(sub, offsets, gait.geometry, MAX_REACH)
-            record = robot.track(sub.q_des, sub.dq_des)
+            # foot_force: the stumble term's contact force, summed in the last tick's scan.
+            record = robot.track(sub.q_des, sub.dq_des, foot_force=True)
             gait.commit(plan, begin + size, begin)
             done += size
             # Only the estimated arm needs the estimate inside the step; the others run the
@@ -389,7 +390,7 @@ class QuadImpactEventEnv(QuadImpactBaseEnv):
                                      offsets)
                     and done < n):
                 plan, planned_at = gait.plan(swing, reflex, n - done), done
-            foot_force = robot.contacts(foot_force=True).foot_force  # (4, 2) body x, z
+            foot_force = robot.foot_force()  # (4, 2) body x, z at the sub-block's end
             horizontal = np.maximum(horizontal, np.abs(foot_force[:, 0]))
             parts.append((sub, record, estimate, observed))
         records = [part[1] for part in parts]

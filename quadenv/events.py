@@ -30,7 +30,7 @@ clock's trot.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -143,8 +143,12 @@ class EventBlock:
     _start: np.ndarray
 
     def ticks(self, begin: int, end: int) -> EventBlock:
-        """The ticks [begin, end) of this block (a sub-block; not for ``commit``)."""
-        return EventBlock(*(getattr(self, f.name)[begin:end] for f in fields(self)))
+        """The ticks [begin, end) of this block (a sub-block; not for ``commit``): views,
+        set past the frozen dataclass's per-field ``__init__`` (~10 us a call; the event env
+        takes five sub-blocks a step)."""
+        block = object.__new__(EventBlock)
+        block.__dict__.update({name: value[begin:end] for name, value in self.__dict__.items()})
+        return block
 
 
 @dataclass

@@ -277,6 +277,8 @@ class Quadruped:
                     localInertiaDiagonal=[v * mass_scale for v in info[2]])
         self._points: Sequence[tuple] = ()  # the contact points track read last
         self._points_at = -1  # the scene's step count when it did
+        self._foot_force = np.zeros((4, 2))  # what track(foot_force=True) summed last
+        self._foot_force_at = -1  # the scene's step count when it did
         self.sensors = SensorModel(sensors, self.noise, self.motor.gear_ratio,
                                    scene.time_step, rng)
         self.sensors.reset_encoders(*self.joint_state())
@@ -348,8 +350,8 @@ class Quadruped:
         dq = np.array([s[1] for s in states]).reshape(4, 2)
         return q, dq
 
-    def track(self, q_des: np.ndarray, dq_des: np.ndarray, gains: PDGains = PDGains()
-              ) -> TrackRecord:
+    def track(self, q_des: np.ndarray, dq_des: np.ndarray, gains: PDGains = PDGains(), *,
+              foot_force: bool = False) -> TrackRecord:
         """Run one PD control tick per row of ``q_des``, ``dq_des`` (T, 4, 2) rad, rad/s.
 
         The robot's control loop (a single tick is a block of one). Every tick reads the
@@ -367,6 +369,9 @@ class Quadruped:
         ``rng`` (``motor.draw_noise``): blocks of one draw the same stream as
         ``motor.measure_current`` tick by tick would; longer blocks draw a different one, as
         reproducible from the seed.
+
+        With ``foot_force`` the last tick's contact scan also sums each foot's total contact
+        force, which ``foot_force()`` then returns without reading the contacts again.
         """
         q_des = np.asarray(q_des, dtype=float)
         dq_des = np.asarray(dq_des, dtype=float)
@@ -391,6 +396,7 @@ class Quadruped:
         cid, body, joints, links = self.client._client, self.body_id, self.joint_ids, self._links
         # Flat lists, one conversion each after the loop (nested ones convert ~2x slower).
         feet, legs, base, counts, motion = [], [], [], [], []
+        force_tick = n - 1 if foot_force else -1  # the tick whose scan sums the foot forces
         for k in range(n):
             states = pybullet.getJointStates(body, joints, cid)  # positional: ~0.3 us less
             # Each state is PyBullet's 4-tuple; strict=True would cost ~0.5 us a tick.
@@ -412,13 +418,15 @@ class Quadruped:
                                                physicsClientId=cid)
             pybullet.stepSimulation(physicsClientId=cid)
             points = pybullet.getContactPoints(bodyA=body, physicsClientId=cid)
-            foot, leg, _, touches, _ = _scan_contacts(points, links)
+            foot, leg, _, touches, force = _scan_contacts(points, links, k == force_tick)
             feet += foot
             legs += leg
             base.append(touches)
             counts.append(len(points))
         self.scene.steps += n
         self._points, self._points_at = points, self.scene.steps
+        if foot_force:
+            self._foot_force, self._foot_force_at = self._in_body_frame(force), self.scene.steps
         motion = np.array(motion, dtype=float).reshape(n, kernels.BASE_COLUMNS)
         imu, attitude = np.empty((kernels.IMU_ROWS, n, 3)), np.empty((2, n, 2))
         if ideal:
@@ -455,15 +463,29 @@ class Quadruped:
             points = self.client.getContactPoints(bodyA=self.body_id)
         foot, leg, link, base, force = _scan_contacts(points, self._links, foot_force)
         if force is not None:
-            # Body frame = R^T world, R row-major from the quaternion; only rows x and z.
-            _, orn = pybullet.getBasePositionAndOrientation(self.body_id, self.client._client)
-            r = pybullet.getMatrixFromQuaternion(orn)
-            force = np.array([
-                [f[0] * r[0] + f[1] * r[3] + f[2] * r[6], f[0] * r[2] + f[1] * r[5] + f[2] * r[8]]
-                for f in (force[0:3], force[3:6], force[6:9], force[9:12])])
+            force = self._in_body_frame(force)
         return Contacts(foot_normal=np.array(foot), leg_normal=np.array(leg),
                         link_contact=np.array(link), base_contact=base, points=len(points),
                         foot_force=force)
+
+    def foot_force(self) -> np.ndarray:
+        """The total contact force on each foot now (``Contacts.foot_force``: (4, 2) = (x, z)
+        N, body frame), without the rest of ``contacts``: the one ``track(...,
+        foot_force=True)`` summed at its last tick when no step came since; else one read.
+        Do not modify the array."""
+        if self._foot_force_at == self.scene.steps:
+            return self._foot_force
+        return self.contacts(foot_force=True).foot_force
+
+    def _in_body_frame(self, force: list[float]) -> np.ndarray:
+        """Foot forces in the world frame, flat (4 x 3) N (``_scan_contacts``), as (4, 2) =
+        (x, z) in the body frame at the current base orientation."""
+        # Body frame = R^T world, R row-major from the quaternion; only rows x and z.
+        _, orn = pybullet.getBasePositionAndOrientation(self.body_id, self.client._client)
+        r = pybullet.getMatrixFromQuaternion(orn)
+        return np.array([
+            [f[0] * r[0] + f[1] * r[3] + f[2] * r[6], f[0] * r[2] + f[1] * r[5] + f[2] * r[8]]
+            for f in (force[0:3], force[3:6], force[6:9], force[9:12])])
 
     def base_state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Base position (3,) m, roll-pitch-yaw (3,) rad, linear velocity (3,) m/s (world
