@@ -479,22 +479,24 @@ class QuadImpactEventEnv(QuadImpactBaseEnv):
                    ) -> dict[str, np.ndarray]:
         """What the task, features and info read of a step's sub-blocks, over its ticks
         (the estimate per sub-block in ``parts``, or ``step_estimate`` for the step)."""
-        def cat(get):
-            return np.concatenate([get(*part) for part in parts])
+        blocks, records, estimates, forces = zip(*parts, strict=True)
+        n = sum(record.q.shape[0] for record in records)
+        planned = blocks[0] is not None  # None: the settle block, no gait plan
 
-        n = sum(part[1].q.shape[0] for part in parts)
-        none = np.zeros((n, 4))
+        def cat(arrays) -> np.ndarray:
+            return arrays[0] if len(arrays) == 1 else np.concatenate(arrays)
+
         return {
-            "foot_normal": cat(lambda b, r, e, f: r.foot_normal),
-            "leg_normal": cat(lambda b, r, e, f: r.leg_normal),
-            "base_contact": cat(lambda b, r, e, f: r.base_contact),
+            "foot_normal": cat([r.foot_normal for r in records]),
+            "leg_normal": cat([r.leg_normal for r in records]),
+            "base_contact": cat([r.base_contact for r in records]),
+            # Summed per sub-block, then over them (the order of the sums is the episode's).
             "joint_work": sum(float(np.abs(r.applied_torque * r.true_dq).sum())
-                              for _, r, _, _ in parts) / self.control_hz,
-            "detected": (cat(lambda b, r, e, f: e.detected) if parts[0][2] is not None
+                              for r in records) / self.control_hz,
+            "detected": (cat([e.detected for e in estimates]) if estimates[0] is not None
                          else step_estimate.detected),
-            "swing": (cat(lambda b, r, e, f: b.swing) if parts[0][0] is not None
-                      else np.zeros((n, 4), bool)),
-            "swing_fraction": (cat(lambda b, r, e, f: b.swing_fraction)
-                               if parts[0][0] is not None else np.ones((n, 4))),
-            "force": cat(lambda b, r, e, f: f) if parts[0][3] is not None else none,
+            "swing": cat([b.swing for b in blocks]) if planned else np.zeros((n, 4), bool),
+            "swing_fraction": (cat([b.swing_fraction for b in blocks]) if planned
+                               else np.ones((n, 4))),
+            "force": cat(forces) if forces[0] is not None else np.zeros((n, 4)),
         }

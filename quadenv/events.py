@@ -407,6 +407,11 @@ class EventTrot:
         hit_any = contact.any(axis=0).tolist()
         swing_now = block.swing[-1].tolist()
         geometry = self.geometry
+        # Per-leg state as Python values (numpy scalars cost ~1 us an operation; a leg's
+        # iteration changes only its own entries, read before it does).
+        airborne, confirmed = self.airborne.tolist(), self.confirmed.tolist()
+        anchored_legs = (~np.isnan(self.anchor_time)).tolist()
+        searching_legs = (~np.isnan(self.search_start)).tolist()
 
         def measured(leg: int) -> tuple[np.ndarray, float]:
             """The leg's foot by kinematics (hip frame, in the plan's frame: less the
@@ -426,7 +431,7 @@ class EventTrot:
                     continue
                 hits = contact[:, leg]
                 swinging = block.swing[:, leg]
-                if not self.airborne[leg]:
+                if not airborne[leg]:
                     free = swinging & ~hits
                     if not free.any():
                         continue
@@ -450,14 +455,13 @@ class EventTrot:
                     self.counts.collision[leg] += 1
                     changed = True
                 continue
-            anchored = not np.isnan(self.anchor_time[leg])
-            searching = not np.isnan(self.search_start[leg])
+            anchored, searching = anchored_legs[leg], searching_legs[leg]
             if hit_any[leg] and (not anchored or searching):
                 if not anchored:
                     self.counts.late_touchdown[leg] += 1
                 self._touch_down(leg, *measured(leg), now)
                 changed = True
-            elif anchored and not searching and not self.confirmed[leg]:
+            elif anchored and not searching and not confirmed[leg]:
                 if hit_any[leg]:
                     self.confirmed[leg] = True
                 elif now - self.anchor_time[leg] >= r.confirm_time:
