@@ -101,8 +101,8 @@ class QuadImpactEventEnv(QuadImpactBaseEnv):
     The robot, the course, the sensors, the motor model, the estimator and the fall rules
     are QuadImpact-v0's (``QuadImpactEnv``). The trot beneath the policy is event-driven
     (``quadenv.events.EventTrot``): the clock still sets each leg's liftoff, and after
-    every ``event_ticks(control_hz)`` control ticks (3 at the default 500 Hz: every 6 ms; 5
-    at 1 kHz: every 5 ms) the gait reads the arm's
+    every ``event_ticks`` control ticks (``event_ticks(control_hz)``, the fewest that span
+    5 ms: 5 ticks at 1 kHz, 200 Hz; 3 ticks at 500 Hz, 6 ms) the gait reads the arm's
     contact channel and reacts: an early touchdown ends the swing at the contact, a late
     one searches down until contact, a collision in swing retracts and lifts the foot
     (reflexes the action sets). The observation carries contact features of the last
@@ -195,7 +195,7 @@ class QuadImpactEventEnv(QuadImpactBaseEnv):
     | shuffle_channel | False | True or "features": the shuffled-channel ablation (below) |
     | estimator_preset | "calibrated" | filter preset, "calibrated" or "paper" |
     | estimator_model | "body" | shipped torque model: "body" (with the IMU), "extended", "paper" |
-    | policy_hz | None | policy rate; None: nearest 40 Hz (500/12 Hz at 500 Hz); ticks per step a multiple of ``event_ticks`` |
+    | policy_hz | None | policy rate (None: nearest 40 Hz); ticks per step a multiple of event_ticks |
     | randomization | None | a ``DomainRandomization`` (friction, masses, k_t, noise), or None |
     | sensors | ``SensorParams()`` | the robot's sensors (QuadImpact-v0's table); None: ideal |
     | render_mode | None | "rgb_array" (TinyRenderer, headless) or "human" (GUI) |
@@ -375,7 +375,8 @@ class QuadImpactEventEnv(QuadImpactBaseEnv):
                 offsets = leg_offsets(last.attitude[-1], last.imu_gyro[-1], self._hips,
                                       self.leveling)
                 sub = level_block(sub, offsets, gait.geometry, MAX_REACH)
-            record = robot.track(sub.q_des, sub.dq_des)
+            # foot_force: the stumble term's contact force, summed in the last tick's scan.
+            record = robot.track(sub.q_des, sub.dq_des, foot_force=True)
             gait.commit(plan, begin + size, begin)
             done += size
             # Only the estimated arm needs the estimate inside the step; the others run the
@@ -392,7 +393,7 @@ class QuadImpactEventEnv(QuadImpactBaseEnv):
                                      offsets)
                     and done < n):
                 plan, planned_at = gait.plan(swing, reflex, n - done), done
-            foot_force = robot.contacts(foot_force=True).foot_force  # (4, 2) body x, z
+            foot_force = robot.foot_force()  # (4, 2) body x, z at the sub-block's end
             horizontal = np.maximum(horizontal, np.abs(foot_force[:, 0]))
             parts.append((sub, record, estimate, observed))
         records = [part[1] for part in parts]
@@ -481,22 +482,24 @@ class QuadImpactEventEnv(QuadImpactBaseEnv):
                    ) -> dict[str, np.ndarray]:
         """What the task, features and info read of a step's sub-blocks, over its ticks
         (the estimate per sub-block in ``parts``, or ``step_estimate`` for the step)."""
-        def cat(get):
-            return np.concatenate([get(*part) for part in parts])
+        blocks, records, estimates, forces = zip(*parts, strict=True)
+        n = sum(record.q.shape[0] for record in records)
+        planned = blocks[0] is not None  # None: the settle block, no gait plan
 
-        n = sum(part[1].q.shape[0] for part in parts)
-        none = np.zeros((n, 4))
+        def cat(arrays) -> np.ndarray:
+            return arrays[0] if len(arrays) == 1 else np.concatenate(arrays)
+
         return {
-            "foot_normal": cat(lambda b, r, e, f: r.foot_normal),
-            "leg_normal": cat(lambda b, r, e, f: r.leg_normal),
-            "base_contact": cat(lambda b, r, e, f: r.base_contact),
+            "foot_normal": cat([r.foot_normal for r in records]),
+            "leg_normal": cat([r.leg_normal for r in records]),
+            "base_contact": cat([r.base_contact for r in records]),
+            # Summed per sub-block, then over them (the order of the sums is the episode's).
             "joint_work": sum(float(np.abs(r.applied_torque * r.true_dq).sum())
-                              for _, r, _, _ in parts) / self.control_hz,
-            "detected": (cat(lambda b, r, e, f: e.detected) if parts[0][2] is not None
+                              for r in records) / self.control_hz,
+            "detected": (cat([e.detected for e in estimates]) if estimates[0] is not None
                          else step_estimate.detected),
-            "swing": (cat(lambda b, r, e, f: b.swing) if parts[0][0] is not None
-                      else np.zeros((n, 4), bool)),
-            "swing_fraction": (cat(lambda b, r, e, f: b.swing_fraction)
-                               if parts[0][0] is not None else np.ones((n, 4))),
-            "force": cat(lambda b, r, e, f: f) if parts[0][3] is not None else none,
+            "swing": cat([b.swing for b in blocks]) if planned else np.zeros((n, 4), bool),
+            "swing_fraction": (cat([b.swing_fraction for b in blocks]) if planned
+                               else np.ones((n, 4))),
+            "force": cat(forces) if forces[0] is not None else np.zeros((n, 4)),
         }

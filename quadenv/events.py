@@ -22,14 +22,15 @@ what happens between liftoffs:
 A contact is the channel's force magnitude at or above ``trigger``. The policy sets lift,
 retraction, extension and trigger per leg through four extra action dimensions (piecewise
 linear, 0 = the defaults below). Events are evaluated once per sub-block of the control
-loop (``quadenv.event_env.EVENT_TICKS`` control ticks), on every tick of it: the reaction
-comes at the sub-block's end. Without a channel (``events=False``: the blind and currents
-arms) no event fires and the gait is the clock's trot.
+loop (``quadenv.event_env.event_ticks``: 5 control ticks at 1 kHz, 3 at 500 Hz), on every
+tick of it: the reaction comes at the sub-block's end. Without a channel
+(``events=False``: the blind and currents arms) no event fires and the gait is the
+clock's trot.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -142,8 +143,12 @@ class EventBlock:
     _start: np.ndarray
 
     def ticks(self, begin: int, end: int) -> EventBlock:
-        """The ticks [begin, end) of this block (a sub-block; not for ``commit``)."""
-        return EventBlock(*(getattr(self, f.name)[begin:end] for f in fields(self)))
+        """The ticks [begin, end) of this block (a sub-block; not for ``commit``): views,
+        set past the frozen dataclass's per-field ``__init__`` (~10 us a call; the event env
+        takes five sub-blocks a step)."""
+        block = object.__new__(EventBlock)
+        block.__dict__.update({name: value[begin:end] for name, value in self.__dict__.items()})
+        return block
 
 
 @dataclass
@@ -402,6 +407,11 @@ class EventTrot:
         hit_any = contact.any(axis=0).tolist()
         swing_now = block.swing[-1].tolist()
         geometry = self.geometry
+        # Per-leg state as Python values (numpy scalars cost ~1 us an operation; a leg's
+        # iteration changes only its own entries, read before it does).
+        airborne, confirmed = self.airborne.tolist(), self.confirmed.tolist()
+        anchored_legs = (~np.isnan(self.anchor_time)).tolist()
+        searching_legs = (~np.isnan(self.search_start)).tolist()
 
         def measured(leg: int) -> tuple[np.ndarray, float]:
             """The leg's foot by kinematics (hip frame, in the plan's frame: less the
@@ -421,7 +431,7 @@ class EventTrot:
                     continue
                 hits = contact[:, leg]
                 swinging = block.swing[:, leg]
-                if not self.airborne[leg]:
+                if not airborne[leg]:
                     free = swinging & ~hits
                     if not free.any():
                         continue
@@ -445,14 +455,13 @@ class EventTrot:
                     self.counts.collision[leg] += 1
                     changed = True
                 continue
-            anchored = not np.isnan(self.anchor_time[leg])
-            searching = not np.isnan(self.search_start[leg])
+            anchored, searching = anchored_legs[leg], searching_legs[leg]
             if hit_any[leg] and (not anchored or searching):
                 if not anchored:
                     self.counts.late_touchdown[leg] += 1
                 self._touch_down(leg, *measured(leg), now)
                 changed = True
-            elif anchored and not searching and not self.confirmed[leg]:
+            elif anchored and not searching and not confirmed[leg]:
                 if hit_any[leg]:
                     self.confirmed[leg] = True
                 elif now - self.anchor_time[leg] >= r.confirm_time:

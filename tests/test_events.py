@@ -9,7 +9,7 @@ import pytest
 
 from estimator.kinematics import LegGeometry
 from quadenv.contact_features import FeatureHistory, step_features
-from quadenv.event_env import QuadImpactEventEnv, next_difficulty
+from quadenv.event_env import QuadImpactEventEnv, event_ticks, next_difficulty
 from quadenv.events import EventTrot, ReflexParams, action_to_reflex_params
 from quadenv.observation import CHANNELS, CONTACT_FEATURE_NAMES, event_observation_layout
 from quadenv.task import EventRewardWeights, EventStepOutcome, event_reward_terms
@@ -427,6 +427,8 @@ def test_event_env_takes_control_hz_with_whole_event_sub_blocks() -> None:
     """QuadImpact-v0's control_hz: at 500 Hz the event sub-block is 3 ticks (6 ms), a
     policy step of 500/21 Hz is 21 ticks (7 sub-blocks), and a step of no whole sub-blocks
     is refused; the default step is 12 ticks (24 ms), at 1 kHz 25 in sub-blocks of 5."""
+    assert [event_ticks(hz) for hz in (1000.0, 500.0, 2000.0, 400.0, 200.0, 100.0)] == \
+        [5, 3, 10, 2, 1, 1]
     assert QuadImpactEventEnv(terrain="flat").ticks_per_step == 12
     one_khz = QuadImpactEventEnv(terrain="flat", control_hz=1000.0)
     assert one_khz.ticks_per_step == 25 and one_khz.event_ticks == 5
