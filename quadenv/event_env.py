@@ -195,7 +195,7 @@ class QuadImpactEventEnv(QuadImpactBaseEnv):
     | shuffle_channel | False | True or "features": the shuffled-channel ablation (below) |
     | estimator_preset | "calibrated" | filter preset, "calibrated" or "paper" |
     | estimator_model | "body" | shipped torque model: "body" (with the IMU), "extended", "paper" |
-    | policy_hz | None | policy rate (None: nearest 40 Hz); ticks per step a multiple of event_ticks |
+    | policy_hz | None | policy rate (None: nearest 40 Hz); ticks a step: k event_ticks |
     | randomization | None | a ``DomainRandomization`` (friction, masses, k_t, noise), or None |
     | sensors | ``SensorParams()`` | the robot's sensors (QuadImpact-v0's table); None: ideal |
     | render_mode | None | "rgb_array" (TinyRenderer, headless) or "human" (GUI) |
