@@ -39,6 +39,7 @@ from agents.rollout import (
 )
 from estimator.fileio import atomic_path, write_results
 from quadenv import ENV_IDS, EVENT_ENV_IDS
+from quadenv.rates import CONTROL_RATE_HZ
 
 RENDER_EVERY = 10  # steps between candidate frames of the strip
 COLUMNS = (("success_rate", "success", "{:.2f}"), ("fall_rate", "falls", "{:.2f}"),
@@ -66,25 +67,28 @@ def evaluate_nominal(env_id: str, episodes: int, first_seed: int = TEST_SEED_BAS
 
 def evaluate_policy(run_dir: Path, env_id: str, episodes: int, which: str = "best",
                     mask_impact: bool = False, nominal: bool = True,
-                    first_seed: int = TEST_SEED_BASE, blind_constant: list[float] | None = None
-                    ) -> dict[str, list[EpisodeStats]]:
+                    first_seed: int = TEST_SEED_BASE, blind_constant: list[float] | None = None,
+                    control_hz: float | None = None) -> dict[str, list[EpisodeStats]]:
     """Episodes of the saved policy (and of the nominal gait) on ``env_id``'s held-out
     courses; with ``blind_constant`` (clearance, step length, touchdown offset in [-1, 1])
-    also that constant action on every leg, on the same courses, without a channel."""
+    also that constant action on every leg, on the same courses, without a channel.
+    ``control_hz``: run every env at that rate (its default policy step) instead of the
+    run's own (a policy transferred to another rate)."""
     saved = SavedPolicy(run_dir, which, mask_impact=mask_impact)
-    env = saved.make_env(env_id)
+    rate = {} if control_hz is None else {"control_hz": control_hz, "policy_hz": None}
+    env = saved.make_env(env_id, **rate)
     policy = saved.bind(env)
     out = {"policy": run_episodes(env, policy, episodes, first_seed)}
     env.close()
     if nominal:  # the policy's env (same courses), its zero action the nominal trot
-        env = saved.make_env(env_id, base_action=None)
+        env = saved.make_env(env_id, base_action=None, **rate)
         out["nominal"] = run_episodes(env, zero_policy(env.action_space), episodes, first_seed)
         env.close()
     if blind_constant is not None:
         # The clock trot with one constant swing action on every leg: v0 without its impact
         # channel, or the event env's blind arm (whose reflex entries do nothing).
         arm = "blind" if env_id in EVENT_ENV_IDS else "none"
-        blind = saved.make_env(env_id, base_action=None, channel=arm)
+        blind = saved.make_env(env_id, base_action=None, channel=arm, **rate)
         action = constant_action(tuple(blind_constant), blind.action_space.shape)
         out["best blind constant"] = run_episodes(blind, lambda obs: action, episodes,
                                                   first_seed)
@@ -140,8 +144,11 @@ def markdown(results: dict[str, dict[str, dict]]) -> str:
     return "\n".join(lines)
 
 
-def _nominal_only(env_id: str, episodes: int, difficulty: float) -> dict[str, list]:
-    return {"nominal": evaluate_nominal(f"quadenv:{env_id}", episodes, difficulty=difficulty)}
+def _nominal_only(env_id: str, episodes: int, difficulty: float, control_hz: float | None
+                  ) -> dict[str, list]:
+    rate = {} if control_hz is None else {"control_hz": control_hz}
+    return {"nominal": evaluate_nominal(f"quadenv:{env_id}", episodes, difficulty=difficulty,
+                                        **rate)}
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -163,6 +170,9 @@ def main(argv: list[str] | None = None) -> None:
                         help="quadimpact-blind-baseline's report (its folder or results.json): "
                              "the policy also runs against the best blind constant of each "
                              "terrain")
+    parser.add_argument("--control-hz", type=float, default=None,
+                        help="control (= physics) rate, Hz; default: a policy's own (a run "
+                             "saved before issue 31: 1000), the env's default for --nominal")
     parser.add_argument("--out", type=Path, default=None)
     args = parser.parse_args(argv)
     if sum([args.pretrained, args.nominal, args.run is not None]) != 1:
@@ -181,7 +191,7 @@ def main(argv: list[str] | None = None) -> None:
         name = "nominal gait"
         with ProcessPoolExecutor(args.workers, mp_context=SPAWN) as pool:
             runs = list(pool.map(_nominal_only, args.envs, [args.episodes] * n,
-                                 [args.difficulty] * n))
+                                 [args.difficulty] * n, [args.control_hz] * n))
     else:
         run_dir = pretrained_dir() if args.pretrained else args.run
         out = args.out or (Path("results/pretrained") if args.pretrained
@@ -198,7 +208,8 @@ def main(argv: list[str] | None = None) -> None:
         with ProcessPoolExecutor(args.workers, mp_context=SPAWN) as pool:
             runs = list(pool.map(evaluate_policy, [run_dir] * n, args.envs,
                                  [args.episodes] * n, [args.which] * n, [False] * n,
-                                 [True] * n, [TEST_SEED_BASE] * n, constants))
+                                 [True] * n, [TEST_SEED_BASE] * n, constants,
+                                 [args.control_hz] * n))
     results = {env_id: {arm: summarise(eps) for arm, eps in run.items()}
                for env_id, run in zip(args.envs, runs, strict=True)}
     out.mkdir(parents=True, exist_ok=True)
@@ -208,9 +219,12 @@ def main(argv: list[str] | None = None) -> None:
                                for env_id, run in zip(args.envs, runs, strict=True)}}
     if args.nominal:
         payload["difficulty"] = args.difficulty
+    rate = args.control_hz or (CONTROL_RATE_HZ if args.nominal
+                               else load_run_config(run_dir)[0].control_hz)
+    payload["control_hz"] = rate
     table = markdown(results)
     write_results(out, payload, f"{args.episodes} held-out courses per env (seeds "
-                  f"{TEST_SEED_BASE}+)\n\n{table}\n", indent=2)
+                  f"{TEST_SEED_BASE}+), control rate {rate:g} Hz\n\n{table}\n", indent=2)
     written = [out / "results.json", out / "results.md"]
     if not args.nominal:
         frame_strip(run_dir, args.envs[0], out / "frames.png", which=args.which)
