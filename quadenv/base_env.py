@@ -392,7 +392,7 @@ class QuadImpactBaseEnv(gym.Env, EzPickle):
         self._swing = np.zeros(4, dtype=bool)  # no swing commanded yet (the robot stood)
         self._block_swing = np.zeros((n_settle, 4), dtype=bool)
         self._action = np.zeros(self.action_space.shape, dtype=float)
-        self._x = robot.base_state()[0][0]
+        self._x = robot.base_position_rpy()[0][0]
         self._steps = 0  # policy steps this episode (the time limit)
 
     def step(self, action: np.ndarray):
@@ -401,7 +401,7 @@ class QuadImpactBaseEnv(gym.Env, EzPickle):
         action = self.applied_action(checked_action(action, self.action_space.shape,
                                                     self.action_meaning))
         fields = self._run_step(action)
-        position, rpy, _, _ = self._robot.base_state()  # the truth: task, reward, fall rules
+        position, rpy = self._robot.base_position_rpy()  # the truth: task, reward, fall rules
         reached = bool(position[0] >= self.course.finish_x)
         outcome = self._make_outcome(
             reached, progress=float(position[0] - self._x), step_time=self.dt,

@@ -498,6 +498,14 @@ class Quadruped:
         return (np.array(pos), np.array(self.client.getEulerFromQuaternion(orn)), np.array(lin),
                 rot.T @ np.array(ang))
 
+    def base_position_rpy(self) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+        """Base position (x, y, z) m and roll-pitch-yaw rad, world frame, PyBullet's truth as
+        plain tuples: what a step's task and fall rules read (``base_state`` without the
+        velocities, ~2 PyBullet calls and no arrays)."""
+        cid = self.client._client
+        pos, orn = pybullet.getBasePositionAndOrientation(self.body_id, cid)
+        return pos, pybullet.getEulerFromQuaternion(orn, cid)
+
     def base_pose(self) -> tuple[np.ndarray, np.ndarray]:
         """Base position (3,) m and orientation quaternion (x, y, z, w) in the world frame."""
         pos, orn = self.client.getBasePositionAndOrientation(self.body_id)
