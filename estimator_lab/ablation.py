@@ -13,12 +13,14 @@ the extended inputs on hung + walking data (data alone); the body inputs (+ the 
 per-leg features) on hung + walking data (the moving body as an input). Writes
 ``ablation.json`` and ``ablation.md`` to ``--out``.
 
-    python -m estimator_lab.ablation --windows [--seconds 4] [--seed 99]
+    python -m estimator_lab.ablation --windows [--seconds 4] [--seed 99] [--control-hz 500]
 
 checks the acceleration input before any network is blamed: PyBullet's exact fixed-base
 inverse dynamics, fed the encoder readings of the default sensors and an acceleration
 differenced over n ticks (backward, as the estimator has it, or ending one tick later,
-aligned with the current it explains), against the true current of fresh hung swings.
+aligned with the current it explains), against the true current of fresh hung swings, at
+``--control-hz`` (default the envs' rate; a tick is 2 ms at 500 Hz, 1 ms at 1 kHz). The
+training rows use the data they are given, at the rate it was collected at.
 """
 
 from __future__ import annotations
@@ -93,14 +95,20 @@ def markdown(rows: list[dict], command: str) -> str:
     return "\n".join(lines) + "\n"
 
 
-def acceleration_windows(seconds: float, seed: int, windows=(1, 2, 4, 6, 8, 16)) -> list[dict]:
-    """Exact inverse dynamics on the readings with ddq over n ticks: current RMS / p99 (A)."""
+def acceleration_windows(seconds: float, seed: int, windows=(1, 2, 4, 6, 8, 16),
+                         control_hz: float | None = None) -> list[dict]:
+    """Exact inverse dynamics on the readings with ddq over n ticks at ``control_hz``
+    (default the envs' rate): current RMS / p99 (A). The first 0.1 s is skipped."""
     from estimator_lab.collect import CollectionConfig, collect, wide_range
     from estimator_lab.inverse_dynamics import InverseDynamicsModel
+    from quadenv.rates import CONTROL_RATE_HZ
 
-    data = collect(wide_range(CollectionConfig(seconds=seconds, seed=seed)))
+    control_hz = CONTROL_RATE_HZ if control_hz is None else control_hz
+    data = collect(wide_range(CollectionConfig(seconds=seconds, seed=seed)),
+                   control_hz=control_hz)
     q, dq, current = data.arrays["q"], data.arrays["dq"], data.arrays["current"]
-    idm, rows, dt, skip = InverseDynamicsModel(), [], 1e-3, 100
+    idm, rows, dt = InverseDynamicsModel(), [], 1.0 / control_hz
+    skip = int(round(0.1 * control_hz))
     for n in windows:
         for aligned in (False, True):
             shift = int(aligned)
@@ -126,9 +134,11 @@ def main(argv: list[str] | None = None) -> None:
         sub.add_argument("--windows", action="store_true")
         sub.add_argument("--seconds", type=float, default=4.0)
         sub.add_argument("--seed", type=int, default=99)
+        sub.add_argument("--control-hz", type=float, default=None,
+                         help="rate of the swings, Hz (default the envs')")
         args = sub.parse_args(argv)
         print("| ddq over n ticks | hip RMS / p99 (A) | knee RMS / p99 (A) |\n|---|---|---|")
-        for row in acceleration_windows(args.seconds, args.seed):
+        for row in acceleration_windows(args.seconds, args.seed, control_hz=args.control_hz):
             name = f"{row['window']}{' (aligned)' if row['aligned'] else ''}"
             print(f"| {name} | {row['rms_a'][0]:.3f} / {row['p99_a'][0]:.3f} | "
                   f"{row['rms_a'][1]:.3f} / {row['p99_a'][1]:.3f} |")

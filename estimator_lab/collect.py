@@ -2,7 +2,8 @@
 
 ``quadimpact-collect --out data/noload.npz --seconds 120 --seed 0``
 
-Every leg runs its own random sequence of segments, each tracked by the 1 kHz PD controller:
+Every leg runs its own random sequence of segments, each tracked by the PD controller at the
+control rate (``--control-hz``, default the envs'):
 
 * swings: Bezier A -> B with a clearance height and a minimum-jerk timing (the gait's swing),
 * strokes: straight lines back (a stance stroke in the air),

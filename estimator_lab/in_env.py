@@ -2,13 +2,26 @@
 can take, on every terrain (issue 11, item 4).
 
     quadimpact-evaluate-in-env [--steps 200] [--episodes 3] [--terrains ...] [--out results/in_env]
-                               [--encoder-bits 12]
+                               [--encoder-bits 12] [--control-hz 500]
+    quadimpact-evaluate-in-env --rates 500 1000 [--out results/control_rate] [--grid-out DIR]
+
+Rate: every env and detector runs at ``--control-hz`` (default ``quadenv.rates.
+CONTROL_RATE_HZ``, 500 Hz; 1000 gives the grid of before the switch), with the shipped
+calibrations of that rate (``estimator.pipeline.calibration_path``) and ``dt = 1 /
+control_hz``; an env step is the env's default at that rate (12 ticks = 24 ms at 500 Hz, 25
+ticks = 25 ms at 1 kHz). The windows below are times, converted to ticks at the rate
+(``ms_to_ticks``, rounded up), and delays are in ms of the rate's ticks. ``--rates A B ...``
+runs the grid at each rate in one run, on the same seeds, writes each rate's grid to
+``<out>/<rate>hz/`` and a side-by-side table of the env's estimator to ``<out>/results.md``
+(the first rate against each other; ``--grid-out DIR`` writes the default rate's grid to DIR
+too, as a single-rate run would).
 
 Grid: each terrain (an env ID, QuadImpact-v0's family by default; the event env's family,
 ``QuadImpactEvents*-v0``, on its ``estimated`` arm, may be given too) x action group
 
 * ``zero``: the nominal trot;
-* ``random``: uniform in the action box, a fresh draw every env step (40 Hz), from
+* ``random``: uniform in the action box, a fresh draw every env step (41.7 Hz at 500 Hz,
+  40 Hz at 1 kHz), from
   ``numpy.random.default_rng([RANDOM_ACTION_SALT, seed])`` for the episode's course seed;
 * ``const(c,s,t)``: the 27 constant actions with clearance c, step length s and touchdown
   offset t each at -1 / 0 / +1, the same for all four legs (``const(0,0,0)`` is ``zero``;
@@ -20,7 +33,8 @@ Episodes: course seeds ``agents.rollout.TEST_SEED_BASE + i`` (the held-out test 
 ``quadimpact-evaluate``), i < ``--episodes``, difficulty 1, the ``estimated`` arm (the
 shipped policy's), the env's default sensors (``quadenv.sensors.SensorParams``); with
 ``--encoder-bits N`` the motor encoders have N bits instead (the robustness row). Each
-episode runs ``--steps`` env steps (25 ticks of 1 ms each) or until it terminates (fall or
+episode runs ``--steps`` env steps (the env's default step at the rate) or until it
+terminates (fall or
 finish), whichever is first; the 0.2 s settle block of ``reset`` is not scored. Swing is the
 gait's command (the env's ``last_swing``): on QuadImpact-v0 its clock's, on the event env
 what it ran, since its contact events end swings early. Every
@@ -38,14 +52,16 @@ Metrics (per leg and pooled over the legs; every episode scored separately, then
   equals the truth;
 * free swing ticks flagged: the share of *truly free* swing ticks that are flagged. A tick is
   truly free when the gait commands swing for that leg and the truth (foot, or any link of the
-  leg, per the column) shows no contact at any tick within +-``FREE_MARGIN`` (15) ticks, the
-  window clipped to the episode's scored ticks;
+  leg, per the column) shows no contact at any tick within +-``FREE_MARGIN_MS`` (15 ms: 15
+  ticks at 1 kHz, 8 at 500 Hz), the window clipped to the episode's scored ticks;
 * touchdown delay: a contact event is a maximal run of true-contact ticks of one leg; events
   already under way at the episode's first scored tick are skipped (no touchdown seen). The
   delay is the first flagged tick inside the event minus its first tick, in ms (a flag that is
   already up at the first tick counts 0). An event with no flag inside it is a *miss*: misses
-  are reported as a share of the events and left out of the median and p95;
-* force: per contact event of >= ``MIN_EVENT_TICKS`` (20) ticks, the Spearman rank correlation
+  are reported as a share of the events and left out of the median and p95; the true normal
+  force at that first flagged tick is the force at detection (median over the touchdowns);
+* force: per contact event of >= ``MIN_EVENT_MS`` (20 ms: 20 ticks at 1 kHz, 10 at 500 Hz),
+  the Spearman rank correlation
   of the estimate's |F| with the true normal force (foot, or whole leg) over the event; the
   median over those events, beside the pooled Spearman over all their ticks. An event where
   the estimate is constant (e.g. never above the dead band) has no ranking information and
@@ -67,7 +83,10 @@ Detectors, all given the same inputs (the encoders and the measured currents of 
 * ``model_based``: PyBullet's exact inverse dynamics of the *fixed-base* robot + the motor
   friction, with the filter parameters the report calibrated for it
   (``results/estimator/metrics.json``, ``model_based_calibration``), reset and run like the
-  env's estimator. On the walking robot it is the leg's own rigid-body model with the body's
+  env's estimator. Its calibration is per tick: it runs only at the rate the report that
+  calibrated it ran at (``control_hz`` in the metrics, 1 kHz where absent), and is left out
+  at other rates with a note. On the walking robot it is the leg's own rigid-body model with
+  the body's
   acceleration and rotation missing, so the torque that moving the body puts on a swinging leg
   reads as an impact. Left out (with a note in the output) if that calibration is absent.
 
@@ -80,6 +99,7 @@ from __future__ import annotations
 import argparse
 import itertools
 import json
+import math
 import time
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
@@ -93,11 +113,15 @@ from estimator.fileio import write_results
 from estimator.impact import foot_force, lever_arm_force, torque_excess
 from estimator.pipeline import calibration_path, raw_residual_threshold
 from estimator.ukf import FilterParams
+from quadenv.rates import CONTROL_RATE_HZ, LEGACY_CONTROL_HZ
 from quadenv.task import CONTACT_THRESHOLD
 
-FREE_MARGIN = 15  # ticks either side of a truly free swing tick without any true contact
-MIN_EVENT_TICKS = 20  # ticks: shortest contact event for the per-contact Spearman
-DT_MS = 1.0  # one control tick
+# The windows are times, converted to ticks at the grid's rate (``ms_to_ticks``).
+FREE_MARGIN_MS = 15.0  # either side of a truly free swing tick without any true contact
+MIN_EVENT_MS = 20.0  # shortest contact event for the per-contact Spearman
+FREE_MARGIN = 15  # ticks at 1 kHz: the pure functions' default (``free_swing``, ...)
+MIN_EVENT_TICKS = 20  # ticks at 1 kHz
+DT_MS = 1.0  # one control tick at 1 kHz (``touchdown_delays``' default)
 RANDOM_ACTION_SALT = 11_004  # with the course seed, seeds the uniform random actions
 TARGET_F1 = 0.95
 TARGET_FREE_FLAGGED = 0.02
@@ -114,6 +138,19 @@ MODEL_BASED_CALIBRATION = (Path(__file__).resolve().parents[1] / "results" / "es
 
 
 # ---------------------------------------------------------------------- pure metrics
+
+
+def tick_ms(control_hz: float) -> float:
+    """One control tick at ``control_hz``, in ms: 1 at 1 kHz, 2 at 500 Hz."""
+    return 1000.0 / control_hz
+
+
+def ms_to_ticks(ms: float, control_hz: float) -> int:
+    """A window of ``ms`` in whole ticks at ``control_hz``, rounded up (the window covers at
+    least that time) and at least 1: 15 ms is 15 ticks at 1 kHz and 8 (16 ms) at 500 Hz,
+    20 ms is 20 and 10."""
+    return max(1, math.ceil(ms * control_hz / 1000.0 - 1e-9))
+
 
 
 def confusion(flag: np.ndarray, truth: np.ndarray) -> np.ndarray:
@@ -219,6 +256,21 @@ def per_contact_spearman(estimate: np.ndarray, true_force: np.ndarray, truth: np
     return rhos, np.concatenate(xs) if xs else empty, np.concatenate(ys) if ys else empty
 
 
+def detection_forces(flag: np.ndarray, truth: np.ndarray, true_force: np.ndarray
+                     ) -> list[float]:
+    """One leg's (T,) arrays: the true normal force (N) at the first flagged tick of each
+    touchdown ``touchdown_delays`` times (events under way at tick 0 and misses left out)."""
+    flag = np.asarray(flag, bool)
+    out = []
+    for start, stop in contact_events(truth):
+        if start == 0:
+            continue
+        hits = np.flatnonzero(flag[start:stop])
+        if hits.size:
+            out.append(float(true_force[start + hits[0]]))
+    return out
+
+
 def _pct(values: list[float], q: float) -> float | None:
     return float(np.percentile(values, q)) if values else None
 
@@ -227,13 +279,20 @@ def _pct(values: list[float], q: float) -> float | None:
 
 
 class Tally:
-    """Running sums of one (detector, truth) pair over episodes, per leg."""
+    """Running sums of one (detector, truth) pair over episodes, per leg, at ``control_hz``:
+    the free-swing margin and the shortest event for the Spearman are ``FREE_MARGIN_MS`` and
+    ``MIN_EVENT_MS`` in ticks at that rate, the delays in ms of its ticks."""
 
-    def __init__(self) -> None:
+    def __init__(self, control_hz: float = CONTROL_RATE_HZ) -> None:
+        self.control_hz = float(control_hz)
+        self.margin = ms_to_ticks(FREE_MARGIN_MS, control_hz)
+        self.min_event = ms_to_ticks(MIN_EVENT_MS, control_hz)
+        self.tick_ms = tick_ms(control_hz)
         self.counts = np.zeros((4, 4), np.int64)
         self.free = np.zeros(4, np.int64)
         self.free_flagged = np.zeros(4, np.int64)
         self.delays: list[list[float]] = [[] for _ in LEGS]
+        self.detect_force: list[list[float]] = [[] for _ in LEGS]
         self.misses = np.zeros(4, np.int64)
         self.rhos: list[list[float]] = [[] for _ in LEGS]
         self.samples: list[list[tuple[np.ndarray, np.ndarray]]] = [[] for _ in LEGS]
@@ -243,14 +302,17 @@ class Tally:
         """One episode's (T, 4) flag, estimated |F| (N), true normal force (N), swing."""
         truth = truth_force >= CONTACT_THRESHOLD
         self.counts += confusion(flag, truth)
-        free = free_swing(swing, truth)
+        free = free_swing(swing, truth, self.margin)
         self.free += free.sum(0)
         self.free_flagged += (free & flag).sum(0)
         for leg in range(4):
-            delays, misses = touchdown_delays(flag[:, leg], truth[:, leg])
+            delays, misses = touchdown_delays(flag[:, leg], truth[:, leg], self.tick_ms)
             self.delays[leg] += delays
             self.misses[leg] += misses
-            rhos, x, y = per_contact_spearman(force[:, leg], truth_force[:, leg], truth[:, leg])
+            self.detect_force[leg] += detection_forces(flag[:, leg], truth[:, leg],
+                                                       truth_force[:, leg])
+            rhos, x, y = per_contact_spearman(force[:, leg], truth_force[:, leg], truth[:, leg],
+                                              self.min_event)
             self.rhos[leg] += rhos
             self.samples[leg].append((x, y))
 
@@ -259,17 +321,20 @@ class Tally:
         free, flagged = int(self.free[legs].sum()), int(self.free_flagged[legs].sum())
         delays = [d for i in legs for d in self.delays[i]]
         misses = int(self.misses[legs].sum())
+        at_detection = [f for i in legs for f in self.detect_force[i]]
         rhos = [r for i in legs for r in self.rhos[i]]
         x = np.concatenate([s[0] for i in legs for s in self.samples[i]] or [np.zeros(0)])
         y = np.concatenate([s[1] for i in legs for s in self.samples[i]] or [np.zeros(0)])
         n_events = len(delays) + misses
         return {
             "f1": f1, "agreement": agreement,
-            "free_swing_ticks": free,
+            "confusion": [int(c) for c in self.counts[legs].sum(0)],  # TP, FP, FN, TN
+            "free_swing_ticks": free, "free_flagged_ticks": flagged,
             "free_flagged_share": flagged / free if free else None,
             "touchdowns": n_events, "misses": misses,
             "miss_share": misses / n_events if n_events else None,
             "delay_median_ms": _pct(delays, 50), "delay_p95_ms": _pct(delays, 95),
+            "force_at_detection_median_n": _pct(at_detection, 50),
             "contact_events_for_force": len(rhos),
             "spearman_per_contact_median": float(np.median(rhos)) if rhos else None,
             "spearman_pooled": spearman(x, y),
@@ -286,15 +351,33 @@ class Tally:
 # ---------------------------------------------------------------------- detectors
 
 
-def raw_threshold(model: str = "body") -> np.ndarray:
+def raw_threshold(model: str = "body", control_hz: float = CONTROL_RATE_HZ) -> np.ndarray:
     """The raw residual detector's threshold (N*m): 1.1 x the largest no-load raw residual
-    of the ``model``'s calibration, as ``quadimpact-report``."""
-    return raw_residual_threshold(calibration_path(model))
+    of the ``model``'s calibration at ``control_hz``, as ``quadimpact-report``."""
+    return raw_residual_threshold(calibration_path(model, control_hz))
 
 
-def model_based_params(path: Path = MODEL_BASED_CALIBRATION) -> FilterParams | None:
+def model_based_rate(path: Path = MODEL_BASED_CALIBRATION) -> float | None:
+    """The rate (Hz) of the report whose ``model_based_calibration`` ``path`` holds (reports
+    written before the rate was recorded ran at 1 kHz), or None without that entry."""
+    try:
+        data = json.loads(Path(path).read_text())
+        if "model_based_calibration" not in data:
+            return None
+        return float(data.get("control_hz", LEGACY_CONTROL_HZ))
+    except (OSError, TypeError, ValueError):
+        return None
+
+
+def model_based_params(path: Path = MODEL_BASED_CALIBRATION,
+                       control_hz: float | None = None) -> FilterParams | None:
     """The filter parameters ``quadimpact-report`` calibrated for the inverse-dynamics model,
-    or None if its metrics file (or that entry) is absent."""
+    or None if its metrics file (or that entry) is absent, or, with ``control_hz``, if the
+    report ran at another rate (the noise levels and the threshold are per tick)."""
+    if control_hz is not None:
+        rate = model_based_rate(path)
+        if rate is None or abs(rate - control_hz) > 1e-6 * control_hz:
+            return None
     try:
         data = json.loads(Path(path).read_text())["model_based_calibration"]["filter"]
         return FilterParams(sigma_process=tuple(data["sigma_process"]),
@@ -320,9 +403,10 @@ _WORKER: dict = {}  # per-process cache: envs by terrain ID, the policy, the ID 
 
 
 def _env(env_id: str, encoder_bits: int | None = None,
-         base_action: tuple[float, ...] | None = None):
-    """The cell's env: the env's default estimator and sensors (``encoder_bits``: other
-    encoders), the ``estimated`` arm; ``base_action``: what its zero action means (the
+         base_action: tuple[float, ...] | None = None, control_hz: float = CONTROL_RATE_HZ):
+    """The cell's env at ``control_hz`` (its default policy rate there, nearest 40 Hz): the
+    env's default estimator (its calibration at that rate) and sensors (``encoder_bits``:
+    other encoders), the ``estimated`` arm; ``base_action``: what its zero action means (the
     shipped policy's, for its group)."""
     import dataclasses
 
@@ -330,31 +414,36 @@ def _env(env_id: str, encoder_bits: int | None = None,
 
     from quadenv.sensors import SensorParams
 
-    key = (env_id, encoder_bits, base_action)
+    key = (env_id, encoder_bits, base_action, float(control_hz))
     if key not in _WORKER:
         sensors = SensorParams() if encoder_bits is None else dataclasses.replace(
             SensorParams(), encoder_bits=encoder_bits)
         _WORKER[key] = gym.make(f"quadenv:{env_id}", difficulty=1.0, sensors=sensors,
-                                base_action=base_action, channel="estimated")
+                                base_action=base_action, channel="estimated",
+                                control_hz=float(control_hz))
     return _WORKER[key]
 
 
-def _fixed_estimator(model: str):
-    """The env's model and filter with the calibration's fixed threshold (same quantile)."""
-    if "fixed" not in _WORKER:
+def _fixed_estimator(model: str, control_hz: float = CONTROL_RATE_HZ):
+    """The env's model and filter with the calibration's fixed threshold (same quantile),
+    at ``control_hz`` (that rate's calibration)."""
+    key = ("fixed", model, float(control_hz))
+    if key not in _WORKER:
         from estimator.pipeline import ImpactEstimator
 
-        _WORKER["fixed"] = ImpactEstimator.from_pretrained(model=model, threshold="fixed",
-                                                           batch_shape=(4,))
-    return _WORKER["fixed"]
+        _WORKER[key] = ImpactEstimator.from_pretrained(model=model, threshold="fixed",
+                                                       batch_shape=(4,), dt=1.0 / control_hz)
+    return _WORKER[key]
 
 
-def _hung_estimator():
-    if "hung" not in _WORKER:
+def _hung_estimator(control_hz: float = CONTROL_RATE_HZ):
+    key = ("hung", float(control_hz))
+    if key not in _WORKER:
         from estimator.pipeline import ImpactEstimator
 
-        _WORKER["hung"] = ImpactEstimator.from_pretrained(model=HUNG_MODEL, batch_shape=(4,))
-    return _WORKER["hung"]
+        _WORKER[key] = ImpactEstimator.from_pretrained(model=HUNG_MODEL, batch_shape=(4,),
+                                                       dt=1.0 / control_hz)
+    return _WORKER[key]
 
 
 def _saved_policy():
@@ -380,18 +469,21 @@ def _policy(env) -> Callable[[np.ndarray], np.ndarray]:
     return _WORKER[key]
 
 
-def _model_based():
-    if "model_based" not in _WORKER:
-        params = model_based_params()
+def _model_based(control_hz: float = CONTROL_RATE_HZ):
+    """The model-based detector at ``control_hz``, or None where the report's calibration of
+    it is absent or of another rate."""
+    key = ("model_based", float(control_hz))
+    if key not in _WORKER:
+        params = model_based_params(control_hz=control_hz)
         if params is None:
-            _WORKER["model_based"] = None
+            _WORKER[key] = None
         else:
             from estimator.pipeline import ImpactEstimator
             from estimator_lab.inverse_dynamics import InverseDynamicsModel
 
-            _WORKER["model_based"] = ImpactEstimator(InverseDynamicsModel(), params,
-                                                     batch_shape=(4,), backend="numpy")
-    return _WORKER["model_based"]
+            _WORKER[key] = ImpactEstimator(InverseDynamicsModel(), params, batch_shape=(4,),
+                                           backend="numpy", dt=1.0 / control_hz)
+    return _WORKER[key]
 
 
 def _actor(group: str, env, seed: int) -> Callable[[np.ndarray], np.ndarray]:
@@ -460,14 +552,16 @@ def _rerun(estimator, ep: dict, n: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def run_cell(env_id: str, group: str, episodes: int, steps: int, first_seed: int,
-             encoder_bits: int | None = None) -> dict:
-    """Every detector and truth on ``episodes`` episodes of ``group`` on ``env_id``."""
-    env = _env(env_id, encoder_bits, policy_base_action() if group == "policy" else None)
-    model_based = _model_based()
-    hung = _hung_estimator()
-    fixed = _fixed_estimator(env.unwrapped.estimator_model)
-    thr = raw_threshold(env.unwrapped.estimator_model)
-    tallies = {(d, t): Tally() for d in DETECTORS for t in TRUTHS
+             encoder_bits: int | None = None, control_hz: float = CONTROL_RATE_HZ) -> dict:
+    """Every detector and truth on ``episodes`` episodes of ``group`` on ``env_id``, the env
+    and every detector at ``control_hz``."""
+    env = _env(env_id, encoder_bits, policy_base_action() if group == "policy" else None,
+               control_hz)
+    model_based = _model_based(control_hz)
+    hung = _hung_estimator(control_hz)
+    fixed = _fixed_estimator(env.unwrapped.estimator_model, control_hz)
+    thr = raw_threshold(env.unwrapped.estimator_model, control_hz)
+    tallies = {(d, t): Tally(control_hz) for d in DETECTORS for t in TRUTHS
                if d != "model_based" or model_based is not None}
     ticks, falls, sim_time = 0, 0, 0.0
     for i in range(episodes):
@@ -490,7 +584,8 @@ def run_cell(env_id: str, group: str, episodes: int, steps: int, first_seed: int
     for (det, truth), tally in tallies.items():
         metrics[det][truth] = tally.report()
     return {"env_id": env_id, "group": group, "episodes": episodes, "ticks": int(ticks),
-            "encoder_bits": encoder_bits,
+            "encoder_bits": encoder_bits, "control_hz": float(control_hz),
+            "ticks_per_step": int(env.unwrapped.ticks_per_step),
             "ended_early": int(falls), "sim_seconds": sim_time, "metrics": metrics}
 
 
@@ -620,12 +715,73 @@ def groups_for(kinds: list[str]) -> list[str]:
     return out
 
 
+def _rate_key(control_hz: float) -> str:
+    return f"{control_hz:g}"
+
+
+def rate_definitions(control_hz: float) -> dict:
+    """The grid's windows and tick at ``control_hz``: times, and their ticks at the rate."""
+    return {"control_hz": float(control_hz), "tick_ms": tick_ms(control_hz),
+            "free_margin_ms": FREE_MARGIN_MS,
+            "free_margin_ticks": ms_to_ticks(FREE_MARGIN_MS, control_hz),
+            "min_event_ms": MIN_EVENT_MS,
+            "min_event_ticks": ms_to_ticks(MIN_EVENT_MS, control_hz)}
+
+
+def grid_payload(cells: list[dict], control_hz: float, args, wall: float,
+                 rates: list[float] | None = None,
+                 model_based: tuple[FilterParams | None, float | None] | None = None) -> dict:
+    """One rate's grid as ``results.json`` holds it (``rates``: the rates of the run it came
+    from, when it ran several; ``model_based``: the model-based calibration at that rate
+    and the rate of the report's, as read when the run started, since a report may rewrite
+    its metrics meanwhile)."""
+    detectors = [d for d in DETECTORS if d in cells[0]["metrics"]]
+    mb, mb_rate = model_based or (model_based_params(control_hz=control_hz),
+                                  model_based_rate())
+    if mb is not None:
+        mb_entry = {"filter": {"sigma_process": mb.sigma_process,
+                               "sigma_measurement": mb.sigma_measurement,
+                               "threshold": mb.threshold},
+                    "note": "fixed-base inverse dynamics: body motion is missing"}
+    elif mb_rate is None:
+        mb_entry = "left out: no model-based calibration"
+    else:
+        mb_entry = (f"left out: the report's model-based calibration is of {mb_rate:g} Hz, "
+                    f"not {control_hz:g} Hz (rerun quadimpact-report --control-hz "
+                    f"{control_hz:g} --calibration-data <no-load data at that rate>)")
+    return {
+        "command": "quadimpact-evaluate-in-env",
+        "control_hz": float(control_hz), "rates_run": rates,
+        "steps": args.steps, "episodes": args.episodes, "first_seed": TEST_SEED_BASE,
+        "encoder_bits": args.encoder_bits,
+        "terrains": args.terrains, "groups": args.groups, "workers": args.workers,
+        "wall_seconds": wall,
+        "definitions": {
+            "contact_force_n": CONTACT_THRESHOLD, **rate_definitions(control_hz),
+            "random_action_seed": f"default_rng([{RANDOM_ACTION_SALT}, course seed])",
+            "targets": {"f1_min": TARGET_F1, "free_flagged_max": TARGET_FREE_FLAGGED},
+        },
+        "detectors": {
+            "estimator": "env estimator: body ANN (IMU inputs) + calibrated filter and "
+                         "state-dependent threshold (continuous), the calibration at the "
+                         "env's rate",
+            "fixed": "the env's model and filter, fixed threshold at the same quantile",
+            "hung": f"{HUNG_MODEL} ANN (hung robot only) + its calibration, same readings",
+            "raw": {"threshold_nm": raw_threshold(control_hz=control_hz).tolist()},
+            "model_based": mb_entry,
+        },
+        "summary": arrange(cells, detectors),
+        "cells": cells,
+    }
+
+
 def main(argv: list[str] | None = None) -> None:
     from quadenv import ENV_IDS, EVENT_ENV_IDS
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--steps", type=int, default=DEFAULT_STEPS,
-                        help="env steps per episode (25 ticks each; fewer if it ends)")
+                        help="env steps per episode (the env's default step at the rate: "
+                             "12 ticks at 500 Hz, 25 at 1 kHz; fewer if it ends)")
     parser.add_argument("--episodes", type=int, default=DEFAULT_EPISODES,
                         help="episodes per cell, course seeds TEST_SEED_BASE + i")
     parser.add_argument("--terrains", nargs="+", default=list(ENV_IDS),
@@ -638,22 +794,45 @@ def main(argv: list[str] | None = None) -> None:
                         help="worker processes (1 runs in this process)")
     parser.add_argument("--encoder-bits", type=int, default=None,
                         help="motor encoder bits (default: the env's sensors)")
-    parser.add_argument("--out", type=Path, default=Path("results/in_env"))
+    parser.add_argument("--control-hz", type=float, default=CONTROL_RATE_HZ,
+                        help="control (= physics) rate of every env and detector, Hz "
+                             f"(default {CONTROL_RATE_HZ:g}); the calibrations at that rate")
+    parser.add_argument("--rates", type=float, nargs="+", default=None,
+                        help="run the grid at each of these rates (Hz) on the same seeds and "
+                             "write a side-by-side table of the env's estimator (the first "
+                             "rate is compared with each other); each rate's full grid goes "
+                             "to <out>/<rate>hz/. Overrides --control-hz")
+    parser.add_argument("--grid-out", type=Path, default=None,
+                        help="with --rates: also write the grid of the default rate "
+                             f"({CONTROL_RATE_HZ:g} Hz) here, as a single-rate run writes it")
+    parser.add_argument("--out", type=Path, default=None,
+                        help="output directory (default results/in_env; with --rates "
+                             "results/control_rate)")
     args = parser.parse_args(argv)
     if args.steps < 1 or args.episodes < 1 or args.workers < 1:
         parser.error("need --steps, --episodes and --workers >= 1")
+    rates = list(dict.fromkeys(args.rates)) if args.rates else [args.control_hz]
+    if any(not 100.0 <= r <= 2000.0 for r in rates):
+        parser.error("rates must be in [100, 2000] Hz")
+    if args.grid_out is not None and (not args.rates or CONTROL_RATE_HZ not in rates):
+        parser.error(f"--grid-out needs --rates including {CONTROL_RATE_HZ:g}")
+    out = args.out or Path("results/control_rate" if args.rates else "results/in_env")
     terrain_of = {**ENV_IDS, **EVENT_ENV_IDS}
     policy_config = None
     if "policy" in args.groups:  # fail fast on a missing policy, before spawning workers
         from agents.policy import SavedPolicy, pretrained_dir
 
         policy_config = SavedPolicy(pretrained_dir()).config
+    # What the workers will read; read here first, before they start.
+    model_based = {rate: (model_based_params(control_hz=rate), model_based_rate())
+                   for rate in rates}
     start = time.perf_counter()
-    # Group-major, terrains interleaved, so both workers stay busy to the end; the policy
-    # runs on each terrain's env of its own family.
+    # Group-major, terrains interleaved (and the rates), so both workers stay busy to the
+    # end; the policy runs on each terrain's env of its own family.
     jobs = [(policy_config.terrain_env_id(terrain_of[env_id]) if group == "policy" else env_id,
-             group, args.episodes, args.steps, TEST_SEED_BASE, args.encoder_bits)
-            for group in groups_for(args.groups) for env_id in dict.fromkeys(args.terrains)]
+             group, args.episodes, args.steps, TEST_SEED_BASE, args.encoder_bits, rate)
+            for group in groups_for(args.groups) for env_id in dict.fromkeys(args.terrains)
+            for rate in rates]
     if args.workers == 1:
         cells = [_run_cell_args(job) for job in jobs]
     else:
@@ -663,36 +842,19 @@ def main(argv: list[str] | None = None) -> None:
     order = {terrain_of[env_id]: i for i, env_id in reversed(list(enumerate(args.terrains)))}
     # By terrain, then QuadImpact-v0's family first; stable: group order kept per env.
     cells.sort(key=lambda c: (order[terrain_of[c["env_id"]]], c["env_id"] in EVENT_ENV_IDS))
-    detectors = [d for d in DETECTORS if d in cells[0]["metrics"]]
-    mb = model_based_params()
-    payload = {
-        "command": "quadimpact-evaluate-in-env",
-        "steps": args.steps, "episodes": args.episodes, "first_seed": TEST_SEED_BASE,
-        "encoder_bits": args.encoder_bits,
-        "terrains": args.terrains, "groups": args.groups, "workers": args.workers,
-        "wall_seconds": wall,
-        "definitions": {
-            "contact_force_n": CONTACT_THRESHOLD, "free_margin_ticks": FREE_MARGIN,
-            "min_event_ticks": MIN_EVENT_TICKS, "tick_ms": DT_MS,
-            "random_action_seed": f"default_rng([{RANDOM_ACTION_SALT}, course seed])",
-            "targets": {"f1_min": TARGET_F1, "free_flagged_max": TARGET_FREE_FLAGGED},
-        },
-        "detectors": {
-            "estimator": "env estimator: body ANN (IMU inputs) + calibrated filter and "
-                         "state-dependent threshold (continuous)",
-            "fixed": "the env's model and filter, fixed threshold at the same quantile",
-            "hung": f"{HUNG_MODEL} ANN (hung robot only) + its calibration, same readings",
-            "raw": {"threshold_nm": raw_threshold().tolist()},
-            "model_based": ({"filter": {"sigma_process": mb.sigma_process,
-                                        "sigma_measurement": mb.sigma_measurement,
-                                        "threshold": mb.threshold},
-                             "note": "fixed-base inverse dynamics: body motion is missing"}
-                            if mb is not None else "left out: no model-based calibration"),
-        },
-        "summary": arrange(cells, detectors),
-        "cells": cells,
-    }
-    write_outputs(payload, args.out)
+    payloads = {}
+    for rate in rates:
+        mine = [c for c in cells if c["control_hz"] == rate]
+        payloads[rate] = grid_payload(mine, rate, args, wall, rates if args.rates else None,
+                                      model_based[rate])
+    if not args.rates:
+        write_outputs(payloads[rates[0]], out)
+        return
+    for rate, payload in payloads.items():
+        write_outputs(payload, out / f"{_rate_key(rate)}hz", echo=False)
+    if args.grid_out is not None:
+        write_outputs(payloads[CONTROL_RATE_HZ], args.grid_out, echo=False)
+    write_side_by_side(payloads, out)
 
 
 def _rounded(value):
@@ -706,26 +868,55 @@ def _rounded(value):
     return value
 
 
-def write_outputs(payload: dict, out: Path) -> None:
+def _command(payload: dict) -> str:
+    bits = payload.get("encoder_bits")
+    flag = f" --encoder-bits {bits}" if bits else ""
+    rate = payload.get("control_hz", LEGACY_CONTROL_HZ)
+    rate_flag = "" if rate == CONTROL_RATE_HZ else f" --control-hz {rate:g}"
+    return (f"quadimpact-evaluate-in-env --steps {payload['steps']} "
+            f"--episodes {payload['episodes']}{flag}{rate_flag}")
+
+
+def _rates_note(payload: dict) -> str:
+    rates = payload.get("rates_run")
+    if not rates:
+        return f"wall time {payload['wall_seconds']:.0f} s with {payload['workers']} workers"
+    return (f"written from one run of the grid at {' and '.join(f'{r:g}' for r in rates)} Hz "
+            f"(`--rates {' '.join(f'{r:g}' for r in rates)}`) on the same seeds, wall time "
+            f"{payload['wall_seconds']:.0f} s for all of them with {payload['workers']} "
+            "workers")
+
+
+def write_outputs(payload: dict, out: Path, echo: bool = True) -> None:
     """``results.json`` and ``results.md`` (tables) to ``out``, atomically; prints the md."""
     steps, episodes, wall = payload["steps"], payload["episodes"], payload["wall_seconds"]
-    first_seed, workers = payload["first_seed"], payload["workers"]
+    first_seed = payload["first_seed"]
     cells = payload["cells"]
     detectors = [d for d in DETECTORS if d in cells[0]["metrics"]]
     bits = payload.get("encoder_bits")
-    flag = f" --encoder-bits {bits}" if bits else ""
+    d = payload["definitions"]
+    rate = payload.get("control_hz", LEGACY_CONTROL_HZ)
+    ticks_per_step = cells[0].get("ticks_per_step", 25)
+    step_ms = ticks_per_step * d["tick_ms"]
     md = ["# In-env evaluation of the impact estimator\n",
-          f"`quadimpact-evaluate-in-env --steps {steps} --episodes {episodes}{flag}`: "
-          f"{episodes} episodes per cell on the test courses (seeds {first_seed}+), "
-          f"up to {steps} env steps ({steps * 25 / 1000:g} s) each, difficulty 1; "
-          f"wall time {wall:.0f} s with {workers} workers. Truth: normal force ≥ 1 N on "
+          f"`{_command(payload)}`: {episodes} episodes per cell on the test courses (seeds "
+          f"{first_seed}+), up to {steps} env steps ({steps * step_ms / 1000:g} s: "
+          f"{ticks_per_step} ticks of {d['tick_ms']:g} ms each) at {rate:g} Hz, difficulty 1; "
+          f"{_rates_note(payload)}. Every env and detector runs at {rate:g} Hz with the "
+          f"calibrations of that rate. Truth: normal force ≥ 1 N on "
           f"the foot link (foot) or on any link of the leg (leg). Free swing: commanded swing, "
-          f"no true contact within ±{FREE_MARGIN} ticks. Misses are left out of the delay "
+          f"no true contact within ±{d['free_margin_ms']:g} ms ({d['free_margin_ticks']} "
+          f"ticks). Misses are left out of the delay "
           f"percentiles and given as a share of touchdowns. ρ: Spearman of |F| with the true "
-          f"normal force, median over contacts of ≥ {MIN_EVENT_TICKS} ticks / pooled over "
+          f"normal force, median over contacts of ≥ {d['min_event_ms']:g} ms "
+          f"({d['min_event_ticks']} ticks) / pooled over "
           f"their ticks. Targets (issue 11): F1 ≥ {TARGET_F1} and ≤ "
           f"{100 * TARGET_FREE_FLAGGED:g} % free swing ticks flagged. Sensors: the env's "
           f"defaults{f' with a {bits}-bit motor encoder' if bits else ''}.\n"]
+    if rate != LEGACY_CONTROL_HZ and "policy" in payload.get("groups", []):
+        md.append(f"The shipped policy was trained at {LEGACY_CONTROL_HZ:g} Hz (25 ticks a "
+                  f"step); its rows here run it at {rate:g} Hz, a step of {step_ms:g} ms, "
+                  "outside the rate it was trained at.\n")
     titles = {"estimator": "Default estimator (body ANN with the IMU + calibrated filter and "
                            "state-dependent threshold)",
               "fixed": "The same body ANN and filter with a fixed threshold (same quantile)",
@@ -737,13 +928,222 @@ def write_outputs(payload: dict, out: Path) -> None:
     for det in detectors:
         md.append(f"## {titles[det]}\n\n{markdown_table(payload['summary'], det)}\n")
     if "model_based" not in detectors:
-        md.append("The model-based baseline is left out: no model-based calibration found.\n")
+        note = payload["detectors"]["model_based"]
+        md.append(f"The model-based baseline is {note if isinstance(note, str) else 'absent'}"
+                  ".\n")
     md.append(f"## Default estimator per leg (foot truth): F1 / free swing ticks flagged\n\n"
               f"{per_leg_table(cells)}\n")
     text = "\n".join(md)
     write_results(out, _rounded(payload), text, indent=1)
-    print(text)
+    if echo:
+        print(text)
     print(f"wrote {out / 'results.json'}, {out / 'results.md'} ({wall:.0f} s)")
+
+
+# ---------------------------------------------------------------------- rates side by side
+
+TARGET_F1_DELTA = 0.01  # the rates agree: |F1 - F1 at the reference rate| at most this
+TARGET_FREE_DELTA = 0.005  # and the free swing share within 0.5 percentage point
+
+
+def pooled_over(cells: list[dict], det: str = "estimator", truth: str = "foot") -> dict:
+    """F1 and the free swing share of ``cells`` pooled (their confusion counts and free
+    ticks summed), and the median of their delays' and forces' medians."""
+    counts = np.sum([_pooled(c, det, truth)["confusion"] for c in cells], axis=0)
+    f1, agreement = f1_agreement(counts)
+    free = sum(_pooled(c, det, truth)["free_swing_ticks"] for c in cells)
+    flagged = sum(_pooled(c, det, truth)["free_flagged_ticks"] for c in cells)
+    return {"cells": len(cells), "f1": f1, "agreement": agreement, "free_swing_ticks": free,
+            "free_flagged_share": flagged / free if free else None,
+            "touchdowns": sum(_pooled(c, det, truth)["touchdowns"] for c in cells),
+            "misses": sum(_pooled(c, det, truth)["misses"] for c in cells)}
+
+
+def _row(cells: list[dict]) -> dict:
+    """The side-by-side figures of one row (one cell, or the constants pooled)."""
+    foot, leg = pooled_over(cells), pooled_over(cells, truth="leg")
+
+    def median_of(key: str) -> float | None:
+        vals = [_pooled(c, "estimator", "foot")[key] for c in cells]
+        vals = [v for v in vals if v is not None]
+        return float(np.median(vals)) if vals else None
+
+    return {"f1_foot": foot["f1"], "f1_leg": leg["f1"],
+            "free_flagged_foot": foot["free_flagged_share"],
+            "free_flagged_leg": leg["free_flagged_share"],
+            "touchdowns": foot["touchdowns"], "misses": foot["misses"],
+            "miss_share": foot["misses"] / foot["touchdowns"] if foot["touchdowns"] else None,
+            "delay_median_ms": median_of("delay_median_ms"),
+            "delay_p95_ms": median_of("delay_p95_ms"),
+            "force_at_detection_median_n": median_of("force_at_detection_median_n"),
+            "spearman_per_contact_median": median_of("spearman_per_contact_median")}
+
+
+def side_by_side(payloads: dict[float, dict]) -> dict:
+    """Per terrain x action group (the 27 constants pooled into one row) and over the whole
+    grid, the env's estimator at each rate; the deltas of each rate to the first rate's and
+    whether they are within ``TARGET_F1_DELTA`` / ``TARGET_FREE_DELTA`` (foot and leg)."""
+    rates = list(payloads)
+    rows: list[dict] = []
+    keys = [(c["env_id"], c["group"]) for c in payloads[rates[0]]["cells"]]
+
+    def cells_of(rate: float, env_id: str | None, group: str | None) -> list[dict]:
+        return [c for c in payloads[rate]["cells"]
+                if (env_id is None or c["env_id"] == env_id)
+                and (group is None or c["group"] == group
+                     or (group == "constants" and c["group"].startswith("const(")))]
+
+    labels = []
+    for env_id, group in keys:
+        label = (env_id, "constants" if group.startswith("const(") else group)
+        if label not in labels:
+            labels.append(label)
+    labels.append(("all cells", None))
+    for env_id, group in labels:
+        entry = {"env_id": env_id, "group": group or "all", "rates": {}}
+        for rate in rates:
+            mine = cells_of(rate, None if env_id == "all cells" else env_id, group)
+            entry["rates"][_rate_key(rate)] = _row(mine)
+        ref = entry["rates"][_rate_key(rates[0])]
+        entry["deltas"] = {}
+        for rate in rates[1:]:
+            other = entry["rates"][_rate_key(rate)]
+            delta = {}
+            for key in ("f1_foot", "f1_leg", "free_flagged_foot", "free_flagged_leg"):
+                a, b = ref[key], other[key]
+                delta[key] = None if a is None or b is None else a - b
+            delta["within_targets"] = all(
+                v is not None and abs(v) <= (TARGET_F1_DELTA if k.startswith("f1")
+                                             else TARGET_FREE_DELTA) + 1e-12
+                for k, v in delta.items())
+            entry["deltas"][_rate_key(rate)] = delta
+        rows.append(entry)
+    return {"reference_hz": rates[0], "rates": rates, "rows": rows,
+            "targets": {"f1_delta_max": TARGET_F1_DELTA,
+                        "free_flagged_delta_max": TARGET_FREE_DELTA}}
+
+
+def side_by_side_table(table: dict) -> str:
+    rates = table["rates"]
+    ref = _rate_key(rates[0])
+    others = [_rate_key(r) for r in rates[1:]]
+
+    def both(row: dict, key: str, fmt) -> str:
+        return " / ".join(fmt(row["rates"][_rate_key(r)][key]) for r in rates)
+
+    def f3(v) -> str:
+        return _f(v)
+
+    def f0(v) -> str:
+        return _f(v, "{:.0f}")
+
+    def f2(v) -> str:
+        return _f(v, "{:.2f}")
+
+    def pp(v) -> str:
+        return "-" if v is None else f"{100 * v:+.2f} pp"
+
+    def dd(v) -> str:
+        return "-" if v is None else f"{v:+.3f}"
+
+    head = ("| terrain | actions | F1 foot | F1 leg | free flagged foot | free flagged leg | "
+            "delay median / p95 ms (foot) | misses (foot) | true force at detection N | "
+            "ρ per-contact median | " + " | ".join(
+                f"Δ F1 foot / leg, Δ free foot / leg ({ref} − {o} Hz)" for o in others)
+            + " |")
+    lines = [head, "|" + "---|" * (10 + len(others))]
+    for row in table["rows"]:
+        delays = " / ".join(f"{f0(row['rates'][_rate_key(r)]['delay_median_ms'])}, "
+                            f"{f0(row['rates'][_rate_key(r)]['delay_p95_ms'])}" for r in rates)
+        misses = " / ".join(f"{row['rates'][_rate_key(r)]['misses']} of "
+                            f"{row['rates'][_rate_key(r)]['touchdowns']}" for r in rates)
+        deltas = []
+        for o in others:
+            d = row["deltas"][o]
+            deltas.append(f"{dd(d['f1_foot'])} / {dd(d['f1_leg'])}, {pp(d['free_flagged_foot'])}"
+                          f" / {pp(d['free_flagged_leg'])} "
+                          f"({'within' if d['within_targets'] else 'outside'})")
+        group = row["group"]
+        if group == "constants":
+            group = "27 constants, pooled"
+        lines.append(
+            f"| {row['env_id']} | {group} | {both(row, 'f1_foot', f3)} | "
+            f"{both(row, 'f1_leg', f3)} | {both(row, 'free_flagged_foot', _share)} | "
+            f"{both(row, 'free_flagged_leg', _share)} | {delays} | {misses} | "
+            f"{both(row, 'force_at_detection_median_n', f0)} | "
+            f"{both(row, 'spearman_per_contact_median', f2)} | " + " | ".join(deltas) + " |")
+    return "\n".join(lines)
+
+
+def write_side_by_side(payloads: dict[float, dict], out: Path) -> None:
+    """``results.json`` (the table's figures; each rate's grid is in ``<rate>hz/``) and
+    ``results.md`` of a ``--rates`` run to ``out``."""
+    table = side_by_side(payloads)
+    rates = table["rates"]
+    first = payloads[rates[0]]
+    steps, episodes = first["steps"], first["episodes"]
+    cmd = (f"quadimpact-evaluate-in-env --rates {' '.join(_rate_key(r) for r in rates)} "
+           f"--steps {steps} --episodes {episodes} --out {out.as_posix()}")
+    if first.get("encoder_bits"):
+        cmd += f" --encoder-bits {first['encoder_bits']}"
+    per_rate = []
+    for rate in rates:
+        p = payloads[rate]
+        d = p["definitions"]
+        tps = p["cells"][0].get("ticks_per_step")
+        per_rate.append(f"{rate:g} Hz: a step of {tps} ticks ({tps * d['tick_ms']:g} ms), "
+                        f"free swing margin ±{d['free_margin_ms']:g} ms = "
+                        f"{d['free_margin_ticks']} ticks, per-contact ρ on contacts of ≥ "
+                        f"{d['min_event_ms']:g} ms = {d['min_event_ticks']} ticks; "
+                        f"{sum(c['ticks'] for c in p['cells'])} scored ticks, "
+                        f"{sum(c['sim_seconds'] for c in p['cells']):.0f} s of episode time "
+                        f"in the workers")
+    grid = table["rows"][-1]
+    verdicts = []
+    for o in rates[1:]:
+        d = grid["deltas"][_rate_key(o)]
+        per_row = sum(r["deltas"][_rate_key(o)]["within_targets"] for r in table["rows"][:-1])
+        verdicts.append(
+            f"{rates[0]:g} Hz against {o:g} Hz over the whole grid: ΔF1 foot "
+            f"{d['f1_foot']:+.4f}, leg {d['f1_leg']:+.4f} (target |Δ| ≤ {TARGET_F1_DELTA}); "
+            f"Δ free swing ticks flagged foot {100 * d['free_flagged_foot']:+.2f} pp, leg "
+            f"{100 * d['free_flagged_leg']:+.2f} pp (target |Δ| ≤ {100 * TARGET_FREE_DELTA:g} "
+            f"pp): {'met' if d['within_targets'] else 'missed'}; rows within both targets: "
+            f"{per_row} of {len(table['rows']) - 1}")
+    mb = {f"{r:g}": payloads[r]["detectors"]["model_based"] for r in rates}
+    mb_lines = [f"* {r} Hz: " + ("included (the report's calibration of that rate)"
+                                 if isinstance(v, dict) else v) for r, v in mb.items()]
+    md = ["# The impact estimator at two control rates, side by side\n",
+          f"`{cmd}` (regenerates this page and each rate's full grid in "
+          f"`<rate>hz/results.md`): the in-env grid of `quadimpact-evaluate-in-env` "
+          f"(terrains × action groups; {episodes} episodes per cell, up to {steps} env steps, "
+          f"on the unseen test courses, seeds {first['first_seed']}+, the same at every rate) "
+          f"at {' and '.join(f'{r:g} Hz' for r in rates)}, every env and detector built at "
+          f"the rate with the shipped calibrations of that rate; wall time "
+          f"{first['wall_seconds']:.0f} s with {first['workers']} workers for all rates. "
+          f"Windows are times, converted to ticks at each rate (rounded up):\n",
+          *[f"* {line}" for line in per_rate], "",
+          "The env's estimator (body ANN with the IMU, its calibrated filter and "
+          "state-dependent threshold, continuous mode); each figure is "
+          f"{' / '.join(f'{r:g} Hz' for r in rates)}. The 27 constant actions of a terrain "
+          "are pooled into one row (F1 and free share from their summed counts; delays, force "
+          "and ρ the median of the cells' medians); `all cells` pools the whole grid. A step "
+          "is not the same time at both rates (the env's default step nearest 40 Hz), so an "
+          f"episode of {steps} steps is {steps} policy decisions at either rate.\n",
+          side_by_side_table(table), "",
+          "## Targets\n", *[f"* {v}" for v in verdicts], "",
+          "## Model-based baseline\n", *mb_lines, ""]
+    if "policy" in first.get("groups", []):
+        md.append(f"The shipped policy was trained at {LEGACY_CONTROL_HZ:g} Hz; its rows at "
+                  "other rates run it outside the rate it was trained at (its actions then "
+                  "differ, not only the estimator).\n")
+    text = "\n".join(md)
+    write_results(out, _rounded({"command": cmd, "rates": rates, "side_by_side": table,
+                                 "model_based": mb,
+                                 "grids": {f"{r:g}": f"{_rate_key(r)}hz/results.json"
+                                           for r in rates}}), text, indent=1)
+    print(text)
+    print(f"wrote {out / 'results.json'}, {out / 'results.md'}")
 
 
 if __name__ == "__main__":

@@ -1,9 +1,19 @@
 """Evaluate impact estimators against PyBullet's contact forces.
 
-``quadimpact-report --calibration-data data/noload_calibration.npz``
+``quadimpact-report --calibration-data data/noload_calibration.npz [--control-hz 500]``
 (defaults: 60 contact, 40 gentle, 60 soft and 260 contact-free episodes of 4 legs each, and
 at trot speed (swings of 0.15-0.30 s) 60 contact, 60 soft and 260 contact-free episodes;
 report in ``results/estimator``)
+
+Everything runs at ``--control-hz`` (default ``quadenv.rates.CONTROL_RATE_HZ``, 500 Hz;
+1000 gives the report of before the switch): the scenarios' physics and control
+(``Scene(time_step=1 / control_hz)``), every estimator (``dt = 1 / control_hz``, the shipped
+calibrations of that rate, ``calibration_path(model, control_hz)``), and every figure in ms
+from that rate's tick; the windows given in time (``PER_CONTACT_MIN_MS``) are converted to
+ticks at the rate. The model-based baseline's calibration data must be no-load data of that
+rate (``quadimpact-collect --control-hz``). ``metrics.json`` records the rate
+(``control_hz``): ``quadimpact-evaluate-in-env`` uses the model-based calibration only at it.
+Table I (``paper``) is used as published, whatever the rate.
 
 Runs seeded ``estimator_lab.scenarios`` episodes (seeds disjoint from the no-load data used for
 training and calibration), then every estimator offline on exactly the same recordings:
@@ -27,6 +37,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -41,6 +52,7 @@ from estimator.fileio import atomic_path
 from estimator.impact import foot_force, lever_arm_force, torque_excess
 from estimator.pipeline import (
     ImpactEstimator,
+    accel_window_ticks,
     calibration_path,
     load_calibration,
     raw_residual_threshold,
@@ -49,6 +61,7 @@ from estimator.ukf import FilterParams, paper_params
 from estimator_lab.inverse_dynamics import InverseDynamicsModel
 from estimator_lab.scenarios import Scenario, run_scenario
 from quadenv.motor import DriverNoise
+from quadenv.rates import CONTROL_RATE_HZ
 
 CONTACT_SEED0 = 100_000  # scenario seeds: disjoint from collection seeds 0..9999
 GENTLE_SEED0 = 150_000
@@ -58,7 +71,14 @@ TROT_CONTACT_SEED0 = 400_000  # trot-speed sets: disjoint from the above and the
 TROT_SOFT_SEED0 = 420_000
 TROT_FREE_SEED0 = 450_000
 ONSET_FORCE = 1.0  # N: contact starts at the first tick with true normal force >= this
-DT_MS = 1.0
+PER_CONTACT_MIN_MS = 10.0  # shortest contact event for the per-contact Spearman
+PLOT_MIN_ONSET_MS = 100.0  # the tracking plot's swing: contact after at least this
+
+
+def ms_to_ticks(ms: float, control_hz: float) -> int:
+    """A time of ``ms`` in whole ticks at ``control_hz``, rounded up, at least 1: 10 ms is
+    10 ticks at 1 kHz and 5 at 500 Hz."""
+    return max(1, math.ceil(ms * control_hz / 1000.0 - 1e-9))
 
 
 @dataclass
@@ -74,6 +94,11 @@ class Batch:
     foot_force: np.ndarray
     inside: np.ndarray
     episodes: list[Scenario]
+    dt_ms: float = 1000.0 / CONTROL_RATE_HZ  # one tick of the episodes, ms
+
+    @property
+    def control_hz(self) -> float:
+        return 1000.0 / self.dt_ms
 
     @classmethod
     def stack(cls, episodes: list[Scenario]) -> Batch:
@@ -90,11 +115,14 @@ class Batch:
 
         ticks = np.arange(n_t)[None, :, None]
         windows = np.stack([ep.window_ticks for ep in episodes])[:, None, :]
+        steps = {ep.time_step for ep in episodes}
+        if len(steps) != 1:
+            raise ValueError(f"episodes of different ticks in one batch: {sorted(steps)} s")
         return cls(
             q=pad("q"), dq=pad("dq"), ddq=pad("ddq"), measured_current=pad("measured_current"),
             body=pad("body"),
             normal_force=pad("normal_force"), foot_force=pad("foot_force"),
-            inside=ticks < windows, episodes=episodes,
+            inside=ticks < windows, episodes=episodes, dt_ms=1000.0 * steps.pop(),
         )
 
 
@@ -118,11 +146,12 @@ def run_detector(det: Detector, batch: Batch, mode: str) -> dict[str, np.ndarray
     tf = np.zeros((e, n_t, 4, 2))
     tp_all = np.zeros((e, n_t, 4, 2))
     n_body = det.model.n_inputs - 6 if det.model.n_inputs > 6 else 0
+    dt = batch.dt_ms / 1000.0
     if det.raw:
-        # The model's own acceleration input: the difference over its accel_window.
-        window = int(getattr(det.model, "metadata", {}).get("accel_window", 1))
-        ddq = np.moveaxis(window_acceleration(np.moveaxis(batch.dq, 1, 0), window, DT_MS / 1e3),
-                          0, 1)
+        # The model's own acceleration input: the difference over its accel_window's time
+        # span, in ticks at the batch's rate (as the estimator does).
+        window = accel_window_ticks(getattr(det.model, "metadata", {}), dt)
+        ddq = np.moveaxis(window_acceleration(np.moveaxis(batch.dq, 1, 0), window, dt), 0, 1)
         inputs = np.concatenate([batch.q, batch.dq, ddq, batch.body], axis=-1)
         inputs = inputs[..., :det.model.n_inputs]
         tp = det.model.predict_torque(inputs)
@@ -135,7 +164,7 @@ def run_detector(det: Detector, batch: Batch, mode: str) -> dict[str, np.ndarray
         return {"detected": hit, "force": np.hypot(f[..., 0], f[..., 1]),
                 "gap": np.abs(tm - tp), "tf": tm, "tp": tp}
     params = det.swing_params if mode == "swing" and det.swing_params else det.params
-    est = ImpactEstimator(det.model, params, batch_shape=(e, 4), mode=mode)
+    est = ImpactEstimator(det.model, params, batch_shape=(e, 4), mode=mode, dt=dt)
     est.reset(batch.q[:, 0], batch.dq[:, 0], body=batch.body[:, 0] if n_body else None)
     for t in range(n_t):
         res = est.step(batch.q[:, t], batch.dq[:, t], batch.measured_current[:, t],
@@ -160,7 +189,7 @@ def detection_metrics(contact: Batch, c_out: dict, free: Batch, f_out: dict) -> 
     has_contact = onset >= 0
     hit = has_contact & (detect >= onset)
     early = has_contact & (detect >= 0) & (detect < onset)
-    delays = (detect - onset)[hit] * DT_MS
+    delays = (detect - onset)[hit] * contact.dt_ms
     e_idx, l_idx = np.nonzero(hit)
     force_at_detection = contact.normal_force[e_idx, detect[hit], l_idx]
     free_alarm = _first(f_out["detected"] & free.inside) >= 0
@@ -179,7 +208,7 @@ def detection_metrics(contact: Batch, c_out: dict, free: Batch, f_out: dict) -> 
     }
 
 
-PER_CONTACT_MIN_TICKS = 10
+PER_CONTACT_MIN_TICKS = 10  # ticks at 1 kHz: ``per_contact_spearman``'s default
 
 
 def per_contact_spearman(estimated: np.ndarray, true: np.ndarray, touching: np.ndarray,
@@ -205,7 +234,8 @@ def force_metrics(contact: Batch, c_out: dict) -> dict:
     true = np.hypot(contact.foot_force[..., 0], contact.foot_force[..., 1])
     touching = (true >= ONSET_FORCE) & contact.inside
     est, ref = c_out["force"][touching], true[touching]
-    per_contact, n_events = per_contact_spearman(c_out["force"], true, touching)
+    per_contact, n_events = per_contact_spearman(
+        c_out["force"], true, touching, ms_to_ticks(PER_CONTACT_MIN_MS, contact.control_hz))
     state_true = (contact.normal_force >= ONSET_FORCE) & contact.inside
     state_est = c_out["detected"] & contact.inside
     tp = (state_true & state_est).sum()
@@ -249,12 +279,14 @@ class _ZeroTorque:
         return np.zeros(np.shape(inputs)[:-1] + (2,))
 
 
-def filter_residual(params: FilterParams, q: np.ndarray, residual: np.ndarray) -> np.ndarray:
-    """T_f - T_p of a continuous-mode filter with ``params`` whose residual T_m - T_p is
-    ``residual`` (E, T, 4, 2) N*m: the estimator's own kernels on a zero torque model."""
+def filter_residual(params: FilterParams, q: np.ndarray, residual: np.ndarray,
+                    dt: float = 1.0 / CONTROL_RATE_HZ) -> np.ndarray:
+    """T_f - T_p of a continuous-mode filter with ``params`` at tick ``dt`` (s) whose
+    residual T_m - T_p is ``residual`` (E, T, 4, 2) N*m: the estimator's own kernels on a
+    zero torque model."""
     e, n_t = q.shape[:2]
     est = ImpactEstimator(_ZeroTorque(), params, batch_shape=(e, 4), mode="continuous",
-                          measurement="torque", backend="numpy")
+                          measurement="torque", backend="numpy", dt=dt)
     est.reset(q[:, 0], np.zeros_like(q[:, 0]))
     out = np.empty_like(residual)
     for t in range(n_t):
@@ -289,7 +321,7 @@ def gap_decomposition(noisy: Batch, quiet: Batch, model, params: FilterParams,
     ``alone_max`` (max |L(part)| on its own), and RMS of each; ``raw`` the same without the
     filter. ``check``: the largest |q - q_quiet| and |L(r) - reference_gap|.
     """
-    dt = DT_MS / 1000.0
+    dt = noisy.dt_ms / 1000.0
     k_t = model.torque_per_amp
     q, dq, a_b = noisy.q, noisy.dq, noisy.ddq.copy()
     a_b[:, 0] = 0.0  # the estimator starts at tick 0 with no earlier rate: no acceleration
@@ -309,8 +341,8 @@ def gap_decomposition(noisy: Batch, quiet: Batch, model, params: FilterParams,
     lengths = np.array([ep.q.shape[0] for ep in noisy.episodes])[:, None, None]
     before = ((ticks < np.where(onset >= 0, onset, n_t)[:, None, :]) & noisy.inside
               & (ticks < lengths - 1))
-    total = filter_residual(params, q, t_m - tp)
-    filtered = {k: filter_residual(params, q, v) for k, v in parts.items()}
+    total = filter_residual(params, q, t_m - tp, dt)
+    filtered = {k: filter_residual(params, q, v, dt) for k, v in parts.items()}
     result = {"ticks": int(before.sum()), "check": {
         "max_abs_q_difference": float(np.abs(q - quiet.q).max()),
         "max_abs_dq_difference": float(np.abs(dq - quiet.dq).max()),
@@ -340,16 +372,19 @@ def gap_decomposition(noisy: Batch, quiet: Batch, model, params: FilterParams,
     return result
 
 
-def build_detectors(calibration_data: Path | None) -> tuple[list[Detector], dict]:
+def build_detectors(calibration_data: Path | None, control_hz: float = CONTROL_RATE_HZ
+                    ) -> tuple[list[Detector], dict]:
+    """The report's detectors with the shipped calibrations at ``control_hz``; the
+    model-based one calibrated on ``calibration_data`` (no-load data of that rate)."""
     body, extended, paper = (load_pretrained(name) for name in ("body", "extended", "paper"))
-    body_cal = load_calibration(calibration_path("body"))
-    ext_cal = load_calibration(calibration_path("extended"))
-    paper_cal = load_calibration(calibration_path("paper"))
+    body_cal = load_calibration(calibration_path("body", control_hz))
+    ext_cal = load_calibration(calibration_path("extended", control_hz))
+    paper_cal = load_calibration(calibration_path("paper", control_hz))
     # The raw detector thresholds |T_m - T_p| at the calibration's largest no-load raw
     # residual, with the same 1.1 margin; it runs no filter, so its sigmas are unused.
-    raw_thr = raw_residual_threshold(calibration_path("body"))
+    raw_thr = raw_residual_threshold(calibration_path("body", control_hz))
     raw_params = FilterParams((1.0, 1.0), (1.0, 1.0), tuple(raw_thr))
-    fixed = load_calibration(calibration_path("body"), rule="fixed")
+    fixed = load_calibration(calibration_path("body", control_hz), rule="fixed")
     info = {}
     detectors = [
         Detector("raw residual (body ANN, no filter)", body, raw_params, raw=True),
@@ -362,7 +397,13 @@ def build_detectors(calibration_data: Path | None) -> tuple[list[Detector], dict
     ]
     if calibration_data is not None:
         idm = InverseDynamicsModel()
-        id_params, summary = calibrate(idm, load_dataset(calibration_data))
+        dataset = load_dataset(calibration_data)
+        data_hz = float(dataset.metadata.get("control_rate_hz") or 1000.0)
+        if abs(data_hz - control_hz) > 1e-6 * control_hz:
+            raise ValueError(f"{calibration_data} is no-load data at {data_hz:g} Hz; the "
+                             f"report runs at {control_hz:g} Hz (collect it with "
+                             f"quadimpact-collect --control-hz {control_hz:g})")
+        id_params, summary = calibrate(idm, dataset)
         info["model_based_calibration"] = {"filter": id_params.to_dict(), **summary}
         detectors.append(Detector("model-based (PyBullet ID + calibrated filter)", idm,
                                   id_params))
@@ -380,11 +421,13 @@ DECOMPOSED = ("contact", "trot_contact")  # Table II and its decomposition
 DEFAULT = "calibrated (body ANN; state-dependent threshold, fixed in swing mode) [default]"
 
 
-def simulate(counts: dict[str, int], log=print) -> tuple[dict[str, Batch], float]:
-    """Run ``counts[kind]`` seeded episodes of each scenario kind."""
+def simulate(counts: dict[str, int], log=print, control_hz: float = CONTROL_RATE_HZ
+             ) -> tuple[dict[str, Batch], float]:
+    """Run ``counts[kind]`` seeded episodes of each scenario kind at ``control_hz``."""
     start = time.perf_counter()
     batches = {
-        kind: Batch.stack([run_scenario(SEED0[kind] + i, kind) for i in range(n)])
+        kind: Batch.stack([run_scenario(SEED0[kind] + i, kind, control_hz=control_hz)
+                           for i in range(n)])
         for kind, n in counts.items() if n > 0
     }
     elapsed = time.perf_counter() - start
@@ -392,15 +435,18 @@ def simulate(counts: dict[str, int], log=print) -> tuple[dict[str, Batch], float
     return batches, elapsed
 
 
-def evaluate(counts: dict[str, int], calibration_data: Path | None, log=print) -> dict:
+def evaluate(counts: dict[str, int], calibration_data: Path | None, log=print,
+             control_hz: float = CONTROL_RATE_HZ) -> dict:
     """Metrics of every detector on each contact set (contact, gentle, soft; trot_contact,
-    trot_soft) against its free set (``FREE_SET``), Table II's decomposition, the targets."""
+    trot_soft) against its free set (``FREE_SET``), Table II's decomposition, the targets,
+    all at ``control_hz``."""
     wall0 = time.perf_counter()
-    batches, sim_seconds = simulate(counts, log)
+    batches, sim_seconds = simulate(counts, log, control_hz)
     frees = {k: batches.pop(k) for k in set(FREE_SET.values()) if k in batches}
     batches = {k: b for k, b in batches.items() if FREE_SET[k] in frees}
-    detectors, info = build_detectors(calibration_data)
+    detectors, info = build_detectors(calibration_data, control_hz)
     results = {
+        "control_hz": float(control_hz), "tick_ms": 1000.0 / control_hz,
         "episodes": {k: {"count": n, "seeds": [SEED0[k], SEED0[k] + n - 1]}
                      for k, n in counts.items() if n > 0},
         "simulation_seconds": sim_seconds, "sets": {k: {} for k in batches}, **info,
@@ -427,7 +473,7 @@ def evaluate(counts: dict[str, int], calibration_data: Path | None, log=print) -
                 f"{row['force_at_detection_n_median']:.0f} N, spearman {row['spearman']:.3f}")
         log(f"    ({time.perf_counter() - t0:.0f} s)")
     t0 = time.perf_counter()
-    results["table_ii_decomposition"] = decompose_sets(batches, default_gaps)
+    results["table_ii_decomposition"] = decompose_sets(batches, default_gaps, control_hz)
     results["decomposition_seconds"] = time.perf_counter() - t0
     log(f"  Table II decomposition ({results['decomposition_seconds']:.0f} s)")
     results["targets"] = check_targets(results["sets"])
@@ -436,7 +482,8 @@ def evaluate(counts: dict[str, int], calibration_data: Path | None, log=print) -
     return results
 
 
-def decompose_sets(batches: dict[str, Batch], default_gaps: dict) -> dict:
+def decompose_sets(batches: dict[str, Batch], default_gaps: dict,
+                   control_hz: float = CONTROL_RATE_HZ) -> dict:
     """``gap_decomposition`` of the hung-robot model's gap (``extended`` + its calibration,
     the paper's method) on each set of ``DECOMPOSED``, on the exact joint state: only there
     is the inverse dynamics exact (its residue ~0), so only there do the parts add up. The
@@ -445,13 +492,14 @@ def decompose_sets(batches: dict[str, Batch], default_gaps: dict) -> dict:
     out = {}
     idm = InverseDynamicsModel()
     hung = Detector("extended", load_pretrained("extended"),
-                    load_calibration(calibration_path("extended")))
+                    load_calibration(calibration_path("extended", control_hz)))
     try:
         for kind in default_gaps:
             seeds = [(ep.seed, ep.kind) for ep in batches[kind].episodes]
-            noisy = Batch.stack([run_scenario(s, k, sensors=None) for s, k in seeds])
-            quiet = Batch.stack([run_scenario(s, k, noise=QUIET_DRIVER, sensors=None)
+            noisy = Batch.stack([run_scenario(s, k, sensors=None, control_hz=control_hz)
                                  for s, k in seeds])
+            quiet = Batch.stack([run_scenario(s, k, noise=QUIET_DRIVER, sensors=None,
+                                              control_hz=control_hz) for s, k in seeds])
             c_cont = run_detector(hung, noisy, "continuous")
             out[kind] = gap_decomposition(noisy, quiet, hung.model, hung.params, idm,
                                           c_cont["tf"] - c_cont["tp"])
@@ -504,9 +552,16 @@ def write_report(results: dict, out: Path) -> None:
     with atomic_path(out / "metrics.json", suffix=".json") as tmp:
         tmp.write_text(json.dumps(results, indent=1) + "\n")
     eps = results["episodes"]
+    rate = results.get("control_hz", 1000.0)
+    flag = "" if rate == CONTROL_RATE_HZ else f" --control-hz {rate:g}"
     lines = [
         "# Impact estimator against PyBullet's contact forces",
         "",
+        f"`quadimpact-report{flag}"
+        + (" --calibration-data <no-load data at that rate>"
+           if "model_based_calibration" in results else "")
+        + f"`: every scenario, estimator and calibration at {rate:g} Hz (a tick of "
+        f"{1000.0 / rate:g} ms); wall time {results.get('wall_seconds', 0):.0f} s.",
         "Episodes (4 legs each, seeds inclusive): "
         + ", ".join(f"{k} {v['count']} (seeds {v['seeds'][0]}..{v['seeds'][1]})"
                     for k, v in eps.items()) + ".",
@@ -518,7 +573,8 @@ def write_report(results: dict, out: Path) -> None:
         "same) count false alarms on the trot-speed free swings. Spearman per contact: the "
         "median over contact events (one episode's leg; its ticks with true |F| >= "
         f"{ONSET_FORCE:g} N) of Spearman's rho between estimated and true |F| within the event; "
-        f"events with fewer than {PER_CONTACT_MIN_TICKS} ticks or a constant estimate are "
+        f"events shorter than {PER_CONTACT_MIN_MS:g} ms "
+        f"({ms_to_ticks(PER_CONTACT_MIN_MS, rate)} ticks) or with a constant estimate are "
         "skipped (the default estimator's count is given under each table).",
     ]
     for kind, rows in results["sets"].items():
@@ -652,9 +708,9 @@ def plot_tracking(contact: Batch, tr: dict, name: str, path: Path) -> None:
     import matplotlib.pyplot as plt
 
     onset = _first((contact.normal_force >= ONSET_FORCE) & contact.inside)
-    e, leg = np.argwhere(onset > 100)[0]
+    e, leg = np.argwhere(onset * contact.dt_ms > PLOT_MIN_ONSET_MS)[0]
     window = contact.episodes[e].window_ticks[leg]
-    t = np.arange(window) * DT_MS
+    t = np.arange(window) * contact.dt_ms
     torque_per_amp = load_pretrained("extended").torque_per_amp
     fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
     for j, joint in enumerate(("hip", "knee")):
@@ -668,7 +724,7 @@ def plot_tracking(contact: Batch, tr: dict, name: str, path: Path) -> None:
         ax2.plot(t, contact.normal_force[e, :window, leg], color="k", ls="--", lw=0.8,
                  label="true normal force")
         ax2.set_ylabel("normal force (N)")
-        ax.axvline(onset[e, leg] * DT_MS, color="r", lw=0.8)
+        ax.axvline(onset[e, leg] * contact.dt_ms, color="r", lw=0.8)
         if j == 0:
             ax.legend(loc="upper left", fontsize=8)
             ax2.legend(loc="upper right", fontsize=8)
@@ -693,15 +749,20 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--trot-free-episodes", type=int, default=260,
                         help="trot-speed contact-free swings (false alarms of both trot sets)")
     parser.add_argument("--calibration-data", type=Path, default=None,
-                        help="no-load dataset to calibrate the model-based baseline (omit "
-                             "to skip that baseline)")
+                        help="no-load dataset to calibrate the model-based baseline, "
+                             "collected at --control-hz (omit to skip that baseline)")
+    parser.add_argument("--control-hz", type=float, default=CONTROL_RATE_HZ,
+                        help="control (= physics) rate of the scenarios and every estimator, "
+                             f"Hz (default {CONTROL_RATE_HZ:g}); the calibrations at that rate")
     parser.add_argument("--out", type=Path, default=Path("results/estimator"))
     args = parser.parse_args(argv)
     counts = {"contact": args.contact_episodes, "gentle": args.gentle_episodes,
               "soft": args.soft_episodes, "free": args.free_episodes,
               "trot_contact": args.trot_contact_episodes, "trot_soft": args.trot_soft_episodes,
               "trot_free": args.trot_free_episodes}
-    results = evaluate(counts, args.calibration_data)
+    if not 100.0 <= args.control_hz <= 2000.0:
+        parser.error("--control-hz must be in [100, 2000] Hz")
+    results = evaluate(counts, args.calibration_data, control_hz=args.control_hz)
     write_report(results, args.out)
     print(f"wrote {args.out / 'report.md'}")
 

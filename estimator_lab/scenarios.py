@@ -16,6 +16,10 @@ swings every leg once from A to B at the same time, then holds B. The kinds:
   speed, swings of 0.15-0.30 s (the env's trot swing lasts 0.2 s; the others last 0.3-0.7 s),
   every other range unchanged.
 
+Every episode runs at a control (= physics) rate, ``control_hz`` (default the envs',
+``quadenv.rates.CONTROL_RATE_HZ``): one PyBullet step per tick, ``Scene(time_step=1 /
+control_hz)``; the episode keeps its tick (``Scenario.time_step``).
+
 Each tick records what a real robot would log (q, dq, measured current) and PyBullet's ground
 truth (normal force on each leg's links, the foot's contact force vector).
 """
@@ -30,6 +34,7 @@ import numpy as np
 from estimator.body import BodyFeatureStream
 from estimator.kinematics import forward_kinematics, inverse_kinematics, knee_position
 from quadenv.motor import DriverNoise
+from quadenv.rates import CONTROL_RATE_HZ
 from quadenv.robot import LEG_NAMES, Quadruped, Scene
 from quadenv.sensors import SensorParams
 from quadenv.swing import SwingTrajectory, joint_targets
@@ -110,6 +115,7 @@ class Scenario:
     ground_depth: np.ndarray
     kind: str
     seed: int
+    time_step: float = 1.0 / CONTROL_RATE_HZ  # s: one control (= physics) tick
 
 
 def run_scenario(
@@ -118,6 +124,7 @@ def run_scenario(
     config: ScenarioConfig | None = None,
     noise: DriverNoise | None = None,
     sensors: SensorParams | None = ROBOT_SENSORS,
+    control_hz: float = CONTROL_RATE_HZ,
 ) -> Scenario:
     """Simulate one episode; everything random comes from ``seed``.
 
@@ -125,13 +132,14 @@ def run_scenario(
     reading does not feed back into the physics, so ``DriverNoise("none", 0.0, 0.0)`` gives
     the same swing with ``measured_current`` equal to the true current (up to the current
     sensor's ADC and offset). ``sensors``: the robot's (default: the env's); None: exact.
+    ``control_hz``: the control (= physics) rate, Hz; every time of the config is in s.
     """
     if kind not in PRESETS:
         raise ValueError(f"kind must be one of {sorted(PRESETS)}, got {kind!r}")
     if config is None:
         config = PRESETS[kind]
     rng = np.random.default_rng(seed)
-    with Scene() as scene:
+    with Scene(time_step=1.0 / control_hz) as scene:
         robot = Quadruped(
             scene, np.random.default_rng(rng.integers(2**63)),
             base_position=(0.0, 0.0, HIP_HEIGHT), fixed_base=True, noise=noise,
@@ -191,7 +199,7 @@ def run_scenario(
             normal[tick], rec["foot_force"][tick] = contact.leg_normal, contact.foot_force
     return Scenario(
         normal_force=normal, swing_ticks=swing_ticks, window_ticks=window, obstacle=obstacles,
-        ground_depth=depths, kind=kind, seed=seed, body=body, **rec,
+        ground_depth=depths, kind=kind, seed=seed, body=body, time_step=scene.time_step, **rec,
     )
 
 

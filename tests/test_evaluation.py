@@ -1,9 +1,10 @@
 """The calibrated estimator on a seeded set of scenario runs, against PyBullet's forces.
 
-Figures measured on these exact seeded sets with the shipped `extended` model and
-calibration: paper experiment (52 contact swings, 52 contact-free swings): recall 1.000,
-0 false alarms, delay median / p95 1 / 1 ms, Spearman 0.949; compliant ground (52 swings):
-recall 1.000, delay 1 / 2 ms, Pearson 0.984, Spearman 0.980. The floors leave room only for
+Figures measured at 1 kHz (``RATE``: the scenarios, the calibration and the filter's tick)
+on these exact seeded sets with the shipped `extended` model and calibration: paper
+experiment (52 contact swings, 52 contact-free swings): recall 1.000, 0 false alarms, delay
+median / p95 1 / 1 ms, Spearman 0.949; compliant ground (52 swings): recall 1.000, delay
+1 / 2 ms, Pearson 0.984, Spearman 0.980. The floors leave room only for
 numeric noise across machines; a change to the model, filter or scenarios that costs
 accuracy fails here.
 """
@@ -29,6 +30,12 @@ from estimator_lab.report import (
 from estimator_lab.scenarios import PRESETS, run_scenario
 
 SEED0 = 300_000  # disjoint from training (0), held-out (1000), calibration (2000), report
+RATE = 1000.0  # Hz: the rate these figures were measured at (scenarios and calibrations)
+
+
+def scenario(seed: int, kind: str, **kwargs):
+    """``run_scenario`` at ``RATE``."""
+    return run_scenario(seed, kind, control_hz=RATE, **kwargs)
 
 # The accuracy figures are measurements over 13-26 scenario runs each: slow tests (.ci/run's
 # slow stage), in one xdist worker (xdist_group) so the module's fixtures run once there. The
@@ -37,20 +44,20 @@ SEED0 = 300_000  # disjoint from training (0), held-out (1000), calibration (200
 
 @pytest.fixture(scope="module")
 def scenario_runs():
-    contact = Batch.stack([run_scenario(SEED0 + i, "contact") for i in range(13)])
-    free = Batch.stack([run_scenario(SEED0 + 500 + i, "free") for i in range(13)])
+    contact = Batch.stack([scenario(SEED0 + i, "contact") for i in range(13)])
+    free = Batch.stack([scenario(SEED0 + 500 + i, "free") for i in range(13)])
     return contact, free
 
 
 @pytest.fixture(scope="module")
 def soft_runs():
-    return Batch.stack([run_scenario(SEED0 + 1000 + i, "soft") for i in range(13)])
+    return Batch.stack([scenario(SEED0 + 1000 + i, "soft") for i in range(13)])
 
 
 @pytest.fixture(scope="module")
 def calibrated():
     return Detector("calibrated", load_pretrained("extended"),
-                    load_calibration(calibration_path("extended")))
+                    load_calibration(calibration_path("extended", RATE)))
 
 
 @pytest.mark.slow
@@ -116,7 +123,7 @@ def test_trot_presets_swing_at_trot_speed() -> None:
         lo, hi = PRESETS[kind].duration
         assert 0.15 <= lo < hi <= 0.30, (kind, lo, hi)
     assert PRESETS["trot_soft"].stiffness == PRESETS["soft"].stiffness
-    episode = run_scenario(SEED0 + 2000, "trot_free")
+    episode = scenario(SEED0 + 2000, "trot_free")
     assert np.all((episode.swing_ticks >= 150) & (episode.swing_ticks <= 300))
     assert episode.normal_force.max() == 0.0  # the terrain sits below reach
 
@@ -150,8 +157,8 @@ def test_gap_decomposition_parts_on_a_tiny_run(calibrated) -> None:
 
     seeds = [SEED0 + 3000, SEED0 + 3001]
     # On the exact state, where inverse dynamics is exact and the parts add up.
-    noisy = Batch.stack([run_scenario(s, "trot_contact", sensors=None) for s in seeds])
-    quiet = Batch.stack([run_scenario(s, "trot_contact", noise=QUIET_DRIVER, sensors=None)
+    noisy = Batch.stack([scenario(s, "trot_contact", sensors=None) for s in seeds])
+    quiet = Batch.stack([scenario(s, "trot_contact", noise=QUIET_DRIVER, sensors=None)
                          for s in seeds])
     out = run_detector(calibrated, noisy, "continuous")
     idm = InverseDynamicsModel()
@@ -184,14 +191,30 @@ def test_default_estimator_in_the_swing_lifecycle_at_trot_speed() -> None:
     the filter). Measured on these seeds: recall 1.000 of 40, 0 false alarms of 40."""
     from estimator.pipeline import ImpactEstimator
 
-    est = ImpactEstimator.from_pretrained(mode="swing", batch_shape=(10, 4))
+    est = ImpactEstimator.from_pretrained(mode="swing", batch_shape=(10, 4), dt=1.0 / RATE)
     assert est.params.threshold_slopes is None
     assert ImpactEstimator.from_pretrained().params.threshold_slopes is not None
     default = Detector("default", est.model, est.params)
-    contact = Batch.stack([run_scenario(SEED0 + 2000 + i, "trot_contact") for i in range(10)])
-    free = Batch.stack([run_scenario(SEED0 + 2500 + i, "trot_free") for i in range(10)])
+    contact = Batch.stack([scenario(SEED0 + 2000 + i, "trot_contact") for i in range(10)])
+    free = Batch.stack([scenario(SEED0 + 2500 + i, "trot_free") for i in range(10)])
     metrics = detection_metrics(contact, run_detector(default, contact, "swing"),
                                 free, run_detector(default, free, "swing"))
     assert metrics["contact_swings"] >= 38 and metrics["free_swings"] == 40, metrics
     assert metrics["recall"] >= 0.97, metrics
     assert metrics["false_alarms_per_1000"] <= 25.0, metrics  # at most 1 of 40
+
+
+def test_scenarios_and_batches_keep_their_rate() -> None:
+    """A scenario runs at its ``control_hz``: the same seeded swing in half the ticks at
+    500 Hz, its tick kept; a batch's delays are in ms of that tick, and one rate a batch."""
+    from estimator_lab.report import ms_to_ticks
+
+    slow = run_scenario(SEED0 + 2000, "trot_free", control_hz=500.0)
+    fast = run_scenario(SEED0 + 2000, "trot_free", control_hz=RATE)
+    assert slow.time_step == 2e-3 and fast.time_step == 1e-3
+    assert np.all(np.abs(2 * slow.swing_ticks - fast.swing_ticks) <= 1)
+    assert np.all((slow.swing_ticks >= 75) & (slow.swing_ticks <= 150))
+    assert Batch.stack([slow]).dt_ms == 2.0 and Batch.stack([fast]).dt_ms == 1.0
+    with pytest.raises(ValueError, match="different ticks"):
+        Batch.stack([slow, fast])
+    assert ms_to_ticks(10.0, 500.0) == 5 and ms_to_ticks(10.0, RATE) == 10

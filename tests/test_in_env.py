@@ -32,7 +32,7 @@ def test_free_swing_share_excludes_ticks_near_contact():
     assert free[:30, 0].all() and not free[30:, 0].any()
     flag = np.zeros((n, 1), bool)
     flag[[5, 35]] = True  # one false alarm in free swing, one near contact (not counted)
-    tally = in_env.Tally()
+    tally = in_env.Tally(control_hz=1000.0)  # 15 ms = 15 ticks
     tally.add(np.repeat(flag, 4, 1), np.zeros((n, 4)), np.repeat(truth, 4, 1) * 10.0,
               np.repeat(swing, 4, 1))
     pooled = tally.summary([0, 1, 2, 3])
@@ -52,6 +52,87 @@ def test_touchdown_delay_with_a_miss_and_a_skipped_start():
     assert in_env.contact_events(truth) == [(0, 5), (20, 30), (50, 55), (70, 80)]
     delays, misses = in_env.touchdown_delays(flag, truth)
     assert delays == [3.0, 0.0] and misses == 1
+    # The same ticks at 500 Hz are 2 ms each; the true force at the first flag of each.
+    delays, misses = in_env.touchdown_delays(flag, truth, in_env.tick_ms(500.0))
+    assert delays == [6.0, 0.0] and misses == 1
+    force = np.arange(100.0)
+    assert in_env.detection_forces(flag, truth, force) == [23.0, 70.0]
+
+
+def test_windows_are_times_in_ticks_at_the_rate():
+    assert in_env.tick_ms(1000.0) == 1.0 and in_env.tick_ms(500.0) == 2.0
+    # 1 kHz keeps the ticks of before the rate was a parameter.
+    assert in_env.ms_to_ticks(in_env.FREE_MARGIN_MS, 1000.0) == in_env.FREE_MARGIN == 15
+    assert in_env.ms_to_ticks(in_env.MIN_EVENT_MS, 1000.0) == in_env.MIN_EVENT_TICKS == 20
+    # Rounded up: the window covers at least its time (15 ms = 7.5 ticks at 500 Hz).
+    assert in_env.ms_to_ticks(15.0, 500.0) == 8 and in_env.ms_to_ticks(20.0, 500.0) == 10
+    assert in_env.ms_to_ticks(0.1, 500.0) == 1 and in_env.ms_to_ticks(10.0, 240.0) == 3
+    for hz in (500.0, 1000.0):
+        tally = in_env.Tally(control_hz=hz)
+        assert tally.margin * tally.tick_ms >= in_env.FREE_MARGIN_MS
+        assert (tally.margin - 1) * tally.tick_ms < in_env.FREE_MARGIN_MS
+        assert tally.min_event * tally.tick_ms == in_env.MIN_EVENT_MS
+    d = in_env.rate_definitions(500.0)
+    assert (d["free_margin_ticks"], d["min_event_ticks"], d["tick_ms"]) == (8, 10, 2.0)
+
+
+def test_free_swing_margin_at_500_hz():
+    # Touchdown at tick 45 at 500 Hz: the 15 ms margin is 8 ticks, so ticks 37..44 are near.
+    n = 60
+    swing = np.zeros((n, 4), bool)
+    swing[:40] = True
+    truth = np.zeros((n, 4))
+    truth[45:] = 10.0
+    tally = in_env.Tally(control_hz=500.0)
+    tally.add(np.zeros((n, 4), bool), np.zeros((n, 4)), truth, swing)
+    assert tally.summary([0, 1, 2, 3])["free_swing_ticks"] == 4 * 37
+
+
+def test_model_based_calibration_only_at_its_rate(tmp_path):
+    path = tmp_path / "metrics.json"
+    entry = {"filter": {"sigma_process": [0.01, 0.01], "sigma_measurement": [0.2, 0.1],
+                        "threshold": [1.5, 0.6], "alpha": 10.0, "beta": 2.0, "kappa": 0.0}}
+    path.write_text(json.dumps({"model_based_calibration": entry}))  # no rate: 1 kHz
+    assert in_env.model_based_rate(path) == 1000.0
+    assert in_env.model_based_params(path, control_hz=1000.0) is not None
+    assert in_env.model_based_params(path, control_hz=500.0) is None
+    assert in_env.model_based_params(path) is not None  # no rate asked: as before
+    path.write_text(json.dumps({"control_hz": 500.0, "model_based_calibration": entry}))
+    assert in_env.model_based_params(path, control_hz=500.0).threshold == (1.5, 0.6)
+    assert in_env.model_based_params(path, control_hz=1000.0) is None
+    path.write_text(json.dumps({"control_hz": 500.0}))
+    assert in_env.model_based_rate(path) is None
+
+
+def _cell(env_id, group, hz, f1_counts, free, flagged):
+    pooled = {"confusion": list(f1_counts), "free_swing_ticks": free,
+              "free_flagged_ticks": flagged, "touchdowns": 10, "misses": 1,
+              "delay_median_ms": 2.0, "delay_p95_ms": 4.0,
+              "force_at_detection_median_n": 50.0, "spearman_per_contact_median": 0.9}
+    truth = {"pooled": pooled}
+    return {"env_id": env_id, "group": group, "control_hz": hz,
+            "metrics": {"estimator": {"foot": truth, "leg": truth}}}
+
+
+def test_side_by_side_pools_counts_and_checks_the_deltas():
+    # 500 Hz: TP 95, FP 5, FN 5 -> F1 0.95; 1 kHz: 96/4/4 -> 0.96 (delta -0.01: within).
+    a = [_cell("Flat", "zero", 500.0, (95, 5, 5, 100), 1000, 10),
+         _cell("Flat", "const(0,0,1)", 500.0, (95, 5, 5, 100), 1000, 10)]
+    b = [_cell("Flat", "zero", 1000.0, (96, 4, 4, 100), 1000, 5),
+         _cell("Flat", "const(0,0,1)", 1000.0, (96, 4, 4, 100), 1000, 20)]
+    table = in_env.side_by_side({500.0: {"cells": a}, 1000.0: {"cells": b}})
+    rows = {(r["env_id"], r["group"]): r for r in table["rows"]}
+    assert set(rows) == {("Flat", "zero"), ("Flat", "constants"), ("all cells", "all")}
+    zero = rows[("Flat", "zero")]
+    assert zero["rates"]["500"]["f1_foot"] == pytest.approx(0.95)
+    assert zero["deltas"]["1000"]["f1_foot"] == pytest.approx(-0.01)
+    assert zero["deltas"]["1000"]["free_flagged_foot"] == pytest.approx(0.005)
+    assert zero["deltas"]["1000"]["within_targets"]
+    consts = rows[("Flat", "constants")]["deltas"]["1000"]
+    assert consts["free_flagged_foot"] == pytest.approx(-0.01) and not consts["within_targets"]
+    grid = rows[("all cells", "all")]["rates"]["1000"]
+    assert grid["free_flagged_foot"] == pytest.approx(25 / 2000)
+    assert "| Flat | zero | 0.950 / 0.960 |" in in_env.side_by_side_table(table)
 
 
 def test_per_contact_spearman_known_answer():
@@ -100,7 +181,9 @@ ENV_FLOORS = {
 
 @pytest.mark.parametrize(("env_id", "group"), list(ENV_FLOORS))
 def test_env_estimator_holds_its_floor_under_any_action(env_id, group):
-    cell = in_env.run_cell(env_id, group, episodes=1, steps=160, first_seed=FLOOR_SEED)
+    # Measured at 1 kHz, the rate of these floors.
+    cell = in_env.run_cell(env_id, group, episodes=1, steps=160, first_seed=FLOOR_SEED,
+                           control_hz=1000.0)
     pooled = cell["metrics"]["estimator"]["foot"]["pooled"]
     floor = ENV_FLOORS[(env_id, group)]
     assert pooled["free_swing_ticks"] > 500
@@ -116,12 +199,15 @@ def test_rerun_reproduces_the_envs_own_estimate():
     # estimator re-run that way must give the env's flags and forces exactly.
     from estimator.pipeline import ImpactEstimator
 
-    env = in_env._env("QuadImpactFlat-v0")
-    ep = in_env.run_episode(env, "random", FLOOR_SEED + 1, 40)
-    flag, force = in_env._rerun(ImpactEstimator.from_pretrained(batch_shape=(4,)), ep,
-                                ep["q"].shape[0])
-    np.testing.assert_array_equal(flag, ep["flag"])
-    np.testing.assert_array_equal(force, ep["force"])
+    for hz in (1000.0, 500.0):
+        env = in_env._env("QuadImpactFlat-v0", control_hz=hz)
+        ep = in_env.run_episode(env, "random", FLOOR_SEED + 1, 40)
+        assert ep["q"].shape[0] == 40 * env.unwrapped.ticks_per_step
+        flag, force = in_env._rerun(ImpactEstimator.from_pretrained(batch_shape=(4,),
+                                                                    dt=1.0 / hz), ep,
+                                    ep["q"].shape[0])
+        np.testing.assert_array_equal(flag, ep["flag"])
+        np.testing.assert_array_equal(force, ep["force"])
 
 
 def test_event_env_cells_score_the_whole_step_and_the_gait_it_ran():
@@ -129,17 +215,18 @@ def test_event_env_cells_score_the_whole_step_and_the_gait_it_ran():
     # episode must hold every tick of every step, its swing the one the gait ran.
     from estimator.pipeline import ImpactEstimator
 
-    env = in_env._env("QuadImpactEventsFlat-v0")
+    env = in_env._env("QuadImpactEventsFlat-v0", control_hz=1000.0)  # the rate measured at
     steps = 40
     ep = in_env.run_episode(env, "random", FLOOR_SEED + 1, steps)
     n = ep["q"].shape[0]
     assert n == steps * env.unwrapped.ticks_per_step
     assert ep["swing"].shape == (n, 4) and 0.2 < ep["swing"].mean() < 0.6
-    flag, force = in_env._rerun(ImpactEstimator.from_pretrained(batch_shape=(4,)), ep, n)
+    flag, force = in_env._rerun(ImpactEstimator.from_pretrained(batch_shape=(4,), dt=1e-3),
+                                ep, n)
     np.testing.assert_array_equal(flag, ep["flag"])
     np.testing.assert_array_equal(force, ep["force"])
     cell = in_env.run_cell("QuadImpactEventsFlat-v0", "const(1,0,0)", episodes=1, steps=80,
-                           first_seed=FLOOR_SEED)
+                           first_seed=FLOOR_SEED, control_hz=1000.0)
     pooled = cell["metrics"]["estimator"]["foot"]["pooled"]
     assert cell["ticks"] == 80 * 25 and pooled["free_swing_ticks"] > 300
     assert pooled["f1"] >= 0.9, pooled
