@@ -18,13 +18,15 @@ pytestmark = pytest.mark.xdist_group("collect")
 
 @pytest.fixture(scope="module")
 def short_dataset():
-    return collect(CollectionConfig(seconds=6.0, seed=11))
+    # At 1 kHz, the rate its counts assume (the collector's default is the envs' rate).
+    return collect(CollectionConfig(seconds=6.0, seed=11), control_hz=1000.0)
 
 
 def test_hung_collection_reports_no_contacts(short_dataset) -> None:
     # collect() raises on any contact point; the metadata records the check.
     assert short_dataset.metadata["contact_points_seen"] == 0
     assert short_dataset.n_samples == 6000 * 4
+    assert short_dataset.metadata["control_rate_hz"] == 1000.0
 
 
 def test_collector_refuses_data_with_contacts() -> None:
