@@ -12,6 +12,7 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv, VecNormalize
 
 from agents.config import MODEL_FILE, VECNORM_FILE, TrainConfig
+from agents.info_filter import TrainingInfoFilter
 from quadenv.observation import ObservationLayout
 
 ALGORITHMS: dict[str, type[BaseAlgorithm]] = {"ppo": PPO, "sac": SAC,
@@ -41,13 +42,16 @@ class LayoutMismatchError(ValueError):
 def make_training_env(config: TrainConfig, difficulty: float | None = None,
                       seed_offset: int = 0) -> VecEnv:
     """``config.n_envs`` monitored envs (``SubprocVecEnv`` when more than one, unless
-    ``config.vec_env`` is "dummy"); env i is seeded with ``config.seed + seed_offset + i``."""
+    ``config.vec_env`` is "dummy"); env i is seeded with ``config.seed + seed_offset + i``.
+    Each env's ``info`` is cut to what training reads (``TrainingInfoFilter``) before it
+    crosses the process pipe."""
     subproc = config.n_envs > 1 and config.vec_env == "subproc"
     return make_vec_env(
         f"quadenv:{config.env_id}", n_envs=config.n_envs, seed=config.seed + seed_offset,
         vec_env_cls=SubprocVecEnv if subproc else DummyVecEnv,
         env_kwargs=config.env_make_kwargs(difficulty),
-        monitor_kwargs={"info_keywords": ("is_success",)})
+        monitor_kwargs={"info_keywords": ("is_success",)},
+        wrapper_class=TrainingInfoFilter)
 
 
 def normalize(venv: VecEnv, config: TrainConfig) -> VecNormalize:
