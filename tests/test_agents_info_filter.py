@@ -37,7 +37,7 @@ def test_training_envs_return_what_training_reads_and_ppo_still_counts_episodes(
     ends = []
     for _ in range(200):
         _, _, dones, infos = venv.step(action)
-        for done, info in zip(dones, infos):
+        for done, info in zip(dones, infos, strict=True):
             assert set(info) <= set(TRAINING_INFO_KEYS) | VEC_ENV_KEYS
             assert "is_success" in info
             if done:
