@@ -22,29 +22,16 @@ import re
 import statistics
 import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
+from worktrees import REPO, detached, short_revision
+
 from estimator.fileio import write_results
 
-REPO = Path(__file__).resolve().parents[1]
 TARGET_RATIO = 0.40
 # pytest's last line, "478 passed, 1 skipped in 258.62s (0:04:18)" (with -q: no rules)
 SUMMARY = re.compile(r"(\d+ (?:passed|failed).*?) in [\d.]+s")
-
-
-def checkout(revision: str, into: Path) -> Path:
-    """A clean tree of ``revision`` at ``into`` (a detached git worktree: the tests that
-    read the checkout's git index find one)."""
-    subprocess.run(["git", "worktree", "add", "--detach", str(into), revision], cwd=REPO,
-                   capture_output=True, check=True)
-    return into
-
-
-def remove(tree: Path) -> None:
-    subprocess.run(["git", "worktree", "remove", "--force", str(tree)], cwd=REPO,
-                   capture_output=True)
 
 
 def time_suite(tree: Path, extra: list[str]) -> dict:
@@ -91,16 +78,10 @@ def main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
     if args.current_runs < 1 or args.baseline_runs < 1:
         parser.error("--current-runs and --baseline-runs must be >= 1")
-    head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=REPO,
-                          capture_output=True, text=True, check=True).stdout.strip()
-    with tempfile.TemporaryDirectory(prefix="bench-tests-") as tmp:
-        trees = {"current": checkout("HEAD", Path(tmp) / "current"),
-                 "baseline": checkout(args.baseline, Path(tmp) / "baseline")}
-        try:
-            timed = _time_all(trees, args)
-        finally:
-            for tree in trees.values():
-                remove(tree)
+    head = short_revision("HEAD")
+    with detached({"current": "HEAD", "baseline": args.baseline},
+                  prefix="bench-tests-") as trees:
+        timed = _time_all(trees, args)
     runs, slow = timed
     median = {k: statistics.median(r["seconds"] for r in v) for k, v in runs.items()}
     ratio = median["current"] / median["baseline"]
