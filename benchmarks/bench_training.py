@@ -1,9 +1,23 @@
-"""Training throughput on this machine: PPO env steps per second in each worker layout.
+"""Training throughput on this machine: PPO env steps per second, today's tree against a
+baseline revision, and in each worker layout.
 
-    python benchmarks/bench_training.py [--env QuadImpact-v0] [--rollouts 3] [--n-steps 1024]
+    python benchmarks/bench_training.py --baseline REV [--pairs 3] [--rollouts 2]
+                                        [--n-steps N] [--also-vec-env dummy]
+    python benchmarks/bench_training.py --layouts [--env QuadImpact-v0] [--rollouts 3]
 
-Layouts, measured one after the other in this run (the same env, PPO settings and
-``--rollouts`` rollouts + updates each, after one warm-up rollout):
+``--baseline REV`` (e.g. d3d59ad): the main job (``train_rl.py`` with no options: its env,
+arm, curriculum, base action, n_envs, vec_env and PPO hyperparameters, each tree's own
+``TrainConfig`` / ``train_cli`` defaults) with today's code (this checkout) and with a
+detached worktree of REV (``worktrees.detached``), each run in a child process
+(``train_child.py``, cwd and ``PYTHONPATH`` at the tree, this interpreter): one warm-up
+rollout + update, then ``--rollouts`` timed rollouts + updates. The runs interleave (current,
+baseline, current, ...; ``--pairs`` of each) so the machine's load hits both alike; prints
+each run, the medians and the ratio now / baseline (env steps/s and simulated s per wall s,
+from each env's ``dt``). ``--n-steps`` shortens both trees' rollouts alike;
+``--also-vec-env`` adds today's tree with another vec env to the rotation (the layout choice).
+
+``--layouts``: the layouts table, measured one after the other in this process's tree (the
+same env, PPO settings and ``--rollouts`` rollouts + updates each, after one warm-up rollout):
 
 (a) one run, one env in its own process (``DummyVecEnv``);
 (b) one run, two ``SubprocVecEnv`` workers (the parent runs the policy);
@@ -16,8 +30,8 @@ Layouts, measured one after the other in this run (the same env, PPO settings an
 Each layout reports env steps per second in all (collection + updates), the collection
 rate alone and the learner's share. No evaluation runs here (``train_rl.py`` evaluates in
 its own process, ``agents.callbacks.HeldOutEvalCallback``). Writes
-``results/bench_training.{json,md}``. Targets (issue 13): >= 1000 env steps/s in all on
-2 cores as the study runs; >= 700 for one training run.
+``results/bench_training.{json,md}`` with the sections run. Targets (issue 13): >= 1000 env
+steps/s in all on 2 cores as the study runs; >= 700 for one training run.
 """
 
 from __future__ import annotations
@@ -26,11 +40,18 @@ import argparse
 import json
 import os
 import platform
+import statistics
+import subprocess
+import sys
 import time
 from pathlib import Path
 
+from worktrees import REPO, detached, short_revision
+
 from agents.rollout import SPAWN
 from estimator.fileio import atomic_path
+
+CHILD = Path(__file__).resolve().parent / "train_child.py"
 
 TARGET_STUDY = 1000.0
 TARGET_SINGLE = 700.0
@@ -108,21 +129,92 @@ def measure_side_by_side(n_runs: int, env_id: str, n_steps: int, batch_size: int
             "per_run_steps_per_s": [r["steps_per_s"] for r in runs]}
 
 
-def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--env", default="QuadImpact-v0")
-    parser.add_argument("--rollouts", type=int, default=3)
-    parser.add_argument("--n-steps", type=int, default=1024,
-                        help="PPO n_steps per env (the default config has 2048)")
-    parser.add_argument("--batch-size", type=int, default=256)
-    parser.add_argument("--batch-sizes", type=int, nargs="*", default=[64, 256, 1024])
-    parser.add_argument("--out-dir", type=Path, default=Path("results"))
-    args = parser.parse_args(argv)
-    if min(args.rollouts, args.n_steps, args.batch_size) < 1:
-        parser.error("--rollouts, --n-steps and --batch-size must be >= 1")
+def run_child(tree: Path, extra: list[str]) -> dict:
+    """``train_child.py`` (today's copy) with ``tree``'s code: its JSON line, and the
+    1-minute load average before it."""
+    load = os.getloadavg()[0]
+    done = subprocess.run([sys.executable, str(CHILD), *extra], cwd=tree,
+                          env={**os.environ, "PYTHONPATH": str(tree)},
+                          capture_output=True, text=True)
+    if done.returncode != 0:
+        raise SystemExit(f"the timed run failed in {tree} (exit {done.returncode}):\n"
+                         f"{done.stderr[-3000:]}")
+    return {**json.loads(done.stdout.strip().splitlines()[-1]), "load_1min": load}
 
+
+def rotation(pairs: int, variants: list[str]) -> list[str]:
+    """The run order: ``variants`` in turn (current, baseline, ...), ``pairs`` rounds."""
+    return [name for _ in range(pairs) for name in variants]
+
+
+def compare(trees: dict[str, tuple[Path, list[str]]], pairs: int, common: list[str]
+            ) -> dict[str, list[dict]]:
+    """``{variant: [runs]}``: each variant (a tree and its extra child options) ``pairs``
+    times, interleaved."""
+    runs: dict[str, list[dict]] = {name: [] for name in trees}
+    for name in rotation(pairs, list(trees)):
+        tree, extra = trees[name]
+        run = run_child(tree, [*common, *extra])
+        runs[name].append(run)
+        print(f"{name:>22}: {run['steps_per_s']:6.0f} env steps/s in all, "
+              f"{run['collect_steps_per_s']:6.0f} collecting, "
+              f"{run['steps_per_s'] * run['sim_dt_s']:5.1f}x real time, "
+              f"{run['cpu_ms_per_step']:.2f} CPU ms per step "
+              f"(load {run['load_1min']:.1f})", flush=True)
+    return runs
+
+
+def summarise_comparison(runs: dict[str, list[dict]]) -> dict:
+    """Medians per variant and each one's ratio to the baseline (env steps/s, and simulated
+    s per wall s)."""
+    out = {}
+    for name, rows in runs.items():
+        out[name] = {key: statistics.median(r[key] for r in rows)
+                     for key in ("steps_per_s", "collect_steps_per_s", "cpu_ms_per_step")}
+        out[name]["realtime_factor"] = statistics.median(r["steps_per_s"] * r["sim_dt_s"]
+                                                         for r in rows)
+        out[name]["sim_dt_s"] = rows[0]["sim_dt_s"]
+        out[name]["settings"] = rows[0]["settings"]
+    base = out["baseline"]
+    for row in out.values():
+        row["vs_baseline"] = row["steps_per_s"] / base["steps_per_s"]
+        row["realtime_vs_baseline"] = row["realtime_factor"] / base["realtime_factor"]
+        row["cpu_vs_baseline"] = row["cpu_ms_per_step"] / base["cpu_ms_per_step"]
+    return out
+
+
+def comparison_markdown(command: str, head: str, baseline: str, runs: dict[str, list[dict]],
+                        summary: dict) -> list[str]:
+    lines = ["## The main job, today's tree against a baseline, one sitting", "",
+             f"`{command}` (current = {head}, baseline = {baseline}; runs interleaved; each: "
+             "a warm-up rollout + update, then the timed rollouts + updates; no evaluation)",
+             "", "| variant | env steps/s in all | collecting only | sim s per wall s | "
+             "now / baseline | CPU ms per env step (all processes) | CPU now / baseline | "
+             "settings |", "|---|---|---|---|---|---|---|---|"]
+    for name, row in summary.items():
+        s = row["settings"]
+        lines.append(
+            f"| {name} | {row['steps_per_s']:.0f} | {row['collect_steps_per_s']:.0f} | "
+            f"{row['realtime_factor']:.1f}x | {row['vs_baseline']:.2f}x | "
+            f"{row['cpu_ms_per_step']:.2f} | {row['cpu_vs_baseline']:.2f} | {s['env_id']}, "
+            f"{s['arm']}, {s['n_envs']} envs {s['vec_env']}, n_steps {s['n_steps']}, "
+            f"batch {s['batch_size']}, {s['n_epochs']} epochs, "
+            f"{row['sim_dt_s'] * 1e3:.0f} ms per step |")
+    lines += ["", "Each run (in order):", "",
+              "| variant | env steps/s | CPU ms per env step | load (1 min) before |",
+              "|---|---|---|---|"]
+    order = {name: iter(rows) for name, rows in runs.items()}
+    for name in rotation(len(next(iter(runs.values()))), list(runs)):
+        run = next(order[name])
+        lines.append(f"| {name} | {run['steps_per_s']:.0f} | {run['cpu_ms_per_step']:.2f} | "
+                     f"{run['load_1min']:.1f} |")
+    return lines + [""]
+
+
+def layouts(args) -> tuple[list[str], dict]:
+    """The layouts table (a)-(f) of today's tree (in this process)."""
     start = time.perf_counter()
-    common = (args.n_steps, args.batch_size, args.rollouts)
+    common = (args.n_steps or 1024, args.batch_size, args.rollouts)
     rows = {
         "(a) one run, one env in-process": measure(args.env, 1, *common),
         "(b) one run, 2 SubprocVecEnv workers": measure(args.env, 2, *common),
@@ -132,7 +224,7 @@ def main(argv: list[str] | None = None) -> None:
         "(e) 2 independent runs side by side, 4 in-process envs each": measure_side_by_side(
             2, args.env, *common, envs_per_run=4),
     }
-    batch_rows = {size: measure(args.env, 1, args.n_steps, size, args.rollouts)
+    batch_rows = {size: measure(args.env, 1, common[0], size, args.rollouts)
                   for size in args.batch_sizes}
     single = rows["(a) one run, one env in-process"]["steps_per_s"]
     best_single = max(row["steps_per_s"] for name, row in rows.items()
@@ -144,15 +236,13 @@ def main(argv: list[str] | None = None) -> None:
         "one run": f"{best_single:.0f} env steps/s (>= {TARGET_SINGLE:.0f}) "
                    f"{'met' if best_single >= TARGET_SINGLE else 'MISSED'}",
     }
-    machine = f"{platform.machine()}, {os.cpu_count()} cores"
     lines = [
-        "# bench_training", "",
-        f"`python benchmarks/bench_training.py --env {args.env} --rollouts {args.rollouts} "
-        f"--n-steps {args.n_steps}`; machine: {machine}; PPO (the project's defaults, "
-        f"n_steps {args.n_steps} per env, batch {args.batch_size}), torch 1 thread per "
-        f"process; {args.rollouts} rollouts + updates per layout after a warm-up; no "
-        "evaluation. Wall time of the benchmark: "
-        f"{time.perf_counter() - start:.0f} s.", "",
+        "## Layouts", "",
+        f"`python benchmarks/bench_training.py --layouts --env {args.env} --rollouts "
+        f"{args.rollouts} --n-steps {common[0]}`; PPO (the project's defaults, n_steps "
+        f"{common[0]} per env, batch {args.batch_size}), torch 1 thread per process; "
+        f"{args.rollouts} rollouts + updates per layout after a warm-up; no evaluation. "
+        f"Wall time: {time.perf_counter() - start:.0f} s.", "",
         "| layout | env steps/s in all | collecting only | learner share | vs (a) |",
         "|---|---|---|---|---|",
     ]
@@ -165,13 +255,72 @@ def main(argv: list[str] | None = None) -> None:
     for size, row in batch_rows.items():
         lines.append(f"| {size} | {row['steps_per_s']:.0f} | "
                      f"{100 * row['learner_share']:.1f} % |")
-    lines += ["", "targets:", *(f"- {k}: {v}" for k, v in verdicts.items())]
+    lines += ["", "targets:", *(f"- {k}: {v}" for k, v in verdicts.items()), ""]
+    return lines, {"env": args.env, "layouts": rows,
+                   "batch_sizes": {str(k): v for k, v in batch_rows.items()},
+                   "verdicts": verdicts}
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--baseline", metavar="REV", default=None,
+                        help="a git revision to time the main job against, e.g. d3d59ad")
+    parser.add_argument("--pairs", type=int, default=3,
+                        help="timed runs of each variant (interleaved)")
+    parser.add_argument("--also-vec-env", choices=("subproc", "dummy"), nargs="*", default=[],
+                        help="today's tree with this vec env too, in the same rotation")
+    parser.add_argument("--layouts", action="store_true", help="also the layouts table")
+    parser.add_argument("--env", default="QuadImpact-v0", help="the layouts table's env")
+    parser.add_argument("--rollouts", type=int, default=2)
+    parser.add_argument("--n-steps", type=int, default=None,
+                        help="PPO n_steps per env (None: the main job's, 2048; the layouts "
+                             "table's: 1024)")
+    parser.add_argument("--batch-size", type=int, default=256, help="the layouts table's")
+    parser.add_argument("--batch-sizes", type=int, nargs="*", default=[64, 256, 1024])
+    parser.add_argument("--out-dir", type=Path, default=Path("results"))
+    args = parser.parse_args(argv)
+    if args.baseline is None and not args.layouts:
+        parser.error("nothing to do: pass --baseline REV and/or --layouts")
+    if min(args.rollouts, args.batch_size, args.pairs) < 1 or (args.n_steps or 1) < 1:
+        parser.error("--rollouts, --n-steps, --pairs and --batch-size must be >= 1")
+    return args
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = parse_args(argv)
+    machine = f"{platform.machine()}, {os.cpu_count()} cores"
+    lines = ["# bench_training", "", f"machine: {machine}", ""]
+    payload: dict = {"machine": machine}
+    if args.baseline is not None:
+        head = short_revision("HEAD")
+        common = ["--rollouts", str(args.rollouts)]
+        if args.n_steps is not None:
+            common += ["--n-steps", str(args.n_steps)]
+        command = (f"python benchmarks/bench_training.py --baseline {args.baseline} --pairs "
+                   f"{args.pairs} " + " ".join(common)
+                   + (f" --also-vec-env {' '.join(args.also_vec_env)}"
+                      if args.also_vec_env else ""))
+        with detached({"baseline": args.baseline}, prefix="bench-training-") as trees:
+            variants = {"current": (REPO, []), "baseline": (trees["baseline"], [])}
+            for vec_env in args.also_vec_env:
+                variants[f"current, {vec_env}"] = (REPO, ["--vec-env", vec_env])
+            runs = compare(variants, args.pairs, common)
+        summary = summarise_comparison(runs)
+        now = summary["current"]
+        print(f"median current {now['steps_per_s']:.0f}, baseline "
+              f"{summary['baseline']['steps_per_s']:.0f} env steps/s: now / baseline "
+              f"{now['vs_baseline']:.2f} (sim s per wall s: {now['realtime_vs_baseline']:.2f}; "
+              f"CPU per env step: {now['cpu_vs_baseline']:.2f})")
+        lines += comparison_markdown(command, head, args.baseline, runs, summary)
+        payload["main_job"] = {"command": command, "current": head,
+                               "baseline": args.baseline, "runs": runs, "summary": summary}
+    if args.layouts:
+        text, rows = layouts(args)
+        lines += text
+        payload.update(rows)
     text = "\n".join(lines) + "\n"
     print(text)
     args.out_dir.mkdir(parents=True, exist_ok=True)
-    payload = {"env": args.env, "machine": machine, "layouts": rows,
-               "batch_sizes": {str(k): v for k, v in batch_rows.items()},
-               "verdicts": verdicts}
     with atomic_path(args.out_dir / "bench_training.json") as tmp:
         tmp.write_text(json.dumps(payload, indent=2))
     with atomic_path(args.out_dir / "bench_training.md") as tmp:
