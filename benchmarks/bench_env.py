@@ -1,7 +1,7 @@
 """Speed of the envs: simulated seconds per wall second, side by side in one run.
 
     python benchmarks/bench_env.py [--steps 400] [--repeats 3] [--terrain flat mixed]
-                                   [--baseline SRC]
+                                   [--baseline REV_OR_SRC]
 
 (a) one env in this process: ``QuadImpact-v0`` per terrain for channel = "estimated",
     "true" and "none", and ``QuadImpactEvents-v0`` (the study's env) for the channels
@@ -12,9 +12,16 @@
     throughput;
 (c) two independent processes, one env each, stepping side by side (how a study's runs
     share the machine), total throughput;
-(d) with ``--baseline SRC`` (a checkout of another version, e.g. ``git worktree add
-    /tmp/old REV``): rows (a) of the mixed course timed with that version's code in a child
-    process, in this run, and the ratio now / then.
+(d) with ``--baseline REV`` (a git revision, checked out in a detached worktree for the run,
+    ``worktrees.detached``; or ``SRC``, a checkout's folder): ``QuadImpact-v0`` and
+    ``QuadImpactEvents-v0`` on the mixed course with their default arm, zero and uniform
+    random actions, with today's code and with the baseline's, and pybullet's own
+    ``MinitaurBulletEnv`` (``minitaur_yardstick``) as a yardstick, each in a child process
+    (``env_child.py``, cwd and ``PYTHONPATH`` at its tree), interleaved (current, baseline,
+    Minitaur, ... ``--repeats`` rounds): the real-time factor of each (the env's own
+    simulated s per step, ``env.unwrapped.dt``; Minitaur's ``_time_step * _action_repeat``,
+    over the wall s per step), now / baseline and now / Minitaur. Targets: each env
+    >= 2x the baseline and >= 6x Minitaur.
 
 Every env runs a 50 m course, so that no episode ends at the finish line; each figure is the
 median over ``--repeats`` runs of ``--steps`` steps after a warm-up, zero actions (or, with
@@ -37,11 +44,16 @@ import time
 from pathlib import Path
 
 import numpy as np
+from env_child import ACTIONS, case_name
+from worktrees import REPO, detached, is_revision, short_revision
 
 from estimator.fileio import atomic_path
 
 TARGET_REALTIME = 25.0
 TARGET_ESTIMATOR_SHARE = 0.25
+TARGET_VS_BASELINE = 2.0
+TARGET_VS_MINITAUR = 6.0
+CHILD = Path(__file__).resolve().parent / "env_child.py"
 V0, EVENTS = "QuadImpact-v0", "QuadImpactEvents-v0"
 
 
@@ -143,47 +155,122 @@ def time_independent(n_procs: int, terrain: str, steps: int, seed: int) -> float
     return float(sum(rates))
 
 
-def time_baseline(src: Path, cases: list[tuple[str, str]], steps: int, repeats: int,
-                  actions: str = "zero") -> dict[str, float]:
-    """Median wall seconds per step of (env_id, channel) on the mixed course with the code
-    in ``src``, timed in a child process (``--single``) that imports it first."""
-    out = {}
-    for env_id, channel in cases:
-        command = [sys.executable, str(Path(__file__).resolve()), "--single", env_id, channel,
-                   "--steps", str(steps), "--repeats", str(repeats), "--actions", actions]
-        child_env = {**os.environ, "PYTHONPATH": str(Path(src).resolve())}
-        done = subprocess.run(command, env=child_env, capture_output=True, text=True,
-                              check=False)
-        if done.returncode != 0:
-            out[f"{env_id}/{channel}"] = float("nan")
-            print(f"baseline {env_id}/{channel} failed in {src}:\n{done.stderr[-2000:]}")
-            continue
-        out[f"{env_id}/{channel}"] = float(done.stdout.strip().splitlines()[-1])
+def run_child(tree: Path, extra: list[str]) -> dict:
+    """``env_child.py`` (today's copy) with ``tree``'s code: ``{case: {"s_per_step",
+    "sim_dt_s"}}`` and the 1-minute load average before it under ``"load_1min"``."""
+    load = os.getloadavg()[0]
+    done = subprocess.run([sys.executable, str(CHILD), *extra], cwd=tree,
+                          env={**os.environ, "PYTHONPATH": str(tree)},
+                          capture_output=True, text=True)
+    if done.returncode != 0:
+        raise SystemExit(f"the timed run failed in {tree} (exit {done.returncode}):\n"
+                         f"{done.stderr[-3000:]}")
+    return {**json.loads(done.stdout.strip().splitlines()[-1]), "load_1min": load}
+
+
+def compare(baseline: Path, steps: int, repeats: int) -> dict[str, list[dict]]:
+    """``{"current" | "baseline" | "minitaur": [child results]}``, ``repeats`` rounds of
+    current, baseline, Minitaur (seeds 0, 1, ...)."""
+    variants = {"current": (REPO, []), "baseline": (Path(baseline), []),
+                "minitaur": (REPO, ["--minitaur"])}
+    runs: dict[str, list[dict]] = {name: [] for name in variants}
+    for seed in range(repeats):
+        for name, (tree, extra) in variants.items():
+            run = run_child(tree, [*extra, "--steps", str(steps), "--seed", str(seed)])
+            runs[name].append(run)
+            rates = ", ".join(f"{k} {v['sim_dt_s'] / v['s_per_step']:.1f}x"
+                              for k, v in run.items() if k != "load_1min")
+            print(f"{name:>8} (load {run['load_1min']:.1f}): {rates}", flush=True)
+    return runs
+
+
+def realtime_factors(runs: dict[str, list[dict]]) -> dict[str, dict[str, float]]:
+    """``{variant: {case: real-time factor}}``: the env's simulated s per step over the
+    median wall s per step."""
+    out: dict[str, dict[str, float]] = {}
+    for name, rows in runs.items():
+        cases = [k for k in rows[0] if k != "load_1min"]
+        out[name] = {case: rows[0][case]["sim_dt_s"]
+                     / statistics.median(r[case]["s_per_step"] for r in rows)
+                     for case in cases}
     return out
 
 
-def main(argv: list[str] | None = None) -> None:
+def comparison_rows(factors: dict[str, dict[str, float]]) -> tuple[list[str], list[dict]]:
+    """The comparison table's markdown rows and records, and each env's verdicts."""
+    lines = ["| env | actions | baseline | now | now / baseline | Minitaur | now / Minitaur |"
+             " targets (>= 2x baseline, >= 6x Minitaur) |", "|---|---|---|---|---|---|---|---|"]
+    records = []
+    for case, now in factors["current"].items():
+        env_id, actions = case.split("/")
+        then = factors["baseline"].get(case, float("nan"))
+        minitaur = factors["minitaur"][case_name("Minitaur", actions)]
+        vs_base, vs_minitaur = now / then, now / minitaur
+        met = vs_base >= TARGET_VS_BASELINE and vs_minitaur >= TARGET_VS_MINITAUR
+        lines.append(f"| {env_id} | {actions} | {then:.1f}x | {now:.1f}x | {vs_base:.2f} | "
+                     f"{minitaur:.2f}x | {vs_minitaur:.1f} | "
+                     f"{'met' if met else 'MISSED'} |")
+        records.append({"env": env_id, "actions": actions, "baseline_realtime": then,
+                        "realtime": now, "minitaur_realtime": minitaur,
+                        "now_vs_baseline": vs_base, "now_vs_minitaur": vs_minitaur,
+                        "met": met})
+    return lines, records
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--steps", type=int, default=400, help="env steps per timed run")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--terrain", nargs="+", default=["flat", "mixed"])
     parser.add_argument("--workers", type=int, default=2)
-    parser.add_argument("--baseline", type=Path, default=None, metavar="SRC",
-                        help="a source tree of another version to time beside this one")
-    parser.add_argument("--actions", choices=("zero", "random"), default="zero",
+    parser.add_argument("--baseline", default=None, metavar="REV_OR_SRC",
+                        help="a git revision (e.g. d3d59ad) or a checkout's folder of another "
+                             "version to time beside this one, with Minitaur (d)")
+    parser.add_argument("--actions", choices=ACTIONS, default="zero",
                         help="the timed steps' actions (a): zero, or uniform in the box")
-    parser.add_argument("--single", nargs=2, metavar=("ENV_ID", "CHANNEL"), default=None,
-                        help=argparse.SUPPRESS)  # the baseline's child process
     parser.add_argument("--out-dir", type=Path, default=Path("results"),
                         help="where bench_env.json and bench_env.md go")
     args = parser.parse_args(argv)
     if args.steps < 10 or args.repeats < 1 or args.workers < 1:
         parser.error("need --steps >= 10, --repeats >= 1, --workers >= 1")
-    if args.single:
-        print(statistics.median(time_single(*args.single, "mixed", args.steps, seed,
-                                            args.actions)[0]
-                                for seed in range(args.repeats)))
-        return
+    if args.baseline is not None and not Path(args.baseline).is_dir() \
+            and not is_revision(args.baseline):
+        parser.error(f"--baseline {args.baseline!r} is neither a folder nor a git revision")
+    return args
+
+
+def baseline_comparison(args) -> tuple[list[str], dict]:
+    """(d): markdown lines and the JSON record; the baseline checked out if a revision."""
+    source = args.baseline
+    if Path(source).is_dir():
+        runs = compare(Path(source), args.steps, args.repeats)
+        label = f"the source tree {Path(source).name}"
+    else:
+        with detached({"baseline": source}, prefix="bench-env-") as trees:
+            runs = compare(trees["baseline"], args.steps, args.repeats)
+        label = f"{short_revision(source)} (a detached worktree)"
+    factors = realtime_factors(runs)
+    table, records = comparison_rows(factors)
+    command = (f"python benchmarks/bench_env.py --baseline {source} --steps {args.steps} "
+               f"--repeats {args.repeats}")
+    loads = [r["load_1min"] for rows in runs.values() for r in rows]
+    lines = ["## (d) Today's code against a baseline, and pybullet's Minitaur", "",
+             f"`{command}`: current = {short_revision('HEAD')} (this checkout), baseline = "
+             f"{label}; mixed course, default arm; {args.repeats} rounds of current, "
+             "baseline, Minitaur in child processes, interleaved; real-time factor = the "
+             "env's simulated s per step (its dt: "
+             + ", ".join(f"{case} {1e3 * v['sim_dt_s']:.0f} ms"
+                         for case, v in runs["current"][0].items() if "/zero" in case)
+             + f"; Minitaur {1e3 * runs['minitaur'][0]['Minitaur/zero']['sim_dt_s']:.0f} ms) "
+             f"over the median wall s per step; 1-minute load before the children "
+             f"{min(loads):.1f}-{max(loads):.1f}.", "", *table, ""]
+    return lines, {"command": command, "runs": runs, "realtime_factors": factors,
+                   "rows": records, "targets": {"vs_baseline": TARGET_VS_BASELINE,
+                                                "vs_minitaur": TARGET_VS_MINITAUR}}
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = parse_args(argv)
     step_time = make_env(V0, "flat", "none").dt
     machine = (f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores; "
                f"{args.steps} steps x {args.repeats} repeats, {step_time * 1e3:.0f} ms simulated "
@@ -198,9 +285,7 @@ def main(argv: list[str] | None = None) -> None:
                 for seed in range(args.repeats)]
         rows[env_id, terrain, channel] = (statistics.median(r[0] for r in runs),
                                           statistics.median(r[1] for r in runs))
-    baseline = (time_baseline(args.baseline, [(V0, "estimated"), (EVENTS, "estimated")],
-                              args.steps, args.repeats, args.actions)
-                if args.baseline else {})
+    comparison, baseline = baseline_comparison(args) if args.baseline else ([], None)
     table = ["| env | terrain | impact channel | env steps/s | real-time factor | "
              "estimator share of step |", "|---|---|---|---|---|---|"]
     records = []
@@ -220,12 +305,6 @@ def main(argv: list[str] | None = None) -> None:
             f"{'met' if realtime >= TARGET_REALTIME else 'MISSED'}, estimator share {share:.1%} "
             f"(<= {TARGET_ESTIMATOR_SHARE:.0%}) "
             f"{'met' if share <= TARGET_ESTIMATOR_SHARE else 'MISSED'}")
-    comparison = []
-    for key, then in baseline.items():
-        env_id, channel = key.split("/")
-        now = rows[env_id, "mixed", channel][0]
-        comparison.append(f"| {env_id} | mixed | {channel} | {step_time / then:.1f}x | "
-                          f"{step_time / now:.1f}x | {then / now:.2f}x |")
     terrain = args.terrain[-1]
     single = rows[V0, terrain, "estimated"][0]
     vec = statistics.median(time_subproc(args.workers, terrain, args.steps, seed)
@@ -241,22 +320,20 @@ def main(argv: list[str] | None = None) -> None:
                 f"{independent * single:.2f}x one in-process env")
     print(f"\n{workers}")
     markdown = [f"# bench_env\n\n`python benchmarks/bench_env.py"
-                f"{' --baseline SRC' if args.baseline else ''}"
+                f"{' --baseline ' + args.baseline if args.baseline else ''}"
                 f"{' --actions random' if args.actions == 'random' else ''}`; {machine}\n",
                 *table, "",
                 workers, ""]
     if comparison:
-        markdown += ["Against the baseline source tree, timed in this run (real-time factor):",
-                     "", "| env | terrain | channel | baseline | now | now / baseline |",
-                     "|---|---|---|---|---|---|", *comparison, ""]
-        print("\n" + "\n".join(markdown[-len(comparison) - 2:]))
+        markdown += comparison
+        print("\n" + "\n".join(comparison))
     markdown += ["targets:", *[f"- {v}" for v in verdicts]]
     print("\ntargets:\n  " + "\n  ".join(verdicts))
     summary = {"machine": machine, "steps": args.steps, "repeats": args.repeats,
                "step_time_s": step_time, "rows": records, "workers": args.workers,
                "workers_terrain": terrain, "workers_steps_per_s": total,
                "independent_steps_per_s": independent,
-               "baseline_seconds_per_step": baseline, "verdicts": verdicts}
+               "baseline": baseline, "verdicts": verdicts}
     write_results(args.out_dir, summary, "\n".join(markdown) + "\n")
 
 
