@@ -9,6 +9,7 @@ a temporary folder, removed after.
 from __future__ import annotations
 
 import contextlib
+import signal
 import subprocess
 import tempfile
 from collections.abc import Iterator
@@ -47,13 +48,22 @@ def is_revision(source: str) -> bool:
 @contextlib.contextmanager
 def detached(revisions: dict[str, str], prefix: str = "bench-") -> Iterator[dict[str, Path]]:
     """``{name: tree}``: a detached worktree of each ``{name: revision}`` in one temporary
-    folder, all removed on exit (also on an error)."""
-    with tempfile.TemporaryDirectory(prefix=prefix) as tmp:
-        trees: dict[str, Path] = {}
-        try:
-            for name, revision in revisions.items():
-                trees[name] = checkout(revision, Path(tmp) / name)
-            yield trees
-        finally:
-            for tree in trees.values():
-                remove(tree)
+    folder, all removed on exit (also on an error, and on SIGTERM, which raises
+    ``SystemExit`` meanwhile)."""
+
+    def stop(signum, frame):
+        raise SystemExit(f"stopped by signal {signum}")
+
+    previous = signal.signal(signal.SIGTERM, stop)
+    try:
+        with tempfile.TemporaryDirectory(prefix=prefix) as tmp:
+            trees: dict[str, Path] = {}
+            try:
+                for name, revision in revisions.items():
+                    trees[name] = checkout(revision, Path(tmp) / name)
+                yield trees
+            finally:
+                for tree in trees.values():
+                    remove(tree)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
