@@ -3,7 +3,7 @@ baseline revision, and in each worker layout.
 
     python benchmarks/bench_training.py --baseline REV [--pairs 3] [--rollouts 2]
                                         [--n-steps N] [--also-vec-env dummy]
-    python benchmarks/bench_training.py --layouts [--env QuadImpact-v0] [--rollouts 3]
+    python benchmarks/bench_training.py [--layouts] [--env QuadImpact-v0] [--rollouts 3]
 
 ``--baseline REV`` (e.g. d3d59ad): the main job (``train_rl.py`` with no options: its env,
 arm, curriculum, base action, n_envs, vec_env and PPO hyperparameters, each tree's own
@@ -16,8 +16,9 @@ each run, the medians and the ratio now / baseline (env steps/s and simulated s 
 from each env's ``dt``). ``--n-steps`` shortens both trees' rollouts alike;
 ``--also-vec-env`` adds today's tree with another vec env to the rotation (the layout choice).
 
-``--layouts``: the layouts table, measured one after the other in this process's tree (the
-same env, PPO settings and ``--rollouts`` rollouts + updates each, after one warm-up rollout):
+``--layouts`` (and the default without ``--baseline``): the layouts table, measured one
+after the other in this process's tree (the same env, PPO settings and ``--rollouts``
+rollouts + updates each, after one warm-up rollout):
 
 (a) one run, one env in its own process (``DummyVecEnv``);
 (b) one run, two ``SubprocVecEnv`` workers (the parent runs the policy);
@@ -214,7 +215,8 @@ def comparison_markdown(command: str, head: str, baseline: str, runs: dict[str, 
 def layouts(args) -> tuple[list[str], dict]:
     """The layouts table (a)-(f) of today's tree (in this process)."""
     start = time.perf_counter()
-    common = (args.n_steps or 1024, args.batch_size, args.rollouts)
+    rollouts = args.rollouts or 3
+    common = (args.n_steps or 1024, args.batch_size, rollouts)
     rows = {
         "(a) one run, one env in-process": measure(args.env, 1, *common),
         "(b) one run, 2 SubprocVecEnv workers": measure(args.env, 2, *common),
@@ -224,7 +226,7 @@ def layouts(args) -> tuple[list[str], dict]:
         "(e) 2 independent runs side by side, 4 in-process envs each": measure_side_by_side(
             2, args.env, *common, envs_per_run=4),
     }
-    batch_rows = {size: measure(args.env, 1, common[0], size, args.rollouts)
+    batch_rows = {size: measure(args.env, 1, common[0], size, rollouts)
                   for size in args.batch_sizes}
     single = rows["(a) one run, one env in-process"]["steps_per_s"]
     best_single = max(row["steps_per_s"] for name, row in rows.items()
@@ -239,9 +241,9 @@ def layouts(args) -> tuple[list[str], dict]:
     lines = [
         "## Layouts", "",
         f"`python benchmarks/bench_training.py --layouts --env {args.env} --rollouts "
-        f"{args.rollouts} --n-steps {common[0]}`; PPO (the project's defaults, n_steps "
+        f"{rollouts} --n-steps {common[0]}`; PPO (the project's defaults, n_steps "
         f"{common[0]} per env, batch {args.batch_size}), torch 1 thread per process; "
-        f"{args.rollouts} rollouts + updates per layout after a warm-up; no evaluation. "
+        f"{rollouts} rollouts + updates per layout after a warm-up; no evaluation. "
         f"Wall time: {time.perf_counter() - start:.0f} s.", "",
         "| layout | env steps/s in all | collecting only | learner share | vs (a) |",
         "|---|---|---|---|---|",
@@ -269,9 +271,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                         help="timed runs of each variant (interleaved)")
     parser.add_argument("--also-vec-env", choices=("subproc", "dummy"), nargs="*", default=[],
                         help="today's tree with this vec env too, in the same rotation")
-    parser.add_argument("--layouts", action="store_true", help="also the layouts table")
+    parser.add_argument("--layouts", action="store_true",
+                        help="also the layouts table (the default without --baseline)")
     parser.add_argument("--env", default="QuadImpact-v0", help="the layouts table's env")
-    parser.add_argument("--rollouts", type=int, default=2)
+    parser.add_argument("--rollouts", type=int, default=None,
+                        help="timed rollouts + updates per run (None: 2 per main-job run, "
+                             "3 per layout)")
     parser.add_argument("--n-steps", type=int, default=None,
                         help="PPO n_steps per env (None: the main job's, 2048; the layouts "
                              "table's: 1024)")
@@ -279,10 +284,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--batch-sizes", type=int, nargs="*", default=[64, 256, 1024])
     parser.add_argument("--out-dir", type=Path, default=Path("results"))
     args = parser.parse_args(argv)
-    if args.baseline is None and not args.layouts:
-        parser.error("nothing to do: pass --baseline REV and/or --layouts")
-    if min(args.rollouts, args.batch_size, args.pairs) < 1 or (args.n_steps or 1) < 1:
+    given = [v for v in (args.rollouts, args.n_steps) if v is not None]
+    if min([args.batch_size, args.pairs, *given]) < 1:
         parser.error("--rollouts, --n-steps, --pairs and --batch-size must be >= 1")
+    args.layouts = args.layouts or args.baseline is None
     return args
 
 
@@ -293,7 +298,7 @@ def main(argv: list[str] | None = None) -> None:
     payload: dict = {"machine": machine}
     if args.baseline is not None:
         head = short_revision("HEAD")
-        common = ["--rollouts", str(args.rollouts)]
+        common = ["--rollouts", str(args.rollouts or 2)]
         if args.n_steps is not None:
             common += ["--n-steps", str(args.n_steps)]
         command = (f"python benchmarks/bench_training.py --baseline {args.baseline} --pairs "

@@ -20,12 +20,14 @@ from env_child import case_name  # noqa: E402
 
 def test_bench_training_arguments() -> None:
     args = bench_training.parse_args(["--baseline", "d3d59ad", "--also-vec-env", "dummy"])
-    assert (args.baseline, args.pairs, args.rollouts, args.n_steps) == ("d3d59ad", 3, 2, None)
+    assert (args.baseline, args.pairs, args.rollouts, args.n_steps) == (
+        "d3d59ad", 3, None, None)
     assert args.also_vec_env == ["dummy"] and not args.layouts
-    with pytest.raises(SystemExit):
-        bench_training.parse_args([])  # nothing to do
+    assert bench_training.parse_args([]).layouts  # the layouts table, as before
     with pytest.raises(SystemExit):
         bench_training.parse_args(["--baseline", "HEAD", "--pairs", "0"])
+    with pytest.raises(SystemExit):
+        bench_training.parse_args(["--rollouts", "0"])
 
 
 def test_bench_training_interleaves_and_takes_ratios_to_the_baseline() -> None:
