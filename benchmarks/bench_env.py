@@ -45,9 +45,11 @@ from pathlib import Path
 
 import numpy as np
 from env_child import ACTIONS, case_name
-from worktrees import REPO, detached, is_revision, short_revision
+from worktrees import REPO, detached, import_this_tree, is_revision, short_revision
 
-from estimator.fileio import atomic_path
+import_this_tree()  # before the project's own imports
+
+from estimator.fileio import atomic_path  # noqa: E402
 
 TARGET_REALTIME = 25.0
 TARGET_ESTIMATOR_SHARE = 0.25

@@ -47,10 +47,12 @@ import sys
 import time
 from pathlib import Path
 
-from worktrees import REPO, detached, short_revision
+from worktrees import REPO, detached, import_this_tree, short_revision
 
-from agents.rollout import SPAWN
-from estimator.fileio import atomic_path
+import_this_tree()  # before the project's own imports
+
+from agents.rollout import SPAWN  # noqa: E402
+from estimator.fileio import atomic_path  # noqa: E402
 
 CHILD = Path(__file__).resolve().parent / "train_child.py"
 

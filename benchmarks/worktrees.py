@@ -11,11 +11,19 @@ from __future__ import annotations
 import contextlib
 import signal
 import subprocess
+import sys
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
+
+
+def import_this_tree() -> None:
+    """Puts this checkout first on ``sys.path``, so a benchmark run as a script times this
+    tree's packages, not those of wherever the venv's editable install points."""
+    if sys.path[:1] != [str(REPO)]:
+        sys.path.insert(0, str(REPO))
 
 
 def checkout(revision: str, into: Path) -> Path:
