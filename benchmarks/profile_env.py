@@ -5,8 +5,9 @@
 For ``QuadImpact-v0`` and ``QuadImpactEvents-v0`` (estimated channel), on a 50 m course
 (no episode ends at the finish), after a warm-up: each function's own time (cProfile's
 ``tottime``) is put in one part by the module and name it belongs to (``PARTS``), and the
-table gives microseconds per control tick (the step's 25 ticks). cProfile slows Python
-code more than the C calls it times, so the wall time per tick without the profiler is
+table gives microseconds per simulated millisecond (a tick at 1 kHz, half of one at the
+default 500 Hz: the unit that compares rates). cProfile slows Python
+code more than the C calls it times, so the wall time per simulated ms without the profiler is
 printed beside it, and the parts are scaled to it (``scaled``: each part's share of the
 profiled total times the unprofiled time): the shares are the finding, the absolute
 figures are this machine's. With ``--baseline SRC`` (a checkout of another version) the
@@ -60,14 +61,16 @@ PARTS: tuple[tuple[str, object], ...] = (
     ("robot.track's own Python", lambda f, n: "quadenv/robot.py" in f),
     ("numpy calls", lambda f, n: "numpy" in f or f == "~" and "numpy" in n),
 )
-TICKS_PER_STEP = 25
 
 
 def make_env(env_id: str, terrain: str):
     if env_id == "QuadImpact-v0":
         from quadenv.env import QuadImpactEnv
 
-        return QuadImpactEnv(terrain=terrain, channel="estimated", course_length=50.0)
+        try:
+            return QuadImpactEnv(terrain=terrain, channel="estimated", course_length=50.0)
+        except TypeError:  # a baseline from before v0's arm was named channel
+            return QuadImpactEnv(terrain=terrain, impact_obs="estimated", course_length=50.0)
     from quadenv.event_env import QuadImpactEventEnv
 
     return QuadImpactEventEnv(terrain=terrain, channel="estimated", course_length=50.0)
@@ -98,15 +101,16 @@ def profile(env_id: str, terrain: str, steps: int) -> dict:
     for (file, _, name), (_, _, own, _, _) in stats.items():
         part = next((p for p, match in PARTS if match(file, name)), "other Python")
         parts[part] += own
-    ticks = steps * TICKS_PER_STEP
+    sim_ms = steps * env.unwrapped.dt * 1e3  # simulated milliseconds profiled
     total = sum(parts.values())
-    plain_us = plain / ticks * 1e6
+    plain_us = plain / sim_ms * 1e6
     return {
         "env_id": env_id, "terrain": terrain, "steps": steps,
-        "wall_us_per_tick": plain_us, "profiled_us_per_tick": profiled / ticks * 1e6,
+        "control_hz": float(getattr(env.unwrapped, "control_hz", 1000.0)),
+        "wall_us_per_sim_ms": plain_us, "profiled_us_per_sim_ms": profiled / sim_ms * 1e6,
         "realtime_factor": 1e3 / plain_us,
-        "parts_us_per_tick": {p: t / ticks * 1e6 for p, t in parts.items()},
-        "parts_scaled_us_per_tick": {p: t / total * plain_us for p, t in parts.items()},
+        "parts_us_per_sim_ms": {p: t / sim_ms * 1e6 for p, t in parts.items()},
+        "parts_scaled_us_per_sim_ms": {p: t / total * plain_us for p, t in parts.items()},
     }
 
 
@@ -114,7 +118,7 @@ def markdown(results: list[dict], before: list[dict] | None = None) -> str:
     """The table; with ``before`` (the baseline's results, same envs) its columns first."""
     lines = ["# Where an env step's time goes", "",
              "cProfile of zero-action steps on a 50 m course, estimated channel; "
-             "µs per control tick: each part's own time under the profiler, and its share "
+             "µs per simulated ms: each part's own time under the profiler, and its share "
              "applied to the unprofiled wall time (scaled). `python benchmarks/profile_env.py"
              + (" --baseline SRC`: before = the baseline tree's code, after = this tree's, "
                 "both profiled in this run." if before else "`."), ""]
@@ -126,13 +130,13 @@ def markdown(results: list[dict], before: list[dict] | None = None) -> str:
         columns.append((f"{name}{' after' if before else ''}", r))
     lines.append("| part | " + " | ".join(f"{h}: profiled | scaled" for h, _ in columns) + " |")
     lines.append("|---|" + "---|---|" * len(columns))
-    parts = list(dict.fromkeys(p for _, r in columns for p in r["parts_us_per_tick"]))
+    parts = list(dict.fromkeys(p for _, r in columns for p in r["parts_us_per_sim_ms"]))
     for part in parts:
-        cells = [f"{r['parts_us_per_tick'].get(part, 0.0):.1f} | "
-                 f"{r['parts_scaled_us_per_tick'].get(part, 0.0):.1f}" for _, r in columns]
+        cells = [f"{r['parts_us_per_sim_ms'].get(part, 0.0):.1f} | "
+                 f"{r['parts_scaled_us_per_sim_ms'].get(part, 0.0):.1f}" for _, r in columns]
         lines.append(f"| {part} | " + " | ".join(cells) + " |")
     lines.append("| **total** | " + " | ".join(
-        f"{r['profiled_us_per_tick']:.1f} | {r['wall_us_per_tick']:.1f}" for _, r in columns)
+        f"{r['profiled_us_per_sim_ms']:.1f} | {r['wall_us_per_sim_ms']:.1f}" for _, r in columns)
         + " |")
     lines += ["", "Real time factor without the profiler: " + ", ".join(
         f"{h} {r['realtime_factor']:.1f}x" for h, r in columns) + "."]
