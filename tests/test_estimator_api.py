@@ -8,6 +8,7 @@ are equal, and a contact is an offset added to the measurement.
 from __future__ import annotations
 
 import dataclasses
+import json
 
 import numpy as np
 import pytest
@@ -708,3 +709,28 @@ def test_from_pretrained_rejects_unknown_names() -> None:
         ImpactEstimator.from_pretrained(preset="table1", model="paper")
     with pytest.raises(FileNotFoundError, match="shipped"):
         ImpactEstimator.from_pretrained(preset="paper", model="nope")
+
+
+def test_each_rate_has_its_shipped_calibration() -> None:
+    """The filter's noise levels and thresholds are per tick: the estimator takes the
+    calibration of its rate (1 / dt), and warns when none ships at that rate."""
+    from estimator.pipeline import (
+        CalibrationRateWarning,
+        calibration_path,
+        shipped_calibration_rates,
+    )
+
+    for model in ("body", "extended", "paper"):
+        assert shipped_calibration_rates(model) == [500.0, 1000.0]
+        for rate in (500.0, 1000.0):
+            path = calibration_path(model, rate)
+            assert path.name == f"{model}.calibration.{rate:g}hz.json"
+            # The 1 kHz files predate the field; the 500 Hz ones record it.
+            assert json.loads(path.read_text()).get("control_rate_hz") in (rate, None)
+    est = ImpactEstimator.from_pretrained(dt=2e-3)
+    assert est.params == load_calibration(calibration_path("body", 500.0))
+    assert est.params != ImpactEstimator.from_pretrained(dt=1e-3).params
+    with pytest.warns(CalibrationRateWarning, match="none at 800 Hz"):
+        assert calibration_path("body", 800.0) == calibration_path("body", 1000.0)
+    with pytest.raises(FileNotFoundError, match="no shipped calibration"):
+        calibration_path("nope")
