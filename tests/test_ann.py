@@ -105,11 +105,12 @@ def test_training_learns_from_a_small_dataset() -> None:
 def fresh_heldout(name: str):
     """8 s of fresh swings (a seed used by no shipped model or report) collected as the
     model's own held-out set was: ``paper`` and ``extended`` on the exact state with a
-    one-tick acceleration, ``body`` through the env's sensors over the env's wide range."""
+    one-tick acceleration, ``body`` through the env's sensors over the env's wide range; at
+    1 kHz, the rate of every shipped model's data and reported figures."""
     config = swings_only(CollectionConfig(seconds=8.0, seed=777))
     if name == "body":
-        return collect(swings_only(wide_range(config)))
-    return collect(config, sensors=None, accel_window=1)
+        return collect(swings_only(wide_range(config)), control_hz=1000.0)
+    return collect(config, sensors=None, accel_window=1, control_hz=1000.0)
 
 
 @pytest.mark.slow  # a measurement: 8 s of fresh swings per model, collected in PyBullet
