@@ -37,10 +37,10 @@ pytestmark = pytest.mark.rllib
 # untrained policy) make the robot fall before this in some episodes, so the envs of one
 # runner end their episodes on different steps: a sub-env that has just auto-reset is stacked
 # with one in mid-episode, where a changing info shape broke the vector env.
-MAX_EPISODE_STEPS = 40
+MAX_EPISODE_STEPS = 60  # 1.44 s at 500 Hz: falls under random actions come before it
 N_RUNNERS = 2
 ENVS_PER_RUNNER = 2
-TRAIN_BATCH = 480  # 120 steps per sub-env: >= 3 episode ends each
+TRAIN_BATCH = 720  # 180 steps per sub-env: >= 3 episode ends each
 
 
 @pytest.fixture
@@ -69,7 +69,7 @@ def test_ppo_iteration_on_two_env_runners_crosses_episode_ends(local_ray) -> Non
                      env_config={"max_episode_steps": MAX_EPISODE_STEPS, "course_length": 1.5})
         .framework("torch")
         .env_runners(num_env_runners=N_RUNNERS, num_envs_per_env_runner=ENVS_PER_RUNNER)
-        .training(train_batch_size_per_learner=TRAIN_BATCH, minibatch_size=120, num_epochs=1)
+        .training(train_batch_size_per_learner=TRAIN_BATCH, minibatch_size=180, num_epochs=1)
         # An env runner that dies must fail the test, not be restarted behind its back.
         .fault_tolerance(restart_failed_env_runners=False, ignore_env_runner_failures=False)
         .debugging(seed=0)
