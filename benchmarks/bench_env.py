@@ -38,14 +38,12 @@ import json
 import os
 import platform
 import statistics
-import subprocess
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 from env_child import ACTIONS, case_name
-from worktrees import REPO, detached, import_this_tree, is_revision, short_revision
+from worktrees import REPO, detached, import_this_tree, is_revision, run_child, short_revision
 
 import_this_tree()  # before the project's own imports
 
@@ -157,19 +155,6 @@ def time_independent(n_procs: int, terrain: str, steps: int, seed: int) -> float
     return float(sum(rates))
 
 
-def run_child(tree: Path, extra: list[str]) -> dict:
-    """``env_child.py`` (today's copy) with ``tree``'s code: ``{case: {"s_per_step",
-    "sim_dt_s"}}`` and the 1-minute load average before it under ``"load_1min"``."""
-    load = os.getloadavg()[0]
-    done = subprocess.run([sys.executable, str(CHILD), *extra], cwd=tree,
-                          env={**os.environ, "PYTHONPATH": str(tree)},
-                          capture_output=True, text=True)
-    if done.returncode != 0:
-        raise SystemExit(f"the timed run failed in {tree} (exit {done.returncode}):\n"
-                         f"{done.stderr[-3000:]}")
-    return {**json.loads(done.stdout.strip().splitlines()[-1]), "load_1min": load}
-
-
 def compare(baseline: Path, steps: int, repeats: int) -> dict[str, list[dict]]:
     """``{"current" | "baseline" | "minitaur": [child results]}``, ``repeats`` rounds of
     current, baseline, Minitaur (seeds 0, 1, ...)."""
@@ -178,7 +163,7 @@ def compare(baseline: Path, steps: int, repeats: int) -> dict[str, list[dict]]:
     runs: dict[str, list[dict]] = {name: [] for name in variants}
     for seed in range(repeats):
         for name, (tree, extra) in variants.items():
-            run = run_child(tree, [*extra, "--steps", str(steps), "--seed", str(seed)])
+            run = run_child(CHILD, tree, [*extra, "--steps", str(steps), "--seed", str(seed)])
             runs[name].append(run)
             rates = ", ".join(f"{k} {v['sim_dt_s'] / v['s_per_step']:.1f}x"
                               for k, v in run.items() if k != "load_1min")

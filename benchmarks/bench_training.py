@@ -42,12 +42,10 @@ import json
 import os
 import platform
 import statistics
-import subprocess
-import sys
 import time
 from pathlib import Path
 
-from worktrees import REPO, detached, import_this_tree, short_revision
+from worktrees import REPO, detached, import_this_tree, run_child, short_revision
 
 import_this_tree()  # before the project's own imports
 
@@ -132,19 +130,6 @@ def measure_side_by_side(n_runs: int, env_id: str, n_steps: int, batch_size: int
             "per_run_steps_per_s": [r["steps_per_s"] for r in runs]}
 
 
-def run_child(tree: Path, extra: list[str]) -> dict:
-    """``train_child.py`` (today's copy) with ``tree``'s code: its JSON line, and the
-    1-minute load average before it."""
-    load = os.getloadavg()[0]
-    done = subprocess.run([sys.executable, str(CHILD), *extra], cwd=tree,
-                          env={**os.environ, "PYTHONPATH": str(tree)},
-                          capture_output=True, text=True)
-    if done.returncode != 0:
-        raise SystemExit(f"the timed run failed in {tree} (exit {done.returncode}):\n"
-                         f"{done.stderr[-3000:]}")
-    return {**json.loads(done.stdout.strip().splitlines()[-1]), "load_1min": load}
-
-
 def rotation(pairs: int, variants: list[str]) -> list[str]:
     """The run order: ``variants`` in turn (current, baseline, ...), ``pairs`` rounds."""
     return [name for _ in range(pairs) for name in variants]
@@ -157,7 +142,7 @@ def compare(trees: dict[str, tuple[Path, list[str]]], pairs: int, common: list[s
     runs: dict[str, list[dict]] = {name: [] for name in trees}
     for name in rotation(pairs, list(trees)):
         tree, extra = trees[name]
-        run = run_child(tree, [*common, *extra])
+        run = run_child(CHILD, tree, [*common, *extra])
         runs[name].append(run)
         print(f"{name:>22}: {run['steps_per_s']:6.0f} env steps/s in all, "
               f"{run['collect_steps_per_s']:6.0f} collecting, "

@@ -9,6 +9,8 @@ a temporary folder, removed after.
 from __future__ import annotations
 
 import contextlib
+import json
+import os
 import signal
 import subprocess
 import sys
@@ -75,3 +77,17 @@ def detached(revisions: dict[str, str], prefix: str = "bench-") -> Iterator[dict
                     remove(tree)
     finally:
         signal.signal(signal.SIGTERM, previous)
+
+
+def run_child(script: Path, tree: Path, extra: list[str]) -> dict:
+    """``script`` (today's copy) run with ``tree``'s code (cwd and ``PYTHONPATH`` at it):
+    its last stdout line as JSON, with the 1-minute load average before it under
+    ``"load_1min"``; ``SystemExit`` with the child's stderr if it fails."""
+    load = os.getloadavg()[0]
+    done = subprocess.run([sys.executable, str(script), *extra], cwd=tree,
+                          env={**os.environ, "PYTHONPATH": str(tree)},
+                          capture_output=True, text=True)
+    if done.returncode != 0:
+        raise SystemExit(f"the timed run failed in {tree} (exit {done.returncode}):\n"
+                         f"{done.stderr[-3000:]}")
+    return {**json.loads(done.stdout.strip().splitlines()[-1]), "load_1min": load}
