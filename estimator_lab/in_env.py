@@ -525,7 +525,8 @@ def run_episode(env, group: str, seed: int, steps: int) -> dict[str, np.ndarray]
                            ("current", current), ("foot", record.foot_normal),
                            ("leg", record.leg_normal), ("swing", base.last_swing),
                            ("flag", estimate.detected), ("force", estimate.force_magnitude),
-                           ("tp", estimate.predicted_torque), ("tm", estimate.measured_torque),
+                           ("tp", estimate.detail.predicted_torque),
+                           ("tm", estimate.detail.measured_torque),
                            ("gyro", record.imu_gyro), ("accel", record.imu_accel)):
             parts[key].append(np.asarray(value))
         if terminated or truncated:

@@ -31,7 +31,6 @@ import os
 import sys
 import time
 import warnings
-from pathlib import Path
 from typing import Any, ClassVar, Literal
 
 import gymnasium as gym
@@ -39,9 +38,8 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.utils import EzPickle
 
-from estimator.ann import load_model, pretrained_path
-from estimator.body import BodyFeatureStream
-from estimator.pipeline import ImpactEstimator, ImpactResult, load_calibration
+from estimator.protocol import ContactEstimate, RobotDescription
+from estimator.registry import DEFAULT_ESTIMATOR, CheckedEstimator, make_estimator
 from quadenv.bullet import pybullet
 from quadenv.observation import ObservationLayout
 from quadenv.randomization import DomainRandomization, EpisodePhysics, sample_physics
@@ -121,6 +119,38 @@ def course_option(options: dict[str, Any] | None) -> Course | None:
     return course
 
 
+def env_estimator(
+    estimator: str | Any, options: dict[str, Any] | None, control_hz: float, with_std: bool,
+    model: str = "body", preset: str = "calibrated", calibration: str | None = None,
+) -> CheckedEstimator:
+    """The env's contact estimator: ``estimator`` by registered name (``estimator.registry``)
+    with its ``options``, or an object that follows ``estimator.protocol``. The envs' older
+    arguments ``estimator_model``, ``estimator_preset`` and ``estimator_calibration`` are the
+    ``ann-ukf``'s options ``model``, ``preset`` and ``calibration``; ``with_std``: the
+    observation needs ``force_std``."""
+    legacy = {key: value for key, value, default in (
+        ("model", model, "body"), ("preset", preset, "calibrated"),
+        ("calibration", calibration, None)) if value != default}
+    options = dict(options or {})
+    if estimator == DEFAULT_ESTIMATOR:
+        clash = sorted(set(legacy) & set(options))
+        if clash:
+            raise ValueError(f"give the ann-ukf's {clash} once: in estimator_options or as "
+                             f"estimator_{clash[0]}, not both")
+        options = {**legacy, **options}
+        if with_std:
+            options["with_std"] = True
+    elif legacy:
+        raise ValueError(f"estimator_model, estimator_preset and estimator_calibration are "
+                         f"the ann-ukf's options; estimator {estimator!r} takes its own "
+                         f"through estimator_options (got {sorted(legacy)})")
+    checked = make_estimator(estimator, control_hz, options or None)
+    if with_std and not checked.has_std:
+        raise ValueError(f"channel 'estimated_with_std' needs an estimator with force_std; "
+                         f"estimator {checked.name!r} has none (use channel 'estimated')")
+    return checked
+
+
 class QuadImpactBaseEnv(gym.Env, EzPickle):
     """The plumbing of the QuadImpact envs; not registered, use a variant
     (``QuadImpactEnv``, ``QuadImpactEventEnv``, whose docstrings are the manuals).
@@ -128,7 +158,7 @@ class QuadImpactBaseEnv(gym.Env, EzPickle):
     The shared arguments (terrain, difficulty, channel, estimator_preset, estimator_model,
     policy_hz, randomization, sensors, render_mode, render_width, render_height,
     course_length, trot, terrain_params, reward_weights, fall_limits, control_hz,
-    estimator_calibration, base_action) mean the same in every variant; a variant sets the
+    estimator_calibration, base_action, estimator, estimator_options) mean the same in every variant; a variant sets the
     attributes its hooks read before calling ``__init__`` and hands its own arguments in
     ``variant_kwargs``, so ``EzPickle`` records the whole call once.
     """
@@ -162,6 +192,8 @@ class QuadImpactBaseEnv(gym.Env, EzPickle):
         control_hz: float = CONTROL_RATE_HZ,
         estimator_calibration: str | None = None,
         base_action: tuple[float, ...] | None = None,
+        estimator: str | Any = DEFAULT_ESTIMATOR,
+        estimator_options: dict[str, Any] | None = None,
         variant_kwargs: dict[str, Any] | None = None,
     ) -> None:
         EzPickle.__init__(
@@ -173,6 +205,7 @@ class QuadImpactBaseEnv(gym.Env, EzPickle):
             terrain_params=terrain_params, reward_weights=reward_weights,
             fall_limits=fall_limits, control_hz=control_hz,
             estimator_calibration=estimator_calibration, base_action=base_action,
+            estimator=estimator, estimator_options=estimator_options,
             **(variant_kwargs or {}))
         if terrain not in TERRAIN_KINDS:
             raise ValueError(f"terrain must be one of {TERRAIN_KINDS}, got {terrain!r}")
@@ -238,19 +271,13 @@ class QuadImpactBaseEnv(gym.Env, EzPickle):
                                "(DISPLAY is unset); use render_mode='rgb_array' headless")
         self.scene = Scene(time_step=1.0 / self.control_hz, gui=render_mode == "human")
         self.estimator_model = estimator_model
-        if estimator_calibration is None:
-            self._estimator = ImpactEstimator.from_pretrained(
-                preset=estimator_preset, model=estimator_model, batch_shape=(4,),
-                dt=1.0 / self.control_hz)
-        else:  # the user's own calibration of the shipped model (e.g. at another rate)
-            self._estimator = ImpactEstimator(
-                load_model(pretrained_path(estimator_model)),
-                load_calibration(Path(estimator_calibration)), batch_shape=(4,),
-                dt=1.0 / self.control_hz)
-        self._body_stream: BodyFeatureStream | None = None  # the IMU's body features
+        self.estimator = env_estimator(
+            estimator, estimator_options, self.control_hz,
+            with_std=channel == "estimated_with_std", model=estimator_model,
+            preset=estimator_preset, calibration=estimator_calibration)
         self._robot: Quadruped | None = None
         self._record: TrackRecord | None = None  # the last block's, leading axis = tick
-        self._estimate: ImpactResult | None = None  # the last block's, leading axis = tick
+        self._estimate: ContactEstimate | None = None  # the last block's, leading axis = tick
         self.course: Course | None = None
         self.physics = EpisodePhysics()  # this episode's constants (drawn at reset)
         self._last_frame_time = 0.0
@@ -286,11 +313,12 @@ class QuadImpactBaseEnv(gym.Env, EzPickle):
         return self._robot
 
     @property
-    def last_block(self) -> tuple[TrackRecord | None, ImpactResult | None]:
+    def last_block(self) -> tuple[TrackRecord | None, ContactEstimate | None]:
         """Read-only view of the last ``reset``/``step`` block: ``(record, estimate)``.
 
         ``record`` is the ``quadenv.robot.TrackRecord`` the robot ran and ``estimate`` the
-        estimator's ``ImpactResult`` on it, both with leading axis = tick (a step's
+        estimator's ``estimator.protocol.ContactEstimate`` on it (the ``ann-ukf``'s
+        ``ImpactResult`` is its ``detail``), both with leading axis = tick (a step's
         ``ticks_per_step`` ticks; on reset the settle block, whose estimate starts at the
         record's tick 1 because tick 0 reset the filter). ``(None, None)`` before ``reset``.
         Do not modify the arrays.
@@ -382,13 +410,11 @@ class QuadImpactBaseEnv(gym.Env, EzPickle):
         record = robot.track(np.repeat(q_stand[None], n_settle, 0),
                              np.zeros((n_settle, 4, 2)))
         self._record = record
-        # The readings the driver holds are never NaN: tick 0 starts the filter whatever.
-        self._body_stream = BodyFeatureStream(robot.hip_offsets, 1.0 / self.control_hz)
-        body = self._body_features(record)
-        self._estimator.reset(record.q[0], record.dq[0], body=None if body is None else body[0])
-        q, dq, current = record.estimator_inputs()
-        self._estimate = self._estimator.run(q[1:], dq[1:], current[1:],
-                                             None if body is None else body[1:])
+        # The readings the driver holds are never NaN: tick 0 starts the estimator whatever.
+        geometry = robot.geometry
+        self.estimator.reset(record.first_sensor_block(), RobotDescription(
+            robot.hip_offsets, geometry.link1, geometry.link2))
+        self._estimate = self.estimator.run(record.sensor_block().ticks(1))
         self._swing = np.zeros(4, dtype=bool)  # no swing commanded yet (the robot stood)
         self._block_swing = np.zeros((n_settle, 4), dtype=bool)
         self._action = np.zeros(self.action_space.shape, dtype=float)
@@ -424,13 +450,6 @@ class QuadImpactBaseEnv(gym.Env, EzPickle):
         terminated = fall is not None or success
         truncated = not terminated and self._steps >= self.max_episode_steps
         return obs, reward, bool(terminated), bool(truncated), info
-
-    def _body_features(self, record: TrackRecord) -> np.ndarray | None:
-        """The IMU's per-leg features of a block (``estimator.body``), (T, 4, 4), for a
-        ``body`` model (None otherwise); keeps the gyro history across blocks."""
-        if not self._estimator.n_body:
-            return None
-        return self._body_stream(record.imu_gyro, record.imu_accel)
 
     # ------------------------------------------------------------------ observation / info
 

@@ -10,7 +10,6 @@ from typing import Any, Literal
 
 import numpy as np
 
-from estimator.impact import foot_force_std
 from quadenv.base_env import (
     DEFAULT_SENSORS,
     FOOT_RADIUS,
@@ -262,8 +261,7 @@ class QuadImpactEnv(QuadImpactBaseEnv):
                                                          self.trot), self.ticks_per_step)
         record = self._robot.track(block.q_des, block.dq_des)
         self._record = record
-        self._estimate = self._estimator.run(*record.estimator_inputs(),
-                                             self._body_features(record))
+        self._estimate = self.estimator.run(record.sensor_block())
         self._block_swing = block.swing
         self._swing = block.swing[-1]
         return {"base_contact": bool(record.base_contact.any()),
@@ -279,10 +277,7 @@ class QuadImpactEnv(QuadImpactBaseEnv):
             obs[layout["impact_force"]] = est.force[-1].ravel()
             obs[layout["impact_flag"]] = est.detected[-1]
             if "impact_force_std" in layout:
-                floor = est.threshold[-1]
-                obs[layout["impact_force_std"]] = foot_force_std(
-                    record.q[-1], floor[:, :, None] * np.eye(2) * floor[:, None, :],
-                    self._estimator.geometry).ravel()
+                obs[layout["impact_force_std"]] = est.force_std[-1].ravel()
         elif self.channel == "true":
             force = self._robot.contacts(foot_force=True).foot_force
             obs[layout["impact_force"]] = force.ravel()

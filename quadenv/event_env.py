@@ -13,7 +13,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from estimator.pipeline import ImpactResult
+from estimator.protocol import ContactEstimate, SensorBlock
 from quadenv.base_env import DEFAULT_SENSORS, QuadImpactBaseEnv
 from quadenv.channel_shuffle import ChannelShuffle
 from quadenv.contact_features import FeatureHistory, step_features
@@ -298,8 +298,8 @@ class QuadImpactEventEnv(QuadImpactBaseEnv):
         self._features = FeatureHistory(history)
         # The last step's sub-block records and estimates, joined for ``last_block`` when
         # it is read (training never reads it); None after reset (the settle block).
-        self._step_blocks: tuple[list[TrackRecord], list[ImpactResult]] | None = None
-        self._joined_block: tuple[TrackRecord, ImpactResult] | None = None
+        self._step_blocks: tuple[list[TrackRecord], list[ContactEstimate]] | None = None
+        self._joined_block: tuple[TrackRecord, ContactEstimate] | None = None
 
     @property
     def events_on(self) -> bool:
@@ -312,7 +312,7 @@ class QuadImpactEventEnv(QuadImpactBaseEnv):
         return float(self._x / self.course.finish_x)
 
     @property
-    def last_block(self) -> tuple[TrackRecord | None, ImpactResult | None]:
+    def last_block(self) -> tuple[TrackRecord | None, ContactEstimate | None]:
         """QuadImpact-v0's ``last_block``: ``(record, estimate)`` over the last step's
         ``ticks_per_step`` ticks (its sub-blocks of ``event_ticks`` joined), or the settle
         block after ``reset``; ``(None, None)`` before it. Do not modify the arrays. (As
@@ -323,7 +323,7 @@ class QuadImpactEventEnv(QuadImpactBaseEnv):
         if self._joined_block is None:
             records, estimates = self._step_blocks
             self._joined_block = (TrackRecord.concatenate(records),
-                                  ImpactResult.concatenate(estimates))
+                                  ContactEstimate.concatenate(estimates))
         return self._joined_block
 
     # ------------------------------------------------------------------ hooks
@@ -381,8 +381,7 @@ class QuadImpactEventEnv(QuadImpactBaseEnv):
             done += size
             # Only the estimated arm needs the estimate inside the step; the others run the
             # estimator once on the whole step afterwards (for info; the same recursion).
-            estimate = (self._estimator.run(*record.estimator_inputs(),
-                                            self._body_features(record))
+            estimate = (self.estimator.run(record.sensor_block())
                         if self.channel == "estimated" else None)
             force = self._channel_force(record, estimate)
             observed = self._shuffle(force) if self._shuffle is not None else force
@@ -458,7 +457,7 @@ class QuadImpactEventEnv(QuadImpactBaseEnv):
 
     # ------------------------------------------------------------------ the step's parts
 
-    def _channel_force(self, record: TrackRecord, estimate: ImpactResult
+    def _channel_force(self, record: TrackRecord, estimate: ContactEstimate
                        ) -> np.ndarray | None:
         """The arm's contact channel per tick and leg (T, 4) N (before any shuffle), None
         without one."""
@@ -468,17 +467,11 @@ class QuadImpactEventEnv(QuadImpactBaseEnv):
             return record.leg_normal
         return None
 
-    def _estimate_step(self, records: list[TrackRecord]) -> ImpactResult:
+    def _estimate_step(self, records: list[TrackRecord]) -> ContactEstimate:
         """The estimator over a step's sub-block records at once, (ticks, 4, ...)."""
-        q, dq, current = (np.concatenate(parts) for parts in
-                          zip(*(r.estimator_inputs() for r in records), strict=True))
-        body = None
-        if self._estimator.n_body:
-            body = self._body_stream(np.concatenate([r.imu_gyro for r in records]),
-                                     np.concatenate([r.imu_accel for r in records]))
-        return self._estimator.run(q, dq, current, body)
+        return self.estimator.run(SensorBlock.concatenate([r.sensor_block() for r in records]))
 
-    def _arrays_of(self, parts: list, step_estimate: ImpactResult | None = None
+    def _arrays_of(self, parts: list, step_estimate: ContactEstimate | None = None
                    ) -> dict[str, np.ndarray]:
         """What the task, features and info read of a step's sub-blocks, over its ticks
         (the estimate per sub-block in ``parts``, or ``step_estimate`` for the step)."""

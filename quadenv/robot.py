@@ -17,6 +17,7 @@ from typing import NamedTuple
 import numpy as np
 
 from estimator.kinematics import LegGeometry
+from estimator.protocol import ContactTruth, SensorBlock
 from quadenv import kernels
 from quadenv.bullet import connect, pybullet
 from quadenv.motor import DriverNoise, MotorParams, draw_noise
@@ -205,6 +206,20 @@ class TrackRecord:
         inputs (``ImpactEstimator.run`` treats NaN as missing; see
         ``sensors.estimator_inputs``)."""
         return estimator_inputs(self.q, self.dq, self.measured_current, self.sample_valid)
+
+    def sensor_block(self, truth: bool = True) -> SensorBlock:
+        """The block's readings as ``estimator.protocol.SensorBlock``: the estimator's
+        inputs (NaN where ``sample_valid`` is False), the IMU and, with ``truth``, the
+        contact truth (foot and any-link normal force) the oracle reads."""
+        q, dq, current = self.estimator_inputs()
+        return SensorBlock(q, dq, current, self.imu_gyro, self.imu_accel,
+                           ContactTruth(self.foot_normal, self.leg_normal) if truth else None)
+
+    def first_sensor_block(self) -> SensorBlock:
+        """The first tick's held readings (never NaN), where an estimator starts."""
+        return SensorBlock(self.q[:1], self.dq[:1], self.measured_current[:1],
+                           self.imu_gyro[:1], self.imu_accel[:1],
+                           ContactTruth(self.foot_normal[:1], self.leg_normal[:1]))
 
 
 class Quadruped:

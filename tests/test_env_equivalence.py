@@ -108,7 +108,9 @@ def rollout_digest(env_id: str, kwargs: dict, steps: int = STEPS, seed: int = SE
             if terminated or truncated:
                 break
         record, estimate = env.unwrapped.last_block
-        _feed(h, {"record": record, "estimate": estimate})
+        # The ann-ukf's own result (the ContactEstimate's arrays are its fields), as hashed
+        # before the estimator protocol.
+        _feed(h, {"record": record, "estimate": estimate.detail})
     finally:
         env.close()
     return h.hexdigest()
