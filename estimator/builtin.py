@@ -16,7 +16,6 @@ from estimator.body import BodyFeatureStream
 from estimator.impact import foot_force, foot_force_std, lever_arm_force, torque_excess
 from estimator.pipeline import (
     ImpactEstimator,
-    ImpactResult,
     calibration_path,
     load_calibration,
     raw_residual_threshold,
@@ -29,9 +28,56 @@ from estimator.protocol import (
 )
 
 
-class AnnUkfEstimator:
-    """The paper's method (Huynh & Bae): T_p = ANN(q, dq[, IMU body features]), a UKF on the
-    measured torque, F = -J^-T (T_f - T_p, dead-banded), batched over the 4 legs.
+class FilteredResidualEstimator:
+    """The paper's filter, dead band and force mapping around an ``ImpactEstimator``
+    (``impact``), whatever its no-load torque model: reset and run it on the protocol's
+    blocks, with the IMU's per-leg features (``estimator.body``) for a model that takes
+    them. ``detail`` of each estimate is the ``ImpactResult``.
+
+    Args:
+        impact: the estimator, batch shape (4,), at the control period ``impact.dt``.
+        with_std: also return ``force_std``, the foot force whose torques equal the tick's
+            threshold (costs ~70 us a block).
+    """
+
+    name = "filtered-residual"
+
+    def __init__(self, impact: ImpactEstimator, with_std: bool = False) -> None:
+        if impact.batch_shape != (4,):
+            raise ValueError(f"the estimator runs 4 legs: batch_shape (4,), got "
+                             f"{impact.batch_shape}")
+        self.impact = impact
+        self.dt = impact.dt
+        self.has_std = bool(with_std)
+        self.geometry = impact.geometry
+        self._stream: BodyFeatureStream | None = None
+        self._last_q = np.zeros((4, 2))
+
+    def reset(self, first: SensorBlock, robot: RobotDescription) -> None:
+        self._last_q = np.asarray(first.q[0], dtype=float)
+        body = None
+        if self.impact.n_body:
+            self._stream = BodyFeatureStream(robot.hip_offsets, self.dt)
+            body = self._stream(first.gyro, first.accel)[0]
+        self.impact.reset(first.q[0], first.dq[0], body=body)
+
+    def run(self, block: SensorBlock) -> ContactEstimate:
+        body = self._stream(block.gyro, block.accel) if self.impact.n_body else None
+        result = self.impact.run(block.q, block.dq, block.current, body)
+        std = None
+        if self.has_std:
+            q = held(block.q, self._last_q)
+            self._last_q = q[-1]
+            floor = result.threshold
+            std = foot_force_std(q, floor[..., :, None] * np.eye(2) * floor[..., None, :],
+                                 self.geometry)
+        return ContactEstimate(result.force, result.force_magnitude, result.detected, std,
+                               result)
+
+
+class AnnUkfEstimator(FilteredResidualEstimator):
+    """``ann-ukf``, the paper's method (Huynh & Bae): T_p = ANN(q, dq[, IMU body features]),
+    a UKF on the measured torque, F = -J^-T (T_f - T_p, dead-banded), over the 4 legs.
 
     Args:
         control_hz: control rate, Hz.
@@ -43,11 +89,7 @@ class AnnUkfEstimator:
             the shipped one; ``threshold`` is its rule (``auto``: state-dependent in
             continuous mode, fixed in swing mode; ``state``, ``fixed``).
         mode: ``continuous`` or the paper's ``swing`` lifecycle (``ImpactEstimator``).
-        with_std: also return ``force_std``, the foot force whose torques equal the tick's
-            threshold (costs ~70 us a block).
-
-    ``detail`` of each estimate is the ``ImpactResult``; ``impact`` is the
-    ``ImpactEstimator`` itself.
+        with_std: as ``FilteredResidualEstimator``'s.
     """
 
     name = "ann-ukf"
@@ -63,46 +105,19 @@ class AnnUkfEstimator:
         mode: Literal["continuous", "swing"] = "continuous",
         with_std: bool = False,
     ) -> None:
-        self.dt = 1.0 / float(control_hz)
-        self.has_std = bool(with_std)
+        dt = 1.0 / float(control_hz)
         if calibration is None:
-            self.impact = ImpactEstimator.from_pretrained(
-                preset=preset, model=model, threshold=threshold, batch_shape=(4,),
-                dt=self.dt, mode=mode)
+            impact = ImpactEstimator.from_pretrained(
+                preset=preset, model=model, threshold=threshold, batch_shape=(4,), dt=dt,
+                mode=mode)
         else:  # the user's own calibration of the shipped model (e.g. at another rate)
             rule = "fixed" if threshold == "fixed" or (threshold == "auto" and mode == "swing") \
                 else "state"
-            self.impact = ImpactEstimator(load_model(pretrained_path(model)),
-                                          load_calibration(Path(calibration), rule=rule),
-                                          batch_shape=(4,), dt=self.dt, mode=mode)
+            impact = ImpactEstimator(load_model(pretrained_path(model)),
+                                     load_calibration(Path(calibration), rule=rule),
+                                     batch_shape=(4,), dt=dt, mode=mode)
+        super().__init__(impact, with_std=with_std)
         self.model_name = model
-        self.geometry = self.impact.geometry
-        self._stream: BodyFeatureStream | None = None
-
-    def reset(self, first: SensorBlock, robot: RobotDescription) -> None:
-        self._last_q = np.asarray(first.q[0], dtype=float)
-        body = None
-        if self.impact.n_body:
-            self._stream = BodyFeatureStream(robot.hip_offsets, self.dt)
-            body = self._stream(first.gyro, first.accel)[0]
-        self.impact.reset(first.q[0], first.dq[0], body=body)
-
-    def run(self, block: SensorBlock) -> ContactEstimate:
-        body = self._stream(block.gyro, block.accel) if self.impact.n_body else None
-        result = self.impact.run(block.q, block.dq, block.current, body)
-        estimate = self.estimate_of(result, block.q)
-        if self.has_std:
-            self._last_q = held(block.q, self._last_q)[-1]
-        return estimate
-
-    def estimate_of(self, result: ImpactResult, q: np.ndarray) -> ContactEstimate:
-        std = None
-        if self.has_std:
-            floor = result.threshold
-            std = foot_force_std(held(q, self._last_q), floor[..., :, None] * np.eye(2)
-                                 * floor[..., None, :], self.geometry)
-        return ContactEstimate(result.force, result.force_magnitude, result.detected, std,
-                               result)
 
 
 def held(q: np.ndarray, before: np.ndarray) -> np.ndarray:

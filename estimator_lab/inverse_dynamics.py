@@ -8,8 +8,12 @@ same interface as ``estimator.ann.TorqueModel`` (``predict_torque``, ``n_inputs`
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
+from estimator.builtin import FilteredResidualEstimator
+from estimator.pipeline import ImpactEstimator, load_calibration
 from quadenv.motor import MotorParams, friction_torque
 from quadenv.robot import LEG_NAMES, Quadruped, Scene
 
@@ -61,3 +65,40 @@ class InverseDynamicsModel:
     def close(self) -> None:
         self._scene.close()
 
+
+
+CALIBRATIONS = Path(__file__).resolve().parent / "data"
+
+
+class InverseDynamicsEstimator(FilteredResidualEstimator):
+    """``inverse-dynamics``: the model-based baseline behind ``estimator.protocol``, the
+    ANN-UKF's filter, fixed threshold and force mapping with T_p from
+    ``InverseDynamicsModel`` (the hung robot's exact rigid-body model: the body's motion is
+    missing) instead of the ANN. Its joint acceleration is the one-tick difference of dq.
+
+    Args:
+        control_hz: Hz; the filter's calibration of that rate (shipped at 500 Hz and 1 kHz
+            in ``estimator_lab/data``, from ``quadimpact-report``'s model-based
+            calibration), or ``calibration``, a file of that form.
+    """
+
+    name = "inverse-dynamics"
+
+    def __init__(self, *, control_hz: float, calibration: str | Path | None = None) -> None:
+        if calibration is None:
+            calibration = shipped_calibration(control_hz)
+        super().__init__(ImpactEstimator(
+            InverseDynamicsModel(), load_calibration(Path(calibration), rule="fixed"),
+            batch_shape=(4,), backend="numpy", dt=1.0 / float(control_hz)))
+
+
+def shipped_calibration(control_hz: float) -> Path:
+    """The shipped filter calibration of the inverse-dynamics model at ``control_hz``."""
+    prefix = "inverse_dynamics.calibration."
+    rates = sorted(float(p.name[len(prefix):-len("hz.json")])
+                   for p in CALIBRATIONS.glob(f"{prefix}*hz.json"))
+    if not any(abs(rate - control_hz) <= 1e-6 * control_hz for rate in rates):
+        raise ValueError(f"inverse-dynamics has shipped calibrations at "
+                         f"{[f'{r:g} Hz' for r in rates]}, none at {control_hz:g} Hz; pass "
+                         "calibration=<a file of quadimpact-report's model-based calibration>")
+    return CALIBRATIONS / f"{prefix}{control_hz:g}hz.json"

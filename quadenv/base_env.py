@@ -361,10 +361,11 @@ class QuadImpactBaseEnv(gym.Env, EzPickle):
         terms = reward_terms(outcome, fell, self.reward_weights)
         return float(sum(terms.values())), terms
 
-    def _tick_arrays(self) -> tuple[np.ndarray, np.ndarray]:
-        """(foot normal force (T, 4) N, the estimator's detection flags (T, 4)) over the
-        last block's ticks (at least ``ticks_per_step``) for ``info``."""
-        return self._record.foot_normal, self._estimate.detected
+    def _tick_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(foot normal force (T, 4) N, normal force on any link of each leg (T, 4) N, the
+        estimator's detection flags (T, 4)) over the last block's ticks (at least
+        ``ticks_per_step``) for ``info``."""
+        return self._record.foot_normal, self._record.leg_normal, self._estimate.detected
 
     def _observe_extra(self, obs: np.ndarray) -> None:
         """Fill the variant's blocks of ``obs`` (before clipping)."""
@@ -478,12 +479,15 @@ class QuadImpactBaseEnv(gym.Env, EzPickle):
         the per-tick arrays hold the block's last ``ticks_per_step`` ticks (on reset, the
         end of the settle block)."""
         n = self.ticks_per_step
-        foot_normal, detected = self._tick_arrays()
+        foot_normal, leg_normal, detected = self._tick_arrays()
+        leg = leg_normal[-n:]
         info: dict[str, Any] = {
             "x_position": float(self._x),
             "swing": self._swing.copy(),
             "true_normal_force": foot_normal[-n:].max(axis=0),
             "true_contact_ticks": foot_normal[-n:] >= CONTACT_THRESHOLD,
+            "true_leg_contact_ticks": leg >= CONTACT_THRESHOLD,
+            "true_leg_normal_force": leg.max(axis=0),
             "estimated_force": self._estimate.force[-1].copy(),
             "estimated_detected": self._estimate.detected[-1].copy(),
             "estimated_contact_ticks": detected[-n:].copy(),

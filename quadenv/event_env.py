@@ -38,7 +38,6 @@ from quadenv.rates import CONTROL_RATE_HZ
 from quadenv.robot import TrackRecord
 from quadenv.sensors import SensorParams
 from quadenv.task import (
-    CONTACT_THRESHOLD,
     EVENT_REWARD_TERM_NAMES,
     EventRewardWeights,
     EventStepOutcome,
@@ -429,8 +428,9 @@ class QuadImpactEventEnv(QuadImpactBaseEnv):
         terms = event_reward_terms(outcome, fell, self.reward_weights)
         return float(sum(terms.values())), terms
 
-    def _tick_arrays(self) -> tuple[np.ndarray, np.ndarray]:
-        return self._step_arrays["foot_normal"], self._step_arrays["detected"]
+    def _tick_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        arrays = self._step_arrays
+        return arrays["foot_normal"], arrays["leg_normal"], arrays["detected"]
 
     def _observe_extra(self, obs: np.ndarray) -> None:
         if self.events_on:
@@ -438,15 +438,11 @@ class QuadImpactEventEnv(QuadImpactBaseEnv):
                 obs[self.layout[f"contact_{name}"]] = self._features.block(i)
 
     def _info_extra(self, info: dict[str, Any]) -> None:
-        """The true contact on any link of each leg over the step's ticks, the difficulty,
-        the events per leg (counts in the step) and the leveling reflex's last foot-target
-        offsets, (4,) m along the hip frame's z (before the reach limit; zeros when it is
-        off and after reset)."""
-        n, counts = self.ticks_per_step, self._event_counts
-        leg = self._step_arrays["leg_normal"][-n:]
+        """The difficulty, the events per leg (counts in the step) and the leveling reflex's
+        last foot-target offsets, (4,) m along the hip frame's z (before the reach limit;
+        zeros when it is off and after reset)."""
+        counts = self._event_counts
         info.update({
-            "true_leg_contact_ticks": leg >= CONTACT_THRESHOLD,
-            "true_leg_normal_force": leg.max(axis=0),
             "difficulty": float(self.difficulty),
             "early_touchdowns": counts.early_touchdown,
             "late_touchdowns": counts.late_touchdown,

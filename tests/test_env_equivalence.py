@@ -35,7 +35,9 @@ SEED = 7
 # the same at 1 kHz (``ONE_KHZ``, one argument away), whose digests are the ones recorded
 # when 1 kHz was the default (before issue 31): the old rate's episodes are bit-identical.
 # The digests were recorded when QuadImpact-v0 named its arm ``impact_obs`` (now
-# ``channel``, the same values).
+# ``channel``, the same values). QuadImpact-v0's were regenerated when its info gained the
+# any-link truth (issue 32); with those two keys left out of the hash they equalled the
+# recorded ones.
 V0_ARM = "channel"
 ONE_KHZ = {"control_hz": 1000.0, "policy_hz": 40.0}
 _VARIANTS: list[tuple[str, str, dict]] = (
