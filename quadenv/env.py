@@ -10,6 +10,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from estimator.registry import DEFAULT_ESTIMATOR
 from quadenv.base_env import (
     DEFAULT_SENSORS,
     FOOT_RADIUS,
@@ -233,6 +234,8 @@ class QuadImpactEnv(QuadImpactBaseEnv):
         estimator_calibration: str | None = None,
         base_action: tuple[float, ...] | None = None,
         impact_obs: ImpactObs | None = None,
+        estimator: str | Any = DEFAULT_ESTIMATOR,
+        estimator_options: dict[str, Any] | None = None,
     ) -> None:
         super().__init__(
             terrain=terrain, difficulty=difficulty,
@@ -243,7 +246,8 @@ class QuadImpactEnv(QuadImpactBaseEnv):
             render_height=render_height, course_length=course_length, trot=trot,
             terrain_params=terrain_params, reward_weights=reward_weights,
             fall_limits=fall_limits, control_hz=control_hz,
-            estimator_calibration=estimator_calibration, base_action=base_action)
+            estimator_calibration=estimator_calibration, base_action=base_action,
+            estimator=estimator, estimator_options=estimator_options)
 
     @property
     def impact_obs(self) -> str:

@@ -14,6 +14,7 @@ from typing import Any, Literal
 import numpy as np
 
 from estimator.protocol import ContactEstimate, SensorBlock
+from estimator.registry import DEFAULT_ESTIMATOR
 from quadenv.base_env import DEFAULT_SENSORS, QuadImpactBaseEnv
 from quadenv.channel_shuffle import ChannelShuffle
 from quadenv.contact_features import FeatureHistory, step_features
@@ -263,6 +264,8 @@ class QuadImpactEventEnv(QuadImpactBaseEnv):
         leveling: LevelingParams | dict | bool = False,
         control_hz: float = CONTROL_RATE_HZ,
         estimator_calibration: str | None = None,
+        estimator: str | Any = DEFAULT_ESTIMATOR,
+        estimator_options: dict[str, Any] | None = None,
     ) -> None:
         if shuffle_channel not in (False, True, "features"):
             raise ValueError("shuffle_channel must be False, True (events and features read "
@@ -289,6 +292,7 @@ class QuadImpactEventEnv(QuadImpactBaseEnv):
             terrain_params=terrain_params, reward_weights=reward_weights,
             fall_limits=fall_limits, control_hz=control_hz,
             estimator_calibration=estimator_calibration, base_action=base_action,
+            estimator=estimator, estimator_options=estimator_options,
             variant_kwargs={"history": history, "reflex": reflex, "curriculum": curriculum,
                             "shuffle_channel": shuffle_channel, "leveling": leveling})
         self._hips: np.ndarray | None = None  # (4, 3) m, the episode's robot's
