@@ -128,6 +128,14 @@ class TrainConfig:
         if self.is_event_env and "curriculum" in self.env_kwargs:
             raise ValueError("set the event env's curriculum with TrainConfig.curriculum, not "
                              "env_kwargs (evaluations must run without it)")
+        estimator = self.env_kwargs.get("estimator")
+        if estimator is not None:
+            from estimator.registry import estimator_names
+
+            if not isinstance(estimator, str) or estimator not in estimator_names():
+                raise ValueError(f"env_kwargs['estimator'] must be a registered estimator's "
+                                 f"name (a run's config is JSON), one of {estimator_names()}; "
+                                 f"got {estimator!r}")
         if self.vec_env not in ("subproc", "dummy"):
             raise ValueError(f"vec_env must be 'subproc' or 'dummy', got {self.vec_env!r}")
         if self.eval_workers not in (0, 1):

@@ -71,6 +71,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                         help="event env: the IMU leveling reflex under the gait "
                              "(quadenv.leveling; off in the study and by default; a resumed "
                              "run keeps its own)")
+    parser.add_argument("--estimator", default=None,
+                        help="the contact estimator behind the estimated channel, by its "
+                             "registered name (estimator.registry: ann-ukf, "
+                             "momentum-observer, ...; third-party ones through the entry-point "
+                             "group quadimpact.estimators). None: the env's default, ann-ukf")
     parser.add_argument("--timesteps", type=int, default=None,
                         help=f"total env steps, all envs together; None: {defaults.timesteps}, "
                              "or the resumed run's own")
@@ -119,6 +124,8 @@ def config_from_args(args: argparse.Namespace):
                 sys.exit(f"quadimpact-train: error: --leveling needs an event env "
                          f"(QuadImpactEvents-v0's family), not {args.env}")
             env_kwargs["leveling"] = True
+        if args.estimator is not None:
+            env_kwargs["estimator"] = args.estimator
         try:
             config = TrainConfig(
                 algo=args.algo, env_id=args.env, channel=args.channel,

@@ -4,7 +4,7 @@ courses.
 
     quadimpact-scripted [--episodes 100] [--terrains flat steps obstacles mixed]
                         [--channels blind estimated true] [--workers 2] [--leveling]
-                        [--out results/scripted]
+                        [--estimators ann-ukf momentum-observer ...] [--out results/scripted]
 
 The controller (``ScriptedController``) is the nominal trot plus the event gait's default
 reflexes, and two rules on the contact features:
@@ -23,7 +23,9 @@ In every arm, the blind one too, it holds the heading from the gyro (the integra
 rate lengthens the steps of the legs on the side the body turned to: a body with no
 abduction joint that walks onto a slab edge at an angle rolls over). With the blind channel
 the env has no events and no features: the controller is the nominal trot plus the
-heading hold. Courses: seeds ``SCRIPTED_SEED_BASE + i``, used nowhere
+heading hold. ``--estimators`` runs the estimated channel once per named estimator
+(``estimator.registry``), as the arms ``estimated`` (the default, ``ann-ukf``) and
+``estimated[NAME]``, on the same courses. Courses: seeds ``SCRIPTED_SEED_BASE + i``, used nowhere
 else. Per terrain and channel: success, falls, distance and the peak true contact force on
 any link, with 95 % bootstrap intervals over courses, and paired bootstrap intervals of
 the differences between channels (the same courses). Writes ``results.json`` and
@@ -41,6 +43,7 @@ import gymnasium as gym
 import numpy as np
 
 from estimator.fileio import write_results
+from estimator.registry import DEFAULT_ESTIMATOR, estimator_names
 from quadenv.trot import TrotParams
 from studies.common import SCRIPTED_SEED_BASE, SPAWN, TERRAIN_ENVS, TERRAINS
 from studies.stats import bootstrap_interval
@@ -123,17 +126,36 @@ class ScriptedController:
 _ENVS: dict = {}
 
 
+def arm_name(channel: str, estimator: str = DEFAULT_ESTIMATOR) -> str:
+    """The arm of ``channel`` fed by ``estimator``: ``estimated`` for the default
+    estimator, ``estimated[NAME]`` for another (``estimator.registry``)."""
+    if channel != "estimated" or estimator == DEFAULT_ESTIMATOR:
+        return channel
+    return f"estimated[{estimator}]"
+
+
+def arm_channel(arm: str) -> tuple[str, str]:
+    """(the env's channel, the estimator's registered name) of an arm (``arm_name``)."""
+    if arm.startswith("estimated[") and arm.endswith("]"):
+        return "estimated", arm[len("estimated["):-1]
+    return arm, DEFAULT_ESTIMATOR
+
+
 def run_course(terrain: str, channel: str, seed: int, terrain_following: bool = False,
                leveling: bool = False) -> dict:
-    """One episode of the scripted controller (``leveling``: the env's IMU leveling reflex
+    """One episode of the scripted controller on the arm ``channel`` (``arm_name``: the
+    estimated channel may name its estimator; ``leveling``: the env's IMU leveling reflex
     on, ``quadenv.leveling``); its outcome as a plain dict."""
     env_id = TERRAIN_ENVS[terrain]
     key = (env_id, channel, leveling)
     if key not in _ENVS:
-        _ENVS[key] = gym.make(f"quadenv:{env_id}", channel=channel, leveling=leveling)
+        env_channel, estimator = arm_channel(channel)
+        _ENVS[key] = gym.make(f"quadenv:{env_id}", channel=env_channel, leveling=leveling,
+                              estimator=estimator)
     env = _ENVS[key]
     obs, info = env.reset(seed=seed)
-    controller = ScriptedController(env.unwrapped.layout, channel, env.unwrapped.dt,
+    controller = ScriptedController(env.unwrapped.layout, arm_channel(channel)[0],
+                                    env.unwrapped.dt,
                                     terrain_following=terrain_following)
     start, peak, steps = info["x_position"], 0.0, 0
     counts = dict.fromkeys(("early_touchdowns", "late_touchdowns", "collisions"), 0)
@@ -164,7 +186,10 @@ def summarise(rows: list[dict], channels: tuple[str, ...]) -> dict:
                 m: bootstrap_interval(np.array([r[m] for r in runs])) for m in METRICS}
             for name in ("early_touchdowns", "late_touchdowns", "collisions"):
                 entry["channels"][channel][name] = float(np.mean([r[name] for r in runs]))
-        for a, b in (("estimated", "blind"), ("true", "blind"), ("estimated", "true")):
+        others = [c for c in channels if c.startswith("estimated[")]
+        pairs = [("estimated", "blind"), ("true", "blind"), ("estimated", "true")]
+        pairs += [(c, b) for c in others for b in ("blind", "estimated", "true")]
+        for a, b in pairs:
             if a in by_channel and b in by_channel:
                 seeds_a = [r["seed"] for r in by_channel[a]]
                 if seeds_a != [r["seed"] for r in by_channel[b]]:
@@ -244,6 +269,10 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--terrains", nargs="+", default=list(TERRAINS), choices=TERRAINS)
     parser.add_argument("--channels", nargs="+", default=["blind", "estimated", "true"],
                         choices=("blind", "currents", "estimated", "true"))
+    parser.add_argument("--estimators", nargs="+", default=[DEFAULT_ESTIMATOR],
+                        help="the estimated channel once per registered estimator "
+                             f"(estimator.registry; default {DEFAULT_ESTIMATOR}): arms "
+                             "'estimated' (the default one) and 'estimated[NAME]'")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--terrain-following", action="store_true",
                         help="also follow the detected touchdown heights (off: measured to "
@@ -254,9 +283,15 @@ def main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
     if args.episodes < 2:
         parser.error("--episodes must be >= 2 (an interval needs two courses)")
+    unknown = set(args.estimators) - set(estimator_names())
+    if unknown:
+        parser.error(f"unknown estimators {sorted(unknown)}; registered: "
+                     f"{', '.join(estimator_names())}")
+    arms = [arm_name(c, e) for c in args.channels
+            for e in (args.estimators if c == "estimated" else [DEFAULT_ESTIMATOR])]
     tasks = [(t, c, SCRIPTED_SEED_BASE + i, args.terrain_following, args.leveling)
              for t in args.terrains
-             for c in args.channels for i in range(args.episodes)]
+             for c in arms for i in range(args.episodes)]
     start = time.perf_counter()
     print(f"{len(tasks)} episodes on {args.workers} workers")
     rows = []
@@ -266,11 +301,13 @@ def main(argv: list[str] | None = None) -> None:
             if (k + 1) % 100 == 0:
                 print(f"  {k + 1}/{len(tasks)} ({time.perf_counter() - start:.0f} s)",
                       flush=True)
-    channels = tuple(args.channels)
+    channels = tuple(arms)
     summary = summarise(rows, channels)
     command = "quadimpact-scripted " + " ".join(
         [f"--episodes {args.episodes}", "--terrains", *args.terrains, "--channels",
-         *args.channels] + (["--terrain-following"] if args.terrain_following else [])
+         *args.channels]
+        + (["--estimators", *args.estimators] if args.estimators != [DEFAULT_ESTIMATOR] else [])
+        + (["--terrain-following"] if args.terrain_following else [])
         + (["--leveling"] if args.leveling else []))
     results = {"command": command, "episodes": args.episodes, "workers": args.workers,
                "wall_seconds": time.perf_counter() - start, "summary": summary,

@@ -374,3 +374,24 @@ def test_run_configs_saved_with_impact_obs_load_into_channel(tmp_path) -> None:
     pretrained, record = load_run_config(runs[0])
     assert record["observation_layout"] == event_observation_layout(
         pretrained.channel).signature()
+
+
+def test_training_runs_the_estimator_its_config_names(tmp_path) -> None:
+    """``--estimator``: the name goes into the run's env_kwargs, the training envs and the
+    evaluation envs run that estimator, and a bad name is refused before any training."""
+    from agents.train_cli import config_from_args, parse_args
+
+    config, _ = config_from_args(parse_args(["--estimator", "oracle", "--out", str(tmp_path)]))
+    assert config.env_kwargs["estimator"] == "oracle"
+    with pytest.raises(SystemExit, match="registered estimator's name"):
+        config_from_args(parse_args(["--estimator", "nope", "--out", str(tmp_path)]))
+    run = tmp_path / "run"
+    tiny = tiny_config(timesteps=128, n_envs=1, eval_freq=128, checkpoint_freq=128,
+                       hyperparams={"n_steps": 64, "batch_size": 64, "n_epochs": 1},
+                       env_kwargs={"course_length": 1.5, "estimator": "oracle"}, **ONE_PROCESS)
+    train(tiny, run)
+    saved, _ = load_run_config(run)
+    assert saved.env_kwargs["estimator"] == "oracle"
+    env = gym.make(saved.env_id, **saved.env_make_kwargs(evaluation=True))
+    assert env.unwrapped.estimator.name == "oracle"
+    env.close()

@@ -103,3 +103,25 @@ def test_leveling_reaches_the_scripted_controllers_env(tmp_path) -> None:
     assert on["command"].endswith("--leveling")
     assert [r["seed"] for r in off["runs"]] == [r["seed"] for r in on["runs"]]
     assert [r["distance"] for r in off["runs"]] != [r["distance"] for r in on["runs"]]
+
+
+def test_the_estimated_channel_runs_any_registered_estimator(tmp_path) -> None:
+    """``--estimators``: the estimated channel once per named estimator, on the same
+    courses, each arm's env running that estimator through the protocol."""
+    import json
+
+    from studies.scripted import _ENVS, TERRAIN_ENVS, main
+
+    row = run_course("flat", "estimated[oracle]", 1_030_000)
+    env = _ENVS[(TERRAIN_ENVS["flat"], "estimated[oracle]", False)].unwrapped
+    assert (env.channel, env.estimator.name, row["channel"]) == (
+        "estimated", "oracle", "estimated[oracle]")
+    main(["--episodes", "2", "--terrains", "flat", "--channels", "blind", "estimated",
+          "--estimators", "ann-ukf", "oracle", "--workers", "1", "--out", str(tmp_path)])
+    results = json.loads((tmp_path / "results.json").read_text())
+    flat = results["summary"]["flat"]
+    assert set(flat["channels"]) == {"blind", "estimated", "estimated[oracle]"}
+    assert "estimated[oracle] - estimated" in flat["differences"]
+    assert "--estimators ann-ukf oracle" in results["command"]
+    with pytest.raises(SystemExit):
+        main(["--episodes", "2", "--estimators", "nope", "--out", str(tmp_path)])

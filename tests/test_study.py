@@ -13,11 +13,12 @@ import sys
 import tempfile
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
 import pytest
 from scipy import stats
 
-from studies.arms.design import ARMS, study_configs
+from studies.arms.design import ARMS, BASELINE_ENV_KWARGS, study_configs
 from studies.arms.run import run_study, status_markdown, study_status
 from studies.stats import DESIGNS, arm_interval, arm_means, compare
 
@@ -646,3 +647,16 @@ def test_the_tests_reject_a_true_null_at_about_their_level() -> None:
         rejected += [result.bootstrap_p < 0.05, result.t_p < 0.05]
     rate = rejected / studies
     assert np.all((0.015 < rate) & (rate < 0.095)), rate
+
+
+def test_a_study_runs_every_arm_on_the_estimator_it_names() -> None:
+    """``quadimpact-study --estimator NAME``: every run's env (and so its training and test
+    envs) runs that estimator; the baselines walk the same courses, so it is accepted."""
+    configs = study_configs(seeds=1, timesteps=256, eval_freq=128, eval_episodes=1,
+                            estimator="oracle")
+    assert {c.env_kwargs["estimator"] for c in configs} == {"oracle"}
+    assert "estimator" in BASELINE_ENV_KWARGS
+    config = next(c for c in configs if c.channel == "estimated")
+    env = gym.make(config.env_id, **config.env_make_kwargs(evaluation=True))
+    assert env.unwrapped.estimator.name == "oracle"
+    env.close()

@@ -362,6 +362,9 @@ def main(argv: list[str] | None = None) -> None:
                         help="what every arm's zero action means: the best blind constant "
                              "on mixed (its policies learn a residual on it) or the nominal "
                              "trot")
+    parser.add_argument("--estimator", default=None,
+                        help="the registered contact estimator behind the estimated arm "
+                             "(estimator.registry); None: the env's default, ann-ukf")
     parser.add_argument("--out", type=Path, default=Path("results/study"))
     parser.add_argument("--runs", type=Path, default=Path("runs/study"),
                         help="the run folders (not kept in git: the archive is, see "
@@ -390,7 +393,7 @@ def main(argv: list[str] | None = None) -> None:
             if args.base_action == "best-blind" else None)
     configs = study_configs(args.seeds, args.timesteps, args.arms, args.eval_freq,
                             args.eval_episodes, args.checkpoint_freq, base_action=base,
-                            algo=args.algo)
+                            algo=args.algo, estimator=args.estimator)
     archive = args.archive_dir or args.out / ARCHIVE_NAME
     if args.archive_now or args.status:  # (run_study restores for the rest)
         restore_missing(args.runs, archive)
