@@ -4,6 +4,7 @@ can take, on every terrain (issue 11, item 4).
     quadimpact-evaluate-in-env [--steps 200] [--episodes 3] [--terrains ...] [--out results/in_env]
                                [--encoder-bits 12] [--control-hz 500]
     quadimpact-evaluate-in-env --rates 500 1000 [--out results/control_rate] [--grid-out DIR]
+    quadimpact-evaluate-in-env --estimator momentum-observer --compare ann-ukf oracle
 
 Rate: every env and detector runs at ``--control-hz`` (default ``quadenv.rates.
 CONTROL_RATE_HZ``, 500 Hz; 1000 gives the grid of before the switch), with the shipped
@@ -67,28 +68,26 @@ Metrics (per leg and pooled over the legs; every episode scored separately, then
   the estimate is constant (e.g. never above the dead band) has no ranking information and
   counts as 0; where the truth is constant it is skipped.
 
-Detectors, all given the same inputs (the encoders and the measured currents of the run):
+Detectors, all given the same inputs (the encoders, the measured currents and the IMU of
+the run), each a registered estimator (``estimator.registry``) behind the protocol
+(``estimator.protocol``), reset at the settle block's first tick and run over the episode:
 
-* ``estimator``: the env's own estimator (the ``body`` ANN, with the IMU's body features,
-  and its calibrated filter and state-dependent threshold, continuous mode), read from
-  ``env.unwrapped.last_block``;
-* ``fixed``: the env's ``body`` ANN and filter with a fixed threshold instead, at the same
-  quantile of the same no-load data (the calibration's ``fixed_threshold``): what the
-  state-dependent rule gains;
-* ``hung``: the ``extended`` ANN learned on the hung robot alone, with its calibration (the
-  paper's method without the moving body), run on the same readings;
-* ``raw``: the raw residual |T_m - T_p| of the env's ANN (its T_p and T_m from the same run)
-  against 1.1 x the largest no-load raw residual of the calibration, no filter (as
-  ``quadimpact-report``);
-* ``model_based``: PyBullet's exact inverse dynamics of the *fixed-base* robot + the motor
-  friction, with the filter parameters the report calibrated for it
-  (``results/estimator/metrics.json``, ``model_based_calibration``), reset and run like the
-  env's estimator. Its calibration is per tick: it runs only at the rate the report that
-  calibrated it ran at (``control_hz`` in the metrics, 1 kHz where absent), and is left out
-  at other rates with a note. On the walking robot it is the leg's own rigid-body model with
-  the body's
-  acceleration and rotation missing, so the torque that moving the body puts on a swinging leg
-  reads as an impact. Left out (with a note in the output) if that calibration is absent.
+* ``estimator``: the env's own (``--estimator``, default ``ann-ukf``: the ``body`` ANN with
+  the IMU's body features, its calibrated filter and state-dependent threshold, continuous
+  mode), read from ``env.unwrapped.last_block``;
+* ``fixed``: ``ann-ukf`` with the fixed threshold instead, at the same quantile of the same
+  no-load data (the calibration's ``fixed_threshold``): what the state-dependent rule gains;
+* ``hung``: ``ann-ukf`` with the ``extended`` ANN learned on the hung robot alone, with its
+  calibration (the paper's method without the moving body);
+* ``raw``: ``raw-residual``, the body ANN's |T_m - T_p| against the calibration's raw
+  threshold, no filter (as ``quadimpact-report``);
+* ``model_based``: ``inverse-dynamics``, PyBullet's exact inverse dynamics of the
+  *fixed-base* robot + the motor friction, with the filter the report calibrated for it
+  (shipped per rate; left out, with a note, at a rate without one). On the walking robot it
+  is the leg's own rigid-body model with the body's acceleration and rotation missing, so
+  the torque that moving the body puts on a swinging leg reads as an impact;
+* each name of ``--compare`` (default ``momentum-observer`` and ``oracle``, PyBullet's
+  own contact: the upper bound), under its name.
 
 Targets (issue 11): F1 >= 0.95 and at most 2 % of free swing ticks flagged, per cell.
 Writes ``results.json`` (every cell, per leg) and ``results.md`` (tables) to ``--out``.
@@ -98,7 +97,6 @@ from __future__ import annotations
 
 import argparse
 import itertools
-import json
 import math
 import time
 from collections.abc import Callable
@@ -108,11 +106,9 @@ from pathlib import Path
 import numpy as np
 
 from agents.rollout import SPAWN, TEST_SEED_BASE
-from estimator.body import leg_body_features
 from estimator.fileio import write_results
-from estimator.impact import foot_force, lever_arm_force, torque_excess
-from estimator.pipeline import calibration_path, raw_residual_threshold
-from estimator.ukf import FilterParams
+from estimator.protocol import RobotDescription, SensorBlock
+from estimator.registry import DEFAULT_ESTIMATOR, estimator_names, make_estimator
 from quadenv.rates import CONTROL_RATE_HZ, LEGACY_CONTROL_HZ
 from quadenv.task import CONTACT_THRESHOLD
 
@@ -129,12 +125,19 @@ DEFAULT_STEPS = 200
 DEFAULT_EPISODES = 3
 LEGS = ("FL", "FR", "HL", "HR")
 TRUTHS = ("foot", "leg")
-DETECTORS = ("estimator", "fixed", "hung", "raw", "model_based")
 HUNG_MODEL = "extended"
+# The baselines re-run on every episode's readings: label -> (registered estimator, options).
+BASELINES: dict[str, tuple[str, dict]] = {
+    "fixed": ("ann-ukf", {"threshold": "fixed"}),
+    "hung": ("ann-ukf", {"model": HUNG_MODEL}),
+    "raw": ("raw-residual", {}),
+    "model_based": ("inverse-dynamics", {}),
+}
+# Other registered estimators re-run the same way by default (``--compare``), by name.
+DEFAULT_COMPARE = ("momentum-observer", "oracle")
+DETECTORS = ("estimator", *BASELINES)  # the fixed labels; compared names follow them
 CONSTANT_ACTIONS = tuple(itertools.product((-1, 0, 1), repeat=3))
 GROUP_KINDS = ("zero", "random", "constants", "policy")
-MODEL_BASED_CALIBRATION = (Path(__file__).resolve().parents[1] / "results" / "estimator"
-                           / "metrics.json")
 
 
 # ---------------------------------------------------------------------- pure metrics
@@ -351,98 +354,58 @@ class Tally:
 # ---------------------------------------------------------------------- detectors
 
 
-def raw_threshold(model: str = "body", control_hz: float = CONTROL_RATE_HZ) -> np.ndarray:
-    """The raw residual detector's threshold (N*m): 1.1 x the largest no-load raw residual
-    of the ``model``'s calibration at ``control_hz``, as ``quadimpact-report``."""
-    return raw_residual_threshold(calibration_path(model, control_hz))
-
-
-def model_based_rate(path: Path = MODEL_BASED_CALIBRATION) -> float | None:
-    """The rate (Hz) of the report whose ``model_based_calibration`` ``path`` holds (reports
-    written before the rate was recorded ran at 1 kHz), or None without that entry."""
-    try:
-        data = json.loads(Path(path).read_text())
-        if "model_based_calibration" not in data:
-            return None
-        return float(data.get("control_hz", LEGACY_CONTROL_HZ))
-    except (OSError, TypeError, ValueError):
-        return None
-
-
-def model_based_params(path: Path = MODEL_BASED_CALIBRATION,
-                       control_hz: float | None = None) -> FilterParams | None:
-    """The filter parameters ``quadimpact-report`` calibrated for the inverse-dynamics model,
-    or None if its metrics file (or that entry) is absent, or, with ``control_hz``, if the
-    report ran at another rate (the noise levels and the threshold are per tick)."""
-    if control_hz is not None:
-        rate = model_based_rate(path)
-        if rate is None or abs(rate - control_hz) > 1e-6 * control_hz:
-            return None
-    try:
-        data = json.loads(Path(path).read_text())["model_based_calibration"]["filter"]
-        return FilterParams(sigma_process=tuple(data["sigma_process"]),
-                            sigma_measurement=tuple(data["sigma_measurement"]),
-                            threshold=tuple(data["threshold"]), alpha=data["alpha"],
-                            beta=data["beta"], kappa=data["kappa"])
-    except (OSError, KeyError, TypeError, ValueError):
-        return None
-
-
-def raw_detector(q: np.ndarray, predicted: np.ndarray, measured: np.ndarray,
-                 threshold: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Flags (T, 4) and |F| (T, 4) N of the raw residual |T_m - T_p| over ``threshold``."""
-    excess = torque_excess(measured, predicted, threshold)
-    flag = np.any(lever_arm_force(np.abs(excess)) > 0, axis=-1)
-    f = foot_force(q, excess)
-    return flag, np.hypot(f[..., 0], f[..., 1])
-
-
 # ---------------------------------------------------------------------- running a cell
 
 _WORKER: dict = {}  # per-process cache: envs by terrain ID, the policy, the ID model
 
 
 def _env(env_id: str, encoder_bits: int | None = None,
-         base_action: tuple[float, ...] | None = None, control_hz: float = CONTROL_RATE_HZ):
-    """The cell's env at ``control_hz`` (its default policy rate there, nearest 40 Hz): the
-    env's default estimator (its calibration at that rate) and sensors (``encoder_bits``:
-    other encoders), the ``estimated`` arm; ``base_action``: what its zero action means (the
-    shipped policy's, for its group)."""
+         base_action: tuple[float, ...] | None = None, control_hz: float = CONTROL_RATE_HZ,
+         estimator: str = DEFAULT_ESTIMATOR):
+    """The cell's env at ``control_hz`` (its default policy rate there, nearest 40 Hz):
+    ``estimator`` (a registered name; the default's calibration at that rate) and the
+    env's default sensors (``encoder_bits``: other encoders), the ``estimated`` arm;
+    ``base_action``: what its zero action means (the shipped policy's, for its group)."""
     import dataclasses
 
     import gymnasium as gym
 
     from quadenv.sensors import SensorParams
 
-    key = (env_id, encoder_bits, base_action, float(control_hz))
+    key = (env_id, encoder_bits, base_action, float(control_hz), estimator)
     if key not in _WORKER:
         sensors = SensorParams() if encoder_bits is None else dataclasses.replace(
             SensorParams(), encoder_bits=encoder_bits)
         _WORKER[key] = gym.make(f"quadenv:{env_id}", difficulty=1.0, sensors=sensors,
                                 base_action=base_action, channel="estimated",
-                                control_hz=float(control_hz))
+                                control_hz=float(control_hz), estimator=estimator)
     return _WORKER[key]
 
 
-def _fixed_estimator(model: str, control_hz: float = CONTROL_RATE_HZ):
-    """The env's model and filter with the calibration's fixed threshold (same quantile),
-    at ``control_hz`` (that rate's calibration)."""
-    key = ("fixed", model, float(control_hz))
+def detector_specs(compare: tuple[str, ...] = DEFAULT_COMPARE) -> dict[str, tuple[str, dict]]:
+    """The re-run detectors: the baselines' labels, then each compared estimator by name."""
+    specs = dict(BASELINES)
+    for name in compare:
+        if name in specs:
+            raise ValueError(f"--compare {name!r}: a baseline's label already")
+        specs[name] = (name, {})
+    return specs
+
+
+def _detector(label: str, spec: tuple[str, dict], control_hz: float):
+    """The detector ``label`` at ``control_hz`` (``estimator.registry``), or a string saying
+    why it is left out (an estimator with no calibration at that rate)."""
+    key = ("detector", label, float(control_hz))
     if key not in _WORKER:
-        from estimator.pipeline import ImpactEstimator
-
-        _WORKER[key] = ImpactEstimator.from_pretrained(model=model, threshold="fixed",
-                                                       batch_shape=(4,), dt=1.0 / control_hz)
-    return _WORKER[key]
-
-
-def _hung_estimator(control_hz: float = CONTROL_RATE_HZ):
-    key = ("hung", float(control_hz))
-    if key not in _WORKER:
-        from estimator.pipeline import ImpactEstimator
-
-        _WORKER[key] = ImpactEstimator.from_pretrained(model=HUNG_MODEL, batch_shape=(4,),
-                                                       dt=1.0 / control_hz)
+        name, options = spec
+        try:
+            _WORKER[key] = make_estimator(name, control_hz, options or None)
+        except FileNotFoundError as error:
+            _WORKER[key] = f"left out at {control_hz:g} Hz: {error}"
+        except ValueError as error:
+            if "calibration" not in str(error):
+                raise
+            _WORKER[key] = f"left out at {control_hz:g} Hz: {error}"
     return _WORKER[key]
 
 
@@ -466,23 +429,6 @@ def _policy(env) -> Callable[[np.ndarray], np.ndarray]:
     key = ("bound", id(env))
     if key not in _WORKER:
         _WORKER[key] = _saved_policy().bind(env)
-    return _WORKER[key]
-
-
-def _model_based(control_hz: float = CONTROL_RATE_HZ):
-    """The model-based detector at ``control_hz``, or None where the report's calibration of
-    it is absent or of another rate."""
-    key = ("model_based", float(control_hz))
-    if key not in _WORKER:
-        params = model_based_params(control_hz=control_hz)
-        if params is None:
-            _WORKER[key] = None
-        else:
-            from estimator.pipeline import ImpactEstimator
-            from estimator_lab.inverse_dynamics import InverseDynamicsModel
-
-            _WORKER[key] = ImpactEstimator(InverseDynamicsModel(), params, batch_shape=(4,),
-                                           backend="numpy", dt=1.0 / control_hz)
     return _WORKER[key]
 
 
@@ -515,8 +461,8 @@ def run_episode(env, group: str, seed: int, steps: int) -> dict[str, np.ndarray]
     settle, _ = base.last_block
     actor = _actor(group, env, seed)
     parts: dict[str, list[np.ndarray]] = {k: [] for k in (
-        "q", "dq", "current", "foot", "leg", "swing", "flag", "force", "tp", "tm", "gyro",
-        "accel")}
+        "q", "dq", "current", "foot", "leg", "swing", "flag", "force")}
+    blocks = [settle.sensor_block().ticks(1)]  # what the env's estimator ran, in order
     for _ in range(steps):
         obs, _, terminated, truncated, _ = env.step(actor(obs))
         record, estimate = base.last_block
@@ -524,46 +470,41 @@ def run_episode(env, group: str, seed: int, steps: int) -> dict[str, np.ndarray]
         for key, value in (("q", q), ("dq", dq),
                            ("current", current), ("foot", record.foot_normal),
                            ("leg", record.leg_normal), ("swing", base.last_swing),
-                           ("flag", estimate.detected), ("force", estimate.force_magnitude),
-                           ("tp", estimate.detail.predicted_torque),
-                           ("tm", estimate.detail.measured_torque),
-                           ("gyro", record.imu_gyro), ("accel", record.imu_accel)):
+                           ("flag", estimate.detected), ("force", estimate.force_magnitude)):
             parts[key].append(np.asarray(value))
+        blocks.append(record.sensor_block())
         if terminated or truncated:
             break
     out = {k: np.concatenate(v) for k, v in parts.items()}
-    out["settle"] = settle.estimator_inputs()
-    # The IMU's per-leg features over settle + steps, as the env computed them block by block.
-    gyro = np.concatenate([settle.imu_gyro, out.pop("gyro")])
-    accel = np.concatenate([settle.imu_accel, out.pop("accel")])
-    out["body"] = leg_body_features(gyro, accel, base.robot.hip_offsets, 1.0 / base.control_hz)
+    geometry = base.robot.geometry
+    out["first"] = settle.first_sensor_block()
+    out["readings"] = SensorBlock.concatenate(blocks)
+    out["robot"] = RobotDescription(base.robot.hip_offsets, geometry.link1, geometry.link2)
     return out
 
 
 def _rerun(estimator, ep: dict, n: int) -> tuple[np.ndarray, np.ndarray]:
-    """(flags, |F|) of another estimator over an episode's readings (and IMU features, for
-    a body model), reset and run through the settle block like the env's."""
-    sq, sdq, scur = ep["settle"]
-    body = ep["body"] if getattr(estimator, "n_body", 0) else None
-    estimator.reset(sq[0], sdq[0], body=None if body is None else body[0])
-    res = estimator.run(np.concatenate([sq[1:], ep["q"]]), np.concatenate([sdq[1:], ep["dq"]]),
-                        np.concatenate([scur[1:], ep["current"]]),
-                        None if body is None else body[1:])
+    """(flags, |F|) of another estimator (``estimator.protocol``) over an episode's
+    readings, reset and run through the settle block like the env's own."""
+    estimator.reset(ep["first"], ep["robot"])
+    res = estimator.run(ep["readings"])
     return res.detected[-n:], res.force_magnitude[-n:]
 
 
 def run_cell(env_id: str, group: str, episodes: int, steps: int, first_seed: int,
-             encoder_bits: int | None = None, control_hz: float = CONTROL_RATE_HZ) -> dict:
+             encoder_bits: int | None = None, control_hz: float = CONTROL_RATE_HZ,
+             estimator: str = DEFAULT_ESTIMATOR,
+             compare: tuple[str, ...] = DEFAULT_COMPARE) -> dict:
     """Every detector and truth on ``episodes`` episodes of ``group`` on ``env_id``, the env
-    and every detector at ``control_hz``."""
+    (running ``estimator``) and every detector (the baselines and ``compare``) at
+    ``control_hz``. ``left_out``: the detectors with no calibration at the rate, and why."""
     env = _env(env_id, encoder_bits, policy_base_action() if group == "policy" else None,
-               control_hz)
-    model_based = _model_based(control_hz)
-    hung = _hung_estimator(control_hz)
-    fixed = _fixed_estimator(env.unwrapped.estimator_model, control_hz)
-    thr = raw_threshold(env.unwrapped.estimator_model, control_hz)
-    tallies = {(d, t): Tally(control_hz) for d in DETECTORS for t in TRUTHS
-               if d != "model_based" or model_based is not None}
+               control_hz, estimator)
+    built = {label: _detector(label, spec, control_hz)
+             for label, spec in detector_specs(tuple(compare)).items()}
+    detectors = {label: d for label, d in built.items() if not isinstance(d, str)}
+    left_out = {label: d for label, d in built.items() if isinstance(d, str)}
+    tallies = {(d, t): Tally(control_hz) for d in ("estimator", *detectors) for t in TRUTHS}
     ticks, falls, sim_time = 0, 0, 0.0
     for i in range(episodes):
         start = time.perf_counter()
@@ -572,20 +513,17 @@ def run_cell(env_id: str, group: str, episodes: int, steps: int, first_seed: int
         n = ep["q"].shape[0]
         ticks += n
         falls += n < steps * env.unwrapped.ticks_per_step
-        flags = {"estimator": (ep["flag"], ep["force"]),
-                 "fixed": _rerun(fixed, ep, n),
-                 "hung": _rerun(hung, ep, n),
-                 "raw": raw_detector(ep["q"], ep["tp"], ep["tm"], thr)}
-        if model_based is not None:
-            flags["model_based"] = _rerun(model_based, ep, n)
+        flags = {"estimator": (ep["flag"], ep["force"])}
+        flags.update({label: _rerun(d, ep, n) for label, d in detectors.items()})
         for (det, truth), tally in tallies.items():
             flag, force = flags[det]
             tally.add(flag, force, ep[truth], ep["swing"])
-    metrics: dict = {det: {} for det in DETECTORS if any(d == det for d, _ in tallies)}
+    metrics: dict = {det: {} for det in ("estimator", *detectors)}
     for (det, truth), tally in tallies.items():
         metrics[det][truth] = tally.report()
     return {"env_id": env_id, "group": group, "episodes": episodes, "ticks": int(ticks),
             "encoder_bits": encoder_bits, "control_hz": float(control_hz),
+            "estimator": estimator, "left_out": left_out,
             "ticks_per_step": int(env.unwrapped.ticks_per_step),
             "ended_early": int(falls), "sim_seconds": sim_time, "metrics": metrics}
 
@@ -729,32 +667,39 @@ def rate_definitions(control_hz: float) -> dict:
             "min_event_ticks": ms_to_ticks(MIN_EVENT_MS, control_hz)}
 
 
+DETECTOR_NOTES = {
+    "fixed": "the env's model and filter, fixed threshold at the same quantile",
+    "hung": f"{HUNG_MODEL} ANN (hung robot only) + its calibration, same readings",
+    "raw": "the body ANN's raw residual |T_m - T_p| over its calibrated threshold, no filter",
+    "model_based": "fixed-base PyBullet inverse dynamics + the motor friction + its "
+                   "calibrated filter: the body's motion is missing",
+}
+
+
+def cell_detectors(cells: list[dict]) -> list[str]:
+    """The detectors the cells scored, the env's own first, in the order they ran."""
+    return list(cells[0]["metrics"])
+
+
 def grid_payload(cells: list[dict], control_hz: float, args, wall: float,
-                 rates: list[float] | None = None,
-                 model_based: tuple[FilterParams | None, float | None] | None = None) -> dict:
+                 rates: list[float] | None = None) -> dict:
     """One rate's grid as ``results.json`` holds it (``rates``: the rates of the run it came
-    from, when it ran several; ``model_based``: the model-based calibration at that rate
-    and the rate of the report's, as read when the run started, since a report may rewrite
-    its metrics meanwhile)."""
-    detectors = [d for d in DETECTORS if d in cells[0]["metrics"]]
-    mb, mb_rate = model_based or (model_based_params(control_hz=control_hz),
-                                  model_based_rate())
-    if mb is not None:
-        mb_entry = {"filter": {"sigma_process": mb.sigma_process,
-                               "sigma_measurement": mb.sigma_measurement,
-                               "threshold": mb.threshold},
-                    "note": "fixed-base inverse dynamics: body motion is missing"}
-    elif mb_rate is None:
-        mb_entry = "left out: no model-based calibration"
-    else:
-        mb_entry = (f"left out: the report's model-based calibration is of {mb_rate:g} Hz, "
-                    f"not {control_hz:g} Hz (rerun quadimpact-report --control-hz "
-                    f"{control_hz:g} --calibration-data <no-load data at that rate>)")
+    from, when it ran several)."""
+    detectors = cell_detectors(cells)
+    specs = detector_specs(tuple(args.compare))
+    described = {"estimator": {"estimator": args.estimator,
+                               "note": "the env's own estimator, its calibration at the rate"}}
+    for label, (name, options) in specs.items():
+        described[label] = (cells[0]["left_out"][label] if label in cells[0]["left_out"]
+                            else {"estimator": name, "options": options,
+                                  "note": DETECTOR_NOTES.get(label, "a registered estimator "
+                                                             "re-run on the same readings")})
     return {
         "command": "quadimpact-evaluate-in-env",
         "control_hz": float(control_hz), "rates_run": rates,
         "steps": args.steps, "episodes": args.episodes, "first_seed": TEST_SEED_BASE,
-        "encoder_bits": args.encoder_bits,
+        "encoder_bits": args.encoder_bits, "estimator": args.estimator,
+        "compare": list(args.compare),
         "terrains": args.terrains, "groups": args.groups, "workers": args.workers,
         "wall_seconds": wall,
         "definitions": {
@@ -762,15 +707,7 @@ def grid_payload(cells: list[dict], control_hz: float, args, wall: float,
             "random_action_seed": f"default_rng([{RANDOM_ACTION_SALT}, course seed])",
             "targets": {"f1_min": TARGET_F1, "free_flagged_max": TARGET_FREE_FLAGGED},
         },
-        "detectors": {
-            "estimator": "env estimator: body ANN (IMU inputs) + calibrated filter and "
-                         "state-dependent threshold (continuous), the calibration at the "
-                         "env's rate",
-            "fixed": "the env's model and filter, fixed threshold at the same quantile",
-            "hung": f"{HUNG_MODEL} ANN (hung robot only) + its calibration, same readings",
-            "raw": {"threshold_nm": raw_threshold(control_hz=control_hz).tolist()},
-            "model_based": mb_entry,
-        },
+        "detectors": described,
         "summary": arrange(cells, detectors),
         "cells": cells,
     }
@@ -793,6 +730,12 @@ def main(argv: list[str] | None = None) -> None:
                         help="action groups (constants = the 27 constant actions)")
     parser.add_argument("--workers", type=int, default=2,
                         help="worker processes (1 runs in this process)")
+    parser.add_argument("--estimator", default=DEFAULT_ESTIMATOR,
+                        help="the env's own estimator, by registered name "
+                             f"(estimator.registry; default {DEFAULT_ESTIMATOR})")
+    parser.add_argument("--compare", nargs="*", default=list(DEFAULT_COMPARE),
+                        help="registered estimators re-run on every episode's readings beside "
+                             "the baselines (fixed, hung, raw, model_based); none: --compare")
     parser.add_argument("--encoder-bits", type=int, default=None,
                         help="motor encoder bits (default: the env's sensors)")
     parser.add_argument("--control-hz", type=float, default=CONTROL_RATE_HZ,
@@ -812,6 +755,13 @@ def main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
     if args.steps < 1 or args.episodes < 1 or args.workers < 1:
         parser.error("need --steps, --episodes and --workers >= 1")
+    unknown = sorted(set([args.estimator, *args.compare]) - set(estimator_names()))
+    if unknown:
+        parser.error(f"unknown estimators {unknown}; registered: {', '.join(estimator_names())}")
+    try:
+        detector_specs(tuple(args.compare))
+    except ValueError as error:
+        parser.error(str(error))
     rates = list(dict.fromkeys(args.rates)) if args.rates else [args.control_hz]
     if any(not 100.0 <= r <= 2000.0 for r in rates):
         parser.error("rates must be in [100, 2000] Hz")
@@ -824,14 +774,12 @@ def main(argv: list[str] | None = None) -> None:
         from agents.policy import SavedPolicy, pretrained_dir
 
         policy_config = SavedPolicy(pretrained_dir()).config
-    # What the workers will read; read here first, before they start.
-    model_based = {rate: (model_based_params(control_hz=rate), model_based_rate())
-                   for rate in rates}
     start = time.perf_counter()
     # Group-major, terrains interleaved (and the rates), so both workers stay busy to the
     # end; the policy runs on each terrain's env of its own family.
     jobs = [(policy_config.terrain_env_id(terrain_of[env_id]) if group == "policy" else env_id,
-             group, args.episodes, args.steps, TEST_SEED_BASE, args.encoder_bits, rate)
+             group, args.episodes, args.steps, TEST_SEED_BASE, args.encoder_bits, rate,
+             args.estimator, tuple(args.compare))
             for group in groups_for(args.groups) for env_id in dict.fromkeys(args.terrains)
             for rate in rates]
     if args.workers == 1:
@@ -846,8 +794,7 @@ def main(argv: list[str] | None = None) -> None:
     payloads = {}
     for rate in rates:
         mine = [c for c in cells if c["control_hz"] == rate]
-        payloads[rate] = grid_payload(mine, rate, args, wall, rates if args.rates else None,
-                                      model_based[rate])
+        payloads[rate] = grid_payload(mine, rate, args, wall, rates if args.rates else None)
     if not args.rates:
         write_outputs(payloads[rates[0]], out)
         return
@@ -893,7 +840,7 @@ def write_outputs(payload: dict, out: Path, echo: bool = True) -> None:
     steps, episodes, wall = payload["steps"], payload["episodes"], payload["wall_seconds"]
     first_seed = payload["first_seed"]
     cells = payload["cells"]
-    detectors = [d for d in DETECTORS if d in cells[0]["metrics"]]
+    detectors = cell_detectors(cells)
     bits = payload.get("encoder_bits")
     d = payload["definitions"]
     rate = payload.get("control_hz", LEGACY_CONTROL_HZ)
@@ -918,8 +865,10 @@ def write_outputs(payload: dict, out: Path, echo: bool = True) -> None:
         md.append(f"The shipped policy was trained at {LEGACY_CONTROL_HZ:g} Hz (25 ticks a "
                   f"step); its rows here run it at {rate:g} Hz, a step of {step_ms:g} ms, "
                   "outside the rate it was trained at.\n")
-    titles = {"estimator": "Default estimator (body ANN with the IMU + calibrated filter and "
-                           "state-dependent threshold)",
+    own = payload.get("estimator", DEFAULT_ESTIMATOR)
+    titles = {"estimator": ("Default estimator (ann-ukf: body ANN with the IMU + calibrated "
+                            "filter and state-dependent threshold)" if own == DEFAULT_ESTIMATOR
+                            else f"The env's estimator, {own}"),
               "fixed": "The same body ANN and filter with a fixed threshold (same quantile)",
               "hung": "The hung-robot model (extended ANN + its calibrated filter; no IMU)",
               "raw": "Raw residual baseline (|T_m − T_p| over the calibrated threshold, "
@@ -927,11 +876,12 @@ def write_outputs(payload: dict, out: Path, echo: bool = True) -> None:
               "model_based": "Model-based baseline (fixed-base PyBullet inverse dynamics + "
                              "its calibrated filter; the body's motion is not modelled)"}
     for det in detectors:
-        md.append(f"## {titles[det]}\n\n{markdown_table(payload['summary'], det)}\n")
-    if "model_based" not in detectors:
-        note = payload["detectors"]["model_based"]
-        md.append(f"The model-based baseline is {note if isinstance(note, str) else 'absent'}"
-                  ".\n")
+        title = titles.get(det, f"{det} (a registered estimator, re-run on the same "
+                                "readings)")
+        md.append(f"## {title}\n\n{markdown_table(payload['summary'], det)}\n")
+    for label, note in payload["detectors"].items():
+        if isinstance(note, str):
+            md.append(f"{label} is {note}.\n")
     md.append(f"## Default estimator per leg (foot truth): F1 / free swing ticks flagged\n\n"
               f"{per_leg_table(cells)}\n")
     text = "\n".join(md)
@@ -1111,8 +1061,8 @@ def write_side_by_side(payloads: dict[float, dict], out: Path) -> None:
             f"{100 * d['free_flagged_leg']:+.2f} pp (target |Δ| ≤ {100 * TARGET_FREE_DELTA:g} "
             f"pp): {'met' if d['within_targets'] else 'missed'}; rows within both targets: "
             f"{per_row} of {len(table['rows']) - 1}")
-    mb = {f"{r:g}": payloads[r]["detectors"]["model_based"] for r in rates}
-    mb_lines = [f"* {r} Hz: " + ("included (the report's calibration of that rate)"
+    mb = {f"{r:g}": payloads[r]["detectors"].get("model_based", "not run") for r in rates}
+    mb_lines = [f"* {r} Hz: " + ("included (its shipped calibration of that rate)"
                                  if isinstance(v, dict) else v) for r, v in mb.items()]
     md = ["# The impact estimator at two control rates, side by side\n",
           f"`{cmd}` (regenerates this page and each rate's full grid in "

@@ -95,6 +95,8 @@ class Scenario:
             rest, up to the IMU's noise and bias.
         normal_force: total normal force on any link of each leg, (T, 4) N.
         foot_force: contact force on the foot in the leg plane (x, z), (T, 4, 2) N.
+        gyro, accel: the base IMU's readings, (T, 3) rad/s and m/s^2 (specific force).
+        hip_offsets: the hips in the body frame, (4, 3) m.
         swing_ticks: swing length per leg, (4,) ticks; the window is swing + hold.
         obstacle: per leg, (x_center, width, top) of the obstacle in the hip frame, or NaN.
         kind: a ``PRESETS`` key.
@@ -116,6 +118,9 @@ class Scenario:
     kind: str
     seed: int
     time_step: float = 1.0 / CONTROL_RATE_HZ  # s: one control (= physics) tick
+    gyro: np.ndarray | None = None
+    accel: np.ndarray | None = None
+    hip_offsets: np.ndarray | None = None
 
 
 def run_scenario(
@@ -182,6 +187,7 @@ def run_scenario(
                                                        "measured_current", "foot_force")}
         normal = np.zeros((n_ticks, 4))
         body = np.zeros((n_ticks, 4, 4))
+        imu = {"gyro": np.zeros((n_ticks, 3)), "accel": np.zeros((n_ticks, 3))}
         for tick in range(n_ticks):
             t = tick * scene.time_step
             targets = [joint_targets(*s.foot(t), robot.geometry) for s in swings]
@@ -195,11 +201,13 @@ def run_scenario(
             rec["current"][tick] = record.current[0]
             rec["measured_current"][tick] = record.measured_current[0]
             body[tick] = body_stream(record.imu_gyro, record.imu_accel)[0]
+            imu["gyro"][tick], imu["accel"][tick] = record.imu_gyro[0], record.imu_accel[0]
             contact = robot.contacts(foot_force=True)
             normal[tick], rec["foot_force"][tick] = contact.leg_normal, contact.foot_force
     return Scenario(
         normal_force=normal, swing_ticks=swing_ticks, window_ticks=window, obstacle=obstacles,
-        ground_depth=depths, kind=kind, seed=seed, body=body, time_step=scene.time_step, **rec,
+        ground_depth=depths, kind=kind, seed=seed, body=body, time_step=scene.time_step,
+        hip_offsets=hips, **imu, **rec,
     )
 
 

@@ -158,9 +158,10 @@ class QuadImpactBaseEnv(gym.Env, EzPickle):
     The shared arguments (terrain, difficulty, channel, estimator_preset, estimator_model,
     policy_hz, randomization, sensors, render_mode, render_width, render_height,
     course_length, trot, terrain_params, reward_weights, fall_limits, control_hz,
-    estimator_calibration, base_action, estimator, estimator_options) mean the same in every variant; a variant sets the
-    attributes its hooks read before calling ``__init__`` and hands its own arguments in
-    ``variant_kwargs``, so ``EzPickle`` records the whole call once.
+    estimator_calibration, base_action, estimator, estimator_options) mean the same in every
+    variant; a variant sets the attributes its hooks read before calling ``__init__`` and
+    hands its own arguments in ``variant_kwargs``, so ``EzPickle`` records the whole call
+    once.
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 40}

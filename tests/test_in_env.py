@@ -88,20 +88,14 @@ def test_free_swing_margin_at_500_hz():
     assert tally.summary([0, 1, 2, 3])["free_swing_ticks"] == 4 * 37
 
 
-def test_model_based_calibration_only_at_its_rate(tmp_path):
-    path = tmp_path / "metrics.json"
-    entry = {"filter": {"sigma_process": [0.01, 0.01], "sigma_measurement": [0.2, 0.1],
-                        "threshold": [1.5, 0.6], "alpha": 10.0, "beta": 2.0, "kappa": 0.0}}
-    path.write_text(json.dumps({"model_based_calibration": entry}))  # no rate: 1 kHz
-    assert in_env.model_based_rate(path) == 1000.0
-    assert in_env.model_based_params(path, control_hz=1000.0) is not None
-    assert in_env.model_based_params(path, control_hz=500.0) is None
-    assert in_env.model_based_params(path) is not None  # no rate asked: as before
-    path.write_text(json.dumps({"control_hz": 500.0, "model_based_calibration": entry}))
-    assert in_env.model_based_params(path, control_hz=500.0).threshold == (1.5, 0.6)
-    assert in_env.model_based_params(path, control_hz=1000.0) is None
-    path.write_text(json.dumps({"control_hz": 500.0}))
-    assert in_env.model_based_rate(path) is None
+def test_model_based_baseline_only_at_a_rate_it_was_calibrated_at():
+    """The inverse-dynamics baseline ships calibrations at 500 Hz and 1 kHz; elsewhere the
+    grid leaves it out with the reason."""
+    for hz in (500.0, 1000.0):
+        assert not isinstance(in_env._detector("model_based", in_env.BASELINES["model_based"],
+                                               hz), str)
+    note = in_env._detector("model_based", in_env.BASELINES["model_based"], 800.0)
+    assert isinstance(note, str) and "none at 800 Hz" in note
 
 
 def _cell(env_id, group, hz, f1_counts, free, flagged):
@@ -167,6 +161,24 @@ def test_small_run_writes_files_and_nominal_flat_f1(tmp_path):
     assert set(summary["zero"]["estimator"]) == {"foot", "leg"}
 
 
+def test_the_grid_runs_any_estimator_as_the_envs_and_compares_others(tmp_path):
+    """``--estimator`` puts a registered estimator in the env, ``--compare`` re-runs others
+    on the same readings; the oracle (PyBullet's any-link contact) scores F1 1 on the leg
+    truth."""
+    out = tmp_path / "grid"
+    in_env.main(["--terrains", "QuadImpactFlat-v0", "--groups", "zero", "--episodes", "1",
+                 "--steps", "40", "--workers", "1", "--estimator", "oracle", "--compare",
+                 "ann-ukf", "--out", str(out)])
+    data = json.loads((out / "results.json").read_text())
+    cell = data["cells"][0]
+    assert cell["estimator"] == "oracle" and "ann-ukf" in cell["metrics"]
+    assert cell["metrics"]["estimator"]["leg"]["pooled"]["f1"] == 1.0
+    assert data["detectors"]["ann-ukf"]["estimator"] == "ann-ukf"
+    assert "The env's estimator, oracle" in (out / "results.md").read_text()
+    with pytest.raises(SystemExit):
+        in_env.main(["--estimator", "nope", "--out", str(out)])
+
+
 # Seeded floors of the env's own estimator (default sensors), on courses used nowhere else.
 # Measured on this seed with the shipped body model (F1 / free swing ticks flagged):
 # flat zero 0.972 / 0.0 %, flat random 0.915 / 4.5 %, mixed random 0.883 / 3.8 %; the hung
@@ -197,15 +209,13 @@ def test_env_estimator_holds_its_floor_under_any_action(env_id, group):
 def test_rerun_reproduces_the_envs_own_estimate():
     # The baselines are re-run on the episode's readings and IMU features; the env's own
     # estimator re-run that way must give the env's flags and forces exactly.
-    from estimator.pipeline import ImpactEstimator
+    from estimator import make_estimator
 
     for hz in (1000.0, 500.0):
         env = in_env._env("QuadImpactFlat-v0", control_hz=hz)
         ep = in_env.run_episode(env, "random", FLOOR_SEED + 1, 40)
         assert ep["q"].shape[0] == 40 * env.unwrapped.ticks_per_step
-        flag, force = in_env._rerun(ImpactEstimator.from_pretrained(batch_shape=(4,),
-                                                                    dt=1.0 / hz), ep,
-                                    ep["q"].shape[0])
+        flag, force = in_env._rerun(make_estimator("ann-ukf", hz), ep, ep["q"].shape[0])
         np.testing.assert_array_equal(flag, ep["flag"])
         np.testing.assert_array_equal(force, ep["force"])
 
@@ -213,7 +223,7 @@ def test_rerun_reproduces_the_envs_own_estimate():
 def test_event_env_cells_score_the_whole_step_and_the_gait_it_ran():
     # The event env runs a step as sub-blocks and its contact events end swings early: the
     # episode must hold every tick of every step, its swing the one the gait ran.
-    from estimator.pipeline import ImpactEstimator
+    from estimator import make_estimator
 
     env = in_env._env("QuadImpactEventsFlat-v0", control_hz=1000.0)  # the rate measured at
     steps = 40
@@ -221,8 +231,7 @@ def test_event_env_cells_score_the_whole_step_and_the_gait_it_ran():
     n = ep["q"].shape[0]
     assert n == steps * env.unwrapped.ticks_per_step
     assert ep["swing"].shape == (n, 4) and 0.2 < ep["swing"].mean() < 0.6
-    flag, force = in_env._rerun(ImpactEstimator.from_pretrained(batch_shape=(4,), dt=1e-3),
-                                ep, n)
+    flag, force = in_env._rerun(make_estimator("ann-ukf", 1000.0), ep, n)
     np.testing.assert_array_equal(flag, ep["flag"])
     np.testing.assert_array_equal(force, ep["force"])
     cell = in_env.run_cell("QuadImpactEventsFlat-v0", "const(1,0,0)", episodes=1, steps=80,
