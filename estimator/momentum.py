@@ -1,0 +1,377 @@
+"""The generalized-momentum observer of each 2-DoF leg on a moving base: the field's
+model-based, sensor-free contact baseline (``momentum-observer``).
+
+References: A. De Luca and R. Mattone, "Sensorless robot collision detection and hybrid
+force/motion control", ICRA 2005 (and "Actuator failure detection and isolation using
+generalized momenta", ICRA 2003); G. Bledt, P. M. Wensing, S. Ingersoll and S. Kim,
+"Contact Model Fusion for Event-Based Locomotion in Unstructured Terrains", ICRA 2018
+(MIT Cheetah 3's per-leg momentum observer).
+
+The model
+---------
+Per leg, q = (hip, knee) relative to the body (``estimator.kinematics``: leg plane x
+forward, z up, theta = 0 points a link straight down, positive angles swing it backwards
+about +y). The body pitches at omega_y (the gyro's y) and its hip point accelerates. In a
+frame that translates with the hip and keeps the body's orientation, the leg is a planar
+2-link arm under the effective gravity g_eff = -f_hip, minus the hip's specific force
+(``estimator.body``: +9.81 z at rest, so g_eff = (0, -9.81)), and its links turn at the
+absolute rates omega_y + dq_hip and omega_y + dq_hip + dq_knee. With v = dq + omega_y e,
+e = (1, 0), and ``LegInertia``'s m1, c1, I1 (thigh), m2, c2, I2 (shank), m3, I3 (foot at
+the shank's end, l2), l1, l2 the link lengths:
+
+    a = m1 c1^2 + I1 + (m2 + m3) l1^2,   b = m2 c2^2 + I2 + m3 l2^2 + I3,
+    d = (m2 c2 + m3 l2) l1
+    M(q_knee) = [[a + b + 2 d cos q_k, b + d cos q_k], [b + d cos q_k, b]]
+    T = 1/2 v^T M v,   p = dT/d(dq) = M v              (generalized momentum)
+    dT/dq = (0, -d sin q_k v_1 (v_1 + v_2))
+    V(q, t) = -sum_i m_i g_eff(t) . r_i(q)
+            = A (g_x sin q_h + g_z cos q_h) + B (g_x sin(q_h + q_k) + g_z cos(q_h + q_k)),
+    A = m1 c1 + (m2 + m3) l1,  B = m2 c2 + m3 l2
+
+Lagrange's equations with the base motion as a given function of time:
+
+    dp/dt = tau_m - friction(dq) + dT/dq - dV/dq + tau_ext,   tau_ext = J(q)^T F_ext
+
+where tau_m = torque_per_amp * current is the driver's torque and friction the joint-side
+law of the motor's datasheet (viscous + tanh-smoothed Coulomb, ``LegInertia``).
+
+The observer (De Luca's residual), discretized on the control tick dt:
+
+    beta_k = tau_k - friction_k + dT/dq_k - dV/dq_k
+    I_k = I_{k-1} + dt (beta_{k-1} + r_{k-1}),   r_k = K (p_k - p_0 - I_k)
+
+i.e. r_k = (1 - K dt) r_{k-1} + K (p_k - p_{k-1} - dt beta_{k-1}): a first-order low-pass
+of gain K (1/s) on tau_ext. The tick's beta enters the next tick's update because the
+torque read at tick k is the one that acts until tick k + 1's reading (the simulator's and
+a real driver's zero-order hold; using beta_k instead leaves a residual of K dt (beta_k -
+beta_{k-1}), ~1 N*m on a swing at 500 Hz). No joint acceleration is needed, and no body
+angular acceleration either: the pitch acceleration enters through p (via omega_y), not as
+a differenced-gyro term.
+
+The hip's specific force. ``estimator.body``'s f_hip = f + alpha x r + omega x (omega x r)
+carries alpha x r, the hip's tangential acceleration from the body's angular acceleration
+(the gyro differenced over 4 ms). That term is physical (the hip point does accelerate),
+so ``hip_alpha=True`` (the default) keeps it; ``hip_alpha=False`` drops it (the IMU's f and
+the centripetal term only). Measured on walking free swings (``estimator_lab.
+momentum_calibration``, ``--compare``), with the term the residual's tail is smaller; see
+the calibration file's ``hip_alpha_study``.
+
+Contact. The residual's dead band over the calibrated per-joint threshold T_thr gives the
+foot force F = J^-T sign(r) max(0, |r| - T_thr) (``estimator.impact.foot_force`` of the
+motors' surplus -r: a contact's external torque r is what the motors would have to cancel),
+and ``detected`` = any joint's |r| > T_thr. The threshold is a high quantile of |r| on
+walking free-swing ticks (``estimator_lab.momentum_calibration``), shipped per control rate
+as ``models/momentum_observer.calibration.<rate>hz.json``.
+
+Missing samples (NaN q, dq or current) are held at the last good reading, as the driver
+does; outputs are always finite. The planar model ignores roll and yaw (out-of-plane)
+motion of the body.
+"""
+
+from __future__ import annotations
+
+import json
+import warnings
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from estimator.body import alpha_window, gyro_history
+from estimator.impact import foot_force, torque_excess
+from estimator.kinematics import LegGeometry
+from estimator.pipeline import CalibrationRateWarning
+from estimator.protocol import ContactEstimate, RobotDescription, SensorBlock
+
+CALIBRATION_PREFIX = "momentum_observer.calibration."
+DEFAULT_GAIN = 100.0  # 1/s (the calibration files hold the study it was chosen by)
+
+
+@dataclass(frozen=True)
+class LegInertia:
+    """Rigid-body parameters of one leg and its actuators' "datasheet" (defaults: the URDF's
+    ``assets/urdf/quadruped.urdf`` and ``quadenv.motor.MotorParams()``; a test holds them
+    equal).
+
+    Attributes:
+        thigh_mass, shank_mass, foot_mass: kg.
+        thigh_com, shank_com: distance of the link's centre of mass from its joint, m.
+        thigh_inertia, shank_inertia, foot_inertia: about the centre of mass's y axis,
+            kg*m^2 (the foot is a sphere at the shank's end, ``link2`` from the knee).
+        torque_per_amp: joint torque per motor ampere, k_t * N, N*m/A.
+        viscous_friction: N*m*s/rad; coulomb_friction: N*m; coulomb_smoothing: rad/s
+            (friction = viscous * w + coulomb * tanh(w / smoothing), joint side).
+    """
+
+    thigh_mass: float = 0.45
+    thigh_com: float = 0.125
+    thigh_inertia: float = 0.00240375
+    shank_mass: float = 0.25
+    shank_com: float = 0.125
+    shank_inertia: float = 0.00132083
+    foot_mass: float = 0.05
+    foot_inertia: float = 8e-06
+    torque_per_amp: float = 0.72
+    viscous_friction: float = 0.02
+    coulomb_friction: float = 0.08
+    coulomb_smoothing: float = 0.05
+
+    def __post_init__(self) -> None:
+        for name, value in vars(self).items():
+            if not (np.isfinite(value) and value >= 0):
+                raise ValueError(f"LegInertia.{name} must be finite and >= 0, got {value}")
+        if not (self.torque_per_amp > 0 and self.coulomb_smoothing > 0):
+            raise ValueError("LegInertia.torque_per_amp and coulomb_smoothing must be > 0")
+
+    def constants(self, geometry: LegGeometry = LegGeometry()) -> tuple[float, ...]:
+        """(a, b, d, A, B) of the module docstring for links of ``geometry``."""
+        l1, l2 = geometry.link1, geometry.link2
+        m1, m2, m3 = self.thigh_mass, self.shank_mass, self.foot_mass
+        a = m1 * self.thigh_com**2 + self.thigh_inertia + (m2 + m3) * l1**2
+        b = m2 * self.shank_com**2 + self.shank_inertia + m3 * l2**2 + self.foot_inertia
+        d = (m2 * self.shank_com + m3 * l2) * l1
+        return a, b, d, m1 * self.thigh_com + (m2 + m3) * l1, m2 * self.shank_com + m3 * l2
+
+    def friction(self, dq: np.ndarray) -> np.ndarray:
+        """Joint-side friction opposing ``dq`` (rad/s), N*m."""
+        return self.viscous_friction * dq + self.coulomb_friction * np.tanh(
+            dq / self.coulomb_smoothing)
+
+
+def mass_matrix(q: np.ndarray, inertia: LegInertia = LegInertia(),
+                geometry: LegGeometry = LegGeometry()) -> np.ndarray:
+    """M(q) of the absolute-rate velocity v = dq + omega_y e, (..., 2, 2) kg*m^2."""
+    a, b, d, _, _ = inertia.constants(geometry)
+    c = np.cos(np.asarray(q, dtype=float)[..., 1])
+    out = np.empty(c.shape + (2, 2))
+    out[..., 0, 0] = a + b + 2.0 * d * c
+    out[..., 0, 1] = out[..., 1, 0] = b + d * c
+    out[..., 1, 1] = b
+    return out
+
+
+def leg_terms(q: np.ndarray, v: np.ndarray, g_eff: np.ndarray, inertia: LegInertia,
+              geometry: LegGeometry, constants: tuple[float, ...] | None = None
+              ) -> tuple[np.ndarray, np.ndarray]:
+    """(p = M v, dT/dq - dV/dq), both (..., 2), for joint angles q (..., 2) rad, absolute
+    rates v (..., 2) rad/s and the effective gravity g_eff (..., 2) = (x, z) m/s^2."""
+    a, b, d, big_a, big_b = constants or inertia.constants(geometry)
+    qh, qk = q[..., 0], q[..., 1]
+    v1, v2 = v[..., 0], v[..., 1]
+    ck, sk = np.cos(qk), np.sin(qk)
+    m12 = b + d * ck
+    p = np.empty(q.shape)
+    p[..., 0] = (a + b + 2.0 * d * ck) * v1 + m12 * v2
+    p[..., 1] = m12 * v1 + b * v2
+    gx, gz = g_eff[..., 0], g_eff[..., 1]
+    c1, s1 = np.cos(qh), np.sin(qh)
+    c12, s12 = np.cos(qh + qk), np.sin(qh + qk)
+    dv_knee = big_b * (gx * c12 - gz * s12)
+    force = np.empty(q.shape)
+    force[..., 0] = -(big_a * (gx * c1 - gz * s1) + dv_knee)
+    force[..., 1] = -d * sk * v1 * (v1 + v2) - dv_knee
+    return p, force
+
+
+def hip_specific_force(gyro: np.ndarray, accel: np.ndarray, alpha: np.ndarray | None,
+                       hip_offsets: np.ndarray) -> np.ndarray:
+    """The hip's specific force in the leg plane, (T, legs, 2) = (x, z) m/s^2:
+    f + alpha x r + omega x (omega x r) (``alpha`` None: without the alpha x r term)."""
+    w = gyro[:, None, :]
+    r = hip_offsets[None, :, :]
+    f = accel[:, None, :] + np.cross(w, np.cross(w, r))
+    if alpha is not None:
+        f = f + np.cross(alpha[:, None, :], r)
+    return f[..., [0, 2]]
+
+
+@dataclass(frozen=True)
+class MomentumResult:
+    """The observer's own output over a block (``ContactEstimate.detail``).
+
+    Attributes:
+        residual: r, the estimate of the external joint torque, (T, 4, 2) N*m.
+        threshold: the per-joint dead band (hip, knee), (2,) N*m.
+    """
+
+    residual: np.ndarray
+    threshold: np.ndarray
+
+    @classmethod
+    def concatenate(cls, results: list[MomentumResult]) -> MomentumResult:
+        return cls(np.concatenate([r.residual for r in results]), results[-1].threshold)
+
+
+def shipped_rates() -> list[float]:
+    """Control rates (Hz) with a shipped calibration, ascending."""
+    rates = []
+    for path in _models_dir().glob(f"{CALIBRATION_PREFIX}*hz.json"):
+        try:
+            rates.append(float(path.name[len(CALIBRATION_PREFIX):-len("hz.json")]))
+        except ValueError:
+            continue
+    return sorted(rates)
+
+
+def _models_dir() -> Path:
+    return Path(str(resources.files("estimator") / "models"))
+
+
+def calibration_path(control_hz: float) -> Path:
+    """The shipped calibration at ``control_hz``, or the nearest rate's with a
+    ``CalibrationRateWarning``."""
+    rates = shipped_rates()
+    if not rates:
+        raise FileNotFoundError(f"no shipped momentum-observer calibration in {_models_dir()} "
+                                "(python -m estimator_lab.momentum_calibration writes one)")
+    nearest = min(rates, key=lambda rate: abs(rate - control_hz))
+    if abs(nearest - control_hz) > 1e-6 * control_hz:
+        warnings.warn(f"momentum-observer has calibrations at {[f'{r:g} Hz' for r in rates]}, "
+                      f"none at {control_hz:g} Hz; using {nearest:g} Hz's (run python -m "
+                      f"estimator_lab.momentum_calibration --control-hz {control_hz:g})",
+                      CalibrationRateWarning, stacklevel=2)
+    return _models_dir() / f"{CALIBRATION_PREFIX}{nearest:g}hz.json"
+
+
+def load_calibration(path: str | Path) -> dict[str, Any]:
+    """A calibration file's content (``threshold`` (2,) N*m, ``gain`` 1/s, ...)."""
+    data = json.loads(Path(path).read_text())
+    threshold = np.asarray(data["threshold"], dtype=float)
+    if threshold.shape != (2,) or not np.all(np.isfinite(threshold) & (threshold >= 0)):
+        raise ValueError(f"{path}: threshold must be 2 finite values >= 0 N*m, got "
+                         f"{data['threshold']!r}")
+    return data
+
+
+class MomentumObserver:
+    """De Luca's generalized-momentum observer per leg on the moving base (module
+    docstring), vectorized over the 4 legs and the block's ticks.
+
+    Args:
+        control_hz: control rate, Hz.
+        gain: K, 1/s (None: the calibration's gain, which its threshold was set for).
+        calibration: a calibration file (None: the shipped one of the rate).
+        threshold: per-joint dead band (hip, knee) N*m instead of the calibration's.
+        hip_alpha: include alpha x r (the differenced gyro) in the hip's specific force.
+        inertia: the leg's rigid-body and friction constants.
+        with_std: not supported (no force_std); True raises.
+
+    ``detail`` of each estimate is a ``MomentumResult``.
+    """
+
+    name = "momentum-observer"
+    has_std = False
+
+    def __init__(
+        self,
+        *,
+        control_hz: float,
+        gain: float | None = None,
+        calibration: str | Path | None = None,
+        threshold: tuple[float, float] | np.ndarray | None = None,
+        hip_alpha: bool = True,
+        inertia: LegInertia = LegInertia(),
+        with_std: bool = False,
+    ) -> None:
+        if with_std:
+            raise ValueError("momentum-observer has no force_std (with_std is not supported)")
+        self.dt = 1.0 / float(control_hz)
+        data: dict[str, Any] = {}
+        if threshold is None or gain is None:
+            data = load_calibration(calibration_path(control_hz) if calibration is None
+                                    else calibration)
+        self.gain = float(data.get("gain", DEFAULT_GAIN) if gain is None else gain)
+        if not (self.gain > 0 and self.gain * self.dt < 1.0):
+            raise ValueError(f"gain must be in (0, 1/dt) = (0, {1 / self.dt:g}) 1/s, "
+                             f"got {self.gain}")
+        self.threshold = np.asarray(data["threshold"] if threshold is None else threshold,
+                                    dtype=float).reshape(2)
+        if gain is not None and threshold is None and "gain" in data and \
+                not np.isclose(float(data["gain"]), self.gain):
+            warnings.warn(f"momentum-observer: gain {self.gain:g} 1/s with a threshold "
+                          f"calibrated at {data['gain']:g} 1/s", stacklevel=2)
+        self.hip_alpha = bool(hip_alpha)
+        self.inertia = inertia
+        self.geometry = LegGeometry()
+        self._decay = 1.0 - self.gain * self.dt
+        self._filters: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+    # ------------------------------------------------------------------ the filter
+
+    def _filter(self, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """(L (n, n), powers (n,)): r_k = sum_j L[k, j] ds_j + powers[k] r_prev."""
+        if n not in self._filters:
+            k = np.arange(n)
+            lag = k[:, None] - k[None, :]
+            lower = np.where(lag >= 0, self.gain * self._decay ** np.maximum(lag, 0), 0.0)
+            self._filters[n] = (lower, self._decay ** (k + 1.0))
+        return self._filters[n]
+
+    def reset(self, first: SensorBlock, robot: RobotDescription) -> None:
+        self.geometry = LegGeometry(robot.link1, robot.link2)
+        self._constants = self.inertia.constants(self.geometry)
+        self._hips = np.asarray(robot.hip_offsets, dtype=float)
+        self._window = alpha_window(self.dt)
+        self._gyro_history: np.ndarray | None = None
+        self._held = [np.nan_to_num(np.asarray(x[0], dtype=float)) for x in
+                      (first.q, first.dq, first.current)]
+        self._held_imu = [np.nan_to_num(np.asarray(x[0], dtype=float)) for x in
+                          (first.gyro, first.accel)]
+        self._p_prev = np.zeros((4, 2))
+        self._beta_prev = np.zeros((4, 2))
+        self._r = np.zeros((4, 2))
+        self._started = False
+        self._advance(first)  # p_0 and beta_0: the residual starts at 0
+
+    def _hold(self, values: list[np.ndarray], block: tuple[np.ndarray, ...]
+              ) -> list[np.ndarray]:
+        out = []
+        for i, x in enumerate(block):
+            x = np.asarray(x, dtype=float)
+            if not np.all(np.isfinite(x)):
+                x, last = x.copy(), values[i]
+                for k in range(x.shape[0]):
+                    x[k] = last = np.where(np.isfinite(x[k]), x[k], last)
+            values[i] = x[-1]
+            out.append(x)
+        return out
+
+    def _advance(self, block: SensorBlock) -> tuple[np.ndarray, np.ndarray]:
+        """(residual (T, 4, 2), held q (T, 4, 2)) over ``block``; updates the state."""
+        q, dq, current = self._hold(self._held, (block.q, block.dq, block.current))
+        gyro, accel = self._hold(self._held_imu, (block.gyro, block.accel))
+        alpha = None
+        if self.hip_alpha:
+            n = self._window
+            before = (np.repeat(gyro[:1], n, axis=0) if self._gyro_history is None
+                      else self._gyro_history)
+            padded = np.concatenate([before, gyro])
+            alpha = (padded[n:] - padded[:-n]) / (n * self.dt)
+        self._gyro_history = gyro_history(self._gyro_history, gyro, self._window)
+        g_eff = -hip_specific_force(gyro, accel, alpha, self._hips)
+        v = dq.copy()
+        v[..., 0] += gyro[:, None, 1]
+        p, force = leg_terms(q, v, g_eff, self.inertia, self.geometry, self._constants)
+        beta = self.inertia.torque_per_amp * current - self.inertia.friction(dq) + force
+        if not self._started:  # the first tick: p_0, beta_0, r_0 = 0
+            self._started = True
+            self._p_prev, self._beta_prev = p[-1], beta[-1]
+            return np.zeros(q.shape), q
+        p_before = np.concatenate([self._p_prev[None], p[:-1]])
+        beta_before = np.concatenate([self._beta_prev[None], beta[:-1]])
+        ds = (p - p_before - self.dt * beta_before).reshape(len(p), 8)
+        lower, powers = self._filter(len(p))
+        r = (lower @ ds + powers[:, None] * self._r.reshape(1, 8)).reshape(p.shape)
+        self._p_prev, self._beta_prev, self._r = p[-1], beta[-1], r[-1]
+        return r, q
+
+    def run(self, block: SensorBlock) -> ContactEstimate:
+        residual, q = self._advance(block)
+        excess = torque_excess(residual, np.zeros_like(residual), self.threshold)
+        detected = np.any(np.abs(residual) > self.threshold, axis=-1)
+        force = foot_force(q, -excess, self.geometry)
+        force = np.where(np.isfinite(force), force, 0.0)
+        return ContactEstimate(force, np.hypot(force[..., 0], force[..., 1]), detected,
+                               None, MomentumResult(residual, self.threshold.copy()))
