@@ -54,7 +54,7 @@ QUANTILE = 0.999
 MARGIN = 1.1
 CONTACT_N = 1.0  # N on any link of the leg: a true contact
 GAINS = (50.0, 100.0, 150.0, 200.0, 300.0, 400.0)
-TRAINING_SEEDS = (1000, 1012)
+TRAINING_SEEDS = (1000, 1020)
 MODELS_DIR = Path(__file__).resolve().parents[1] / "estimator" / "models"
 
 
@@ -187,7 +187,7 @@ def calibrate(control_hz: float, seeds: range, steps: int, compare: bool = False
                  "seeds": [seeds.start, seeds.stop], "groups": ["zero", "random"],
                  "steps": steps, "ticks": sum(len(ep["leg"]) - ep["n_settle"]
                                               for ep in episodes),
-                 "free_swing_ticks": best["free_ticks"]},
+                 "free_swing_tick_legs": best["free_ticks"]},
         "gain_study": rows,
         "command": f"python -m estimator_lab.momentum_calibration --control-hz {control_hz:g} "
                    f"--steps {steps} --seeds {seeds.start} {seeds.stop}"
@@ -221,7 +221,7 @@ def evaluate(control_hz: float, seeds: range, steps: int) -> dict:
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--control-hz", type=float, default=500.0)
-    parser.add_argument("--steps", type=int, default=80)
+    parser.add_argument("--steps", type=int, default=200)
     parser.add_argument("--seeds", type=int, nargs=2, default=TRAINING_SEEDS,
                         metavar=("FIRST", "STOP"))
     parser.add_argument("--compare", action="store_true",
