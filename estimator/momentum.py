@@ -71,6 +71,7 @@ motion of the body.
 from __future__ import annotations
 
 import json
+import math
 import warnings
 from dataclasses import dataclass
 from importlib import resources
@@ -78,12 +79,16 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numba import njit
 
-from estimator.body import alpha_window, gyro_history
-from estimator.impact import foot_force, torque_excess
+from estimator import tick
+from estimator.body import alpha_window
 from estimator.kinematics import LegGeometry
 from estimator.pipeline import CalibrationRateWarning
 from estimator.protocol import ContactEstimate, RobotDescription, SensorBlock
+from estimator.tick import foot_force
+
+tick.refresh_cache_of(__file__)
 
 CALIBRATION_PREFIX = "momentum_observer.calibration."
 DEFAULT_GAIN = 100.0  # 1/s (the calibration files hold the study it was chosen by)
@@ -295,83 +300,110 @@ class MomentumObserver:
         self.hip_alpha = bool(hip_alpha)
         self.inertia = inertia
         self.geometry = LegGeometry()
-        self._decay = 1.0 - self.gain * self.dt
-        self._filters: dict[int, tuple[np.ndarray, np.ndarray]] = {}
-
-    # ------------------------------------------------------------------ the filter
-
-    def _filter(self, n: int) -> tuple[np.ndarray, np.ndarray]:
-        """(L (n, n), powers (n,)): r_k = sum_j L[k, j] ds_j + powers[k] r_prev."""
-        if n not in self._filters:
-            k = np.arange(n)
-            lag = k[:, None] - k[None, :]
-            lower = np.where(lag >= 0, self.gain * self._decay ** np.maximum(lag, 0), 0.0)
-            self._filters[n] = (lower, self._decay ** (k + 1.0))
-        return self._filters[n]
 
     def reset(self, first: SensorBlock, robot: RobotDescription) -> None:
         self.geometry = LegGeometry(robot.link1, robot.link2)
-        self._constants = self.inertia.constants(self.geometry)
-        self._hips = np.asarray(robot.hip_offsets, dtype=float)
-        self._window = alpha_window(self.dt)
-        self._gyro_history: np.ndarray | None = None
-        self._held = [np.nan_to_num(np.asarray(x[0], dtype=float)) for x in
-                      (first.q, first.dq, first.current)]
-        self._held_imu = [np.nan_to_num(np.asarray(x[0], dtype=float)) for x in
-                          (first.gyro, first.accel)]
-        self._p_prev = np.zeros((4, 2))
-        self._beta_prev = np.zeros((4, 2))
-        self._r = np.zeros((4, 2))
-        self._started = False
-        self._advance(first)  # p_0 and beta_0: the residual starts at 0
+        self._constants = np.array([*self.inertia.constants(self.geometry),
+                                    self.geometry.link1, self.geometry.link2])
+        i = self.inertia
+        self._params = np.array([i.torque_per_amp, i.viscous_friction, i.coulomb_friction,
+                                 i.coulomb_smoothing, self.dt, self.gain, *self.threshold,
+                                 float(self.hip_alpha), 1.0])
+        self._hips = np.ascontiguousarray(robot.hip_offsets, dtype=float)
+        # state: held q, dq, current; p, beta of the last tick; r (each (4, 2))
+        self._state = np.zeros((6, 4, 2))
+        self._imu = np.zeros((2, 3))  # held gyro, accel
+        self._history = np.zeros((alpha_window(self.dt), 3))  # gyro, oldest first
+        self._run(first)  # p_0 and beta_0: the residual starts at 0 (first flag in params)
 
-    def _hold(self, values: list[np.ndarray], block: tuple[np.ndarray, ...]
-              ) -> list[np.ndarray]:
-        out = []
-        for i, x in enumerate(block):
-            x = np.asarray(x, dtype=float)
-            if not np.all(np.isfinite(x)):
-                x, last = x.copy(), values[i]
-                for k in range(x.shape[0]):
-                    x[k] = last = np.where(np.isfinite(x[k]), x[k], last)
-            values[i] = x[-1]
-            out.append(x)
+    def _run(self, block: SensorBlock) -> tuple[np.ndarray, ...]:
+        n = block.n_ticks
+        out = (np.empty((n, 4, 2)), np.empty((n, 4, 2)), np.empty((n, 4)),
+               np.empty((n, 4), dtype=np.bool_))
+        _observe(*(np.ascontiguousarray(x, dtype=float) for x in
+                   (block.q, block.dq, block.current, block.gyro, block.accel)),
+                 self._hips, self._constants, self._params, self._state, self._imu,
+                 self._history, *out)
         return out
 
-    def _advance(self, block: SensorBlock) -> tuple[np.ndarray, np.ndarray]:
-        """(residual (T, 4, 2), held q (T, 4, 2)) over ``block``; updates the state."""
-        q, dq, current = self._hold(self._held, (block.q, block.dq, block.current))
-        gyro, accel = self._hold(self._held_imu, (block.gyro, block.accel))
-        alpha = None
-        if self.hip_alpha:
-            n = self._window
-            before = (np.repeat(gyro[:1], n, axis=0) if self._gyro_history is None
-                      else self._gyro_history)
-            padded = np.concatenate([before, gyro])
-            alpha = (padded[n:] - padded[:-n]) / (n * self.dt)
-        self._gyro_history = gyro_history(self._gyro_history, gyro, self._window)
-        g_eff = -hip_specific_force(gyro, accel, alpha, self._hips)
-        v = dq.copy()
-        v[..., 0] += gyro[:, None, 1]
-        p, force = leg_terms(q, v, g_eff, self.inertia, self.geometry, self._constants)
-        beta = self.inertia.torque_per_amp * current - self.inertia.friction(dq) + force
-        if not self._started:  # the first tick: p_0, beta_0, r_0 = 0
-            self._started = True
-            self._p_prev, self._beta_prev = p[-1], beta[-1]
-            return np.zeros(q.shape), q
-        p_before = np.concatenate([self._p_prev[None], p[:-1]])
-        beta_before = np.concatenate([self._beta_prev[None], beta[:-1]])
-        ds = (p - p_before - self.dt * beta_before).reshape(len(p), 8)
-        lower, powers = self._filter(len(p))
-        r = (lower @ ds + powers[:, None] * self._r.reshape(1, 8)).reshape(p.shape)
-        self._p_prev, self._beta_prev, self._r = p[-1], beta[-1], r[-1]
-        return r, q
-
     def run(self, block: SensorBlock) -> ContactEstimate:
-        residual, q = self._advance(block)
-        excess = torque_excess(residual, np.zeros_like(residual), self.threshold)
-        detected = np.any(np.abs(residual) > self.threshold, axis=-1)
-        force = foot_force(q, -excess, self.geometry)
-        force = np.where(np.isfinite(force), force, 0.0)
-        return ContactEstimate(force, np.hypot(force[..., 0], force[..., 1]), detected,
-                               None, MomentumResult(residual, self.threshold.copy()))
+        residual, force, magnitude, detected = self._run(block)
+        return ContactEstimate(force, magnitude, detected, None,
+                               MomentumResult(residual, self.threshold.copy()))
+
+
+@njit(cache=True)
+def _observe(q, dq, current, gyro, accel, hips, constants, params, state, imu, history,
+             out_r, out_force, out_magnitude, out_detected):
+    """The observer over a block's ticks (module docstring), legs and joints in a loop:
+    missing readings held (``state[0:3]``, ``imu``), the gyro's last ``len(history)``
+    readings for alpha, p and beta of the last tick and r in ``state[3:6]``; params[9] = 1
+    marks the first tick (p_0, beta_0 taken, r = 0), then set to 0."""
+    a, b, d, big_a, big_b, link1, link2 = constants
+    tpa, viscous, coulomb, smoothing, dt, gain, thr_h, thr_k, with_alpha = params[:9]
+    decay = 1.0 - gain * dt
+    window = history.shape[0]
+    threshold = (thr_h, thr_k)
+    for k in range(q.shape[0]):
+        for axis in range(3):
+            if math.isfinite(gyro[k, axis]):
+                imu[0, axis] = gyro[k, axis]
+            if math.isfinite(accel[k, axis]):
+                imu[1, axis] = accel[k, axis]
+        wx, wy, wz = imu[0, 0], imu[0, 1], imu[0, 2]
+        if params[9] > 0.0:  # the first tick: the history repeats it
+            for n in range(window):
+                history[n, :] = imu[0, :]
+        ax = ay = az = 0.0
+        if with_alpha > 0.0:
+            ax = (wx - history[0, 0]) / (window * dt)
+            ay = (wy - history[0, 1]) / (window * dt)
+            az = (wz - history[0, 2]) / (window * dt)
+        for n in range(window - 1):
+            history[n, :] = history[n + 1, :]
+        history[window - 1, :] = imu[0, :]
+        for leg in range(q.shape[1]):
+            for j in range(2):
+                for field, source in ((0, q), (1, dq), (2, current)):
+                    if math.isfinite(source[k, leg, j]):
+                        state[field, leg, j] = source[k, leg, j]
+            rx, ry, rz = hips[leg, 0], hips[leg, 1], hips[leg, 2]
+            cx, cy, cz = wy * rz - wz * ry, wz * rx - wx * rz, wx * ry - wy * rx
+            gx = -(imu[1, 0] + wy * cz - wz * cy + ay * rz - az * ry)
+            gz = -(imu[1, 2] + wx * cy - wy * cx + ax * ry - ay * rx)
+            qh, qk = state[0, leg, 0], state[0, leg, 1]
+            v1, v2 = state[1, leg, 0] + wy, state[1, leg, 1]
+            ck, sk = math.cos(qk), math.sin(qk)
+            m12 = b + d * ck
+            p_h = (a + b + 2.0 * d * ck) * v1 + m12 * v2
+            p_k = m12 * v1 + b * v2
+            c1, s1 = math.cos(qh), math.sin(qh)
+            c12, s12 = math.cos(qh + qk), math.sin(qh + qk)
+            dv_knee = big_b * (gx * c12 - gz * s12)
+            force = (-(big_a * (gx * c1 - gz * s1) + dv_knee),
+                     -d * sk * v1 * (v1 + v2) - dv_knee)
+            excess = [0.0, 0.0]
+            detected = False
+            for j in range(2):
+                w = state[1, leg, j]
+                beta = (tpa * state[2, leg, j] - viscous * w
+                        - coulomb * math.tanh(w / smoothing) + force[j])
+                p = p_h if j == 0 else p_k
+                if params[9] > 0.0:
+                    r = 0.0
+                else:
+                    r = decay * state[5, leg, j] + gain * (p - state[3, leg, j]
+                                                           - dt * state[4, leg, j])
+                state[3, leg, j], state[4, leg, j], state[5, leg, j] = p, beta, r
+                out_r[k, leg, j] = r
+                gap = abs(r) - threshold[j]
+                if gap > 0.0:
+                    detected = True
+                    excess[j] = -gap if r > 0.0 else gap  # the motors' surplus: -r
+            fx, fz = foot_force(qh, qk, excess[0], excess[1], link1, link2, 1e-3)
+            if not (math.isfinite(fx) and math.isfinite(fz)):
+                fx = fz = 0.0
+            out_force[k, leg, 0], out_force[k, leg, 1] = fx, fz
+            out_magnitude[k, leg] = math.sqrt(fx * fx + fz * fz)
+            out_detected[k, leg] = detected
+        params[9] = 0.0

@@ -40,7 +40,7 @@ from pathlib import Path
 import numpy as np
 
 from estimator.momentum import CALIBRATION_PREFIX, MomentumObserver, calibration_path
-from estimator.protocol import RobotDescription, SensorBlock
+from estimator.protocol import RobotDescription
 from estimator_lab.in_env import (
     FREE_MARGIN_MS,
     RANDOM_ACTION_SALT,
