@@ -43,8 +43,9 @@ The observer (De Luca's residual), discretized on the control tick dt:
 i.e. r_k = (1 - K dt) r_{k-1} + K (p_k - p_{k-1} - dt beta_{k-1}): a first-order low-pass
 of gain K (1/s) on tau_ext. The tick's beta enters the next tick's update because the
 torque read at tick k is the one that acts until tick k + 1's reading (the simulator's and
-a real driver's zero-order hold; using beta_k instead leaves a residual of K dt (beta_k -
-beta_{k-1}), ~1 N*m on a swing at 500 Hz). No joint acceleration is needed, and no body
+a real driver's zero-order hold; beta_k in its place would add K dt (beta_k - beta_{k-1}) to
+the residual, the torque's change over a tick times K dt = 0.4 at 500 Hz and K = 200 1/s).
+No joint acceleration is needed, and no body
 angular acceleration either: the pitch acceleration enters through p (via omega_y), not as
 a differenced-gyro term.
 
@@ -52,9 +53,12 @@ The hip's specific force. ``estimator.body``'s f_hip = f + alpha x r + omega x (
 carries alpha x r, the hip's tangential acceleration from the body's angular acceleration
 (the gyro differenced over 4 ms). That term is physical (the hip point does accelerate),
 so ``hip_alpha=True`` (the default) keeps it; ``hip_alpha=False`` drops it (the IMU's f and
-the centripetal term only). Measured on walking free swings (``estimator_lab.
-momentum_calibration``, ``--compare``), with the term the residual's tail is smaller; see
-the calibration file's ``hip_alpha_study``.
+the centripetal term only). Measured on the calibration's walking free swings (training
+seeds, zero and random actions, ``estimator_lab.momentum_calibration --compare``): with the
+term the 0.99 quantile of |r| is 1.24 / 0.53 N*m (hip / knee) at 500 Hz and K = 200 1/s,
+without it 2.66 / 1.08 N*m, and the contact F1 0.974 against 0.960 (1 kHz, K = 300 1/s: 0.980
+against 0.956). The differenced gyro's noise and 2 ms lag cost less than the missing
+tangential acceleration of a hip 0.22 m from the IMU.
 
 Contact. The residual's dead band over the calibrated per-joint threshold T_thr gives the
 foot force F = J^-T sign(r) max(0, |r| - T_thr) (``estimator.impact.foot_force`` of the
@@ -62,6 +66,13 @@ motors' surplus -r: a contact's external torque r is what the motors would have 
 and ``detected`` = any joint's |r| > T_thr. The threshold is a high quantile of |r| on
 walking free-swing ticks (``estimator_lab.momentum_calibration``), shipped per control rate
 as ``models/momentum_observer.calibration.<rate>hz.json``.
+
+Gain. K trades the residual's noise (the momentum's noise times K: encoder steps, the
+velocity filter's lag, the model's errors) against its memory: after liftoff the stance's
+external torque (several N*m) decays as exp(-K t) inside the swing, and that tail sets the
+free-swing threshold at low K. The calibration measures the contact F1 at K = 50..400 1/s
+and ships the best: 200 1/s at 500 Hz (F1 0.974, against 0.961 at 100 and 0.944 at 400), 300
+1/s at 1 kHz (0.980).
 
 Missing samples (NaN q, dq or current) are held at the last good reading, as the driver
 does; outputs are always finite. The planar model ignores roll and yaw (out-of-plane)
@@ -252,7 +263,8 @@ def load_calibration(path: str | Path) -> dict[str, Any]:
 
 class MomentumObserver:
     """De Luca's generalized-momentum observer per leg on the moving base (module
-    docstring), vectorized over the 4 legs and the block's ticks.
+    docstring): one compiled loop over the block's ticks and the 4 legs (~20 us a block of
+12 ticks).
 
     Args:
         control_hz: control rate, Hz.
