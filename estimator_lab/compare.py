@@ -13,8 +13,8 @@ reset on an episode's first tick, then run over all its ticks, in its own defaul
 (continuous for the built-ins); the detection metrics (recall, false alarms per 1000 free
 swings, delay from the first tick with >= 1 N of true force, the true force at detection)
 and force metrics (per-contact Spearman of |F| against the true foot force) are the
-report's (``estimator_lab.report.detection_metrics``, ``force_metrics``). Targets (issue 32, trot speed): recall
->= 0.99, <= 1 false alarm per 1000 free swings, delay median <= 2 ms.
+report's (``estimator_lab.report.detection_metrics``, ``force_metrics``). Targets (issue 32,
+trot speed): recall >= 0.99, <= 1 false alarm per 1000 free swings, delay median <= 2 ms.
 
 Cost: the median wall time of ``run`` over blocks of ``--block-ticks`` ticks (the event
 env's sub-block is 3 at 500 Hz, QuadImpact-v0's step 12) of recorded readings, per tick,

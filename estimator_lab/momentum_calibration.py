@@ -64,12 +64,9 @@ def collect(seeds: range, control_hz: float, steps: int, groups=("zero", "random
     (``leg_normal``) and the commanded swing per tick."""
     import gymnasium as gym
 
-    from estimator.registry import make_estimator
-
-    env = gym.make(f"quadenv:{env_id}", difficulty=1.0, control_hz=float(control_hz))
-    # The recording needs no estimator in the loop: the cheap oracle (QuadImpactEnv's
-    # constructor does not pass ``estimator=`` on to the base env in this tree).
-    env.unwrapped.estimator = make_estimator("oracle", control_hz)
+    # The recording needs no estimator in the loop: the cheap oracle.
+    env = gym.make(f"quadenv:{env_id}", difficulty=1.0, control_hz=float(control_hz),
+                   estimator="oracle")
     episodes = []
     try:
         for seed in seeds:

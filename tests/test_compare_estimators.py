@@ -3,10 +3,9 @@ swings, through the protocol, with its cost per tick."""
 
 from __future__ import annotations
 
-import json
-
 import numpy as np
 
+from estimator.fileio import read_results
 from estimator_lab import compare
 
 
@@ -15,7 +14,7 @@ def test_a_tiny_comparison_writes_every_estimator_and_the_oracle_is_exact(tmp_pa
     compare.main(["--estimators", "ann-ukf", "oracle", "--trot-contact-episodes", "2",
                   "--trot-soft-episodes", "0", "--trot-free-episodes", "2",
                   "--block-ticks", "3", "--out", str(out)])
-    data = json.loads((out / "results.json").read_text())
+    data = read_results(out)
     assert set(data["estimators"]) == {"ann-ukf", "oracle"}
     oracle = data["estimators"]["oracle"]["trot_contact"]
     # The oracle flags the truth itself: every contact at once, no false alarm.

@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-import json
-
 import numpy as np
 import pytest
 from scipy import stats
 
+from estimator.fileio import read_results
 from estimator_lab import in_env
 
 
@@ -150,7 +149,7 @@ def test_small_run_writes_files_and_nominal_flat_f1(tmp_path):
     out = tmp_path / "in_env"
     in_env.main(["--terrains", "QuadImpactFlat-v0", "--groups", "zero", "random",
                  "--episodes", "1", "--steps", "120", "--workers", "1", "--out", str(out)])
-    data = json.loads((out / "results.json").read_text())
+    data = read_results(out)
     assert "| QuadImpactFlat-v0 | zero |" in (out / "results.md").read_text()
     summary = data["summary"]["QuadImpactFlat-v0"]
     assert set(summary) == {"zero", "random"}
@@ -169,7 +168,7 @@ def test_the_grid_runs_any_estimator_as_the_envs_and_compares_others(tmp_path):
     in_env.main(["--terrains", "QuadImpactFlat-v0", "--groups", "zero", "--episodes", "1",
                  "--steps", "40", "--workers", "1", "--estimator", "oracle", "--compare",
                  "ann-ukf", "--out", str(out)])
-    data = json.loads((out / "results.json").read_text())
+    data = read_results(out)
     cell = data["cells"][0]
     assert cell["estimator"] == "oracle" and "ann-ukf" in cell["metrics"]
     assert cell["metrics"]["estimator"]["leg"]["pooled"]["f1"] == 1.0

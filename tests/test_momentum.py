@@ -291,9 +291,10 @@ def test_stance_force_matches_the_ground_reaction(walking):
 def test_in_the_env_through_the_protocol():
     import gymnasium as gym
 
-    env = gym.make("quadenv:QuadImpactFlat-v0", control_hz=500.0)
+    env = gym.make("quadenv:QuadImpactFlat-v0", control_hz=500.0,
+                   estimator="momentum-observer")
     try:
-        env.unwrapped.estimator = make_estimator("momentum-observer", 500.0)
+        assert env.unwrapped.estimator.name == "momentum-observer"
         env.reset(seed=4001)
         for _ in range(10):
             env.step(np.zeros(env.action_space.shape))
