@@ -875,6 +875,18 @@ def write_outputs(payload: dict, out: Path, echo: bool = True) -> None:
                      "no filter)",
               "model_based": "Model-based baseline (fixed-base PyBullet inverse dynamics + "
                              "its calibrated filter; the body's motion is not modelled)"}
+    names = {det: (f"estimator ({own})" if det == "estimator" else
+                   f"{det} ({payload['detectors'][det]['estimator']})"
+                   if isinstance(payload["detectors"].get(det), dict)
+                   and payload["detectors"][det]["estimator"] != det else det)
+             for det in detectors}
+    md.append(f"## Every detector on this grid\n\nPooled over the cells (F1 and the free "
+              f"swing share from their summed counts; the delay and ρ the median of the cells' "
+              f"medians); *random*: the uniform random actions' cells, one per terrain. Issue "
+              f"32's targets per random cell: any-link F1 ≥ {TARGET_ANY_LINK_F1} and ≤ "
+              f"{100 * TARGET_ANY_LINK_FREE:g} % of free swing ticks flagged; ρ median ≥ "
+              f"{TARGET_SPEARMAN}.\n\n"
+              f"{overview_table(detector_overview(cells, detectors), names)}\n")
     for det in detectors:
         title = titles.get(det, f"{det} (a registered estimator, re-run on the same "
                                 "readings)")
@@ -928,6 +940,65 @@ def _row(cells: list[dict]) -> dict:
             "delay_p95_ms": median_of("delay_p95_ms"),
             "force_at_detection_median_n": median_of("force_at_detection_median_n"),
             "spearman_per_contact_median": median_of("spearman_per_contact_median")}
+
+
+TARGET_ANY_LINK_F1 = 0.95  # issue 32: any-link F1 under random actions, every terrain...
+TARGET_ANY_LINK_FREE = 0.01  # ...with at most 1 % of free swing ticks flagged
+TARGET_SPEARMAN = 0.85  # and the per-contact Spearman's median in the env
+
+
+def detector_overview(cells: list[dict], detectors: list[str]) -> dict:
+    """Per detector: the whole grid and the random-action cells pooled (F1 and free share
+    from summed counts; delay and ρ the median of the cells' medians, foot truth), the
+    worst random cell, and how many random cells meet issue 32's any-link targets."""
+    random = [c for c in cells if c["group"] == "random"]
+
+    def figures(selection: list[dict], det: str) -> dict | None:
+        if not selection:
+            return None
+        leg = pooled_over(selection, det, "leg")
+
+        def median_of(key: str) -> float | None:
+            vals = [_pooled(c, det, "foot")[key] for c in selection]
+            vals = [v for v in vals if v is not None]
+            return float(np.median(vals)) if vals else None
+
+        return {"cells": len(selection), "f1_leg": leg["f1"],
+                "free_flagged_leg": leg["free_flagged_share"],
+                "delay_median_ms": median_of("delay_median_ms"),
+                "spearman_per_contact_median": median_of("spearman_per_contact_median")}
+
+    out = {}
+    for det in detectors:
+        legs = [_pooled(c, det, "leg") for c in random]
+        within = sum((m["f1"] or 0.0) >= TARGET_ANY_LINK_F1
+                     and (m["free_flagged_share"] or 0.0) <= TARGET_ANY_LINK_FREE for m in legs)
+        out[det] = {"all": figures(cells, det), "random": figures(random, det),
+                    "random_worst_f1_leg": min((m["f1"] for m in legs if m["f1"] is not None),
+                                               default=None),
+                    "random_worst_free_leg": max((m["free_flagged_share"] for m in legs
+                                                  if m["free_flagged_share"] is not None),
+                                                 default=None),
+                    "random_cells_within_targets": [int(within), len(random)]}
+    return out
+
+
+def overview_table(overview: dict, names: dict[str, str]) -> str:
+    """``detector_overview`` as a markdown table, one row per detector."""
+    lines = ["| detector | F1 leg, all cells | free flagged leg, all | F1 leg, random | "
+             "free flagged leg, random | worst random cell: F1 leg / free leg | "
+             "random cells within targets | delay median, random (ms) | "
+             "ρ per contact, random (foot) |", "|" + "---|" * 9]
+    for det, o in overview.items():
+        a, r = o["all"], o["random"] or {}
+        within = o["random_cells_within_targets"]
+        lines.append(
+            f"| {names.get(det, det)} | {_f(a['f1_leg'])} | {_share(a['free_flagged_leg'])} | "
+            f"{_f(r.get('f1_leg'))} | {_share(r.get('free_flagged_leg'))} | "
+            f"{_f(o['random_worst_f1_leg'])} / {_share(o['random_worst_free_leg'])} | "
+            f"{within[0]}/{within[1]} | {_f(r.get('delay_median_ms'), '{:.0f}')} | "
+            f"{_f(r.get('spearman_per_contact_median'), '{:.2f}')} |")
+    return "\n".join(lines)
 
 
 def side_by_side(payloads: dict[float, dict]) -> dict:

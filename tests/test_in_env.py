@@ -238,3 +238,21 @@ def test_event_env_cells_score_the_whole_step_and_the_gait_it_ran():
     pooled = cell["metrics"]["estimator"]["foot"]["pooled"]
     assert cell["ticks"] == 80 * 25 and pooled["free_swing_ticks"] > 300
     assert pooled["f1"] >= 0.9, pooled
+
+
+def test_detector_overview_counts_the_random_cells_within_the_any_link_targets():
+    def cell(group, counts, flagged):
+        c = _cell("QuadImpact-v0", group, 500.0, counts, 1000, flagged)
+        c["metrics"]["estimator"]["leg"]["pooled"].update(
+            f1=in_env.f1_agreement(np.array(counts))[0], free_flagged_share=flagged / 1000)
+        return c
+
+    good = cell("random", (95, 2, 3, 900), 5)
+    bad = cell("random", (80, 20, 20, 880), 30)
+    zero = cell("zero", (99, 0, 1, 900), 0)
+    overview = in_env.detector_overview([good, bad, zero], ["estimator"])["estimator"]
+    assert overview["random_cells_within_targets"] == [1, 2]
+    assert overview["random_worst_free_leg"] == pytest.approx(0.03)
+    assert overview["random_worst_f1_leg"] == pytest.approx(160 / 200)
+    assert overview["all"]["cells"] == 3 and overview["random"]["cells"] == 2
+    assert "| estimator | " in in_env.overview_table({"estimator": overview}, {})
