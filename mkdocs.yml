@@ -84,6 +84,7 @@ nav:
   - Estimator:
       - The estimator: estimator.md
       - Results against PyBullet: estimator-results.md
+      - Contact estimators: estimators.md
       - Real-robot logs: real-robot.md
   - Environments:
       - envs/index.md
