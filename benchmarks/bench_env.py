@@ -74,7 +74,10 @@ def time_single(env_id: str, channel: str, terrain: str, steps: int, seed: int,
     or "random" (uniform in the box, a new one every step, seeded)."""
     env = make_env(env_id, terrain, channel)
     spent = [0.0]
-    run = env._estimator.run
+    # The estimator: ``estimator`` since the estimator protocol, ``_estimator`` before (a
+    # baseline tree's env).
+    holder = env.estimator if hasattr(env, "estimator") else env._estimator
+    run = holder.run
 
     def timed_run(*args):
         start = time.perf_counter()
@@ -82,7 +85,7 @@ def time_single(env_id: str, channel: str, terrain: str, steps: int, seed: int,
         spent[0] += time.perf_counter() - start
         return out
 
-    env._estimator.run = timed_run
+    holder.run = timed_run
     env.reset(seed=seed)
     rng, shape = np.random.default_rng(seed), env.action_space.shape
 

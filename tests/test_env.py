@@ -221,7 +221,7 @@ def test_a_500_hz_control_tick_keeps_time_spans_and_walks() -> None:
     obs, info = env.reset(seed=0)
     assert env.ticks_per_step == 12 and env.dt == pytest.approx(0.024)
     assert env.scene.time_step == pytest.approx(2e-3) and env.gait.dt == pytest.approx(2e-3)
-    assert env._estimator.dt == pytest.approx(2e-3) and env._estimator.accel_window == 2
+    assert env.estimator.dt == pytest.approx(2e-3) and env.estimator.impact.accel_window == 2
     start = info["x_position"]
     for _ in range(int(4.0 / env.dt)):
         obs, _, terminated, truncated, info = env.step(np.zeros(12))
@@ -351,4 +351,22 @@ def test_the_env_truncates_its_own_episode_after_20_simulated_seconds() -> None:
         assert not terminated, info["fall"]
         assert truncated == (step == env.max_episode_steps)
     assert step * env.dt == pytest.approx(20.0, abs=env.dt)
+    env.close()
+
+
+def test_info_has_the_any_link_truth_of_each_leg() -> None:
+    """QuadImpact-v0's info, as the event env's: contact on any link of the leg per tick
+    (foot contact implies it) and its peak normal force, from the step's record."""
+    env = QuadImpactEnv(terrain="obstacles")
+    _, info = env.reset(seed=5)
+    assert info["true_leg_contact_ticks"].shape == (env.ticks_per_step, 4)
+    rng = np.random.default_rng(0)
+    for _ in range(60):
+        _, _, terminated, _, info = env.step(rng.uniform(-1, 1, 12))
+        record, _ = env.last_block
+        np.testing.assert_array_equal(info["true_leg_contact_ticks"], record.leg_normal >= 1.0)
+        np.testing.assert_array_equal(info["true_leg_normal_force"], record.leg_normal.max(0))
+        assert not np.any(info["true_contact_ticks"] & ~info["true_leg_contact_ticks"])
+        if terminated:
+            break
     env.close()

@@ -438,7 +438,7 @@ def test_event_env_takes_control_hz_with_whole_event_sub_blocks() -> None:
     assert env.ticks_per_step == 21 and env.event_ticks == 3
     assert env.dt == pytest.approx(0.042)
     assert env.scene.time_step == pytest.approx(2e-3) and env.gait.dt == pytest.approx(2e-3)
-    assert env._estimator.dt == pytest.approx(2e-3)
+    assert env.estimator.dt == pytest.approx(2e-3)
     for _ in range(10):
         obs, _, terminated, _, info = env.step(np.zeros(28))
         assert env.observation_space.contains(obs) and not terminated
