@@ -94,6 +94,7 @@ from numba import njit
 
 from estimator import tick
 from estimator.body import alpha_window
+from estimator.impact import foot_force_std
 from estimator.kinematics import LegGeometry
 from estimator.pipeline import CalibrationRateWarning
 from estimator.protocol import ContactEstimate, RobotDescription, SensorBlock
@@ -264,7 +265,7 @@ def load_calibration(path: str | Path) -> dict[str, Any]:
 class MomentumObserver:
     """De Luca's generalized-momentum observer per leg on the moving base (module
     docstring): one compiled loop over the block's ticks and the 4 legs (~20 us a block of
-12 ticks).
+    12 ticks).
 
     Args:
         control_hz: control rate, Hz.
@@ -273,13 +274,14 @@ class MomentumObserver:
         threshold: per-joint dead band (hip, knee) N*m instead of the calibration's.
         hip_alpha: include alpha x r (the differenced gyro) in the hip's specific force.
         inertia: the leg's rigid-body and friction constants.
-        with_std: not supported (no force_std); True raises.
+        with_std: also return ``force_std``, the detection floor: the foot force whose joint
+            torques equal the dead band at the tick's q (as ``ann-ukf``'s, with this
+            observer's constant threshold; ~70 us a block).
 
     ``detail`` of each estimate is a ``MomentumResult``.
     """
 
     name = "momentum-observer"
-    has_std = False
 
     def __init__(
         self,
@@ -292,8 +294,7 @@ class MomentumObserver:
         inertia: LegInertia = LegInertia(),
         with_std: bool = False,
     ) -> None:
-        if with_std:
-            raise ValueError("momentum-observer has no force_std (with_std is not supported)")
+        self.has_std = bool(with_std)
         self.dt = 1.0 / float(control_hz)
         data: dict[str, Any] = {}
         if threshold is None or gain is None:
@@ -331,7 +332,7 @@ class MomentumObserver:
     def _run(self, block: SensorBlock) -> tuple[np.ndarray, ...]:
         n = block.n_ticks
         out = (np.empty((n, 4, 2)), np.empty((n, 4, 2)), np.empty((n, 4)),
-               np.empty((n, 4), dtype=np.bool_))
+               np.empty((n, 4), dtype=np.bool_), np.empty((n, 4, 2)))
         _observe(*(np.ascontiguousarray(x, dtype=float) for x in
                    (block.q, block.dq, block.current, block.gyro, block.accel)),
                  self._hips, self._constants, self._params, self._state, self._imu,
@@ -339,14 +340,17 @@ class MomentumObserver:
         return out
 
     def run(self, block: SensorBlock) -> ContactEstimate:
-        residual, force, magnitude, detected = self._run(block)
-        return ContactEstimate(force, magnitude, detected, None,
+        residual, force, magnitude, detected, q_held = self._run(block)
+        std = None
+        if self.has_std:
+            std = foot_force_std(q_held, np.diag(np.square(self.threshold)), self.geometry)
+        return ContactEstimate(force, magnitude, detected, std,
                                MomentumResult(residual, self.threshold.copy()))
 
 
 @njit(cache=True)
 def _observe(q, dq, current, gyro, accel, hips, constants, params, state, imu, history,
-             out_r, out_force, out_magnitude, out_detected):
+             out_r, out_force, out_magnitude, out_detected, out_q):
     """The observer over a block's ticks (module docstring), legs and joints in a loop:
     missing readings held (``state[0:3]``, ``imu``), the gyro's last ``len(history)``
     readings for alpha, p and beta of the last tick and r in ``state[3:6]``; params[9] = 1
@@ -384,6 +388,7 @@ def _observe(q, dq, current, gyro, accel, hips, constants, params, state, imu, h
             gx = -(imu[1, 0] + wy * cz - wz * cy + ay * rz - az * ry)
             gz = -(imu[1, 2] + wx * cy - wy * cx + ax * ry - ay * rx)
             qh, qk = state[0, leg, 0], state[0, leg, 1]
+            out_q[k, leg, 0], out_q[k, leg, 1] = qh, qk
             v1, v2 = state[1, leg, 0] + wy, state[1, leg, 1]
             ck, sk = math.cos(qk), math.sin(qk)
             m12 = b + d * ck

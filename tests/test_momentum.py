@@ -236,8 +236,18 @@ def test_registry_and_shipped_calibrations():
         assert np.allclose(est.threshold, data["threshold"]) and est.gain == data["gain"]
     with pytest.warns(CalibrationRateWarning):
         calibration_path(800.0)
-    with pytest.raises(Exception, match="with_std"):
-        make_estimator("momentum-observer", 500.0, {"with_std": True})
+    # with_std: the detection floor, the foot force whose torques equal the dead band.
+    from estimator.impact import foot_force_std
+    from estimator.protocol import RobotDescription, SensorBlock
+
+    est = make_estimator("momentum-observer", 500.0, {"with_std": True})
+    q = np.tile([0.5, 1.1], (3, 4, 1))
+    block = SensorBlock(q, np.zeros((3, 4, 2)), np.zeros((3, 4, 2)), np.zeros((3, 3)),
+                        np.tile([0.0, 0.0, 9.81], (3, 1)))
+    est.reset(block.ticks(0, 1), RobotDescription(np.zeros((4, 3))))
+    std = est.run(block).force_std
+    assert est.has_std and std.shape == (3, 4, 2) and np.all(std > 0)
+    np.testing.assert_allclose(std, foot_force_std(q, np.diag(est.threshold ** 2)))
 
 
 # ---------------------------------------------------------------- the real simulator
