@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from estimator.fileio import atomic_path, read_results
+from estimator.registry import DEFAULT_ESTIMATOR, PAPER_ESTIMATOR, estimator_names
 from quadenv.observation import CHANNELS, IMPACT_OBS
 from quadenv.rates import CONTROL_RATE_HZ, LEGACY_CONTROL_HZ
 
@@ -92,6 +93,9 @@ class TrainConfig:
         checkpoint_freq: env steps between checkpoints.
         hyperparams: algorithm keyword arguments (defaults: ``ALGO_DEFAULTS[algo]``).
         env_kwargs: extra keyword arguments for the env.
+        control_hz: control (= physics) rate, Hz.
+        estimator: the contact estimator behind the estimated channel, a registered name
+            (``estimator.registry``; the env's ``estimator``).
     """
 
     algo: Literal["ppo", "sac", "recurrent_ppo", "tqc"] = "ppo"
@@ -112,6 +116,7 @@ class TrainConfig:
     hyperparams: dict[str, Any] = field(default_factory=dict)
     env_kwargs: dict[str, Any] = field(default_factory=dict)
     control_hz: float = CONTROL_RATE_HZ
+    estimator: str = DEFAULT_ESTIMATOR
 
     def __post_init__(self) -> None:
         import quadenv
@@ -128,14 +133,12 @@ class TrainConfig:
         if self.is_event_env and "curriculum" in self.env_kwargs:
             raise ValueError("set the event env's curriculum with TrainConfig.curriculum, not "
                              "env_kwargs (evaluations must run without it)")
-        estimator = self.env_kwargs.get("estimator")
-        if estimator is not None:
-            from estimator.registry import estimator_names
-
-            if not isinstance(estimator, str) or estimator not in estimator_names():
-                raise ValueError(f"env_kwargs['estimator'] must be a registered estimator's "
-                                 f"name (a run's config is JSON), one of {estimator_names()}; "
-                                 f"got {estimator!r}")
+        if "estimator" in self.env_kwargs:
+            raise ValueError("set the estimator with TrainConfig.estimator, not env_kwargs")
+        if not isinstance(self.estimator, str) or self.estimator not in estimator_names():
+            raise ValueError(f"estimator must be a registered estimator's name (a run's "
+                             f"config is JSON), one of {estimator_names()}; got "
+                             f"{self.estimator!r}")
         if self.vec_env not in ("subproc", "dummy"):
             raise ValueError(f"vec_env must be 'subproc' or 'dummy', got {self.vec_env!r}")
         if self.eval_workers not in (0, 1):
@@ -186,7 +189,7 @@ class TrainConfig:
         elif difficulty is None:
             difficulty = self.difficulty_at(0)
         common = {"channel": self.channel, "difficulty": difficulty,
-                  "control_hz": self.control_hz}
+                  "control_hz": self.control_hz, "estimator": self.estimator}
         if self.is_event_env:
             return {**common, "curriculum": self.curriculum and not evaluation,
                     **self.env_kwargs}
@@ -227,12 +230,15 @@ def config_from_record(saved: dict[str, Any]) -> TrainConfig:
     before v0's ``impact_obs`` became ``channel`` hold both keys: ``impact_obs`` is a v0
     run's channel (its ``channel`` was the unused default) and unused on an event env.
     Configs saved before ``control_hz`` was a field ran at 1 kHz (``LEGACY_CONTROL_HZ``),
-    and load so: a policy runs at the rate it was trained at."""
+    and load so: a policy runs at the rate it was trained at. Configs saved before
+    ``estimator`` was a field ran the paper's ANN + UKF (``PAPER_ESTIMATOR``), and load so:
+    a policy reads the estimate it was trained on."""
     import quadenv
 
     saved = dict(saved)
     # Runs saved before the rate was a field were trained at 1 kHz, 40 Hz.
     saved.setdefault("control_hz", LEGACY_CONTROL_HZ)
+    saved.setdefault("estimator", PAPER_ESTIMATOR)
     legacy = saved.pop("impact_obs", None)
     event_env = saved.get("env_id", TrainConfig.env_id) in quadenv.EVENT_ENV_IDS
     if legacy is not None and not event_env:

@@ -75,7 +75,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                         help="the contact estimator behind the estimated channel, by its "
                              "registered name (estimator.registry: ann-ukf, "
                              "momentum-observer, ...; third-party ones through the entry-point "
-                             "group quadimpact.estimators). None: the env's default, ann-ukf")
+                             "group quadimpact.estimators). None: the default, "
+                             "momentum-observer (a resumed run keeps its own)")
     parser.add_argument("--timesteps", type=int, default=None,
                         help=f"total env steps, all envs together; None: {defaults.timesteps}, "
                              "or the resumed run's own")
@@ -124,14 +125,13 @@ def config_from_args(args: argparse.Namespace):
                 sys.exit(f"quadimpact-train: error: --leveling needs an event env "
                          f"(QuadImpactEvents-v0's family), not {args.env}")
             env_kwargs["leveling"] = True
-        if args.estimator is not None:
-            env_kwargs["estimator"] = args.estimator
         try:
             config = TrainConfig(
                 algo=args.algo, env_id=args.env, channel=args.channel,
                 difficulty=args.difficulty, curriculum=curriculum, env_kwargs=env_kwargs,
                 n_envs=args.n_envs, vec_env=args.vec_env, seed=args.seed,
                 control_hz=args.control_hz,
+                **({} if args.estimator is None else {"estimator": args.estimator}),
                 eval_freq=args.eval_freq,
                 eval_episodes=args.eval_episodes, eval_workers=args.eval_workers,
                 timesteps=args.timesteps if args.timesteps is not None

@@ -1,7 +1,7 @@
 """Contact estimators by name: the built-ins, and third-party ones from installed packages.
 
     from estimator import make_estimator, estimator_names
-    est = make_estimator("momentum-observer", control_hz=500)
+    est = make_estimator("momentum-observer", control_hz=500)   # the default
 
 A factory is any callable ``factory(*, control_hz: float, **options) -> ContactEstimator``.
 Register one in code (``register_estimator``) or, from a pip-installed package, through the
@@ -34,7 +34,10 @@ from estimator.protocol import (
 )
 
 ENTRY_POINT_GROUP = "quadimpact.estimators"
-DEFAULT_ESTIMATOR = "ann-ukf"
+# The default: the generalized-momentum observer, which beat the paper's ANN + UKF
+# (``ann-ukf``) on every detection figure of the in-env grid (docs/estimators.md).
+DEFAULT_ESTIMATOR = "momentum-observer"
+PAPER_ESTIMATOR = "ann-ukf"  # the paper's method; the envs' estimator before issue 32
 # The built-ins, imported when first made (inverse-dynamics needs the simulator, so it
 # lives in estimator_lab and arrives through this package's own entry point).
 BUILTIN_ESTIMATORS: dict[str, str] = {

@@ -72,9 +72,8 @@ Detectors, all given the same inputs (the encoders, the measured currents and th
 the run), each a registered estimator (``estimator.registry``) behind the protocol
 (``estimator.protocol``), reset at the settle block's first tick and run over the episode:
 
-* ``estimator``: the env's own (``--estimator``, default ``ann-ukf``: the ``body`` ANN with
-  the IMU's body features, its calibrated filter and state-dependent threshold, continuous
-  mode), read from ``env.unwrapped.last_block``;
+* ``estimator``: the env's own (``--estimator``, default the env's: ``momentum-observer``),
+  read from ``env.unwrapped.last_block``;
 * ``fixed``: ``ann-ukf`` with the fixed threshold instead, at the same quantile of the same
   no-load data (the calibration's ``fixed_threshold``): what the state-dependent rule gains;
 * ``hung``: ``ann-ukf`` with the ``extended`` ANN learned on the hung robot alone, with its
@@ -86,8 +85,8 @@ the run), each a registered estimator (``estimator.registry``) behind the protoc
   (shipped per rate; left out, with a note, at a rate without one). On the walking robot it
   is the leg's own rigid-body model with the body's acceleration and rotation missing, so
   the torque that moving the body puts on a swinging leg reads as an impact;
-* each name of ``--compare`` (default ``momentum-observer`` and ``oracle``, PyBullet's
-  own contact: the upper bound), under its name.
+* each name of ``--compare`` (default ``momentum-observer``, ``ann-ukf`` and ``oracle``,
+  PyBullet's own contact: the upper bound, less the env's own), under its name.
 
 Targets (issue 11): F1 >= 0.95 and at most 2 % of free swing ticks flagged, per cell.
 Writes ``results.json`` (every cell, per leg) and ``results.md`` (tables) to ``--out``.
@@ -108,7 +107,12 @@ import numpy as np
 from agents.rollout import SPAWN, TEST_SEED_BASE
 from estimator.fileio import write_results
 from estimator.protocol import RobotDescription, SensorBlock
-from estimator.registry import DEFAULT_ESTIMATOR, estimator_names, make_estimator
+from estimator.registry import (
+    DEFAULT_ESTIMATOR,
+    PAPER_ESTIMATOR,
+    estimator_names,
+    make_estimator,
+)
 from quadenv.rates import CONTROL_RATE_HZ, LEGACY_CONTROL_HZ
 from quadenv.task import CONTACT_THRESHOLD
 
@@ -133,8 +137,24 @@ BASELINES: dict[str, tuple[str, dict]] = {
     "raw": ("raw-residual", {}),
     "model_based": ("inverse-dynamics", {}),
 }
-# Other registered estimators re-run the same way by default (``--compare``), by name.
-DEFAULT_COMPARE = ("momentum-observer", "oracle")
+# Other registered estimators re-run the same way by default (``--compare``), by name:
+# these, less the env's own (``default_compare``).
+COMPARED = (DEFAULT_ESTIMATOR, PAPER_ESTIMATOR, "oracle")
+ESTIMATOR_TITLES = {
+    "ann-ukf": "ann-ukf, the paper's method: the body ANN with the IMU + calibrated filter "
+               "and state-dependent threshold",
+    "momentum-observer": "momentum-observer: the generalized-momentum observer of each leg "
+                         "on the moving base",
+    "oracle": "oracle: PyBullet's contact on any link of the leg (the upper bound)",
+}
+
+
+def default_compare(estimator: str) -> tuple[str, ...]:
+    """The estimators compared by default with the env's own ``estimator``."""
+    return tuple(name for name in COMPARED if name != estimator)
+
+
+DEFAULT_COMPARE = default_compare(DEFAULT_ESTIMATOR)
 DETECTORS = ("estimator", *BASELINES)  # the fixed labels; compared names follow them
 CONSTANT_ACTIONS = tuple(itertools.product((-1, 0, 1), repeat=3))
 GROUP_KINDS = ("zero", "random", "constants", "policy")
@@ -733,9 +753,10 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--estimator", default=DEFAULT_ESTIMATOR,
                         help="the env's own estimator, by registered name "
                              f"(estimator.registry; default {DEFAULT_ESTIMATOR})")
-    parser.add_argument("--compare", nargs="*", default=list(DEFAULT_COMPARE),
+    parser.add_argument("--compare", nargs="*", default=None,
                         help="registered estimators re-run on every episode's readings beside "
-                             "the baselines (fixed, hung, raw, model_based); none: --compare")
+                             f"the baselines (fixed, hung, raw, model_based); default {COMPARED}"
+                             " less the env's own; none: --compare alone")
     parser.add_argument("--encoder-bits", type=int, default=None,
                         help="motor encoder bits (default: the env's sensors)")
     parser.add_argument("--control-hz", type=float, default=CONTROL_RATE_HZ,
@@ -755,6 +776,8 @@ def main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
     if args.steps < 1 or args.episodes < 1 or args.workers < 1:
         parser.error("need --steps, --episodes and --workers >= 1")
+    if args.compare is None:
+        args.compare = list(default_compare(args.estimator))
     unknown = sorted(set([args.estimator, *args.compare]) - set(estimator_names()))
     if unknown:
         parser.error(f"unknown estimators {unknown}; registered: {', '.join(estimator_names())}")
@@ -866,9 +889,8 @@ def write_outputs(payload: dict, out: Path, echo: bool = True) -> None:
                   f"step); its rows here run it at {rate:g} Hz, a step of {step_ms:g} ms, "
                   "outside the rate it was trained at.\n")
     own = payload.get("estimator", DEFAULT_ESTIMATOR)
-    titles = {"estimator": ("Default estimator (ann-ukf: body ANN with the IMU + calibrated "
-                            "filter and state-dependent threshold)" if own == DEFAULT_ESTIMATOR
-                            else f"The env's estimator, {own}"),
+    titles = {**ESTIMATOR_TITLES,
+              "estimator": f"The env's estimator, {ESTIMATOR_TITLES.get(own, own)}",
               "fixed": "The same body ANN and filter with a fixed threshold (same quantile)",
               "hung": "The hung-robot model (extended ANN + its calibrated filter; no IMU)",
               "raw": "Raw residual baseline (|T_m − T_p| over the calibrated threshold, "
@@ -894,7 +916,7 @@ def write_outputs(payload: dict, out: Path, echo: bool = True) -> None:
     for label, note in payload["detectors"].items():
         if isinstance(note, str):
             md.append(f"{label} is {note}.\n")
-    md.append(f"## Default estimator per leg (foot truth): F1 / free swing ticks flagged\n\n"
+    md.append(f"## The env's estimator per leg (foot truth): F1 / free swing ticks flagged\n\n"
               f"{per_leg_table(cells)}\n")
     text = "\n".join(md)
     write_results(out, _rounded(payload), text, indent=1)

@@ -39,7 +39,12 @@ from gymnasium import spaces
 from gymnasium.utils import EzPickle
 
 from estimator.protocol import ContactEstimate, RobotDescription
-from estimator.registry import DEFAULT_ESTIMATOR, CheckedEstimator, make_estimator
+from estimator.registry import (
+    DEFAULT_ESTIMATOR,
+    PAPER_ESTIMATOR,
+    CheckedEstimator,
+    make_estimator,
+)
 from quadenv.bullet import pybullet
 from quadenv.observation import ObservationLayout
 from quadenv.randomization import DomainRandomization, EpisodePhysics, sample_physics
@@ -120,30 +125,35 @@ def course_option(options: dict[str, Any] | None) -> Course | None:
 
 
 def env_estimator(
-    estimator: str | Any, options: dict[str, Any] | None, control_hz: float, with_std: bool,
-    model: str = "body", preset: str = "calibrated", calibration: str | None = None,
+    estimator: str | Any | None, options: dict[str, Any] | None, control_hz: float,
+    with_std: bool, model: str = "body", preset: str = "calibrated",
+    calibration: str | None = None,
 ) -> CheckedEstimator:
     """The env's contact estimator: ``estimator`` by registered name (``estimator.registry``)
-    with its ``options``, or an object that follows ``estimator.protocol``. The envs' older
-    arguments ``estimator_model``, ``estimator_preset`` and ``estimator_calibration`` are the
-    ``ann-ukf``'s options ``model``, ``preset`` and ``calibration``; ``with_std``: the
-    observation needs ``force_std``."""
+    with its ``options``, or an object that follows ``estimator.protocol``; None: the
+    default (``DEFAULT_ESTIMATOR``), or the ``ann-ukf`` when one of the envs' older
+    arguments is given: ``estimator_model``, ``estimator_preset`` and
+    ``estimator_calibration`` are the ``ann-ukf``'s options ``model``, ``preset`` and
+    ``calibration``. ``with_std``: the observation needs ``force_std`` (a named estimator
+    gets the option ``with_std=True``)."""
     legacy = {key: value for key, value, default in (
         ("model", model, "body"), ("preset", preset, "calibrated"),
         ("calibration", calibration, None)) if value != default}
     options = dict(options or {})
-    if estimator == DEFAULT_ESTIMATOR:
+    if estimator is None:
+        estimator = PAPER_ESTIMATOR if legacy else DEFAULT_ESTIMATOR
+    if estimator == PAPER_ESTIMATOR:
         clash = sorted(set(legacy) & set(options))
         if clash:
             raise ValueError(f"give the ann-ukf's {clash} once: in estimator_options or as "
                              f"estimator_{clash[0]}, not both")
         options = {**legacy, **options}
-        if with_std:
-            options["with_std"] = True
     elif legacy:
         raise ValueError(f"estimator_model, estimator_preset and estimator_calibration are "
                          f"the ann-ukf's options; estimator {estimator!r} takes its own "
                          f"through estimator_options (got {sorted(legacy)})")
+    if with_std and isinstance(estimator, str):
+        options["with_std"] = True
     checked = make_estimator(estimator, control_hz, options or None)
     if with_std and not checked.has_std:
         raise ValueError(f"channel 'estimated_with_std' needs an estimator with force_std; "
@@ -193,7 +203,7 @@ class QuadImpactBaseEnv(gym.Env, EzPickle):
         control_hz: float = CONTROL_RATE_HZ,
         estimator_calibration: str | None = None,
         base_action: tuple[float, ...] | None = None,
-        estimator: str | Any = DEFAULT_ESTIMATOR,
+        estimator: str | Any | None = None,
         estimator_options: dict[str, Any] | None = None,
         variant_kwargs: dict[str, Any] | None = None,
     ) -> None:

@@ -10,7 +10,6 @@ from typing import Any, Literal
 
 import numpy as np
 
-from estimator.registry import DEFAULT_ESTIMATOR
 from quadenv.base_env import (
     DEFAULT_SENSORS,
     FOOT_RADIUS,
@@ -55,9 +54,11 @@ class QuadImpactEnv(QuadImpactBaseEnv):
     nominal trot (``quadenv.trot``: period 0.4 s, half of it in swing, Bezier swings timed by
     a minimum-jerk phase) tracked by joint PD control through a motor model at 1 kHz, one
     PyBullet step per control tick. The policy acts at 40 Hz (25 ticks per step) and adjusts
-    the swing of each leg. The sensor-free impact estimator of Huynh & Bae (ANN no-load
-    torque + UKF on the measured motor currents, ``estimator``) runs on all four legs every
-    control tick, and its foot-force estimate is part of the observation.
+    the swing of each leg. A sensor-free contact estimator runs on all four legs every
+    control tick, and its foot-force estimate is part of the observation: by default the
+    generalized-momentum observer of each leg on the moving base (``estimator.momentum``),
+    or by name any registered one, among them the paper's method (Huynh & Bae: ANN
+    no-load torque + UKF on the measured motor currents, ``estimator="ann-ukf"``).
 
     The robot sees itself through the sensors a real one has (``sensors``, see Sensors
     below): quantised encoders (the PD law runs on them), the driver's current ADC and a
@@ -99,13 +100,13 @@ class QuadImpactEnv(QuadImpactBaseEnv):
     start, the last reading the robot's software has); joint readings hold their last value
     over a dropped sample, so no observation is ever NaN.
 
-    The impact channel depends on ``channel``: ``"estimated"`` gives the estimator's
-    F = -J^-T (T_f - T_p, dead-banded) and its detection flag at the step's last tick (the
-    estimator takes the readings, with flagged samples as missing data,
-    ``TrackRecord.estimator_inputs``);
+    The impact channel depends on ``channel``: ``"estimated"`` gives the estimator's foot
+    force F = -J^-T (the external joint torque, dead-banded) and its detection flag at the
+    step's last tick (the estimator takes the readings, with flagged samples as missing
+    data, ``TrackRecord.sensor_block``);
     ``"estimated_with_std"`` adds the estimate's uncertainty as its detection floor, the
-    foot force (x, z) whose joint torques equal this tick's state-dependent threshold (the
-    no-load error the estimator must tolerate here; n = 67); ``"true"``
+    foot force (x, z) whose joint torques equal this tick's threshold (the no-load error the
+    estimator must tolerate here; n = 67); ``"true"``
     gives PyBullet's contact force on the foot link (normal + friction; privileged, for
     comparison) and normal force >= 1 N; ``"none"`` drops indices 47 onwards (n = 47). The
     estimator runs in every mode, so ``info`` has the same keys whatever is observed.
@@ -150,8 +151,10 @@ class QuadImpactEnv(QuadImpactBaseEnv):
     | terrain | "mixed" | "flat", "steps", "obstacles" or "mixed" |
     | difficulty | 1.0 | in [0, 1], scales every height (0 = flat) |
     | channel | "estimated" | impact channel: "estimated", "estimated_with_std", "true", "none" |
-    | estimator_preset | "calibrated" | filter preset, "calibrated" or "paper" |
-    | estimator_model | "body" | shipped torque model: "body" (with the IMU), "extended", "paper" |
+    | estimator | None | registered name or object; None: "momentum-observer" (below) |
+    | estimator_options | None | the named estimator's options (``estimator.registry``) |
+    | estimator_preset | "calibrated" | ann-ukf's filter preset, "calibrated" or "paper" |
+    | estimator_model | "body" | ann-ukf's torque model: "body" (IMU), "extended", "paper" |
     | policy_hz | None | policy rate (ticks per step: an integer >= 10); None: nearest 40 Hz |
     | randomization | None | a ``DomainRandomization`` (friction, masses, k_t, noise), or None |
     | sensors | ``SensorParams()`` | the robot's sensors (table below); None: ideal (exact state) |
@@ -165,6 +168,13 @@ class QuadImpactEnv(QuadImpactBaseEnv):
 
     With ``base_action`` the gait runs clip(action + base_action, -1, 1): a policy learns a
     residual on a fixed gait (e.g. the best blind constant, ``quadimpact-blind-baseline``).
+
+    ``estimator``: the contact estimator behind the ``estimated`` channels, by registered
+    name (``estimator.estimator_names()``: "momentum-observer", "ann-ukf",
+    "inverse-dynamics", "raw-residual", "oracle", and any a package registers) with its
+    ``estimator_options``, or an object following ``estimator.protocol``. None is the
+    momentum observer, or "ann-ukf" when ``estimator_preset``, ``estimator_model`` or
+    ``estimator_calibration`` is given (they are its options).
 
     Physical constants are grouped in frozen dataclasses (``TrotParams``, ``TerrainParams``,
     ``RewardWeights``, ``FallLimits``), passed as ``trot``, ``terrain_params``,
@@ -205,7 +215,10 @@ class QuadImpactEnv(QuadImpactBaseEnv):
       with bit-identical episodes. Later in v0 (issue 31): physics and control at 500 Hz
       by default with the estimator's 500 Hz calibration, a 24 ms policy step (12 ticks),
       and the 20 s time limit kept by the env itself (the registration has none);
-      ``control_hz=1000`` gives the earlier episodes bit for bit.
+      ``control_hz=1000`` gives the earlier episodes bit for bit. Later in v0 (issue 32):
+      any contact estimator (``estimator``), the momentum observer by default;
+      ``estimator="ann-ukf"`` gives the earlier episodes bit for bit; ``info`` has the
+      any-link truth (``true_leg_contact_ticks``, ``true_leg_normal_force``).
     """
 
     channels = IMPACT_OBS
@@ -234,7 +247,7 @@ class QuadImpactEnv(QuadImpactBaseEnv):
         estimator_calibration: str | None = None,
         base_action: tuple[float, ...] | None = None,
         impact_obs: ImpactObs | None = None,
-        estimator: str | Any = DEFAULT_ESTIMATOR,
+        estimator: str | Any | None = None,
         estimator_options: dict[str, Any] | None = None,
     ) -> None:
         super().__init__(

@@ -14,7 +14,6 @@ from typing import Any, Literal
 import numpy as np
 
 from estimator.protocol import ContactEstimate, SensorBlock
-from estimator.registry import DEFAULT_ESTIMATOR
 from quadenv.base_env import DEFAULT_SENSORS, QuadImpactBaseEnv
 from quadenv.channel_shuffle import ChannelShuffle
 from quadenv.contact_features import FeatureHistory, step_features
@@ -193,8 +192,10 @@ class QuadImpactEventEnv(QuadImpactBaseEnv):
     | reflex | ``ReflexParams()`` | the event gait's reflex constants (``quadenv.events``) |
     | curriculum | False | True: the adaptive curriculum (below) |
     | shuffle_channel | False | True or "features": the shuffled-channel ablation (below) |
-    | estimator_preset | "calibrated" | filter preset, "calibrated" or "paper" |
-    | estimator_model | "body" | shipped torque model: "body" (with the IMU), "extended", "paper" |
+    | estimator | None | registered name or object; None: "momentum-observer" (below) |
+    | estimator_options | None | the named estimator's options (``estimator.registry``) |
+    | estimator_preset | "calibrated" | ann-ukf's filter preset, "calibrated" or "paper" |
+    | estimator_model | "body" | ann-ukf's torque model: "body" (IMU), "extended", "paper" |
     | policy_hz | None | policy rate (None: nearest 40 Hz); ticks a step: k event_ticks |
     | randomization | None | a ``DomainRandomization`` (friction, masses, k_t, noise), or None |
     | sensors | ``SensorParams()`` | the robot's sensors (QuadImpact-v0's table); None: ideal |
@@ -228,7 +229,9 @@ class QuadImpactEventEnv(QuadImpactBaseEnv):
       ``quadenv.base_env.QuadImpactBaseEnv``, with bit-identical episodes. Later in v0
       (issue 31): 500 Hz by default with the 500 Hz calibration, a 24 ms policy step (12
       ticks) in sub-blocks of 3 ticks, and the 20 s time limit kept by the env itself;
-      ``control_hz=1000`` gives the earlier episodes bit for bit.
+      ``control_hz=1000`` gives the earlier episodes bit for bit. Later in v0 (issue 32):
+      any contact estimator (``estimator``), the momentum observer by default;
+      ``estimator="ann-ukf"`` gives the earlier episodes bit for bit.
     """
 
     channels = CHANNELS
@@ -264,7 +267,7 @@ class QuadImpactEventEnv(QuadImpactBaseEnv):
         leveling: LevelingParams | dict | bool = False,
         control_hz: float = CONTROL_RATE_HZ,
         estimator_calibration: str | None = None,
-        estimator: str | Any = DEFAULT_ESTIMATOR,
+        estimator: str | Any | None = None,
         estimator_options: dict[str, Any] | None = None,
     ) -> None:
         if shuffle_channel not in (False, True, "features"):

@@ -4,7 +4,7 @@ courses.
 
     quadimpact-scripted [--episodes 100] [--terrains flat steps obstacles mixed]
                         [--channels blind estimated true] [--workers 2] [--leveling]
-                        [--estimators ann-ukf momentum-observer ...] [--out results/scripted]
+                        [--estimators momentum-observer ann-ukf ...] [--out results/scripted]
 
 The controller (``ScriptedController``) is the nominal trot plus the event gait's default
 reflexes, and two rules on the contact features:
@@ -24,7 +24,8 @@ rate lengthens the steps of the legs on the side the body turned to: a body with
 abduction joint that walks onto a slab edge at an angle rolls over). With the blind channel
 the env has no events and no features: the controller is the nominal trot plus the
 heading hold. ``--estimators`` runs the estimated channel once per named estimator
-(``estimator.registry``), as the arms ``estimated`` (the default, ``ann-ukf``) and
+(``estimator.registry``), as the arms ``estimated`` (the default estimator,
+``momentum-observer``; ``results.json`` names it) and
 ``estimated[NAME]``, on the same courses. Courses: seeds ``SCRIPTED_SEED_BASE + i``, used nowhere
 else. Per terrain and channel: success, falls, distance and the peak true contact force on
 any link, with 95 % bootstrap intervals over courses, and paired bootstrap intervals of
@@ -239,7 +240,9 @@ def markdown(results: dict) -> str:
              f"on {results['workers']} "
              f"worker{'s' * (results['workers'] != 1)}. "
              "Mean [95 % bootstrap interval over courses]; "
-             "peak force: the largest true normal force on any link of a leg in the episode.",
+             "peak force: the largest true normal force on any link of a leg in the episode. "
+             f"Arm `estimated`: the default estimator, "
+             f"`{results.get('default_estimator', 'ann-ukf')}`; `estimated[NAME]`: another.",
              "", "| terrain | channel | success | falls | distance (m) | peak force (N) | "
              "collisions / episode | early / late touchdowns |",
              "|---|---|---|---|---|---|---|---|"]
@@ -311,7 +314,8 @@ def main(argv: list[str] | None = None) -> None:
         + (["--leveling"] if args.leveling else []))
     results = {"command": command, "episodes": args.episodes, "workers": args.workers,
                "wall_seconds": time.perf_counter() - start, "summary": summary,
-               "leveling": args.leveling, "targets": targets(summary), "runs": rows}
+               "leveling": args.leveling, "default_estimator": DEFAULT_ESTIMATOR,
+               "targets": targets(summary), "runs": rows}
     text = markdown(results)
     write_results(args.out, results, text, indent=1)
     print(text)

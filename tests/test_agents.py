@@ -263,6 +263,19 @@ def test_a_run_saved_before_the_rate_was_a_field_loads_at_1_khz() -> None:
     assert TrainConfig().control_hz == 500.0
 
 
+def test_a_run_saved_before_the_estimator_was_a_field_reads_the_ann_ukf() -> None:
+    """A policy reads the estimate it was trained on: configs without ``estimator`` (every
+    run before issue 32, the shipped policy's too) ran the paper's ANN + UKF."""
+    from agents.config import config_from_record
+
+    old = config_from_record({"env_id": "QuadImpactEvents-v0", "channel": "estimated"})
+    assert old.estimator == "ann-ukf" and old.env_make_kwargs()["estimator"] == "ann-ukf"
+    assert config_from_record({"estimator": "oracle"}).estimator == "oracle"
+    assert SavedPolicy(REPO / "agents" / "pretrained").config.estimator == "ann-ukf"
+    with pytest.raises(ValueError, match="TrainConfig.estimator"):
+        TrainConfig(env_kwargs={"estimator": "oracle"})
+
+
 def test_curriculum_ramps_to_the_target() -> None:
     config = TrainConfig(timesteps=1000, curriculum=True, curriculum_start=0.2,
                          difficulty=1.0, curriculum_fraction=0.5)
@@ -382,16 +395,16 @@ def test_training_runs_the_estimator_its_config_names(tmp_path) -> None:
     from agents.train_cli import config_from_args, parse_args
 
     config, _ = config_from_args(parse_args(["--estimator", "oracle", "--out", str(tmp_path)]))
-    assert config.env_kwargs["estimator"] == "oracle"
+    assert config.estimator == "oracle" and TrainConfig().estimator == "momentum-observer"
     with pytest.raises(SystemExit, match="registered estimator's name"):
         config_from_args(parse_args(["--estimator", "nope", "--out", str(tmp_path)]))
     run = tmp_path / "run"
     tiny = tiny_config(timesteps=128, n_envs=1, eval_freq=128, checkpoint_freq=128,
                        hyperparams={"n_steps": 64, "batch_size": 64, "n_epochs": 1},
-                       env_kwargs={"course_length": 1.5, "estimator": "oracle"}, **ONE_PROCESS)
+                       env_kwargs={"course_length": 1.5}, estimator="oracle", **ONE_PROCESS)
     train(tiny, run)
     saved, _ = load_run_config(run)
-    assert saved.env_kwargs["estimator"] == "oracle"
+    assert saved.estimator == "oracle"
     env = gym.make(saved.env_id, **saved.env_make_kwargs(evaluation=True))
     assert env.unwrapped.estimator.name == "oracle"
     env.close()

@@ -57,10 +57,18 @@ _VARIANTS: list[tuple[str, str, dict]] = (
         "QuadImpactEventsObstacles-v0",
         {"channel": "true", "shuffle_channel": "features", "history": 2})]
 )
+# The variants above were recorded when the paper's ann-ukf was the envs' only estimator;
+# they name it, and their digests stand. The momentum observer, the default since issue 32,
+# has its own cases: every registered ID with its defaults.
+PAPER = {"estimator": "ann-ukf"}
 CASES: list[tuple[str, str, dict]] = (
-    _VARIANTS
-    + [(f"{name} @1kHz", env_id, {**kwargs, **ONE_KHZ}) for name, env_id, kwargs in _VARIANTS]
-    + [("QuadImpactSteps-v0[50 Hz policy]", "QuadImpactSteps-v0", {"policy_hz": 50.0})]
+    [(name, env_id, {**PAPER, **kwargs}) for name, env_id, kwargs in _VARIANTS]
+    + [(f"{name} @1kHz", env_id, {**PAPER, **kwargs, **ONE_KHZ})
+       for name, env_id, kwargs in _VARIANTS]
+    + [("QuadImpactSteps-v0[50 Hz policy]", "QuadImpactSteps-v0",
+        {**PAPER, "policy_hz": 50.0})]
+    + [(f"{env_id} [default estimator]", env_id, {})
+       for env_id in (*quadenv.ENV_IDS, *quadenv.EVENT_ENV_IDS)]
 )
 
 

@@ -178,7 +178,8 @@ def test_the_grid_runs_any_estimator_as_the_envs_and_compares_others(tmp_path):
         in_env.main(["--estimator", "nope", "--out", str(out)])
 
 
-# Seeded floors of the env's own estimator (default sensors), on courses used nowhere else.
+# Seeded floors of the ann-ukf as the env's estimator (default sensors), on courses used
+# nowhere else.
 # Measured on this seed with the shipped body model (F1 / free swing ticks flagged):
 # flat zero 0.972 / 0.0 %, flat random 0.915 / 4.5 %, mixed random 0.883 / 3.8 %; the hung
 # model on the same runs: 0.964 / 4.7 %, 0.528 / 84 %, 0.453 / 85 %.
@@ -194,7 +195,7 @@ ENV_FLOORS = {
 def test_env_estimator_holds_its_floor_under_any_action(env_id, group):
     # Measured at 1 kHz, the rate of these floors.
     cell = in_env.run_cell(env_id, group, episodes=1, steps=160, first_seed=FLOOR_SEED,
-                           control_hz=1000.0)
+                           control_hz=1000.0, estimator="ann-ukf")
     pooled = cell["metrics"]["estimator"]["foot"]["pooled"]
     floor = ENV_FLOORS[(env_id, group)]
     assert pooled["free_swing_ticks"] > 500
@@ -210,11 +211,11 @@ def test_rerun_reproduces_the_envs_own_estimate():
     # estimator re-run that way must give the env's flags and forces exactly.
     from estimator import make_estimator
 
-    for hz in (1000.0, 500.0):
-        env = in_env._env("QuadImpactFlat-v0", control_hz=hz)
+    for hz, name in ((1000.0, "ann-ukf"), (500.0, "ann-ukf"), (500.0, "momentum-observer")):
+        env = in_env._env("QuadImpactFlat-v0", control_hz=hz, estimator=name)
         ep = in_env.run_episode(env, "random", FLOOR_SEED + 1, 40)
         assert ep["q"].shape[0] == 40 * env.unwrapped.ticks_per_step
-        flag, force = in_env._rerun(make_estimator("ann-ukf", hz), ep, ep["q"].shape[0])
+        flag, force = in_env._rerun(make_estimator(name, hz), ep, ep["q"].shape[0])
         np.testing.assert_array_equal(flag, ep["flag"])
         np.testing.assert_array_equal(force, ep["force"])
 
@@ -224,7 +225,8 @@ def test_event_env_cells_score_the_whole_step_and_the_gait_it_ran():
     # episode must hold every tick of every step, its swing the one the gait ran.
     from estimator import make_estimator
 
-    env = in_env._env("QuadImpactEventsFlat-v0", control_hz=1000.0)  # the rate measured at
+    env = in_env._env("QuadImpactEventsFlat-v0", control_hz=1000.0,  # the rate measured at
+                      estimator="ann-ukf")
     steps = 40
     ep = in_env.run_episode(env, "random", FLOOR_SEED + 1, steps)
     n = ep["q"].shape[0]
@@ -234,7 +236,7 @@ def test_event_env_cells_score_the_whole_step_and_the_gait_it_ran():
     np.testing.assert_array_equal(flag, ep["flag"])
     np.testing.assert_array_equal(force, ep["force"])
     cell = in_env.run_cell("QuadImpactEventsFlat-v0", "const(1,0,0)", episodes=1, steps=80,
-                           first_seed=FLOOR_SEED, control_hz=1000.0)
+                           first_seed=FLOOR_SEED, control_hz=1000.0, estimator="ann-ukf")
     pooled = cell["metrics"]["estimator"]["foot"]["pooled"]
     assert cell["ticks"] == 80 * 25 and pooled["free_swing_ticks"] > 300
     assert pooled["f1"] >= 0.9, pooled

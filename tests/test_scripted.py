@@ -117,11 +117,13 @@ def test_the_estimated_channel_runs_any_registered_estimator(tmp_path) -> None:
     assert (env.channel, env.estimator.name, row["channel"]) == (
         "estimated", "oracle", "estimated[oracle]")
     main(["--episodes", "2", "--terrains", "flat", "--channels", "blind", "estimated",
-          "--estimators", "ann-ukf", "oracle", "--workers", "1", "--out", str(tmp_path)])
+          "--estimators", "momentum-observer", "oracle", "--workers", "1",
+          "--out", str(tmp_path)])
     results = json.loads((tmp_path / "results.json").read_text())
     flat = results["summary"]["flat"]
     assert set(flat["channels"]) == {"blind", "estimated", "estimated[oracle]"}
     assert "estimated[oracle] - estimated" in flat["differences"]
-    assert "--estimators ann-ukf oracle" in results["command"]
+    assert "--estimators momentum-observer oracle" in results["command"]
+    assert results["default_estimator"] == "momentum-observer"
     with pytest.raises(SystemExit):
         main(["--episodes", "2", "--estimators", "nope", "--out", str(tmp_path)])

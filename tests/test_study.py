@@ -651,11 +651,11 @@ def test_the_tests_reject_a_true_null_at_about_their_level() -> None:
 
 def test_a_study_runs_every_arm_on_the_estimator_it_names() -> None:
     """``quadimpact-study --estimator NAME``: every run's env (and so its training and test
-    envs) runs that estimator; the baselines walk the same courses, so it is accepted."""
+    envs) runs that estimator."""
     configs = study_configs(seeds=1, timesteps=256, eval_freq=128, eval_episodes=1,
                             estimator="oracle")
-    assert {c.env_kwargs["estimator"] for c in configs} == {"oracle"}
-    assert "estimator" in BASELINE_ENV_KWARGS
+    assert {c.estimator for c in configs} == {"oracle"} and not BASELINE_ENV_KWARGS & {
+        key for c in configs for key in c.env_kwargs if key == "estimator"}
     config = next(c for c in configs if c.channel == "estimated")
     env = gym.make(config.env_id, **config.env_make_kwargs(evaluation=True))
     assert env.unwrapped.estimator.name == "oracle"

@@ -43,8 +43,8 @@ def study_configs(seeds: int, timesteps: int, arms: Iterable[str] = ARMS,
     """One config per (arm, seed) with equal budgets, seed by seed (arms in ``RUN_ORDER``);
     one env per run (runs run side by side instead). ``base_action``: the swing constant
     every arm's policy learns a residual on (the env's ``base_action``), or None;
-    ``estimator``: the registered estimator behind every arm's estimate (the env's default,
-    ``ann-ukf``, if None)."""
+    ``estimator``: the registered estimator behind every arm's estimate (``TrainConfig``'s
+    default if None)."""
     arms = tuple(arms)
     unknown = set(arms) - set(ARMS)
     if unknown:
@@ -53,7 +53,7 @@ def study_configs(seeds: int, timesteps: int, arms: Iterable[str] = ARMS,
         overrides["env_kwargs"] = {**overrides.get("env_kwargs", {}),
                                    "base_action": [float(v) for v in base_action]}
     if estimator is not None:
-        overrides["env_kwargs"] = {**overrides.get("env_kwargs", {}), "estimator": estimator}
+        overrides["estimator"] = estimator
     settings = {"env_id": TRAIN_ENV, "curriculum": True, "timesteps": timesteps, "n_envs": 1,
                 "eval_freq": eval_freq or max(timesteps // 20, 1),
                 "eval_episodes": eval_episodes,
@@ -79,9 +79,8 @@ def test_variants(channel: str, terrains: tuple[str, ...],
 
 
 # The runs' env_kwargs a study accepts: the baselines walk the same course length, and act
-# the constant themselves (base_action is the runs' residual base, not a course's shape);
-# the estimator feeds the estimated arm's channel (the blind baselines read none).
-BASELINE_ENV_KWARGS = {"course_length", "base_action", "estimator"}
+# the constant themselves (base_action is the runs' residual base, not a course's shape).
+BASELINE_ENV_KWARGS = {"course_length", "base_action"}
 
 
 def cache_file(folder: Path | str, name: str, terrain: str) -> Path:

@@ -364,7 +364,7 @@ def main(argv: list[str] | None = None) -> None:
                              "trot")
     parser.add_argument("--estimator", default=None,
                         help="the registered contact estimator behind the estimated arm "
-                             "(estimator.registry); None: the env's default, ann-ukf")
+                             "(estimator.registry); None: TrainConfig's default")
     parser.add_argument("--out", type=Path, default=Path("results/study"))
     parser.add_argument("--runs", type=Path, default=Path("runs/study"),
                         help="the run folders (not kept in git: the archive is, see "
