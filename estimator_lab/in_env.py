@@ -540,7 +540,9 @@ def run_cell(env_id: str, group: str, episodes: int, steps: int, first_seed: int
             tally.add(flag, force, ep[truth], ep["swing"])
     metrics: dict = {det: {} for det in ("estimator", *detectors)}
     for (det, truth), tally in tallies.items():
-        metrics[det][truth] = tally.report()
+        report = tally.report()
+        # Per leg for the env's own only (the per-leg table's), to keep the grid's file small.
+        metrics[det][truth] = report if det == "estimator" else {"pooled": report["pooled"]}
     return {"env_id": env_id, "group": group, "episodes": episodes, "ticks": int(ticks),
             "encoder_bits": encoder_bits, "control_hz": float(control_hz),
             "estimator": estimator, "left_out": left_out,

@@ -38,7 +38,7 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.utils import EzPickle
 
-from estimator.protocol import ContactEstimate, RobotDescription
+from estimator.protocol import ContactEstimate, EstimatorError, RobotDescription
 from estimator.registry import (
     DEFAULT_ESTIMATOR,
     PAPER_ESTIMATOR,
@@ -154,7 +154,14 @@ def env_estimator(
                          f"through estimator_options (got {sorted(legacy)})")
     if with_std and isinstance(estimator, str):
         options["with_std"] = True
-    checked = make_estimator(estimator, control_hz, options or None)
+    try:
+        checked = make_estimator(estimator, control_hz, options or None)
+    except EstimatorError as error:
+        if with_std and "rejected its options" in str(error):
+            raise ValueError(f"channel 'estimated_with_std' needs an estimator with "
+                             f"force_std; estimator {estimator!r} has none (use channel "
+                             f"'estimated'): {error}") from error
+        raise
     if with_std and not checked.has_std:
         raise ValueError(f"channel 'estimated_with_std' needs an estimator with force_std; "
                          f"estimator {checked.name!r} has none (use channel 'estimated')")

@@ -237,14 +237,15 @@ def test_event_env_config_trains_with_its_curriculum_and_evaluates_without() -> 
     config = TrainConfig(env_id="QuadImpactEvents-v0", channel="true", curriculum=True,
                          curriculum_start=0.4)
     assert config.arm == "true" and config.is_event_env
+    mo = {"estimator": "momentum-observer"}
     assert config.env_make_kwargs() == {"channel": "true", "difficulty": 0.4,
-                                        "control_hz": 500.0, "curriculum": True}
+                                        "control_hz": 500.0, "curriculum": True, **mo}
     assert config.env_make_kwargs(evaluation=True) == {"channel": "true", "difficulty": 1.0,
                                                        "control_hz": 500.0,
-                                                       "curriculum": False}
+                                                       "curriculum": False, **mo}
     v0 = TrainConfig(channel="none", control_hz=1000.0)
     assert v0.arm == "none" and v0.env_make_kwargs(evaluation=True) == {
-        "channel": "none", "difficulty": 1.0, "control_hz": 1000.0}
+        "channel": "none", "difficulty": 1.0, "control_hz": 1000.0, **mo}
     assert config.terrain_env_id("steps") == "QuadImpactEventsSteps-v0"
     assert config.terrain_env_id("mixed") == "QuadImpactEvents-v0"
     assert v0.terrain_env_id("obstacles") == "QuadImpactObstacles-v0"

@@ -217,7 +217,8 @@ def test_bad_arguments_raise() -> None:
 def test_a_500_hz_control_tick_keeps_time_spans_and_walks() -> None:
     """control_hz=500: one 2 ms physics step per tick; the gait, the estimator's windows and
     the step keep their spans in time, and the nominal trot still walks."""
-    env = QuadImpactEnv(terrain="flat", control_hz=500.0, policy_hz=500.0 / 12)
+    env = QuadImpactEnv(terrain="flat", control_hz=500.0, policy_hz=500.0 / 12,
+                        estimator="ann-ukf")
     obs, info = env.reset(seed=0)
     assert env.ticks_per_step == 12 and env.dt == pytest.approx(0.024)
     assert env.scene.time_step == pytest.approx(2e-3) and env.gait.dt == pytest.approx(2e-3)

@@ -460,7 +460,8 @@ def test_event_env_takes_an_estimator_calibration_file() -> None:
     from estimator.pipeline import calibration_path
 
     episodes = []
-    for kwargs in ({}, {"estimator_calibration": str(calibration_path("body", 500.0))}):
+    for kwargs in ({"estimator": "ann-ukf"},
+                   {"estimator_calibration": str(calibration_path("body", 500.0))}):
         env = gym.make("quadenv:QuadImpactEventsSteps-v0", **kwargs)
         obs, _ = env.reset(seed=4)
         rng = np.random.default_rng(0)

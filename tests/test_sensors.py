@@ -332,9 +332,10 @@ def test_faults_at_high_rates_leave_no_nan_and_are_flagged(case) -> None:
         record, estimate = env.unwrapped.last_block
         for name in ("q", "dq", "measured_current", "imu_gyro", "imu_accel", "attitude"):
             assert np.all(np.isfinite(getattr(record, name))), name
-        for name in ("force", "intensity", "predicted_torque", "filtered_torque",
-                     "covariance"):
+        for name in ("force", "force_magnitude", "force_std"):
             assert np.all(np.isfinite(getattr(estimate, name))), name
+        for name, value in vars(estimate.detail).items():  # the estimator's own arrays
+            assert np.all(np.isfinite(value)), name
         flagged = (record.faults & (FAULT_DROPPED | FAULT_SATURATED)) != 0
         np.testing.assert_array_equal(record.sample_valid, ~flagged)  # stuck: unflagged
         saturated = (record.faults & FAULT_SATURATED != 0) & (record.faults & FAULT_DROPPED == 0)
