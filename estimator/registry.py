@@ -41,6 +41,7 @@ BUILTIN_ESTIMATORS: dict[str, str] = {
     "ann-ukf": "estimator.builtin:AnnUkfEstimator",
     "raw-residual": "estimator.builtin:RawResidualEstimator",
     "momentum-observer": "estimator.momentum:MomentumObserver",
+    "momentum-hybrid": "estimator.hybrid:MomentumHybrid",
     "oracle": "estimator.builtin:OracleEstimator",
 }
 _REGISTERED: dict[str, Callable[..., Any] | str] = {}

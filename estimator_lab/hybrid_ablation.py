@@ -1,0 +1,403 @@
+"""Train the momentum-hybrid's correction network, and the ablation: ann-ukf vs
+momentum-observer vs momentum-hybrid on the same recorded readings.
+
+    python -m estimator_lab.hybrid_ablation train [--control-hz 500] [--steps 200]
+    python -m estimator_lab.hybrid_ablation evaluate [--seeds 5000 5003] [--steps 200]
+
+``train``: the momentum calibration's data (``estimator_lab.momentum_calibration.collect``:
+QuadImpactFlat-v0, training seeds 1000..1019, zero and uniform random actions, the cheap
+oracle in the loop), the raw observer (shipped gain, no dead band) replayed offline, and its
+residual on the truly free swing ticks as the network's target (tau_ext = 0 there). The
+network (``estimator.hybrid``: 2 tanh layers of ``HIDDEN``, numpy, Adam, seed 0) is fit
+twice on halves of the seeds (even / odd) to measure the corrected free-swing residual out
+of fold, which sets the dead band by the observer's rule (1.1 x the 0.999 quantile), then
+once on all seeds: that one ships as ``estimator/models/momentum_hybrid.<rate>hz.npz``.
+
+``evaluate``: seeds 5000..5002 (neither the training seeds nor the test courses of
+``agents.rollout.TEST_SEED_BASE``), flat (QuadImpactFlat-v0) and mixed (QuadImpact-v0)
+terrain, zero and random actions; every estimator is built by name (``make_estimator``) and
+replayed over the SAME recorded sensor blocks, block by block as the env runs it. Metrics are
+``estimator_lab.in_env.Tally``'s against the any-link truth (``leg_normal`` >= 1 N): F1, the
+share of truly free swing ticks flagged, the touchdown delay median, the per-contact Spearman
+of |F| vs the true normal force (median over contacts >= 20 ms); plus the free-swing spread of
+the residual before and after the correction. Writes ``results/estimators/hybrid/results.md``
+and ``results.json``.
+
+``--cache DIR`` keeps the recorded episodes between runs (pickles; not committed).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import pickle
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from estimator.hybrid import HYBRID_PREFIX, N_INPUTS, Correction, CorrectionInputs, mlp_forward
+from estimator.momentum import MomentumObserver, calibration_path, load_calibration
+from estimator.protocol import SensorBlock
+from estimator_lab.in_env import FREE_MARGIN_MS, Tally, free_swing, ms_to_ticks
+from estimator_lab.momentum_calibration import (
+    CONTACT_N,
+    MARGIN,
+    QUANTILE,
+    TRAINING_SEEDS,
+    collect,
+    replay,
+    scored,
+    threshold_rule,
+)
+
+ROOT = Path(__file__).resolve().parents[1]
+MODELS_DIR = ROOT / "estimator" / "models"
+RESULTS_DIR = ROOT / "results" / "estimators" / "hybrid"
+HIDDEN = (48, 48)
+EPOCHS = 40
+BATCH = 256
+LEARNING_RATE = 2e-3
+WEIGHT_DECAY = 1e-5
+CLIP_QUANTILE = 0.999
+EVAL_SEEDS = (5000, 5003)
+ESTIMATORS = ("ann-ukf", "momentum-observer", "momentum-hybrid")
+TERRAINS = {"flat": "QuadImpactFlat-v0", "mixed": "QuadImpact-v0"}
+GROUPS = ("zero", "random")
+
+
+# ---------------------------------------------------------------------- data
+
+
+def episodes(seeds: range, control_hz: float, steps: int, groups, env_id: str,
+             cache: Path | None) -> list[dict]:
+    """``collect``'s episodes, from ``cache`` if recorded there before."""
+    if cache is not None:
+        path = cache / f"{env_id}_{control_hz:g}_{steps}_{seeds.start}_{seeds.stop}_" \
+                       f"{'-'.join(groups)}.pkl"
+        if path.exists():
+            return pickle.loads(path.read_bytes())
+    out = collect(seeds, control_hz, steps, groups=tuple(groups), env_id=env_id)
+    if cache is not None:
+        cache.mkdir(parents=True, exist_ok=True)
+        path.write_bytes(pickle.dumps(out))
+    return out
+
+
+def blocks_as_run(ep: dict) -> list[SensorBlock]:
+    """The blocks after the reset tick, as ``momentum_calibration.replay`` runs them."""
+    return [ep["blocks"][0].ticks(1), *ep["blocks"][1:]]
+
+
+def episode_inputs(ep: dict, control_hz: float, torque_per_amp: float) -> np.ndarray:
+    """The correction's inputs over every tick of the episode, (T, 4, N_INPUTS)."""
+    stream = CorrectionInputs(ep["robot"], 1.0 / control_hz, torque_per_amp)
+    parts = [stream(ep["first"])[0]]
+    parts += [stream(block)[0] for block in blocks_as_run(ep)]
+    return np.concatenate(parts)
+
+
+def free_mask(ep: dict, control_hz: float) -> np.ndarray:
+    """(T, 4) truly free swing ticks over the scored part (False in the settle block)."""
+    cut = scored(ep)
+    out = np.zeros(ep["leg"].shape, bool)
+    out[cut] = free_swing(ep["swing"][cut], ep["leg"][cut] >= CONTACT_N,
+                          ms_to_ticks(FREE_MARGIN_MS, control_hz))
+    return out
+
+
+def training_set(eps: list[dict], control_hz: float, gain: float
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(inputs (n, N_INPUTS), raw residual (n, 2), seed (n,)) on the free swing tick-legs."""
+    observer = MomentumObserver(control_hz=control_hz, gain=gain, threshold=(np.inf, np.inf))
+    xs, ys, seeds = [], [], []
+    for ep in eps:
+        residual = replay(observer, ep)[0]
+        x = episode_inputs(ep, control_hz, observer.inertia.torque_per_amp)
+        free = free_mask(ep, control_hz)
+        xs.append(x[free])
+        ys.append(residual[free])
+        seeds.append(np.full(int(free.sum()), ep["seed"]))
+    return np.concatenate(xs), np.concatenate(ys), np.concatenate(seeds)
+
+
+# ---------------------------------------------------------------------- the network
+
+
+def fit(x: np.ndarray, y: np.ndarray, seed: int = 0, hidden=HIDDEN, epochs: int = EPOCHS,
+        verbose: bool = True) -> tuple[np.ndarray, np.ndarray, tuple, tuple]:
+    """An MLP of ``hidden`` tanh layers fit to y (n, 2) by Adam on the mean squared error
+    of y scaled per joint; returns (mean, scale, weights, biases) with the output scale
+    folded into the last layer."""
+    rng = np.random.default_rng(seed)
+    mean, scale = x.mean(0), x.std(0)
+    scale = np.where(scale > 1e-9, scale, 1.0)
+    xn = (x - mean) / scale
+    y_scale = y.std(0) + 1e-9
+    yn = y / y_scale
+    sizes = (x.shape[1], *hidden, 2)
+    ws = [rng.normal(0, 1 / np.sqrt(a), (a, b)) for a, b in zip(sizes[:-1], sizes[1:])]
+    bs = [np.zeros(b) for b in sizes[1:]]
+    params = ws + bs
+    m = [np.zeros_like(p) for p in params]
+    v = [np.zeros_like(p) for p in params]
+    step = 0
+    n = xn.shape[0]
+    for epoch in range(epochs):
+        lr = LEARNING_RATE * (0.5 * (1 + np.cos(np.pi * epoch / epochs)))
+        order = rng.permutation(n)
+        for start in range(0, n, BATCH):
+            idx = order[start:start + BATCH]
+            h = [xn[idx]]
+            for i in range(len(ws)):
+                z = h[-1] @ ws[i] + bs[i]
+                h.append(np.tanh(z) if i < len(ws) - 1 else z)
+            grad = 2.0 * (h[-1] - yn[idx]) / len(idx)
+            gw, gb = [None] * len(ws), [None] * len(ws)
+            for i in reversed(range(len(ws))):
+                gw[i] = h[i].T @ grad + WEIGHT_DECAY * ws[i]
+                gb[i] = grad.sum(0)
+                if i:
+                    grad = (grad @ ws[i].T) * (1.0 - h[i] ** 2)
+            step += 1
+            for j, g in enumerate(gw + gb):
+                m[j] = 0.9 * m[j] + 0.1 * g
+                v[j] = 0.999 * v[j] + 0.001 * g * g
+                params[j] -= lr * (m[j] / (1 - 0.9**step)) / (
+                    np.sqrt(v[j] / (1 - 0.999**step)) + 1e-8)
+            ws, bs = params[:len(ws)], params[len(ws):]
+        if verbose:
+            print(f"epoch {epoch + 1}/{epochs}", file=sys.stderr, flush=True)
+    ws = [w.copy() for w in ws]
+    bs = [b.copy() for b in bs]
+    ws[-1] = ws[-1] * y_scale
+    bs[-1] = bs[-1] * y_scale
+    return mean, scale, tuple(ws), tuple(bs)
+
+
+def _spread(r: np.ndarray) -> dict:
+    a = np.abs(r)
+    return {"std": r.std(0).tolist(), "q99": np.quantile(a, 0.99, 0).tolist(),
+            "q999": np.quantile(a, QUANTILE, 0).tolist()}
+
+
+def train(control_hz: float, steps: int, seeds: range, cache: Path | None) -> dict:
+    from agents.rollout import TEST_SEED_BASE
+
+    if seeds.stop > TEST_SEED_BASE or seeds.start < TRAINING_SEEDS[0] or \
+            seeds.stop > TRAINING_SEEDS[1]:
+        raise SystemExit(f"train only on the training seeds {TRAINING_SEEDS}")
+    start = time.perf_counter()
+    cal = load_calibration(calibration_path(control_hz))
+    gain = float(cal["gain"])
+    eps = episodes(seeds, control_hz, steps, GROUPS, "QuadImpactFlat-v0", cache)
+    x, y, seed_of = training_set(eps, control_hz, gain)
+    clip = np.quantile(np.abs(y), CLIP_QUANTILE, axis=0)
+    oof = np.empty_like(y)
+    for fold in (0, 1):
+        held_out = seed_of % 2 == fold
+        mean, scale, ws, bs = fit(x[~held_out], y[~held_out])
+        oof[held_out] = np.clip(mlp_forward(ws, bs, (x[held_out] - mean) / scale),
+                                -clip, clip)
+    corrected = y - oof
+    threshold = threshold_rule(np.abs(corrected))
+    mean, scale, ws, bs = fit(x, y)
+    in_sample = y - np.clip(mlp_forward(ws, bs, (x - mean) / scale), -clip, clip)
+    meta = {
+        "estimator": "momentum-hybrid", "control_hz": control_hz, "gain": gain,
+        "inputs": N_INPUTS, "hidden": list(HIDDEN), "epochs": EPOCHS, "batch": BATCH,
+        "learning_rate": LEARNING_RATE, "weight_decay": WEIGHT_DECAY, "seed": 0,
+        "clip": clip.tolist(), "threshold": threshold.tolist(),
+        "observer_threshold": cal["threshold"],
+        "rule": f"threshold per joint = {MARGIN} x quantile {QUANTILE} of the out-of-fold "
+                f"corrected |r| on truly free swing ticks (2 folds: even / odd seeds)",
+        "data": {"env": "QuadImpactFlat-v0", "seeds": [seeds.start, seeds.stop],
+                 "groups": list(GROUPS), "steps": steps, "free_swing_tick_legs": len(y)},
+        "free_swing_raw": _spread(y), "free_swing_corrected_out_of_fold": _spread(corrected),
+        "free_swing_corrected_in_sample": _spread(in_sample),
+        "variance_explained_out_of_fold": (1 - corrected.var(0) / y.var(0)).tolist(),
+        "command": f"python -m estimator_lab.hybrid_ablation train --control-hz "
+                   f"{control_hz:g} --steps {steps} --seeds {seeds.start} {seeds.stop}",
+        "seconds": round(time.perf_counter() - start, 1),
+    }
+    model = Correction(mean, scale, ws, bs, clip, threshold, gain, True, meta)
+    model.save(MODELS_DIR / f"{HYBRID_PREFIX}{control_hz:g}hz.npz")
+    return meta
+
+
+# ---------------------------------------------------------------------- the ablation
+
+
+def run_estimator(estimator, ep: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """(detected (T, 4), |F| (T, 4), residual (T, 4, 2) or None) over every tick."""
+    estimator.reset(ep["first"], ep["robot"])
+    flags, forces, residuals = [np.zeros((1, 4), bool)], [np.zeros((1, 4))], \
+        [np.zeros((1, 4, 2))]
+    for block in blocks_as_run(ep):
+        est = estimator.run(block)
+        flags.append(est.detected)
+        forces.append(est.force_magnitude)
+        detail = getattr(est, "detail", None)
+        residuals.append(getattr(detail, "residual", np.zeros((block.n_ticks, 4, 2))))
+    return np.concatenate(flags), np.concatenate(forces), np.concatenate(residuals)
+
+
+def _metrics(tally: Tally) -> dict:
+    p = tally.report()["pooled"]
+    keys = ("f1", "free_flagged_share", "delay_median_ms", "spearman_per_contact_median",
+            "touchdowns", "misses", "free_swing_ticks", "contact_events_for_force")
+    return {k: p[k] for k in keys}
+
+
+def evaluate(control_hz: float, steps: int, seeds: range, cache: Path | None) -> dict:
+    from agents.rollout import TEST_SEED_BASE
+    from estimator.registry import make_estimator
+
+    if seeds.stop > TEST_SEED_BASE:
+        raise SystemExit(f"evaluate on held-out seeds below the test courses {TEST_SEED_BASE}")
+    if set(seeds) & set(range(*TRAINING_SEEDS)):
+        raise SystemExit(f"the evaluation seeds overlap the training seeds {TRAINING_SEEDS}")
+    built = {name: make_estimator(name, control_hz) for name in ESTIMATORS}
+    pooled = {name: Tally(control_hz) for name in ESTIMATORS}
+    spread_pooled: dict[str, list] = {"raw": [], "corrected": []}
+    cells = {}
+    for terrain, env_id in TERRAINS.items():
+        for group in GROUPS:
+            eps = episodes(seeds, control_hz, steps, (group,), env_id, cache)
+            tallies = {name: Tally(control_hz) for name in ESTIMATORS}
+            spread: dict[str, list] = {"raw": [], "corrected": []}
+            timing = {name: 0.0 for name in ESTIMATORS}
+            ticks = 0
+            for ep in eps:
+                cut = scored(ep)
+                free = free_mask(ep, control_hz)
+                ticks += int(ep["leg"][cut].shape[0])
+                for name, est in built.items():
+                    start = time.perf_counter()
+                    flag, force, residual = run_estimator(est, ep)
+                    timing[name] += time.perf_counter() - start
+                    for tally in (tallies[name], pooled[name]):
+                        tally.add(flag[cut], force[cut], ep["leg"][cut], ep["swing"][cut])
+                    if name == "momentum-observer":
+                        spread["raw"].append(residual[free])
+                    elif name == "momentum-hybrid":
+                        spread["corrected"].append(residual[free])
+            for key in spread:
+                spread_pooled[key] += spread[key]
+            cells[f"{terrain}/{group}"] = {
+                "env_id": env_id, "episodes": len(eps), "ticks": ticks,
+                "metrics": {name: _metrics(t) for name, t in tallies.items()},
+                "free_swing_residual": {k: _spread(np.concatenate(v))
+                                        for k, v in spread.items()},
+                "seconds": {k: round(v, 2) for k, v in timing.items()},
+            }
+    hybrid = built["momentum-hybrid"].inner
+    return {
+        "control_hz": control_hz, "seeds": [seeds.start, seeds.stop], "steps": steps,
+        "truth": f"leg_normal >= {CONTACT_N} N (any link of the leg)",
+        "cells": cells,
+        "pooled": {"metrics": {name: _metrics(t) for name, t in pooled.items()},
+                   "free_swing_residual": {k: _spread(np.concatenate(v))
+                                           for k, v in spread_pooled.items()}},
+        "thresholds": {"momentum-observer": built["momentum-observer"].threshold.tolist(),
+                       "momentum-hybrid": hybrid.threshold.tolist()},
+        "training": hybrid.correction.meta,
+        "command": f"python -m estimator_lab.hybrid_ablation evaluate --control-hz "
+                   f"{control_hz:g} --steps {steps} --seeds {seeds.start} {seeds.stop}",
+    }
+
+
+def _f(value, fmt="{:.3f}") -> str:
+    return "-" if value is None else fmt.format(value)
+
+
+def markdown(result: dict) -> str:
+    lines = [
+        "# Ablation: ann-ukf vs momentum-observer vs momentum-hybrid",
+        "",
+        f"Written by `{result['command']}` (after `{result['training']['command']}`).",
+        "",
+        f"{result['control_hz']:g} Hz; seeds {result['seeds'][0]}..{result['seeds'][1] - 1} "
+        f"(held out: the hybrid trained and both momentum estimators calibrated on "
+        f"{result['training']['data']['seeds'][0]}..{result['training']['data']['seeds'][1] - 1}"
+        f"); {result['steps']} env steps per episode; flat = QuadImpactFlat-v0, mixed = "
+        "QuadImpact-v0; zero / uniform random actions. All three estimators replayed "
+        f"offline on the same recorded sensor blocks. Truth: {result['truth']}.",
+        "",
+        "F1: any-link contact F1 per tick. free: share of truly free swing ticks flagged. "
+        "delay: touchdown delay median (ms). rho: per-contact Spearman of |F| vs the true "
+        "normal force, median over contacts >= 20 ms.",
+        "",
+        "| cell | estimator | F1 | free | delay ms | rho | touchdowns (missed) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    rows = [*result["cells"].items(), ("pooled", result["pooled"])]
+    for cell, data in rows:
+        for name, m in data["metrics"].items():
+            lines.append(f"| {cell} | {name} | {_f(m['f1'])} | "
+                         f"{_f(m['free_flagged_share'], '{:.2%}')} | "
+                         f"{_f(m['delay_median_ms'], '{:.1f}')} | "
+                         f"{_f(m['spearman_per_contact_median'])} | "
+                         f"{m['touchdowns']} ({m['misses']}) |")
+    t = result["training"]
+    lines += [
+        "",
+        "## What the network learns: free-swing residual spread (N*m, hip / knee)",
+        "",
+        "| data | residual | std | q99 abs | q999 abs |",
+        "|---|---|---|---|---|",
+    ]
+
+    def row(label, kind, s):
+        return (f"| {label} | {kind} | {s['std'][0]:.3f} / {s['std'][1]:.3f} | "
+                f"{s['q99'][0]:.3f} / {s['q99'][1]:.3f} | "
+                f"{s['q999'][0]:.3f} / {s['q999'][1]:.3f} |")
+
+    lines.append(row("training", "raw", t["free_swing_raw"]))
+    lines.append(row("training", "corrected, out of fold",
+                     t["free_swing_corrected_out_of_fold"]))
+    lines.append(row("training", "corrected, in sample", t["free_swing_corrected_in_sample"]))
+    for cell, data in rows:
+        s = data["free_swing_residual"]
+        lines.append(row(cell, "raw", s["raw"]))
+        lines.append(row(cell, "corrected", s["corrected"]))
+    thr = result["thresholds"]
+    lines += [
+        "",
+        f"Dead bands (hip / knee N*m): momentum-observer {thr['momentum-observer'][0]:.3f} / "
+        f"{thr['momentum-observer'][1]:.3f}, momentum-hybrid {thr['momentum-hybrid'][0]:.3f}"
+        f" / {thr['momentum-hybrid'][1]:.3f}. Out-of-fold variance of the free-swing residual "
+        f"explained by the network: {t['variance_explained_out_of_fold'][0]:.1%} (hip), "
+        f"{t['variance_explained_out_of_fold'][1]:.1%} (knee).",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("mode", choices=("train", "evaluate"))
+    parser.add_argument("--control-hz", type=float, default=500.0)
+    parser.add_argument("--steps", type=int, default=200)
+    parser.add_argument("--seeds", type=int, nargs=2, default=None, metavar=("FIRST", "STOP"))
+    parser.add_argument("--cache", type=Path, default=None,
+                        help="keep the recorded episodes here between runs")
+    parser.add_argument("--out", type=Path, default=RESULTS_DIR)
+    args = parser.parse_args(argv)
+    if args.mode == "train":
+        seeds = range(*(args.seeds or TRAINING_SEEDS))
+        meta = train(args.control_hz, args.steps, seeds, args.cache)
+        print(json.dumps({k: meta[k] for k in ("threshold", "variance_explained_out_of_fold",
+                                                "seconds")}))
+        return
+    seeds = range(*(args.seeds or EVAL_SEEDS))
+    result = evaluate(args.control_hz, args.steps, seeds, args.cache)
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "results.json").write_text(json.dumps(result, indent=1) + "\n")
+    (args.out / "results.md").write_text(markdown(result))
+    print(markdown(result))
+
+
+if __name__ == "__main__":
+    main()
