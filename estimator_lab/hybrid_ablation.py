@@ -48,6 +48,7 @@ from estimator_lab.momentum_calibration import (
     TRAINING_SEEDS,
     collect,
     replay,
+    score,
     scored,
     threshold_rule,
 )
@@ -62,6 +63,7 @@ LEARNING_RATE = 2e-3
 WEIGHT_DECAY = 1e-5
 CLIP_QUANTILE = 0.999
 EVAL_SEEDS = (5000, 5003)
+GAINS = (200.0, 300.0, 400.0)  # 1/s: the observer's calibrated 200 and faster ones
 ESTIMATORS = ("ann-ukf", "momentum-observer", "momentum-hybrid")
 TERRAINS = {"flat": "QuadImpactFlat-v0", "mixed": "QuadImpact-v0"}
 GROUPS = ("zero", "random")
@@ -107,26 +109,26 @@ def free_mask(ep: dict, control_hz: float) -> np.ndarray:
     return out
 
 
-def training_set(eps: list[dict], control_hz: float, gain: float
-                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(inputs (n, N_INPUTS), raw residual (n, 2), seed (n,)) on the free swing tick-legs."""
+def episode_data(eps: list[dict], control_hz: float, gain: float) -> list[dict]:
+    """Per episode: the correction's inputs (T, 4, N_INPUTS), the raw residual (T, 4, 2) at
+    ``gain`` and the truly free swing ticks (T, 4)."""
     observer = MomentumObserver(control_hz=control_hz, gain=gain, threshold=(np.inf, np.inf))
-    xs, ys, seeds = [], [], []
-    for ep in eps:
-        residual = replay(observer, ep)[0]
-        x = episode_inputs(ep, control_hz, observer.inertia.torque_per_amp)
-        free = free_mask(ep, control_hz)
-        xs.append(x[free])
-        ys.append(residual[free])
-        seeds.append(np.full(int(free.sum()), ep["seed"]))
-    return np.concatenate(xs), np.concatenate(ys), np.concatenate(seeds)
+    return [{"x": episode_inputs(ep, control_hz, observer.inertia.torque_per_amp),
+             "r": replay(observer, ep)[0], "free": free_mask(ep, control_hz),
+             "seed": ep["seed"]} for ep in eps]
+
+
+def training_set(data: list[dict]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(inputs (n, N_INPUTS), raw residual (n, 2), seed (n,)) on the free swing tick-legs."""
+    return (np.concatenate([d["x"][d["free"]] for d in data]),
+            np.concatenate([d["r"][d["free"]] for d in data]),
+            np.concatenate([np.full(int(d["free"].sum()), d["seed"]) for d in data]))
 
 
 # ---------------------------------------------------------------------- the network
 
 
-def fit(x: np.ndarray, y: np.ndarray, seed: int = 0, hidden=HIDDEN, epochs: int = EPOCHS,
-        verbose: bool = True) -> tuple[np.ndarray, np.ndarray, tuple, tuple]:
+def fit(x: np.ndarray, y: np.ndarray, seed: int = 0, hidden=HIDDEN, epochs: int = EPOCHS) -> tuple[np.ndarray, np.ndarray, tuple, tuple]:
     """An MLP of ``hidden`` tanh layers fit to y (n, 2) by Adam on the mean squared error
     of y scaled per joint; returns (mean, scale, weights, biases) with the output scale
     folded into the last layer."""
@@ -167,8 +169,6 @@ def fit(x: np.ndarray, y: np.ndarray, seed: int = 0, hidden=HIDDEN, epochs: int 
                 params[j] -= lr * (m[j] / (1 - 0.9**step)) / (
                     np.sqrt(v[j] / (1 - 0.999**step)) + 1e-8)
             ws, bs = params[:len(ws)], params[len(ws):]
-        if verbose:
-            print(f"epoch {epoch + 1}/{epochs}", file=sys.stderr, flush=True)
     ws = [w.copy() for w in ws]
     bs = [b.copy() for b in bs]
     ws[-1] = ws[-1] * y_scale
@@ -182,7 +182,38 @@ def _spread(r: np.ndarray) -> dict:
             "q999": np.quantile(a, QUANTILE, 0).tolist()}
 
 
-def train(control_hz: float, steps: int, seeds: range, cache: Path | None) -> dict:
+def gain_study(eps: list[dict], data: list[dict], control_hz: float, gain: float) -> dict:
+    """The hybrid at ``gain`` on the training episodes, out of fold: 2 networks on the even /
+    odd seeds, each episode corrected by the one that did not see it; the dead band by the
+    rule on the corrected free swing; the contact F1 of those corrected residuals (and the
+    plain observer's at the same gain, its threshold by the same rule, for reference)."""
+    x, y, seed_of = training_set(data)
+    clip = np.quantile(np.abs(y), CLIP_QUANTILE, axis=0)
+    models = {}
+    for fold in (0, 1):
+        train_rows = seed_of % 2 != fold
+        models[fold] = fit(x[train_rows], y[train_rows])
+    corrected = [d["r"] - np.clip(mlp_forward(*models[d["seed"] % 2][2:],
+                                              (d["x"] - models[d["seed"] % 2][0])
+                                              / models[d["seed"] % 2][1]), -clip, clip)
+                 for d in data]
+    free_corrected = np.concatenate([c[d["free"]] for c, d in zip(corrected, data)])
+    threshold = threshold_rule(np.abs(free_corrected))
+    plain = threshold_rule(np.abs(y))
+    hybrid_score = score(eps, [np.any(np.abs(c) > threshold, -1) for c in corrected],
+                         control_hz)
+    plain_score = score(eps, [np.any(np.abs(d["r"]) > plain, -1) for d in data], control_hz)
+    return {"gain": gain, "threshold": threshold.tolist(), "clip": clip.tolist(),
+            "f1": hybrid_score["f1"], "free_swing_flagged": hybrid_score["free_swing_flagged"],
+            "observer_threshold": plain.tolist(), "observer_f1": plain_score["f1"],
+            "observer_free_swing_flagged": plain_score["free_swing_flagged"],
+            "free_swing_raw": _spread(y), "free_swing_corrected_out_of_fold":
+                _spread(free_corrected),
+            "variance_explained_out_of_fold": (1 - free_corrected.var(0) / y.var(0)).tolist()}
+
+
+def train(control_hz: float, steps: int, seeds: range, cache: Path | None,
+          gains=GAINS) -> dict:
     from agents.rollout import TEST_SEED_BASE
 
     if seeds.stop > TEST_SEED_BASE or seeds.start < TRAINING_SEEDS[0] or \
@@ -190,18 +221,18 @@ def train(control_hz: float, steps: int, seeds: range, cache: Path | None) -> di
         raise SystemExit(f"train only on the training seeds {TRAINING_SEEDS}")
     start = time.perf_counter()
     cal = load_calibration(calibration_path(control_hz))
-    gain = float(cal["gain"])
     eps = episodes(seeds, control_hz, steps, GROUPS, "QuadImpactFlat-v0", cache)
-    x, y, seed_of = training_set(eps, control_hz, gain)
-    clip = np.quantile(np.abs(y), CLIP_QUANTILE, axis=0)
-    oof = np.empty_like(y)
-    for fold in (0, 1):
-        held_out = seed_of % 2 == fold
-        mean, scale, ws, bs = fit(x[~held_out], y[~held_out])
-        oof[held_out] = np.clip(mlp_forward(ws, bs, (x[held_out] - mean) / scale),
-                                -clip, clip)
-    corrected = y - oof
-    threshold = threshold_rule(np.abs(corrected))
+    rows, datas = [], {}
+    for gain in gains:
+        datas[gain] = episode_data(eps, control_hz, gain)
+        rows.append(gain_study(eps, datas[gain], control_hz, gain))
+        print(json.dumps({k: rows[-1][k] for k in ("gain", "f1", "observer_f1", "threshold")}),
+              file=sys.stderr, flush=True)
+    best = max(rows, key=lambda row: row["f1"])
+    gain = best["gain"]
+    x, y, _ = training_set(datas[gain])
+    clip = np.asarray(best["clip"])
+    threshold = np.asarray(best["threshold"])
     mean, scale, ws, bs = fit(x, y)
     in_sample = y - np.clip(mlp_forward(ws, bs, (x - mean) / scale), -clip, clip)
     meta = {
@@ -209,14 +240,17 @@ def train(control_hz: float, steps: int, seeds: range, cache: Path | None) -> di
         "inputs": N_INPUTS, "hidden": list(HIDDEN), "epochs": EPOCHS, "batch": BATCH,
         "learning_rate": LEARNING_RATE, "weight_decay": WEIGHT_DECAY, "seed": 0,
         "clip": clip.tolist(), "threshold": threshold.tolist(),
-        "observer_threshold": cal["threshold"],
+        "observer_gain": cal["gain"], "observer_threshold": cal["threshold"],
         "rule": f"threshold per joint = {MARGIN} x quantile {QUANTILE} of the out-of-fold "
-                f"corrected |r| on truly free swing ticks (2 folds: even / odd seeds)",
+                f"corrected |r| on truly free swing ticks (2 folds: even / odd seeds); gain = "
+                f"the best out-of-fold any-link F1 of {list(gains)} 1/s on the same episodes",
         "data": {"env": "QuadImpactFlat-v0", "seeds": [seeds.start, seeds.stop],
                  "groups": list(GROUPS), "steps": steps, "free_swing_tick_legs": len(y)},
-        "free_swing_raw": _spread(y), "free_swing_corrected_out_of_fold": _spread(corrected),
+        "free_swing_raw": best["free_swing_raw"],
+        "free_swing_corrected_out_of_fold": best["free_swing_corrected_out_of_fold"],
         "free_swing_corrected_in_sample": _spread(in_sample),
-        "variance_explained_out_of_fold": (1 - corrected.var(0) / y.var(0)).tolist(),
+        "variance_explained_out_of_fold": best["variance_explained_out_of_fold"],
+        "gain_study": rows,
         "command": f"python -m estimator_lab.hybrid_ablation train --control-hz "
                    f"{control_hz:g} --steps {steps} --seeds {seeds.start} {seeds.stop}",
         "seconds": round(time.perf_counter() - start, 1),
@@ -229,8 +263,11 @@ def train(control_hz: float, steps: int, seeds: range, cache: Path | None) -> di
 # ---------------------------------------------------------------------- the ablation
 
 
-def run_estimator(estimator, ep: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
-    """(detected (T, 4), |F| (T, 4), residual (T, 4, 2) or None) over every tick."""
+def run_estimator(estimator, ep: dict, raw: bool = False
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(detected (T, 4), |F| (T, 4), residual (T, 4, 2)) over every tick: the estimate's
+    ``detail.residual`` (zeros if it has none), or with ``raw`` the hybrid's uncorrected
+    residual (``MomentumHybrid.detail_raw``, the observer at the hybrid's gain)."""
     estimator.reset(ep["first"], ep["robot"])
     flags, forces, residuals = [np.zeros((1, 4), bool)], [np.zeros((1, 4))], \
         [np.zeros((1, 4, 2))]
@@ -238,8 +275,11 @@ def run_estimator(estimator, ep: dict) -> tuple[np.ndarray, np.ndarray, np.ndarr
         est = estimator.run(block)
         flags.append(est.detected)
         forces.append(est.force_magnitude)
-        detail = getattr(est, "detail", None)
-        residuals.append(getattr(detail, "residual", np.zeros((block.n_ticks, 4, 2))))
+        if raw:
+            residuals.append(estimator.detail_raw)
+        else:
+            residuals.append(getattr(est.detail, "residual",
+                                     np.zeros((block.n_ticks, 4, 2))))
     return np.concatenate(flags), np.concatenate(forces), np.concatenate(residuals)
 
 
@@ -279,10 +319,9 @@ def evaluate(control_hz: float, steps: int, seeds: range, cache: Path | None) ->
                     timing[name] += time.perf_counter() - start
                     for tally in (tallies[name], pooled[name]):
                         tally.add(flag[cut], force[cut], ep["leg"][cut], ep["swing"][cut])
-                    if name == "momentum-observer":
-                        spread["raw"].append(residual[free])
-                    elif name == "momentum-hybrid":
+                    if name == "momentum-hybrid":
                         spread["corrected"].append(residual[free])
+                        spread["raw"].append(run_estimator(est, ep, raw=True)[2][free])
             for key in spread:
                 spread_pooled[key] += spread[key]
             cells[f"{terrain}/{group}"] = {
@@ -335,7 +374,7 @@ def markdown(result: dict) -> str:
     rows = [*result["cells"].items(), ("pooled", result["pooled"])]
     for cell, data in rows:
         for name, m in data["metrics"].items():
-            lines.append(f"| {cell} | {name} | {_f(m['f1'])} | "
+            lines.append(f"| {cell} | {name} | {_f(m['f1'], '{:.4f}')} | "
                          f"{_f(m['free_flagged_share'], '{:.2%}')} | "
                          f"{_f(m['delay_median_ms'], '{:.1f}')} | "
                          f"{_f(m['spearman_per_contact_median'])} | "
@@ -344,6 +383,9 @@ def markdown(result: dict) -> str:
     lines += [
         "",
         "## What the network learns: free-swing residual spread (N*m, hip / knee)",
+        "",
+        f"raw: the observer's residual at the hybrid's gain K = {t['gain']:g} 1/s; "
+        "corrected: minus the network's prediction (training rows: the shipped K's study).",
         "",
         "| data | residual | std | q99 abs | q999 abs |",
         "|---|---|---|---|---|",
@@ -362,6 +404,26 @@ def markdown(result: dict) -> str:
         s = data["free_swing_residual"]
         lines.append(row(cell, "raw", s["raw"]))
         lines.append(row(cell, "corrected", s["corrected"]))
+    lines += [
+        "",
+        "## Gain study (training seeds 1000..1019, flat, zero + random; out of fold)",
+        "",
+        "Each gain K: the observer's residual, the network fit on half the seeds and applied "
+        "to the other half, the dead band by the rule on those corrected free swings, and the "
+        "contact F1 of the result; the plain observer at the same K (its own rule) beside it. "
+        "The shipped gain is the best hybrid F1.",
+        "",
+        "| K 1/s | hybrid F1 | hybrid free | hybrid dead band | observer F1 | observer free "
+        "| observer dead band | variance explained (hip / knee) |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for g in t.get("gain_study", []):
+        lines.append(
+            f"| {g['gain']:g} | {g['f1']:.3f} | {g['free_swing_flagged']:.2%} | "
+            f"{g['threshold'][0]:.2f} / {g['threshold'][1]:.2f} | {g['observer_f1']:.3f} | "
+            f"{g['observer_free_swing_flagged']:.2%} | {g['observer_threshold'][0]:.2f} / "
+            f"{g['observer_threshold'][1]:.2f} | {g['variance_explained_out_of_fold'][0]:.1%}"
+            f" / {g['variance_explained_out_of_fold'][1]:.1%} |")
     thr = result["thresholds"]
     lines += [
         "",
@@ -388,8 +450,8 @@ def main(argv: list[str] | None = None) -> None:
     if args.mode == "train":
         seeds = range(*(args.seeds or TRAINING_SEEDS))
         meta = train(args.control_hz, args.steps, seeds, args.cache)
-        print(json.dumps({k: meta[k] for k in ("threshold", "variance_explained_out_of_fold",
-                                                "seconds")}))
+        print(json.dumps({k: meta[k] for k in ("gain", "threshold",
+                                                "variance_explained_out_of_fold", "seconds")}))
         return
     seeds = range(*(args.seeds or EVAL_SEEDS))
     result = evaluate(args.control_hz, args.steps, seeds, args.cache)

@@ -93,6 +93,9 @@ def test_correction_narrows_free_swing_residual_on_a_held_out_episode():
     ep = collect(range(5000, 5001), 500.0, 60, groups=("random",))[0]
     free = free_mask(ep, 500.0)
     assert free.sum() > 500
-    raw = run_estimator(make_estimator("momentum-observer", 500.0), ep)[2][free]
-    corrected = run_estimator(make_estimator("momentum-hybrid", 500.0), ep)[2][free]
-    assert np.all(corrected.std(0) < raw.std(0))
+    hybrid = make_estimator("momentum-hybrid", 500.0)
+    raw = run_estimator(hybrid, ep, raw=True)[2][free]  # the observer at the hybrid's gain
+    corrected = run_estimator(hybrid, ep)[2][free]
+    # the correction narrows both joints' free-swing residual by at least 10 %
+    assert np.all(corrected.std(0) < 0.9 * raw.std(0))
+    assert np.all(np.quantile(np.abs(corrected), 0.99, 0) < np.quantile(np.abs(raw), 0.99, 0))
