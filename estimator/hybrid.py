@@ -10,16 +10,19 @@ regression on the readings can predict. The hybrid
 
     r_c = r - clip(MLP(x), -c, c)
 
-where x are per-leg inputs a real robot has (``correction_inputs``: q, dq, the measured
-torque, the IMU's per-leg body features of ``estimator.body``, and the changes of dq and of
-the torque over the last 1, 2 and 4 ticks, and the leg), the MLP is trained on the free-swing
+where x are per-leg inputs a real robot has (``CorrectionInputs``: q, dq, the measured
+torque, the IMU's per-leg body features of ``estimator.body``, the changes of dq and of
+the torque over the last 1, 2 and 4 ticks, and the leg; the file may hold some groups at 0,
+``Correction.dropped``, chosen with the gain by the out-of-fold contact F1 on the training
+seeds), the MLP is trained on the free-swing
 residuals of the training seeds (``estimator_lab.hybrid_ablation train``), and c is the
 0.999 quantile of the free-swing |r| per joint (the correction never exceeds what the model's
 error was seen to be, so a contact's large torque cannot be cancelled by an input the network
 never saw). The dead band is recalibrated on the corrected free-swing residuals with the
 observer's rule (1.1 x the 0.999 quantile), measured out of fold (each half of the training
 seeds corrected by the network trained on the other half), so the threshold does not rest on
-the network's in-sample fit. The gain K is the shipped observer's.
+the network's in-sample fit. The gain K is chosen with the inputs (the lower noise floor moves the observer's
+noise-against-memory optimum to a faster K).
 
 Everything else (force mapping, missing samples held, finite outputs) is the observer's.
 The shipped model is ``models/momentum_hybrid.<rate>hz.npz``; ``correction=<file>`` loads
@@ -29,7 +32,7 @@ another.
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -71,9 +74,13 @@ class Correction:
     gain: float
     hip_alpha: bool = True
     meta: dict | None = None
+    dropped: np.ndarray = field(default_factory=lambda: np.zeros(0, int))  # held at 0
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         """(..., N_INPUTS) -> (..., 2) N*m."""
+        if self.dropped.size:
+            x = np.array(x, dtype=float)
+            x[..., self.dropped] = 0.0
         return np.clip(mlp_forward(self.weights, self.biases, (x - self.mean) / self.scale),
                        -self.clip, self.clip)
 
@@ -81,6 +88,7 @@ class Correction:
         arrays = {"mean": self.mean, "scale": self.scale, "clip": self.clip,
                   "threshold": self.threshold, "gain": np.array(self.gain),
                   "hip_alpha": np.array(self.hip_alpha),
+                  "dropped": np.asarray(self.dropped, dtype=np.int64),
                   "meta": np.array(json.dumps(self.meta or {}))}
         for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
             arrays[f"w{i}"], arrays[f"b{i}"] = w.astype(np.float32), b.astype(np.float32)
@@ -94,7 +102,9 @@ class Correction:
                       tuple(data[f"w{i}"].astype(float) for i in range(n)),
                       tuple(data[f"b{i}"].astype(float) for i in range(n)),
                       data["clip"], data["threshold"], float(data["gain"]),
-                      bool(data["hip_alpha"]), json.loads(str(data["meta"])))
+                      bool(data["hip_alpha"]), json.loads(str(data["meta"])),
+                      data["dropped"].astype(int) if "dropped" in data.files
+                      else np.zeros(0, int))
         if out.mean.shape != (N_INPUTS,) or out.weights[0].shape[0] != N_INPUTS or \
                 out.weights[-1].shape[1] != 2:
             raise ValueError(f"{path}: a correction of {N_INPUTS} inputs and 2 outputs "

@@ -182,19 +182,51 @@ def _spread(r: np.ndarray) -> dict:
             "q999": np.quantile(a, QUANTILE, 0).tolist()}
 
 
-def gain_study(eps: list[dict], data: list[dict], control_hz: float, gain: float) -> dict:
+# the network's input columns (``estimator.hybrid.CorrectionInputs``) by group
+# (q, dq, torque, body, then per lag of LAGS the changes of dq and of the torque, the leg)
+INPUT_GROUPS = {"q": [0, 1], "dq": [2, 3], "torque": [4, 5], "body": [6, 7, 8, 9],
+                "dq changes": [10 + 4 * i + j for i in range(3) for j in (0, 1)],
+                "torque changes": [12 + 4 * i + j for i in range(3) for j in (0, 1)],
+                "leg": [22, 23, 24, 25]}
+INPUT_STUDY = (("all inputs", ()),
+               ("without the changes of dq", ("dq changes",)),
+               ("without the changes of the torque", ("torque changes",)),
+               ("without any lagged change", ("dq changes", "torque changes")),
+               ("without the IMU body features", ("body",)),
+               ("without the measured torque and its changes", ("torque", "torque changes")),
+               ("q and dq only", ("torque", "body", "dq changes", "torque changes", "leg")))
+
+
+# the input sets the shipped model is chosen from (with the gain)
+CANDIDATE_INPUTS = (INPUT_STUDY[0], INPUT_STUDY[5])
+
+
+def _masked(x: np.ndarray, drop: tuple[str, ...]) -> np.ndarray:
+    """``x`` with the input groups ``drop`` held at 0 (a constant the network ignores)."""
+    if not drop:
+        return x
+    x = x.copy()
+    for group in drop:
+        x[..., INPUT_GROUPS[group]] = 0.0
+    return x
+
+
+def gain_study(eps: list[dict], data: list[dict], control_hz: float, gain: float,
+               drop: tuple[str, ...] = ()) -> dict:
     """The hybrid at ``gain`` on the training episodes, out of fold: 2 networks on the even /
     odd seeds, each episode corrected by the one that did not see it; the dead band by the
     rule on the corrected free swing; the contact F1 of those corrected residuals (and the
     plain observer's at the same gain, its threshold by the same rule, for reference)."""
     x, y, seed_of = training_set(data)
+    x = _masked(x, drop)
     clip = np.quantile(np.abs(y), CLIP_QUANTILE, axis=0)
     models = {}
     for fold in (0, 1):
         train_rows = seed_of % 2 != fold
         models[fold] = fit(x[train_rows], y[train_rows])
     corrected = [d["r"] - np.clip(mlp_forward(*models[d["seed"] % 2][2:],
-                                              (d["x"] - models[d["seed"] % 2][0])
+                                              (_masked(d["x"], drop)
+                                               - models[d["seed"] % 2][0])
                                               / models[d["seed"] % 2][1]), -clip, clip)
                  for d in data]
     free_corrected = np.concatenate([c[d["free"]] for c, d in zip(corrected, data)])
@@ -222,28 +254,44 @@ def train(control_hz: float, steps: int, seeds: range, cache: Path | None,
     start = time.perf_counter()
     cal = load_calibration(calibration_path(control_hz))
     eps = episodes(seeds, control_hz, steps, GROUPS, "QuadImpactFlat-v0", cache)
-    rows, datas = [], {}
+    rows, datas, studied = [], {}, {}
     for gain in gains:
         datas[gain] = episode_data(eps, control_hz, gain)
-        rows.append(gain_study(eps, datas[gain], control_hz, gain))
-        print(json.dumps({k: rows[-1][k] for k in ("gain", "f1", "observer_f1", "threshold")}),
-              file=sys.stderr, flush=True)
+        for label, drop in CANDIDATE_INPUTS:
+            row = {"inputs": label, **gain_study(eps, datas[gain], control_hz, gain, drop)}
+            rows.append(row)
+            studied[gain, drop] = row
+            print(json.dumps({k: row[k] for k in ("gain", "inputs", "f1", "observer_f1",
+                                                  "threshold")}), file=sys.stderr, flush=True)
     best = max(rows, key=lambda row: row["f1"])
     gain = best["gain"]
+    chosen = dict(CANDIDATE_INPUTS)[best["inputs"]]
+    inputs_rows = []
+    for label, drop in INPUT_STUDY:
+        row = studied.get((gain, drop)) or gain_study(eps, datas[gain], control_hz, gain, drop)
+        inputs_rows.append({"inputs": label, "dropped": list(drop),
+                            **{k: row[k] for k in ("f1", "free_swing_flagged", "threshold",
+                                                   "variance_explained_out_of_fold")}})
+        print(json.dumps(inputs_rows[-1]), file=sys.stderr, flush=True)
     x, y, _ = training_set(datas[gain])
     clip = np.asarray(best["clip"])
     threshold = np.asarray(best["threshold"])
+    dropped = np.array(sorted(c for group in chosen for c in INPUT_GROUPS[group]), int)
+    x = _masked(x, chosen)
     mean, scale, ws, bs = fit(x, y)
     in_sample = y - np.clip(mlp_forward(ws, bs, (x - mean) / scale), -clip, clip)
     meta = {
+        "inputs": best["inputs"], "dropped_groups": list(chosen),
+        "dropped_columns": dropped.tolist(),
         "estimator": "momentum-hybrid", "control_hz": control_hz, "gain": gain,
-        "inputs": N_INPUTS, "hidden": list(HIDDEN), "epochs": EPOCHS, "batch": BATCH,
+        "n_inputs": N_INPUTS, "hidden": list(HIDDEN), "epochs": EPOCHS, "batch": BATCH,
         "learning_rate": LEARNING_RATE, "weight_decay": WEIGHT_DECAY, "seed": 0,
         "clip": clip.tolist(), "threshold": threshold.tolist(),
         "observer_gain": cal["gain"], "observer_threshold": cal["threshold"],
         "rule": f"threshold per joint = {MARGIN} x quantile {QUANTILE} of the out-of-fold "
-                f"corrected |r| on truly free swing ticks (2 folds: even / odd seeds); gain = "
-                f"the best out-of-fold any-link F1 of {list(gains)} 1/s on the same episodes",
+                f"corrected |r| on truly free swing ticks (2 folds: even / odd seeds); gain and "
+                f"inputs = the best out-of-fold any-link F1 of {list(gains)} 1/s x "
+                f"{[c[0] for c in CANDIDATE_INPUTS]} on the same episodes",
         "data": {"env": "QuadImpactFlat-v0", "seeds": [seeds.start, seeds.stop],
                  "groups": list(GROUPS), "steps": steps, "free_swing_tick_legs": len(y)},
         "free_swing_raw": best["free_swing_raw"],
@@ -251,11 +299,12 @@ def train(control_hz: float, steps: int, seeds: range, cache: Path | None,
         "free_swing_corrected_in_sample": _spread(in_sample),
         "variance_explained_out_of_fold": best["variance_explained_out_of_fold"],
         "gain_study": rows,
+        "input_study": inputs_rows,
         "command": f"python -m estimator_lab.hybrid_ablation train --control-hz "
                    f"{control_hz:g} --steps {steps} --seeds {seeds.start} {seeds.stop}",
         "seconds": round(time.perf_counter() - start, 1),
     }
-    model = Correction(mean, scale, ws, bs, clip, threshold, gain, True, meta)
+    model = Correction(mean, scale, ws, bs, clip, threshold, gain, True, meta, dropped)
     model.save(MODELS_DIR / f"{HYBRID_PREFIX}{control_hz:g}hz.npz")
     return meta
 
@@ -411,19 +460,36 @@ def markdown(result: dict) -> str:
         "Each gain K: the observer's residual, the network fit on half the seeds and applied "
         "to the other half, the dead band by the rule on those corrected free swings, and the "
         "contact F1 of the result; the plain observer at the same K (its own rule) beside it. "
-        "The shipped gain is the best hybrid F1.",
+        "The shipped gain and inputs are the best hybrid F1.",
         "",
-        "| K 1/s | hybrid F1 | hybrid free | hybrid dead band | observer F1 | observer free "
-        "| observer dead band | variance explained (hip / knee) |",
-        "|---|---|---|---|---|---|---|---|",
+        "| K 1/s | hybrid inputs | hybrid F1 | hybrid free | hybrid dead band | observer F1 "
+        "| observer free | observer dead band | variance explained (hip / knee) |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for g in t.get("gain_study", []):
         lines.append(
-            f"| {g['gain']:g} | {g['f1']:.3f} | {g['free_swing_flagged']:.2%} | "
-            f"{g['threshold'][0]:.2f} / {g['threshold'][1]:.2f} | {g['observer_f1']:.3f} | "
+            f"| {g['gain']:g} | {g.get('inputs', 'all inputs')} | {g['f1']:.4f} | "
+            f"{g['free_swing_flagged']:.2%} | "
+            f"{g['threshold'][0]:.2f} / {g['threshold'][1]:.2f} | {g['observer_f1']:.4f} | "
             f"{g['observer_free_swing_flagged']:.2%} | {g['observer_threshold'][0]:.2f} / "
             f"{g['observer_threshold'][1]:.2f} | {g['variance_explained_out_of_fold'][0]:.1%}"
             f" / {g['variance_explained_out_of_fold'][1]:.1%} |")
+    if t.get("input_study"):
+        lines += [
+            "",
+            f"## Input study (training seeds, K = {t['gain']:g} 1/s, out of fold)",
+            "",
+            "The same fit with input groups held at 0: what the network's skill rests on.",
+            "",
+            "| inputs | hybrid F1 | free | dead band | variance explained (hip / knee) |",
+            "|---|---|---|---|---|",
+        ]
+        for g in t["input_study"]:
+            lines.append(
+                f"| {g['inputs']} | {g['f1']:.4f} | {g['free_swing_flagged']:.2%} | "
+                f"{g['threshold'][0]:.2f} / {g['threshold'][1]:.2f} | "
+                f"{g['variance_explained_out_of_fold'][0]:.1%} / "
+                f"{g['variance_explained_out_of_fold'][1]:.1%} |")
     thr = result["thresholds"]
     lines += [
         "",

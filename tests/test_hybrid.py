@@ -43,6 +43,13 @@ def test_inputs_and_outputs_shapes():
     assert first.shape == (1, 4, N_INPUTS) and x.shape == (12, 4, N_INPUTS)
     assert q.shape == (12, 4, 2) and np.all(np.isfinite(x))
     assert np.allclose(x[:, :, -4:], np.eye(4))  # the leg's one-hot
+    block = walking_block(12, 1)
+    tau = 0.72 * block.current
+    assert np.allclose(x[:, :, 0:2], block.q) and np.allclose(x[:, :, 2:4], block.dq)
+    assert np.allclose(x[:, :, 4:6], tau)
+    assert np.allclose(x[1:, :, 10:12], np.diff(block.dq, axis=0))  # the 1-tick changes
+    assert np.allclose(x[1:, :, 12:14], np.diff(tau, axis=0))
+    assert np.allclose(x[4:, :, 18:20], block.dq[4:] - block.dq[:-4])  # the 4-tick ones
     model = Correction.load(hybrid_path(500.0))
     out = model(x)
     assert out.shape == (12, 4, 2) and np.all(np.isfinite(out))
