@@ -64,6 +64,7 @@ WEIGHT_DECAY = 1e-5
 CLIP_QUANTILE = 0.999
 EVAL_SEEDS = (5000, 5003)
 GAINS = (200.0, 300.0, 400.0)  # 1/s: the observer's calibrated 200 and faster ones
+SPREADS = ("raw", "corrected", "correction on free swing", "correction in contact")
 ESTIMATORS = ("ann-ukf", "momentum-observer", "momentum-hybrid")
 TERRAINS = {"flat": "QuadImpactFlat-v0", "mixed": "QuadImpact-v0"}
 GROUPS = ("zero", "random")
@@ -178,7 +179,8 @@ def fit(x: np.ndarray, y: np.ndarray, seed: int = 0, hidden=HIDDEN, epochs: int 
 
 def _spread(r: np.ndarray) -> dict:
     a = np.abs(r)
-    return {"std": r.std(0).tolist(), "q99": np.quantile(a, 0.99, 0).tolist(),
+    return {"mean_abs": a.mean(0).tolist(), "std": r.std(0).tolist(),
+            "q99": np.quantile(a, 0.99, 0).tolist(),
             "q999": np.quantile(a, QUANTILE, 0).tolist()}
 
 
@@ -334,7 +336,8 @@ def run_estimator(estimator, ep: dict, raw: bool = False
 
 def _metrics(tally: Tally) -> dict:
     p = tally.report()["pooled"]
-    keys = ("f1", "free_flagged_share", "delay_median_ms", "spearman_per_contact_median",
+    keys = ("f1", "free_flagged_share", "delay_median_ms", "delay_p95_ms",
+            "spearman_per_contact_median", "spearman_pooled",
             "touchdowns", "misses", "free_swing_ticks", "contact_events_for_force")
     return {k: p[k] for k in keys}
 
@@ -349,13 +352,13 @@ def evaluate(control_hz: float, steps: int, seeds: range, cache: Path | None) ->
         raise SystemExit(f"the evaluation seeds overlap the training seeds {TRAINING_SEEDS}")
     built = {name: make_estimator(name, control_hz) for name in ESTIMATORS}
     pooled = {name: Tally(control_hz) for name in ESTIMATORS}
-    spread_pooled: dict[str, list] = {"raw": [], "corrected": []}
+    spread_pooled: dict[str, list] = {k: [] for k in SPREADS}
     cells = {}
     for terrain, env_id in TERRAINS.items():
         for group in GROUPS:
             eps = episodes(seeds, control_hz, steps, (group,), env_id, cache)
             tallies = {name: Tally(control_hz) for name in ESTIMATORS}
-            spread: dict[str, list] = {"raw": [], "corrected": []}
+            spread: dict[str, list] = {k: [] for k in SPREADS}
             timing = {name: 0.0 for name in ESTIMATORS}
             ticks = 0
             for ep in eps:
@@ -369,8 +372,13 @@ def evaluate(control_hz: float, steps: int, seeds: range, cache: Path | None) ->
                     for tally in (tallies[name], pooled[name]):
                         tally.add(flag[cut], force[cut], ep["leg"][cut], ep["swing"][cut])
                     if name == "momentum-hybrid":
+                        raw = run_estimator(est, ep, raw=True)[2]
+                        contact = np.zeros(free.shape, bool)
+                        contact[cut] = ep["leg"][cut] >= CONTACT_N
                         spread["corrected"].append(residual[free])
-                        spread["raw"].append(run_estimator(est, ep, raw=True)[2][free])
+                        spread["raw"].append(raw[free])
+                        spread["correction on free swing"].append(raw[free] - residual[free])
+                        spread["correction in contact"].append(raw[contact] - residual[contact])
             for key in spread:
                 spread_pooled[key] += spread[key]
             cells[f"{terrain}/{group}"] = {
@@ -400,6 +408,17 @@ def _f(value, fmt="{:.3f}") -> str:
     return "-" if value is None else fmt.format(value)
 
 
+def summary(result: dict) -> str:
+    """The pooled comparison in words, and per cell which estimator has the best F1."""
+    m = result["pooled"]["metrics"]
+    parts = [f"{name} F1 {m[name]['f1']:.4f}, free {m[name]['free_flagged_share']:.2%}, "
+             f"rho {m[name]['spearman_per_contact_median']:.3f}" for name in ESTIMATORS]
+    best = {cell: max(ESTIMATORS, key=lambda n: data["metrics"][n]["f1"])
+            for cell, data in result["cells"].items()}
+    return ("Pooled: " + "; ".join(parts) + ". Best F1 per cell: "
+            + ", ".join(f"{cell} {name}" for cell, name in best.items()) + ".")
+
+
 def markdown(result: dict) -> str:
     lines = [
         "# Ablation: ann-ukf vs momentum-observer vs momentum-hybrid",
@@ -417,7 +436,9 @@ def markdown(result: dict) -> str:
         "delay: touchdown delay median (ms). rho: per-contact Spearman of |F| vs the true "
         "normal force, median over contacts >= 20 ms.",
         "",
-        "| cell | estimator | F1 | free | delay ms | rho | touchdowns (missed) |",
+        summary(result),
+        "",
+        "| cell | estimator | F1 | free | delay ms (p95) | rho | touchdowns (missed) |",
         "|---|---|---|---|---|---|---|",
     ]
     rows = [*result["cells"].items(), ("pooled", result["pooled"])]
@@ -425,23 +446,29 @@ def markdown(result: dict) -> str:
         for name, m in data["metrics"].items():
             lines.append(f"| {cell} | {name} | {_f(m['f1'], '{:.4f}')} | "
                          f"{_f(m['free_flagged_share'], '{:.2%}')} | "
-                         f"{_f(m['delay_median_ms'], '{:.1f}')} | "
+                         f"{_f(m['delay_median_ms'], '{:.1f}')} "
+                         f"({_f(m['delay_p95_ms'], '{:.1f}')}) | "
                          f"{_f(m['spearman_per_contact_median'])} | "
                          f"{m['touchdowns']} ({m['misses']}) |")
     t = result["training"]
     lines += [
         "",
-        "## What the network learns: free-swing residual spread (N*m, hip / knee)",
+        "## What the network learns: residual spread (N*m, hip / knee)",
         "",
         f"raw: the observer's residual at the hybrid's gain K = {t['gain']:g} 1/s; "
-        "corrected: minus the network's prediction (training rows: the shipped K's study).",
+        "corrected: minus the network's prediction (training rows: the shipped K's study); "
+        "correction on free swing / in contact: the network's output itself on the truly free "
+        "swing ticks and on the true contact ticks (a correction that grows in contact would "
+        "cancel the contact's torque).",
         "",
-        "| data | residual | std | q99 abs | q999 abs |",
-        "|---|---|---|---|---|",
+        "| data | residual | mean abs | std | q99 abs | q999 abs |",
+        "|---|---|---|---|---|---|",
     ]
 
     def row(label, kind, s):
-        return (f"| {label} | {kind} | {s['std'][0]:.3f} / {s['std'][1]:.3f} | "
+        mean_abs = s.get("mean_abs")
+        mean_abs = "-" if mean_abs is None else f"{mean_abs[0]:.3f} / {mean_abs[1]:.3f}"
+        return (f"| {label} | {kind} | {mean_abs} | {s['std'][0]:.3f} / {s['std'][1]:.3f} | "
                 f"{s['q99'][0]:.3f} / {s['q99'][1]:.3f} | "
                 f"{s['q999'][0]:.3f} / {s['q999'][1]:.3f} |")
 
@@ -451,8 +478,8 @@ def markdown(result: dict) -> str:
     lines.append(row("training", "corrected, in sample", t["free_swing_corrected_in_sample"]))
     for cell, data in rows:
         s = data["free_swing_residual"]
-        lines.append(row(cell, "raw", s["raw"]))
-        lines.append(row(cell, "corrected", s["corrected"]))
+        for kind in SPREADS:
+            lines.append(row(cell, kind, s[kind]))
     lines += [
         "",
         "## Gain study (training seeds 1000..1019, flat, zero + random; out of fold)",
