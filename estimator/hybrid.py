@@ -11,18 +11,26 @@ regression on the readings can predict. The hybrid
     r_c = r - clip(MLP(x), -c, c)
 
 where x are per-leg inputs a real robot has (``CorrectionInputs``: q, dq, the measured
-torque, the IMU's per-leg body features of ``estimator.body``, the changes of dq and of
-the torque over the last 1, 2 and 4 ticks, and the leg; the file may hold some groups at 0,
-``Correction.dropped``, chosen with the gain by the out-of-fold contact F1 on the training
-seeds), the MLP is trained on the free-swing
-residuals of the training seeds (``estimator_lab.hybrid_ablation train``), and c is the
-0.999 quantile of the free-swing |r| per joint (the correction never exceeds what the model's
-error was seen to be, so a contact's large torque cannot be cancelled by an input the network
-never saw). The dead band is recalibrated on the corrected free-swing residuals with the
-observer's rule (1.1 x the 0.999 quantile), measured out of fold (each half of the training
-seeds corrected by the network trained on the other half), so the threshold does not rest on
-the network's in-sample fit. The gain K is chosen with the inputs (the lower noise floor moves the observer's
-noise-against-memory optimum to a faster K).
+torque, the IMU's per-leg body features of ``estimator.body``, the changes of dq and of the
+torque over the last 1, 2 and 4 ticks, and the leg; a file may hold some groups at 0,
+``Correction.dropped``), the MLP is trained on the free-swing residuals of the training
+seeds (``estimator_lab.hybrid_ablation train``), and c is the 0.999 quantile of the
+free-swing |r| per joint: the correction never exceeds what the model's error was seen to
+be, which bounds (it does not prevent) how much of a contact's torque it can cancel.
+
+The dead band is recalibrated on the corrected free-swing residuals with the observer's
+rule (1.1 x the 0.999 quantile), measured out of fold (each half of the training seeds
+corrected by the network trained on the other half), so it does not rest on the network's
+in-sample fit. The gain K and the input set are chosen together by the out-of-fold contact
+F1 on the training seeds (``results/estimators/hybrid``). The shipped 500 Hz model:
+K = 300 1/s (the lower noise floor moves the observer's noise-against-memory optimum from
+200 to a faster K) and no measured-torque inputs: with them the network explains more of the
+free-swing residual (55 / 65 % of its variance, hip / knee, against 37 / 38 %) but, fed a
+contact's torque it never saw on free swing, it predicts large corrections in contact and
+cancels part of the contact (a lower F1). What it learns rests mostly on the changes of dq
+over the last ticks (the joint accelerations; q and dq alone explain 3-5 %), which points
+to the observer's discretization and the velocity reading's lag rather than missing
+rigid-body terms (a hypothesis the study does not test).
 
 Everything else (force mapping, missing samples held, finite outputs) is the observer's.
 The shipped model is ``models/momentum_hybrid.<rate>hz.npz``; ``correction=<file>`` loads
