@@ -54,6 +54,7 @@ from estimator.protocol import ContactEstimate, RobotDescription, SensorBlock
 
 HYBRID_PREFIX = "momentum_hybrid."
 LAGS = (1, 2, 4)  # ticks: the changes of dq and of the torque the network sees
+DEFAULT_INERTIA = LegInertia()
 N_INPUTS = 2 + 2 + 2 + 4 + 2 * 2 * len(LAGS) + 4  # q, dq, tau, body, lagged changes, leg
 
 
@@ -174,7 +175,7 @@ class MomentumHybrid(MomentumObserver):
 
     def __init__(self, *, control_hz: float, correction: str | Path | None = None,
                  threshold: tuple[float, float] | np.ndarray | None = None,
-                 inertia: LegInertia = LegInertia(), with_std: bool = False) -> None:
+                 inertia: LegInertia = DEFAULT_INERTIA, with_std: bool = False) -> None:
         self.correction = Correction.load(hybrid_path(control_hz) if correction is None
                                           else correction)
         dead_band = self.correction.threshold if threshold is None else threshold

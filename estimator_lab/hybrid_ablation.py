@@ -129,7 +129,8 @@ def training_set(data: list[dict]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 # ---------------------------------------------------------------------- the network
 
 
-def fit(x: np.ndarray, y: np.ndarray, seed: int = 0, hidden=HIDDEN, epochs: int = EPOCHS) -> tuple[np.ndarray, np.ndarray, tuple, tuple]:
+def fit(x: np.ndarray, y: np.ndarray, seed: int = 0, hidden=HIDDEN, epochs: int = EPOCHS
+        ) -> tuple[np.ndarray, np.ndarray, tuple, tuple]:
     """An MLP of ``hidden`` tanh layers fit to y (n, 2) by Adam on the mean squared error
     of y scaled per joint; returns (mean, scale, weights, biases) with the output scale
     folded into the last layer."""
@@ -140,7 +141,7 @@ def fit(x: np.ndarray, y: np.ndarray, seed: int = 0, hidden=HIDDEN, epochs: int 
     y_scale = y.std(0) + 1e-9
     yn = y / y_scale
     sizes = (x.shape[1], *hidden, 2)
-    ws = [rng.normal(0, 1 / np.sqrt(a), (a, b)) for a, b in zip(sizes[:-1], sizes[1:])]
+    ws = [rng.normal(0, 1 / np.sqrt(a), (a, b)) for a, b in zip(sizes[:-1], sizes[1:], strict=True)]
     bs = [np.zeros(b) for b in sizes[1:]]
     params = ws + bs
     m = [np.zeros_like(p) for p in params]
@@ -231,7 +232,7 @@ def gain_study(eps: list[dict], data: list[dict], control_hz: float, gain: float
                                                - models[d["seed"] % 2][0])
                                               / models[d["seed"] % 2][1]), -clip, clip)
                  for d in data]
-    free_corrected = np.concatenate([c[d["free"]] for c, d in zip(corrected, data)])
+    free_corrected = np.concatenate([c[d["free"]] for c, d in zip(corrected, data, strict=True)])
     threshold = threshold_rule(np.abs(free_corrected))
     plain = threshold_rule(np.abs(y))
     hybrid_score = score(eps, [np.any(np.abs(c) > threshold, -1) for c in corrected],
