@@ -1,8 +1,8 @@
 """Every registered contact estimator on the offline trot-speed swings, and its cost per tick,
 side by side in one run (issue 32).
 
-    quadimpact-compare-estimators [--estimators ann-ukf raw-residual inverse-dynamics
-                                   momentum-observer oracle] [--control-hz 500]
+    quadimpact-compare-estimators [--estimators ann-ukf ann-ukf:mode=swing ...]
+                                  [--control-hz 500]
                                   [--trot-contact-episodes 60] [--trot-soft-episodes 60]
                                   [--trot-free-episodes 260] [--out results/estimators/offline]
 
@@ -10,7 +10,8 @@ The swings are ``quadimpact-report``'s trot-speed sets (``estimator_lab.scenario
 robot's legs swing 0.15-0.30 s into rigid ground and obstacles, onto compliant ground, or
 through free air), the same seeds. Every estimator runs through ``estimator.protocol``:
 reset on an episode's first tick, then run over all its ticks, in its own default mode
-(continuous for the built-ins); the detection metrics (recall, false alarms per 1000 free
+(continuous for the built-ins; ``ann-ukf:mode=swing`` is the paper's lifecycle); the
+detection metrics (recall, false alarms per 1000 free
 swings, delay from the first tick with >= 1 N of true force, the true force at detection)
 and force metrics (per-contact Spearman of |F| against the true foot force) are the
 report's (``estimator_lab.report.detection_metrics``, ``force_metrics``). Targets (issue 32,
@@ -25,6 +26,7 @@ load falls on all alike). Writes ``results.json`` and ``results.md`` to ``--out`
 from __future__ import annotations
 
 import argparse
+import json
 import time
 from pathlib import Path
 
@@ -36,8 +38,10 @@ from estimator.registry import estimator_names, make_estimator
 from estimator_lab.report import Batch, detection_metrics, force_metrics, simulate
 from quadenv.rates import CONTROL_RATE_HZ
 
-DEFAULT_ESTIMATORS = ("ann-ukf", "raw-residual", "inverse-dynamics", "momentum-observer",
-                      "oracle")
+# ann-ukf twice: the envs' continuous mode, and the paper's swing lifecycle (its filter started
+# at liftoff, stopped at the first detection), which ``quadimpact-report`` scores.
+DEFAULT_ESTIMATORS = ("ann-ukf", "ann-ukf:mode=swing", "raw-residual", "inverse-dynamics",
+                      "momentum-observer", "momentum-hybrid", "oracle")
 TARGETS = {"recall": (0.99, ">="), "false_alarms_per_1000": (1.0, "<="),
            "delay_ms_median": (2.0, "<=")}
 CONTACT_SETS = ("trot_contact", "trot_soft")
@@ -61,9 +65,31 @@ def episode_block(batch: Batch, e: int) -> tuple[SensorBlock, RobotDescription]:
     return block, RobotDescription(ep.hip_offsets)
 
 
-def run_estimator(name: str, batch: Batch, control_hz: float) -> dict[str, np.ndarray]:
-    """``detected`` (E, T, 4) and ``force`` (E, T, 4) N of estimator ``name`` on ``batch``."""
-    estimator = make_estimator(name, control_hz)
+def parse_spec(spec: str) -> tuple[str, dict]:
+    """``NAME`` or ``NAME:OPTION=VALUE[,OPTION=VALUE]`` (values JSON, else strings) as
+    (registered name, options): e.g. ``ann-ukf:mode=swing``, the paper's swing lifecycle."""
+    name, _, rest = spec.partition(":")
+    options = {}
+    for item in filter(None, rest.split(",")):
+        key, eq, value = item.partition("=")
+        if not eq or not key:
+            raise ValueError(f"{spec!r}: options are OPTION=VALUE, got {item!r}")
+        try:
+            options[key] = json.loads(value)
+        except json.JSONDecodeError:
+            options[key] = value
+    return name, options
+
+
+def build(spec: str, control_hz: float):
+    name, options = parse_spec(spec)
+    return make_estimator(name, control_hz, options or None)
+
+
+def run_estimator(spec: str, batch: Batch, control_hz: float) -> dict[str, np.ndarray]:
+    """``detected`` (E, T, 4) and ``force`` (E, T, 4) N of estimator ``spec`` (a
+    ``parse_spec`` string) on ``batch``."""
+    estimator = build(spec, control_hz)
     detected, force = [], []
     for e in range(batch.q.shape[0]):
         block, robot = episode_block(batch, e)
@@ -81,7 +107,7 @@ def time_estimators(names: list[str], batch: Batch, control_hz: float, block_tic
     block, robot = episode_block(batch, 0)
     chunks = [block.ticks(1 + k * block_ticks, 1 + (k + 1) * block_ticks)
               for k in range(min(blocks, (block.n_ticks - 1) // block_ticks))]
-    estimators = {name: make_estimator(name, control_hz) for name in names}
+    estimators = {name: build(name, control_hz) for name in names}
     samples: dict[str, list[float]] = {name: [] for name in names}
     for _ in range(rounds):
         for name, estimator in estimators.items():
@@ -152,7 +178,8 @@ def markdown(results: dict, command: str) -> str:
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--estimators", nargs="+", default=list(DEFAULT_ESTIMATORS),
-                        help="registered estimators (estimator.registry)")
+                        help="registered estimators (estimator.registry), each NAME or "
+                             "NAME:OPTION=VALUE[,...] (e.g. ann-ukf:mode=swing)")
     parser.add_argument("--control-hz", type=float, default=CONTROL_RATE_HZ)
     parser.add_argument("--trot-contact-episodes", type=int, default=60)
     parser.add_argument("--trot-soft-episodes", type=int, default=60)
@@ -161,7 +188,11 @@ def main(argv: list[str] | None = None) -> None:
                         help="ticks per timed block (12: QuadImpact-v0's step at 500 Hz)")
     parser.add_argument("--out", type=Path, default=Path("results/estimators/offline"))
     args = parser.parse_args(argv)
-    unknown = sorted(set(args.estimators) - set(estimator_names()))
+    try:
+        specs = [parse_spec(spec) for spec in args.estimators]
+    except ValueError as error:
+        parser.error(str(error))
+    unknown = sorted({name for name, _ in specs} - set(estimator_names()))
     if unknown:
         parser.error(f"unknown estimators {unknown}; registered: {', '.join(estimator_names())}")
     if min(args.trot_free_episodes, args.block_ticks) < 1 or \

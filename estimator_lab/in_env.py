@@ -846,8 +846,18 @@ def _command(payload: dict) -> str:
     flag = f" --encoder-bits {bits}" if bits else ""
     rate = payload.get("control_hz", LEGACY_CONTROL_HZ)
     rate_flag = "" if rate == CONTROL_RATE_HZ else f" --control-hz {rate:g}"
+    # The estimators by name: the defaults may change, the command must not.
+    estimators = ""
+    if "estimator" in payload:
+        estimators = f" --estimator {payload['estimator']} --compare " + " ".join(
+            payload.get("compare", []))
+    terrains = " --terrains " + " ".join(payload["terrains"]) if payload.get("terrains") else ""
+    groups = payload.get("groups")
+    group_flag = "" if not groups or groups == list(GROUP_KINDS) else " --groups " + " ".join(
+        groups)
     return (f"quadimpact-evaluate-in-env --steps {payload['steps']} "
-            f"--episodes {payload['episodes']}{flag}{rate_flag}")
+            f"--episodes {payload['episodes']}{flag}{rate_flag}{terrains}{group_flag}"
+            f"{estimators}")
 
 
 def _rates_note(payload: dict) -> str:

@@ -4,6 +4,7 @@ swings, through the protocol, with its cost per tick."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from estimator.fileio import read_results
 from estimator_lab import compare
@@ -23,3 +24,12 @@ def test_a_tiny_comparison_writes_every_estimator_and_the_oracle_is_exact(tmp_pa
     assert all(np.isfinite(v) and v > 0 for v in data["us_per_tick"].values())
     text = (out / "results.md").read_text()
     assert "| ann-ukf | trot_contact |" in text and "--block-ticks 3" in data["command"]
+
+
+def test_an_estimator_spec_carries_its_options() -> None:
+    assert compare.parse_spec("ann-ukf") == ("ann-ukf", {})
+    assert compare.parse_spec("ann-ukf:mode=swing,with_std=true") == (
+        "ann-ukf", {"mode": "swing", "with_std": True})
+    with pytest.raises(ValueError, match="OPTION=VALUE"):
+        compare.parse_spec("ann-ukf:swing")
+    assert compare.build("ann-ukf:mode=swing", 500.0).inner.impact.mode == "swing"
