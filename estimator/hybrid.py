@@ -12,7 +12,8 @@ regression on the readings can predict. The hybrid
 
 where x are per-leg inputs a real robot has (``CorrectionInputs``: q, dq, the measured
 torque, the IMU's per-leg body features of ``estimator.body``, the changes of dq and of the
-torque over the last 1, 2 and 4 ticks, and the leg; a file may hold some groups at 0,
+torque over the file's three lags, ``Correction.lags``: 1, 2 and 4 ticks at 500 Hz, 2, 4 and 8
+at 1 kHz, so 2, 4 and 8 ms at both; and the leg; a file may hold some groups at 0,
 ``Correction.dropped``), the MLP is trained on the free-swing residuals of the training
 seeds (``estimator_lab.hybrid_ablation train``), and c is the 0.999 quantile of the
 free-swing |r| per joint: the correction never exceeds what the model's error was seen to
@@ -32,9 +33,26 @@ over the last ticks (the joint accelerations; q and dq alone explain 3-5 %), whi
 to the observer's discretization and the velocity reading's lag rather than missing
 rigid-body terms (a hypothesis the study does not test).
 
+The shipped 1 kHz model, by the same recipe (the same training seeds and episodes recorded at
+1 kHz, candidate K 300 / 400 / 600 1/s: the 1 kHz observer's calibrated 300 and faster
+ones): K = 300 1/s, again without measured-torque inputs (out-of-fold F1 0.9838 against
+0.9789 with them; 400: 0.9817 / 0.9813; 600: 0.9683 / 0.9641; the plain observer at 300:
+0.9795), dead band 3.06 / 0.91 N*m (the observer's 4.27 / 1.27). Its lags are 2 / 4 / 8
+ticks, the 500 Hz model's times; the same ticks (1 / 2 / 4) scored 0.98382 against 0.98385,
+a tie, so the times were kept. Its input study differs from 500 Hz: dropping the changes of dq
+(0.9833) or every lagged change (0.9833) costs little against the shipped set's 0.9838, and
+the torque inputs still cost F1 (all inputs 0.9789), so at 1 kHz what the network adds rests
+less on the lagged changes than at 500 Hz. On held-out seeds 5000-5002 at 1 kHz (flat and mixed
+terrain, zero and random actions; ``results/estimators/hybrid/1000hz``) the pooled F1 is
+0.9817 (momentum-observer 0.9760, ann-ukf 0.9586), free swing flagged 0.07 % (0.08 %,
+0.57 %); per cell the hybrid is best on both zero-action cells and 0.002 below the
+observer on both random-action cells. Regenerate with ``python -m
+estimator_lab.hybrid_ablation train --control-hz 1000`` then ``... evaluate --control-hz
+1000 --out results/estimators/hybrid/1000hz``.
+
 Everything else (force mapping, missing samples held, finite outputs) is the observer's.
-The shipped model is ``models/momentum_hybrid.<rate>hz.npz``; ``correction=<file>`` loads
-another.
+The shipped models are ``models/momentum_hybrid.<rate>hz.npz`` at 500 and 1000 Hz (another
+rate raises ``FileNotFoundError``); ``correction=<file>`` loads another.
 """
 
 from __future__ import annotations
@@ -53,7 +71,7 @@ from estimator.momentum import LegInertia, MomentumObserver, MomentumResult, _mo
 from estimator.protocol import ContactEstimate, RobotDescription, SensorBlock
 
 HYBRID_PREFIX = "momentum_hybrid."
-LAGS = (1, 2, 4)  # ticks: the changes of dq and of the torque the network sees
+LAGS = (1, 2, 4)  # ticks at 500 Hz (2, 4, 8 ms): the changes of dq and torque the net sees
 DEFAULT_INERTIA = LegInertia()
 N_INPUTS = 2 + 2 + 2 + 4 + 2 * 2 * len(LAGS) + 4  # q, dq, tau, body, lagged changes, leg
 
@@ -84,6 +102,7 @@ class Correction:
     hip_alpha: bool = True
     meta: dict | None = None
     dropped: np.ndarray = field(default_factory=lambda: np.zeros(0, int))  # held at 0
+    lags: tuple[int, ...] = LAGS  # ticks of the lagged changes (a file without them: LAGS)
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         """(..., N_INPUTS) -> (..., 2) N*m."""
@@ -98,6 +117,7 @@ class Correction:
                   "threshold": self.threshold, "gain": np.array(self.gain),
                   "hip_alpha": np.array(self.hip_alpha),
                   "dropped": np.asarray(self.dropped, dtype=np.int64),
+                  "lags": np.asarray(self.lags, dtype=np.int64),
                   "meta": np.array(json.dumps(self.meta or {}))}
         for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
             arrays[f"w{i}"], arrays[f"b{i}"] = w.astype(np.float32), b.astype(np.float32)
@@ -113,7 +133,10 @@ class Correction:
                       data["clip"], data["threshold"], float(data["gain"]),
                       bool(data["hip_alpha"]), json.loads(str(data["meta"])),
                       data["dropped"].astype(int) if "dropped" in data.files
-                      else np.zeros(0, int))
+                      else np.zeros(0, int),
+                      tuple(int(v) for v in data["lags"]) if "lags" in data.files else LAGS)
+        if len(out.lags) != len(LAGS) or min(out.lags) < 1:
+            raise ValueError(f"{path}: {len(LAGS)} positive lags expected, got {out.lags}")
         if out.mean.shape != (N_INPUTS,) or out.weights[0].shape[0] != N_INPUTS or \
                 out.weights[-1].shape[1] != 2:
             raise ValueError(f"{path}: a correction of {N_INPUTS} inputs and 2 outputs "
@@ -133,13 +156,15 @@ def mlp_forward(weights, biases, x: np.ndarray) -> np.ndarray:
 
 class CorrectionInputs:
     """``correction_inputs`` over consecutive blocks of one stream: holds missing readings
-    (as the observer does) and keeps the last ``max(LAGS)`` ticks of dq and torque."""
+    (as the observer does) and keeps the last ``max(lags)`` ticks of dq and torque."""
 
-    def __init__(self, robot: RobotDescription, dt: float, torque_per_amp: float) -> None:
+    def __init__(self, robot: RobotDescription, dt: float, torque_per_amp: float,
+                 lags: tuple[int, ...] = LAGS) -> None:
+        self.lags = tuple(int(v) for v in lags)
         self.body = BodyFeatureStream(robot.hip_offsets, dt)
         self.tpa = float(torque_per_amp)
         self.last: dict[str, np.ndarray] | None = None
-        self.history = np.zeros((max(LAGS), 4, 4))  # dq (2), tau (2), oldest first
+        self.history = np.zeros((max(self.lags), 4, 4))  # dq (2), tau (2), oldest first
 
     def __call__(self, block: SensorBlock) -> tuple[np.ndarray, np.ndarray]:
         """(inputs (T, 4, N_INPUTS), held q (T, 4, 2)) of the block."""
@@ -157,7 +182,7 @@ class CorrectionInputs:
             self.history[:] = now[0]
         series = np.concatenate([self.history, now])  # (H + T, 4, 4)
         h, n = self.history.shape[0], now.shape[0]
-        lagged = [now - series[h - lag:h - lag + n] for lag in LAGS]
+        lagged = [now - series[h - lag:h - lag + n] for lag in self.lags]
         self.history = series[-h:].copy()
         legs = np.broadcast_to(np.eye(4), (n, 4, 4))
         inputs = np.concatenate([x["q"], now, body, *lagged, legs], axis=-1)
@@ -187,7 +212,8 @@ class MomentumHybrid(MomentumObserver):
 
     def reset(self, first: SensorBlock, robot: RobotDescription) -> None:
         super().reset(first, robot)
-        self._inputs = CorrectionInputs(robot, self.dt, self.inertia.torque_per_amp)
+        self._inputs = CorrectionInputs(robot, self.dt, self.inertia.torque_per_amp,
+                                        self.correction.lags)
         self._inputs(first)
 
     def corrected(self, block: SensorBlock) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

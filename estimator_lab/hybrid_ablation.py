@@ -3,6 +3,9 @@ momentum-observer vs momentum-hybrid on the same recorded readings.
 
     python -m estimator_lab.hybrid_ablation train [--control-hz 500] [--steps 200]
     python -m estimator_lab.hybrid_ablation evaluate [--seeds 5000 5003] [--steps 200]
+    python -m estimator_lab.hybrid_ablation train --control-hz 1000
+    python -m estimator_lab.hybrid_ablation evaluate --control-hz 1000 \
+        --out results/estimators/hybrid/1000hz
 
 ``train``: the momentum calibration's data (``estimator_lab.momentum_calibration.collect``:
 QuadImpactFlat-v0, training seeds 1000..1019, zero and uniform random actions, the cheap
@@ -12,6 +15,11 @@ network (``estimator.hybrid``: 2 tanh layers of ``HIDDEN``, numpy, Adam, seed 0)
 twice on halves of the seeds (even / odd) to measure the corrected free-swing residual out
 of fold, which sets the dead band by the observer's rule (1.1 x the 0.999 quantile), then
 once on all seeds: that one ships as ``estimator/models/momentum_hybrid.<rate>hz.npz``.
+The candidate gains per rate are ``GAINS`` (the observer's calibrated K and faster ones); the
+lagged changes span the 500 Hz model's 2 / 4 / 8 ms (``time_lags``), and at another rate the
+chosen gain and inputs are fit once more over the 500 Hz ticks (1 / 2 / 4), the better
+out-of-fold F1 shipping. ``--no-input-study`` skips the input study (a record, not part of
+the choice).
 
 ``evaluate``: seeds 5000..5002 (neither the training seeds nor the test courses of
 ``agents.rollout.TEST_SEED_BASE``), flat (QuadImpactFlat-v0) and mixed (QuadImpact-v0)
@@ -37,7 +45,14 @@ from pathlib import Path
 
 import numpy as np
 
-from estimator.hybrid import HYBRID_PREFIX, N_INPUTS, Correction, CorrectionInputs, mlp_forward
+from estimator.hybrid import (
+    HYBRID_PREFIX,
+    LAGS,
+    N_INPUTS,
+    Correction,
+    CorrectionInputs,
+    mlp_forward,
+)
 from estimator.momentum import MomentumObserver, calibration_path, load_calibration
 from estimator.protocol import SensorBlock
 from estimator_lab.in_env import FREE_MARGIN_MS, Tally, free_swing, ms_to_ticks
@@ -63,7 +78,14 @@ LEARNING_RATE = 2e-3
 WEIGHT_DECAY = 1e-5
 CLIP_QUANTILE = 0.999
 EVAL_SEEDS = (5000, 5003)
-GAINS = (200.0, 300.0, 400.0)  # 1/s: the observer's calibrated 200 and faster ones
+# 1/s per rate: the observer's calibrated gain (200 at 500 Hz, 300 at 1 kHz) and faster ones
+GAINS = {500.0: (200.0, 300.0, 400.0), 1000.0: (300.0, 400.0, 600.0)}
+LAGS_RATE = 500.0  # LAGS are ticks at this rate; other rates get the same times by default
+
+
+def time_lags(control_hz: float) -> tuple[int, ...]:
+    """LAGS converted to ``control_hz`` so they span the same times (2, 4, 8 ms)."""
+    return tuple(max(1, round(lag * control_hz / LAGS_RATE)) for lag in LAGS)
 SPREADS = ("raw", "corrected", "correction on free swing", "correction in contact")
 ESTIMATORS = ("ann-ukf", "momentum-observer", "momentum-hybrid")
 TERRAINS = {"flat": "QuadImpactFlat-v0", "mixed": "QuadImpact-v0"}
@@ -93,9 +115,10 @@ def blocks_as_run(ep: dict) -> list[SensorBlock]:
     return [ep["blocks"][0].ticks(1), *ep["blocks"][1:]]
 
 
-def episode_inputs(ep: dict, control_hz: float, torque_per_amp: float) -> np.ndarray:
+def episode_inputs(ep: dict, control_hz: float, torque_per_amp: float,
+                   lags: tuple[int, ...] = LAGS) -> np.ndarray:
     """The correction's inputs over every tick of the episode, (T, 4, N_INPUTS)."""
-    stream = CorrectionInputs(ep["robot"], 1.0 / control_hz, torque_per_amp)
+    stream = CorrectionInputs(ep["robot"], 1.0 / control_hz, torque_per_amp, lags)
     parts = [stream(ep["first"])[0]]
     parts += [stream(block)[0] for block in blocks_as_run(ep)]
     return np.concatenate(parts)
@@ -110,11 +133,12 @@ def free_mask(ep: dict, control_hz: float) -> np.ndarray:
     return out
 
 
-def episode_data(eps: list[dict], control_hz: float, gain: float) -> list[dict]:
-    """Per episode: the correction's inputs (T, 4, N_INPUTS), the raw residual (T, 4, 2) at
-    ``gain`` and the truly free swing ticks (T, 4)."""
+def episode_data(eps: list[dict], control_hz: float, gain: float,
+                 lags: tuple[int, ...] = LAGS) -> list[dict]:
+    """Per episode: the correction's inputs (T, 4, N_INPUTS) with ``lags``, the raw residual
+    (T, 4, 2) at ``gain`` and the truly free swing ticks (T, 4)."""
     observer = MomentumObserver(control_hz=control_hz, gain=gain, threshold=(np.inf, np.inf))
-    return [{"x": episode_inputs(ep, control_hz, observer.inertia.torque_per_amp),
+    return [{"x": episode_inputs(ep, control_hz, observer.inertia.torque_per_amp, lags),
              "r": replay(observer, ep)[0], "free": free_mask(ep, control_hz),
              "seed": ep["seed"]} for ep in eps]
 
@@ -248,29 +272,53 @@ def gain_study(eps: list[dict], data: list[dict], control_hz: float, gain: float
 
 
 def train(control_hz: float, steps: int, seeds: range, cache: Path | None,
-          gains=GAINS) -> dict:
+          gains=None, input_study: bool = True, lag_study: bool = True) -> dict:
+    """Gain and inputs chosen together by the out-of-fold F1 with the lags of
+    ``time_lags`` (the 500 Hz ticks' times); then, at a rate where those differ from
+    ``LAGS`` and with ``lag_study``, the chosen gain and inputs once more with ``LAGS`` (the
+    same ticks), and the lags of the better out-of-fold F1 ship."""
     from agents.rollout import TEST_SEED_BASE
 
     if seeds.stop > TEST_SEED_BASE or seeds.start < TRAINING_SEEDS[0] or \
             seeds.stop > TRAINING_SEEDS[1]:
         raise SystemExit(f"train only on the training seeds {TRAINING_SEEDS}")
+    gains = tuple(gains or GAINS.get(float(control_hz)) or GAINS[500.0])
+    lags = time_lags(control_hz)
     start = time.perf_counter()
     cal = load_calibration(calibration_path(control_hz))
     eps = episodes(seeds, control_hz, steps, GROUPS, "QuadImpactFlat-v0", cache)
+    print(json.dumps({"collected": len(eps), "seconds": round(time.perf_counter() - start, 1)}),
+          file=sys.stderr, flush=True)
     rows, datas, studied = [], {}, {}
     for gain in gains:
-        datas[gain] = episode_data(eps, control_hz, gain)
+        datas[gain] = episode_data(eps, control_hz, gain, lags)
         for label, drop in CANDIDATE_INPUTS:
-            row = {"inputs": label, **gain_study(eps, datas[gain], control_hz, gain, drop)}
+            row = {"inputs": label, "lags": list(lags),
+                   **gain_study(eps, datas[gain], control_hz, gain, drop)}
             rows.append(row)
             studied[gain, drop] = row
             print(json.dumps({k: row[k] for k in ("gain", "inputs", "f1", "observer_f1",
-                                                  "threshold")}), file=sys.stderr, flush=True)
+                                                  "threshold")}
+                             | {"seconds": round(time.perf_counter() - start, 1)}),
+                  file=sys.stderr, flush=True)
     best = max(rows, key=lambda row: row["f1"])
     gain = best["gain"]
     chosen = dict(CANDIDATE_INPUTS)[best["inputs"]]
+    lag_rows = []
+    if lag_study and tuple(lags) != tuple(LAGS):
+        same_ticks = episode_data(eps, control_hz, gain, LAGS)
+        row = {"inputs": best["inputs"], "lags": list(LAGS),
+               **gain_study(eps, same_ticks, control_hz, gain, chosen)}
+        lag_rows = [{"lags": list(lags), "basis": "same times as the 500 Hz ticks",
+                     "f1": best["f1"], "free_swing_flagged": best["free_swing_flagged"]},
+                    {"lags": list(LAGS), "basis": "same ticks as at 500 Hz",
+                     "f1": row["f1"], "free_swing_flagged": row["free_swing_flagged"]}]
+        print(json.dumps(lag_rows), file=sys.stderr, flush=True)
+        if row["f1"] > best["f1"]:
+            best, lags, datas[gain] = row, tuple(LAGS), same_ticks
+            studied = {(gain, chosen): row}
     inputs_rows = []
-    for label, drop in INPUT_STUDY:
+    for label, drop in (INPUT_STUDY if input_study else ()):
         row = studied.get((gain, drop)) or gain_study(eps, datas[gain], control_hz, gain, drop)
         inputs_rows.append({"inputs": label, "dropped": list(drop),
                             **{k: row[k] for k in ("f1", "free_swing_flagged", "threshold",
@@ -287,14 +335,19 @@ def train(control_hz: float, steps: int, seeds: range, cache: Path | None,
         "inputs": best["inputs"], "dropped_groups": list(chosen),
         "dropped_columns": dropped.tolist(),
         "estimator": "momentum-hybrid", "control_hz": control_hz, "gain": gain,
-        "n_inputs": N_INPUTS, "hidden": list(HIDDEN), "epochs": EPOCHS, "batch": BATCH,
+        "n_inputs": N_INPUTS, "lags_ticks": list(lags),
+        "lags_ms": [1000.0 * lag / control_hz for lag in lags], "lag_study": lag_rows,
+        "hidden": list(HIDDEN), "epochs": EPOCHS, "batch": BATCH,
         "learning_rate": LEARNING_RATE, "weight_decay": WEIGHT_DECAY, "seed": 0,
         "clip": clip.tolist(), "threshold": threshold.tolist(),
         "observer_gain": cal["gain"], "observer_threshold": cal["threshold"],
         "rule": f"threshold per joint = {MARGIN} x quantile {QUANTILE} of the out-of-fold "
                 f"corrected |r| on truly free swing ticks (2 folds: even / odd seeds); gain and "
                 f"inputs = the best out-of-fold any-link F1 of {list(gains)} 1/s x "
-                f"{[c[0] for c in CANDIDATE_INPUTS]} on the same episodes",
+                f"{[c[0] for c in CANDIDATE_INPUTS]} on the same episodes, lags "
+                f"{list(time_lags(control_hz))} ticks (the 500 Hz {list(LAGS)} ticks' times)"
+                + (f", then {list(LAGS)} ticks at the chosen gain and inputs, the better "
+                   "out-of-fold F1 kept" if lag_rows else ""),
         "data": {"env": "QuadImpactFlat-v0", "seeds": [seeds.start, seeds.stop],
                  "groups": list(GROUPS), "steps": steps, "free_swing_tick_legs": len(y)},
         "free_swing_raw": best["free_swing_raw"],
@@ -304,10 +357,12 @@ def train(control_hz: float, steps: int, seeds: range, cache: Path | None,
         "gain_study": rows,
         "input_study": inputs_rows,
         "command": f"python -m estimator_lab.hybrid_ablation train --control-hz "
-                   f"{control_hz:g} --steps {steps} --seeds {seeds.start} {seeds.stop}",
+                   f"{control_hz:g} --steps {steps} --seeds {seeds.start} {seeds.stop}"
+                   + ("" if input_study else " --no-input-study"),
         "seconds": round(time.perf_counter() - start, 1),
     }
-    model = Correction(mean, scale, ws, bs, clip, threshold, gain, True, meta, dropped)
+    model = Correction(mean, scale, ws, bs, clip, threshold, gain, True, meta, dropped,
+                       tuple(lags))
     model.save(MODELS_DIR / f"{HYBRID_PREFIX}{control_hz:g}hz.npz")
     return meta
 
@@ -518,8 +573,27 @@ def markdown(result: dict) -> str:
                 f"{g['threshold'][0]:.2f} / {g['threshold'][1]:.2f} | "
                 f"{g['variance_explained_out_of_fold'][0]:.1%} / "
                 f"{g['variance_explained_out_of_fold'][1]:.1%} |")
+    if t.get("lag_study"):
+        lines += [
+            "",
+            f"## Lag study (training seeds, K = {t['gain']:g} 1/s, {t['inputs']}, out of fold)",
+            "",
+            "The lagged changes of dq (and of the torque) over the 500 Hz model's 1 / 2 / 4 "
+            "ticks: the same times (2 / 4 / 8 ms) or the same ticks; the better F1 ships.",
+            "",
+            "| lags (ticks) | basis | hybrid F1 | free |",
+            "|---|---|---|---|",
+        ]
+        for g in t["lag_study"]:
+            lines.append(f"| {' / '.join(map(str, g['lags']))} | {g['basis']} | "
+                         f"{g['f1']:.5f} | {g['free_swing_flagged']:.3%} |")
     thr = result["thresholds"]
+    lags = t.get("lags_ticks", [1, 2, 4])
+    lag_ms = " / ".join(f"{1000 * v / result['control_hz']:g}" for v in lags)
     lines += [
+        "",
+        f"Lagged changes over {' / '.join(map(str, lags))} ticks "
+        f"({lag_ms} ms).",
         "",
         f"Dead bands (hip / knee N*m): momentum-observer {thr['momentum-observer'][0]:.3f} / "
         f"{thr['momentum-observer'][1]:.3f}, momentum-hybrid {thr['momentum-hybrid'][0]:.3f}"
@@ -540,10 +614,13 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--cache", type=Path, default=None,
                         help="keep the recorded episodes here between runs")
     parser.add_argument("--out", type=Path, default=RESULTS_DIR)
+    parser.add_argument("--no-input-study", action="store_true",
+                        help="train: skip the input study (not part of the selection)")
     args = parser.parse_args(argv)
     if args.mode == "train":
         seeds = range(*(args.seeds or TRAINING_SEEDS))
-        meta = train(args.control_hz, args.steps, seeds, args.cache)
+        meta = train(args.control_hz, args.steps, seeds, args.cache,
+                     input_study=not args.no_input_study)
         print(json.dumps({k: meta[k] for k in ("gain", "threshold",
                                                 "variance_explained_out_of_fold", "seconds")}))
         return

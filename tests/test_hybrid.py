@@ -57,18 +57,21 @@ def test_inputs_and_outputs_shapes():
     assert model(x[0, 0]).shape == (2,)
 
 
-def test_shipped_file_loads_and_registry_builds_it():
-    path = hybrid_path(500.0)
+@pytest.mark.parametrize("rate", [500.0, 1000.0])
+def test_shipped_file_loads_and_registry_builds_it(rate):
+    path = hybrid_path(rate)
     assert path.stat().st_size < 200_000
     model = Correction.load(path)
     assert model.threshold.shape == (2,) and np.all(model.threshold > 0)
     assert model.meta["data"]["seeds"][1] <= 1020  # trained on the training seeds only
+    assert model.meta.get("control_hz", rate) == rate and len(model.lags) == 3
     assert "momentum-hybrid" in BUILTIN_ESTIMATORS and "momentum-hybrid" in estimator_names()
-    est = make_estimator("momentum-hybrid", 500.0)
+    est = make_estimator("momentum-hybrid", rate)
     assert est.name == "momentum-hybrid" and not est.has_std
     assert isinstance(est.inner, MomentumHybrid)
     assert np.allclose(est.threshold, model.threshold)
-    with pytest.raises(FileNotFoundError):
+    assert est.inner._inputs is None or est.inner._inputs.lags == model.lags
+    with pytest.raises(FileNotFoundError, match="no shipped momentum-hybrid"):
         hybrid_path(123.0)
 
 
