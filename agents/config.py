@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from estimator.fileio import atomic_path, read_results
-from estimator.registry import DEFAULT_ESTIMATOR, PAPER_ESTIMATOR, estimator_names
+from estimator.registry import PAPER_ESTIMATOR, default_estimator, estimator_names
 from quadenv.observation import CHANNELS, IMPACT_OBS
 from quadenv.rates import CONTROL_RATE_HZ, LEGACY_CONTROL_HZ
 
@@ -95,7 +95,8 @@ class TrainConfig:
         env_kwargs: extra keyword arguments for the env.
         control_hz: control (= physics) rate, Hz.
         estimator: the contact estimator behind the estimated channel, a registered name
-            (``estimator.registry``; the env's ``estimator``).
+            (``estimator.registry``; the env's ``estimator``); None: the default at
+            ``control_hz`` (``estimator.registry.default_estimator``), recorded by name.
     """
 
     algo: Literal["ppo", "sac", "recurrent_ppo", "tqc"] = "ppo"
@@ -116,7 +117,7 @@ class TrainConfig:
     hyperparams: dict[str, Any] = field(default_factory=dict)
     env_kwargs: dict[str, Any] = field(default_factory=dict)
     control_hz: float = CONTROL_RATE_HZ
-    estimator: str = DEFAULT_ESTIMATOR
+    estimator: str | None = None
 
     def __post_init__(self) -> None:
         import quadenv
@@ -133,6 +134,8 @@ class TrainConfig:
         if self.is_event_env and "curriculum" in self.env_kwargs:
             raise ValueError("set the event env's curriculum with TrainConfig.curriculum, not "
                              "env_kwargs (evaluations must run without it)")
+        if self.estimator is None:  # the default, by name: a later default is not this run's
+            object.__setattr__(self, "estimator", default_estimator(self.control_hz))
         if "estimator" in self.env_kwargs:
             raise ValueError("set the estimator with TrainConfig.estimator, not env_kwargs")
         if not isinstance(self.estimator, str) or self.estimator not in estimator_names():

@@ -3,7 +3,7 @@ estimator follows. Never imports the simulator (pybullet, quadenv), so it runs o
 robot's logs.
 
     from estimator import make_estimator, SensorBlock, RobotDescription
-    est = make_estimator("ann-ukf", control_hz=500)        # or "momentum-observer", ...
+    est = make_estimator("momentum-hybrid", control_hz=500)  # or "ann-ukf", ...
     est.reset(first_tick, RobotDescription(hip_offsets))
     estimate = est.run(block)                                # ContactEstimate
 
@@ -24,6 +24,9 @@ _EXPORTS = {
     "SensorBlock": "estimator.protocol",
     "CheckedEstimator": "estimator.registry",
     "DEFAULT_ESTIMATOR": "estimator.registry",
+    "MODEL_BASED_ESTIMATOR": "estimator.registry",
+    "PAPER_ESTIMATOR": "estimator.registry",
+    "default_estimator": "estimator.registry",
     "ENTRY_POINT_GROUP": "estimator.registry",
     "estimator_names": "estimator.registry",
     "make_estimator": "estimator.registry",
@@ -32,6 +35,7 @@ _EXPORTS = {
     "OracleEstimator": "estimator.builtin",
     "RawResidualEstimator": "estimator.builtin",
     "MomentumObserver": "estimator.momentum",
+    "MomentumHybrid": "estimator.hybrid",
     "ImpactEstimator": "estimator.pipeline",
     "ImpactResult": "estimator.pipeline",
     "calibration_path": "estimator.pipeline",

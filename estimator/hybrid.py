@@ -66,7 +66,7 @@ import numpy as np
 
 from estimator.body import BodyFeatureStream
 from estimator.builtin import held
-from estimator.impact import foot_force
+from estimator.impact import foot_force, foot_force_std
 from estimator.momentum import LegInertia, MomentumObserver, MomentumResult, _models_dir
 from estimator.protocol import ContactEstimate, RobotDescription, SensorBlock
 
@@ -231,9 +231,12 @@ class MomentumHybrid(MomentumObserver):
         excess = np.where(gap > 0.0, -np.sign(r) * gap, 0.0)  # the motors' surplus: -r
         force = foot_force(q, excess, self.geometry)
         force = np.where(np.isfinite(force), force, 0.0)
+        std = None
+        if self.has_std:  # the detection floor, as the observer's (with this dead band)
+            std = foot_force_std(q, np.diag(np.square(self.threshold)), self.geometry)
         return ContactEstimate(force, np.hypot(force[..., 0], force[..., 1]),
                                np.any(gap > 0.0, axis=-1),
-                               None, MomentumResult(r, self.threshold.copy()))
+                               std, MomentumResult(r, self.threshold.copy()))
 
 
 def describe(path: str | Path) -> dict[str, Any]:

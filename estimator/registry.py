@@ -1,7 +1,7 @@
 """Contact estimators by name: the built-ins, and third-party ones from installed packages.
 
     from estimator import make_estimator, estimator_names
-    est = make_estimator("momentum-observer", control_hz=500)   # the default
+    est = make_estimator("momentum-hybrid", control_hz=500)   # the default
 
 A factory is any callable ``factory(*, control_hz: float, **options) -> ContactEstimator``.
 Register one in code (``register_estimator``) or, from a pip-installed package, through the
@@ -34,10 +34,25 @@ from estimator.protocol import (
 )
 
 ENTRY_POINT_GROUP = "quadimpact.estimators"
-# The default: the generalized-momentum observer, which beat the paper's ANN + UKF
-# (``ann-ukf``) on every detection figure of the in-env grid (docs/estimators.md).
-DEFAULT_ESTIMATOR = "momentum-observer"
+# The default: the physics-plus-ANN hybrid (the momentum observer with a network for what
+# its rigid-body model lacks), which had the best any-link F1 of every estimator under random
+# actions in the in-env grid (docs/estimators.md); at a rate its network is not shipped at,
+# the momentum observer alone (``default_estimator``).
+DEFAULT_ESTIMATOR = "momentum-hybrid"
+MODEL_BASED_ESTIMATOR = "momentum-observer"
 PAPER_ESTIMATOR = "ann-ukf"  # the paper's method; the envs' estimator before issue 32
+
+
+def default_estimator(control_hz: float) -> str:
+    """The default estimator's name at ``control_hz`` (Hz): ``DEFAULT_ESTIMATOR`` where its
+    network is shipped (500 Hz and 1 kHz), else ``MODEL_BASED_ESTIMATOR``."""
+    from estimator.hybrid import hybrid_path
+
+    try:
+        hybrid_path(control_hz)
+    except FileNotFoundError:
+        return MODEL_BASED_ESTIMATOR
+    return DEFAULT_ESTIMATOR
 # The built-ins, imported when first made (inverse-dynamics needs the simulator, so it
 # lives in estimator_lab and arrives through this package's own entry point).
 BUILTIN_ESTIMATORS: dict[str, str] = {

@@ -72,7 +72,7 @@ Detectors, all given the same inputs (the encoders, the measured currents and th
 the run), each a registered estimator (``estimator.registry``) behind the protocol
 (``estimator.protocol``), reset at the settle block's first tick and run over the episode:
 
-* ``estimator``: the env's own (``--estimator``, default the env's: ``momentum-observer``),
+* ``estimator``: the env's own (``--estimator``, default the env's: ``momentum-hybrid``),
   read from ``env.unwrapped.last_block``;
 * ``fixed``: ``ann-ukf`` with the fixed threshold instead, at the same quantile of the same
   no-load data (the calibration's ``fixed_threshold``): what the state-dependent rule gains;
@@ -85,8 +85,9 @@ the run), each a registered estimator (``estimator.registry``) behind the protoc
   (shipped per rate; left out, with a note, at a rate without one). On the walking robot it
   is the leg's own rigid-body model with the body's acceleration and rotation missing, so
   the torque that moving the body puts on a swinging leg reads as an impact;
-* each name of ``--compare`` (default ``momentum-observer``, ``ann-ukf`` and ``oracle``,
-  PyBullet's own contact: the upper bound, less the env's own), under its name.
+* each name of ``--compare`` (default ``momentum-hybrid``, ``momentum-observer``,
+  ``ann-ukf`` and ``oracle``, PyBullet's own contact: the upper bound, less the env's
+  own), under its name.
 
 Targets (issue 11): F1 >= 0.95 and at most 2 % of free swing ticks flagged, per cell.
 Writes ``results.json`` (every cell, per leg) and ``results.md`` (tables) to ``--out``.
@@ -109,6 +110,7 @@ from estimator.fileio import write_results
 from estimator.protocol import RobotDescription, SensorBlock
 from estimator.registry import (
     DEFAULT_ESTIMATOR,
+    MODEL_BASED_ESTIMATOR,
     PAPER_ESTIMATOR,
     estimator_names,
     make_estimator,
@@ -139,12 +141,14 @@ BASELINES: dict[str, tuple[str, dict]] = {
 }
 # Other registered estimators re-run the same way by default (``--compare``), by name:
 # these, less the env's own (``default_compare``).
-COMPARED = (DEFAULT_ESTIMATOR, PAPER_ESTIMATOR, "oracle")
+COMPARED = (DEFAULT_ESTIMATOR, MODEL_BASED_ESTIMATOR, PAPER_ESTIMATOR, "oracle")
 ESTIMATOR_TITLES = {
     "ann-ukf": "ann-ukf, the paper's method: the body ANN with the IMU + calibrated filter "
                "and state-dependent threshold",
     "momentum-observer": "momentum-observer: the generalized-momentum observer of each leg "
                          "on the moving base",
+    "momentum-hybrid": "momentum-hybrid: the momentum observer plus a network for what its "
+                       "rigid-body model lacks",
     "oracle": "oracle: PyBullet's contact on any link of the leg (the upper bound)",
 }
 
@@ -900,7 +904,7 @@ def write_outputs(payload: dict, out: Path, echo: bool = True) -> None:
         md.append(f"The shipped policy was trained at {LEGACY_CONTROL_HZ:g} Hz (25 ticks a "
                   f"step); its rows here run it at {rate:g} Hz, a step of {step_ms:g} ms, "
                   "outside the rate it was trained at.\n")
-    own = payload.get("estimator", DEFAULT_ESTIMATOR)
+    own = payload.get("estimator", PAPER_ESTIMATOR)  # grids before issue 32 ran the ann-ukf
     titles = {**ESTIMATOR_TITLES,
               "estimator": f"The env's estimator, {ESTIMATOR_TITLES.get(own, own)}",
               "fixed": "The same body ANN and filter with a fixed threshold (same quantile)",

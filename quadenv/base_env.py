@@ -40,9 +40,9 @@ from gymnasium.utils import EzPickle
 
 from estimator.protocol import ContactEstimate, EstimatorError, RobotDescription
 from estimator.registry import (
-    DEFAULT_ESTIMATOR,
     PAPER_ESTIMATOR,
     CheckedEstimator,
+    default_estimator,
     make_estimator,
 )
 from quadenv.bullet import pybullet
@@ -131,7 +131,8 @@ def env_estimator(
 ) -> CheckedEstimator:
     """The env's contact estimator: ``estimator`` by registered name (``estimator.registry``)
     with its ``options``, or an object that follows ``estimator.protocol``; None: the
-    default (``DEFAULT_ESTIMATOR``), or the ``ann-ukf`` when one of the envs' older
+    default at the rate (``estimator.registry.default_estimator``), or the ``ann-ukf`` when
+    one of the envs' older
     arguments is given: ``estimator_model``, ``estimator_preset`` and
     ``estimator_calibration`` are the ``ann-ukf``'s options ``model``, ``preset`` and
     ``calibration``. ``with_std``: the observation needs ``force_std`` (a named estimator
@@ -141,7 +142,7 @@ def env_estimator(
         ("calibration", calibration, None)) if value != default}
     options = dict(options or {})
     if estimator is None:
-        estimator = PAPER_ESTIMATOR if legacy else DEFAULT_ESTIMATOR
+        estimator = PAPER_ESTIMATOR if legacy else default_estimator(control_hz)
     if estimator == PAPER_ESTIMATOR:
         clash = sorted(set(legacy) & set(options))
         if clash:

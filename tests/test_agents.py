@@ -237,7 +237,7 @@ def test_event_env_config_trains_with_its_curriculum_and_evaluates_without() -> 
     config = TrainConfig(env_id="QuadImpactEvents-v0", channel="true", curriculum=True,
                          curriculum_start=0.4)
     assert config.arm == "true" and config.is_event_env
-    mo = {"estimator": "momentum-observer"}
+    mo = {"estimator": "momentum-hybrid"}
     assert config.env_make_kwargs() == {"channel": "true", "difficulty": 0.4,
                                         "control_hz": 500.0, "curriculum": True, **mo}
     assert config.env_make_kwargs(evaluation=True) == {"channel": "true", "difficulty": 1.0,
@@ -396,7 +396,10 @@ def test_training_runs_the_estimator_its_config_names(tmp_path) -> None:
     from agents.train_cli import config_from_args, parse_args
 
     config, _ = config_from_args(parse_args(["--estimator", "oracle", "--out", str(tmp_path)]))
-    assert config.estimator == "oracle" and TrainConfig().estimator == "momentum-observer"
+    assert config.estimator == "oracle" and TrainConfig().estimator == "momentum-hybrid"
+    # The default by name, at the config's rate (the hybrid's network ships at 500 Hz and
+    # 1 kHz; elsewhere the momentum observer alone).
+    assert TrainConfig(control_hz=800.0).estimator == "momentum-observer"
     with pytest.raises(SystemExit, match="registered estimator's name"):
         config_from_args(parse_args(["--estimator", "nope", "--out", str(tmp_path)]))
     run = tmp_path / "run"

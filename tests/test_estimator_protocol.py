@@ -29,7 +29,8 @@ from quadenv.base_env import env_estimator
 
 HIPS = np.array([[0.22, 0.18, 0.0], [0.22, -0.18, 0.0], [-0.22, 0.18, 0.0],
                  [-0.22, -0.18, 0.0]])
-BUILTINS = ("ann-ukf", "raw-residual", "momentum-observer", "oracle", "inverse-dynamics")
+BUILTINS = ("ann-ukf", "raw-residual", "momentum-observer", "momentum-hybrid", "oracle",
+            "inverse-dynamics")
 
 
 def standing_block(n: int, truth: bool = True) -> SensorBlock:
@@ -72,7 +73,7 @@ def test_every_builtin_follows_the_protocol(name: str) -> None:
 
 
 def test_missing_readings_never_reach_the_estimate_as_nan() -> None:
-    for name in ("ann-ukf", "raw-residual", "momentum-observer"):
+    for name in ("ann-ukf", "raw-residual", "momentum-observer", "momentum-hybrid"):
         est = make_estimator(name, control_hz=500.0)
         block = standing_block(13)
         est.reset(block.ticks(0, 1), RobotDescription(HIPS))
@@ -258,3 +259,27 @@ def test_a_pip_installed_plugin_runs_in_the_env_by_name(tmp_path: Path) -> None:
     assert "tiny-threshold" in out["names"]
     for env_id in ("QuadImpactFlat-v0", "QuadImpactEventsFlat-v0"):
         assert out[env_id] == ["tiny-threshold", True]
+
+
+def test_the_envs_default_is_the_hybrid_where_its_network_ships() -> None:
+    from estimator import default_estimator
+
+    assert default_estimator(500.0) == default_estimator(1000.0) == "momentum-hybrid"
+    assert default_estimator(800.0) == "momentum-observer"
+    env = gym.make("quadenv:QuadImpactFlat-v0")
+    assert env.unwrapped.estimator.name == "momentum-hybrid"
+    env.close()
+    legacy = gym.make("quadenv:QuadImpactFlat-v0", estimator_model="extended")
+    assert legacy.unwrapped.estimator.name == "ann-ukf"
+    legacy.close()
+
+
+@pytest.mark.parametrize("name", ["ann-ukf", "momentum-observer", "momentum-hybrid"])
+def test_the_std_channel_runs_on_every_estimator_with_a_floor(name: str) -> None:
+    env = gym.make("quadenv:QuadImpact-v0", channel="estimated_with_std", estimator=name)
+    obs, _ = env.reset(seed=1)
+    for _ in range(3):
+        obs, *_ = env.step(env.action_space.sample())
+    floor = obs[env.unwrapped.layout["impact_force_std"]]
+    assert np.all(np.isfinite(floor)) and np.all(floor >= 0) and floor.max() > 0
+    env.close()

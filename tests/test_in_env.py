@@ -211,7 +211,8 @@ def test_rerun_reproduces_the_envs_own_estimate():
     # estimator re-run that way must give the env's flags and forces exactly.
     from estimator import make_estimator
 
-    for hz, name in ((1000.0, "ann-ukf"), (500.0, "ann-ukf"), (500.0, "momentum-observer")):
+    for hz, name in ((1000.0, "ann-ukf"), (500.0, "ann-ukf"), (500.0, "momentum-observer"),
+                     (500.0, "momentum-hybrid")):
         env = in_env._env("QuadImpactFlat-v0", control_hz=hz, estimator=name)
         ep = in_env.run_episode(env, "random", FLOOR_SEED + 1, 40)
         assert ep["q"].shape[0] == 40 * env.unwrapped.ticks_per_step

@@ -117,13 +117,13 @@ def test_the_estimated_channel_runs_any_registered_estimator(tmp_path) -> None:
     assert (env.channel, env.estimator.name, row["channel"]) == (
         "estimated", "oracle", "estimated[oracle]")
     main(["--episodes", "2", "--terrains", "flat", "--channels", "blind", "estimated",
-          "--estimators", "momentum-observer", "oracle", "--workers", "1",
+          "--estimators", "momentum-hybrid", "oracle", "--workers", "1",
           "--out", str(tmp_path)])
     results = json.loads((tmp_path / "results.json").read_text())
     flat = results["summary"]["flat"]
     assert set(flat["channels"]) == {"blind", "estimated", "estimated[oracle]"}
     assert "estimated[oracle] - estimated" in flat["differences"]
-    assert "--estimators momentum-observer oracle" in results["command"]
-    assert results["default_estimator"] == "momentum-observer"
+    assert "--estimators momentum-hybrid oracle" in results["command"]
+    assert results["default_estimator"] == "momentum-hybrid"
     with pytest.raises(SystemExit):
         main(["--episodes", "2", "--estimators", "nope", "--out", str(tmp_path)])
