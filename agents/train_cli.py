@@ -73,10 +73,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                              "run keeps its own)")
     parser.add_argument("--estimator", default=None,
                         help="the contact estimator behind the estimated channel, by its "
-                             "registered name (estimator.registry: ann-ukf, "
-                             "momentum-observer, ...; third-party ones through the entry-point "
-                             "group quadimpact.estimators). None: the default, "
-                             "momentum-observer (a resumed run keeps its own)")
+                             "registered name (estimator.registry: momentum-hybrid, "
+                             "momentum-observer, ann-ukf, ...; third-party ones through the "
+                             "entry-point group quadimpact.estimators). None: the default at "
+                             "the rate, momentum-hybrid (a resumed run keeps its own)")
     parser.add_argument("--timesteps", type=int, default=None,
                         help=f"total env steps, all envs together; None: {defaults.timesteps}, "
                              "or the resumed run's own")

@@ -56,9 +56,10 @@ class QuadImpactEnv(QuadImpactBaseEnv):
     PyBullet step per control tick. The policy acts at 40 Hz (25 ticks per step) and adjusts
     the swing of each leg. A sensor-free contact estimator runs on all four legs every
     control tick, and its foot-force estimate is part of the observation: by default the
-    generalized-momentum observer of each leg on the moving base (``estimator.momentum``),
-    or by name any registered one, among them the paper's method (Huynh & Bae: ANN
-    no-load torque + UKF on the measured motor currents, ``estimator="ann-ukf"``).
+    generalized-momentum observer of each leg on the moving base with a network for what its
+    rigid-body model lacks (``estimator.hybrid``), or by name any registered one, among them
+    the paper's method (Huynh & Bae: ANN no-load torque + UKF on the measured motor
+    currents, ``estimator="ann-ukf"``).
 
     The robot sees itself through the sensors a real one has (``sensors``, see Sensors
     below): quantised encoders (the PD law runs on them), the driver's current ADC and a
@@ -151,7 +152,7 @@ class QuadImpactEnv(QuadImpactBaseEnv):
     | terrain | "mixed" | "flat", "steps", "obstacles" or "mixed" |
     | difficulty | 1.0 | in [0, 1], scales every height (0 = flat) |
     | channel | "estimated" | impact channel: "estimated", "estimated_with_std", "true", "none" |
-    | estimator | None | registered name or object; None: "momentum-observer" (below) |
+    | estimator | None | registered name or object; None: "momentum-hybrid" (below) |
     | estimator_options | None | the named estimator's options (``estimator.registry``) |
     | estimator_preset | "calibrated" | ann-ukf's filter preset, "calibrated" or "paper" |
     | estimator_model | "body" | ann-ukf's torque model: "body" (IMU), "extended", "paper" |
@@ -170,10 +171,11 @@ class QuadImpactEnv(QuadImpactBaseEnv):
     residual on a fixed gait (e.g. the best blind constant, ``quadimpact-blind-baseline``).
 
     ``estimator``: the contact estimator behind the ``estimated`` channels, by registered
-    name (``estimator.estimator_names()``: "momentum-observer", "ann-ukf",
-    "inverse-dynamics", "raw-residual", "oracle", and any a package registers) with its
-    ``estimator_options``, or an object following ``estimator.protocol``. None is the
-    momentum observer, or "ann-ukf" when ``estimator_preset``, ``estimator_model`` or
+    name (``estimator.estimator_names()``: "momentum-hybrid", "momentum-observer",
+    "ann-ukf", "inverse-dynamics", "raw-residual", "oracle", and any a package registers)
+    with its ``estimator_options``, or an object following ``estimator.protocol``. None is
+    "momentum-hybrid" at the rates its network ships at (500 Hz, 1 kHz; "momentum-observer"
+    elsewhere), or "ann-ukf" when ``estimator_preset``, ``estimator_model`` or
     ``estimator_calibration`` is given (they are its options).
 
     Physical constants are grouped in frozen dataclasses (``TrotParams``, ``TerrainParams``,
@@ -216,7 +218,7 @@ class QuadImpactEnv(QuadImpactBaseEnv):
       by default with the estimator's 500 Hz calibration, a 24 ms policy step (12 ticks),
       and the 20 s time limit kept by the env itself (the registration has none);
       ``control_hz=1000`` gives the earlier episodes bit for bit. Later in v0 (issue 32):
-      any contact estimator (``estimator``), the momentum observer by default;
+      any contact estimator (``estimator``), the momentum hybrid by default;
       ``estimator="ann-ukf"`` gives the earlier episodes bit for bit; ``info`` has the
       any-link truth (``true_leg_contact_ticks``, ``true_leg_normal_force``).
     """

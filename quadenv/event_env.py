@@ -192,7 +192,7 @@ class QuadImpactEventEnv(QuadImpactBaseEnv):
     | reflex | ``ReflexParams()`` | the event gait's reflex constants (``quadenv.events``) |
     | curriculum | False | True: the adaptive curriculum (below) |
     | shuffle_channel | False | True or "features": the shuffled-channel ablation (below) |
-    | estimator | None | registered name or object; None: "momentum-observer" (below) |
+    | estimator | None | registered name or object; None: "momentum-hybrid" (v0's text) |
     | estimator_options | None | the named estimator's options (``estimator.registry``) |
     | estimator_preset | "calibrated" | ann-ukf's filter preset, "calibrated" or "paper" |
     | estimator_model | "body" | ann-ukf's torque model: "body" (IMU), "extended", "paper" |
@@ -230,7 +230,7 @@ class QuadImpactEventEnv(QuadImpactBaseEnv):
       (issue 31): 500 Hz by default with the 500 Hz calibration, a 24 ms policy step (12
       ticks) in sub-blocks of 3 ticks, and the 20 s time limit kept by the env itself;
       ``control_hz=1000`` gives the earlier episodes bit for bit. Later in v0 (issue 32):
-      any contact estimator (``estimator``), the momentum observer by default;
+      any contact estimator (``estimator``), the momentum hybrid by default;
       ``estimator="ann-ukf"`` gives the earlier episodes bit for bit.
     """
 
