@@ -725,6 +725,7 @@ def grid_payload(cells: list[dict], control_hz: float, args, wall: float,
         "control_hz": float(control_hz), "rates_run": rates,
         "steps": args.steps, "episodes": args.episodes, "first_seed": TEST_SEED_BASE,
         "encoder_bits": args.encoder_bits, "estimator": args.estimator,
+        "compact": bool(getattr(args, "compact_json", False)),
         "compare": list(args.compare),
         "terrains": args.terrains, "groups": args.groups, "workers": args.workers,
         "wall_seconds": wall,
@@ -763,6 +764,10 @@ def main(argv: list[str] | None = None) -> None:
                         help="registered estimators re-run on every episode's readings beside "
                              f"the baselines (fixed, hung, raw, model_based); default {COMPARED}"
                              " less the env's own; none: --compare alone")
+    parser.add_argument("--compact-json", action="store_true",
+                        help="results.json keeps each cell's metrics of the env's own estimator "
+                             "only, pooled over the legs (the summary keeps every detector's; "
+                             "the tables are the same): a grid of many detectors in a small file")
     parser.add_argument("--encoder-bits", type=int, default=None,
                         help="motor encoder bits (default: the env's sensors)")
     parser.add_argument("--control-hz", type=float, default=CONTROL_RATE_HZ,
@@ -859,9 +864,10 @@ def _command(payload: dict) -> str:
     groups = payload.get("groups")
     group_flag = "" if not groups or groups == list(GROUP_KINDS) else " --groups " + " ".join(
         groups)
+    compact = " --compact-json" if payload.get("compact") else ""
     return (f"quadimpact-evaluate-in-env --steps {payload['steps']} "
             f"--episodes {payload['episodes']}{flag}{rate_flag}{terrains}{group_flag}"
-            f"{estimators}")
+            f"{estimators}{compact}")
 
 
 def _rates_note(payload: dict) -> str:
@@ -872,6 +878,17 @@ def _rates_note(payload: dict) -> str:
             f"(`--rates {' '.join(f'{r:g}' for r in rates)}`) on the same seeds, wall time "
             f"{payload['wall_seconds']:.0f} s for all of them with {payload['workers']} "
             "workers")
+
+
+def compacted(payload: dict) -> dict:
+    """``payload`` with each cell's metrics cut to the env's own estimator, pooled over the
+    legs (``--compact-json``): the summary keeps every detector's figures per group (and the
+    constants' spread), the tables are written from the whole grid first."""
+    cells = []
+    for cell in payload["cells"]:
+        own = {truth: {"pooled": m["pooled"]} for truth, m in cell["metrics"]["estimator"].items()}
+        cells.append({**cell, "metrics": {"estimator": own}})
+    return {**payload, "cells": cells}
 
 
 def write_outputs(payload: dict, out: Path, echo: bool = True) -> None:
@@ -935,7 +952,8 @@ def write_outputs(payload: dict, out: Path, echo: bool = True) -> None:
     md.append(f"## The env's estimator per leg (foot truth): F1 / free swing ticks flagged\n\n"
               f"{per_leg_table(cells)}\n")
     text = "\n".join(md)
-    write_results(out, _rounded(payload), text, indent=1)
+    write_results(out, _rounded(compacted(payload) if payload.get("compact") else payload),
+                  text, indent=1)
     if echo:
         print(text)
     print(f"wrote {out / 'results.json'}, {out / 'results.md'} ({wall:.0f} s)")

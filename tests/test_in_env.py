@@ -259,3 +259,15 @@ def test_detector_overview_counts_the_random_cells_within_the_any_link_targets()
     assert overview["random_worst_f1_leg"] == pytest.approx(160 / 200)
     assert overview["all"]["cells"] == 3 and overview["random"]["cells"] == 2
     assert "| estimator | " in in_env.overview_table({"estimator": overview}, {})
+
+
+def test_a_compact_grid_keeps_the_summary_and_the_envs_own_cells():
+    cell = _cell("QuadImpact-v0", "random", 500.0, (95, 2, 3, 900), 1000, 5)
+    cell["metrics"]["estimator"]["foot"] = {"FL": {}, "pooled": {"f1": 0.9}}
+    cell["metrics"]["oracle"] = {"foot": {"pooled": {"f1": 1.0}}}
+    payload = {"cells": [cell], "summary": {"QuadImpact-v0": {"random": cell["metrics"]}}}
+    small = in_env.compacted(payload)
+    assert small["cells"][0]["metrics"] == {"estimator": {
+        "foot": {"pooled": {"f1": 0.9}}, "leg": {"pooled": cell["metrics"]["estimator"]["leg"]
+                                                ["pooled"]}}}
+    assert small["summary"] is payload["summary"] and "oracle" in cell["metrics"]
