@@ -130,13 +130,12 @@ def env_estimator(
     calibration: str | None = None,
 ) -> CheckedEstimator:
     """The env's contact estimator: ``estimator`` by registered name (``estimator.registry``)
-    with its ``options``, or an object that follows ``estimator.protocol``; None: the
+    with its ``options``, or an object that follows ``estimator.protocol``. None: the
     default at the rate (``estimator.registry.default_estimator``), or the ``ann-ukf`` when
-    one of the envs' older
-    arguments is given: ``estimator_model``, ``estimator_preset`` and
-    ``estimator_calibration`` are the ``ann-ukf``'s options ``model``, ``preset`` and
-    ``calibration``. ``with_std``: the observation needs ``force_std`` (a named estimator
-    gets the option ``with_std=True``)."""
+    one of the envs' older arguments is given (``estimator_model``, ``estimator_preset`` and
+    ``estimator_calibration`` are its options ``model``, ``preset`` and ``calibration``).
+    ``with_std``: the observation needs ``force_std`` (a named estimator gets the option
+    ``with_std=True``)."""
     legacy = {key: value for key, value, default in (
         ("model", model, "body"), ("preset", preset, "calibrated"),
         ("calibration", calibration, None)) if value != default}
