@@ -46,6 +46,7 @@ from estimator.registry import (
     make_estimator,
 )
 from quadenv.bullet import pybullet
+from quadenv.ladder import check_kind, check_level, ladder_course
 from quadenv.observation import ObservationLayout
 from quadenv.randomization import DomainRandomization, EpisodePhysics, sample_physics
 from quadenv.rates import CONTROL_RATE_HZ, default_ticks_per_step, episode_steps
@@ -115,8 +116,19 @@ def finite_or_diverged(obs: np.ndarray, reward: float, fall: str | None,
             dict.fromkeys(terms, 0.0))
 
 
+RESET_OPTIONS = ("course", "level")
+
+
 def course_option(options: dict[str, Any] | None) -> Course | None:
-    """``reset(options={"course": Course})``: run that course instead of a random one."""
+    """``reset(options={"course": Course})``: run that course instead of a random one
+    (``"level"``, a ladder env's, is read by ``reset``). Any other key is refused, with the
+    valid ones listed (a misspelt option would otherwise be ignored silently)."""
+    if options is not None and not isinstance(options, dict):
+        raise TypeError(f"reset's options must be a dict or None, got "
+                        f"{type(options).__name__}")
+    unknown = sorted(set(options or {}) - set(RESET_OPTIONS))
+    if unknown:
+        raise ValueError(f"unknown reset option(s) {unknown}; the envs take {RESET_OPTIONS}")
     course = (options or {}).get("course")
     if course is not None and not isinstance(course, Course):
         raise TypeError(f"options['course'] must be a quadenv.terrain.Course, got "
@@ -212,6 +224,8 @@ class QuadImpactBaseEnv(gym.Env, EzPickle):
         base_action: tuple[float, ...] | None = None,
         estimator: str | Any | None = None,
         estimator_options: dict[str, Any] | None = None,
+        ladder: str | None = None,
+        level: int = 0,
         variant_kwargs: dict[str, Any] | None = None,
     ) -> None:
         EzPickle.__init__(
@@ -223,8 +237,11 @@ class QuadImpactBaseEnv(gym.Env, EzPickle):
             terrain_params=terrain_params, reward_weights=reward_weights,
             fall_limits=fall_limits, control_hz=control_hz,
             estimator_calibration=estimator_calibration, base_action=base_action,
-            estimator=estimator, estimator_options=estimator_options,
-            **(variant_kwargs or {}))
+            estimator=estimator, estimator_options=estimator_options, ladder=ladder,
+            level=level, **(variant_kwargs or {}))
+        if ladder is not None:
+            check_kind(ladder)
+            check_level(level)
         if terrain not in TERRAIN_KINDS:
             raise ValueError(f"terrain must be one of {TERRAIN_KINDS}, got {terrain!r}")
         if not 0.0 <= difficulty <= 1.0:
@@ -261,6 +278,10 @@ class QuadImpactBaseEnv(gym.Env, EzPickle):
                              f"{render_mode!r}")
         self.terrain = terrain
         self.difficulty = float(difficulty)
+        # The terrain ladder (quadenv.ladder): its kind, and the next episode's level.
+        self.ladder = ladder
+        self.level = int(level)
+        self._last_outcome = (False, False)  # the last episode: (crossed, fell)
         self.channel = channel
         self.render_mode = render_mode
         self.render_size = (int(render_width), int(render_height))
@@ -395,7 +416,13 @@ class QuadImpactBaseEnv(gym.Env, EzPickle):
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
-        self._start_episode(course_option(options))
+        course = course_option(options)
+        if options and "level" in options:
+            if self.ladder is None:
+                raise ValueError("options['level'] needs a ladder env (ladder='steps', 'bars', "
+                                 "'mixed' or 'stairs'; quadenv.ladder)")
+            self.level = check_level(options["level"])
+        self._start_episode(course)
         self._on_reset()
         obs = self._observation()
         info = self._info()
@@ -410,8 +437,11 @@ class QuadImpactBaseEnv(gym.Env, EzPickle):
         """A new course (``course``, or one drawn from ``np_random``) and robot; the robot
         stands and settles, the estimator starts on it."""
         rng = self.np_random
+        if course is None and self.ladder is not None:
+            course = ladder_course(self.ladder, self.level, rng, self.terrain_params)
         self.course = course or generate_course(self.terrain, self.difficulty, rng,
                                                 self.terrain_params)
+        self._last_outcome = (False, False)
         self.physics = sample_physics(self.randomization, rng)
         self.scene.reset()
         self.scene.add_ground(friction=self.physics.friction)
@@ -467,6 +497,8 @@ class QuadImpactBaseEnv(gym.Env, EzPickle):
             self.render()
         self._steps += 1
         terminated = fall is not None or success
+        if terminated:
+            self._last_outcome = (bool(success), fall is not None)
         truncated = not terminated and self._steps >= self.max_episode_steps
         return obs, reward, bool(terminated), bool(truncated), info
 
@@ -510,6 +542,8 @@ class QuadImpactBaseEnv(gym.Env, EzPickle):
             "estimated_detected": self._estimate.detected[-1].copy(),
             "estimated_contact_ticks": detected[-n:].copy(),
         }
+        if self.ladder is not None:
+            info["terrain_level"] = int(self.level)
         self._info_extra(info)
         return info
 

@@ -251,6 +251,8 @@ class QuadImpactEnv(QuadImpactBaseEnv):
         impact_obs: ImpactObs | None = None,
         estimator: str | Any | None = None,
         estimator_options: dict[str, Any] | None = None,
+        ladder: str | None = None,
+        level: int = 0,
     ) -> None:
         super().__init__(
             terrain=terrain, difficulty=difficulty,
@@ -262,7 +264,8 @@ class QuadImpactEnv(QuadImpactBaseEnv):
             terrain_params=terrain_params, reward_weights=reward_weights,
             fall_limits=fall_limits, control_hz=control_hz,
             estimator_calibration=estimator_calibration, base_action=base_action,
-            estimator=estimator, estimator_options=estimator_options)
+            estimator=estimator, estimator_options=estimator_options, ladder=ladder,
+            level=level)
 
     @property
     def impact_obs(self) -> str:

@@ -24,6 +24,7 @@ from quadenv.events import (
     ReflexParams,
     action_to_reflex_params,
 )
+from quadenv.ladder import next_level
 from quadenv.leveling import LevelingParams, leg_offsets, level_block
 from quadenv.observation import (
     CHANNELS,
@@ -269,6 +270,8 @@ class QuadImpactEventEnv(QuadImpactBaseEnv):
         estimator_calibration: str | None = None,
         estimator: str | Any | None = None,
         estimator_options: dict[str, Any] | None = None,
+        ladder: str | None = None,
+        level: int = 0,
     ) -> None:
         if shuffle_channel not in (False, True, "features"):
             raise ValueError("shuffle_channel must be False, True (events and features read "
@@ -295,7 +298,8 @@ class QuadImpactEventEnv(QuadImpactBaseEnv):
             terrain_params=terrain_params, reward_weights=reward_weights,
             fall_limits=fall_limits, control_hz=control_hz,
             estimator_calibration=estimator_calibration, base_action=base_action,
-            estimator=estimator, estimator_options=estimator_options,
+            estimator=estimator, estimator_options=estimator_options, ladder=ladder,
+            level=level,
             variant_kwargs={"history": history, "reflex": reflex, "curriculum": curriculum,
                             "shuffle_channel": shuffle_channel, "leveling": leveling})
         self._hips: np.ndarray | None = None  # (4, 3) m, the episode's robot's
@@ -343,7 +347,10 @@ class QuadImpactEventEnv(QuadImpactBaseEnv):
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         if self.curriculum and self.course is not None:
-            self.difficulty = next_difficulty(self.difficulty, self.progress)
+            if self.ladder is not None:  # legged_gym's levels: up on a crossing, down on a fall
+                self.level = next_level(self.level, *self._last_outcome)
+            else:
+                self.difficulty = next_difficulty(self.difficulty, self.progress)
         return super().reset(seed=seed, options=options)
 
     def _on_reset(self) -> None:

@@ -242,3 +242,33 @@ def compare(a: Sequence[Sequence[float]], b: Sequence[Sequence[float]],
                       _bootstrap_p(diffs, alternative) if enough else None,
                       "paired" if paired else "Welch", t_statistic, t_p, alternative,
                       (a_means.size, b_means.size))
+
+
+def level_reached(success: dict[int, Sequence[float]], threshold: float = 0.5,
+                  resamples: int = 5000, seed: int = 0) -> tuple[int, int, int]:
+    """The terrain level reached: the highest level whose mean success over its courses is
+    at least ``threshold`` (-1 where none is), with a 95 % percentile bootstrap interval
+    (each level's courses resampled with replacement, ``resamples`` times, seeded).
+
+    ``success``: per level (an int of ``quadenv.ladder``), the per-course outcomes in
+    [0, 1]; every level needs at least one course. Returns (level, low, high)."""
+    if not success:
+        raise ValueError("level_reached needs the success of at least one level")
+    levels = sorted(success)
+    outcomes = [np.asarray(success[k], dtype=float) for k in levels]
+    for k, values in zip(levels, outcomes, strict=True):
+        if values.ndim != 1 or values.size == 0 or not np.all(np.isfinite(values)):
+            raise ValueError(f"level {k}: the courses' outcomes must be a non-empty list of "
+                             f"finite values, got {success[k]!r}")
+
+    def reached(means: np.ndarray) -> np.ndarray:  # (..., levels) -> (...)
+        passed = means >= threshold
+        index = np.where(passed, np.arange(len(levels)), -1).max(axis=-1)
+        return np.where(index >= 0, np.asarray(levels)[np.maximum(index, 0)], -1)
+
+    point = int(reached(np.array([values.mean() for values in outcomes])))
+    rng = np.random.default_rng(seed)
+    boot = np.stack([values[rng.integers(0, values.size, (resamples, values.size))].mean(1)
+                     for values in outcomes], axis=-1)
+    low, high = np.percentile(reached(boot), [2.5, 97.5])
+    return point, int(np.floor(low)), int(np.ceil(high))
