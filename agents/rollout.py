@@ -32,6 +32,8 @@ SEED_BLOCK = 10_000
 # Worker processes start fresh: forking a parent that has loaded torch or numba can
 # deadlock. Every process pool and worker of the project uses this context.
 SPAWN = multiprocessing.get_context("spawn")
+GRAVITY = 9.81  # m/s^2
+MIN_TRANSPORT_M = 0.1  # m: below it an episode's cost of transport is not defined
 
 
 @dataclass(frozen=True)
@@ -50,6 +52,8 @@ class EpisodeStats:
         contact_agreement: share of (tick, leg) where the estimator's contact state equals
             PyBullet's (normal >= 1 N), or None without the estimator.
         contact_f1: F1 of the estimator's contact state against PyBullet's, or None.
+        cost_of_transport: the joints' work per weight and distance, sum |tau w| dt /
+            (m g d), or None where the robot moved less than ``MIN_TRANSPORT_M``.
     """
 
     seed: int
@@ -63,6 +67,7 @@ class EpisodeStats:
     peak_impact: float
     contact_agreement: float | None
     contact_f1: float | None
+    cost_of_transport: float | None = None
 
 
 def zero_policy(action_space: gym.spaces.Box) -> Policy:
@@ -108,10 +113,11 @@ def run_episode(env: gym.Env, policy: Policy, seed: int) -> EpisodeStats:
     episode = episode_steps(env, policy, seed)
     _, _, info = next(episode)
     start_x, dt = info["x_position"], env.unwrapped.dt
-    steps, total, impacts, estimated, true = 0, 0.0, [], [], []
+    steps, total, impacts, estimated, true, work = 0, 0.0, [], [], [], 0.0
     for _, reward, info in episode:
         steps += 1
         total += reward
+        work += float(info["joint_work"])
         impacts.append(float(np.max(info["true_normal_force"])))
         if "estimated_contact_ticks" in info:
             estimated.append(info["estimated_contact_ticks"])
@@ -124,12 +130,17 @@ def run_episode(env: gym.Env, policy: Policy, seed: int) -> EpisodeStats:
         hits = 2 * np.sum(est & tru)
         f1 = float(hits / (hits + np.sum(est ^ tru))) if hits + np.sum(est ^ tru) else 1.0
     success = bool(info["is_success"])
+    distance = float(info["x_position"] - start_x)
+    robot = env.unwrapped.robot
+    transport = (work / (robot.total_mass * GRAVITY * distance)
+                 if distance >= MIN_TRANSPORT_M else None)
     return EpisodeStats(
         seed=seed, episode_return=total, success=success, fall=info["fall"] or None,
-        distance=float(info["x_position"] - start_x), time=steps * dt,
+        distance=distance, time=steps * dt,
         time_to_cross=steps * dt if success else None,
         mean_impact=float(np.mean(touching)) if touching else 0.0,
-        peak_impact=max(touching, default=0.0), contact_agreement=agreement, contact_f1=f1)
+        peak_impact=max(touching, default=0.0), contact_agreement=agreement, contact_f1=f1,
+        cost_of_transport=transport)
 
 
 def summarise(episodes: Iterable[EpisodeStats]) -> dict[str, float | int | None]:
@@ -153,6 +164,7 @@ def summarise(episodes: Iterable[EpisodeStats]) -> dict[str, float | int | None]
         "peak_impact_n": mean(e.peak_impact for e in eps),
         "contact_agreement": mean(e.contact_agreement for e in eps),
         "contact_f1": mean(e.contact_f1 for e in eps),
+        "cost_of_transport": mean(e.cost_of_transport for e in eps),
     }
 
 

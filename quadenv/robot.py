@@ -344,6 +344,13 @@ class Quadruped:
         return np.array(info[14]) + np.array(inertial_offset)
 
     @property
+    def total_mass(self) -> float:
+        """The robot's mass, kg: the base and every link (after any ``mass_scale``)."""
+        c = self.client
+        links = range(-1, c.getNumJoints(self.body_id))
+        return float(sum(c.getDynamicsInfo(self.body_id, link)[0] for link in links))
+
+    @property
     def hip_offsets(self) -> np.ndarray:
         """Hip joint positions in the body frame, (4, 3), m."""
         return np.array([self._joint_in_parent_link(j) for j in self.joint_ids[0::2]])

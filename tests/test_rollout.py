@@ -11,13 +11,17 @@ from agents.rollout import EpisodeStats, run_episode, summarise, zero_policy
 def test_nominal_gait_crosses_a_short_flat_course() -> None:
     env = gym.make("quadenv:QuadImpactFlat-v0", course_length=1.5)
     stats = run_episode(env, zero_policy(env.action_space), seed=5)
-    env.close()
     assert stats.success and stats.fall is None
     assert stats.distance > 1.4  # from where it stood after settling
     assert stats.time_to_cross == stats.time and 2.0 < stats.time < 6.0  # ~0.47 m/s
     assert 20.0 < stats.mean_impact < stats.peak_impact
     assert stats.episode_return > 0
     assert stats.contact_agreement > 0.9 and stats.contact_f1 > 0.9
+    # Cost of transport: the joints' work per weight (the URDF's 10 kg) and distance; a
+    # trotting legged robot of this size sits well within (0.05, 5).
+    assert 0.05 < stats.cost_of_transport < 5.0
+    assert env.unwrapped.robot.total_mass == pytest.approx(10.0)
+    env.close()
 
 
 def episode(**kw) -> EpisodeStats:
