@@ -1,0 +1,244 @@
+"""Every controller on the terrain ladder (issue 33): success against level, one line per
+controller, on the same unseen courses.
+
+    quadimpact-ladder [--kinds mixed bars steps stairs] [--levels 0 1 ... 14] [--courses 10]
+                      [--controllers nominal blind blind+reflex scripted-estimated ...]
+                      [--policy RUN ...] [--workers 2] [--out results/ladder]
+
+Controllers (``CONTROLLERS``), all on ``QuadImpactEvents-v0``'s gait at the env's defaults
+(500 Hz, the default estimator):
+
+* ``nominal``: the blind arm's zero action, the nominal trot;
+* ``blind``, ``blind+reflex``: the best blind constant (the mixed course's pick shipped in
+  ``agents/data/best_blind.json``, the same at every level: a search per level is still to
+  come) as a constant action in the blind arm, without and with the IMU leveling reflex;
+* ``scripted-estimated``, ``scripted-true`` (and ``+reflex``): the scripted event gait of
+  ``studies.scripted`` on top of that constant (the env's ``base_action``), fed the
+  estimated or PyBullet's true contact channel;
+* ``--policy RUN``: a saved policy (its own env settings), deterministic, named after the
+  run folder.
+
+Courses: at every (kind, level) the seeds ``TEST_SEED_BASE + i``, i < ``--courses`` (the
+held-out test courses), the same for every controller. Per (controller, kind, level):
+success, falls, distance, cost of transport and peak impact with 95 % bootstrap intervals
+over the courses; per (controller, kind) the terrain level reached
+(``studies.stats.level_reached``: the highest level with success >= 0.5) with its interval.
+Writes ``results.json`` and ``results.md`` to ``--out``, and ``success_<kind>.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+
+from agents.rollout import TEST_SEED_BASE, run_episode
+from estimator.fileio import write_results
+from quadenv.ladder import LADDER, LADDER_KINDS, check_kind, check_level, ladder_table
+from studies.common import run_local
+from studies.stats import bootstrap_interval, level_reached
+
+CONTROLLERS = ("nominal", "blind", "blind+reflex", "scripted-estimated",
+               "scripted-estimated+reflex", "scripted-true", "scripted-true+reflex")
+METRICS = ("success", "fall", "distance", "cost_of_transport", "peak_impact")
+ENV_ID = "QuadImpactEvents-v0"
+_ENVS: dict = {}  # per worker process: envs by (controller, kind)
+
+
+class _Scripted:
+    """The scripted controller as a policy: a fresh one every episode (``reset``)."""
+
+    def __init__(self, env, channel: str) -> None:
+        self.env, self.channel = env, channel
+        self.controller = None
+
+    def reset(self) -> None:
+        from studies.scripted import ScriptedController
+
+        base = self.env.unwrapped
+        self.controller = ScriptedController(base.layout, self.channel, base.dt)
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        return self.controller(obs)
+
+
+def controller_env(name: str, kind: str):
+    """(env, policy) of controller ``name`` on the ladder of ``kind`` (cached per worker)."""
+    import gymnasium as gym
+
+    from agents.config import best_blind_action
+    from agents.rollout import constant_action
+
+    key = (name, kind)
+    if key in _ENVS:
+        return _ENVS[key]
+    if name.startswith("policy:"):
+        from agents.policy import SavedPolicy
+
+        saved = SavedPolicy(Path(name[len("policy:"):]))
+        env = saved.make_env(ladder=kind)
+        _ENVS[key] = env, saved.bind(env)
+        return _ENVS[key]
+    if name not in CONTROLLERS:
+        raise ValueError(f"unknown controller {name!r}; choose from {CONTROLLERS} or "
+                         "policy:RUN")
+    reflex = name.endswith("+reflex")
+    constant = list(best_blind_action("mixed"))
+    if name == "nominal":
+        env = gym.make(f"quadenv:{ENV_ID}", channel="blind", ladder=kind)
+        policy = (lambda zero: (lambda obs: zero))(np.zeros(env.action_space.shape))
+    elif name.startswith("blind"):
+        env = gym.make(f"quadenv:{ENV_ID}", channel="blind", ladder=kind, leveling=reflex)
+        action = constant_action(tuple(constant), env.action_space.shape)
+        policy = (lambda a: (lambda obs: a))(action)
+    else:
+        channel = name.split("-")[1].split("+")[0]
+        env = gym.make(f"quadenv:{ENV_ID}", channel=channel, ladder=kind, leveling=reflex,
+                       base_action=tuple(constant))
+        policy = _Scripted(env, channel)
+    _ENVS[key] = env, policy
+    return _ENVS[key]
+
+
+def run_course(name: str, kind: str, level: int, seed: int) -> dict:
+    """One course of ``kind`` at ``level`` (seed ``seed``) under controller ``name``."""
+    env, policy = controller_env(name, kind)
+    env.unwrapped.level = check_level(level)  # the next reset's level
+    stats = run_episode(env, policy, seed)
+    return {"controller": name, "kind": kind, "level": level, "seed": seed,
+            "success": float(stats.success), "fall": float(stats.fall is not None),
+            "fall_reason": stats.fall, "distance": stats.distance,
+            "cost_of_transport": stats.cost_of_transport, "peak_impact": stats.peak_impact}
+
+
+def summarise(rows: list[dict]) -> dict:
+    """Per controller and kind: each level's metrics with intervals, and the level reached."""
+    out: dict = {}
+    for name in dict.fromkeys(r["controller"] for r in rows):
+        out[name] = {}
+        for kind in dict.fromkeys(r["kind"] for r in rows):
+            mine = [r for r in rows if r["controller"] == name and r["kind"] == kind]
+            levels = sorted({r["level"] for r in mine})
+            per_level, success = {}, {}
+            for level in levels:
+                runs = sorted((r for r in mine if r["level"] == level), key=lambda r: r["seed"])
+                success[level] = [r["success"] for r in runs]
+                per_level[str(level)] = {"courses": len(runs), **{
+                    metric: _interval([r[metric] for r in runs]) for metric in METRICS}}
+            reached = level_reached(success)
+            out[name][kind] = {"levels": per_level, "level_reached": list(reached)}
+    return out
+
+
+def _interval(values: list) -> list[float] | None:
+    values = [v for v in values if v is not None]
+    return list(bootstrap_interval(np.asarray(values, dtype=float))) if values else None
+
+
+def markdown(results: dict) -> str:
+    def cell(v, fmt="{:.2f}"):
+        return "-" if v is None else f"{fmt.format(v[0])} [{fmt.format(v[1])}, {fmt.format(v[2])}]"
+
+    lines = ["# Every controller on the terrain ladder", "",
+             f"`{results['command']}`: {results['courses']} unseen courses per level (seeds "
+             f"{TEST_SEED_BASE}..{TEST_SEED_BASE + results['courses'] - 1}), the same for "
+             f"every controller; wall time {results['wall_seconds']:.0f} s. Mean [95 % "
+             "bootstrap interval over courses]. Level reached: the highest level with "
+             "success ≥ 0.5, [its 95 % bootstrap interval]. The blind constant is the mixed "
+             "course's shipped pick at every level (a search per level is still to come).",
+             "", "## The ladder", "", ladder_table(), "", "## Terrain level reached", "",
+             "| controller | " + " | ".join(results["kinds"]) + " |",
+             "|---|" + "---|" * len(results["kinds"])]
+    for name, kinds in results["summary"].items():
+        lines.append(f"| {name} | " + " | ".join(
+            "{} [{}, {}]".format(*kinds[k]["level_reached"]) for k in results["kinds"]) + " |")
+    for kind in results["kinds"]:
+        lines += ["", f"## {kind}: success per level", "",
+                  "| controller | " + " | ".join(str(k) for k in results["levels"]) + " |",
+                  "|---|" + "---|" * len(results["levels"])]
+        for name, kinds in results["summary"].items():
+            lines.append(f"| {name} | " + " | ".join(
+                f"{kinds[kind]['levels'][str(k)]['success'][0]:.2f}"
+                for k in results["levels"]) + " |")
+        lines += ["", f"Falls, distance, cost of transport, peak impact ({kind}):", "",
+                  "| controller | level | success | falls | distance (m) | cost of transport "
+                  "| peak impact (N) |", "|---|---|---|---|---|---|---|"]
+        for name, kinds in results["summary"].items():
+            for k in results["levels"]:
+                m = kinds[kind]["levels"][str(k)]
+                lines.append(f"| {name} | {k} | {cell(m['success'])} | {cell(m['fall'])} | "
+                             f"{cell(m['distance'])} | {cell(m['cost_of_transport'])} | "
+                             f"{cell(m['peak_impact'], '{:.0f}')} |")
+    return "\n".join(lines) + "\n"
+
+
+def plot(results: dict, out: Path) -> None:
+    """``success_<kind>.png``: success against level, one line per controller, intervals."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from estimator.fileio import atomic_path
+
+    for kind in results["kinds"]:
+        fig, ax = plt.subplots(figsize=(6.4, 3.6), dpi=90)
+        for name, kinds in results["summary"].items():
+            levels = results["levels"]
+            s = np.array([kinds[kind]["levels"][str(k)]["success"] for k in levels])
+            ax.plot(levels, s[:, 0], marker="o", ms=3, label=name)
+            ax.fill_between(levels, s[:, 1], s[:, 2], alpha=0.15)
+        ax.axhline(0.5, color="grey", lw=0.6, ls=":")
+        ax.set(xlabel="terrain level", ylabel="success", ylim=(-0.02, 1.02),
+               title=f"{kind}: success against level (95 % bootstrap)")
+        ax.legend(fontsize=7, ncol=2)
+        fig.tight_layout()
+        with atomic_path(out / f"success_{kind}.png", suffix=".png") as tmp:
+            fig.savefig(tmp, format="png")
+        plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--kinds", nargs="+", default=list(LADDER_KINDS))
+    parser.add_argument("--levels", type=int, nargs="+", default=[r.level for r in LADDER])
+    parser.add_argument("--courses", type=int, default=10, help="courses per level")
+    parser.add_argument("--controllers", nargs="*", default=list(CONTROLLERS))
+    parser.add_argument("--policy", type=Path, nargs="*", default=[],
+                        help="saved policies (run folders) to put on the ladder too")
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--out", type=Path, default=Path("results/ladder"))
+    args = parser.parse_args(argv)
+    try:
+        kinds = [check_kind(k) for k in args.kinds]
+        levels = sorted({check_level(k) for k in args.levels})
+    except ValueError as error:
+        parser.error(str(error))
+    unknown = sorted(set(args.controllers) - set(CONTROLLERS))
+    if unknown:
+        parser.error(f"unknown controllers {unknown}; choose from {CONTROLLERS}")
+    if args.courses < 2:
+        parser.error("--courses must be >= 2 (an interval needs two courses)")
+    names = [*args.controllers, *(f"policy:{run}" for run in args.policy)]
+    tasks = [(run_course, (name, kind, level, TEST_SEED_BASE + i)) for name in names
+             for kind in kinds for level in levels for i in range(args.courses)]
+    start = time.perf_counter()
+    print(f"{len(tasks)} episodes on {args.workers} workers", flush=True)
+    rows = run_local(tasks, args.workers)
+    command = ("quadimpact-ladder --kinds " + " ".join(kinds) + " --levels "
+               + " ".join(str(k) for k in levels) + f" --courses {args.courses} --controllers "
+               + " ".join(args.controllers)
+               + ("" if not args.policy else " --policy " + " ".join(map(str, args.policy))))
+    results = {"command": command, "kinds": kinds, "levels": levels, "courses": args.courses,
+               "wall_seconds": time.perf_counter() - start,
+               "summary": summarise(rows), "runs": rows}
+    text = markdown(results)
+    write_results(args.out, results, text, indent=1)
+    plot(results, args.out)
+    print(text)
+
+
+if __name__ == "__main__":
+    main()
