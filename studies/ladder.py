@@ -9,9 +9,10 @@ Controllers (``CONTROLLERS``), all on ``QuadImpactEvents-v0``'s gait at the env'
 (500 Hz, the default estimator):
 
 * ``nominal``: the blind arm's zero action, the nominal trot;
-* ``blind``, ``blind+reflex``: the best blind constant (the mixed course's pick shipped in
-  ``agents/data/best_blind.json``, the same at every level: a search per level is still to
-  come) as a constant action in the blind arm, without and with the IMU leveling reflex;
+* ``blind``, ``blind+reflex``: the best blind constant as a constant action in the blind
+  arm, without and with the IMU leveling reflex: each level's CMA-ES pick of the 12 swing
+  numbers (``quadimpact-ladder-blind``, ``--blind-picks``) where it was searched, else the
+  mixed course's pick shipped in ``agents/data/best_blind.json``;
 * ``scripted-estimated``, ``scripted-true`` (and ``+reflex``): the scripted event gait of
   ``studies.scripted`` on top of that constant (the env's ``base_action``), fed the
   estimated or PyBullet's true contact channel;
@@ -45,6 +46,7 @@ CONTROLLERS = ("nominal", "blind", "blind+reflex", "scripted-estimated",
 METRICS = ("success", "fall", "distance", "cost_of_transport", "peak_impact")
 ENV_ID = "QuadImpactEvents-v0"
 _ENVS: dict = {}  # per worker process: envs by (controller, kind)
+_PICKS: dict = {}  # per worker process: the blind picks by file
 
 
 class _Scripted:
@@ -102,12 +104,35 @@ def controller_env(name: str, kind: str):
     return _ENVS[key]
 
 
-def run_course(name: str, kind: str, level: int, seed: int) -> dict:
-    """One course of ``kind`` at ``level`` (seed ``seed``) under controller ``name``."""
+def blind_pick(picks_path: str | None, kind: str, level: int, reflex: bool
+               ) -> list[float] | None:
+    """The 12 swing numbers ``quadimpact-ladder-blind`` picked for (kind, level, reflex), or
+    None (no file given, or no search of that level)."""
+    if picks_path is None:
+        return None
+    from estimator.fileio import read_results
+    from studies.ladder_blind import pick_key
+
+    if picks_path not in _PICKS:
+        _PICKS[picks_path] = read_results(Path(picks_path))["picks"]
+    return _PICKS[picks_path].get(pick_key(kind, level, reflex))
+
+
+def run_course(name: str, kind: str, level: int, seed: int,
+               picks_path: str | None = None) -> dict:
+    """One course of ``kind`` at ``level`` (seed ``seed``) under controller ``name``; the
+    blind controllers act the level's searched pick where ``picks_path`` has one."""
     env, policy = controller_env(name, kind)
     env.unwrapped.level = check_level(level)  # the next reset's level
+    pick = blind_pick(picks_path, kind, level, name.endswith("+reflex")) \
+        if name.startswith("blind") else None
+    if pick is not None:
+        action = np.zeros(env.action_space.shape)
+        action[:12] = pick
+        policy = (lambda a: (lambda obs: a))(action)
     stats = run_episode(env, policy, seed)
     return {"controller": name, "kind": kind, "level": level, "seed": seed,
+            "blind_pick": pick,
             "success": float(stats.success), "fall": float(stats.fall is not None),
             "fall_reason": stats.fall, "distance": stats.distance,
             "cost_of_transport": stats.cost_of_transport, "peak_impact": stats.peak_impact}
@@ -208,6 +233,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--controllers", nargs="*", default=list(CONTROLLERS))
     parser.add_argument("--policy", type=Path, nargs="*", default=[],
                         help="saved policies (run folders) to put on the ladder too")
+    parser.add_argument("--blind-picks", type=Path, default=None,
+                        help="quadimpact-ladder-blind's results: the blind controllers act "
+                             "each level's searched pick (else the mixed course's constant)")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--out", type=Path, default=Path("results/ladder"))
     args = parser.parse_args(argv)
@@ -222,7 +250,8 @@ def main(argv: list[str] | None = None) -> None:
     if args.courses < 2:
         parser.error("--courses must be >= 2 (an interval needs two courses)")
     names = [*args.controllers, *(f"policy:{run}" for run in args.policy)]
-    tasks = [(run_course, (name, kind, level, TEST_SEED_BASE + i)) for name in names
+    picks = None if args.blind_picks is None else str(args.blind_picks)
+    tasks = [(run_course, (name, kind, level, TEST_SEED_BASE + i, picks)) for name in names
              for kind in kinds for level in levels for i in range(args.courses)]
     start = time.perf_counter()
     print(f"{len(tasks)} episodes on {args.workers} workers", flush=True)
@@ -230,7 +259,8 @@ def main(argv: list[str] | None = None) -> None:
     command = ("quadimpact-ladder --kinds " + " ".join(kinds) + " --levels "
                + " ".join(str(k) for k in levels) + f" --courses {args.courses} --controllers "
                + " ".join(args.controllers)
-               + ("" if not args.policy else " --policy " + " ".join(map(str, args.policy))))
+               + ("" if not args.policy else " --policy " + " ".join(map(str, args.policy)))
+               + ("" if picks is None else f" --blind-picks {picks}"))
     results = {"command": command, "kinds": kinds, "levels": levels, "courses": args.courses,
                "wall_seconds": time.perf_counter() - start,
                "summary": summarise(rows), "runs": rows}

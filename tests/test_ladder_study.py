@@ -33,3 +33,25 @@ def test_bad_ladder_arguments_are_refused() -> None:
         ladder.main(["--kinds", "lava"])
     with pytest.raises(SystemExit):
         ladder.main(["--controllers", "teleport"])
+
+
+def test_the_blind_search_improves_on_a_bad_start_and_the_ladder_reads_its_pick(
+        tmp_path) -> None:
+    """CMA-ES over the 12 swing numbers, on validation courses; a start that cannot cross
+    level 10's bars (the lowest clearance) is improved on, and quadimpact-ladder acts the
+    pick."""
+    from studies import ladder_blind
+
+    search = ladder_blind.search("bars", 10, False, [-1.0, 0.0, 0.0] * 4, courses=1,
+                                 generations=2, population=4, sigma=0.8, workers=1)
+    assert len(search["history"]) == 2 and search["evaluations"] == 8
+    first = search["history"][0]
+    assert search["best"]["score"] >= first["score"]
+    assert all(-1.0 <= v <= 1.0 for v in search["best"]["candidate"])
+    picks = tmp_path / "picks"
+    from estimator.fileio import write_results
+
+    write_results(picks, {"picks": {"bars/10/plain": search["best"]["candidate"]}}, "")
+    row = ladder.run_course("blind", "bars", 10, 1_010_000, str(picks))
+    assert row["blind_pick"] == search["best"]["candidate"]
+    assert ladder.run_course("blind", "bars", 8, 1_010_000, str(picks))["blind_pick"] is None

@@ -1,0 +1,153 @@
+"""The best blind gait per ladder level: a CMA-ES search over the 12 swing numbers (clearance,
+step length, touchdown offset of each leg), with and without the IMU leveling reflex, on
+validation courses (issue 33).
+
+    quadimpact-ladder-blind [--kinds mixed] [--levels 6 8 10] [--reflex off on]
+                            [--courses 6] [--generations 6] [--population 8] [--workers 2]
+                            [--out results/ladder_blind]
+
+For each (kind, level, reflex) CMA-ES (the ``cma`` package) starts from the mixed course's
+shipped blind constant on every leg (``agents/data/best_blind.json``), step size
+``--sigma``, and maximises the mean success over ``--courses`` validation courses
+(``VALIDATION_SEED_BASE + i``; the ladder's unseen test courses are ``TEST_SEED_BASE + i``,
+never searched on) plus a hundredth of the mean distance (m) to break ties; every candidate
+is clipped to the action box. The blind arm has no contact channel, so the 16 reflex
+entries of the action do nothing and stay 0. The pick is the best candidate evaluated; the
+report keeps each generation's best. ``quadimpact-ladder --blind-picks`` reads the picks.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+
+from agents.rollout import VALIDATION_SEED_BASE, run_episode
+from estimator.fileio import write_results
+from quadenv.ladder import check_kind, check_level
+from studies.common import run_local
+
+ENV_ID = "QuadImpactEvents-v0"
+DISTANCE_WEIGHT = 0.01  # per m: ties in success go to the candidate that walks further
+_ENVS: dict = {}
+
+
+def pick_key(kind: str, level: int, reflex: bool) -> str:
+    return f"{kind}/{level}/{'reflex' if reflex else 'plain'}"
+
+
+def evaluate(candidate: list[float], kind: str, level: int, reflex: bool,
+             seeds: list[int]) -> dict:
+    """Mean success and distance of the 12 swing numbers ``candidate`` as a constant action
+    on the blind arm of the ladder ``kind`` at ``level`` over the courses ``seeds``."""
+    import gymnasium as gym
+
+    key = (kind, reflex)
+    if key not in _ENVS:
+        _ENVS[key] = gym.make(f"quadenv:{ENV_ID}", channel="blind", ladder=kind,
+                              leveling=reflex)
+    env = _ENVS[key]
+    action = np.zeros(env.action_space.shape)
+    action[:12] = np.clip(np.asarray(candidate, dtype=float), -1.0, 1.0)
+    env.unwrapped.level = check_level(level)
+    rows = [run_episode(env, lambda obs: action, seed) for seed in seeds]
+    success = float(np.mean([r.success for r in rows]))
+    distance = float(np.mean([r.distance for r in rows]))
+    return {"success": success, "distance": distance,
+            "score": success + DISTANCE_WEIGHT * distance}
+
+
+def search(kind: str, level: int, reflex: bool, start: list[float], courses: int,
+           generations: int, population: int, sigma: float, workers: int,
+           seed: int = 0) -> dict:
+    """One CMA-ES search (``cma.CMAEvolutionStrategy``); the candidates of a generation are
+    evaluated in parallel."""
+    import cma
+
+    seeds = [VALIDATION_SEED_BASE + i for i in range(courses)]
+    strategy = cma.CMAEvolutionStrategy(list(start), sigma, {
+        "popsize": population, "bounds": [-1.0, 1.0], "seed": seed + 1, "verbose": -9})
+    best, history = None, []
+    for generation in range(generations):
+        candidates = strategy.ask()
+        results = run_local([(evaluate, ([float(v) for v in c], kind, level, reflex, seeds))
+                             for c in candidates], workers)
+        strategy.tell(candidates, [-r["score"] for r in results])
+        top = int(np.argmax([r["score"] for r in results]))
+        history.append({"generation": generation, **results[top],
+                        "candidate": [round(float(v), 4) for v in candidates[top]]})
+        if best is None or results[top]["score"] > best["score"]:
+            best = history[-1]
+    return {"kind": kind, "level": level, "reflex": reflex, "courses": courses,
+            "evaluations": generations * population, "best": best, "history": history}
+
+
+def markdown(results: dict) -> str:
+    lines = ["# The best blind gait per ladder level (CMA-ES)", "",
+             f"`{results['command']}`: {results['courses']} validation courses per "
+             f"candidate, {results['generations']} generations of {results['population']}; "
+             f"wall time {results['wall_seconds']:.0f} s. The pick's success and distance "
+             "are on the validation courses it was chosen on (optimistic); "
+             "`quadimpact-ladder --blind-picks` scores it on the unseen test courses.", "",
+             "| kind | level | reflex | validation success | distance (m) | pick (FL, FR, HL, "
+             "HR: clearance, step, touchdown) |", "|---|---|---|---|---|---|"]
+    for entry in results["searches"]:
+        best = entry["best"]
+        lines.append(f"| {entry['kind']} | {entry['level']} | "
+                     f"{'on' if entry['reflex'] else 'off'} | {best['success']:.2f} | "
+                     f"{best['distance']:.2f} | {best['candidate']} |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> None:
+    from agents.config import best_blind_action
+
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--kinds", nargs="+", default=["mixed"])
+    parser.add_argument("--levels", type=int, nargs="+", default=[6, 8, 10])
+    parser.add_argument("--reflex", nargs="+", choices=("off", "on"), default=["off", "on"])
+    parser.add_argument("--courses", type=int, default=6)
+    parser.add_argument("--generations", type=int, default=6)
+    parser.add_argument("--population", type=int, default=8)
+    parser.add_argument("--sigma", type=float, default=0.3)
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--out", type=Path, default=Path("results/ladder_blind"))
+    args = parser.parse_args(argv)
+    try:
+        kinds = [check_kind(k) for k in args.kinds]
+        levels = [check_level(k) for k in args.levels]
+    except ValueError as error:
+        parser.error(str(error))
+    if min(args.courses, args.generations, args.population - 1, args.workers) < 1 or \
+            not args.sigma > 0:
+        parser.error("need --courses, --generations, --workers >= 1, --population >= 2 and "
+                     "--sigma > 0")
+    start_point = list(np.tile(best_blind_action("mixed"), 4))
+    started = time.perf_counter()
+    searches = []
+    for kind in kinds:
+        for level in levels:
+            for reflex in (r == "on" for r in args.reflex):
+                entry = search(kind, level, reflex, start_point, args.courses,
+                               args.generations, args.population, args.sigma, args.workers)
+                searches.append(entry)
+                print(f"{pick_key(kind, level, reflex)}: validation success "
+                      f"{entry['best']['success']:.2f}", flush=True)
+    command = ("quadimpact-ladder-blind --kinds " + " ".join(kinds) + " --levels "
+               + " ".join(map(str, levels)) + " --reflex " + " ".join(args.reflex)
+               + f" --courses {args.courses} --generations {args.generations} "
+               f"--population {args.population} --sigma {args.sigma:g}")
+    results = {"command": command, "courses": args.courses, "generations": args.generations,
+               "population": args.population, "sigma": args.sigma,
+               "wall_seconds": time.perf_counter() - started, "searches": searches,
+               "picks": {pick_key(e["kind"], e["level"], e["reflex"]): e["best"]["candidate"]
+                         for e in searches}}
+    text = markdown(results)
+    write_results(args.out, results, text, indent=1)
+    print(text)
+
+
+if __name__ == "__main__":
+    main()
