@@ -96,6 +96,7 @@ nav:
       - The arms study: studies/arms.md
       - The blind baseline: studies/blind-baseline.md
       - The scripted controller: studies/scripted.md
+      - The terrain ladder: studies/ladder.md
       - Algorithm pilots: studies/pilots.md
       - The leveling pilot: studies/leveling.md
       - Shipping a policy: studies/shipping.md

@@ -171,8 +171,12 @@ def markdown(results: dict) -> str:
              f"{TEST_SEED_BASE}..{TEST_SEED_BASE + results['courses'] - 1}), the same for "
              f"every controller; wall time {results['wall_seconds']:.0f} s. Mean [95 % "
              "bootstrap interval over courses]. Level reached: the highest level with "
-             "success ≥ 0.5, [its 95 % bootstrap interval]. The blind constant is the mixed "
-             "course's shipped pick at every level (a search per level is still to come).",
+             "success ≥ 0.5, [its 95 % bootstrap interval]. "
+             + ("The blind controllers act each level's CMA-ES pick "
+                f"(`{results['blind_picks']}`) where it was searched, else the mixed course's "
+                "shipped constant." if results.get("blind_picks") else
+                "The blind controllers act the mixed course's shipped constant at every "
+                "level (no per-level search given: `--blind-picks`)."),
              "", "## The ladder", "", ladder_table(), "", "## Terrain level reached", "",
              "| controller | " + " | ".join(results["kinds"]) + " |",
              "|---|" + "---|" * len(results["kinds"])]
@@ -262,6 +266,7 @@ def main(argv: list[str] | None = None) -> None:
                + ("" if not args.policy else " --policy " + " ".join(map(str, args.policy)))
                + ("" if picks is None else f" --blind-picks {picks}"))
     results = {"command": command, "kinds": kinds, "levels": levels, "courses": args.courses,
+               "blind_picks": picks,
                "wall_seconds": time.perf_counter() - start,
                "summary": summarise(rows), "runs": rows}
     text = markdown(results)
