@@ -213,7 +213,7 @@ def plot(results: dict, out: Path) -> None:
     from estimator.fileio import atomic_path
 
     for kind in results["kinds"]:
-        fig, ax = plt.subplots(figsize=(6.4, 3.6), dpi=90)
+        fig, ax = plt.subplots(figsize=(6.0, 3.3), dpi=72)
         for name, kinds in results["summary"].items():
             levels = results["levels"]
             s = np.array([kinds[kind]["levels"][str(k)]["success"] for k in levels])
