@@ -132,7 +132,7 @@ def run_course(name: str, kind: str, level: int, seed: int,
         policy = (lambda a: (lambda obs: a))(action)
     stats = run_episode(env, policy, seed)
     return {"controller": name, "kind": kind, "level": level, "seed": seed,
-            "blind_pick": pick,
+            "searched_pick": pick is not None,
             "success": float(stats.success), "fall": float(stats.fall is not None),
             "fall_reason": stats.fall, "distance": stats.distance,
             "cost_of_transport": stats.cost_of_transport, "peak_impact": stats.peak_impact}
@@ -267,6 +267,10 @@ def main(argv: list[str] | None = None) -> None:
                + ("" if picks is None else f" --blind-picks {picks}"))
     results = {"command": command, "kinds": kinds, "levels": levels, "courses": args.courses,
                "blind_picks": picks,
+               "picks_used": None if picks is None else {
+                   f"{k}/{lv}/{'reflex' if r else 'plain'}": blind_pick(picks, k, lv, r)
+                   for k in kinds for lv in levels for r in (False, True)
+                   if blind_pick(picks, k, lv, r) is not None},
                "wall_seconds": time.perf_counter() - start,
                "summary": summarise(rows), "runs": rows}
     text = markdown(results)

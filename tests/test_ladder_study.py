@@ -52,6 +52,6 @@ def test_the_blind_search_improves_on_a_bad_start_and_the_ladder_reads_its_pick(
     from estimator.fileio import write_results
 
     write_results(picks, {"picks": {"bars/10/plain": search["best"]["candidate"]}}, "")
-    row = ladder.run_course("blind", "bars", 10, 1_010_000, str(picks))
-    assert row["blind_pick"] == search["best"]["candidate"]
-    assert ladder.run_course("blind", "bars", 8, 1_010_000, str(picks))["blind_pick"] is None
+    assert ladder.blind_pick(str(picks), "bars", 10, False) == search["best"]["candidate"]
+    assert ladder.run_course("blind", "bars", 10, 1_010_000, str(picks))["searched_pick"]
+    assert not ladder.run_course("blind", "bars", 8, 1_010_000, str(picks))["searched_pick"]
