@@ -67,7 +67,8 @@ import numpy as np
 from estimator.body import BodyFeatureStream
 from estimator.builtin import held
 from estimator.impact import foot_force, foot_force_std
-from estimator.momentum import LegInertia, MomentumObserver, MomentumResult, _models_dir
+from estimator.momentum import LegInertia, MomentumObserver, MomentumResult
+from estimator.pipeline import _models_dir
 from estimator.protocol import ContactEstimate, RobotDescription, SensorBlock
 
 HYBRID_PREFIX = "momentum_hybrid."

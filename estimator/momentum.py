@@ -85,7 +85,6 @@ import json
 import math
 import warnings
 from dataclasses import dataclass
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -96,7 +95,8 @@ from estimator import tick
 from estimator.body import alpha_window
 from estimator.impact import foot_force_std
 from estimator.kinematics import LegGeometry
-from estimator.pipeline import CalibrationRateWarning
+from estimator.pipeline import nearest_shipped
+from estimator.pipeline import shipped_rates as pipeline_shipped_rates
 from estimator.protocol import ContactEstimate, RobotDescription, SensorBlock
 from estimator.tick import foot_force
 
@@ -223,33 +223,15 @@ class MomentumResult:
 
 def shipped_rates() -> list[float]:
     """Control rates (Hz) with a shipped calibration, ascending."""
-    rates = []
-    for path in _models_dir().glob(f"{CALIBRATION_PREFIX}*hz.json"):
-        try:
-            rates.append(float(path.name[len(CALIBRATION_PREFIX):-len("hz.json")]))
-        except ValueError:
-            continue
-    return sorted(rates)
-
-
-def _models_dir() -> Path:
-    return Path(str(resources.files("estimator") / "models"))
+    return pipeline_shipped_rates(CALIBRATION_PREFIX)
 
 
 def calibration_path(control_hz: float) -> Path:
     """The shipped calibration at ``control_hz``, or the nearest rate's with a
     ``CalibrationRateWarning``."""
-    rates = shipped_rates()
-    if not rates:
-        raise FileNotFoundError(f"no shipped momentum-observer calibration in {_models_dir()} "
-                                "(python -m estimator_lab.momentum_calibration writes one)")
-    nearest = min(rates, key=lambda rate: abs(rate - control_hz))
-    if abs(nearest - control_hz) > 1e-6 * control_hz:
-        warnings.warn(f"momentum-observer has calibrations at {[f'{r:g} Hz' for r in rates]}, "
-                      f"none at {control_hz:g} Hz; using {nearest:g} Hz's (run python -m "
-                      f"estimator_lab.momentum_calibration --control-hz {control_hz:g})",
-                      CalibrationRateWarning, stacklevel=2)
-    return _models_dir() / f"{CALIBRATION_PREFIX}{nearest:g}hz.json"
+    return nearest_shipped(CALIBRATION_PREFIX, control_hz, "momentum-observer calibration",
+                           f"python -m estimator_lab.momentum_calibration --control-hz "
+                           f"{control_hz:g} writes one")
 
 
 def load_calibration(path: str | Path) -> dict[str, Any]:

@@ -14,6 +14,7 @@ with ``measurement="torque"``), forces N, torques N*m.
 from __future__ import annotations
 
 import json
+import warnings
 from dataclasses import dataclass, fields
 from importlib import resources
 from pathlib import Path
@@ -97,18 +98,45 @@ def _models_dir() -> Path:
     return Path(str(resources.files("estimator") / "models"))
 
 
-def shipped_calibration_rates(model_name: str) -> list[float]:
-    """The control rates (Hz) the shipped ``model_name`` has a calibration at, ascending:
-    the files ``<model>.calibration.<rate>hz.json`` (``quadimpact-calibrate`` wrote each
-    from no-load data collected at that rate)."""
-    prefix = f"{model_name}.calibration."
+def shipped_rates(prefix: str, folder: Path | None = None) -> list[float]:
+    """The control rates (Hz) of the files ``<prefix><rate>hz.json`` in ``folder`` (default:
+    the shipped models'), ascending: a per-tick calibration is shipped once per rate."""
+    folder = _models_dir() if folder is None else Path(folder)
     rates = []
-    for path in _models_dir().glob(f"{prefix}*hz.json"):
+    for path in folder.glob(f"{prefix}*hz.json"):
         try:
             rates.append(float(path.name[len(prefix):-len("hz.json")]))
         except ValueError:
             continue
     return sorted(rates)
+
+
+def nearest_shipped(prefix: str, control_hz: float, what: str, remedy: str,
+                    folder: Path | None = None, exact: bool = False) -> Path:
+    """The file ``<prefix><rate>hz.json`` of ``folder`` (default: the shipped models') at
+    ``control_hz``; at a rate without one, the nearest rate's, with a
+    ``CalibrationRateWarning`` naming ``what`` and ``remedy`` (``exact``: a
+    ``FileNotFoundError`` instead). ``FileNotFoundError`` where there is none at all."""
+    folder = _models_dir() if folder is None else Path(folder)
+    rates = shipped_rates(prefix, folder)
+    if not rates:
+        raise FileNotFoundError(f"no shipped {what} in {folder}; {remedy}")
+    nearest = min(rates, key=lambda rate: abs(rate - control_hz))
+    if abs(nearest - control_hz) > 1e-6 * control_hz:
+        message = (f"{what} is shipped at {[f'{r:g} Hz' for r in rates]}, none at "
+                   f"{control_hz:g} Hz")
+        if exact:
+            raise FileNotFoundError(f"{message}; {remedy}")
+        warnings.warn(f"{message}; using {nearest:g} Hz's ({remedy})", CalibrationRateWarning,
+                      stacklevel=3)
+    return folder / f"{prefix}{nearest:g}hz.json"
+
+
+def shipped_calibration_rates(model_name: str) -> list[float]:
+    """The control rates (Hz) the shipped ``model_name`` has a calibration at, ascending:
+    the files ``<model>.calibration.<rate>hz.json`` (``quadimpact-calibrate`` wrote each
+    from no-load data collected at that rate)."""
+    return shipped_rates(f"{model_name}.calibration.")
 
 
 def calibration_path(model_name: str, control_hz: float = 1000.0) -> Path:
@@ -118,20 +146,10 @@ def calibration_path(model_name: str, control_hz: float = 1000.0) -> Path:
     your rate with ``quadimpact-calibrate`` on no-load data of that rate, and pass the file:
     ``load_calibration``, or the envs' ``estimator_calibration``). ``FileNotFoundError``
     for a model without any shipped calibration."""
-    rates = shipped_calibration_rates(model_name)
-    if not rates:
-        raise FileNotFoundError(f"no shipped calibration of model {model_name!r} in "
-                                f"{_models_dir()}; shipped models: body, extended, paper")
-    nearest = min(rates, key=lambda rate: abs(rate - control_hz))
-    if abs(nearest - control_hz) > 1e-6 * control_hz:
-        import warnings
-
-        warnings.warn(f"model {model_name!r} has shipped calibrations at "
-                      f"{[f'{r:g} Hz' for r in rates]}, none at {control_hz:g} Hz; using "
-                      f"{nearest:g} Hz's (run quadimpact-calibrate on no-load data at "
-                      f"{control_hz:g} Hz for a calibration of your rate)",
-                      CalibrationRateWarning, stacklevel=2)
-    return _models_dir() / f"{model_name}.calibration.{nearest:g}hz.json"
+    return nearest_shipped(
+        f"{model_name}.calibration.", control_hz, f"calibration of model {model_name!r}",
+        f"run quadimpact-calibrate on no-load data at {control_hz:g} Hz for a calibration of "
+        f"your rate; shipped models: body, extended, paper")
 
 
 THRESHOLD_RULES = ("state", "fixed")

@@ -424,11 +424,7 @@ def _detector(label: str, spec: tuple[str, dict], control_hz: float):
         name, options = spec
         try:
             _WORKER[key] = make_estimator(name, control_hz, options or None)
-        except FileNotFoundError as error:
-            _WORKER[key] = f"left out at {control_hz:g} Hz: {error}"
-        except ValueError as error:
-            if "calibration" not in str(error):
-                raise
+        except FileNotFoundError as error:  # no calibration (or network) at this rate
             _WORKER[key] = f"left out at {control_hz:g} Hz: {error}"
     return _WORKER[key]
 

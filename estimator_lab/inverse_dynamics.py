@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from estimator.builtin import FilteredResidualEstimator
-from estimator.pipeline import ImpactEstimator, load_calibration
+from estimator.pipeline import ImpactEstimator, load_calibration, nearest_shipped
 from quadenv.motor import MotorParams, friction_torque
 from quadenv.robot import LEG_NAMES, Quadruped, Scene
 
@@ -94,11 +94,7 @@ class InverseDynamicsEstimator(FilteredResidualEstimator):
 
 def shipped_calibration(control_hz: float) -> Path:
     """The shipped filter calibration of the inverse-dynamics model at ``control_hz``."""
-    prefix = "inverse_dynamics.calibration."
-    rates = sorted(float(p.name[len(prefix):-len("hz.json")])
-                   for p in CALIBRATIONS.glob(f"{prefix}*hz.json"))
-    if not any(abs(rate - control_hz) <= 1e-6 * control_hz for rate in rates):
-        raise ValueError(f"inverse-dynamics has shipped calibrations at "
-                         f"{[f'{r:g} Hz' for r in rates]}, none at {control_hz:g} Hz; pass "
-                         "calibration=<a file of quadimpact-report's model-based calibration>")
-    return CALIBRATIONS / f"{prefix}{control_hz:g}hz.json"
+    return nearest_shipped("inverse_dynamics.calibration.", control_hz,
+                           "inverse-dynamics calibration", "pass calibration=<a file of "
+                           "quadimpact-report's model-based calibration>", CALIBRATIONS,
+                           exact=True)
