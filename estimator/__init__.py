@@ -20,6 +20,7 @@ _EXPORTS = {
     "ContactEstimator": "estimator.protocol",
     "ContactTruth": "estimator.protocol",
     "EstimatorError": "estimator.protocol",
+    "EstimatorOptionsError": "estimator.protocol",
     "RobotDescription": "estimator.protocol",
     "SensorBlock": "estimator.protocol",
     "CheckedEstimator": "estimator.registry",

@@ -179,3 +179,7 @@ class ContactEstimator(Protocol):
 
 class EstimatorError(ValueError):
     """An estimator broke the protocol (the message names it and what it did)."""
+
+
+class EstimatorOptionsError(EstimatorError):
+    """A named estimator's factory rejected the options it was given."""

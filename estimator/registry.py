@@ -29,6 +29,7 @@ from estimator.protocol import (
     ContactEstimate,
     ContactEstimator,
     EstimatorError,
+    EstimatorOptionsError,
     RobotDescription,
     SensorBlock,
 )
@@ -125,7 +126,7 @@ def make_estimator(
         try:
             estimator = factory(control_hz=float(control_hz), **(options or {}))
         except TypeError as error:
-            raise EstimatorError(f"estimator {name!r} rejected its options "
+            raise EstimatorOptionsError(f"estimator {name!r} rejected its options "
                                  f"{sorted(options or {})}: {error}") from error
     elif options:
         raise ValueError("options are for an estimator given by name; an estimator object "

@@ -38,7 +38,7 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.utils import EzPickle
 
-from estimator.protocol import ContactEstimate, EstimatorError, RobotDescription
+from estimator.protocol import ContactEstimate, EstimatorOptionsError, RobotDescription
 from estimator.registry import (
     PAPER_ESTIMATOR,
     CheckedEstimator,
@@ -168,12 +168,12 @@ def env_estimator(
         options["with_std"] = True
     try:
         checked = make_estimator(estimator, control_hz, options or None)
-    except EstimatorError as error:
-        if with_std and "rejected its options" in str(error):
-            raise ValueError(f"channel 'estimated_with_std' needs an estimator with "
-                             f"force_std; estimator {estimator!r} has none (use channel "
-                             f"'estimated'): {error}") from error
-        raise
+    except EstimatorOptionsError as error:
+        if not with_std:
+            raise
+        raise ValueError(f"channel 'estimated_with_std' needs an estimator with force_std; "
+                         f"estimator {estimator!r} has none (use channel 'estimated'): "
+                         f"{error}") from error
     if with_std and not checked.has_std:
         raise ValueError(f"channel 'estimated_with_std' needs an estimator with force_std; "
                          f"estimator {checked.name!r} has none (use channel 'estimated')")
