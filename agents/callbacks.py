@@ -20,7 +20,7 @@ from agents.config import TrainConfig
 from agents.eval_worker import EvalWorker
 from agents.factory import MODEL_FILE, VECNORM_FILE, save_policy
 from agents.policy import DeterministicPolicy
-from agents.rollout import VALIDATION_SEED_BASE, run_episode, summarise
+from agents.rollout import validation_summary
 from estimator.fileio import atomic_path
 
 EVALUATIONS_FILE = "evaluations.json"
@@ -39,6 +39,10 @@ class CurriculumCallback(BaseCallback):
 
     def _on_rollout_start(self) -> None:
         if self.config.is_event_env and self.config.curriculum:
+            if self.config.ladder is not None:
+                levels = self.training_env.get_attr("level")
+                self.logger.record("curriculum/level", float(np.mean(levels)))
+                return
             levels = self.training_env.get_attr("difficulty")
             self.logger.record("curriculum/difficulty", float(np.mean(levels)))
             return
@@ -54,8 +58,9 @@ class CurriculumCallback(BaseCallback):
 
 class HeldOutEvalCallback(BaseCallback):
     """Every ``config.eval_freq`` env steps, run the deterministic policy on the same
-    ``config.eval_episodes`` held-out courses (seeds ``VALIDATION_SEED_BASE + i``) at the target
-    difficulty; keep the best policy (success rate, then distance) in ``run_dir/best``.
+    ``config.eval_episodes`` held-out courses (``agents.rollout.validation_summary``: seeds
+    ``VALIDATION_SEED_BASE + i``, at the target difficulty or a ladder run's
+    ``eval_levels``); keep the best policy (success rate, then distance) in ``run_dir/best``.
 
     With ``config.eval_workers`` = 1 (the default) the evaluation runs in its own process
     (``agents.eval_worker``): the policy is saved to ``run_dir/eval_snapshots/STEPS`` and
@@ -73,8 +78,7 @@ class HeldOutEvalCallback(BaseCallback):
         self.run_dir = Path(run_dir)
         self.worker = EvalWorker() if config.eval_workers else None
         self.env = (None if self.worker else
-                    gym.make(f"quadenv:{config.env_id}",
-                             **config.env_make_kwargs(evaluation=True)))
+                    gym.make(f"quadenv:{config.env_id}", **config.validation_env_kwargs()))
         self._pending: deque[tuple[int, Path, Future]] = deque()
         self.history: list[dict] = []
         path = self.run_dir / EVALUATIONS_FILE
@@ -110,9 +114,9 @@ class HeldOutEvalCallback(BaseCallback):
             folder = self.run_dir / SNAPSHOT_DIR / str(timesteps)
             save_policy(self.model, vecnormalize, folder)
             future = self.worker.submit(self.config.env_id,
-                                        self.config.env_make_kwargs(evaluation=True),
+                                        self.config.validation_env_kwargs(),
                                         self.config.algo, folder,
-                                        self.config.eval_episodes)
+                                        self.config.eval_episodes, self._levels)
             self._pending.append((timesteps, folder, future))
             return
 
@@ -120,11 +124,14 @@ class HeldOutEvalCallback(BaseCallback):
                                      if isinstance(vecnormalize, VecNormalize) else None)
 
         env = self.env or gym.make(f"quadenv:{self.config.env_id}",
-                                   **self.config.env_make_kwargs(evaluation=True))
+                                   **self.config.validation_env_kwargs())
         self.env = env
-        summary = summarise(run_episode(env, policy, VALIDATION_SEED_BASE + i)
-                            for i in range(self.config.eval_episodes))
+        summary = validation_summary(env, policy, self.config.eval_episodes, self._levels)
         self._record(timesteps, summary, vecnormalize)
+
+    @property
+    def _levels(self) -> tuple[int, ...]:
+        return self.config.eval_levels if self.config.ladder is not None else ()
 
     def _collect(self, timesteps: int, folder: Path, future: Future) -> None:
         self._record(timesteps, future.result(), folder)

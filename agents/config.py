@@ -14,6 +14,7 @@ from typing import Any, Literal
 
 from estimator.fileio import atomic_path, read_results
 from estimator.registry import PAPER_ESTIMATOR, default_estimator, estimator_names
+from quadenv.ladder import REFERENCE_LEVEL, check_kind, check_level
 from quadenv.observation import CHANNELS, IMPACT_OBS
 from quadenv.rates import CONTROL_RATE_HZ, LEGACY_CONTROL_HZ
 
@@ -26,6 +27,11 @@ MODEL_FILE, VECNORM_FILE = "model.zip", "vecnormalize.pkl"
 # env's ``base_action``). Read it with ``best_blind_action``.
 BEST_BLIND_FILE = "best_blind.json"
 ALGOS = ("ppo", "sac", "recurrent_ppo", "tqc")
+# A ladder run's model selection: its validation courses cycle through these levels, today's
+# difficulty 1 (REFERENCE_LEVEL) and the four above it, where a blind gait stops crossing
+# (docs/studies/ladder.md); the mean success over them rewards climbing, not one level.
+DEFAULT_EVAL_LEVELS = tuple(range(REFERENCE_LEVEL, REFERENCE_LEVEL + 5))
+DEFAULT_START_LEVEL = REFERENCE_LEVEL - 2
 
 TRACKED_PACKAGES = ("quadimpact", "stable-baselines3", "torch", "gymnasium", "pybullet",
                     "numpy", "numba", "filterpy")
@@ -74,7 +80,8 @@ class TrainConfig:
             "estimated_with_std", "true", "none"), on the event env's its arm (one of
             ``CHANNELS``: "blind", "currents", "estimated", "true").
         difficulty: terrain difficulty in [0, 1]; the target with a curriculum, and the
-            difficulty of every evaluation.
+            difficulty of every evaluation (a ladder run's validation courses are at
+            ``eval_levels`` instead).
         curriculum: on v0, ramp the difficulty from ``curriculum_start`` to ``difficulty``
             over the first ``curriculum_fraction`` of the timesteps; on an event env, the
             env's own adaptive curriculum (per env, on each episode's progress; legged_gym's
@@ -97,6 +104,13 @@ class TrainConfig:
         estimator: the contact estimator behind the estimated channel, a registered name
             (``estimator.registry``; the env's ``estimator``); None: the default at
             ``control_hz`` (``estimator.registry.default_estimator``), recorded by name.
+        ladder: an event env only: train on the terrain ladder of this kind
+            (``quadenv.ladder.LADDER_KINDS``) from level ``start_level``, with the env's
+            adaptive level curriculum when ``curriculum``; None: the env ID's course at
+            ``difficulty``.
+        start_level: the ladder level every training env starts at.
+        eval_levels: a ladder run's validation courses: course i is at level
+            ``eval_levels[i % len(eval_levels)]``; empty: ``DEFAULT_EVAL_LEVELS``.
     """
 
     algo: Literal["ppo", "sac", "recurrent_ppo", "tqc"] = "ppo"
@@ -118,6 +132,9 @@ class TrainConfig:
     env_kwargs: dict[str, Any] = field(default_factory=dict)
     control_hz: float = CONTROL_RATE_HZ
     estimator: str | None = None
+    ladder: str | None = None
+    start_level: int = DEFAULT_START_LEVEL
+    eval_levels: tuple[int, ...] = ()
 
     def __post_init__(self) -> None:
         import quadenv
@@ -151,9 +168,26 @@ class TrainConfig:
                 and 0 < self.curriculum_fraction <= 1):
             raise ValueError("difficulty and curriculum_start must be in [0, 1], "
                              "curriculum_fraction in (0, 1]")
+        self._check_ladder()
         for name in ("timesteps", "n_envs", "eval_freq", "eval_episodes", "checkpoint_freq"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+
+    def _check_ladder(self) -> None:
+        if {"ladder", "level"} & set(self.env_kwargs):
+            raise ValueError("set a ladder run with TrainConfig.ladder, start_level and "
+                             "eval_levels, not env_kwargs (evaluations set their own levels)")
+        if self.ladder is None:
+            if self.eval_levels:
+                raise ValueError("eval_levels needs a ladder (TrainConfig.ladder)")
+            return
+        if not self.is_event_env:
+            raise ValueError(f"a ladder run needs an event env (QuadImpactEvents-v0's family, "
+                             f"whose curriculum moves the level), not {self.env_id}")
+        check_kind(self.ladder)
+        check_level(self.start_level)
+        levels = tuple(check_level(k) for k in self.eval_levels) or DEFAULT_EVAL_LEVELS
+        object.__setattr__(self, "eval_levels", levels)  # a saved config's list, too
 
     def algo_kwargs(self) -> dict[str, Any]:
         """The algorithm's keyword arguments: defaults updated by ``hyperparams``."""
@@ -185,8 +219,9 @@ class TrainConfig:
     def env_make_kwargs(self, difficulty: float | None = None, evaluation: bool = False
                         ) -> dict[str, Any]:
         """``gym.make`` keyword arguments: a training env's (at ``difficulty``, default the
-        curriculum's start) or, with ``evaluation``, an evaluation env's (at the target
-        difficulty, no curriculum)."""
+        curriculum's start; a ladder run's on its ladder from ``start_level``) or, with
+        ``evaluation``, an evaluation env's (the env ID's course at the target difficulty,
+        no curriculum)."""
         if evaluation:
             difficulty = self.difficulty
         elif difficulty is None:
@@ -194,9 +229,20 @@ class TrainConfig:
         common = {"channel": self.channel, "difficulty": difficulty,
                   "control_hz": self.control_hz, "estimator": self.estimator}
         if self.is_event_env:
+            ladder = ({"ladder": self.ladder, "level": self.start_level}
+                      if self.ladder is not None and not evaluation else {})
             return {**common, "curriculum": self.curriculum and not evaluation,
-                    **self.env_kwargs}
+                    **ladder, **self.env_kwargs}
         return {**common, **self.env_kwargs}
+
+    def validation_env_kwargs(self) -> dict[str, Any]:
+        """``gym.make`` keyword arguments of the model-selection env: the evaluation env's,
+        on the run's ladder if it has one (each course's level from ``eval_levels``, set by
+        ``agents.rollout.validation_summary``)."""
+        kwargs = self.env_make_kwargs(evaluation=True)
+        if self.ladder is not None:
+            kwargs.update(ladder=self.ladder, level=self.eval_levels[0])
+        return kwargs
 
     def difficulty_at(self, timestep: int) -> float:
         """The curriculum's difficulty after ``timestep`` env steps (an event env's

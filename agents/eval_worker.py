@@ -14,16 +14,16 @@ from pathlib import Path
 
 import gymnasium as gym
 
-from agents.rollout import SPAWN, VALIDATION_SEED_BASE, run_episode, summarise
+from agents.rollout import SPAWN, validation_summary
 
 _ENVS: dict[str, gym.Env] = {}  # in a worker: one env per (env_id, kwargs), kept
 
 
-def evaluate_folder(env_id: str, env_kwargs: dict, algo: str, folder: str, episodes: int
-                    ) -> dict:
+def evaluate_folder(env_id: str, env_kwargs: dict, algo: str, folder: str, episodes: int,
+                    levels: tuple[int, ...] = ()) -> dict:
     """The deterministic policy saved in ``folder`` (model + VecNormalize statistics) on
-    the validation courses ``VALIDATION_SEED_BASE + i``, i < ``episodes``: ``summarise``'s
-    dict. Plain arguments, so it runs in a worker process."""
+    the validation courses (``agents.rollout.validation_summary``'s dict, at ``levels`` on
+    a ladder env). Plain arguments, so it runs in a worker process."""
     import torch
     from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
@@ -41,7 +41,7 @@ def evaluate_folder(env_id: str, env_kwargs: dict, algo: str, folder: str, episo
     stats.training, stats.norm_reward = False, False
 
     policy = DeterministicPolicy(model, stats.normalize_obs)
-    return summarise(run_episode(env, policy, VALIDATION_SEED_BASE + i) for i in range(episodes))
+    return validation_summary(env, policy, episodes, tuple(levels))
 
 
 class EvalWorker:
@@ -51,9 +51,9 @@ class EvalWorker:
         self._pool = ProcessPoolExecutor(1, mp_context=SPAWN)
 
     def submit(self, env_id: str, env_kwargs: dict, algo: str, folder: Path,
-               episodes: int) -> Future:
+               episodes: int, levels: tuple[int, ...] = ()) -> Future:
         return self._pool.submit(evaluate_folder, env_id, env_kwargs, algo, str(folder),
-                                 episodes)
+                                 episodes, tuple(levels))
 
     def close(self) -> None:
         self._pool.shutdown(wait=True, cancel_futures=False)

@@ -88,15 +88,16 @@ def constant_action(candidate: tuple[float, float, float],
     return action
 
 
-def episode_steps(env: gym.Env, policy: Policy, seed: int
+def episode_steps(env: gym.Env, policy: Policy, seed: int, options: dict | None = None
                   ) -> Iterator[tuple[np.ndarray | None, float, dict]]:
-    """One episode of ``policy`` from ``env.reset(seed=seed)`` (a policy with a ``reset``
-    method, e.g. a recurrent one, is reset first) until it terminates or is truncated.
+    """One episode of ``policy`` from ``env.reset(seed=seed, options=options)`` (a policy
+    with a ``reset`` method, e.g. a recurrent one, is reset first) until it terminates or is
+    truncated.
 
     Yields ``(action, reward, info)``: first ``(None, 0.0, reset_info)``, then one per
     env step.
     """
-    obs, info = env.reset(seed=seed)
+    obs, info = env.reset(seed=seed, options=options)
     if hasattr(policy, "reset"):
         policy.reset()
     yield None, 0.0, info
@@ -108,9 +109,10 @@ def episode_steps(env: gym.Env, policy: Policy, seed: int
             return
 
 
-def run_episode(env: gym.Env, policy: Policy, seed: int) -> EpisodeStats:
+def run_episode(env: gym.Env, policy: Policy, seed: int, options: dict | None = None
+                ) -> EpisodeStats:
     """One episode (``episode_steps``), summarised."""
-    episode = episode_steps(env, policy, seed)
+    episode = episode_steps(env, policy, seed, options)
     _, _, info = next(episode)
     start_x, dt = info["x_position"], env.unwrapped.dt
     steps, total, impacts, estimated, true, work = 0, 0.0, [], [], [], 0.0
@@ -166,6 +168,25 @@ def summarise(episodes: Iterable[EpisodeStats]) -> dict[str, float | int | None]
         "contact_f1": mean(e.contact_f1 for e in eps),
         "cost_of_transport": mean(e.cost_of_transport for e in eps),
     }
+
+
+def validation_summary(env: gym.Env, policy: Policy, episodes: int,
+                       levels: tuple[int, ...] = ()) -> dict:
+    """``summarise`` of ``policy`` on the validation courses ``VALIDATION_SEED_BASE + i``,
+    i < ``episodes`` (model selection in training). On a ladder env, course i is at level
+    ``levels[i % len(levels)]``, and ``"success_by_level"`` maps each level to its success
+    rate."""
+    levels = tuple(levels)
+    rows = [run_episode(env, policy, VALIDATION_SEED_BASE + i,
+                        {"level": levels[i % len(levels)]} if levels else None)
+            for i in range(episodes)]
+    summary = summarise(rows)
+    if levels:
+        summary["success_by_level"] = {
+            str(k): float(np.mean([r.success for i, r in enumerate(rows)
+                                   if levels[i % len(levels)] == k]))
+            for k in sorted(set(levels[:episodes]))}
+    return summary
 
 
 def episode_rows(episodes: Iterable[EpisodeStats]) -> list[dict]:

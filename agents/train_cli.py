@@ -2,7 +2,8 @@
 
 ``quadimpact-train`` and ``python train_rl.py`` both run ``main``.
 
-    python train_rl.py                       # PPO, the event env's mixed course, estimated arm
+    python train_rl.py                       # PPO, the event env's mixed ladder, estimated arm
+    python train_rl.py --ladder none --no-leveling   # issue 31's main job: today's mixed course
     python train_rl.py --channel true --base-action nominal
     python train_rl.py --env QuadImpact-v0 --algo sac --channel none --out runs/sac-none
     python train_rl.py --resume runs/ppo-estimated-s0 [--timesteps 600000]
@@ -32,8 +33,10 @@ class _DeprecatedImpactObs(argparse.Action):
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
-    from agents.config import ALGOS, CHANNELS, IMPACT_OBS, TrainConfig, best_blind_action
+    from agents.config import (ALGOS, CHANNELS, DEFAULT_EVAL_LEVELS, DEFAULT_START_LEVEL,
+                               IMPACT_OBS, TrainConfig, best_blind_action)
     from quadenv import ENV_IDS, EVENT_ENV_IDS
+    from quadenv.ladder import LADDER_KINDS, TOP_LEVEL
 
     defaults = TrainConfig()
     parser = argparse.ArgumentParser(
@@ -67,10 +70,19 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                              f"mixed course {best_blind_action('mixed')} (the policy learns a "
                              "residual on it) or the nominal trot. None: best-blind for an event "
                              "env, nominal for v0")
-    parser.add_argument("--leveling", action="store_true",
+    parser.add_argument("--leveling", action=argparse.BooleanOptionalAction, default=None,
                         help="event env: the IMU leveling reflex under the gait "
-                             "(quadenv.leveling; off in the study and by default; a resumed "
-                             "run keeps its own)")
+                             "(quadenv.leveling). None: on for an event env (a resumed run "
+                             "keeps its own)")
+    parser.add_argument("--ladder", choices=[*LADDER_KINDS, "none"], default=None,
+                        help="event env: train on the terrain ladder of this kind "
+                             "(quadenv.ladder), the level moved by the curriculum; none: the "
+                             "env ID's course at --difficulty. None: mixed for an event env")
+    parser.add_argument("--start-level", type=int, default=DEFAULT_START_LEVEL,
+                        help=f"ladder: every training env's first level (0..{TOP_LEVEL})")
+    parser.add_argument("--eval-levels", type=int, nargs="+", default=list(DEFAULT_EVAL_LEVELS),
+                        help="ladder: the validation courses cycle through these levels "
+                             "(model selection: their mean success)")
     parser.add_argument("--estimator", default=None,
                         help="the contact estimator behind the estimated channel, by its "
                              "registered name (estimator.registry: momentum-hybrid, "
@@ -120,17 +132,23 @@ def config_from_args(args: argparse.Namespace):
         base = args.base_action or ("best-blind" if event_env else "nominal")
         env_kwargs = ({"base_action": list(best_blind_action("mixed"))} if base == "best-blind"
                       else {})
-        if args.leveling:
-            if not event_env:
-                sys.exit(f"quadimpact-train: error: --leveling needs an event env "
-                         f"(QuadImpactEvents-v0's family), not {args.env}")
+        if args.leveling and not event_env:
+            sys.exit(f"quadimpact-train: error: --leveling needs an event env "
+                     f"(QuadImpactEvents-v0's family), not {args.env}")
+        if args.ladder not in (None, "none") and not event_env:
+            sys.exit(f"quadimpact-train: error: --ladder needs an event env "
+                     f"(QuadImpactEvents-v0's family), not {args.env}")
+        if event_env if args.leveling is None else args.leveling:
             env_kwargs["leveling"] = True
+        ladder = (("mixed" if event_env else None) if args.ladder is None
+                  else None if args.ladder == "none" else args.ladder)
         try:
             config = TrainConfig(
                 algo=args.algo, env_id=args.env, channel=args.channel,
                 difficulty=args.difficulty, curriculum=curriculum, env_kwargs=env_kwargs,
                 n_envs=args.n_envs, vec_env=args.vec_env, seed=args.seed,
-                control_hz=args.control_hz,
+                control_hz=args.control_hz, ladder=ladder, start_level=args.start_level,
+                eval_levels=tuple(args.eval_levels) if ladder is not None else (),
                 **({} if args.estimator is None else {"estimator": args.estimator}),
                 eval_freq=args.eval_freq,
                 eval_episodes=args.eval_episodes, eval_workers=args.eval_workers,

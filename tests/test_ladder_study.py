@@ -42,11 +42,19 @@ def test_the_blind_search_improves_on_a_bad_start_and_the_ladder_reads_its_pick(
     pick."""
     from studies import ladder_blind
 
-    search = ladder_blind.search("bars", 10, False, [-1.0, 0.0, 0.0] * 4, courses=1,
-                                 generations=2, population=4, sigma=0.8, workers=1)
-    assert len(search["history"]) == 2 and search["evaluations"] == 8
-    first = search["history"][0]
-    assert search["best"]["score"] >= first["score"]
+    start = [-1.0, 0.0, 0.0] * 4
+    search = ladder_blind.search("bars", 10, False, start, courses=1, generations=2,
+                                 population=4, sigma=0.8, workers=1, finalists=2,
+                                 recheck_courses=1)
+    assert len(search["history"]) == 2 and search["evaluations"] == 8 + 3
+    # The recheck: the start point and the two best distinct candidates, on a fresh course.
+    finalists = search["finalists"]
+    assert [f["start"] for f in finalists] == [True, False, False]
+    assert finalists[0]["candidate"] == start
+    assert finalists[1]["candidate"] != finalists[2]["candidate"]
+    assert finalists[1]["search_score"] >= finalists[2]["search_score"]  # ranked
+    assert search["best"] == max(finalists, key=lambda f: f["score"])
+    assert finalists[1]["search_score"] == max(h["score"] for h in search["history"])
     assert all(-1.0 <= v <= 1.0 for v in search["best"]["candidate"])
     picks = tmp_path / "picks"
     from estimator.fileio import write_results
