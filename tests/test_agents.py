@@ -298,16 +298,73 @@ def test_train_rl_help() -> None:
     assert bad.returncode != 0 and "difficulty" in bad.stderr
 
 
-def test_train_cli_leveling_goes_into_the_env_kwargs_of_an_event_env_only(tmp_path) -> None:
+def test_train_cli_leveling_is_on_by_default_in_an_event_env_only(tmp_path) -> None:
     from agents.train_cli import config_from_args, parse_args
 
-    config, _ = config_from_args(parse_args(["--leveling", "--out", str(tmp_path)]))
+    config, _ = config_from_args(parse_args(["--out", str(tmp_path)]))
     assert config.env_kwargs["leveling"] is True
     assert config.env_make_kwargs(evaluation=True)["leveling"] is True
-    plain, _ = config_from_args(parse_args(["--out", str(tmp_path)]))
+    plain, _ = config_from_args(parse_args(["--no-leveling", "--out", str(tmp_path)]))
     assert "leveling" not in plain.env_kwargs
+    v0, _ = config_from_args(parse_args(["--env", "QuadImpact-v0", "--out", str(tmp_path)]))
+    assert "leveling" not in v0.env_kwargs and v0.ladder is None
     with pytest.raises(SystemExit, match="--leveling needs an event env"):
         config_from_args(parse_args(["--env", "QuadImpact-v0", "--leveling"]))
+
+
+def test_the_main_job_trains_on_the_mixed_ladder_and_selects_over_levels(tmp_path) -> None:
+    """The event env's training envs climb the ladder from the start level with their
+    curriculum; the evaluation env (quadimpact-evaluate) is the env ID's course; model
+    selection cycles through the eval levels."""
+    from agents.config import DEFAULT_EVAL_LEVELS, DEFAULT_START_LEVEL, config_from_record
+    from agents.train_cli import config_from_args, parse_args
+
+    config, _ = config_from_args(parse_args(["--out", str(tmp_path)]))
+    assert (config.ladder, config.start_level, config.eval_levels, config.curriculum) == (
+        "mixed", DEFAULT_START_LEVEL, DEFAULT_EVAL_LEVELS, True)
+    training = config.env_make_kwargs()
+    assert (training["ladder"], training["level"], training["curriculum"]) == (
+        "mixed", DEFAULT_START_LEVEL, True)
+    assert "ladder" not in config.env_make_kwargs(evaluation=True)
+    validation = config.validation_env_kwargs()
+    assert (validation["ladder"], validation["curriculum"]) == ("mixed", False)
+    # A saved config (JSON lists) loads as the same config.
+    saved = json.loads(json.dumps(dataclasses.asdict(config)))
+    assert config_from_record(saved) == config
+    off, _ = config_from_args(parse_args(["--ladder", "none", "--out", str(tmp_path)]))
+    assert off.ladder is None and off.eval_levels == () and "ladder" not in off.env_make_kwargs()
+    steps, _ = config_from_args(parse_args(["--ladder", "steps", "--start-level", "2",
+                                            "--eval-levels", "3", "5", "--out", str(tmp_path)]))
+    assert (steps.ladder, steps.start_level, steps.eval_levels) == ("steps", 2, (3, 5))
+    with pytest.raises(SystemExit, match="--ladder needs an event env"):
+        config_from_args(parse_args(["--env", "QuadImpact-v0", "--ladder", "mixed"]))
+
+
+@pytest.mark.parametrize(("overrides", "message"), [
+    ({"env_id": "QuadImpact-v0", "ladder": "mixed"}, "needs an event env"),
+    ({"env_id": "QuadImpactEvents-v0", "eval_levels": (6,)}, "needs a ladder"),
+    ({"env_id": "QuadImpactEvents-v0", "ladder": "hills"}, "terrain kind is one of"),
+    ({"env_id": "QuadImpactEvents-v0", "ladder": "bars", "start_level": 15}, "0..14"),
+    ({"env_id": "QuadImpactEvents-v0", "ladder": "bars", "eval_levels": (6, -1)}, "0..14"),
+    ({"env_id": "QuadImpactEvents-v0", "env_kwargs": {"ladder": "bars"}}, "TrainConfig.ladder"),
+])
+def test_bad_ladder_training_settings_are_refused(overrides, message) -> None:
+    with pytest.raises(ValueError, match=message):
+        TrainConfig(**overrides)
+
+
+def test_validation_courses_cycle_through_the_eval_levels() -> None:
+    """Course i at eval level i mod n; the summary splits success by level. The nominal
+    trot crosses flat ground (level 0) and falls or stalls at the top of the mixed ladder."""
+    from agents.rollout import validation_summary
+    from quadenv.ladder import TOP_LEVEL
+
+    env = gym.make("quadenv:QuadImpactEvents-v0", channel="blind", ladder="mixed")
+    zero = np.zeros(env.action_space.shape)
+    summary = validation_summary(env, lambda obs: zero, 2, (0, TOP_LEVEL))
+    env.close()
+    assert summary["episodes"] == 2
+    assert summary["success_by_level"] == {"0": 1.0, str(TOP_LEVEL): 0.0}
 
 
 @pytest.mark.slow
