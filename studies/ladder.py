@@ -14,8 +14,9 @@ Controllers (``CONTROLLERS``), all on ``QuadImpactEvents-v0``'s gait at the env'
   numbers (``quadimpact-ladder-blind``, ``--blind-picks``) where it was searched, else the
   mixed course's pick shipped in ``agents/data/best_blind.json``;
 * ``scripted-estimated``, ``scripted-true`` (and ``+reflex``): the scripted event gait of
-  ``studies.scripted`` on top of that constant (the env's ``base_action``), fed the
-  estimated or PyBullet's true contact channel;
+  ``studies.scripted`` on top of that constant (the env's ``base_action``: the level's pick
+  of the same reflex setting where there is one), fed the estimated or PyBullet's true
+  contact channel;
 * ``--policy RUN``: a saved policy (its own env settings), deterministic, named after the
   run folder.
 
@@ -66,14 +67,16 @@ class _Scripted:
         return self.controller(obs)
 
 
-def controller_env(name: str, kind: str):
-    """(env, policy) of controller ``name`` on the ladder of ``kind`` (cached per worker)."""
+def controller_env(name: str, kind: str, base: list[float] | None = None):
+    """(env, policy) of controller ``name`` on the ladder of ``kind`` (cached per worker);
+    ``base``: the 12 swing numbers a blind or scripted controller acts on instead of the
+    mixed course's shipped constant."""
     import gymnasium as gym
 
     from agents.config import best_blind_action
-    from agents.rollout import constant_action
+    from quadenv.event_env import N_ACTIONS
 
-    key = (name, kind)
+    key = (name, kind, None if base is None else tuple(base))
     if key in _ENVS:
         return _ENVS[key]
     if name.startswith("policy:"):
@@ -87,18 +90,18 @@ def controller_env(name: str, kind: str):
         raise ValueError(f"unknown controller {name!r}; choose from {CONTROLLERS} or "
                          "policy:RUN")
     reflex = name.endswith("+reflex")
-    constant = list(best_blind_action("mixed"))
+    swing = np.zeros(N_ACTIONS)  # the 12 swing numbers, the reflex entries 0
+    swing[:12] = list(best_blind_action("mixed")) * 4 if base is None else list(base)
     if name == "nominal":
         env = gym.make(f"quadenv:{ENV_ID}", channel="blind", ladder=kind)
         policy = (lambda zero: (lambda obs: zero))(np.zeros(env.action_space.shape))
     elif name.startswith("blind"):
         env = gym.make(f"quadenv:{ENV_ID}", channel="blind", ladder=kind, leveling=reflex)
-        action = constant_action(tuple(constant), env.action_space.shape)
-        policy = (lambda a: (lambda obs: a))(action)
+        policy = (lambda a: (lambda obs: a))(swing)
     else:
         channel = name.split("-")[1].split("+")[0]
         env = gym.make(f"quadenv:{ENV_ID}", channel=channel, ladder=kind, leveling=reflex,
-                       base_action=tuple(constant))
+                       base_action=tuple(swing))
         policy = _Scripted(env, channel)
     _ENVS[key] = env, policy
     return _ENVS[key]
@@ -122,14 +125,10 @@ def run_course(name: str, kind: str, level: int, seed: int,
                picks_path: str | None = None) -> dict:
     """One course of ``kind`` at ``level`` (seed ``seed``) under controller ``name``; the
     blind controllers act the level's searched pick where ``picks_path`` has one."""
-    env, policy = controller_env(name, kind)
+    pick = None if name in ("nominal",) or name.startswith("policy:") else \
+        blind_pick(picks_path, kind, level, name.endswith("+reflex"))
+    env, policy = controller_env(name, kind, pick)
     env.unwrapped.level = check_level(level)  # the next reset's level
-    pick = blind_pick(picks_path, kind, level, name.endswith("+reflex")) \
-        if name.startswith("blind") else None
-    if pick is not None:
-        action = np.zeros(env.action_space.shape)
-        action[:12] = pick
-        policy = (lambda a: (lambda obs: a))(action)
     stats = run_episode(env, policy, seed)
     return {"controller": name, "kind": kind, "level": level, "seed": seed,
             "searched_pick": pick is not None,
@@ -172,11 +171,13 @@ def markdown(results: dict) -> str:
              f"every controller; wall time {results['wall_seconds']:.0f} s. Mean [95 % "
              "bootstrap interval over courses]. Level reached: the highest level with "
              "success ≥ 0.5, [its 95 % bootstrap interval]. "
-             + ("The blind controllers act each level's CMA-ES pick "
+             + ("The blind controllers act, and the scripted ones act on, each level's CMA-ES "
+                "pick "
                 f"(`{results['blind_picks']}`) where it was searched, else the mixed course's "
                 "shipped constant." if results.get("blind_picks") else
-                "The blind controllers act the mixed course's shipped constant at every "
-                "level (no per-level search given: `--blind-picks`)."),
+                "The blind controllers act, and the scripted ones act on, the mixed course's "
+                "shipped constant at every level (no per-level search given: "
+                "`--blind-picks`)."),
              "", "## The ladder", "", ladder_table(), "", "## Terrain level reached", "",
              "| controller | " + " | ".join(results["kinds"]) + " |",
              "|---|" + "---|" * len(results["kinds"])]

@@ -63,3 +63,8 @@ def test_the_blind_search_improves_on_a_bad_start_and_the_ladder_reads_its_pick(
     assert ladder.blind_pick(str(picks), "bars", 10, False) == search["best"]["candidate"]
     assert ladder.run_course("blind", "bars", 10, 1_010_000, str(picks))["searched_pick"]
     assert not ladder.run_course("blind", "bars", 8, 1_010_000, str(picks))["searched_pick"]
+    # The scripted gait rides on the level's pick of its reflex setting.
+    assert ladder.run_course("scripted-true", "bars", 10, 1_010_000, str(picks))[
+        "searched_pick"]
+    assert not ladder.run_course("scripted-true+reflex", "bars", 10, 1_010_000,
+                                 str(picks))["searched_pick"]
