@@ -45,6 +45,7 @@ CONTROLLERS = ("nominal", "blind", "blind+reflex", "scripted-estimated",
                "scripted-estimated+reflex", "scripted-true", "scripted-true+reflex")
 METRICS = ("success", "fall", "distance", "cost_of_transport", "peak_impact")
 ENV_ID = "QuadImpactEvents-v0"
+DEFAULT_COURSE_LENGTH = 6.0  # m: the env's default finish line
 _ENVS: dict = {}  # per worker process: envs by (controller, kind)
 _PICKS: dict = {}  # per worker process: the blind picks by file
 
@@ -66,14 +67,16 @@ class _Scripted:
         return self.controller(obs)
 
 
-def controller_env(name: str, kind: str):
-    """(env, policy) of controller ``name`` on the ladder of ``kind`` (cached per worker)."""
+def controller_env(name: str, kind: str, course_length: float = DEFAULT_COURSE_LENGTH):
+    """(env, policy) of controller ``name`` on the ladder of ``kind`` (cached per worker);
+    ``course_length``: the finish line's x of every controller but a saved policy (which
+    keeps its own)."""
     import gymnasium as gym
 
     from agents.config import best_blind_action
     from agents.rollout import constant_action
 
-    key = (name, kind)
+    key = (name, kind, float(course_length))
     if key in _ENVS:
         return _ENVS[key]
     if name.startswith("policy:"):
@@ -88,17 +91,19 @@ def controller_env(name: str, kind: str):
                          "policy:RUN")
     reflex = name.endswith("+reflex")
     constant = list(best_blind_action("mixed"))
+    length = {"course_length": float(course_length)}
     if name == "nominal":
-        env = gym.make(f"quadenv:{ENV_ID}", channel="blind", ladder=kind)
+        env = gym.make(f"quadenv:{ENV_ID}", channel="blind", ladder=kind, **length)
         policy = (lambda zero: (lambda obs: zero))(np.zeros(env.action_space.shape))
     elif name.startswith("blind"):
-        env = gym.make(f"quadenv:{ENV_ID}", channel="blind", ladder=kind, leveling=reflex)
+        env = gym.make(f"quadenv:{ENV_ID}", channel="blind", ladder=kind, leveling=reflex,
+                       **length)
         action = constant_action(tuple(constant), env.action_space.shape)
         policy = (lambda a: (lambda obs: a))(action)
     else:
         channel = name.split("-")[1].split("+")[0]
         env = gym.make(f"quadenv:{ENV_ID}", channel=channel, ladder=kind, leveling=reflex,
-                       base_action=tuple(constant))
+                       base_action=tuple(constant), **length)
         policy = _Scripted(env, channel)
     _ENVS[key] = env, policy
     return _ENVS[key]
@@ -119,10 +124,13 @@ def blind_pick(picks_path: str | None, kind: str, level: int, reflex: bool
 
 
 def run_course(name: str, kind: str, level: int, seed: int,
-               picks_path: str | None = None) -> dict:
+               picks_path: str | None = None,
+               course_length: float = DEFAULT_COURSE_LENGTH) -> dict:
     """One course of ``kind`` at ``level`` (seed ``seed``) under controller ``name``; the
-    blind controllers act the level's searched pick where ``picks_path`` has one."""
-    env, policy = controller_env(name, kind)
+    blind controllers act the level's searched pick where ``picks_path`` has one.
+    ``course_length``: as ``controller_env``'s (the arms study's runs may walk shorter
+    courses)."""
+    env, policy = controller_env(name, kind, course_length)
     env.unwrapped.level = check_level(level)  # the next reset's level
     pick = blind_pick(picks_path, kind, level, name.endswith("+reflex")) \
         if name.startswith("blind") else None
