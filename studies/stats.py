@@ -262,9 +262,7 @@ def level_reached(success: dict[int, Sequence[float]], threshold: float = 0.5,
                              f"finite values, got {success[k]!r}")
 
     def reached(means: np.ndarray) -> np.ndarray:  # (..., levels) -> (...)
-        passed = means >= threshold
-        index = np.where(passed, np.arange(len(levels)), -1).max(axis=-1)
-        return np.where(index >= 0, np.asarray(levels)[np.maximum(index, 0)], -1)
+        return reached_levels(means, levels, threshold)
 
     point = int(reached(np.array([values.mean() for values in outcomes])))
     rng = np.random.default_rng(seed)
@@ -272,3 +270,198 @@ def level_reached(success: dict[int, Sequence[float]], threshold: float = 0.5,
                      for values in outcomes], axis=-1)
     low, high = np.percentile(reached(boot), [2.5, 97.5])
     return point, int(np.floor(low)), int(np.ceil(high))
+
+
+def reached_levels(means: np.ndarray, levels: Sequence[int], threshold: float = 0.5
+                   ) -> np.ndarray:
+    """(..., len(levels)) mean successes, one per level of ``levels`` (ascending) -> (...)
+    the level reached: the highest level with mean success >= ``threshold``, -1 where none."""
+    passed = np.asarray(means) >= threshold
+    index = np.where(passed, np.arange(len(levels)), -1).max(axis=-1)
+    return np.where(index >= 0, np.asarray(levels)[np.maximum(index, 0)], -1)
+
+
+# ---------------------------------------------------------------- levels reached over seeds
+# A ladder study's arm is ``seeds`` runs, each scored on the same courses at every level: an
+# outcome is a list (one entry per seed) of (levels, courses) arrays. A run's metric is its
+# level reached (``reached_levels`` of its per-level means); an arm's, the mean over seeds.
+# The bootstrap is crossed as above: a replicate draws the seeds and, per level, one multiset
+# of courses that every drawn seed of every row walks. The tests see only the runs' levels.
+
+EXACT_LIMIT = 200_000  # at most this many arrangements are enumerated; beyond, drawn
+RANDOM_ARRANGEMENTS = 100_000
+
+
+def _level_arrays(outcomes: Sequence[np.ndarray], name: str) -> list[np.ndarray]:
+    arrays = [np.asarray(o, dtype=float) for o in outcomes]
+    if not arrays or any(a.ndim != 2 or a.size == 0 for a in arrays):
+        raise ValueError(f"{name}: need at least one seed, each a (levels, courses) array")
+    if len({a.shape for a in arrays}) != 1:
+        raise ValueError(f"{name}: every seed needs the same levels and courses; got "
+                         f"{sorted({a.shape for a in arrays})}")
+    if any(not np.isfinite(a).all() for a in arrays):
+        raise ValueError(f"{name}: outcomes must be finite")
+    return arrays
+
+
+def run_levels(outcomes: Sequence[np.ndarray], levels: Sequence[int],
+               threshold: float = 0.5) -> np.ndarray:
+    """Each run's level reached (ints), from its (levels, courses) outcomes."""
+    arrays = _level_arrays(outcomes, "run_levels")
+    return reached_levels(np.stack(arrays).mean(axis=2), levels, threshold).astype(int)
+
+
+def level_counts(n_levels: int, n_courses: int, rng: np.random.Generator,
+                 resamples: int = BOOTSTRAP_RESAMPLES) -> np.ndarray:
+    """(resamples, n_levels, n_courses): how often each course of each level is drawn."""
+    return rng.multinomial(n_courses, np.full(n_courses, 1.0 / n_courses),
+                           size=(resamples, n_levels))
+
+
+def level_means(outcomes: Sequence[np.ndarray], levels: Sequence[int], counts: np.ndarray,
+                picks: np.ndarray, threshold: float = 0.5) -> np.ndarray:
+    """Replicates (resamples,) of the arm's mean level reached: each replicate's courses
+    (``level_counts``) and seeds (``seed_picks``)."""
+    arrays = np.stack(_level_arrays(outcomes, "level_means"))  # (seeds, levels, courses)
+    if counts.shape[1:] != arrays.shape[1:]:
+        raise ValueError(f"level_means: counts {counts.shape} do not fit {arrays.shape}")
+    means = np.einsum("rlc,nlc->rnl", counts, arrays) / arrays.shape[2]
+    reached = reached_levels(means, levels, threshold)  # (resamples, seeds)
+    return np.take_along_axis(reached, picks, axis=1).mean(axis=1)
+
+
+def level_interval(outcomes: Sequence[np.ndarray], levels: Sequence[int],
+                   rng: np.random.Generator, resamples: int = BOOTSTRAP_RESAMPLES,
+                   threshold: float = 0.5) -> Interval:
+    """The arm's mean level reached with its crossed bootstrap interval."""
+    arrays = _level_arrays(outcomes, "level_interval")
+    counts = level_counts(arrays[0].shape[0], arrays[0].shape[1], rng, resamples)
+    reps = level_means(arrays, levels, counts, seed_picks(len(arrays), rng, resamples),
+                       threshold)
+    low, high = _percentiles(reps)
+    return Interval(float(run_levels(arrays, levels, threshold).mean()), low, high)
+
+
+def _p_of(null: np.ndarray, observed: float, alternative: str) -> float:
+    """The share of a null distribution at or beyond ``observed`` (two-sided: twice the
+    smaller tail, at most 1), with a tolerance for the means' rounding."""
+    tol = 1e-9 * max(1.0, abs(observed))
+    greater, less = float(np.mean(null >= observed - tol)), float(np.mean(null <= observed + tol))
+    return {"greater": greater, "less": less}.get(alternative, min(1.0, 2 * min(greater, less)))
+
+
+def sign_flip_p(differences: Sequence[float], alternative: str = "two-sided",
+                rng: np.random.Generator | None = None) -> float:
+    """The sign-flip (one-sample permutation) test of mean(differences) against 0: exact
+    over every sign pattern (up to ``EXACT_LIMIT``), else over ``RANDOM_ARRANGEMENTS``
+    drawn from ``rng``."""
+    d = np.asarray(differences, dtype=float)
+    if alternative not in ALTERNATIVES or d.ndim != 1 or d.size == 0:
+        raise ValueError("sign_flip_p needs a non-empty 1-D array and an alternative of "
+                         f"{ALTERNATIVES}")
+    if 2 ** d.size <= EXACT_LIMIT:
+        signs = 1 - 2 * ((np.arange(2 ** d.size)[:, None] >> np.arange(d.size)) & 1)
+    else:
+        signs = (rng or np.random.default_rng(0)).choice([-1, 1], (RANDOM_ARRANGEMENTS, d.size))
+    return _p_of((signs * d).mean(axis=1), float(d.mean()), alternative)
+
+
+def permutation_p(a: Sequence[float], b: Sequence[float], alternative: str = "two-sided",
+                  rng: np.random.Generator | None = None) -> float:
+    """The permutation test of mean(a) - mean(b) for independent samples: exact over every
+    split of the pooled values into groups of len(a) and len(b) (up to ``EXACT_LIMIT``),
+    else over ``RANDOM_ARRANGEMENTS`` drawn from ``rng``."""
+    from itertools import combinations
+    from math import comb
+
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    if alternative not in ALTERNATIVES or a.ndim != 1 or b.ndim != 1 or not (a.size and b.size):
+        raise ValueError("permutation_p needs two non-empty 1-D arrays and an alternative "
+                         f"of {ALTERNATIVES}")
+    pooled, n = np.concatenate([a, b]), a.size
+    if comb(pooled.size, n) <= EXACT_LIMIT:
+        groups = np.zeros((comb(pooled.size, n), pooled.size), dtype=bool)
+        for row, chosen in enumerate(combinations(range(pooled.size), n)):
+            groups[row, list(chosen)] = True
+    else:
+        generator = rng or np.random.default_rng(0)
+        order = np.argsort(generator.random((RANDOM_ARRANGEMENTS, pooled.size)), axis=1)
+        groups = order < n
+    null = (groups @ pooled) / n - (~groups @ pooled) / b.size
+    return _p_of(null, float(a.mean() - b.mean()), alternative)
+
+
+@dataclass(frozen=True)
+class LevelComparison:
+    """Arm a against row b in level reached.
+
+    Attributes:
+        difference: mean level reached of a minus b's.
+        interval: the crossed bootstrap's interval of the difference.
+        bootstrap_p: its share of replicates on the wrong side of zero (as ``Comparison``'s).
+        test: "permutation" (independent runs: exact over the splits of the seeds),
+            "sign-flip, paired" (rows of the same runs: the per-run differences) or
+            "sign-flip, against a baseline" (a's levels minus b's one level).
+        p: that test's p (``alternative``).
+        welch_p: Welch's t-test on the levels, independent runs only (a check), None with
+            fewer than 2 seeds a side or no spread.
+        levels_a, levels_b: the runs' levels reached.
+    """
+
+    difference: float
+    interval: Interval
+    bootstrap_p: float
+    test: str
+    p: float
+    welch_p: float | None
+    alternative: str
+    levels_a: tuple[int, ...]
+    levels_b: tuple[int, ...]
+
+    def as_dict(self) -> dict:
+        return {"difference": self.difference, "interval": self.interval.as_dict(),
+                "bootstrap_p": self.bootstrap_p, "test": self.test, "p": self.p,
+                "welch_p": self.welch_p, "alternative": self.alternative,
+                "levels_a": list(self.levels_a), "levels_b": list(self.levels_b)}
+
+
+def compare_levels(a: Sequence[np.ndarray], b: Sequence[np.ndarray], levels: Sequence[int],
+                   rng: np.random.Generator, alternative: str = "two-sided",
+                   paired: bool = False, baseline: bool = False,
+                   resamples: int = BOOTSTRAP_RESAMPLES, threshold: float = 0.5
+                   ) -> LevelComparison:
+    """Arm ``a`` against row ``b`` in level reached, both (levels, courses) outcomes per
+    seed on the same courses. ``paired``: rows of the same runs; ``baseline``: b is one
+    controller without seeds (a baseline: its one row serves every replicate)."""
+    if alternative not in ALTERNATIVES:
+        raise ValueError(f"alternative must be one of {ALTERNATIVES}, got {alternative!r}")
+    a_arrays = _level_arrays(a, "compare_levels (a)")
+    b_arrays = _level_arrays(b, "compare_levels (b)")
+    if a_arrays[0].shape != b_arrays[0].shape:
+        raise ValueError("compare_levels: a and b need the same levels and courses")
+    if paired and len(a_arrays) != len(b_arrays):
+        raise ValueError("compare_levels: paired rows need the same runs")
+    if baseline and len(b_arrays) != 1:
+        raise ValueError("compare_levels: a baseline is one row")
+    counts = level_counts(*a_arrays[0].shape, rng, resamples)
+    a_picks = seed_picks(len(a_arrays), rng, resamples)
+    b_picks = (a_picks if paired else np.zeros((resamples, 1), dtype=int) if baseline
+               else seed_picks(len(b_arrays), rng, resamples))
+    diffs = (level_means(a_arrays, levels, counts, a_picks, threshold)
+             - level_means(b_arrays, levels, counts, b_picks, threshold))
+    la, lb = run_levels(a_arrays, levels, threshold), run_levels(b_arrays, levels, threshold)
+    difference = float(la.mean() - lb.mean())
+    welch = None
+    if paired:
+        test, p = "sign-flip, paired", sign_flip_p(la - lb, alternative, rng)
+    elif baseline:
+        test, p = "sign-flip, against a baseline", sign_flip_p(la - lb[0], alternative, rng)
+    else:
+        test, p = "permutation", permutation_p(la, lb, alternative, rng)
+        if min(la.size, lb.size) >= 2 and (la.std() > 0 or lb.std() > 0):
+            welch = float(stats.ttest_ind(la, lb, equal_var=False,
+                                          alternative=alternative).pvalue)
+    low, high = _percentiles(diffs)
+    return LevelComparison(difference, Interval(difference, low, high),
+                           _bootstrap_p(diffs, alternative), test, p, welch, alternative,
+                           tuple(int(x) for x in la), tuple(int(x) for x in lb))
