@@ -111,3 +111,92 @@ def cached_score(path: Path, episodes: int, timesteps: int, variant: str = "poli
     fresh = ((cached["episodes"], cached["timesteps"]) == (episodes, timesteps)
              and cached.get("overrides", expected) == expected)
     return cached if fresh and on_test_courses(cached["rows"], episodes) else None
+
+
+# ------------------------------------------------------------------ the ladder design
+# The arms study on the terrain ladder (issue 33: "the study on the ladder, with power"),
+# ``python -m studies.arms --ladder mixed``. Every arm trains with the IMU leveling reflex on
+# the ladder of one kind (TrainConfig.ladder, the env's adaptive level curriculum from
+# TrainConfig's start level), each policy a residual on the same base action as above; each
+# run's final policy then walks the ladder's test courses at every level.
+
+LADDER_ARMS = ("blind", "estimated", "true")
+# The estimated arm's test-time ablations on the ladder: ABLATIONS' entries of these names
+# (the same env overrides; "shuffled features", a diagnostic outside the first study's
+# preregistration, is left out of this one's plan).
+LADDER_ABLATIONS = ("shuffled channel", "true channel swapped in")
+LADDER_DEFAULTS = {"seeds": 5, "timesteps": 2_000_000, "eval_freq": 50_000,
+                   "eval_episodes": 10, "checkpoint_freq": 50_000, "test_episodes": 20,
+                   "levels": tuple(range(15)), "runs": "runs/study_ladder",
+                   "out": "results/study_ladder"}
+# The per-level CMA-ES picks of quadimpact-ladder-blind (the best blind controller with the
+# reflex where a level was searched; the shipped mixed constant elsewhere).
+LADDER_BLIND_PICKS = checkout_results("ladder_blind")
+# The success a level needs to count as reached (studies.stats.level_reached).
+LEVEL_THRESHOLD = 0.5
+# Declared before any run of the ladder design (issue 33). The metric is per run: its level
+# reached, the highest ladder level whose success over the unseen test courses (seeds
+# TEST_SEED_BASE + i, the same for every run) is at least LEVEL_THRESHOLD. The unit is the
+# seed. The test is an exact permutation test of the difference in mean level reached
+# (every one of the C(10, 5) = 252 splits of 5 + 5 seeds), not Welch's t-test: a level
+# reached is a small integer, often tied across seeds and bounded by the ladder (0..14), so
+# an arm's seeds may show no spread at all, where Welch's t is undefined, and with 5 seeds a
+# side its normal approximation has nothing to lean on; the permutation test needs only
+# that the seeds are exchangeable under the null (the arms train alike), and is exact at
+# any sample size (its smallest p, 1/252, is well below alpha). Welch's p is reported beside
+# it as a check, not as the test.
+LADDER_PRIMARY_HYPOTHESIS = {
+    "a": "estimated", "b": "blind", "kind": "mixed", "metric": "level reached",
+    "threshold": LEVEL_THRESHOLD, "alternative": "greater", "alpha": 0.05,
+    "test": "exact permutation test of the difference in mean level reached over seeds",
+    "check": "Welch's t-test on the seeds' levels reached (reported, not the test)",
+    "statement": "the estimated arm's terrain level reached (the highest ladder level with "
+                 "success >= 0.5 on the unseen test courses, per run) is higher than the "
+                 "blind arm's (one-sided, alpha 0.05, exact permutation test over seeds)",
+}
+# The secondary comparisons, declared with it (reported, none a verdict of the study): each
+# (a, b, alternative) on the per-run levels reached. Against a baseline (one controller, no
+# seeds) the test is the exact sign-flip test of the seeds' levels minus its level; an
+# ablation is paired with its runs (the exact sign-flip test of the per-run differences).
+LADDER_SECONDARY = (
+    ("estimated", "true", "two-sided"),
+    ("estimated", "best blind + reflex", "greater"),
+    ("true", "blind", "greater"),
+    ("estimated", "estimated, shuffled channel", "greater"),
+    ("estimated", "estimated, true channel swapped in", "two-sided"),
+)
+# The issue's targets: the estimated arm at least MIN_LEVEL_GAIN levels above the best blind
+# controller with the reflex, with p < alpha (the sign-flip test above), and within
+# MAX_LEVEL_GAP_TO_TRUE levels of the true arm (mean levels reached).
+LADDER_TARGETS = {"min_level_gain": 2, "over": "best blind + reflex", "alpha": 0.05,
+                  "max_level_gap_to_true": 1}
+
+
+def ladder_configs(seeds: int, timesteps: int, kind: str = "mixed",
+                   arms: Iterable[str] = LADDER_ARMS, eval_freq: int | None = None,
+                   eval_episodes: int = 10, checkpoint_freq: int | None = None,
+                   base_action: list[float] | None = None, estimator: str | None = None,
+                   **overrides) -> list[TrainConfig]:
+    """``study_configs`` on the ladder of ``kind``: every run with the leveling reflex
+    (``env_kwargs["leveling"]``), on the ladder (``TrainConfig.ladder``, the env's adaptive
+    level curriculum), its validation courses at ``TrainConfig.eval_levels``."""
+    overrides["env_kwargs"] = {**overrides.get("env_kwargs", {}), "leveling": True}
+    return study_configs(seeds, timesteps, arms, eval_freq, eval_episodes, checkpoint_freq,
+                         base_action=base_action, estimator=estimator, ladder=kind,
+                         **overrides)
+
+
+def ladder_label(kind: str, level: int) -> str:
+    """The name a score on (kind, level) is cached and reported under: ``KIND-LEVEL``."""
+    return f"{kind}-{int(level)}"
+
+
+def ladder_variants(channel: str, labels: Iterable[str],
+                    ablations: Iterable[str] = LADDER_ABLATIONS) -> list[tuple[str, str]]:
+    """(variant, label) pairs a ladder run of ``channel`` is scored on: "policy" at every
+    label (``ladder_label``), the estimated arm's ``ablations`` too."""
+    labels = list(labels)
+    pairs = [("policy", label) for label in labels]
+    if channel == "estimated":
+        pairs += [(v, label) for v in ablations for label in labels]
+    return pairs
