@@ -31,6 +31,10 @@ run is first restored from the archive, so a fresh clone resumes the study where
 
 Runs are independent tasks: local processes (``--workers`` at a time, one env each), or
 Ray tasks on an existing cluster with ``--ray ADDRESS`` (``pip install quadimpact[ray]``).
+
+``--ladder KIND``: the ladder design (``studies.arms.ladder_score``; issue 33), with its own
+defaults, runs and report folders (``LADDER_DEFAULTS``) and preregistration
+(``LADDER_PRIMARY_HYPOTHESIS``); ``--levels`` and ``--blind-picks`` are its options.
 """
 
 from __future__ import annotations
@@ -41,12 +45,14 @@ import json
 import shutil
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
 from agents.config import ALGOS, TrainConfig, best_blind_constants, load_run_config
 from estimator.fileio import atomic_path
+from quadenv.ladder import LADDER_KINDS, check_level
 from studies.arms.archive import (
     ARCHIVE_NAME,
     archive_baselines,
@@ -62,9 +68,14 @@ from studies.arms.design import (
     ARMS,
     BASELINE_ENV_KWARGS,
     BLIND_BASELINE,
+    LADDER_ARMS,
+    LADDER_BLIND_PICKS,
+    LADDER_DEFAULTS,
     STUDY_DEFAULTS,
     cache_file,
     cached_score,
+    ladder_configs,
+    ladder_label,
     on_test_courses,
     run_name,
     score_path,
@@ -72,6 +83,15 @@ from studies.arms.design import (
     test_variants,
 )
 from studies.arms.figures import collision_strip
+from studies.arms.ladder_report import write_ladder_report
+from studies.arms.ladder_score import (
+    check_ladder_design,
+    existing_picks,
+    finished_ladder_runs,
+    ladder_baseline_tasks,
+    ladder_result,
+    variants_for,
+)
 from studies.arms.report import write_report
 from studies.blind_baseline import run_course
 from studies.common import (
@@ -262,15 +282,85 @@ def run_study(configs: list[TrainConfig], runs_dir: Path, out: Path, test_episod
                         wall_seconds=time.perf_counter() - start, argv=argv, strip=strip)
 
 
+def ladder_run_task(config_dict: dict, run_dir: str, test_episodes: int, levels: list[int],
+                    archive: str | None = None) -> dict:
+    """``run_task`` of the ladder design: train one run (or resume it, or take it as
+    finished) and score its final policy on the ladder's test courses at ``levels``
+    (``studies.arms.ladder_score``)."""
+    import torch  # (deferred: the driver process needs no torch)
+
+    torch.set_num_threads(1)
+    config = TrainConfig(**config_dict)
+    run = Path(run_dir)
+    train_or_resume(config, run, None if archive is None else Path(archive))
+    result = ladder_result(config, run, test_episodes, levels)
+    if archive is not None:
+        archive_run(run, Path(archive))
+    return result
+
+
+def run_ladder_study(configs: list[TrainConfig], runs_dir: Path, out: Path,
+                     test_episodes: int, levels=LADDER_DEFAULTS["levels"], workers: int = 2,
+                     ray_address: str | None = None,
+                     blind_picks: Path | None = LADDER_BLIND_PICKS, report_only: bool = False,
+                     argv: list[str] | None = None, archive: Path | None = None) -> dict:
+    """``run_study`` of the ladder design: train and score every run, score the baselines
+    on the same courses at every level, and write the report
+    (``studies.arms.ladder_report``). ``blind_picks``: ``quadimpact-ladder-blind``'s
+    results (missing: the shipped constant at every level)."""
+    runs_dir, levels = Path(runs_dir), sorted(set(levels))
+    start = time.perf_counter()
+    if archive is not None:
+        restore_missing(runs_dir, archive)
+    kind = check_ladder_design(configs)
+    picks = existing_picks(blind_picks)
+    cache = str(runs_dir / "baselines")
+    baseline_tasks = ladder_baseline_tasks(
+        kind, levels, test_episodes, cache,
+        float(configs[0].env_kwargs.get("course_length", 6.0)), picks)
+    if report_only:
+        results = finished_ladder_runs(configs, runs_dir, test_episodes, levels)
+        cached = [cache_file(cache, args[0], ladder_label(kind, args[2])).is_file()
+                  for _, args in baseline_tasks]
+        baselines = [fn(*args) for (fn, args), ok in zip(baseline_tasks, cached, strict=True)
+                     if ok]
+        unscored = [f"{args[0]} at level {args[2]}" for (_, args), ok
+                    in zip(baseline_tasks, cached, strict=True) if not ok]
+        if unscored:  # the report leaves them out; the study's next run scores them
+            print(f"not in the report, never scored: {', '.join(unscored)}", file=sys.stderr)
+    else:
+        tasks = [(ladder_run_task, (dataclasses.asdict(c), str(runs_dir / run_name(c)),
+                                    test_episodes, levels,
+                                    None if archive is None else str(archive)))
+                 for c in configs]
+        outputs = (run_ray(baseline_tasks + tasks, ray_address) if ray_address
+                   else run_local(baseline_tasks + tasks, workers))
+        baselines, results = outputs[:len(baseline_tasks)], outputs[len(baseline_tasks):]
+        if archive is not None:
+            archive_baselines(runs_dir, archive)
+    return write_ladder_report(results, baselines, out, planned=configs,
+                               test_episodes=test_episodes, kind=kind, levels=levels,
+                               wall_seconds=time.perf_counter() - start, argv=argv,
+                               blind_picks=picks)
+
+
 def study_status(configs: list[TrainConfig], runs_dir: Path, test_episodes: int,
                  terrains: tuple[str, ...] = TERRAINS,
-                 ablation_terrains: tuple[str, ...] = ABLATION_TERRAINS) -> list[dict]:
+                 ablation_terrains: tuple[str, ...] = ABLATION_TERRAINS,
+                 variants: Callable[[str], list[tuple[str, str]]] | None = None
+                 ) -> list[dict]:
     """Where each planned run stands, read from its folder (nothing is trained or scored):
     ``state`` ("scored", "trained", "training" or "not started"), ``steps`` (finished, or
     the newest checkpoint's, 0 before the first: where a resumed run goes on from), the last
     validation point and the run's median training rate
-    (``studies.common.training_segments``)."""
+    (``studies.common.training_segments``). ``variants``: channel -> the (variant,
+    terrain) pairs a run is scored on (default ``test_variants`` of ``terrains``; the
+    ladder design's: ``studies.arms.ladder_score.variants_for``)."""
     from agents.training import latest_checkpoint  # (deferred: SB3 and torch)
+
+    if variants is None:
+        def variants(channel: str) -> list[tuple[str, str]]:
+            return test_variants(channel, terrains, ablation_terrains)
 
     rows = []
     for config in configs:
@@ -281,8 +371,7 @@ def study_status(configs: list[TrainConfig], runs_dir: Path, test_episodes: int,
         if finished_steps >= config.timesteps:
             steps = finished_steps
             scored = all(cached_score(score_path(run, v, t), test_episodes, steps, v) is not None
-                         for v, t in test_variants(config.channel, terrains,
-                                                   ablation_terrains))
+                         for v, t in variants(config.channel))
             state = "scored" if scored else "trained"
         else:  # a started run without a checkpoint yet would start again from 0
             checkpoint = latest_checkpoint(run) if run.is_dir() else None
@@ -383,17 +472,49 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--archive-now", action="store_true",
                         help="archive every run's progress now (an unfinished run's newest "
                              "checkpoint: commit it to resume elsewhere); train nothing")
+    parser.add_argument("--ladder", choices=LADDER_KINDS, default=None,
+                        help="the ladder design (studies.arms.ladder_score): every arm trains "
+                             "with the leveling reflex on this kind's terrain ladder, scored "
+                             "per level; its own defaults (arms blind estimated true, 2 M "
+                             "steps, 20 test courses per level, --runs runs/study_ladder, "
+                             "--out results/study_ladder)")
+    parser.add_argument("--levels", type=int, nargs="+", default=None,
+                        help="--ladder: the ladder levels the runs are scored at (default: "
+                             "every level)")
+    parser.add_argument("--blind-picks", type=Path, default=LADDER_BLIND_PICKS,
+                        help="--ladder: quadimpact-ladder-blind's results, the per-level picks "
+                             "of the best blind baseline with the reflex")
+    if parser.parse_known_args(argv)[0].ladder is not None:  # the ladder design's defaults
+        ladder = LADDER_DEFAULTS
+        parser.set_defaults(**{k: ladder[k] for k in ("seeds", "timesteps", "eval_freq",
+                                                      "eval_episodes", "checkpoint_freq",
+                                                      "test_episodes")},
+                            arms=list(LADDER_ARMS), runs=Path(ladder["runs"]),
+                            out=Path(ladder["out"]))
     args = parser.parse_args(argv)
     if min(args.seeds, args.timesteps, args.test_episodes, args.workers, args.eval_freq,
            args.eval_episodes, args.checkpoint_freq) < 1:
         parser.error("counts and frequencies must be >= 1")
     if args.test_episodes < 2:
         parser.error("--test-episodes must be >= 2 (an interval needs two courses)")
+    if args.ladder is None and args.levels is not None:
+        parser.error("--levels needs --ladder")
+    if args.ladder is not None and args.terrains != list(TERRAINS):
+        parser.error("--terrains is not an option of the ladder design (see --levels)")
+    try:
+        levels = sorted({check_level(k) for k in args.levels or LADDER_DEFAULTS["levels"]})
+    except ValueError as error:
+        parser.error(str(error))
     base = (best_blind_constants(args.blind_baseline, ("mixed",))["mixed"]
             if args.base_action == "best-blind" else None)
-    configs = study_configs(args.seeds, args.timesteps, args.arms, args.eval_freq,
-                            args.eval_episodes, args.checkpoint_freq, base_action=base,
-                            algo=args.algo, estimator=args.estimator)
+    if args.ladder is None:
+        configs = study_configs(args.seeds, args.timesteps, args.arms, args.eval_freq,
+                                args.eval_episodes, args.checkpoint_freq, base_action=base,
+                                algo=args.algo, estimator=args.estimator)
+    else:
+        configs = ladder_configs(args.seeds, args.timesteps, args.ladder, args.arms,
+                                 args.eval_freq, args.eval_episodes, args.checkpoint_freq,
+                                 base_action=base, algo=args.algo, estimator=args.estimator)
     archive = args.archive_dir or args.out / ARCHIVE_NAME
     if args.archive_now or args.status:  # (run_study restores for the rest)
         restore_missing(args.runs, archive)
@@ -403,15 +524,24 @@ def main(argv: list[str] | None = None) -> None:
             if entry is not None:
                 print(f"{entry}: {run_steps(entry):,} steps")
         return
+    command = ["python", "-m", "studies.arms", *(argv if argv is not None else sys.argv[1:])]
+    if args.ladder is not None:
+        if args.status:
+            print(status_markdown(study_status(configs, args.runs, args.test_episodes,
+                                               variants=variants_for(args.ladder, levels)),
+                                  args.workers), end="")
+            return
+        run_ladder_study(configs, args.runs, args.out, args.test_episodes, levels,
+                         args.workers, args.ray, blind_picks=args.blind_picks,
+                         report_only=args.report, argv=command, archive=archive)
+        return
     if args.status:
         print(status_markdown(study_status(configs, args.runs, args.test_episodes,
                                            tuple(args.terrains)), args.workers), end="")
         return
     run_study(configs, args.runs, args.out, args.test_episodes, args.workers, args.ray,
               tuple(args.terrains), blind_baseline=args.blind_baseline,
-              report_only=args.report, archive=archive,
-              argv=["python", "-m", "studies.arms",
-                    *(argv if argv is not None else sys.argv[1:])])
+              report_only=args.report, archive=archive, argv=command)
 
 
 if __name__ == "__main__":
