@@ -11,7 +11,8 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-RUN_ARCHIVE = "results/study/runs/"
+# The studies' run archives (the arms study's two designs), kept in git by design.
+RUN_ARCHIVES = ("results/study/runs/", "results/study_ladder/runs/")
 REPORTS_BUDGET_BYTES = 3 * 1024 * 1024
 REPORT_FILE_BUDGET_BYTES = 300 * 1024
 
@@ -29,7 +30,7 @@ def tracked_files() -> list[Path]:
 def test_generated_reports_stay_within_their_size_budget() -> None:
     reports = [p for p in tracked_files()
                if p.relative_to(REPO).as_posix().startswith("results/")
-               and not p.relative_to(REPO).as_posix().startswith(RUN_ARCHIVE)
+               and not p.relative_to(REPO).as_posix().startswith(RUN_ARCHIVES)
                and not p.is_symlink()]
     assert reports, "no tracked reports under results/"
     sizes = {p.relative_to(REPO).as_posix(): p.stat().st_size for p in reports}
