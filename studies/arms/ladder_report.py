@@ -175,7 +175,7 @@ def markdown(payload: dict) -> str:
              f"`{payload['command']}`", "",
              f"{(payload['algo'] or '').upper()} on QuadImpactEvents-v0's {kind} ladder with "
              "the leveling reflex (the env's adaptive level curriculum), "
-             f"{payload['timesteps']} env steps per run{_trained(payload)}. "
+             f"{payload['timesteps'] or 0:,} env steps per run{_trained(payload)}. "
              f"**{done} of {planned} planned runs finished** ({per_arm})"
              + ("." if done == planned else "; the study is unfinished, and every figure "
                 "below is of the finished runs only.")
