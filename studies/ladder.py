@@ -46,6 +46,7 @@ CONTROLLERS = ("nominal", "blind", "blind+reflex", "scripted-estimated",
                "scripted-estimated+reflex", "scripted-true", "scripted-true+reflex")
 METRICS = ("success", "fall", "distance", "cost_of_transport", "peak_impact")
 ENV_ID = "QuadImpactEvents-v0"
+DEFAULT_COURSE_LENGTH = 6.0  # m: the env's default finish line
 _ENVS: dict = {}  # per worker process: envs by (controller, kind)
 _PICKS: dict = {}  # per worker process: the blind picks by file
 
@@ -67,16 +68,18 @@ class _Scripted:
         return self.controller(obs)
 
 
-def controller_env(name: str, kind: str, base: list[float] | None = None):
+def controller_env(name: str, kind: str, base: list[float] | None = None,
+                   course_length: float = DEFAULT_COURSE_LENGTH):
     """(env, policy) of controller ``name`` on the ladder of ``kind`` (cached per worker);
     ``base``: the 12 swing numbers a blind or scripted controller acts on instead of the
-    mixed course's shipped constant."""
+    mixed course's shipped constant; ``course_length``: the finish line's x of every
+    controller but a saved policy (which keeps its own)."""
     import gymnasium as gym
 
     from agents.config import best_blind_action
     from quadenv.event_env import N_ACTIONS
 
-    key = (name, kind, None if base is None else tuple(base))
+    key = (name, kind, None if base is None else tuple(base), float(course_length))
     if key in _ENVS:
         return _ENVS[key]
     if name.startswith("policy:"):
@@ -92,16 +95,18 @@ def controller_env(name: str, kind: str, base: list[float] | None = None):
     reflex = name.endswith("+reflex")
     swing = np.zeros(N_ACTIONS)  # the 12 swing numbers, the reflex entries 0
     swing[:12] = list(best_blind_action("mixed")) * 4 if base is None else list(base)
+    length = {"course_length": float(course_length)}
     if name == "nominal":
-        env = gym.make(f"quadenv:{ENV_ID}", channel="blind", ladder=kind)
+        env = gym.make(f"quadenv:{ENV_ID}", channel="blind", ladder=kind, **length)
         policy = (lambda zero: (lambda obs: zero))(np.zeros(env.action_space.shape))
     elif name.startswith("blind"):
-        env = gym.make(f"quadenv:{ENV_ID}", channel="blind", ladder=kind, leveling=reflex)
+        env = gym.make(f"quadenv:{ENV_ID}", channel="blind", ladder=kind, leveling=reflex,
+                       **length)
         policy = (lambda a: (lambda obs: a))(swing)
     else:
         channel = name.split("-")[1].split("+")[0]
         env = gym.make(f"quadenv:{ENV_ID}", channel=channel, ladder=kind, leveling=reflex,
-                       base_action=tuple(swing))
+                       base_action=tuple(swing), **length)
         policy = _Scripted(env, channel)
     _ENVS[key] = env, policy
     return _ENVS[key]
@@ -122,12 +127,15 @@ def blind_pick(picks_path: str | None, kind: str, level: int, reflex: bool
 
 
 def run_course(name: str, kind: str, level: int, seed: int,
-               picks_path: str | None = None) -> dict:
+               picks_path: str | None = None,
+               course_length: float = DEFAULT_COURSE_LENGTH) -> dict:
     """One course of ``kind`` at ``level`` (seed ``seed``) under controller ``name``; the
-    blind controllers act the level's searched pick where ``picks_path`` has one."""
+    blind controllers act, and the scripted ones act on, the level's searched pick where
+    ``picks_path`` has one. ``course_length``: as ``controller_env``'s (the arms study's
+    runs may walk shorter courses)."""
     pick = None if name in ("nominal",) or name.startswith("policy:") else \
         blind_pick(picks_path, kind, level, name.endswith("+reflex"))
-    env, policy = controller_env(name, kind, pick)
+    env, policy = controller_env(name, kind, pick, course_length)
     env.unwrapped.level = check_level(level)  # the next reset's level
     stats = run_episode(env, policy, seed)
     return {"controller": name, "kind": kind, "level": level, "seed": seed,
