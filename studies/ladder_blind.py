@@ -113,17 +113,26 @@ def search(kind: str, level: int, reflex: bool, start: list[float], courses: int
 def markdown(results: dict) -> str:
     lines = ["# The best blind gait per ladder level (CMA-ES)", "",
              f"`{results['command']}`: {results['courses']} validation courses per "
-             f"candidate, {results['generations']} generations of {results['population']}; "
-             f"wall time {results['wall_seconds']:.0f} s. The pick's success and distance "
-             "are on the validation courses it was chosen on (optimistic); "
-             "`quadimpact-ladder --blind-picks` scores it on the unseen test courses.", "",
-             "| kind | level | reflex | validation success | distance (m) | pick (FL, FR, HL, "
-             "HR: clearance, step, touchdown) |", "|---|---|---|---|---|---|"]
+             f"candidate, {results['generations']} generations of {results['population']}, "
+             f"then the {results['finalists']} best and the start point (the mixed course's "
+             f"shipped constant) on {results['recheck_courses']} fresh validation courses, "
+             f"where the pick is made; wall time {results['wall_seconds']:.0f} s. The "
+             "search's best success is on the courses it was found on (optimistic); the "
+             "recheck's are not; `quadimpact-ladder --blind-picks` scores the picks on the "
+             "unseen test courses.", "",
+             "| kind | level | reflex | search's best, its courses | start point, recheck | "
+             "pick, recheck | pick's distance (m) | pick (FL, FR, HL, HR: clearance, step, "
+             "touchdown) |", "|---|---|---|---|---|---|---|---|"]
     for entry in results["searches"]:
-        best = entry["best"]
+        best, finalists = entry["best"], entry["finalists"]
+        start = next(f for f in finalists if f["start"])
+        top = max((f["search_success"] for f in finalists if not f["start"]), default=None)
+        top_text = "-" if top is None else f"{top:.2f}"
+        pick = "the start point" if best["start"] else str(best["candidate"])
         lines.append(f"| {entry['kind']} | {entry['level']} | "
-                     f"{'on' if entry['reflex'] else 'off'} | {best['success']:.2f} | "
-                     f"{best['distance']:.2f} | {best['candidate']} |")
+                     f"{'on' if entry['reflex'] else 'off'} | {top_text} | "
+                     f"{start['success']:.2f} | {best['success']:.2f} | "
+                     f"{best['distance']:.2f} | {pick} |")
     return "\n".join(lines) + "\n"
 
 

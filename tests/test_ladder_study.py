@@ -56,6 +56,11 @@ def test_the_blind_search_improves_on_a_bad_start_and_the_ladder_reads_its_pick(
     assert search["best"] == max(finalists, key=lambda f: f["score"])
     assert finalists[1]["search_score"] == max(h["score"] for h in search["history"])
     assert all(-1.0 <= v <= 1.0 for v in search["best"]["candidate"])
+    text = ladder_blind.markdown({"command": "c", "courses": 1, "generations": 2,
+                                  "population": 4, "finalists": 2, "recheck_courses": 1,
+                                  "wall_seconds": 1.0, "searches": [search]})
+    row = next(line for line in text.splitlines() if line.startswith("| bars | 10 | off |"))
+    assert f"{finalists[0]['success']:.2f}" in row and f"{search['best']['success']:.2f}" in row
     picks = tmp_path / "picks"
     from estimator.fileio import write_results
 
