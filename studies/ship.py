@@ -149,15 +149,19 @@ def _link_to_shipped(run: Path, dest: Path) -> None:
         os.replace(tmp, run / name)
 
 
-def install(run: Path, dest: Path, provenance: dict) -> None:
-    """Copy ``run``'s final policy into ``dest`` whole or not at all: it is assembled
-    beside ``dest`` and swapped in, so a failure leaves the old policy. Then ``run``'s
-    files become links to ``dest``'s (one copy in the repository), after any other run's
-    links into ``dest`` became copies again."""
+def install(run: Path, dest: Path, provenance: dict, which: str = "final",
+            archive: Path | None = None) -> None:
+    """Copy ``run``'s final policy (``which="best"``: its best on validation,
+    ``run/best``) into ``dest`` whole or not at all: it is assembled beside ``dest`` and
+    swapped in, so a failure leaves the old policy. Any run's links into ``dest`` (in
+    ``run``'s folder of runs, and in ``archive``, the study's archive) first become copies
+    again; then, for a final policy, ``run``'s files become links to ``dest``'s (one copy in
+    the repository)."""
     dest = Path(dest)
     run = Path(run)
     if dest.exists():
-        _materialize_links(run.parent, dest)
+        for runs_dir in {run.parent, *([] if archive is None else [Path(archive)])}:
+            _materialize_links(runs_dir, dest)
     staging, old = dest.with_name(dest.name + ".new"), dest.with_name(dest.name + ".old")
     if old.exists() and not dest.exists():  # a swap was cut between its two renames
         old.rename(dest)
@@ -166,14 +170,16 @@ def install(run: Path, dest: Path, provenance: dict) -> None:
             shutil.rmtree(leftover)
     staging.mkdir(parents=True)
     for name in POLICY_FILES:
-        shutil.copy2(run / name, staging / name)
+        source = run / name if which == "final" or name == CONFIG_FILE else run / which / name
+        shutil.copy2(source, staging / name)
     (staging / PROVENANCE_FILE).write_text(json.dumps(provenance, indent=2))
     if dest.exists():
         dest.rename(old)
     staging.rename(dest)
     if old.exists():
         shutil.rmtree(old)
-    _link_to_shipped(run, dest)
+    if which == "final":
+        _link_to_shipped(run, dest)
 
 
 def _cell(interval: tuple[float, float, float], fmt: str = "{:.2f}") -> str:

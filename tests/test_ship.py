@@ -1,4 +1,5 @@
-"""The shipped policy: the study's estimated arm's best-validation seed, installed whole."""
+"""The shipped policy: the study's estimated arm's best-validation seed, or the best candidate
+on the ladder's validation courses, installed whole."""
 
 from __future__ import annotations
 
@@ -130,3 +131,40 @@ def test_ship_cli_refuses_bad_counts_and_an_unfinished_study(tmp_path) -> None:
     with pytest.raises(FileNotFoundError, match="estimated-s0, estimated-s1 in .* not trained"):
         main(["--runs", str(tmp_path), "--seeds", "2", "--dest", str(tmp_path / "dest")])
     assert not (tmp_path / "dest").exists()
+
+
+def test_the_ladder_ships_the_best_candidate_on_fresh_validation_courses(tmp_path) -> None:
+    """Two real policies on the ladder's validation courses (flat level 0, and level 14
+    that neither crosses): the better ships into ``--dest`` with its provenance; the
+    report names both; with the shipped one best, nothing changes."""
+    import shutil
+
+    from agents.policy import pretrained_dir
+    from studies import ship_ladder
+
+    repo = pretrained_dir().parents[1]
+    shipped = tmp_path / "pretrained"
+    shutil.copytree(pretrained_dir(), shipped)
+    other = tmp_path / "runs" / "estimated-s3"
+    shutil.copytree(repo / "results" / "study" / "runs" / "estimated-s3", other)
+    out = tmp_path / "out"
+    ship_ladder.main(["--candidates", str(shipped), str(other), "--levels", "0", "14",
+                      "--episodes", "2", "--workers", "1", "--dest", str(shipped),
+                      "--out", str(out)])
+    payload = json.loads((out / "results.json").read_text())
+    validation = payload["validation"]
+    assert set(validation) == {shipped.as_posix(), other.as_posix()}
+    for name, rows_ in payload["rows"].items():
+        assert [r["level"] for r in rows_] == [0, 14]
+        assert [r["seed"] for r in rows_] == [1_000_100, 1_000_101]  # fresh courses
+        assert validation[name]["success_by_level"]["0"] == rows_[0]["success"]
+    best = max(validation, key=lambda n: (validation[n]["success"], validation[n]["distance"]))
+    assert payload["shipped"] == best
+    provenance = json.loads((shipped / "provenance.json").read_text())
+    if best == other.as_posix():
+        assert provenance["shipped"] == best
+        assert (shipped / "model.zip").read_bytes() == (other / "model.zip").read_bytes()
+    else:
+        assert payload["unchanged"] and provenance == json.loads(
+            (pretrained_dir() / "provenance.json").read_text())
+    assert "(shipped)" in (out / "results.md").read_text()
