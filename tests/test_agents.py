@@ -266,13 +266,16 @@ def test_a_run_saved_before_the_rate_was_a_field_loads_at_1_khz() -> None:
 
 def test_a_run_saved_before_the_estimator_was_a_field_reads_the_ann_ukf() -> None:
     """A policy reads the estimate it was trained on: configs without ``estimator`` (every
-    run before issue 32, the shipped policy's too) ran the paper's ANN + UKF."""
+    run before issue 32, the policy shipped until issue 33 too) ran the paper's ANN + UKF."""
     from agents.config import config_from_record
 
     old = config_from_record({"env_id": "QuadImpactEvents-v0", "channel": "estimated"})
     assert old.estimator == "ann-ukf" and old.env_make_kwargs()["estimator"] == "ann-ukf"
     assert config_from_record({"estimator": "oracle"}).estimator == "oracle"
-    assert SavedPolicy(REPO / "agents" / "pretrained").config.estimator == "ann-ukf"
+    archived = REPO / "results" / "study" / "runs" / "estimated-s2"  # shipped until issue 33
+    assert "estimator" not in json.loads((archived / "config.json").read_text())["config"]
+    assert SavedPolicy(archived).config.estimator == "ann-ukf"
+    assert SavedPolicy(REPO / "agents" / "pretrained").config.estimator == "momentum-hybrid"
     with pytest.raises(ValueError, match="TrainConfig.estimator"):
         TrainConfig(env_kwargs={"estimator": "oracle"})
 
