@@ -372,12 +372,11 @@ def test_validation_courses_cycle_through_the_eval_levels() -> None:
 
 @pytest.mark.slow
 def test_shipped_policy_beats_the_nominal_gait_and_the_best_blind_constant() -> None:
-    """On the first six held-out courses, in its own env family (``studies.ship``'s pick,
-    ``provenance.json``). Measured when estimated-s2 was shipped (successes of 6; the
-    nominal gait is the zero action of the policy's own env, its events on): obstacles
-    6 / 5 / 6 (policy / nominal / best blind); mixed 4 / 2 / 2 and 5.01 / 3.61 / 4.16 m
-    (estimated-s0, shipped before it: the same successes, 4.83 m). Re-measure these when
-    another policy ships."""
+    """On the first six held-out courses, in its own env family and settings (the leveling
+    reflex on; ``studies.ship_ladder``'s pick, ``provenance.json``). Measured when the main
+    job's ladder policy shipped (issue 33; successes of 6, policy / nominal / best blind
+    constant, the latter two with the policy's reflex): obstacles 6 / 5 / 5; mixed 6 / 2 / 4
+    and 5.99 / 4.70 / 5.37 m. Re-measure these when another policy ships."""
     from agents.config import best_blind_constants
     from agents.policy import SavedPolicy, pretrained_dir
 
