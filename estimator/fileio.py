@@ -40,7 +40,7 @@ def save_npz(path: Path, compressed: bool = False, **arrays: np.ndarray) -> None
 RESULTS_JSON, RESULTS_JSON_GZ = "results.json", "results.json.gz"
 # A report's JSON larger than this is written gzip-compressed (per-episode rows compress
 # ~10-20x), so generated reports stay small in the repository.
-COMPRESS_ABOVE_BYTES = 128 * 1024
+COMPRESS_ABOVE_BYTES = 64 * 1024
 
 
 def write_results(out: Path, payload: dict, text: str, indent: int | None = None) -> Path:
