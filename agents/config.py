@@ -174,6 +174,8 @@ class TrainConfig:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
 
     def _check_ladder(self) -> None:
+        # A saved config's JSON list is a tuple again, so a loaded config equals the saved one.
+        object.__setattr__(self, "eval_levels", tuple(self.eval_levels))
         if {"ladder", "level"} & set(self.env_kwargs):
             raise ValueError("set a ladder run with TrainConfig.ladder, start_level and "
                              "eval_levels, not env_kwargs (evaluations set their own levels)")
@@ -187,7 +189,7 @@ class TrainConfig:
         check_kind(self.ladder)
         check_level(self.start_level)
         levels = tuple(check_level(k) for k in self.eval_levels) or DEFAULT_EVAL_LEVELS
-        object.__setattr__(self, "eval_levels", levels)  # a saved config's list, too
+        object.__setattr__(self, "eval_levels", levels)
 
     def algo_kwargs(self) -> dict[str, Any]:
         """The algorithm's keyword arguments: defaults updated by ``hyperparams``."""

@@ -336,6 +336,8 @@ def test_the_main_job_trains_on_the_mixed_ladder_and_selects_over_levels(tmp_pat
     assert config_from_record(saved) == config
     off, _ = config_from_args(parse_args(["--ladder", "none", "--out", str(tmp_path)]))
     assert off.ladder is None and off.eval_levels == () and "ladder" not in off.env_make_kwargs()
+    # Without a ladder too: a saved config loads equal (a resumed run checks that).
+    assert config_from_record(json.loads(json.dumps(dataclasses.asdict(off)))) == off
     steps, _ = config_from_args(parse_args(["--ladder", "steps", "--start-level", "2",
                                             "--eval-levels", "3", "5", "--out", str(tmp_path)]))
     assert (steps.ladder, steps.start_level, steps.eval_levels) == ("steps", 2, (3, 5))
