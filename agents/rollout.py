@@ -182,11 +182,17 @@ def validation_summary(env: gym.Env, policy: Policy, episodes: int,
             for i in range(episodes)]
     summary = summarise(rows)
     if levels:
-        summary["success_by_level"] = {
-            str(k): float(np.mean([r.success for i, r in enumerate(rows)
-                                   if levels[i % len(levels)] == k]))
-            for k in sorted(set(levels[:episodes]))}
+        summary["success_by_level"] = success_by_level(
+            [levels[i % len(levels)] for i in range(episodes)], [r.success for r in rows])
     return summary
+
+
+def success_by_level(levels: list[int], successes: list) -> dict[str, float]:
+    """The success rate at each ladder level (keys: the level as a string, in order) of
+    courses at ``levels`` with outcomes ``successes``."""
+    return {str(k): float(np.mean([s for lv, s in zip(levels, successes, strict=True)
+                                   if lv == k]))
+            for k in sorted(set(levels))}
 
 
 def episode_rows(episodes: Iterable[EpisodeStats]) -> list[dict]:

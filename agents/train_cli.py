@@ -33,8 +33,15 @@ class _DeprecatedImpactObs(argparse.Action):
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
-    from agents.config import (ALGOS, CHANNELS, DEFAULT_EVAL_LEVELS, DEFAULT_START_LEVEL,
-                               IMPACT_OBS, TrainConfig, best_blind_action)
+    from agents.config import (
+        ALGOS,
+        CHANNELS,
+        DEFAULT_EVAL_LEVELS,
+        DEFAULT_START_LEVEL,
+        IMPACT_OBS,
+        TrainConfig,
+        best_blind_action,
+    )
     from quadenv import ENV_IDS, EVENT_ENV_IDS
     from quadenv.ladder import LADDER_KINDS, TOP_LEVEL
 

@@ -133,7 +133,7 @@ def run_course(name: str, kind: str, level: int, seed: int,
     blind controllers act, and the scripted ones act on, the level's searched pick where
     ``picks_path`` has one. ``course_length``: as ``controller_env``'s (the arms study's
     runs may walk shorter courses)."""
-    pick = None if name in ("nominal",) or name.startswith("policy:") else \
+    pick = None if name == "nominal" or name.startswith("policy:") else \
         blind_pick(picks_path, kind, level, name.endswith("+reflex"))
     env, policy = controller_env(name, kind, pick, course_length)
     env.unwrapped.level = check_level(level)  # the next reset's level

@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.rollout import VALIDATION_SEED_BASE
+from agents.rollout import VALIDATION_SEED_BASE, success_by_level
 from estimator.fileio import write_results
 from quadenv.ladder import check_kind, check_level
 from studies.arms.archive import ARCHIVE_NAME
@@ -63,9 +63,8 @@ def summary(rows: list[dict]) -> dict:
     return {"success": float(np.mean([r["success"] for r in rows])),
             "falls": float(np.mean([r["fall"] for r in rows])),
             "distance": float(np.mean([r["distance"] for r in rows])),
-            "success_by_level": {str(k): float(np.mean([r["success"] for r in rows
-                                                        if r["level"] == k]))
-                                 for k in sorted({r["level"] for r in rows})}}
+            "success_by_level": success_by_level([r["level"] for r in rows],
+                                                 [r["success"] for r in rows])}
 
 
 def markdown(payload: dict) -> str:

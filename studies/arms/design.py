@@ -11,7 +11,8 @@ from collections.abc import Iterable
 from pathlib import Path
 
 from agents.config import TrainConfig
-from studies.common import TEST_SEED_BASE, checkout_results
+from estimator.fileio import atomic_path
+from studies.common import ROW_KEYS, TEST_SEED_BASE, checkout_results
 
 ARMS = ("blind", "currents", "estimated", "true")
 # The order runs start in, within each seed: the primary comparison's arms first.
@@ -86,6 +87,30 @@ BASELINE_ENV_KWARGS = {"course_length", "base_action"}
 def cache_file(folder: Path | str, name: str, terrain: str) -> Path:
     """Where a score of ``name`` (a test variant or a baseline) on ``terrain`` is cached."""
     return Path(folder) / f"{name.replace(' ', '_')}__{terrain}.json"
+
+
+def cached_baseline(path: Path, episodes: int, candidate, course_length: float
+                    ) -> dict | None:
+    """A baseline's cached score at ``path`` if it walked the study's ``episodes`` test
+    courses with this ``candidate`` and ``course_length``, and its rows hold every one of
+    ``ROW_KEYS`` (files from before fall_reason are scored again); else None."""
+    if not path.is_file():
+        return None
+    cached = json.loads(path.read_text())
+    same = (cached["episodes"], cached["candidate"], cached["course_length"]) == (
+        episodes, candidate, course_length)
+    if (same and on_test_courses(cached["rows"], episodes)
+            and all(set(ROW_KEYS) <= set(row) for row in cached["rows"])):
+        return cached
+    return None
+
+
+def save_baseline(path: Path, result: dict) -> dict:
+    """Write a baseline's score to its cache file ``path`` (atomically); returns it."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_path(path) as tmp:
+        tmp.write_text(json.dumps(result))
+    return result
 
 
 def score_path(run: Path, variant: str, terrain: str) -> Path:

@@ -28,11 +28,12 @@ from studies.arms.design import (
     BASELINE_ENV_KWARGS,
     LADDER_ABLATIONS,
     cache_file,
+    cached_baseline,
     cached_score,
     ladder_label,
     ladder_variants,
-    on_test_courses,
     run_name,
+    save_baseline,
     score_path,
 )
 from studies.common import ROW_KEYS, TEST_SEED_BASE, outcome_rows
@@ -129,23 +130,16 @@ def ladder_baseline_task(name: str, kind: str, level: int, episodes: int, cache:
     label = ladder_label(kind, level)
     candidate = baseline_candidate(name, kind, level, picks)
     path = cache_file(cache, name, label)
-    if path.is_file():
-        cached = json.loads(path.read_text())
-        same = (cached["episodes"], cached["candidate"], cached["course_length"]) == (
-            episodes, candidate, course_length)
-        if (same and on_test_courses(cached["rows"], episodes)
-                and all(set(ROW_KEYS) <= set(row) for row in cached["rows"])):
-            return cached
+    cached = cached_baseline(path, episodes, candidate, course_length)
+    if cached is not None:
+        return cached
     rows = [run_course(LADDER_BASELINES[name], kind, level, TEST_SEED_BASE + i, picks,
                        course_length) for i in range(episodes)]
-    result = {"name": name, "terrain": label, "kind": kind, "level": level,
-              "candidate": candidate, "searched_pick": rows[0]["searched_pick"],
-              "episodes": episodes, "course_length": course_length,
-              "rows": [{key: r[key] for key in ROW_KEYS} for r in rows]}
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with atomic_path(path) as tmp:
-        tmp.write_text(json.dumps(result))
-    return result
+    return save_baseline(path, {
+        "name": name, "terrain": label, "kind": kind, "level": level,
+        "candidate": candidate, "searched_pick": rows[0]["searched_pick"],
+        "episodes": episodes, "course_length": course_length,
+        "rows": [{key: r[key] for key in ROW_KEYS} for r in rows]})
 
 
 def finished_ladder_runs(configs: list[TrainConfig], runs_dir: Path, test_episodes: int,

@@ -73,11 +73,12 @@ from studies.arms.design import (
     LADDER_DEFAULTS,
     STUDY_DEFAULTS,
     cache_file,
+    cached_baseline,
     cached_score,
     ladder_configs,
     ladder_label,
-    on_test_courses,
     run_name,
+    save_baseline,
     score_path,
     study_configs,
     test_variants,
@@ -189,22 +190,15 @@ def baseline_task(name: str, candidate: list[float], terrain: str, episodes: int
     of other courses or candidate, or with rows missing any of ``ROW_KEYS``, is scored
     again)."""
     path = cache_file(cache, name, terrain)
-    if path.is_file():
-        cached = json.loads(path.read_text())
-        same = (cached["episodes"], cached["candidate"], cached["course_length"]) == (
-            episodes, candidate, course_length)
-        if (same and on_test_courses(cached["rows"], episodes)
-                and all(set(ROW_KEYS) <= set(row) for row in cached["rows"])):
-            return cached  # (files from before fall_reason are scored again)
+    cached = cached_baseline(path, episodes, candidate, course_length)
+    if cached is not None:
+        return cached
     rows = [run_course(terrain, tuple(candidate), TEST_SEED_BASE + i, course_length)
             for i in range(episodes)]
-    result = {"name": name, "terrain": terrain, "candidate": candidate, "episodes": episodes,
-              "course_length": course_length,
-              "rows": [{key: r[key] for key in ROW_KEYS} for r in rows]}
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with atomic_path(path) as tmp:
-        tmp.write_text(json.dumps(result))
-    return result
+    return save_baseline(path, {
+        "name": name, "terrain": terrain, "candidate": candidate, "episodes": episodes,
+        "course_length": course_length,
+        "rows": [{key: r[key] for key in ROW_KEYS} for r in rows]})
 
 
 def finished_runs(configs: list[TrainConfig], runs_dir: Path, test_episodes: int,
@@ -224,6 +218,29 @@ def finished_runs(configs: list[TrainConfig], runs_dir: Path, test_episodes: int
         results.append(run_task(dataclasses.asdict(config), str(run), test_episodes,
                                 terrains, ablation_terrains))
     return results
+
+
+def train_and_score(tasks: list, baseline_tasks: list, baseline_paths: list[Path],
+                    baseline_labels: list[str], finished: Callable[[], list[dict]],
+                    report_only: bool, workers: int, ray_address: str | None,
+                    runs_dir: Path, archive: Path | None) -> tuple[list[dict], list[dict]]:
+    """(baselines, run results) of a study: every task run (``tasks``, the baselines'
+    first) locally or on Ray, the baselines archived; or, ``report_only``, the runs
+    already finished (``finished()``) and the baselines whose cache file
+    (``baseline_paths``) exists, the others named on stderr (``baseline_labels``)."""
+    if report_only:
+        cached = [path.is_file() for path in baseline_paths]
+        baselines = [fn(*args) for (fn, args), ok in zip(baseline_tasks, cached, strict=True)
+                     if ok]
+        unscored = [label for label, ok in zip(baseline_labels, cached, strict=True) if not ok]
+        if unscored:  # the report leaves them out; the study's next run scores them
+            print(f"not in the report, never scored: {', '.join(unscored)}", file=sys.stderr)
+        return baselines, finished()
+    outputs = (run_ray(baseline_tasks + tasks, ray_address) if ray_address
+               else run_local(baseline_tasks + tasks, workers))
+    if archive is not None:
+        archive_baselines(runs_dir, archive)
+    return outputs[:len(baseline_tasks)], outputs[len(baseline_tasks):]
 
 
 def run_study(configs: list[TrainConfig], runs_dir: Path, out: Path, test_episodes: int,
@@ -258,24 +275,14 @@ def run_study(configs: list[TrainConfig], runs_dir: Path, out: Path, test_episod
                       for t in terrains
                       for name, candidate in (("nominal gait", [0.0, 0.0, 0.0]),
                                               ("best blind constant", constants[t]))]
-    if report_only:
-        results = finished_runs(configs, runs_dir, test_episodes, terrains, ablation_terrains)
-        cached = [cache_file(cache, args[0], args[2]).is_file() for _, args in baseline_tasks]
-        baselines = [fn(*args) for (fn, args), ok in zip(baseline_tasks, cached, strict=True)
-                     if ok]
-        unscored = [f"{args[0]} on {args[2]}" for (_, args), ok
-                    in zip(baseline_tasks, cached, strict=True) if not ok]
-        if unscored:  # the report leaves them out; the study's next run scores them
-            print(f"not in the report, never scored: {', '.join(unscored)}", file=sys.stderr)
-    else:
-        tasks = [(run_task, (dataclasses.asdict(c), str(runs_dir / run_name(c)), test_episodes,
-                             terrains, ablation_terrains,
-                             None if archive is None else str(archive))) for c in configs]
-        outputs = (run_ray(baseline_tasks + tasks, ray_address) if ray_address
-                   else run_local(baseline_tasks + tasks, workers))
-        baselines, results = outputs[:len(baseline_tasks)], outputs[len(baseline_tasks):]
-        if archive is not None:
-            archive_baselines(runs_dir, archive)
+    tasks = [(run_task, (dataclasses.asdict(c), str(runs_dir / run_name(c)), test_episodes,
+                         terrains, ablation_terrains,
+                         None if archive is None else str(archive))) for c in configs]
+    baselines, results = train_and_score(
+        tasks, baseline_tasks, [cache_file(cache, args[0], args[2]) for _, args in baseline_tasks],
+        [f"{args[0]} on {args[2]}" for _, args in baseline_tasks],
+        lambda: finished_runs(configs, runs_dir, test_episodes, terrains, ablation_terrains),
+        report_only, workers, ray_address, runs_dir, archive)
     strip = estimated_strip(results, Path(out) / "frames.png",
                             "obstacles" if "obstacles" in terrains else terrains[-1])
     return write_report(results, baselines, out, planned=configs, test_episodes=test_episodes,
@@ -318,26 +325,16 @@ def run_ladder_study(configs: list[TrainConfig], runs_dir: Path, out: Path,
     baseline_tasks = ladder_baseline_tasks(
         kind, levels, test_episodes, cache,
         float(configs[0].env_kwargs.get("course_length", 6.0)), picks)
-    if report_only:
-        results = finished_ladder_runs(configs, runs_dir, test_episodes, levels)
-        cached = [cache_file(cache, args[0], ladder_label(kind, args[2])).is_file()
-                  for _, args in baseline_tasks]
-        baselines = [fn(*args) for (fn, args), ok in zip(baseline_tasks, cached, strict=True)
-                     if ok]
-        unscored = [f"{args[0]} at level {args[2]}" for (_, args), ok
-                    in zip(baseline_tasks, cached, strict=True) if not ok]
-        if unscored:  # the report leaves them out; the study's next run scores them
-            print(f"not in the report, never scored: {', '.join(unscored)}", file=sys.stderr)
-    else:
-        tasks = [(ladder_run_task, (dataclasses.asdict(c), str(runs_dir / run_name(c)),
-                                    test_episodes, levels,
-                                    None if archive is None else str(archive)))
-                 for c in configs]
-        outputs = (run_ray(baseline_tasks + tasks, ray_address) if ray_address
-                   else run_local(baseline_tasks + tasks, workers))
-        baselines, results = outputs[:len(baseline_tasks)], outputs[len(baseline_tasks):]
-        if archive is not None:
-            archive_baselines(runs_dir, archive)
+    tasks = [(ladder_run_task, (dataclasses.asdict(c), str(runs_dir / run_name(c)),
+                                test_episodes, levels,
+                                None if archive is None else str(archive)))
+             for c in configs]
+    baselines, results = train_and_score(
+        tasks, baseline_tasks,
+        [cache_file(cache, args[0], ladder_label(kind, args[2])) for _, args in baseline_tasks],
+        [f"{args[0]} at level {args[2]}" for _, args in baseline_tasks],
+        lambda: finished_ladder_runs(configs, runs_dir, test_episodes, levels),
+        report_only, workers, ray_address, runs_dir, archive)
     return write_ladder_report(results, baselines, out, planned=configs,
                                test_episodes=test_episodes, kind=kind, levels=levels,
                                wall_seconds=time.perf_counter() - start, argv=argv,
