@@ -198,3 +198,18 @@ def test_the_study_archives_each_checkpoint_as_training_saves_it(tmp_path,
     assert seen == [(128, False), (256, False)]  # each checkpoint, before the run finished
     assert files(archive / run.name) >= {f"checkpoints/{p.name}"
                                          for p in checkpoint_files(run, 256)}
+
+
+def test_archive_now_keeps_the_runs_progress_and_the_baselines_scores(tmp_path) -> None:
+    from studies.arms.run import main
+
+    runs, out = tmp_path / "runs", tmp_path / "out"
+    run = unfinished_run(runs)
+    (runs / "baselines").mkdir()
+    (runs / "baselines" / "nominal_gait__mixed-6.json").write_text('{"rows": []}')
+    main(["--seeds", "1", "--arms", "estimated", "--timesteps", "256", "--eval-freq", "128",
+          "--checkpoint-freq", "128", "--runs", str(runs), "--out", str(out), "--archive-now"])
+    archive = out / "runs"
+    assert files(archive / run.name) >= {"config.json", "evaluations.json"}
+    assert run_steps(archive / run.name) == 256
+    assert (archive / "baselines" / "nominal_gait__mixed-6.json").read_text() == '{"rows": []}'

@@ -16,6 +16,7 @@ from studies.arms.design import (
     ABLATIONS,
     ARMS,
     LADDER_ABLATIONS,
+    LADDER_AMENDMENTS,
     LADDER_ARMS,
     LADDER_DEFAULTS,
     LADDER_PRIMARY_HYPOTHESIS,
@@ -82,10 +83,40 @@ def test_the_ladder_hypothesis_is_declared_in_full() -> None:
     assert "permutation" in h["test"] and "Welch" in h["check"]
     assert ("estimated", "true", "two-sided") in LADDER_SECONDARY
     assert ("estimated", "best blind + reflex", "greater") in LADDER_SECONDARY
+    assert ("estimated", "strongest blind", "greater") in LADDER_SECONDARY
     assert {("estimated", f"estimated, {a}") for a in LADDER_ABLATIONS} <= {
         (a, b) for a, b, _ in LADDER_SECONDARY}
-    assert LADDER_TARGETS == {"min_level_gain": 2, "over": "best blind + reflex",
+    assert LADDER_TARGETS == {"min_level_gain": 2, "over": "strongest blind",
                               "alpha": 0.05, "max_level_gap_to_true": 1}
+    # Every change after the runs began says when, what, why, and that nothing was scored.
+    for amendment in LADDER_AMENDMENTS:
+        assert amendment["runs_scored"] == 0 and amendment["change"] and amendment["why"]
+
+
+def test_the_strongest_blind_row_is_the_best_blind_baseline_at_each_level() -> None:
+    from studies.arms.ladder_report import add_strongest_blind
+    from studies.arms.ladder_score import BLIND_BASELINES
+
+    def row(name: str, outcomes: list[float]) -> dict:
+        return {"success": [np.array(outcomes)], "runs": [name]}
+
+    wins = {"mixed-6": "shipped constant + reflex", "mixed-8": "best blind + reflex"}
+    rows = {label: {name: row(name, [1.0, 1.0] if name == winner else [1.0, 0.0])
+                    for name in (*BLIND_BASELINES, "nominal gait")}
+            for label, winner in wins.items()}
+    rows["mixed-10"] = {name: row(name, [0.0, 0.0]) for name in BLIND_BASELINES}
+    taken = add_strongest_blind(rows, list(rows))
+    # A tie goes to the first blind baseline.
+    assert taken == {**wins, "mixed-10": BLIND_BASELINES[0]}
+    for label, name in taken.items():
+        assert rows[label]["strongest blind"]["success"] is rows[label][name]["success"]
+        assert rows[label]["strongest blind"]["runs"] == ["strongest blind"]
+    # Without every blind baseline at every level there is no strongest row.
+    for label in rows:
+        del rows[label]["strongest blind"]
+    del rows["mixed-8"]["shipped constant"]
+    assert add_strongest_blind(rows, list(rows)) is None
+    assert not any("strongest blind" in by_name for by_name in rows.values())
 
 
 def _run(level: int, courses: int = 4) -> np.ndarray:
@@ -155,7 +186,8 @@ def test_a_tiny_ladder_study_reports_and_resumes(tmp_path, picks, capsys) -> Non
     # Every run and baseline walked the same two courses at each level.
     for label in ("mixed-0", "mixed-14"):
         assert set(payload["table"][label]) == {
-            "nominal gait", "best blind + reflex", "blind", "estimated",
+            "nominal gait", "best blind + reflex", "shipped constant + reflex", "blind pick",
+            "shipped constant", "strongest blind", "blind", "estimated",
             "estimated, shuffled channel", "estimated, true channel swapped in"}
     scored = sorted(p.name for p in (runs / "estimated-s0" / "test").glob("*.json"))
     assert scored == sorted(f"{v}__mixed-{k}.json" for v in (
@@ -163,9 +195,18 @@ def test_a_tiny_ladder_study_reports_and_resumes(tmp_path, picks, capsys) -> Non
     rows = json.loads((runs / "blind-s0" / "test" / "policy__mixed-14.json").read_text())
     assert [r["seed"] for r in rows["rows"]] == [1_010_000, 1_010_001] and rows["level"] == 14
     # The baseline acts the searched pick where there is one, the shipped constant elsewhere.
-    best = {b["level"]: b for b in payload["baselines"] if b["name"] == "best blind + reflex"}
-    assert best[14]["candidate"] == [0.9, 0.1, 1.0] * 4 and best[14]["searched_pick"]
-    assert best[0]["candidate"] == BASE and not best[0]["searched_pick"]
+    candidates = {(b["name"], b["level"]): (b["candidate"], b["searched_pick"])
+                  for b in payload["baselines"]}
+    assert candidates["best blind + reflex", 14] == ([0.9, 0.1, 1.0] * 4, True)
+    assert candidates["blind pick", 14] == ([0.0] * 12, True)
+    for name in ("best blind + reflex", "blind pick", "shipped constant + reflex",
+                 "shipped constant"):
+        assert candidates[name, 0] == (BASE, False)
+    for name in ("shipped constant + reflex", "shipped constant"):
+        assert candidates[name, 14] == (BASE, False)
+    # The strongest blind row is the best blind row at each level.
+    for label, name in payload["strongest_blind"].items():
+        assert payload["table"][label]["strongest blind"] == payload["table"][label][name]
     # A run's level reached is the highest scored level with success >= 0.5 on its courses.
     for run in payload["runs"]:
         success = {k: np.mean([r["success"] for r in run["test"]["policy"][f"mixed-{k}"]])
@@ -179,9 +220,10 @@ def test_a_tiny_ladder_study_reports_and_resumes(tmp_path, picks, capsys) -> Non
     assert primary["levels_b"] == payload["levels_reached"]["blind"]["levels"]
     assert primary["p"] in (0.5, 1.0) and not primary["supported"]
     assert set(payload["tests"]) == {"estimated - blind", "estimated - best blind + reflex",
+                                     "estimated - strongest blind",
                                      "estimated - estimated, shuffled channel",
                                      "estimated - estimated, true channel swapped in"}
-    assert "estimated at least 2 levels above best blind + reflex" in payload["targets"]
+    assert "estimated at least 2 levels above strongest blind" in payload["targets"]
     text = (out / "results.md").read_text()
     assert "**2 of 2 planned runs finished**" in text
     assert "Primary test, declared before the runs" in text and "| estimated - blind" in text

@@ -183,9 +183,13 @@ LADDER_PRIMARY_HYPOTHESIS = {
 # (a, b, alternative) on the per-run levels reached. Against a baseline (one controller, no
 # seeds) the test is the exact sign-flip test of the seeds' levels minus its level; an
 # ablation is paired with its runs (the exact sign-flip test of the per-run differences).
+# The row of the best of the study's four blind baselines at each level (the one with the
+# highest success on that level's test courses; ``studies.arms.ladder_report``).
+STRONGEST_BLIND = "strongest blind"
 LADDER_SECONDARY = (
     ("estimated", "true", "two-sided"),
     ("estimated", "best blind + reflex", "greater"),
+    ("estimated", STRONGEST_BLIND, "greater"),
     ("true", "blind", "greater"),
     ("estimated", "estimated, shuffled channel", "greater"),
     ("estimated", "estimated, true channel swapped in", "two-sided"),
@@ -193,8 +197,22 @@ LADDER_SECONDARY = (
 # The issue's targets: the estimated arm at least MIN_LEVEL_GAIN levels above the best blind
 # controller with the reflex, with p < alpha (the sign-flip test above), and within
 # MAX_LEVEL_GAP_TO_TRUE levels of the true arm (mean levels reached).
-LADDER_TARGETS = {"min_level_gain": 2, "over": "best blind + reflex", "alpha": 0.05,
+LADDER_TARGETS = {"min_level_gain": 2, "over": STRONGEST_BLIND, "alpha": 0.05,
                   "max_level_gap_to_true": 1}
+# Changes to the declarations above after the runs began, each before any run was scored
+# (no test outcome of any arm had been seen). The primary hypothesis has not changed.
+LADDER_AMENDMENTS = (
+    {"date": "2026-12-25", "runs_scored": 0,
+     "change": "three more blind baselines (the shipped constant with and without the "
+               "reflex, the blind pick without it) and the strongest-blind row, the best of "
+               "the four blind baselines at each level on its test courses; the comparison "
+               "estimated - strongest blind added to LADDER_SECONDARY, and the first target "
+               "measured over it instead of over best blind + reflex",
+     "why": "on quadimpact-ladder's test courses the shipped constant with the reflex beat "
+            "the level-6 pick (0.80 against 0.60), so no single blind controller is the "
+            "strongest at every level; choosing the best on the test courses favours the "
+            "blind side, so a gain over it is conservative"},
+)
 
 
 def ladder_configs(seeds: int, timesteps: int, kind: str = "mixed",

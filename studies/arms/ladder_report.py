@@ -23,11 +23,14 @@ from estimator.fileio import atomic_path, write_results
 from quadenv.ladder import ladder_table
 from studies.arms.archive import run_segments
 from studies.arms.design import (
+    LADDER_AMENDMENTS,
     LADDER_PRIMARY_HYPOTHESIS,
     LADDER_SECONDARY,
     LADDER_TARGETS,
+    STRONGEST_BLIND,
     ladder_label,
 )
+from studies.arms.ladder_score import BLIND_BASELINES, LADDER_BASELINES
 from studies.arms.report import (
     CURVE_WINDOW,
     _cell,
@@ -50,8 +53,29 @@ from studies.stats import (
     run_levels,
 )
 
-BASELINE_ROWS = ("nominal gait", "best blind + reflex")
+BASELINE_ROWS = (*LADDER_BASELINES, STRONGEST_BLIND)
+PLOTTED_BASELINES = ("nominal gait", STRONGEST_BLIND)
 ARM_ORDER = ("blind", "currents", "estimated", "true")
+
+
+def add_strongest_blind(rows: dict, labels: list[str]) -> dict[str, str] | None:
+    """Add the ``STRONGEST_BLIND`` row to ``rows`` (``rows_of``' table) at each label: the
+    blind baseline (``BLIND_BASELINES``) with the highest success on that label's courses,
+    the first in ``BLIND_BASELINES`` on a tie. Returns label -> the baseline taken; None,
+    and no row, unless every blind baseline was scored at every label (a best of fewer
+    would not be the strongest)."""
+    if not labels or not all(name in rows.get(label, {}) for label in labels
+                             for name in BLIND_BASELINES):
+        return None
+    taken = {}
+    for label in labels:
+        def success(name: str) -> float:
+            return float(np.mean(rows[label][name]["success"][0]))
+
+        best = max(BLIND_BASELINES, key=lambda n: (success(n), -BLIND_BASELINES.index(n)))
+        rows[label][STRONGEST_BLIND] = {**rows[label][best], "runs": [STRONGEST_BLIND]}
+        taken[label] = best
+    return taken
 
 
 def level_outcomes(rows: dict, labels: list[str]) -> dict[str, dict]:
@@ -191,6 +215,9 @@ def markdown(payload: dict) -> str:
         lines += [f"Every policy is a residual on the swing constant {base} (the env's "
                   "base_action), as in the arms study.", ""]
     lines += [f"**Primary test, declared before the runs**: {h['statement']}.", ""]
+    for a in payload.get("amendments", []):
+        lines += [f"Amended on {a['date']}, with {a['runs_scored']} runs scored (the primary "
+                  f"test unchanged): {a['change']}. Why: {a['why']}.", ""]
     p = payload["primary_result"]
     if p["computed"]:
         lines += [f"Result: {h['a']} - {h['b']} = {p['difference']:+.2f} levels "
@@ -258,7 +285,16 @@ def markdown(payload: dict) -> str:
     lines += ["", "The best blind + reflex row acts `quadimpact-ladder-blind`'s pick with the "
               f"reflex at levels {searched or 'none'} (`{payload['blind_picks']}`) and the "
               "shipped mixed constant at the others (`studies.ladder`'s blind+reflex "
-              "controller); the nominal gait is the nominal trot without the reflex."]
+              "controller), the blind pick row the same without the reflex, and the shipped "
+              "constant rows the mixed constant at every level; the nominal gait is the "
+              "nominal trot without the reflex."]
+    if payload.get("strongest_blind"):
+        taken = ", ".join(f"{label.rsplit('-', 1)[1]}: {name}"
+                          for label, name in payload["strongest_blind"].items())
+        lines += ["", f"The {STRONGEST_BLIND} row is, at each level, the best of the four "
+                  "blind rows on that level's test courses. It is chosen on the courses it is "
+                  "scored on, which favours the blind side, and its interval leaves the "
+                  f"choice out. Taken: {taken}."]
     t = payload["timings"]
     lines += ["", f"Time: training {t['train_seconds'] / 3600:.2f} h and test scoring "
               f"{t['test_seconds'] / 3600:.2f} h, summed over runs; this invocation "
@@ -288,6 +324,8 @@ def plot(payload: dict, results: list[dict], path: Path) -> None:
             continue
         s = np.array([[c["success"][q] for q in ("mean", "low", "high")] for c in cells])
         baseline = name in BASELINE_ROWS
+        if baseline and name not in PLOTTED_BASELINES:
+            continue
         ablation = name.split(", ", 1)[1] if ", " in name else None
         style = ({"color": "black", "ls": "--" if name == "nominal gait" else ":"} if baseline
                  else {"color": colors.get(name.split(",")[0]),
@@ -334,6 +372,7 @@ def write_ladder_report(results: list[dict], baselines: list[dict], out: Path, p
     labels = [ladder_label(kind, k) for k in levels]
     threshold = LADDER_PRIMARY_HYPOTHESIS["threshold"]
     rows = rows_of(results, baselines, labels)
+    strongest = add_strongest_blind(rows, labels)
     outcomes = level_outcomes(rows, labels)
     reached = levels_table(outcomes, levels, threshold)
     tests = level_tests(outcomes, levels, threshold)
@@ -355,7 +394,8 @@ def write_ladder_report(results: list[dict], baselines: list[dict], out: Path, p
         "trained_steps": sorted(r["train"]["timesteps"] for r in results),
         "algo": planned[0].algo if planned else None,
         "kind": kind, "levels": levels, "test_episodes": test_episodes,
-        "blind_picks": shown_path(blind_picks),
+        "blind_picks": shown_path(blind_picks), "amendments": list(LADDER_AMENDMENTS),
+        "strongest_blind": strongest,
         "table": summary_table(rows), "levels_reached": {
             name: reached[name] for name in _row_order(reached)},
         "tests": tests, "primary_result": primary_result(tests, len(results), len(planned)),

@@ -8,9 +8,11 @@ ladder's test courses (seeds ``TEST_SEED_BASE + i``, the same for every run and 
 every level of ``--levels``, each (variant, level) cached in
 ``RUN/test/VARIANT__KIND-LEVEL.json``; the estimated arm's ablations (``LADDER_ABLATIONS``)
 on the same courses. The baselines, on the same courses, are ``studies.ladder``'s
-controllers: the nominal gait, and the best blind controller with the reflex per level
-(``quadimpact-ladder-blind``'s pick of the level where it searched one, else the shipped
-mixed constant). Training and resuming are the study's own (``studies.arms.run``).
+controllers: the nominal gait; the blind pick per level with the reflex ("best blind +
+reflex": ``quadimpact-ladder-blind``'s pick of the level where it searched one, else the
+shipped mixed constant) and without it; and the shipped constant with and without the
+reflex. The report adds the best of those four blind controllers at each level. Training
+and resuming are the study's own (``studies.arms.run``).
 """
 
 from __future__ import annotations
@@ -38,8 +40,21 @@ from studies.arms.design import (
 )
 from studies.common import ROW_KEYS, TEST_SEED_BASE, outcome_rows
 
-# The baselines, by their report name: the studies.ladder controller each one is.
-LADDER_BASELINES = {"nominal gait": "nominal", "best blind + reflex": "blind+reflex"}
+# The baselines, by their report name: (the studies.ladder controller it is, whether it acts
+# the level's searched pick where quadimpact-ladder-blind has one, else the shipped mixed
+# constant). The last three were added before any run of the study was scored (see
+# ``studies.arms.design.LADDER_AMENDMENTS``): on the test courses of ``quadimpact-ladder`` the
+# shipped constant beat the level-6 pick, so the strongest blind controller of a level is
+# not known in advance.
+LADDER_BASELINES = {"nominal gait": ("nominal", False),
+                    "best blind + reflex": ("blind+reflex", True),
+                    "shipped constant + reflex": ("blind+reflex", False),
+                    "blind pick": ("blind", True),
+                    "shipped constant": ("blind", False)}
+# The blind controllers the strongest-blind row (``studies.arms.ladder_report``) takes the
+# best of at each level.
+BLIND_BASELINES = ("best blind + reflex", "shipped constant + reflex", "blind pick",
+                   "shipped constant")
 # The runs' env_kwargs the ladder design accepts: the study's, and the reflex, which the
 # baseline of the best blind controller has too (it shapes no course).
 LADDER_ENV_KWARGS = BASELINE_ENV_KWARGS | {"leveling"}
@@ -110,13 +125,15 @@ def ladder_result(config: TrainConfig, run: Path, test_episodes: int,
 
 
 def baseline_candidate(name: str, kind: str, level: int, picks: str | None) -> list[float]:
-    """What a baseline acts at ``level``: the nominal gait zero; the best blind controller
-    with the reflex the level's searched pick (12 numbers) or the shipped constant (3)."""
+    """What a baseline acts at ``level``: the nominal gait zero; a blind controller the
+    level's searched pick of its reflex setting (12 numbers), if it takes one and there is
+    one, else the shipped constant (3)."""
     from studies.ladder import blind_pick
 
-    if LADDER_BASELINES[name] == "nominal":
+    controller, searched = LADDER_BASELINES[name]
+    if controller == "nominal":
         return [0.0, 0.0, 0.0]
-    pick = blind_pick(picks, kind, level, True)
+    pick = blind_pick(picks, kind, level, controller.endswith("+reflex")) if searched else None
     return list(pick) if pick is not None else list(best_blind_action("mixed"))
 
 
@@ -133,8 +150,9 @@ def ladder_baseline_task(name: str, kind: str, level: int, episodes: int, cache:
     cached = cached_baseline(path, episodes, candidate, course_length)
     if cached is not None:
         return cached
-    rows = [run_course(LADDER_BASELINES[name], kind, level, TEST_SEED_BASE + i, picks,
-                       course_length) for i in range(episodes)]
+    controller, searched = LADDER_BASELINES[name]
+    rows = [run_course(controller, kind, level, TEST_SEED_BASE + i,
+                       picks if searched else None, course_length) for i in range(episodes)]
     return save_baseline(path, {
         "name": name, "terrain": label, "kind": kind, "level": level,
         "candidate": candidate, "searched_pick": rows[0]["searched_pick"],

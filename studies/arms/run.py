@@ -520,6 +520,9 @@ def main(argv: list[str] | None = None) -> None:
             entry = archive_run(args.runs / run_name(config), archive)
             if entry is not None:
                 print(f"{entry}: {run_steps(entry):,} steps")
+        # The baselines' scores too: a study cut short before its last run would else
+        # score them again in the next session.
+        archive_baselines(args.runs, archive)
         return
     command = ["python", "-m", "studies.arms", *(argv if argv is not None else sys.argv[1:])]
     if args.ladder is not None:
