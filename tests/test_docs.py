@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import re
 import sys
+import unicodedata
 from pathlib import Path
 
 import tomllib
@@ -113,3 +114,50 @@ def test_every_console_script_is_in_the_readme_command_table():
     names = {word for command in commands for word in re.findall(r"[\w-]+", command)}
     missing = sorted(set(scripts) - names)
     assert not missing, f"console scripts missing from the README's command table: {missing}"
+
+
+HEADING = re.compile(r"^#{1,6}\s+(.+?)\s*#*\s*$")
+EXPLICIT_ID = re.compile(r"\{[^}]*#([\w-]+)[^}]*\}\s*$")
+
+
+def _slug(heading: str) -> str:
+    """A heading's anchor as Python-Markdown's toc extension makes it (mkdocs' default):
+    markup dropped, lower case, punctuation removed, runs of spaces and hyphens to "-"."""
+    text = re.sub(r"\[([^\]]*)\]\([^)]*\)", r"\1", heading)  # a link keeps its text
+    text = re.sub(r"[`*]", "", text)
+    text = unicodedata.normalize("NFKD", text).encode("ascii", "ignore").decode("ascii")
+    text = re.sub(r"[^\w\s-]", "", text).strip().lower()
+    return re.sub(r"[-\s]+", "-", text)
+
+
+def _anchors(page: Path) -> set[str]:
+    """The anchors of a page's headings (an attr_list {#id} wins over the slug)."""
+    anchors: set[str] = set()
+    fenced = False
+    for line in page.read_text(encoding="utf-8").splitlines():
+        if FENCE.match(line):
+            fenced = not fenced
+            continue
+        match = None if fenced else HEADING.match(line)
+        if match:
+            explicit = EXPLICIT_ID.search(match.group(1))
+            anchors.add(explicit.group(1) if explicit else _slug(match.group(1)))
+    return anchors
+
+
+def test_slug_matches_python_markdown():
+    assert _slug("The arms study on the ladder (designed, not run)") == (
+        "the-arms-study-on-the-ladder-designed-not-run")
+    assert _slug("`quadimpact-evaluate` and the [report](x.md)") == (
+        "quadimpact-evaluate-and-the-report")
+
+
+def test_readme_anchors_into_the_docs_exist():
+    """mkdocs --strict checks anchors inside the site; the README is not in it."""
+    broken = []
+    for target in _links(ROOT / "README.md"):
+        path, _, anchor = target.partition("#")
+        if _is_relative(target) and anchor and path.endswith(".md"):
+            if anchor not in _anchors(ROOT / path):
+                broken.append(target)
+    assert not broken, f"README.md links to headings that do not exist: {broken}"

@@ -241,11 +241,19 @@ def test_a_tiny_ladder_study_reports_and_resumes(tmp_path, picks, capsys) -> Non
     # A plan of more seeds, reported early, says how much of it is finished.
     bigger = ladder_configs(2, 256, "mixed", ["blind", "estimated"], eval_freq=128,
                             eval_episodes=1, checkpoint_freq=128, base_action=BASE, **TINY)
+    # A run in training shows its validation so far, apart from the finished runs' figures.
+    (runs / "blind-s1").mkdir()
+    (runs / "blind-s1" / "evaluations.json").write_text(json.dumps(
+        [{"timesteps": 129, "success_rate": 0.25}, {"timesteps": 130, "success_rate": 1.0}]))
     partial = study("partial", plan=bigger, report_only=True)
     assert (partial["planned_runs"], partial["finished_runs"]) == (4, 2)
     assert "on 2 of the 4 planned runs" in partial["primary_result"]["verdict"]
+    text = (tmp_path / "partial" / "results.md").read_text()
     assert "**2 of 4 planned runs finished** (estimated 1 of 2, blind 1 of 2); the study " \
-        "is unfinished" in (tmp_path / "partial" / "results.md").read_text()
+        "is unfinished" in text
+    assert [(t["name"], t["steps"]) for t in partial["training_runs"]] == [("blind-s1", 130)]
+    assert "| blind-s1 | 130 of 256 | 0.25, 1.00 | 1.00 |" in text
+    assert partial["levels_reached"] == payload["levels_reached"]
     # --status of the ladder design: the plan's size, read from the folders.
     capsys.readouterr()
     main(["--ladder", "mixed", "--seeds", "2", "--arms", "blind", "estimated", "--timesteps",

@@ -270,6 +270,18 @@ def markdown(payload: dict) -> str:
                      f"{'met' if target['met'] else 'missed'}")
     if not payload["targets"]:
         lines.append("- none computed (their rows are missing)")
+    if payload.get("training_runs"):
+        lines += ["", "## Runs not finished yet", "",
+                  "Their validation so far (courses cycling through levels "
+                  f"{(payload['design'] or {}).get('eval_levels')}); none of it enters a "
+                  "figure above until the run is trained and scored.", "",
+                  "| run | env steps | validation success, last 5 points | best so far |",
+                  "|---|---|---|---|"]
+        for t in payload["training_runs"]:
+            last = ", ".join(f"{p['success_rate']:.2f}" for p in t["curve"][-5:]) or "-"
+            best = max((p["success_rate"] for p in t["curve"]), default=None)
+            lines.append(f"| {t['name']} | {t['steps']:,} of {t['planned']:,} | {last} | "
+                         f"{'-' if best is None else f'{best:.2f}'} |")
     if payload.get("curves"):
         eval_levels = (payload["design"] or {}).get("eval_levels")
         lines += ["", "## Have the learning curves flattened?", "",
@@ -308,7 +320,8 @@ def markdown(payload: dict) -> str:
 
 def plot(payload: dict, results: list[dict], path: Path) -> None:
     """Success against level per policy (mean, 95 % interval) beside the baselines, and
-    the validation success against env steps per arm (mean +- std over seeds)."""
+    the validation success against env steps per arm (mean +- std over seeds), with each
+    run not finished yet as a thin dashed line of its arm's colour."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -347,6 +360,11 @@ def plot(payload: dict, results: list[dict], path: Path) -> None:
         right.plot(steps, values.mean(0), color=color, label=f"{arm} ({len(curves)} seeds)")
         right.fill_between(steps, values.mean(0) - values.std(0),
                            values.mean(0) + values.std(0), color=color, alpha=0.15)
+    for t in payload.get("training_runs", []):
+        points = curve_points(t["curve"], t["eval_freq"])
+        steps = sorted(points)
+        right.plot(steps, [points[k]["success_rate"] for k in steps], lw=0.8, ls="--",
+                   color=colors.get(t["channel"]), label=f"{t['name']} (not finished)")
     right.set(xlabel="env steps", ylabel="success, validation courses", ylim=(-0.02, 1.02),
               title=f"learning curves (levels {(payload['design'] or {}).get('eval_levels')})")
     right.legend(fontsize=7)
@@ -360,10 +378,13 @@ def plot(payload: dict, results: list[dict], path: Path) -> None:
 
 def write_ladder_report(results: list[dict], baselines: list[dict], out: Path, planned: list,
                         test_episodes: int, kind: str, levels: list[int], wall_seconds: float,
-                        argv: list[str] | None = None, blind_picks: str | None = None) -> dict:
+                        argv: list[str] | None = None, blind_picks: str | None = None,
+                        training_runs: list[dict] | None = None) -> dict:
     """The report of ``results`` (``studies.arms.run.ladder_run_task``'s) and
     ``baselines`` (``studies.arms.ladder_score.ladder_baseline_task``'s) in ``out``;
-    returns what ``results.json`` holds."""
+    returns what ``results.json`` holds. ``training_runs``: the planned runs not finished
+    yet that have a validation point (``studies.arms.run.training_curves``), shown apart
+    from every figure of the finished ones."""
     for r in results:
         run = Path(r["run_dir"]) if "run_dir" in r else None
         r["test_seconds"] = _test_seconds(run) if run else None
@@ -401,6 +422,7 @@ def write_ladder_report(results: list[dict], baselines: list[dict], out: Path, p
         "tests": tests, "primary_result": primary_result(tests, len(results), len(planned)),
         "targets": ladder_targets(reached, tests), "timings": timings(results),
         "curves": curve_rise(results, planned[0].timesteps) if planned and results else {},
+        "training_runs": list(training_runs or []),
         "wall_seconds": wall_seconds,
         # Every course's outcome, so the statistics can be recomputed from this file alone.
         "runs": [{k: r[k] for k in ("name", "config", "train", "curve", "test_seconds",
@@ -413,7 +435,7 @@ def write_ladder_report(results: list[dict], baselines: list[dict], out: Path, p
     out.mkdir(parents=True, exist_ok=True)
     text = markdown(payload)
     write_results(out, payload, text)
-    if results or baselines:
+    if results or baselines or training_runs:
         plot(payload, results, out / "ladder.png")
     print(text)
     return payload

@@ -338,7 +338,35 @@ def run_ladder_study(configs: list[TrainConfig], runs_dir: Path, out: Path,
     return write_ladder_report(results, baselines, out, planned=configs,
                                test_episodes=test_episodes, kind=kind, levels=levels,
                                wall_seconds=time.perf_counter() - start, argv=argv,
-                               blind_picks=picks)
+                               blind_picks=picks,
+                               training_runs=training_curves(
+                                   configs, runs_dir, {r["name"] for r in results}))
+
+
+def training_curves(configs: list[TrainConfig], runs_dir: Path, finished: set[str]
+                    ) -> list[dict]:
+    """The validation curves of the planned runs not in ``finished`` (still training, or
+    trained and not scored) that have at least one validation point: per run its
+    ``name``, ``channel``, ``eval_freq``, ``planned`` steps, ``steps`` (the newest
+    checkpoint's, where a resumed run goes on from; else the last validation's) and
+    ``curve`` (its evaluations.json)."""
+    from agents.training import latest_checkpoint  # (deferred: SB3 and torch)
+
+    out = []
+    for config in configs:
+        name, run = run_name(config), Path(runs_dir) / run_name(config)
+        curve_file = run / "evaluations.json"
+        if name in finished or not curve_file.is_file():
+            continue
+        curve = json.loads(curve_file.read_text())
+        if not curve:
+            continue
+        checkpoint = latest_checkpoint(run)
+        out.append({"name": name, "channel": config.channel, "eval_freq": config.eval_freq,
+                    "planned": config.timesteps,
+                    "steps": checkpoint[2] if checkpoint else int(curve[-1]["timesteps"]),
+                    "curve": curve})
+    return out
 
 
 def study_status(configs: list[TrainConfig], runs_dir: Path, test_episodes: int,
