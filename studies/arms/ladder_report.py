@@ -367,6 +367,7 @@ def plot(payload: dict, results: list[dict], path: Path) -> None:
                    color=colors.get(t["channel"]), label=f"{t['name']} (not finished)")
     right.set(xlabel="env steps", ylabel="success, validation courses", ylim=(-0.02, 1.02),
               title=f"learning curves (levels {(payload['design'] or {}).get('eval_levels')})")
+    right.xaxis.set_major_formatter(lambda steps, _: f"{steps / 1e6:g} M")
     right.legend(fontsize=7)
     for ax in (left, right):
         ax.grid(alpha=0.3)
