@@ -4,9 +4,17 @@ Each case makes an env by its registered ID, resets it with a seed and runs seed
 random actions for up to ``STEPS`` steps (or until the episode ends), hashing step by step
 every observation byte, reward, terminated/truncated flag and every ``info`` value (sha256),
 plus ``last_swing`` and the ``last_block`` arrays at the end. The digests of the code at
-the time are stored in ``tests/data/rollout_digests.json``; this test recomputes them.
+the time are stored per CPU family in ``tests/data/``; this test recomputes them.
 
-Regenerate (only when a behaviour change is intended, and say so in the commit):
+Bit-identical holds on one CPU family only: numpy's tanh and BLAS's matmul take other
+kernels on a CPU with AVX-512, and the paper's ANN (every ``ann-ukf`` case) then differs in
+the last bits. ``rollout_digests.json`` was recorded on x86-64 without AVX-512;
+``rollout_digests_avx512.json`` on an AVX-512 machine (2026-12-25), from the same code,
+where every default-estimator case matched the first file and every ``ann-ukf`` case
+differed. On a family with no file the test is skipped and says how to record one.
+
+Regenerate (only when a behaviour change is intended, and say so in the commit; it writes
+the current CPU family's file):
 
     python tests/test_env_equivalence.py --regenerate
 """
@@ -26,7 +34,17 @@ import pytest
 
 import quadenv
 
-DIGESTS = Path(__file__).parent / "data" / "rollout_digests.json"
+
+
+def cpu_family() -> str:
+    """"avx512" where numpy dispatches to AVX-512 kernels, else "baseline"."""
+    from numpy._core._multiarray_umath import __cpu_features__
+
+    return "avx512" if __cpu_features__.get("AVX512F") else "baseline"
+
+
+DIGEST_FILES = {"baseline": "rollout_digests.json", "avx512": "rollout_digests_avx512.json"}
+DIGESTS = Path(__file__).parent / "data" / DIGEST_FILES[cpu_family()]
 STEPS = 40
 SEED = 7
 
@@ -137,6 +155,9 @@ def test_cases_cover_every_registered_id() -> None:
 
 @pytest.mark.parametrize("name, env_id, kwargs", CASES, ids=[c[0] for c in CASES])
 def test_rollout_is_bit_identical_to_the_recorded_one(name, env_id, kwargs) -> None:
+    if not DIGESTS.is_file():
+        pytest.skip(f"no digests recorded for this CPU family ({cpu_family()}): record "
+                    "them from a commit known to be right with --regenerate")
     recorded = json.loads(DIGESTS.read_text())
     assert set(recorded) == {c[0] for c in CASES}, "regenerate: the cases changed"
     assert rollout_digest(env_id, kwargs) == recorded[name]
