@@ -277,11 +277,11 @@ def markdown(payload: dict) -> str:
                   "figure above until the run is trained and scored.", "",
                   "| run | env steps | validation success, last 5 points | best so far |",
                   "|---|---|---|---|"]
-        for t in payload["training_runs"]:
-            last = ", ".join(f"{p['success_rate']:.2f}" for p in t["curve"][-5:]) or "-"
-            best = max((p["success_rate"] for p in t["curve"]), default=None)
+        for t in payload["training_runs"]:  # (each has a validation point)
+            last = ", ".join(f"{p['success_rate']:.2f}" for p in t["curve"][-5:])
+            best = max(p["success_rate"] for p in t["curve"])
             lines.append(f"| {t['name']} | {t['steps']:,} of {t['planned']:,} | {last} | "
-                         f"{'-' if best is None else f'{best:.2f}'} |")
+                         f"{best:.2f} |")
     if payload.get("curves"):
         eval_levels = (payload["design"] or {}).get("eval_levels")
         lines += ["", "## Have the learning curves flattened?", "",

@@ -53,8 +53,8 @@ LADDER_BASELINES = {"nominal gait": ("nominal", False),
                     "shipped constant": ("blind", False)}
 # The blind controllers the strongest-blind row (``studies.arms.ladder_report``) takes the
 # best of at each level.
-BLIND_BASELINES = ("best blind + reflex", "shipped constant + reflex", "blind pick",
-                   "shipped constant")
+BLIND_BASELINES = tuple(name for name, (controller, _) in LADDER_BASELINES.items()
+                        if controller != "nominal")
 # The runs' env_kwargs the ladder design accepts: the study's, and the reflex, which the
 # baseline of the best blind controller has too (it shapes no course).
 LADDER_ENV_KWARGS = BASELINE_ENV_KWARGS | {"leveling"}
