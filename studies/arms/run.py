@@ -343,6 +343,18 @@ def run_ladder_study(configs: list[TrainConfig], runs_dir: Path, out: Path,
                                    configs, runs_dir, {r["name"] for r in results}))
 
 
+def run_progress(run: Path) -> tuple[list[dict], int | None]:
+    """A run folder's validation curve so far (its evaluations.json, ``[]`` without one) and
+    its newest checkpoint's env steps (where a resumed run goes on from; None before the
+    first checkpoint)."""
+    from agents.training import latest_checkpoint  # (deferred: SB3 and torch)
+
+    curve_file = run / "evaluations.json"
+    curve = json.loads(curve_file.read_text()) if curve_file.is_file() else []
+    checkpoint = latest_checkpoint(run) if run.is_dir() else None
+    return curve, (checkpoint[2] if checkpoint else None)
+
+
 def training_curves(configs: list[TrainConfig], runs_dir: Path, finished: set[str]
                     ) -> list[dict]:
     """The validation curves of the planned runs not in ``finished`` (still training, or
@@ -350,21 +362,18 @@ def training_curves(configs: list[TrainConfig], runs_dir: Path, finished: set[st
     ``name``, ``channel``, ``eval_freq``, ``planned`` steps, ``steps`` (the newest
     checkpoint's, where a resumed run goes on from; else the last validation's) and
     ``curve`` (its evaluations.json)."""
-    from agents.training import latest_checkpoint  # (deferred: SB3 and torch)
-
     out = []
     for config in configs:
-        name, run = run_name(config), Path(runs_dir) / run_name(config)
-        curve_file = run / "evaluations.json"
-        if name in finished or not curve_file.is_file():
+        name = run_name(config)
+        if name in finished:
             continue
-        curve = json.loads(curve_file.read_text())
+        curve, checkpoint_steps = run_progress(Path(runs_dir) / name)
         if not curve:
             continue
-        checkpoint = latest_checkpoint(run)
         out.append({"name": name, "channel": config.channel, "eval_freq": config.eval_freq,
                     "planned": config.timesteps,
-                    "steps": checkpoint[2] if checkpoint else int(curve[-1]["timesteps"]),
+                    "steps": (checkpoint_steps if checkpoint_steps is not None
+                              else int(curve[-1]["timesteps"])),
                     "curve": curve})
     return out
 
@@ -381,8 +390,6 @@ def study_status(configs: list[TrainConfig], runs_dir: Path, test_episodes: int,
     (``studies.common.training_segments``). ``variants``: channel -> the (variant,
     terrain) pairs a run is scored on (default ``test_variants`` of ``terrains``; the
     ladder design's: ``studies.arms.ladder_score.variants_for``)."""
-    from agents.training import latest_checkpoint  # (deferred: SB3 and torch)
-
     if variants is None:
         def variants(channel: str) -> list[tuple[str, str]]:
             return test_variants(channel, terrains, ablation_terrains)
@@ -393,18 +400,16 @@ def study_status(configs: list[TrainConfig], runs_dir: Path, test_episodes: int,
         summary = run / "summary.json"
         finished_steps = (json.loads(summary.read_text())["timesteps"]
                           if summary.is_file() else 0)
+        curve, checkpoint_steps = run_progress(run)
         if finished_steps >= config.timesteps:
             steps = finished_steps
             scored = all(cached_score(score_path(run, v, t), test_episodes, steps, v) is not None
                          for v, t in variants(config.channel))
             state = "scored" if scored else "trained"
         else:  # a started run without a checkpoint yet would start again from 0
-            checkpoint = latest_checkpoint(run) if run.is_dir() else None
-            steps = checkpoint[2] if checkpoint else 0
-            state = "training" if checkpoint or (run / "config.json").is_file() \
-                else "not started"
-        curve_file = run / "evaluations.json"
-        curve = json.loads(curve_file.read_text()) if curve_file.is_file() else []
+            steps = checkpoint_steps or 0
+            state = ("training" if checkpoint_steps is not None
+                     or (run / "config.json").is_file() else "not started")
         rows.append({"run": run_name(config), "state": state, "steps": steps,
                      "planned": config.timesteps,
                      "validation": ({k: curve[-1][k] for k in ("timesteps", "success_rate")}
