@@ -35,7 +35,6 @@ import pytest
 import quadenv
 
 
-
 def cpu_family() -> str:
     """"avx512" where numpy dispatches to AVX-512 kernels, else "baseline"."""
     from numpy._core._multiarray_umath import __cpu_features__

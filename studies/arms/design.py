@@ -138,6 +138,22 @@ def cached_score(path: Path, episodes: int, timesteps: int, variant: str = "poli
     return cached if fresh and on_test_courses(cached["rows"], episodes) else None
 
 
+
+def finished_steps(run: Path) -> int:
+    """The env steps a run folder's training finished at (its summary.json), 0 before."""
+    summary = run / "summary.json"
+    return int(json.loads(summary.read_text())["timesteps"]) if summary.is_file() else 0
+
+
+def run_scored(config: TrainConfig, run: Path, test_episodes: int,
+               variants: Iterable[tuple[str, str]]) -> bool:
+    """Whether the run of ``config`` in folder ``run`` finished its budget and has a fresh
+    score (``cached_score``) of every (variant, terrain) pair in ``variants``."""
+    steps = finished_steps(run)
+    return steps >= config.timesteps and all(
+        cached_score(score_path(run, v, t), test_episodes, steps, v) is not None
+        for v, t in variants)
+
 # ------------------------------------------------------------------ the ladder design
 # The arms study on the terrain ladder (issue 33: "the study on the ladder, with power"),
 # ``python -m studies.arms --ladder mixed``. Every arm trains with the IMU leveling reflex on

@@ -69,10 +69,9 @@ def add_strongest_blind(rows: dict, labels: list[str]) -> dict[str, str] | None:
         return None
     taken = {}
     for label in labels:
-        def success(name: str) -> float:
-            return float(np.mean(rows[label][name]["success"][0]))
-
-        best = max(BLIND_BASELINES, key=lambda n: (success(n), -BLIND_BASELINES.index(n)))
+        success = {name: float(np.mean(rows[label][name]["success"][0]))
+                   for name in BLIND_BASELINES}
+        best = max(BLIND_BASELINES, key=lambda n: (success[n], -BLIND_BASELINES.index(n)))
         rows[label][STRONGEST_BLIND] = {**rows[label][best], "runs": [STRONGEST_BLIND]}
         taken[label] = best
     return taken

@@ -35,6 +35,7 @@ from studies.arms.design import (
     ladder_label,
     ladder_variants,
     run_name,
+    run_scored,
     save_baseline,
     score_path,
 )
@@ -167,12 +168,8 @@ def finished_ladder_runs(configs: list[TrainConfig], runs_dir: Path, test_episod
     results = []
     for config in configs:
         run = Path(runs_dir) / run_name(config)
-        if not (run / "summary.json").is_file():
-            continue
-        timesteps = json.loads((run / "summary.json").read_text())["timesteps"]
-        if timesteps < config.timesteps or any(
-                cached_score(score_path(run, v, t), test_episodes, timesteps, v) is None
-                for v, t in variants_for(config.ladder, levels)(config.channel)):
+        if not run_scored(config, run, test_episodes,
+                          variants_for(config.ladder, levels)(config.channel)):
             continue
         results.append(ladder_result(config, run, test_episodes, levels))
     return results

@@ -75,9 +75,11 @@ from studies.arms.design import (
     cache_file,
     cached_baseline,
     cached_score,
+    finished_steps,
     ladder_configs,
     ladder_label,
     run_name,
+    run_scored,
     save_baseline,
     score_path,
     study_configs,
@@ -208,12 +210,8 @@ def finished_runs(configs: list[TrainConfig], runs_dir: Path, test_episodes: int
     results = []
     for config in configs:
         run = Path(runs_dir) / run_name(config)
-        if not (run / "summary.json").is_file():
-            continue
-        timesteps = json.loads((run / "summary.json").read_text())["timesteps"]
-        if timesteps < config.timesteps or any(
-                cached_score(score_path(run, v, t), test_episodes, timesteps, v) is None
-                for v, t in test_variants(config.channel, terrains, ablation_terrains)):
+        if not run_scored(config, run, test_episodes,
+                          test_variants(config.channel, terrains, ablation_terrains)):
             continue
         results.append(run_task(dataclasses.asdict(config), str(run), test_episodes,
                                 terrains, ablation_terrains))
@@ -397,15 +395,11 @@ def study_status(configs: list[TrainConfig], runs_dir: Path, test_episodes: int,
     rows = []
     for config in configs:
         run = Path(runs_dir) / run_name(config)
-        summary = run / "summary.json"
-        finished_steps = (json.loads(summary.read_text())["timesteps"]
-                          if summary.is_file() else 0)
         curve, checkpoint_steps = run_progress(run)
-        if finished_steps >= config.timesteps:
-            steps = finished_steps
-            scored = all(cached_score(score_path(run, v, t), test_episodes, steps, v) is not None
-                         for v, t in variants(config.channel))
-            state = "scored" if scored else "trained"
+        if finished_steps(run) >= config.timesteps:
+            steps = finished_steps(run)
+            state = ("scored" if run_scored(config, run, test_episodes,
+                                            variants(config.channel)) else "trained")
         else:  # a started run without a checkpoint yet would start again from 0
             steps = checkpoint_steps or 0
             state = ("training" if checkpoint_steps is not None
