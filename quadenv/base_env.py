@@ -46,7 +46,7 @@ from estimator.registry import (
     make_estimator,
 )
 from quadenv.bullet import pybullet
-from quadenv.ladder import check_kind, check_level, ladder_course
+from quadenv.ladder import LADDER_KINDS, check_kind, check_level, ladder_course
 from quadenv.observation import ObservationLayout
 from quadenv.randomization import DomainRandomization, EpisodePhysics, sample_physics
 from quadenv.rates import CONTROL_RATE_HZ, default_ticks_per_step, episode_steps
@@ -419,8 +419,8 @@ class QuadImpactBaseEnv(gym.Env, EzPickle):
         course = course_option(options)
         if options and "level" in options:
             if self.ladder is None:
-                raise ValueError("options['level'] needs a ladder env (ladder='steps', 'bars', "
-                                 "'mixed' or 'stairs'; quadenv.ladder)")
+                raise ValueError("options['level'] needs a ladder env (ladder= one of "
+                                 f"{LADDER_KINDS}; quadenv.ladder)")
             self.level = check_level(options["level"])
         self._start_episode(course)
         self._on_reset()
@@ -447,8 +447,10 @@ class QuadImpactBaseEnv(gym.Env, EzPickle):
         self.scene.add_ground(friction=self.physics.friction)
         build_course(self.scene, self.course, friction=self.physics.friction,
                      visual=self.render_mode is not None)
+        # Standing on the course at the spawn point (a gaps course's platform is raised).
+        stand_z = self.trot.stance_depth + FOOT_RADIUS + 0.005 + float(self.course.height_at(0.0))
         self._robot = robot = Quadruped(
-            self.scene, rng, base_position=(0.0, 0.0, self.trot.stance_depth + FOOT_RADIUS + 0.005),
+            self.scene, rng, base_position=(0.0, 0.0, stand_z),
             motor=self.physics.motor, noise=self.physics.noise,
             foot_friction=self.physics.friction, mass_scale=self.physics.mass_scale,
             sensors=self.sensors)

@@ -14,7 +14,12 @@ lift. The kinds:
 * ``mixed``: bars on slabs;
 * ``stairs``: flights of ``stair_steps`` steps of ``stair_rise`` up, a landing, and as
   many down, treads of ``STAIR_TREAD`` (longer than the body, 0.44 m hip to hip, so each
-  pair of legs takes one step at a time: fair to a body without abduction).
+  pair of legs takes one step at a time: fair to a body without abduction);
+* ``gaps``: a platform ``gap_depth`` high, from behind the spawn point to the run-out, cut
+  by trenches across the path of ``gap_width``, ``GAP_SPACING`` apart: a foot that steps
+  over one finds no ground where the gait planned it, and from level 5 none within its
+  reach (0.125 m deep; a leg of 0.5 m reaches 0.10 m below its 0.40 m stance). Across the
+  whole width, so no sideways foot placement is needed (fair to a body without abduction).
 
 A course is pure: ``ladder_course(kind, level, rng)`` draws it from ``rng`` alone.
 
@@ -32,9 +37,11 @@ import numpy as np
 
 from quadenv.terrain import Box, Course, TerrainParams, generate_course
 
-LADDER_KINDS: tuple[str, ...] = ("steps", "bars", "mixed", "stairs")
+LADDER_KINDS: tuple[str, ...] = ("steps", "bars", "mixed", "stairs", "gaps")
 REFERENCE_LEVEL = 6  # today's difficulty 1
 STAIR_TREAD = 0.5  # m: longer than the body (0.44 m hip to hip)
+GAP_SPACING = (0.6, 1.2)  # m: platform between trenches, about the bars' spacing
+PLATFORM_BEHIND = 1.0  # m: the gaps' platform starts this far behind the spawn point
 
 
 @dataclass(frozen=True)
@@ -49,6 +56,8 @@ class Level:
         bar_height: (min, max) bar height above the surface it stands on.
         stair_rise: the height of each stair.
         stair_steps: stairs per flight.
+        gap_width: (min, max) trench width along x.
+        gap_depth: the trenches' depth (the platform's height).
     """
 
     level: int
@@ -58,17 +67,22 @@ class Level:
     bar_height: tuple[float, float]
     stair_rise: float
     stair_steps: int
+    gap_width: tuple[float, float] = (0.0, 0.0)
+    gap_depth: float = 0.0
 
 
 # The ladder, one row per level: today's difficulty-1 heights (steps rise 0.03-0.08 m, tops
 # up to 0.16 m; bars 0.04-0.10 m) times level / 6; stairs of 0.02 m more a level from
-# level 1 (0.12 m at level 6) in flights of 3.
+# level 1 (0.12 m at level 6) in flights of 3; trenches 0.01-0.02 m wider a level (0.06-0.12
+# m at level 6, up to about the trot's step) and 0.025 m deeper, to 0.25 m from level 10.
 LADDER: tuple[Level, ...] = tuple(
     Level(level=k, scale=k / REFERENCE_LEVEL,
           step_rise=(round(0.03 * k / 6, 4), round(0.08 * k / 6, 4)),
           max_step_height=round(0.16 * k / 6, 4),
           bar_height=(round(0.04 * k / 6, 4), round(0.10 * k / 6, 4)),
-          stair_rise=round(0.02 * k, 4), stair_steps=3)
+          stair_rise=round(0.02 * k, 4), stair_steps=3,
+          gap_width=(round(0.01 * k, 4), round(0.02 * k, 4)),
+          gap_depth=round(min(0.025 * k, 0.25), 4))
     for k in range(15))
 TOP_LEVEL = len(LADDER) - 1
 
@@ -106,6 +120,8 @@ def ladder_course(kind: str, level: int, rng: np.random.Generator,
         course = generate_course("flat", 0.0, rng, base)
     elif kind == "stairs":
         course = _stairs(row, rng, base)
+    elif kind == "gaps":
+        course = _gaps(row, rng, base)
     else:
         terrain = {"bars": "obstacles"}.get(kind, kind)
         course = generate_course(terrain, 1.0, rng, level_terrain_params(row.level, base))
@@ -132,6 +148,21 @@ def _stairs(row: Level, rng: np.random.Generator, p: TerrainParams) -> Course:
                   finish_x=p.length, width=p.width)
 
 
+def _gaps(row: Level, rng: np.random.Generator, p: TerrainParams) -> Course:
+    """A platform ``gap_depth`` high from ``PLATFORM_BEHIND`` behind the spawn point to the
+    run-out, cut by trenches of ``gap_width`` down to the ground, the first 0-0.5 m after
+    the run-up, then every ``GAP_SPACING``."""
+    boxes, start, end = [], -PLATFORM_BEHIND, p.length + p.run_out
+    gap = p.start_pad + rng.uniform(0.0, 0.5)
+    while gap < p.length:
+        boxes.append(Box(start, gap, 0.0, row.gap_depth, "step"))
+        start = gap + rng.uniform(*row.gap_width)
+        gap = start + rng.uniform(*GAP_SPACING)
+    boxes.append(Box(start, end, 0.0, row.gap_depth, "step"))
+    return Course(kind="gaps", difficulty=row.scale, boxes=tuple(boxes),
+                  finish_x=p.length, width=p.width)
+
+
 def next_level(level: int, crossed: bool, fell: bool) -> int:
     """The curriculum's level after an episode: up one on a crossed course, down one on a
     fall, else the same; within 0..``TOP_LEVEL``."""
@@ -146,10 +177,12 @@ def next_level(level: int, crossed: bool, fell: bool) -> int:
 def ladder_table() -> str:
     """``LADDER`` as a markdown table (the docs' page and the reports' header)."""
     lines = ["| level | × today's heights | step rise (m) | highest slab (m) | bar height (m) "
-             "| stair rise (m) |", "|---|---|---|---|---|---|"]
+             "| stair rise (m) | gap width (m) | gap depth (m) |",
+             "|---|---|---|---|---|---|---|---|"]
     for row in LADDER:
         lines.append(f"| {row.level} | {row.scale:.2f} | {row.step_rise[0]:.3f}–"
                      f"{row.step_rise[1]:.3f} | {row.max_step_height:.3f} | "
                      f"{row.bar_height[0]:.3f}–{row.bar_height[1]:.3f} | "
-                     f"{row.stair_rise:.2f} × {row.stair_steps} |")
+                     f"{row.stair_rise:.2f} × {row.stair_steps} | "
+                     f"{row.gap_width[0]:.2f}–{row.gap_width[1]:.2f} | {row.gap_depth:.3f} |")
     return "\n".join(lines)

@@ -31,6 +31,10 @@ def test_the_table_rises_from_flat_through_todays_courses_to_beyond_the_swing() 
     assert middle.max_step_height == today.max_step_height
     for low, high in zip(LADDER, LADDER[1:], strict=False):
         assert high.bar_height[1] > low.bar_height[1] and high.stair_rise > low.stair_rise
+        assert high.gap_width[1] > low.gap_width[1] and high.gap_depth >= low.gap_depth
+    # From level 5 a foot over a trench finds no ground within its reach (0.10 m below the
+    # 0.40 m stance on a 0.5 m leg).
+    assert LADDER[5].gap_depth > 0.10 and LADDER[4].gap_depth <= 0.10
     # The top bars stand above the swing's highest clearance (0.16 m).
     assert LADDER[TOP_LEVEL].bar_height[1] > 0.16
     assert ladder_table().count("\n") == len(LADDER) + 1
@@ -58,6 +62,15 @@ def test_every_course_is_pure_and_its_heights_are_the_levels(kind: str) -> None:
                 round(row.stair_rise, 6)}
         if kind == "bars":
             assert not slabs
+        if kind == "gaps":  # one platform, cut by trenches of the level's width
+            assert set(slabs) == {row.gap_depth} and not bars
+            assert a.height_at(0.0) == row.gap_depth  # the robot spawns on it
+            assert a.boxes[0].x0 < -0.3 and a.boxes[-1].x1 > a.finish_x  # feet behind, run-out
+            widths = [b.x0 - a_.x1 for a_, b in zip(a.boxes, a.boxes[1:], strict=False)]
+            assert len(widths) >= 3
+            assert all(row.gap_width[0] - 1e-9 <= w <= row.gap_width[1] + 1e-9 for w in widths)
+            gaps_x = np.array([a_.x1 + 1e-3 for a_ in a.boxes[:-1]])
+            assert np.all(a.height_at(gaps_x) == 0.0)  # down to the ground
     # Level 6 of the steps is today's difficulty-1 course, draw for draw.
     today = generate_course("steps", 1.0, np.random.default_rng(3))
     assert ladder_course("steps", REFERENCE_LEVEL, np.random.default_rng(3)).boxes == today.boxes
@@ -133,6 +146,23 @@ def test_a_ladder_env_runs_its_level_and_the_curriculum_climbs_and_falls() -> No
     plain.close()
     with pytest.raises(ValueError, match="one of"):
         gym.make("quadenv:QuadImpact-v0", ladder="lava")
+
+
+def test_the_robot_spawns_standing_on_a_raised_gaps_course() -> None:
+    """A gaps course's platform is under the spawn point: the robot settles on it, at the
+    stance height above it, and walks on without falling."""
+    from quadenv.event_env import QuadImpactEventEnv
+
+    level = REFERENCE_LEVEL
+    env = QuadImpactEventEnv(ladder="gaps", level=level, channel="true")
+    env.reset(seed=0)
+    z = env.unwrapped._robot.base_position_rpy()[0][2]
+    assert LADDER[level].gap_depth > 0.1
+    assert z - LADDER[level].gap_depth == pytest.approx(env.trot.stance_depth, abs=0.03)
+    for _ in range(20):  # 0.5 s of the trot, before the first trench
+        _, _, terminated, _, info = env.step(np.zeros(28))
+        assert not terminated, info["fall"]
+    env.close()
 
 
 def test_a_crossed_ladder_course_promotes_in_a_real_episode() -> None:
