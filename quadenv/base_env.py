@@ -419,8 +419,8 @@ class QuadImpactBaseEnv(gym.Env, EzPickle):
         course = course_option(options)
         if options and "level" in options:
             if self.ladder is None:
-                raise ValueError("options['level'] needs a ladder env (ladder= one of "
-                                 f"{LADDER_KINDS}; quadenv.ladder)")
+                raise ValueError("options['level'] needs a ladder env (make it with ladder= "
+                                 f"one of {LADDER_KINDS}; quadenv.ladder)")
             self.level = check_level(options["level"])
         self._start_episode(course)
         self._on_reset()

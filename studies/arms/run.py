@@ -396,8 +396,7 @@ def study_status(configs: list[TrainConfig], runs_dir: Path, test_episodes: int,
     for config in configs:
         run = Path(runs_dir) / run_name(config)
         curve, checkpoint_steps = run_progress(run)
-        if finished_steps(run) >= config.timesteps:
-            steps = finished_steps(run)
+        if (steps := finished_steps(run)) >= config.timesteps:
             state = ("scored" if run_scored(config, run, test_episodes,
                                             variants(config.channel)) else "trained")
         else:  # a started run without a checkpoint yet would start again from 0
