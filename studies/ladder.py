@@ -234,8 +234,28 @@ def plot(results: dict, out: Path) -> None:
         ax.legend(fontsize=7, ncol=2)
         fig.tight_layout()
         with atomic_path(out / f"success_{kind}.png", suffix=".png") as tmp:
-            fig.savefig(tmp, format="png")
+            save_palette_png(fig, tmp)
         plt.close(fig)
+
+
+def save_palette_png(fig, path: Path) -> None:
+    """``fig`` as a 256-colour PNG: a third of the RGBA file's size for a line plot, and
+    the repository keeps its reports within a size budget."""
+    import io
+
+    from PIL import Image
+
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png")
+    Image.open(buffer).convert("RGB").quantize(256).save(path, format="PNG", optimize=True)
+
+
+def rounded_rows(rows: list[dict], digits: int = 4) -> list[dict]:
+    """The episodes' rows with every float to ``digits`` significant digits (success and
+    falls are 0 or 1, and a distance, cost of transport or peak force has no more real
+    precision), for the report's JSON."""
+    return [{k: float(f"{v:.{digits}g}") if isinstance(v, float) else v
+             for k, v in row.items()} for row in rows]
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -281,7 +301,7 @@ def main(argv: list[str] | None = None) -> None:
                    for k in kinds for lv in levels for r in (False, True)
                    if blind_pick(picks, k, lv, r) is not None},
                "wall_seconds": time.perf_counter() - start,
-               "summary": summarise(rows), "runs": rows}
+               "summary": summarise(rows), "runs": rounded_rows(rows)}
     text = markdown(results)
     write_results(args.out, results, text, indent=1)
     plot(results, args.out)
