@@ -37,7 +37,7 @@ from agents.rollout import (
     summarise,
     zero_policy,
 )
-from estimator.fileio import atomic_path, write_results
+from estimator.fileio import save_figure, write_results
 from quadenv import ENV_IDS, EVENT_ENV_IDS
 from quadenv.rates import CONTROL_RATE_HZ
 
@@ -128,8 +128,7 @@ def frame_strip(run_dir: Path, env_id: str, path: Path, seed: int = TEST_SEED_BA
     fig.suptitle(f"{env_id}, course seed {seed}: {outcome} at x = {info['x_position']:.2f} m",
                  fontsize=9)
     fig.tight_layout()
-    with atomic_path(path, suffix=".png") as tmp:
-        fig.savefig(tmp, dpi=90)
+    save_figure(fig, path, dpi=90)
     plt.close(fig)
 
 

@@ -1,5 +1,5 @@
 """Atomic file writes: a crash or an error never leaves a half-written file behind; a
-report's ``results.json`` written and read in one place."""
+report's ``results.json`` written and read in one place, and its figures in one writer."""
 
 from __future__ import annotations
 
@@ -35,6 +35,24 @@ def save_npz(path: Path, compressed: bool = False, **arrays: np.ndarray) -> None
     writer: Callable[..., None] = np.savez_compressed if compressed else np.savez
     with atomic_path(path, suffix=".npz") as tmp:
         writer(tmp, **arrays)
+
+
+def save_figure(fig, path: Path, dpi: float | None = None) -> None:
+    """A matplotlib ``fig`` to the PNG ``path``, atomically and in 256 colours: a third of
+    the size of matplotlib's full-colour file for a line plot, so the reports in
+    ``results/`` stay within the repository's size budget. ``dpi`` as ``savefig``'s."""
+    import io
+
+    from PIL import Image  # matplotlib's own dependency
+
+    path = Path(path)
+    if path.suffix.lower() != ".png":
+        raise ValueError(f"save_figure writes PNG; {path.name!r} does not end in .png")
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=dpi)
+    image = Image.open(buffer).convert("RGB").quantize(256)
+    with atomic_path(path, suffix=".png") as tmp:
+        image.save(tmp, format="PNG", optimize=True)
 
 
 RESULTS_JSON, RESULTS_JSON_GZ = "results.json", "results.json.gz"

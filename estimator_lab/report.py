@@ -38,6 +38,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import textwrap
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -48,7 +49,7 @@ from scipy import stats
 from estimator.ann import load_pretrained
 from estimator.calibrate import calibrate
 from estimator.dataset import load_dataset, window_acceleration
-from estimator.fileio import atomic_path
+from estimator.fileio import atomic_path, save_figure
 from estimator.impact import foot_force, lever_arm_force, torque_excess
 from estimator.pipeline import (
     ImpactEstimator,
@@ -729,10 +730,11 @@ def plot_tracking(contact: Batch, tr: dict, name: str, path: Path) -> None:
             ax.legend(loc="upper left", fontsize=8)
             ax2.legend(loc="upper right", fontsize=8)
     axes[-1].set_xlabel("time since swing start (ms)")
-    fig.suptitle(f"{name}: episode seed {contact.episodes[e].seed}, leg {leg}")
+    # an estimator's name can be longer than the figure is wide
+    fig.suptitle(textwrap.fill(f"{name}: episode seed {contact.episodes[e].seed}, leg {leg}",
+                               width=90), fontsize=10)
     fig.tight_layout()
-    with atomic_path(path, suffix=".png") as tmp:
-        fig.savefig(tmp, dpi=110, format="png")
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
 
 

@@ -219,7 +219,7 @@ def plot(results: dict, out: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from estimator.fileio import atomic_path
+    from estimator.fileio import save_figure
 
     for kind in results["kinds"]:
         fig, ax = plt.subplots(figsize=(6.0, 3.3), dpi=72)
@@ -233,21 +233,8 @@ def plot(results: dict, out: Path) -> None:
                title=f"{kind}: success against level (95 % bootstrap)")
         ax.legend(fontsize=7, ncol=2)
         fig.tight_layout()
-        with atomic_path(out / f"success_{kind}.png", suffix=".png") as tmp:
-            save_palette_png(fig, tmp)
+        save_figure(fig, out / f"success_{kind}.png")
         plt.close(fig)
-
-
-def save_palette_png(fig, path: Path) -> None:
-    """``fig`` as a 256-colour PNG: a third of the RGBA file's size for a line plot, and
-    the repository keeps its reports within a size budget."""
-    import io
-
-    from PIL import Image
-
-    buffer = io.BytesIO()
-    fig.savefig(buffer, format="png")
-    Image.open(buffer).convert("RGB").quantize(256).save(path, format="PNG", optimize=True)
 
 
 def rounded_rows(rows: list[dict], digits: int = 4) -> list[dict]:

@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from estimator.fileio import atomic_path, write_results
+from estimator.fileio import save_figure, write_results
 from studies.common import (
     SPAWN,
     VALIDATION_SEED_BASE,
@@ -134,8 +134,7 @@ def plot_curves(curves: dict[str, list[dict]], path: Path) -> None:
     ax.legend()
     ax.set_title("Pilots: the estimated arm, seed 0, mixed course")
     fig.tight_layout()
-    with atomic_path(path, suffix=".png") as tmp:
-        fig.savefig(tmp, dpi=100)
+    save_figure(fig, path, dpi=100)
     plt.close(fig)
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 
 from estimator.fileio import (
@@ -11,6 +12,7 @@ from estimator.fileio import (
     RESULTS_JSON,
     RESULTS_JSON_GZ,
     read_results,
+    save_figure,
     write_results,
 )
 
@@ -45,3 +47,38 @@ def test_a_missing_report_says_what_to_do(tmp_path) -> None:
         read_results(tmp_path)
     with pytest.raises(FileNotFoundError):
         read_results(tmp_path / "nowhere" / "other.json")
+
+
+def line_plot():
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(4.0, 3.0), dpi=50)
+    ax = fig.subplots()
+    for k in range(4):
+        ax.plot(range(20), [((i * (k + 1)) % 7) / 7 for i in range(20)], marker="o")
+        ax.fill_between(range(20), 0, [k / 8] * 20, alpha=0.15)
+    ax.set(xlabel="terrain level", ylabel="success")
+    return fig
+
+
+def test_a_figure_is_a_256_colour_png_a_fraction_of_the_full_colour_size(tmp_path) -> None:
+    from PIL import Image
+
+    fig = line_plot()
+    save_figure(fig, tmp_path / "plot.png", dpi=100)
+    fig.savefig(tmp_path / "full.png", dpi=100)
+    with Image.open(tmp_path / "plot.png") as image, Image.open(tmp_path / "full.png") as full:
+        assert image.mode == "P" and image.size == full.size == (400, 300)
+        assert len(image.getcolors(256)) <= 256
+        # the same picture: every pixel within a few levels of the full-colour one
+        difference = np.abs(np.asarray(image.convert("RGB"), dtype=int)
+                            - np.asarray(full.convert("RGB"), dtype=int))
+        assert np.percentile(difference, 99) <= 16
+    assert (tmp_path / "plot.png").stat().st_size < 0.6 * (tmp_path / "full.png").stat().st_size
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["full.png", "plot.png"]  # no temp left
+
+
+def test_a_figure_to_a_name_that_is_not_png_is_refused_and_nothing_written(tmp_path) -> None:
+    with pytest.raises(ValueError, match="does not end in .png"):
+        save_figure(line_plot(), tmp_path / "plot.pdf")
+    assert list(tmp_path.iterdir()) == []

@@ -26,6 +26,17 @@ def test_a_tiny_ladder_run_scores_each_controller_per_level(tmp_path) -> None:
     assert "| nominal | 0 [" in (out / "results.md").read_text()
 
 
+def test_the_reports_rows_keep_four_significant_digits_and_every_other_value() -> None:
+    rows = [{"controller": "blind", "seed": 1_010_003, "success": True, "level": 7,
+             "distance": 4.123456789, "peak_force": 1234.5678, "cost_of_transport": 0.000123456,
+             "fall": None}]
+    assert ladder.rounded_rows(rows) == [{
+        "controller": "blind", "seed": 1_010_003, "success": True, "level": 7,
+        "distance": 4.123, "peak_force": 1235.0, "cost_of_transport": 0.0001235, "fall": None}]
+    assert ladder.rounded_rows(rows, digits=2)[0]["distance"] == 4.1
+    assert rows[0]["distance"] == 4.123456789  # the caller's rows untouched
+
+
 def test_bad_ladder_arguments_are_refused() -> None:
     with pytest.raises(SystemExit):
         ladder.main(["--levels", "15"])

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from agents.rollout import episode_steps
-from estimator.fileio import atomic_path
+from estimator.fileio import save_figure
 from studies.common import TERRAIN_ENVS, TEST_SEED_BASE
 
 LEGS = ("FL", "FR", "HL", "HR")
@@ -204,6 +204,5 @@ def draw_strip(found: dict, dt: float, title: str, path: Path) -> None:
     ax.set_xlabel("time (s)")
     fig.suptitle(title, fontsize=9)
     fig.tight_layout()
-    with atomic_path(Path(path), suffix=".png") as tmp:
-        fig.savefig(tmp, dpi=90)
+    save_figure(fig, path, dpi=90)
     plt.close(fig)

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from estimator.fileio import atomic_path, write_results
+from estimator.fileio import save_figure, write_results
 from quadenv.ladder import ladder_table
 from studies.arms.archive import run_segments
 from studies.arms.design import (
@@ -371,8 +371,7 @@ def plot(payload: dict, results: list[dict], path: Path) -> None:
     for ax in (left, right):
         ax.grid(alpha=0.3)
     fig.tight_layout()
-    with atomic_path(path, suffix=".png") as tmp:
-        fig.savefig(tmp)
+    save_figure(fig, path)
     plt.close(fig)
 
 

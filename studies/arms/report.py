@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from agents.config import PPO_DEFAULTS
-from estimator.fileio import atomic_path, write_results
+from estimator.fileio import save_figure, write_results
 from studies.arms.archive import read_timings, run_segments
 from studies.arms.design import PRIMARY_HYPOTHESIS
 from studies.common import TERRAINS, median_rate
@@ -402,8 +402,7 @@ def plot_curves(results: list[dict], baselines: list[dict], path: Path) -> None:
     algos = sorted({r["config"]["algo"] for r in results})
     fig.suptitle(f"{', '.join(algos)} on QuadImpactEvents-v0 (mixed): the arms", fontsize=10)
     fig.tight_layout()
-    with atomic_path(path, suffix=".png") as tmp:
-        fig.savefig(tmp, dpi=100)
+    save_figure(fig, path, dpi=100)
     plt.close(fig)
 
 
