@@ -5,6 +5,7 @@
     python train_rl.py                       # PPO, the event env's mixed ladder, estimated arm
     python train_rl.py --ladder none --no-leveling   # issue 31's main job: today's mixed course
     python train_rl.py --channel true --base-action nominal
+    python train_rl.py --base-controller scripted   # a residual on the scripted event rules
     python train_rl.py --env QuadImpact-v0 --algo sac --channel none --out runs/sac-none
     python train_rl.py --resume runs/ppo-estimated-s0 [--timesteps 600000]
 
@@ -77,6 +78,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                              f"mixed course {best_blind_action('mixed')} (the policy learns a "
                              "residual on it) or the nominal trot. None: best-blind for an event "
                              "env, nominal for v0")
+    parser.add_argument("--base-controller", choices=("none", "scripted"), default="none",
+                        help="event env: a controller under the policy, which learns a "
+                             "residual on it; scripted: the scripted event rules "
+                             "(quadenv.scripted: heading hold, high swings after a "
+                             "collision), on top of --base-action")
     parser.add_argument("--leveling", action=argparse.BooleanOptionalAction, default=None,
                         help="event env: the IMU leveling reflex under the gait "
                              "(quadenv.leveling). None: on for an event env (a resumed run "
@@ -142,6 +148,11 @@ def config_from_args(args: argparse.Namespace):
         if args.leveling and not event_env:
             sys.exit(f"quadimpact-train: error: --leveling needs an event env "
                      f"(QuadImpactEvents-v0's family), not {args.env}")
+        if args.base_controller != "none":
+            if not event_env:
+                sys.exit(f"quadimpact-train: error: --base-controller needs an event env "
+                         f"(QuadImpactEvents-v0's family), not {args.env}")
+            env_kwargs["base_controller"] = args.base_controller
         if args.ladder not in (None, "none") and not event_env:
             sys.exit(f"quadimpact-train: error: --ladder needs an event env "
                      f"(QuadImpactEvents-v0's family), not {args.env}")
@@ -164,7 +175,9 @@ def config_from_args(args: argparse.Namespace):
         except ValueError as err:
             sys.exit(f"quadimpact-train: error: {err}")
         family = "events-" if event_env else ""
-        run_dir = args.out or Path("runs") / f"{args.algo}-{family}{config.arm}-s{args.seed}"
+        under = "" if args.base_controller == "none" else f"{args.base_controller}-"
+        run_dir = args.out or (Path("runs")
+                               / f"{args.algo}-{family}{under}{config.arm}-s{args.seed}")
     return config, run_dir
 
 

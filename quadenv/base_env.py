@@ -316,6 +316,7 @@ class QuadImpactBaseEnv(gym.Env, EzPickle):
             preset=estimator_preset, calibration=estimator_calibration)
         self._robot: Quadruped | None = None
         self._record: TrackRecord | None = None  # the last block's, leading axis = tick
+        self._last_obs: np.ndarray | None = None  # the last observation returned
         self._estimate: ContactEstimate | None = None  # the last block's, leading axis = tick
         self.course: Course | None = None
         self.physics = EpisodePhysics()  # this episode's constants (drawn at reset)
@@ -406,6 +407,11 @@ class QuadImpactBaseEnv(gym.Env, EzPickle):
         ``ticks_per_step``) for ``info``."""
         return self._record.foot_normal, self._record.leg_normal, self._estimate.detected
 
+    def _under_policy(self, action: np.ndarray) -> np.ndarray:
+        """The policy's (checked) ``action`` with the variant's controller beneath it added
+        (none here), before ``base_action`` and the clip; called once per step."""
+        return action
+
     def _observe_extra(self, obs: np.ndarray) -> None:
         """Fill the variant's blocks of ``obs`` (before clipping)."""
 
@@ -475,8 +481,8 @@ class QuadImpactBaseEnv(gym.Env, EzPickle):
     def step(self, action: np.ndarray):
         if self._robot is None:
             raise RuntimeError("call reset() before step()")
-        action = self.applied_action(checked_action(action, self.action_space.shape,
-                                                    self.action_meaning))
+        action = checked_action(action, self.action_space.shape, self.action_meaning)
+        action = self.applied_action(self._under_policy(action))
         fields = self._run_step(action)
         position, rpy = self._robot.base_position_rpy()  # the truth: task, reward, fall rules
         reached = bool(position[0] >= self.course.finish_x)
@@ -523,7 +529,11 @@ class QuadImpactBaseEnv(gym.Env, EzPickle):
         obs[layout["swing"]] = self._swing
         obs[layout["last_action"]] = self._action
         self._observe_extra(obs)
-        return np.clip(obs, self._obs_low, self._obs_high).astype(np.float32)
+        obs = np.clip(obs, self._obs_low, self._obs_high).astype(np.float32)
+        # A copy for a controller under the policy (``_under_policy``): it reads what the
+        # policy was given, whatever the caller does to the array.
+        self._last_obs = obs.copy()
+        return obs
 
     def _info(self) -> dict[str, Any]:
         """Diagnostics of the last block, then the variant's (``_info_extra``). Every entry

@@ -165,6 +165,8 @@ class QuadImpactEnv(QuadImpactBaseEnv):
     | control_hz | 500.0 | control rate = physics rate (one PyBullet step a tick), Hz |
     | estimator_calibration | None | a ``quadimpact-calibrate`` file (replaces the preset) |
     | base_action | None | the zero action's meaning: 3 swing numbers per leg, or an action |
+    | ladder | None | a terrain ladder's kind (``quadenv.ladder.LADDER_KINDS``): its courses |
+    | level | 0 | the ladder's level (0..14) from the first episode; ``reset`` option too |
     | impact_obs | None | deprecated name of ``channel`` (a DeprecationWarning; not with it) |
 
     With ``base_action`` the gait runs clip(action + base_action, -1, 1): a policy learns a

@@ -37,6 +37,7 @@ from quadenv.observation import (
 from quadenv.randomization import DomainRandomization
 from quadenv.rates import CONTROL_RATE_HZ
 from quadenv.robot import TrackRecord
+from quadenv.scripted import ScriptedController
 from quadenv.sensors import SensorParams
 from quadenv.task import (
     EVENT_REWARD_TERM_NAMES,
@@ -56,6 +57,8 @@ CONTACT_CHANNELS = ("estimated", "true")  # the arms with a contact channel (eve
 # PROMOTE of the course the difficulty rises by LEVEL_STEP, after one that covered less
 # than DEMOTE it falls (legged_gym's terrain levels, one env's own).
 PROMOTE, DEMOTE, LEVEL_STEP, MIN_DIFFICULTY = 0.8, 0.3, 0.1, 0.1
+# ``base_controller``: a controller under the policy, whose action the policy's is added to.
+BASE_CONTROLLERS = (None, "scripted")
 
 
 def event_ticks(control_hz: float) -> int:
@@ -206,6 +209,7 @@ class QuadImpactEventEnv(QuadImpactBaseEnv):
     | trot, terrain_params, fall_limits | None | QuadImpact-v0's frozen dataclasses |
     | reward_weights | ``EventRewardWeights()`` | the reward's weights (an ``EventRewardWeights``) |
     | base_action | None | the zero action's meaning: 3 swing numbers per leg, or a (28,) action |
+    | base_controller | None | "scripted": the policy acts on top of the scripted rules (below) |
     | leveling | False | True, a dict of ``LevelingParams`` fields or a ``LevelingParams`` (below) |
     | control_hz | 500.0 | control rate = physics rate, Hz; 1000: the rate before issue 31 |
     | estimator_calibration | None | a ``quadimpact-calibrate`` file (replaces the preset) |
@@ -221,6 +225,13 @@ class QuadImpactEventEnv(QuadImpactBaseEnv):
     ``leveling``: the IMU-driven leg-length reflex of ``quadenv.leveling`` on top of the
     gait, in any arm. Off by default: the study of issue 14 was preregistered and run
     without it.
+    ``base_controller="scripted"``: a residual policy's env. Each step the scripted event
+    rules (``quadenv.scripted.ScriptedController``: a heading hold in every arm, and high
+    swings after a collision with a contact channel) read the observation the policy was
+    given, and the gait runs clip(action + rules' action + base_action, -1, 1); the zero
+    action is the scripted controller, bit for bit. A new controller every episode. The
+    observation's ``last_action`` is the action the gait ran (as ever), so the policy
+    sees what the rules did.
 
     ## Version History
     - v0: initial release. Later in v0: ``leveling``; ``shuffle_channel="features"``;
@@ -232,7 +243,8 @@ class QuadImpactEventEnv(QuadImpactBaseEnv):
       ticks) in sub-blocks of 3 ticks, and the 20 s time limit kept by the env itself;
       ``control_hz=1000`` gives the earlier episodes bit for bit. Later in v0 (issue 32):
       any contact estimator (``estimator``), the momentum hybrid by default;
-      ``estimator="ann-ukf"`` gives the earlier episodes bit for bit.
+      ``estimator="ann-ukf"`` gives the earlier episodes bit for bit. Later in v0 (issue
+      33): ``ladder`` and ``level``; ``base_controller``.
     """
 
     channels = CHANNELS
@@ -272,7 +284,11 @@ class QuadImpactEventEnv(QuadImpactBaseEnv):
         estimator_options: dict[str, Any] | None = None,
         ladder: str | None = None,
         level: int = 0,
+        base_controller: str | None = None,
     ) -> None:
+        if base_controller not in BASE_CONTROLLERS:
+            raise ValueError(f"base_controller must be one of {BASE_CONTROLLERS} (None: the "
+                             f"policy acts alone), got {base_controller!r}")
         if shuffle_channel not in (False, True, "features"):
             raise ValueError("shuffle_channel must be False, True (events and features read "
                              "the shuffled channel) or 'features' (only the features do), "
@@ -289,6 +305,7 @@ class QuadImpactEventEnv(QuadImpactBaseEnv):
         self.leveling = leveling_params(leveling)
         self.shuffle_channel = shuffle_channel if shuffle_channel == "features" else \
             bool(shuffle_channel)
+        self.base_controller = base_controller
         super().__init__(
             terrain=terrain, difficulty=difficulty, channel=channel,
             estimator_preset=estimator_preset, estimator_model=estimator_model,
@@ -301,10 +318,12 @@ class QuadImpactEventEnv(QuadImpactBaseEnv):
             estimator=estimator, estimator_options=estimator_options, ladder=ladder,
             level=level,
             variant_kwargs={"history": history, "reflex": reflex, "curriculum": curriculum,
-                            "shuffle_channel": shuffle_channel, "leveling": leveling})
+                            "shuffle_channel": shuffle_channel, "leveling": leveling,
+                            "base_controller": base_controller})
         self._hips: np.ndarray | None = None  # (4, 3) m, the episode's robot's
         self._leveling_offset = np.zeros(4)  # (4,) m, the reflex's last output
         self._shuffle: ChannelShuffle | None = None
+        self._controller: ScriptedController | None = None  # base_controller's, per episode
         self._features = FeatureHistory(history)
         # The last step's sub-block records and estimates, joined for ``last_block`` when
         # it is read (training never reads it); None after reset (the settle block).
@@ -365,6 +384,14 @@ class QuadImpactEventEnv(QuadImpactBaseEnv):
         self._step_arrays = self._arrays_of([(None, self._record, self._estimate, None)])
         self._step_blocks = self._joined_block = None
         self._event_counts = self.gait.take_counts()
+        if self.base_controller == "scripted":
+            self._controller = ScriptedController(self.layout, self.channel, self.dt,
+                                                  self.trot)
+
+    def _under_policy(self, action: np.ndarray) -> np.ndarray:
+        if self._controller is None:
+            return action
+        return action + self._controller(self._last_obs)
 
     def _run_step(self, action: np.ndarray) -> dict[str, Any]:
         """The step in sub-blocks of ``event_ticks`` ticks, the gait reading the arm's

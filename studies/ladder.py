@@ -59,7 +59,7 @@ class _Scripted:
         self.controller = None
 
     def reset(self) -> None:
-        from studies.scripted import ScriptedController
+        from quadenv.scripted import ScriptedController
 
         base = self.env.unwrapped
         self.controller = ScriptedController(base.layout, self.channel, base.dt)

@@ -315,6 +315,20 @@ def test_train_cli_leveling_is_on_by_default_in_an_event_env_only(tmp_path) -> N
         config_from_args(parse_args(["--env", "QuadImpact-v0", "--leveling"]))
 
 
+def test_train_cli_puts_a_residual_policy_on_the_scripted_rules_in_an_event_env_only(
+        tmp_path) -> None:
+    from agents.train_cli import config_from_args, parse_args
+
+    config, run_dir = config_from_args(parse_args(["--base-controller", "scripted"]))
+    assert config.env_make_kwargs(evaluation=True)["base_controller"] == "scripted"
+    assert config.env_make_kwargs()["base_controller"] == "scripted"  # training envs too
+    assert run_dir.name == "ppo-events-scripted-estimated-s0"
+    plain, _ = config_from_args(parse_args(["--out", str(tmp_path)]))
+    assert "base_controller" not in plain.env_kwargs
+    with pytest.raises(SystemExit, match="--base-controller needs an event env"):
+        config_from_args(parse_args(["--env", "QuadImpact-v0", "--base-controller", "scripted"]))
+
+
 def test_the_main_job_trains_on_the_mixed_ladder_and_selects_over_levels(tmp_path) -> None:
     """The event env's training envs climb the ladder from the start level with their
     curriculum; the evaluation env (quadimpact-evaluate) is the env ID's course; model

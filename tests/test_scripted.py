@@ -7,15 +7,8 @@ import numpy as np
 import pytest
 
 from quadenv.observation import event_observation_layout
-from studies.scripted import (
-    HIGH_CLEARANCE,
-    HIND_DELAY,
-    STEER_LIMIT,
-    ScriptedController,
-    run_course,
-    summarise,
-    targets,
-)
+from quadenv.scripted import HIGH_CLEARANCE, HIND_DELAY, STEER_LIMIT, ScriptedController
+from studies.scripted import run_course, summarise, targets
 from studies.stats import bootstrap_interval
 
 LAYOUT = event_observation_layout("estimated")
