@@ -65,6 +65,16 @@ def evaluate_nominal(env_id: str, episodes: int, first_seed: int = TEST_SEED_BAS
     return stats
 
 
+def without_base(saved: SavedPolicy) -> dict:
+    """``make_env`` overrides that take away what the policy acts on top of (its run's
+    ``base_action`` and an event env's ``base_controller``), so the zero action is the
+    nominal trot again."""
+    bare = {"base_action": None}
+    if "base_controller" in saved.config.env_kwargs:
+        bare["base_controller"] = None
+    return bare
+
+
 def evaluate_policy(run_dir: Path, env_id: str, episodes: int, which: str = "best",
                     mask_impact: bool = False, nominal: bool = True,
                     first_seed: int = TEST_SEED_BASE, blind_constant: list[float] | None = None,
@@ -81,14 +91,14 @@ def evaluate_policy(run_dir: Path, env_id: str, episodes: int, which: str = "bes
     out = {"policy": run_episodes(env, policy, episodes, first_seed)}
     env.close()
     if nominal:  # the policy's env (same courses), its zero action the nominal trot
-        env = saved.make_env(env_id, base_action=None, **rate)
+        env = saved.make_env(env_id, **without_base(saved), **rate)
         out["nominal"] = run_episodes(env, zero_policy(env.action_space), episodes, first_seed)
         env.close()
     if blind_constant is not None:
         # The clock trot with one constant swing action on every leg: v0 without its impact
         # channel, or the event env's blind arm (whose reflex entries do nothing).
         arm = "blind" if env_id in EVENT_ENV_IDS else "none"
-        blind = saved.make_env(env_id, base_action=None, channel=arm, **rate)
+        blind = saved.make_env(env_id, **without_base(saved), channel=arm, **rate)
         action = constant_action(tuple(blind_constant), blind.action_space.shape)
         out["best blind constant"] = run_episodes(blind, lambda obs: action, episodes,
                                                   first_seed)

@@ -2,10 +2,11 @@
 
 ``quadimpact-train`` and ``python train_rl.py`` both run ``main``.
 
-    python train_rl.py                       # PPO, the event env's mixed ladder, estimated arm
+    python train_rl.py                       # PPO, the event env's mixed ladder, estimated arm,
+                                             # a residual on the scripted event rules
     python train_rl.py --ladder none --no-leveling   # issue 31's main job: today's mixed course
     python train_rl.py --channel true --base-action nominal
-    python train_rl.py --base-controller scripted   # a residual on the scripted event rules
+    python train_rl.py --base-controller none   # the policy alone on the gait (issue 33's first)
     python train_rl.py --env QuadImpact-v0 --algo sac --channel none --out runs/sac-none
     python train_rl.py --resume runs/ppo-estimated-s0 [--timesteps 600000]
 
@@ -78,11 +79,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                              f"mixed course {best_blind_action('mixed')} (the policy learns a "
                              "residual on it) or the nominal trot. None: best-blind for an event "
                              "env, nominal for v0")
-    parser.add_argument("--base-controller", choices=("none", "scripted"), default="none",
+    parser.add_argument("--base-controller", choices=("none", "scripted"), default=None,
                         help="event env: a controller under the policy, which learns a "
                              "residual on it; scripted: the scripted event rules "
                              "(quadenv.scripted: heading hold, high swings after a "
-                             "collision), on top of --base-action")
+                             "collision), on top of --base-action. None: scripted for an "
+                             "event env, none for v0")
     parser.add_argument("--leveling", action=argparse.BooleanOptionalAction, default=None,
                         help="event env: the IMU leveling reflex under the gait "
                              "(quadenv.leveling). None: on for an event env (a resumed run "
@@ -148,11 +150,12 @@ def config_from_args(args: argparse.Namespace):
         if args.leveling and not event_env:
             sys.exit(f"quadimpact-train: error: --leveling needs an event env "
                      f"(QuadImpactEvents-v0's family), not {args.env}")
-        if args.base_controller != "none":
+        under = args.base_controller or ("scripted" if event_env else "none")
+        if under != "none":
             if not event_env:
                 sys.exit(f"quadimpact-train: error: --base-controller needs an event env "
                          f"(QuadImpactEvents-v0's family), not {args.env}")
-            env_kwargs["base_controller"] = args.base_controller
+            env_kwargs["base_controller"] = under
         if args.ladder not in (None, "none") and not event_env:
             sys.exit(f"quadimpact-train: error: --ladder needs an event env "
                      f"(QuadImpactEvents-v0's family), not {args.env}")
@@ -175,9 +178,7 @@ def config_from_args(args: argparse.Namespace):
         except ValueError as err:
             sys.exit(f"quadimpact-train: error: {err}")
         family = "events-" if event_env else ""
-        under = "" if args.base_controller == "none" else f"{args.base_controller}-"
-        run_dir = args.out or (Path("runs")
-                               / f"{args.algo}-{family}{under}{config.arm}-s{args.seed}")
+        run_dir = args.out or Path("runs") / f"{args.algo}-{family}{config.arm}-s{args.seed}"
     return config, run_dir
 
 

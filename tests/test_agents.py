@@ -315,16 +315,17 @@ def test_train_cli_leveling_is_on_by_default_in_an_event_env_only(tmp_path) -> N
         config_from_args(parse_args(["--env", "QuadImpact-v0", "--leveling"]))
 
 
-def test_train_cli_puts_a_residual_policy_on_the_scripted_rules_in_an_event_env_only(
-        tmp_path) -> None:
+def test_the_main_job_is_a_residual_on_the_scripted_rules_in_an_event_env_only(tmp_path) -> None:
     from agents.train_cli import config_from_args, parse_args
 
-    config, run_dir = config_from_args(parse_args(["--base-controller", "scripted"]))
+    config, run_dir = config_from_args(parse_args([]))
     assert config.env_make_kwargs(evaluation=True)["base_controller"] == "scripted"
     assert config.env_make_kwargs()["base_controller"] == "scripted"  # training envs too
-    assert run_dir.name == "ppo-events-scripted-estimated-s0"
-    plain, _ = config_from_args(parse_args(["--out", str(tmp_path)]))
-    assert "base_controller" not in plain.env_kwargs
+    assert run_dir.name == "ppo-events-estimated-s0"
+    alone, _ = config_from_args(parse_args(["--base-controller", "none", "--out", str(tmp_path)]))
+    assert "base_controller" not in alone.env_kwargs
+    v0, _ = config_from_args(parse_args(["--env", "QuadImpact-v0", "--out", str(tmp_path)]))
+    assert "base_controller" not in v0.env_kwargs
     with pytest.raises(SystemExit, match="--base-controller needs an event env"):
         config_from_args(parse_args(["--env", "QuadImpact-v0", "--base-controller", "scripted"]))
 
@@ -390,9 +391,10 @@ def test_validation_courses_cycle_through_the_eval_levels() -> None:
 def test_shipped_policy_beats_the_nominal_gait_and_the_best_blind_constant() -> None:
     """On the first six held-out courses, in its own env family and settings (the leveling
     reflex on; ``studies.ship_ladder``'s pick, ``provenance.json``). Measured when the main
-    job's ladder policy shipped (issue 33; successes of 6, policy / nominal / best blind
-    constant, the latter two with the policy's reflex): obstacles 6 / 5 / 5; mixed 6 / 2 / 4
-    and 5.99 / 4.70 / 5.37 m. Re-measure these when another policy ships."""
+    job's residual on the scripted rules shipped (issue 33; successes of 6, policy /
+    nominal / best blind constant, the latter two with the policy's reflex and without its
+    base controller): obstacles 6 / 5 / 5; mixed 6 / 2 / 4 and 5.99 / 4.70 / 5.37 m.
+    Re-measure these when another policy ships."""
     from agents.config import best_blind_constants
     from agents.policy import SavedPolicy, pretrained_dir
 
@@ -408,6 +410,23 @@ def test_shipped_policy_beats_the_nominal_gait_and_the_best_blind_constant() -> 
     for baseline in ("nominal", "best blind constant"):
         assert mixed["policy"]["success_rate"] > mixed[baseline]["success_rate"], mixed
         assert mixed["policy"]["distance_m"] - mixed[baseline]["distance_m"] >= 0.5, mixed
+
+
+def test_the_nominal_and_blind_rows_take_away_what_the_policy_acts_on() -> None:
+    """A residual policy's comparison rows walk the bare gait: no base action, no base
+    controller (the shipped policy is a residual on the scripted rules since issue 33)."""
+    from agents.evaluate import without_base
+    from agents.policy import SavedPolicy, pretrained_dir
+
+    saved = SavedPolicy(pretrained_dir())
+    assert saved.config.env_kwargs["base_controller"] == "scripted"
+    policy_env = saved.make_env()
+    bare_env = saved.make_env(**without_base(saved))
+    assert policy_env.unwrapped.base_controller == "scripted"
+    assert bare_env.unwrapped.base_controller is None
+    assert bare_env.unwrapped._base_action is None
+    policy_env.close()
+    bare_env.close()
 
 
 @pytest.mark.slow
