@@ -7,6 +7,7 @@
     python train_rl.py --ladder none --no-leveling   # issue 31's main job: today's mixed course
     python train_rl.py --channel true --base-action nominal
     python train_rl.py --base-controller none   # the policy alone on the gait (issue 33's first)
+    python train_rl.py --history 8              # 8 steps (192 ms) of contact features
     python train_rl.py --env QuadImpact-v0 --algo sac --channel none --out runs/sac-none
     python train_rl.py --resume runs/ppo-estimated-s0 [--timesteps 600000]
 
@@ -85,6 +86,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                              "(quadenv.scripted: heading hold, high swings after a "
                              "collision), on top of --base-action. None: scripted for an "
                              "event env, none for v0")
+    parser.add_argument("--history", type=int, default=None,
+                        help="event env: the env steps of contact features in the "
+                             "observation (a frame history of the contact channel, 24 ms a "
+                             "step). None: the env's default (quadenv.observation."
+                             "DEFAULT_HISTORY)")
     parser.add_argument("--leveling", action=argparse.BooleanOptionalAction, default=None,
                         help="event env: the IMU leveling reflex under the gait "
                              "(quadenv.leveling). None: on for an event env (a resumed run "
@@ -161,6 +167,14 @@ def config_from_args(args: argparse.Namespace):
                      f"(QuadImpactEvents-v0's family), not {args.env}")
         if event_env if args.leveling is None else args.leveling:
             env_kwargs["leveling"] = True
+        if args.history is not None:
+            if not event_env:
+                sys.exit(f"quadimpact-train: error: --history needs an event env "
+                         f"(QuadImpactEvents-v0's family), not {args.env}")
+            if args.history < 1:
+                sys.exit(f"quadimpact-train: error: --history must be a whole number of "
+                         f"env steps >= 1, got {args.history}")
+            env_kwargs["history"] = args.history
         ladder = (("mixed" if event_env else None) if args.ladder is None
                   else None if args.ladder == "none" else args.ladder)
         try:

@@ -35,6 +35,10 @@ HIGH_FOR = 0.6  # s
 HIND_DELAY = (0.4, 1.6)
 FOLLOW_GAIN = 0.5  # share of a detected height step the touchdown offset follows
 FOLLOW_DEADBAND = 0.02  # m: smaller differences are the body's own pitch and sag
+# The rules read a collision in the newest RULES_HISTORY steps of the observation's contact
+# history, whatever its length: they were tried at the env's default history, and a longer
+# observation history (a policy's memory) must not stretch their high-swing windows.
+RULES_HISTORY = 3
 STEER_GAIN = 2.5  # step-length action per rad of heading error
 STEER_LIMIT = 0.5
 SIDE = np.array([1.0, -1.0, 1.0, -1.0])  # FL, FR, HL, HR: + on the left
@@ -80,7 +84,8 @@ class ScriptedController:
             action[2:12:3] = np.where(offset >= 0, offset / self._offset_high,
                                       -offset / self._offset_low)
         if self.high_swings:
-            hit = obs[layout["contact_unexpected_contact"]].reshape(-1, 4).max(axis=0) > 0.5
+            recent = obs[layout["contact_unexpected_contact"]].reshape(-1, 4)[:RULES_HISTORY]
+            hit = recent.max(axis=0) > 0.5  # per leg; the steps are newest first
             if hit[:2].any():  # the front pair now, the hind pair when it gets there
                 self._raise((0, 1), self.time, self.time + HIGH_FOR)
                 self._raise((2, 3), self.time + HIND_DELAY[0], self.time + HIND_DELAY[1])

@@ -330,6 +330,20 @@ def test_the_main_job_is_a_residual_on_the_scripted_rules_in_an_event_env_only(t
         config_from_args(parse_args(["--env", "QuadImpact-v0", "--base-controller", "scripted"]))
 
 
+def test_train_cli_history_sets_the_event_envs_contact_history_only(tmp_path) -> None:
+    from agents.train_cli import config_from_args, parse_args
+
+    config, _ = config_from_args(parse_args(["--history", "8", "--out", str(tmp_path)]))
+    assert config.env_make_kwargs()["history"] == 8
+    assert config.env_make_kwargs(evaluation=True)["history"] == 8
+    default, _ = config_from_args(parse_args(["--out", str(tmp_path)]))
+    assert "history" not in default.env_kwargs
+    with pytest.raises(SystemExit, match="--history needs an event env"):
+        config_from_args(parse_args(["--env", "QuadImpact-v0", "--history", "8"]))
+    with pytest.raises(SystemExit, match="--history must be a whole number"):
+        config_from_args(parse_args(["--history", "0"]))
+
+
 def test_the_main_job_trains_on_the_mixed_ladder_and_selects_over_levels(tmp_path) -> None:
     """The event env's training envs climb the ladder from the start level with their
     curriculum; the evaluation env (quadimpact-evaluate) is the env ID's course; model

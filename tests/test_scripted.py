@@ -6,8 +6,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from quadenv.observation import event_observation_layout
-from quadenv.scripted import HIGH_CLEARANCE, HIND_DELAY, STEER_LIMIT, ScriptedController
+from quadenv.observation import DEFAULT_HISTORY, event_observation_layout
+from quadenv.scripted import (
+    HIGH_CLEARANCE,
+    HIND_DELAY,
+    RULES_HISTORY,
+    STEER_LIMIT,
+    ScriptedController,
+)
 from studies.scripted import run_course, summarise, targets
 from studies.stats import bootstrap_interval
 
@@ -120,3 +126,20 @@ def test_the_estimated_channel_runs_any_registered_estimator(tmp_path) -> None:
     assert results["default_estimator"] == "momentum-hybrid"
     with pytest.raises(SystemExit):
         main(["--episodes", "2", "--estimators", "nope", "--out", str(tmp_path)])
+
+
+def test_the_rules_read_the_same_recent_steps_whatever_the_observation_history() -> None:
+    """A longer contact history (a policy's memory) leaves the rules as they were tried:
+    a collision older than RULES_HISTORY steps raises nothing."""
+    layout = event_observation_layout("estimated", history=8)
+
+    def first_action(step: int) -> np.ndarray:
+        obs = np.zeros(layout.size, np.float32)
+        hit = np.zeros(8 * 4)
+        hit[4 * step] = 1.0  # FL, ``step`` steps back (newest first)
+        obs[layout["contact_unexpected_contact"]] = hit
+        return ScriptedController(layout, "estimated", DT)(obs)
+
+    assert first_action(RULES_HISTORY - 1)[0] == HIGH_CLEARANCE
+    assert first_action(RULES_HISTORY)[0] == 0.0
+    assert RULES_HISTORY == DEFAULT_HISTORY  # the env's default observation: every step read
