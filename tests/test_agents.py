@@ -330,14 +330,16 @@ def test_the_main_job_is_a_residual_on_the_scripted_rules_in_an_event_env_only(t
         config_from_args(parse_args(["--env", "QuadImpact-v0", "--base-controller", "scripted"]))
 
 
-def test_train_cli_history_sets_the_event_envs_contact_history_only(tmp_path) -> None:
-    from agents.train_cli import config_from_args, parse_args
+def test_train_cli_history_is_8_steps_in_an_event_env_and_absent_on_v0(tmp_path) -> None:
+    from agents.train_cli import MAIN_JOB_HISTORY, config_from_args, parse_args
 
-    config, _ = config_from_args(parse_args(["--history", "8", "--out", str(tmp_path)]))
-    assert config.env_make_kwargs()["history"] == 8
-    assert config.env_make_kwargs(evaluation=True)["history"] == 8
+    config, _ = config_from_args(parse_args(["--history", "5", "--out", str(tmp_path)]))
+    assert config.env_make_kwargs()["history"] == 5
+    assert config.env_make_kwargs(evaluation=True)["history"] == 5
     default, _ = config_from_args(parse_args(["--out", str(tmp_path)]))
-    assert "history" not in default.env_kwargs
+    assert default.env_kwargs["history"] == MAIN_JOB_HISTORY == 8
+    v0, _ = config_from_args(parse_args(["--env", "QuadImpact-v0", "--out", str(tmp_path)]))
+    assert "history" not in v0.env_kwargs
     with pytest.raises(SystemExit, match="--history needs an event env"):
         config_from_args(parse_args(["--env", "QuadImpact-v0", "--history", "8"]))
     with pytest.raises(SystemExit, match="--history must be a whole number"):
@@ -491,11 +493,11 @@ def test_run_configs_saved_with_impact_obs_load_into_channel(tmp_path) -> None:
         for run in runs:
             config, record = load_run_config(run)
             assert config.channel == record["config"]["channel"]
-    from quadenv.observation import event_observation_layout
+    from quadenv.observation import DEFAULT_HISTORY, event_observation_layout
 
     pretrained, record = load_run_config(runs[0])
     assert record["observation_layout"] == event_observation_layout(
-        pretrained.channel).signature()
+        pretrained.channel, pretrained.env_kwargs.get("history", DEFAULT_HISTORY)).signature()
 
 
 def test_training_runs_the_estimator_its_config_names(tmp_path) -> None:
