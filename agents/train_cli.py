@@ -7,7 +7,7 @@
     python train_rl.py --ladder none --no-leveling   # issue 31's main job: today's mixed course
     python train_rl.py --channel true --base-action nominal
     python train_rl.py --base-controller none   # the policy alone on the gait (issue 33's first)
-    python train_rl.py --history 3              # the env's default 3 steps of contact features
+    python train_rl.py --history 8              # 8 steps (192 ms) of contact features
     python train_rl.py --env QuadImpact-v0 --algo sac --channel none --out runs/sac-none
     python train_rl.py --resume runs/ppo-estimated-s0 [--timesteps 600000]
 
@@ -24,10 +24,6 @@ import sys
 from pathlib import Path
 
 MAIN_JOB_ENV = "QuadImpactEvents-v0"
-# The main job's steps of contact features on an event env (the env's default is 3): the
-# run with 8 led the run with 3 on the shipping rule's validation courses (issue 33,
-# results/shipped/ladder_memory).
-MAIN_JOB_HISTORY = 8
 
 
 class _DeprecatedImpactObs(argparse.Action):
@@ -93,8 +89,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--history", type=int, default=None,
                         help="event env: the env steps of contact features in the "
                              "observation (a frame history of the contact channel, 24 ms a "
-                             "step). None: MAIN_JOB_HISTORY on an event env (the shipped "
-                             "policy's; it led on validation), none on v0")
+                             "step). None: the env's default (quadenv.observation."
+                             "DEFAULT_HISTORY)")
     parser.add_argument("--leveling", action=argparse.BooleanOptionalAction, default=None,
                         help="event env: the IMU leveling reflex under the gait "
                              "(quadenv.leveling). None: on for an event env (a resumed run "
@@ -171,16 +167,14 @@ def config_from_args(args: argparse.Namespace):
                      f"(QuadImpactEvents-v0's family), not {args.env}")
         if event_env if args.leveling is None else args.leveling:
             env_kwargs["leveling"] = True
-        history = args.history if args.history is not None or not event_env \
-            else MAIN_JOB_HISTORY
-        if history is not None:
+        if args.history is not None:
             if not event_env:
                 sys.exit(f"quadimpact-train: error: --history needs an event env "
                          f"(QuadImpactEvents-v0's family), not {args.env}")
-            if history < 1:
+            if args.history < 1:
                 sys.exit(f"quadimpact-train: error: --history must be a whole number of "
-                         f"env steps >= 1, got {history}")
-            env_kwargs["history"] = history
+                         f"env steps >= 1, got {args.history}")
+            env_kwargs["history"] = args.history
         ladder = (("mixed" if event_env else None) if args.ladder is None
                   else None if args.ladder == "none" else args.ladder)
         try:

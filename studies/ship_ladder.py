@@ -4,7 +4,7 @@ with the best success on the ladder's validation courses ships.
     python -m studies.ship_ladder --candidates agents/pretrained runs/ppo-events-estimated-s0
                                   [--kind mixed] [--levels 6 7 8 9 10] [--episodes 50]
                                   [--workers 2] [--dest agents/pretrained]
-                                  [--out results/shipped/ladder]
+                                  [--out results/shipped/ladder] [--no-install]
 
 Each candidate (a run folder; its best policy on validation, ``RUN/best``, where it kept
 one, else its final one) walks ``--episodes`` validation courses of the ladder of
@@ -13,8 +13,9 @@ one, else its final one) walks ``--episodes`` validation courses of the ladder o
 policy on (those are ``VALIDATION_SEED_BASE + i``, i < its ``eval_episodes``), and never a
 test course. The candidate with the best success (then distance) is copied into ``--dest``,
 the package's shipped policy, with its provenance; if that is the shipped policy already,
-nothing changes. ``quadimpact-ladder --policy`` then scores it on the unseen test courses.
-Writes ``OUT/results.json`` and ``OUT/results.md``.
+nothing changes; with ``--no-install`` nothing is installed (the candidates compared on
+the shipping rule's courses alone). ``quadimpact-ladder --policy`` then scores the pick on
+the unseen test courses. Writes ``OUT/results.json`` and ``OUT/results.md``.
 """
 
 from __future__ import annotations
@@ -74,12 +75,16 @@ def markdown(payload: dict) -> str:
              f"{payload['kind']} ladder, cycling through levels "
              f"{', '.join(map(str, levels))}; the best success (then distance) ships. "
              + ("The shipped policy was already the best: nothing changed."
-                if payload["unchanged"] else f"Shipped: `{payload['shipped']}`."), "",
+                if payload["unchanged"] else
+                f"Best: `{payload['shipped']}`; not installed (`--no-install`)."
+                if not payload.get("installed", True) else
+                f"Shipped: `{payload['shipped']}`."), "",
              "| candidate | success | falls | distance (m) | "
              + " | ".join(f"level {k}" for k in levels) + " |",
              "|---|---|---|---|" + "---|" * len(levels)]
     for name, v in payload["validation"].items():
-        mark = " (shipped)" if name == payload["shipped"] else ""
+        kept = payload.get("installed", True) or payload["unchanged"]
+        mark = "" if name != payload["shipped"] else " (shipped)" if kept else " (best)"
         lines.append(f"| {name}{mark} | {v['success']:.2f} | {v['falls']:.2f} | "
                      f"{v['distance']:.2f} | "
                      + " | ".join(f"{v['success_by_level'][str(k)]:.2f}" for k in levels)
@@ -102,6 +107,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--dest", type=Path, default=None,
                         help="where the policy goes (default: the package's agents/pretrained)")
     parser.add_argument("--out", type=Path, default=Path("results/shipped/ladder"))
+    parser.add_argument("--no-install", action="store_true",
+                        help="compare the candidates only: install nothing")
     argv = sys.argv[1:] if argv is None else argv
     args = parser.parse_args(argv)
     try:
@@ -122,12 +129,14 @@ def main(argv: list[str] | None = None) -> None:
     chosen = max(names, key=lambda n: (validation[n]["success"], validation[n]["distance"]))
     run = Path(chosen)
     unchanged = run.resolve() == Path(dest).resolve()
+    # "shipped": the pick, installed only where "installed" (the key predates --no-install).
     payload = {"command": "python -m studies.ship_ladder " + " ".join(argv), "kind": kind,
                "levels": list(levels), "episodes": args.episodes,
                "first_seed": VALIDATION_SEED_BASE + FRESH_OFFSET, "shipped": chosen,
-               "unchanged": unchanged, "validation": validation,
+               "unchanged": unchanged, "installed": not (unchanged or args.no_install),
+               "validation": validation,
                "rows": dict(zip(names, rows, strict=True))}
-    if not unchanged:
+    if payload["installed"]:
         best = (run / "best").is_dir()
         record = json.loads((run / CONFIG_FILE).read_text())
         install(run, dest, {"shipped": chosen, "which": "best" if best else "final",

@@ -330,14 +330,14 @@ def test_the_main_job_is_a_residual_on_the_scripted_rules_in_an_event_env_only(t
         config_from_args(parse_args(["--env", "QuadImpact-v0", "--base-controller", "scripted"]))
 
 
-def test_train_cli_history_is_8_steps_in_an_event_env_and_absent_on_v0(tmp_path) -> None:
-    from agents.train_cli import MAIN_JOB_HISTORY, config_from_args, parse_args
+def test_train_cli_history_sets_the_event_envs_contact_history_only(tmp_path) -> None:
+    from agents.train_cli import config_from_args, parse_args
 
-    config, _ = config_from_args(parse_args(["--history", "5", "--out", str(tmp_path)]))
-    assert config.env_make_kwargs()["history"] == 5
-    assert config.env_make_kwargs(evaluation=True)["history"] == 5
+    config, _ = config_from_args(parse_args(["--history", "8", "--out", str(tmp_path)]))
+    assert config.env_make_kwargs()["history"] == 8
+    assert config.env_make_kwargs(evaluation=True)["history"] == 8
     default, _ = config_from_args(parse_args(["--out", str(tmp_path)]))
-    assert default.env_kwargs["history"] == MAIN_JOB_HISTORY == 8
+    assert "history" not in default.env_kwargs  # the env's default
     v0, _ = config_from_args(parse_args(["--env", "QuadImpact-v0", "--out", str(tmp_path)]))
     assert "history" not in v0.env_kwargs
     with pytest.raises(SystemExit, match="--history needs an event env"):

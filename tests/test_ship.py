@@ -168,3 +168,30 @@ def test_the_ladder_ships_the_best_candidate_on_fresh_validation_courses(tmp_pat
         assert payload["unchanged"] and provenance == json.loads(
             (pretrained_dir() / "provenance.json").read_text())
     assert "(shipped)" in (out / "results.md").read_text()
+
+
+def test_the_ladder_comparison_without_install_leaves_the_shipped_policy(tmp_path) -> None:
+    """``--no-install``: the best candidate is named, and ``--dest`` is left byte for
+    byte."""
+    import shutil
+
+    from agents.policy import pretrained_dir
+    from studies import ship_ladder
+
+    repo = pretrained_dir().parents[1]
+    shipped = tmp_path / "pretrained"
+    shutil.copytree(pretrained_dir(), shipped)
+    before = {f.name: f.read_bytes() for f in shipped.iterdir() if f.is_file()}
+    other = tmp_path / "runs" / "estimated-s3"
+    shutil.copytree(repo / "results" / "study" / "runs" / "estimated-s3", other)
+    out = tmp_path / "out"
+    # One candidate, not the shipped policy: it is the best, and would be installed.
+    ship_ladder.main(["--candidates", str(other), "--levels", "14", "--episodes", "1",
+                      "--workers", "1", "--dest", str(shipped), "--out", str(out),
+                      "--no-install"])
+    payload = json.loads((out / "results.json").read_text())
+    assert {f.name: f.read_bytes() for f in shipped.iterdir() if f.is_file()} == before
+    assert payload["shipped"] == other.as_posix()
+    assert not payload["unchanged"] and not payload["installed"]
+    text = (out / "results.md").read_text()
+    assert "not installed" in text and f"{other.as_posix()} (best)" in text
