@@ -51,23 +51,6 @@ _ENVS: dict = {}  # per worker process: envs by (controller, kind)
 _PICKS: dict = {}  # per worker process: the blind picks by file
 
 
-class _Scripted:
-    """The scripted controller as a policy: a fresh one every episode (``reset``)."""
-
-    def __init__(self, env, channel: str) -> None:
-        self.env, self.channel = env, channel
-        self.controller = None
-
-    def reset(self) -> None:
-        from quadenv.scripted import ScriptedController
-
-        base = self.env.unwrapped
-        self.controller = ScriptedController(base.layout, self.channel, base.dt)
-
-    def __call__(self, obs: np.ndarray) -> np.ndarray:
-        return self.controller(obs)
-
-
 def controller_env(name: str, kind: str, base: list[float] | None = None,
                    course_length: float = DEFAULT_COURSE_LENGTH):
     """(env, policy) of controller ``name`` on the ladder of ``kind`` (cached per worker);
@@ -105,9 +88,11 @@ def controller_env(name: str, kind: str, base: list[float] | None = None,
         policy = (lambda a: (lambda obs: a))(swing)
     else:
         channel = name.split("-")[1].split("+")[0]
+        # The env runs the scripted rules under a zero action (a new controller each
+        # episode), as under a residual policy.
         env = gym.make(f"quadenv:{ENV_ID}", channel=channel, ladder=kind, leveling=reflex,
-                       base_action=tuple(swing), **length)
-        policy = _Scripted(env, channel)
+                       base_action=tuple(swing), base_controller="scripted", **length)
+        policy = (lambda zero: (lambda obs: zero))(np.zeros(env.action_space.shape))
     _ENVS[key] = env, policy
     return _ENVS[key]
 
